@@ -1,0 +1,116 @@
+// Identification of the servo-test drift model on a fit window
+// (DOMAIN.md §3, §5; the paper's eqs. 16–18).
+//
+// Model, t in seconds from the start of the fit window (t0):
+//   θx(t) = α0 + α1 t + α2 e^{σt} sin(ωd t + φ1)
+//   θy(t) = β0 + β1 t + β2 e^{σt} cos(ωd t + φ2)
+// with σ = ζω, ω = √(ωd² + σ²), ζ = σ/ω (ζ ≥ 0: a slowly growing cone).
+// Angles in degrees, trends in °/h, ωd in rad/s, σ in 1/s.
+//
+// Methods:
+//  - kPaper: the paper as written. ωd from an FFT of the (resampled) window,
+//    then per axis linear least squares on the six regressors
+//    1, t, sin ωd t, cos ωd t, t sin ωd t, t cos ωd t, from which α2, φ, ζω
+//    are derived (e^{σt} ≈ 1 + σt). Kept for reproduction and comparison;
+//    it cannot resolve ωd from one day (DOMAIN §5).
+//  - kRefined (default): joint nonlinear least squares with one ωd and one σ
+//    shared by both axes, e^{σt} kept exact, solved by variable projection
+//    (4 linear parameters per axis, 2 nonlinear) with Levenberg–Marquardt,
+//    initialised from the sidereal rate and periodogram candidates.
+//
+// Standard errors: heteroscedasticity- and autocorrelation-consistent
+// (Newey–West sandwich on the model's scores with AR(1) prewhitening and
+// Andrews' plug-in bandwidth), so that correlated residuals (random drift)
+// do not make them too small.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "core/estimate.h"
+#include "core/result.h"
+#include "core/series.h"
+#include "core/window.h"
+
+namespace servodrift::core {
+
+enum class Method { kPaper, kRefined };
+
+const char* MethodName(Method m);  // "paper" / "refined"
+// Parses "paper" / "refined"; Error "bad_method" otherwise.
+Result<Method> ParseMethod(const std::string& name);
+
+struct AxisModel {
+  Estimate offset_deg;       // α0 / β0: value at t0
+  Estimate trend_deg_per_h;  // α1 / β1
+  Estimate amplitude_deg;    // α2 / β2 (≥ 0)
+  Estimate phase_rad;        // φ1 / φ2, in (−π, π]
+  // Per-axis growth rate; for kRefined equal to the shared σ, for kPaper
+  // this axis's own ζω from its fifth and sixth coefficients.
+  double sigma_per_s = 0;
+};
+
+struct FitDiagnostics {
+  std::size_t samples = 0;
+  double condition_number = 0;  // of the final (column-scaled) Jacobian
+  int iterations = 0;
+  bool converged = false;
+  std::string initialisation;  // how ωd was first guessed
+  double fft_omega_d_rad_s = 0;  // periodogram / FFT estimate, rad/s
+  double rms_inner_arcsec = 0;   // fit-window residual rms
+  double rms_outer_arcsec = 0;
+  double hac_bandwidth_s = 0;    // Newey–West bandwidth used for the SEs
+};
+
+struct ModelFit {
+  Method method = Method::kRefined;
+  double t0_unix_s = 0;  // the origin of t
+  Estimate omega_d_rad_s;
+  Estimate sigma_per_s;
+  Estimate zeta;
+  Estimate omega_rad_s;
+  AxisModel inner;  // θx
+  AxisModel outer;  // θy
+  FitDiagnostics diagnostics;
+};
+
+struct FitOptions {
+  Method method = Method::kRefined;
+  int max_iterations = 50;
+};
+
+// Fits the model to the samples of `window` (already sliced, validated),
+// with t measured from t0_unix_s. Errors (never NaN output):
+//   "window_too_short"  span < 6 h or < 20 samples
+//   "window_too_sparse" fewer than 1 sample per 10 minutes on average
+//   "non_finite" / "unsorted" input
+//   "no_convergence"    the nonlinear fit did not converge
+Result<ModelFit> FitModel(const Series& window, double t0_unix_s,
+                          const FitOptions& options = {});
+
+// The nominal curve: the fitted model at Unix time t.
+struct AnglePair {
+  double theta_x_deg = 0;
+  double theta_y_deg = 0;
+};
+AnglePair EvaluateModel(const ModelFit& fit, double t_unix_s);
+
+// Drift coefficients a0…b2 from the exact kinematics (DOMAIN §5), in the
+// integrated form that avoids differentiating noisy angles:
+//   θx(t) − θx(0) − ωe∫sin θy dt          = c + a0 t + a1∫θx dt + a2∫θy dt
+//   ∫cos θx dθy + ωe∫sin θx cos θy dt     = c + b0 t + b1∫θx dt + b2∫θy dt
+// (θ in degrees inside the integrals of the regressors, t in hours, c a
+// nuisance intercept). Integrals by the trapezoid rule on the actual,
+// possibly non-uniform, sample times. SEs as in FitModel (HAC).
+struct DriftFit {
+  Estimate a0_deg_per_h, a1_per_h, a2_per_h;
+  Estimate b0_deg_per_h, b1_per_h, b2_per_h;
+  // Drift-rate series implied by the fit window (exact kinematics), °/h, at
+  // the midpoints of consecutive samples; used for the Allan deviation.
+  std::vector<double> rate_t_s;
+  std::vector<double> rate_x_deg_per_h;
+  std::vector<double> rate_y_deg_per_h;
+};
+Result<DriftFit> FitDriftCoefficients(const Series& window);
+
+}  // namespace servodrift::core

@@ -1,0 +1,49 @@
+// Sample CSV: the file format of `servodrift simulate` and `servodrift fit`
+// (header `t,theta_x,theta_y`; t Unix seconds UTC, angles degrees).
+#pragma once
+
+#include <optional>
+#include <string>
+#include <string_view>
+
+#include "core/result.h"
+#include "core/series.h"
+
+namespace servodrift::server {
+
+// One parsed sample.
+struct Sample {
+  double t_s = 0;
+  double theta_x_deg = 0;
+  double theta_y_deg = 0;
+};
+
+// Column positions of t, theta_x, theta_y found in a header line.
+struct CsvColumns {
+  int t = -1, theta_x = -1, theta_y = -1;
+  int count = 0;  // number of columns in the header
+};
+
+// Parses a header line (columns by name, extra columns ignored, surrounding
+// spaces and a trailing CR tolerated). Error "bad_header" names what is
+// missing.
+core::Result<CsvColumns> ParseCsvHeader(std::string_view line);
+
+// Parses one data line with std::from_chars. Returns an error message
+// (without line number) or nullopt on success.
+std::optional<std::string> ParseCsvSample(std::string_view line, const CsvColumns& cols,
+                                          Sample& out);
+
+// Parses a whole CSV document. Blank lines are skipped; CRLF accepted.
+// Errors: "empty_input", "bad_header", "bad_row" (message "line N: ..."),
+// "unsorted" (timestamps must strictly increase; message names the line).
+core::Result<core::Series> ParseSamplesCsv(std::string_view text);
+
+// Reads a file ("-" for stdin) and parses it. Error "io" when unreadable.
+core::Result<core::Series> ReadSamplesCsv(const std::string& path);
+
+// Writes a series as CSV (header + rows, full double precision for t at
+// microsecond resolution, angles to 1e-9 degree).
+std::string FormatSamplesCsv(const core::Series& s);
+
+}  // namespace servodrift::server
