@@ -11,10 +11,12 @@ function(servodrift_add_tests module library)
     add_executable(${target} ${source})
     target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
     target_link_libraries(${target} PRIVATE ${library} GTest::gtest_main GTest::gmock)
-    target_compile_definitions(${target} PRIVATE
-      SERVODRIFT_BINARY="$<TARGET_FILE:servodrift>"
-      SERVODRIFT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-    add_dependencies(${target} servodrift)
+    target_compile_definitions(${target} PRIVATE SERVODRIFT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+    if(module STREQUAL "server")
+      # Server tests may run the real binary.
+      target_compile_definitions(${target} PRIVATE SERVODRIFT_BINARY="$<TARGET_FILE:servodrift>")
+      add_dependencies(${target} servodrift)
+    endif()
     gtest_discover_tests(${target} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
   endforeach()
 endfunction()
