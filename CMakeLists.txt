@@ -13,14 +13,14 @@ option(SERVODRIFT_BUILD_BENCH "Build the Google Benchmark suite" ON)
 # downloaded at configure time.
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.11 REQUIRED)
-find_package(CLI11 2.3 REQUIRED)
+find_package(CLI11 2.1 REQUIRED)
 find_package(spdlog 1.10 REQUIRED)
 find_package(Threads REQUIRED)
 
 # --- core: pure numerics on Eigen, no I/O -----------------------------------
 file(GLOB SERVODRIFT_CORE_SOURCES CONFIGURE_DEPENDS core/src/*.cc)
 add_library(servodrift_core STATIC ${SERVODRIFT_CORE_SOURCES})
-target_include_directories(servodrift_core PUBLIC core/include)
+target_include_directories(servodrift_core PUBLIC core/include PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(servodrift_core PUBLIC Eigen3::Eigen)
 
 # --- server: CLI, I/O, (later) networking and storage; depends on core ------

@@ -34,7 +34,12 @@ struct CampaignResult {
   ModelFit model;
   DriftFit drift;
   Evaluation evaluation;
-  std::optional<AllanResult> allan;  // of the fit window's drift rate
+  // Overlapping Allan deviation of each axis's random drift over the fit and
+  // evaluation windows: the exact-kinematics drift rate (DOMAIN §5) minus
+  // the fitted deterministic model a0 + a1 θx + a2 θy (resp. b…), binned to
+  // τ0 = max(nominal interval, 1 s). Absent when the record is too short.
+  std::optional<AllanResult> allan_inner;
+  std::optional<AllanResult> allan_outer;
   Acceptance acceptance;
 };
 

@@ -105,12 +105,23 @@ AnglePair EvaluateModel(const ModelFit& fit, double t_unix_s);
 struct DriftFit {
   Estimate a0_deg_per_h, a1_per_h, a2_per_h;
   Estimate b0_deg_per_h, b1_per_h, b2_per_h;
-  // Drift-rate series implied by the fit window (exact kinematics), °/h, at
-  // the midpoints of consecutive samples; used for the Allan deviation.
-  std::vector<double> rate_t_s;
-  std::vector<double> rate_x_deg_per_h;
-  std::vector<double> rate_y_deg_per_h;
+  std::size_t samples = 0;
+  double rms_x_deg = 0;  // rms residual of the integrated x regression
+  double rms_y_deg = 0;
 };
+// Errors as FitModel ("window_too_short", "window_too_sparse").
 Result<DriftFit> FitDriftCoefficients(const Series& window);
+
+// Drift-rate series by the exact kinematics (DOMAIN §5), °/h, at the
+// midpoints of consecutive samples (finite differences):
+//   ωdx = dθx/dt − ωe sin θy,   ωdy = cos θx·dθy/dt + ωe sin θx cos θy
+// When `model` is given, its deterministic part a0 + a1 θx + a2 θy
+// (resp. b0 + b1 θx + b2 θy) is subtracted, leaving the random drift.
+struct DriftRateSeries {
+  std::vector<double> t_s;
+  std::vector<double> x_deg_per_h;
+  std::vector<double> y_deg_per_h;
+};
+DriftRateSeries ExactDriftRates(const Series& s, const DriftFit* model = nullptr);
 
 }  // namespace servodrift::core

@@ -1,0 +1,745 @@
+// Identification of the servo drift model. Equations: core/identification.h,
+// DOMAIN.md §2–§5, the paper's eqs. 16–18.
+//
+// Internal units: time u in hours from t0, angles in degrees, ω in rad/h,
+// σ in 1/h. They keep the normal equations well scaled (u ≤ 48, ω ≈ 0.26)
+// and are converted to the public units (rad/s, 1/s, °/h) only at the end.
+#include "core/identification.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <complex>
+#include <numbers>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/QR>
+#include <unsupported/Eigen/FFT>
+
+#include "core/src/hac.h"
+#include "core/units.h"
+
+namespace servodrift::core {
+
+const char* MethodName(Method m) { return m == Method::kPaper ? "paper" : "refined"; }
+
+Result<Method> ParseMethod(const std::string& name) {
+  if (name == "refined") return Method::kRefined;
+  if (name == "paper") return Method::kPaper;
+  return Error{"bad_method", "unknown method '" + name + "' (expected refined or paper)"};
+}
+
+namespace {
+
+using Vec4 = Eigen::Matrix<double, 4, 1>;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+using Vec10 = Eigen::Matrix<double, 10, 1>;
+using Mat10 = Eigen::Matrix<double, 10, 10>;
+
+constexpr double kMinSpanS = 6 * kSecondsPerHour;
+constexpr std::size_t kMinSamples = 20;
+constexpr double kMaxMeanIntervalS = 600;
+constexpr double kEarthRateRadPerH = kEarthRatePerH;
+constexpr double kTwoPi = 2 * std::numbers::pi;
+
+// A window in internal units, with per-point weights (1 for raw samples, the
+// sample count for bin means).
+struct Data {
+  std::vector<double> u, x, y, w;
+  std::size_t size() const { return u.size(); }
+  double span() const { return u.empty() ? 0 : u.back() - u.front(); }
+};
+
+Result<Data> Prepare(const Series& s, double t0_unix_s) {
+  const std::size_t n = s.size();
+  if (s.theta_x_deg.size() != n || s.theta_y_deg.size() != n) {
+    return Error{"bad_input", "series columns have different lengths"};
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(s.t_s[i]) || !std::isfinite(s.theta_x_deg[i]) ||
+        !std::isfinite(s.theta_y_deg[i])) {
+      return Error{"non_finite", "non-finite value at sample " + std::to_string(i)};
+    }
+    if (i > 0 && !(s.t_s[i] > s.t_s[i - 1])) {
+      return Error{"unsorted", "timestamps not strictly increasing at sample " + std::to_string(i)};
+    }
+  }
+  const double span_s = n > 0 ? s.t_s.back() - s.t_s.front() : 0;
+  if (n < kMinSamples || span_s < kMinSpanS) {
+    return Error{"window_too_short",
+                 "fit window holds " + std::to_string(n) + " samples over " +
+                     std::to_string(span_s / kSecondsPerHour) +
+                     " h; at least 20 samples over 6 h are needed"};
+  }
+  if (span_s / double(n - 1) > kMaxMeanIntervalS) {
+    return Error{"window_too_sparse", "fit window averages one sample per " +
+                                          std::to_string(span_s / double(n - 1)) +
+                                          " s; at least one per 600 s is needed"};
+  }
+  Data d;
+  d.u.resize(n);
+  for (std::size_t i = 0; i < n; ++i) d.u[i] = (s.t_s[i] - t0_unix_s) / kSecondsPerHour;
+  d.x = s.theta_x_deg;
+  d.y = s.theta_y_deg;
+  d.w.assign(n, 1.0);
+  return d;
+}
+
+// Bin means over bins of width `width` hours (empty bins dropped). Used for
+// the initial search only; the final fit always uses every sample.
+Data Bin(const Data& d, double width) {
+  Data b;
+  const double origin = d.u.front();
+  std::size_t i = 0;
+  while (i < d.size()) {
+    const auto k = std::floor((d.u[i] - origin) / width);
+    double su = 0, sx = 0, sy = 0, c = 0;
+    while (i < d.size() && std::floor((d.u[i] - origin) / width) == k) {
+      su += d.u[i];
+      sx += d.x[i];
+      sy += d.y[i];
+      c += 1;
+      ++i;
+    }
+    b.u.push_back(su / c);
+    b.x.push_back(sx / c);
+    b.y.push_back(sy / c);
+    b.w.push_back(c);
+  }
+  return b;
+}
+
+// Nonlinear parameters and the linear coefficients of the refined model:
+//   θx = cx0 + cx1 u + e^{σu}(cx2 sin ωu + cx3 cos ωu)
+//   θy = cy0 + cy1 u + e^{σu}(cy2 sin ωu + cy3 cos ωu)
+struct Params {
+  Vec4 cx = Vec4::Zero(), cy = Vec4::Zero();
+  double omega = kEarthRateRadPerH;
+  double sigma = 0;
+
+  Vec10 Pack() const {
+    Vec10 v;
+    v << cx, cy, omega, sigma;
+    return v;
+  }
+  static Params Unpack(const Vec10& v) {
+    Params p;
+    p.cx = v.segment<4>(0);
+    p.cy = v.segment<4>(4);
+    p.omega = v(8);
+    p.sigma = v(9);
+    return p;
+  }
+};
+
+// Variable projection step: for fixed (ω, σ), the linear least squares for
+// both axes on the shared basis [1, u, e^{σu} sin ωu, e^{σu} cos ωu].
+// Returns the coefficients; *cost receives Σ w (rx² + ry²).
+Params SolveLinear(const Data& d, double omega, double sigma, double* cost) {
+  Eigen::Matrix4d ata = Eigen::Matrix4d::Zero();
+  Vec4 atx = Vec4::Zero(), aty = Vec4::Zero();
+  for (std::size_t i = 0; i < d.size(); ++i) {
+    const double u = d.u[i], e = std::exp(sigma * u);
+    const Vec4 a(1.0, u, e * std::sin(omega * u), e * std::cos(omega * u));
+    ata.selfadjointView<Eigen::Lower>().rankUpdate(a, d.w[i]);
+    atx += d.w[i] * d.x[i] * a;
+    aty += d.w[i] * d.y[i] * a;
+  }
+  const auto ldlt = ata.selfadjointView<Eigen::Lower>().ldlt();
+  Params p;
+  p.omega = omega;
+  p.sigma = sigma;
+  p.cx = ldlt.solve(atx);
+  p.cy = ldlt.solve(aty);
+  if (cost) {
+    double c = 0;
+    for (std::size_t i = 0; i < d.size(); ++i) {
+      const double u = d.u[i], e = std::exp(sigma * u);
+      const Vec4 a(1.0, u, e * std::sin(omega * u), e * std::cos(omega * u));
+      const double rx = d.x[i] - a.dot(p.cx), ry = d.y[i] - a.dot(p.cy);
+      c += d.w[i] * (rx * rx + ry * ry);
+    }
+    *cost = c;
+  }
+  return p;
+}
+
+// One pass over the data at p: Gauss–Newton normal equations H = JᵀWJ,
+// g = JᵀWr and the cost, optionally binning the scores Jᵢᵀrᵢ for the HAC.
+struct Pass {
+  Mat10 h = Mat10::Zero();
+  Vec10 g = Vec10::Zero();
+  double cost = 0;
+  double ss_x = 0, ss_y = 0;  // Σ w r² per axis
+};
+
+Pass Accumulate(const Data& d, const Params& p, internal::ScoreBins* scores) {
+  Mat6 hx = Mat6::Zero(), hy = Mat6::Zero();
+  Vec6 gx = Vec6::Zero(), gy = Vec6::Zero();
+  double ssx = 0, ssy = 0;
+  for (std::size_t i = 0; i < d.size(); ++i) {
+    const double u = d.u[i], w = d.w[i];
+    const double e = std::exp(p.sigma * u);
+    const double es = e * std::sin(p.omega * u), ec = e * std::cos(p.omega * u);
+    const double rx = d.x[i] - (p.cx(0) + p.cx(1) * u + p.cx(2) * es + p.cx(3) * ec);
+    const double ry = d.y[i] - (p.cy(0) + p.cy(1) * u + p.cy(2) * es + p.cy(3) * ec);
+    // ∂/∂ω (e sin ωu) = u·e cos ωu, ∂/∂ω (e cos ωu) = −u·e sin ωu;
+    // ∂/∂σ (e sin ωu) = u·e sin ωu, ∂/∂σ (e cos ωu) = u·e cos ωu.
+    Vec6 jx, jy;
+    jx << 1.0, u, es, ec, u * (p.cx(2) * ec - p.cx(3) * es), u * (p.cx(2) * es + p.cx(3) * ec);
+    jy << 1.0, u, es, ec, u * (p.cy(2) * ec - p.cy(3) * es), u * (p.cy(2) * es + p.cy(3) * ec);
+    hx.selfadjointView<Eigen::Lower>().rankUpdate(jx, w);
+    hy.selfadjointView<Eigen::Lower>().rankUpdate(jy, w);
+    gx += (w * rx) * jx;
+    gy += (w * ry) * jy;
+    ssx += w * rx * rx;
+    ssy += w * ry * ry;
+    if (scores) {
+      Vec10 s;
+      s << rx * jx.head<4>(), ry * jy.head<4>(), rx * jx(4) + ry * jy(4), rx * jx(5) + ry * jy(5);
+      scores->Add(u, s);
+    }
+  }
+  hx = hx.selfadjointView<Eigen::Lower>();
+  hy = hy.selfadjointView<Eigen::Lower>();
+  // Scatter the two 6×6 blocks (x: params 0–3, 8, 9; y: 4–7, 8, 9).
+  constexpr std::array<int, 6> kIx{0, 1, 2, 3, 8, 9}, kIy{4, 5, 6, 7, 8, 9};
+  Pass out;
+  for (int a = 0; a < 6; ++a) {
+    out.g(kIx[a]) += gx(a);
+    out.g(kIy[a]) += gy(a);
+    for (int b = 0; b < 6; ++b) {
+      out.h(kIx[a], kIx[b]) += hx(a, b);
+      out.h(kIy[a], kIy[b]) += hy(a, b);
+    }
+  }
+  out.ss_x = ssx;
+  out.ss_y = ssy;
+  out.cost = ssx + ssy;
+  return out;
+}
+
+struct Solution {
+  Params p;
+  Pass pass;  // at p
+  int iterations = 0;
+  bool converged = false;
+};
+
+// Levenberg–Marquardt on all 10 parameters (equivalent at the optimum to
+// variable projection on (ω, σ), and it yields the full Jacobian for the
+// covariance). Each iteration is one pass over the data.
+Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
+                            internal::ScoreBins* scores) {
+  auto pass_at = [&](const Params& q) {
+    if (scores) *scores = internal::ScoreBins(10, d.u.front(), d.span(), scores->width());
+    return Accumulate(d, q, scores);
+  };
+  Solution s{p, pass_at(p)};
+  bool scores_at_p = true;  // the binned scores belong to s.p
+  double lambda = 1e-9;
+  for (int it = 0; it < max_iterations; ++it) {
+    s.iterations = it + 1;
+    Mat10 a = s.pass.h;
+    a.diagonal() *= 1.0 + lambda;
+    const Vec10 step = a.ldlt().solve(s.pass.g);
+    if (!step.allFinite()) break;
+    const Params q = Params::Unpack(s.p.Pack() + step);
+    const Pass trial = pass_at(q);
+    scores_at_p = trial.cost <= s.pass.cost;
+    if (scores_at_p) {
+      const double rel_cost = (s.pass.cost - trial.cost) / std::max(trial.cost, 1e-300);
+      s.p = q;
+      s.pass = trial;
+      lambda = std::max(lambda / 10, 1e-12);
+      const bool small = std::abs(step(8)) <= 1e-10 * std::abs(q.omega) &&
+                         std::abs(step(9)) <= 1e-10 * std::abs(q.omega);
+      if (small || rel_cost < 1e-13) {
+        s.converged = true;
+        break;
+      }
+    } else {
+      lambda = std::max(lambda * 10, 1e-6);
+      if (lambda > 1e8) {
+        // No descent possible: we are at the optimum to machine precision.
+        s.converged = std::abs(step(8)) <= 1e-7 * std::abs(s.p.omega);
+        break;
+      }
+    }
+  }
+  if (scores && !scores_at_p) pass_at(s.p);
+  return s;
+}
+
+double Se(const Eigen::VectorXd& grad, const Eigen::MatrixXd& cov) {
+  const double v = grad.dot(cov * grad);
+  return v > 0 ? std::sqrt(v) : 0.0;
+}
+
+// Amplitude and phase of c_s sin + c_c cos (θx convention sin(ωt + φ)):
+// α = √(c_s² + c_c²), φ = atan2(c_c, c_s).
+// For θy's convention cos(ωt + φ) pass (c_c, −c_s).
+struct Polar {
+  double amplitude, phase;
+  double d_amp_d_a, d_amp_d_b, d_phase_d_a, d_phase_d_b;  // w.r.t. (a, b)
+};
+Polar ToPolar(double a, double b) {  // a: cos φ part, b: sin φ part
+  const double r2 = a * a + b * b, r = std::sqrt(r2);
+  return {r, std::atan2(b, a), a / r, b / r, -b / r2, a / r2};
+}
+
+double CondOfScaled(const Eigen::MatrixXd& h) {
+  const Eigen::VectorXd dinv = h.diagonal().cwiseSqrt().cwiseInverse();
+  const Eigen::MatrixXd hs = dinv.asDiagonal() * h * dinv.asDiagonal();
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(hs, Eigen::EigenvaluesOnly);
+  const double lo = es.eigenvalues().minCoeff(), hi = es.eigenvalues().maxCoeff();
+  return lo > 0 ? std::sqrt(hi / lo) : INFINITY;
+}
+
+// Periodogram-style scan: variable-projection cost at σ = 0 over a grid of
+// ω. Returns the grid and costs.
+struct Scan {
+  std::vector<double> omega, cost;
+};
+Scan ScanFrequencies(const Data& bins) {
+  Scan s;
+  constexpr int kSteps = 200;
+  for (int k = 0; k <= kSteps; ++k) {
+    const double w = kEarthRateRadPerH * (0.5 + 1.0 * k / kSteps);
+    double c = 0;
+    SolveLinear(bins, w, 0, &c);
+    s.omega.push_back(w);
+    s.cost.push_back(c);
+  }
+  return s;
+}
+
+// The refined model is fitted to the exact-geometry coordinates
+//   X = sin θx,  Y = tan θy   (expressed in degrees: rad·180/π),
+// which for a momentum vector on a circular cone about the Earth's axis are
+// exact sinusoids (h = (cos θx sin θy, −sin θx, cos θx cos θy) in the table
+// frame, with h_Z = cos θx cos θy constant on the cone). Raw angles carry the
+// tan/cos kinematic non-linearity (DOMAIN §5): a third harmonic of ~0.4″ and
+// ~0.7″ on a 2° cone, which over one cycle biases ωd by ~4e-5 and the day-3
+// extrapolation by arcseconds. For small angles X ≈ θx and Y ≈ θy to third
+// order, so α, β keep the paper's meaning.
+double ToModelX(double theta_x_deg) { return std::sin(theta_x_deg * kRadPerDeg) * kDegPerRad; }
+double ToModelY(double theta_y_deg) { return std::tan(theta_y_deg * kRadPerDeg) * kDegPerRad; }
+double FromModelX(double x) { return std::asin(std::clamp(x * kRadPerDeg, -1.0, 1.0)) * kDegPerRad; }
+double FromModelY(double y) { return std::atan(y * kRadPerDeg) * kDegPerRad; }
+
+Result<ModelFit> FitRefined(Data d, double t0, const FitOptions& opt) {
+  for (double& x : d.x) x = ToModelX(x);
+  for (double& y : d.y) y = ToModelY(y);
+  const double width = internal::DefaultBinWidth(d.span(), d.size());
+  const Data bins = d.size() > 4096 ? Bin(d, width) : d;
+
+  // Candidates: the sidereal rate (ω ≈ ωe for any real gyro, DOMAIN §2) and
+  // the three lowest local minima of the scan.
+  const Scan scan = ScanFrequencies(bins);
+  std::vector<std::pair<double, double>> minima;  // (cost, ω)
+  for (std::size_t k = 1; k + 1 < scan.cost.size(); ++k) {
+    if (scan.cost[k] <= scan.cost[k - 1] && scan.cost[k] <= scan.cost[k + 1]) {
+      minima.emplace_back(scan.cost[k], scan.omega[k]);
+    }
+  }
+  std::sort(minima.begin(), minima.end());
+  const double scan_best = minima.empty() ? kEarthRateRadPerH : minima.front().second;
+  std::vector<std::pair<const char*, double>> starts{{"sidereal", kEarthRateRadPerH}};
+  for (std::size_t k = 0; k < minima.size() && k < 3; ++k) {
+    starts.emplace_back("periodogram", minima[k].second);
+  }
+
+  Solution best;
+  const char* how = "sidereal";
+  double best_cost = INFINITY;
+  for (const auto& [name, w] : starts) {
+    const Params p0 = SolveLinear(bins, w, 0, nullptr);
+    const Solution s = LevenbergMarquardt(bins, p0, 100, nullptr);
+    if (std::isfinite(s.pass.cost) && s.pass.cost < best_cost * (1 - 1e-9) && s.p.omega > 0) {
+      best_cost = s.pass.cost;
+      best = s;
+      how = name;
+    }
+  }
+  if (!std::isfinite(best_cost)) {
+    return Error{"no_convergence", "no starting frequency led to a finite fit"};
+  }
+
+  // Polish on every sample, binning the scores for the HAC covariance.
+  internal::ScoreBins scores(10, d.u.front(), d.span(), width);
+  Solution s = LevenbergMarquardt(d, best.p, opt.max_iterations, &scores);
+  const Params& p = s.p;
+  if (!s.converged || !p.Pack().allFinite() || !(p.omega > 0)) {
+    return Error{"no_convergence", "the nonlinear fit did not converge in " +
+                                       std::to_string(s.iterations) + " iterations"};
+  }
+  const Eigen::MatrixXd h = s.pass.h;
+  const internal::HacResult hac = internal::HacCovariance(h, scores, 2 * d.size());
+  const Eigen::MatrixXd& cov = hac.covariance;
+  if (!cov.allFinite()) return Error{"degenerate", "the model's Jacobian is singular"};
+
+  ModelFit f;
+  f.method = Method::kRefined;
+  f.t0_unix_s = t0;
+  const auto unit = [](int i) {
+    Eigen::VectorXd g = Eigen::VectorXd::Zero(10);
+    g(i) = 1;
+    return g;
+  };
+  f.omega_d_rad_s = {p.omega / kSecondsPerHour, Se(unit(8), cov) / kSecondsPerHour};
+  f.sigma_per_s = {p.sigma / kSecondsPerHour, Se(unit(9), cov) / kSecondsPerHour};
+  const double wn = std::hypot(p.omega, p.sigma);
+  Eigen::VectorXd g = Eigen::VectorXd::Zero(10);
+  g(8) = p.omega / wn;
+  g(9) = p.sigma / wn;
+  f.omega_rad_s = {wn / kSecondsPerHour, Se(g, cov) / kSecondsPerHour};
+  g.setZero();
+  g(8) = -p.sigma * p.omega / (wn * wn * wn);
+  g(9) = p.omega * p.omega / (wn * wn * wn);
+  f.zeta = {p.sigma / wn, Se(g, cov)};
+
+  auto axis = [&](int base, bool cos_convention) {
+    AxisModel m;
+    m.offset_deg = {p.Pack()(base), Se(unit(base), cov)};
+    m.trend_deg_per_h = {p.Pack()(base + 1), Se(unit(base + 1), cov)};
+    const double cs = p.Pack()(base + 2), cc = p.Pack()(base + 3);
+    // θx: cs = α cos φ, cc = α sin φ.  θy: cc = β cos φ, cs = −β sin φ.
+    const Polar pol = cos_convention ? ToPolar(cc, -cs) : ToPolar(cs, cc);
+    Eigen::VectorXd ga = Eigen::VectorXd::Zero(10), gp = Eigen::VectorXd::Zero(10);
+    if (cos_convention) {
+      ga(base + 3) = pol.d_amp_d_a;
+      ga(base + 2) = -pol.d_amp_d_b;
+      gp(base + 3) = pol.d_phase_d_a;
+      gp(base + 2) = -pol.d_phase_d_b;
+    } else {
+      ga(base + 2) = pol.d_amp_d_a;
+      ga(base + 3) = pol.d_amp_d_b;
+      gp(base + 2) = pol.d_phase_d_a;
+      gp(base + 3) = pol.d_phase_d_b;
+    }
+    m.amplitude_deg = {pol.amplitude, Se(ga, cov)};
+    m.phase_rad = {pol.phase, Se(gp, cov)};
+    m.sigma_per_s = p.sigma / kSecondsPerHour;
+    return m;
+  };
+  f.inner = axis(0, false);
+  f.outer = axis(4, true);
+
+  FitDiagnostics& dg = f.diagnostics;
+  dg.samples = d.size();
+  dg.condition_number = CondOfScaled(h);
+  dg.iterations = s.iterations;
+  dg.converged = s.converged;
+  dg.initialisation = how;
+  dg.fft_omega_d_rad_s = scan_best / kSecondsPerHour;
+  dg.rms_inner_arcsec = std::sqrt(s.pass.ss_x / double(d.size())) * kArcsecPerDeg;
+  dg.rms_outer_arcsec = std::sqrt(s.pass.ss_y / double(d.size())) * kArcsecPerDeg;
+  dg.hac_bandwidth_s = hac.bandwidth_bins * width * kSecondsPerHour;
+  return f;
+}
+
+// The paper's FFT step: resample to a uniform grid of at most 4096 points,
+// remove a line, Hann window, zero-pad 16×, take the peak of the summed
+// power of both axes and refine it by parabolic interpolation of log power.
+// Returns ω in rad/h.
+double FftFrequency(const Data& d) {
+  const std::size_t m = std::min<std::size_t>(4096, d.size());
+  const double du = d.span() / double(m - 1);
+  std::size_t pad = 1;
+  while (pad < 16 * m) pad <<= 1;
+  Eigen::FFT<double> fft;
+  std::vector<double> power(pad / 2, 0.0);
+  for (const std::vector<double>* axis : {&d.x, &d.y}) {
+    std::vector<double> v(m);
+    std::size_t j = 0;
+    for (std::size_t k = 0; k < m; ++k) {  // linear interpolation
+      const double u = d.u.front() + double(k) * du;
+      while (j + 2 < d.size() && d.u[j + 1] < u) ++j;
+      const double f = std::clamp((u - d.u[j]) / (d.u[j + 1] - d.u[j]), 0.0, 1.0);
+      v[k] = (*axis)[j] + f * ((*axis)[j + 1] - (*axis)[j]);
+    }
+    // Remove the least-squares line.
+    double sk = 0, sv = 0, skk = 0, skv = 0;
+    for (std::size_t k = 0; k < m; ++k) {
+      sk += double(k);
+      sv += v[k];
+      skk += double(k) * double(k);
+      skv += double(k) * v[k];
+    }
+    const double slope = (double(m) * skv - sk * sv) / (double(m) * skk - sk * sk);
+    const double icpt = (sv - slope * sk) / double(m);
+    std::vector<double> padded(pad, 0.0);
+    for (std::size_t k = 0; k < m; ++k) {
+      const double hann = 0.5 - 0.5 * std::cos(kTwoPi * double(k) / double(m - 1));
+      padded[k] = (v[k] - icpt - slope * double(k)) * hann;
+    }
+    std::vector<std::complex<double>> spec;
+    fft.fwd(spec, padded);
+    for (std::size_t k = 0; k < pad / 2; ++k) power[k] += std::norm(spec[k]);
+  }
+  std::size_t kmax = 1;
+  for (std::size_t k = 1; k < pad / 2; ++k) {
+    if (power[k] > power[kmax]) kmax = k;
+  }
+  double kref = double(kmax);
+  if (kmax + 1 < pad / 2 && power[kmax - 1] > 0 && power[kmax + 1] > 0) {
+    const double a = std::log(power[kmax - 1]), b = std::log(power[kmax]),
+                 c = std::log(power[kmax + 1]);
+    const double den = a - 2 * b + c;
+    if (den < 0) kref += 0.5 * (a - c) / den;
+  }
+  return kTwoPi * kref / (double(pad) * du);
+}
+
+Result<ModelFit> FitPaper(const Data& d, double t0) {
+  const double omega = FftFrequency(d);  // rad/h
+  // Six regressors per axis (paper eq. 18): 1, u, sin, cos, u sin, u cos.
+  using Vec6r = Eigen::Matrix<double, 6, 1>;
+  auto regressors = [omega](double u) {
+    const double s = std::sin(omega * u), c = std::cos(omega * u);
+    Vec6r a;
+    a << 1.0, u, s, c, u * s, u * c;
+    return a;
+  };
+  Mat6 ata = Mat6::Zero();
+  Vec6r atx = Vec6r::Zero(), aty = Vec6r::Zero();
+  for (std::size_t i = 0; i < d.size(); ++i) {
+    const Vec6r a = regressors(d.u[i]);
+    ata.selfadjointView<Eigen::Lower>().rankUpdate(a);
+    atx += d.x[i] * a;
+    aty += d.y[i] * a;
+  }
+  ata = ata.selfadjointView<Eigen::Lower>();
+  const auto ldlt = ata.ldlt();
+  const Vec6r cx = ldlt.solve(atx), cy = ldlt.solve(aty);
+
+  const double width = internal::DefaultBinWidth(d.span(), d.size());
+  internal::ScoreBins scores(12, d.u.front(), d.span(), width);
+  double ssx = 0, ssy = 0;
+  for (std::size_t i = 0; i < d.size(); ++i) {
+    const Vec6r a = regressors(d.u[i]);
+    const double rx = d.x[i] - a.dot(cx), ry = d.y[i] - a.dot(cy);
+    ssx += rx * rx;
+    ssy += ry * ry;
+    scores.AddSegment(d.u[i], 0, rx * a);
+    scores.AddSegment(d.u[i], 6, ry * a);
+  }
+  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(12, 12);
+  h.topLeftCorner<6, 6>() = ata;
+  h.bottomRightCorner<6, 6>() = ata;
+  const internal::HacResult hac = internal::HacCovariance(h, scores, 2 * d.size());
+  const Eigen::MatrixXd& cov = hac.covariance;
+
+  ModelFit f;
+  f.method = Method::kPaper;
+  f.t0_unix_s = t0;
+  // The FFT has no statistical standard error; report its resolution
+  // (one unpadded bin, 2π/T) as a uniform-error SE: (2π/T)/√12.
+  const double resolution = kTwoPi / d.span();
+  f.omega_d_rad_s = {omega / kSecondsPerHour, resolution / std::sqrt(12.0) / kSecondsPerHour};
+
+  auto axis = [&](const Vec6r& c, int base, bool cos_convention) {
+    AxisModel m;
+    Eigen::VectorXd g = Eigen::VectorXd::Zero(12);
+    const auto unit = [&](int i) {
+      Eigen::VectorXd e = Eigen::VectorXd::Zero(12);
+      e(base + i) = 1;
+      return e;
+    };
+    m.offset_deg = {c(0), Se(unit(0), cov)};
+    m.trend_deg_per_h = {c(1), Se(unit(1), cov)};
+    // θx: c2 = α cos φ, c3 = α sin φ, c4 = ασ cos φ, c5 = ασ sin φ.
+    // θy: c3 = β cos φ, c2 = −β sin φ, c5 = βσ cos φ, c4 = −βσ sin φ.
+    const double a = cos_convention ? c(3) : c(2), b = cos_convention ? -c(2) : c(3);
+    const double ga = cos_convention ? c(5) : c(4), gb = cos_convention ? -c(4) : c(5);
+    const Polar pol = ToPolar(a, b);
+    const int ia = base + (cos_convention ? 3 : 2), ib = base + (cos_convention ? 2 : 3);
+    const double sb = cos_convention ? -1.0 : 1.0;  // ∂b/∂c(ib)
+    g(ia) = pol.d_amp_d_a;
+    g(ib) = sb * pol.d_amp_d_b;
+    m.amplitude_deg = {pol.amplitude, Se(g, cov)};
+    g.setZero();
+    g(ia) = pol.d_phase_d_a;
+    g(ib) = sb * pol.d_phase_d_b;
+    m.phase_rad = {pol.phase, Se(g, cov)};
+    // σ = (ga cos φ + gb sin φ) / α  (1/h).
+    const double cph = std::cos(pol.phase), sph = std::sin(pol.phase);
+    m.sigma_per_s = (ga * cph + gb * sph) / pol.amplitude / kSecondsPerHour;
+    return m;
+  };
+  f.inner = axis(cx, 0, false);
+  f.outer = axis(cy, 6, true);
+  // One σ for the summary: the mean of the two axes' ζω.
+  const double sigma = 0.5 * (f.inner.sigma_per_s + f.outer.sigma_per_s);
+  // Its SE from the growth coefficients' covariance, to first order.
+  Eigen::VectorXd gs = Eigen::VectorXd::Zero(12);
+  {
+    const double phx = f.inner.phase_rad.value, phy = f.outer.phase_rad.value;
+    gs(4) = 0.5 * std::cos(phx) / f.inner.amplitude_deg.value;
+    gs(5) = 0.5 * std::sin(phx) / f.inner.amplitude_deg.value;
+    gs(6 + 5) = 0.5 * std::cos(phy) / f.outer.amplitude_deg.value;
+    gs(6 + 4) = -0.5 * std::sin(phy) / f.outer.amplitude_deg.value;
+  }
+  f.sigma_per_s = {sigma, Se(gs, cov) / kSecondsPerHour};
+  const double wd = f.omega_d_rad_s.value;
+  const double wn = std::hypot(wd, sigma);
+  f.omega_rad_s = {wn, std::hypot(wd * f.omega_d_rad_s.se, sigma * f.sigma_per_s.se) / wn};
+  f.zeta = {sigma / wn, f.sigma_per_s.se / wn};
+
+  FitDiagnostics& dg = f.diagnostics;
+  dg.samples = d.size();
+  dg.condition_number = CondOfScaled(ata);
+  dg.iterations = 1;
+  dg.converged = true;
+  dg.initialisation = "fft";
+  dg.fft_omega_d_rad_s = omega / kSecondsPerHour;
+  dg.rms_inner_arcsec = std::sqrt(ssx / double(d.size())) * kArcsecPerDeg;
+  dg.rms_outer_arcsec = std::sqrt(ssy / double(d.size())) * kArcsecPerDeg;
+  dg.hac_bandwidth_s = hac.bandwidth_bins * width * kSecondsPerHour;
+  return f;
+}
+
+bool AllFinite(const ModelFit& f) {
+  const double v[] = {f.omega_d_rad_s.value, f.omega_d_rad_s.se, f.sigma_per_s.value,
+                      f.sigma_per_s.se,      f.zeta.value,       f.zeta.se,
+                      f.omega_rad_s.value,   f.omega_rad_s.se};
+  for (double x : v) {
+    if (!std::isfinite(x)) return false;
+  }
+  for (const AxisModel* m : {&f.inner, &f.outer}) {
+    for (const Estimate* e : {&m->offset_deg, &m->trend_deg_per_h, &m->amplitude_deg, &m->phase_rad}) {
+      if (!std::isfinite(e->value) || !std::isfinite(e->se)) return false;
+    }
+    if (!std::isfinite(m->sigma_per_s)) return false;
+  }
+  return std::isfinite(f.diagnostics.condition_number);
+}
+
+}  // namespace
+
+Result<ModelFit> FitModel(const Series& window, double t0_unix_s, const FitOptions& options) {
+  Result<Data> d = Prepare(window, t0_unix_s);
+  if (!d) return d.error();
+  Result<ModelFit> f = options.method == Method::kPaper
+                           ? FitPaper(*d, t0_unix_s)
+                           : FitRefined(std::move(d).value(), t0_unix_s, options);
+  if (f && !AllFinite(*f)) {
+    return Error{"degenerate",
+                 "the fit produced non-finite values (no oscillation in the window?)"};
+  }
+  return f;
+}
+
+AnglePair EvaluateModel(const ModelFit& fit, double t_unix_s) {
+  const double t = t_unix_s - fit.t0_unix_s;
+  const double th = t / kSecondsPerHour;
+  const double wt = fit.omega_d_rad_s.value * t;
+  // Refined: exact e^{σt}; paper: its own linearisation 1 + ζωt per axis.
+  const bool paper = fit.method == Method::kPaper;
+  const double gx = paper ? 1 + fit.inner.sigma_per_s * t : std::exp(fit.sigma_per_s.value * t);
+  const double gy = paper ? 1 + fit.outer.sigma_per_s * t : std::exp(fit.sigma_per_s.value * t);
+  const double x = fit.inner.offset_deg.value + fit.inner.trend_deg_per_h.value * th +
+                   fit.inner.amplitude_deg.value * gx * std::sin(wt + fit.inner.phase_rad.value);
+  const double y = fit.outer.offset_deg.value + fit.outer.trend_deg_per_h.value * th +
+                   fit.outer.amplitude_deg.value * gy * std::cos(wt + fit.outer.phase_rad.value);
+  if (paper) return {x, y};
+  return {FromModelX(x), FromModelY(y)};
+}
+
+Result<DriftFit> FitDriftCoefficients(const Series& window) {
+  Result<Data> prepared = Prepare(window, window.t_s.empty() ? 0 : window.t_s.front());
+  if (!prepared) return prepared.error();
+  const Data& d = *prepared;
+  const std::size_t n = d.size();
+  // Integrated exact kinematics (header): columns 1, u, ∫θx du, ∫θy du.
+  Eigen::MatrixXd a(n, 4);
+  Eigen::MatrixXd y(n, 2);
+  double ix = 0, iy = 0, sin_y = 0, cos_dy = 0, sxcy = 0;
+  const double x0 = d.x[0];
+  for (std::size_t i = 0; i < n; ++i) {
+    if (i > 0) {
+      const double du = d.u[i] - d.u[i - 1];
+      const double xr0 = d.x[i - 1] * kRadPerDeg, xr1 = d.x[i] * kRadPerDeg;
+      const double yr0 = d.y[i - 1] * kRadPerDeg, yr1 = d.y[i] * kRadPerDeg;
+      ix += 0.5 * (d.x[i] + d.x[i - 1]) * du;
+      iy += 0.5 * (d.y[i] + d.y[i - 1]) * du;
+      sin_y += 0.5 * (std::sin(yr0) + std::sin(yr1)) * du;
+      cos_dy += 0.5 * (std::cos(xr0) + std::cos(xr1)) * (d.y[i] - d.y[i - 1]);
+      sxcy += 0.5 * (std::sin(xr0) * std::cos(yr0) + std::sin(xr1) * std::cos(yr1)) * du;
+    }
+    a(Eigen::Index(i), 0) = 1.0;
+    a(Eigen::Index(i), 1) = d.u[i];
+    a(Eigen::Index(i), 2) = ix;
+    a(Eigen::Index(i), 3) = iy;
+    // ωe in °/h turns ∫ sin(·) du [h] into degrees.
+    y(Eigen::Index(i), 0) = d.x[i] - x0 - kEarthRateDegPerH * sin_y;
+    y(Eigen::Index(i), 1) = cos_dy + kEarthRateDegPerH * sxcy;
+  }
+  // Column scaling keeps the QR well conditioned.
+  const Eigen::Vector4d scale = a.colwise().norm().transpose().cwiseMax(1e-300);
+  const Eigen::MatrixXd as = a * scale.cwiseInverse().asDiagonal();
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(as);
+  if (qr.rank() < 4) return Error{"degenerate", "drift regressors are collinear"};
+  const Eigen::MatrixXd coef_s = qr.solve(y);  // 4 × 2, scaled
+  const Eigen::MatrixXd resid = y - as * coef_s;
+
+  const double width = internal::DefaultBinWidth(d.span(), n);
+  internal::ScoreBins scores(8, d.u.front(), d.span(), width);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto row = as.row(Eigen::Index(i)).transpose();
+    scores.AddSegment(d.u[i], 0, resid(Eigen::Index(i), 0) * row);
+    scores.AddSegment(d.u[i], 4, resid(Eigen::Index(i), 1) * row);
+  }
+  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(8, 8);
+  const Eigen::Matrix4d ata = as.transpose() * as;
+  h.topLeftCorner<4, 4>() = ata;
+  h.bottomRightCorner<4, 4>() = ata;
+  const Eigen::MatrixXd cov = internal::HacCovariance(h, scores, 2 * n).covariance;
+  auto est = [&](int axis, int k) {
+    const int idx = axis * 4 + k;
+    return Estimate{coef_s(k, axis) / scale(k), std::sqrt(std::max(cov(idx, idx), 0.0)) / scale(k)};
+  };
+  DriftFit f;
+  f.a0_deg_per_h = est(0, 1);
+  f.a1_per_h = est(0, 2);
+  f.a2_per_h = est(0, 3);
+  f.b0_deg_per_h = est(1, 1);
+  f.b1_per_h = est(1, 2);
+  f.b2_per_h = est(1, 3);
+  f.samples = n;
+  f.rms_x_deg = std::sqrt(resid.col(0).squaredNorm() / double(n));
+  f.rms_y_deg = std::sqrt(resid.col(1).squaredNorm() / double(n));
+  return f;
+}
+
+DriftRateSeries ExactDriftRates(const Series& s, const DriftFit* model) {
+  DriftRateSeries r;
+  const std::size_t n = s.size();
+  if (n < 2) return r;
+  r.t_s.reserve(n - 1);
+  r.x_deg_per_h.reserve(n - 1);
+  r.y_deg_per_h.reserve(n - 1);
+  for (std::size_t i = 1; i < n; ++i) {
+    const double dt_h = (s.t_s[i] - s.t_s[i - 1]) / kSecondsPerHour;
+    const double xm = 0.5 * (s.theta_x_deg[i] + s.theta_x_deg[i - 1]);
+    const double ym = 0.5 * (s.theta_y_deg[i] + s.theta_y_deg[i - 1]);
+    const double dx = (s.theta_x_deg[i] - s.theta_x_deg[i - 1]) / dt_h;  // °/h
+    const double dy = (s.theta_y_deg[i] - s.theta_y_deg[i - 1]) / dt_h;
+    const double xr = xm * kRadPerDeg, yr = ym * kRadPerDeg;
+    double wx = dx - kEarthRateDegPerH * std::sin(yr);
+    double wy = std::cos(xr) * dy + kEarthRateDegPerH * std::sin(xr) * std::cos(yr);
+    if (model) {
+      wx -= model->a0_deg_per_h.value + model->a1_per_h.value * xm + model->a2_per_h.value * ym;
+      wy -= model->b0_deg_per_h.value + model->b1_per_h.value * xm + model->b2_per_h.value * ym;
+    }
+    r.t_s.push_back(0.5 * (s.t_s[i] + s.t_s[i - 1]));
+    r.x_deg_per_h.push_back(wx);
+    r.y_deg_per_h.push_back(wy);
+  }
+  return r;
+}
+
+}  // namespace servodrift::core
