@@ -33,6 +33,10 @@ class ScoreBins {
     bins_.col(Index(u)).segment(offset, g.size()) += g;
   }
 
+  // Replaces every bin's vector v by t·v (scores that are a linear map of
+  // what was binned).
+  void Map(const Eigen::MatrixXd& t) { bins_ = t * bins_; }
+
   const Eigen::MatrixXd& bins() const { return bins_; }  // params × K
   double width() const { return width_; }
 

@@ -24,6 +24,10 @@ namespace servodrift::core {
 
 const char* MethodName(Method m) { return m == Method::kPaper ? "paper" : "refined"; }
 
+const char* CoordinatesName(Coordinates c) {
+  return c == Coordinates::kAngles ? "angles" : "cone";
+}
+
 Result<Method> ParseMethod(const std::string& name) {
   if (name == "refined") return Method::kRefined;
   if (name == "paper") return Method::kPaper;
@@ -43,6 +47,44 @@ constexpr std::size_t kMinSamples = 20;
 constexpr double kMaxMeanIntervalS = 600;
 constexpr double kEarthRateRadPerH = kEarthRatePerH;
 constexpr double kTwoPi = 2 * std::numbers::pi;
+
+// e^{σu}·(sin ωu, cos ωu) along increasing u without a transcendental call
+// per sample: consecutive samples are rotated and scaled by the increment,
+// whose sin, cos and exp are exact to double precision by their Taylor
+// series for |ω Δu|, |σ Δu| < 1e-3 (errors below x⁵/120). The state is
+// re-anchored with std:: functions every kAnchor samples and after any
+// larger step, so rounding cannot accumulate beyond ~1e-14.
+class Phasor {
+ public:
+  Phasor(double omega, double sigma) : omega_(omega), sigma_(sigma) {}
+
+  // Advances to u (≥ the previous u) and returns e^{σu} sin ωu, e^{σu} cos ωu.
+  void At(double u, double* es, double* ec) {
+    const double a = omega_ * (u - u_), g = sigma_ * (u - u_);
+    if (count_++ % kAnchor == 0 || std::abs(a) >= 1e-3 || std::abs(g) >= 1e-3) {
+      const double e = std::exp(sigma_ * u);
+      s_ = e * std::sin(omega_ * u);
+      c_ = e * std::cos(omega_ * u);
+    } else {
+      const double a2 = a * a;
+      const double sa = a * (1 - a2 / 6 * (1 - a2 / 20));
+      const double ca = 1 - a2 / 2 * (1 - a2 / 12);
+      const double eg = 1 + g * (1 + g / 2 * (1 + g / 3 * (1 + g / 4)));
+      const double s = s_ * ca + c_ * sa, c = c_ * ca - s_ * sa;
+      s_ = eg * s;
+      c_ = eg * c;
+    }
+    u_ = u;
+    *es = s_;
+    *ec = c_;
+  }
+
+ private:
+  static constexpr unsigned kAnchor = 256;
+  double omega_, sigma_;
+  double u_ = 0, s_ = 0, c_ = 1;
+  unsigned count_ = 0;
+};
 
 // A window in internal units, with per-point weights (1 for raw samples, the
 // sample count for bin means).
@@ -140,29 +182,27 @@ struct Params {
 Params SolveLinear(const Data& d, double omega, double sigma, double* cost) {
   Eigen::Matrix4d ata = Eigen::Matrix4d::Zero();
   Vec4 atx = Vec4::Zero(), aty = Vec4::Zero();
+  double xx = 0, yy = 0;
+  Phasor ph(omega, sigma);
   for (std::size_t i = 0; i < d.size(); ++i) {
-    const double u = d.u[i], e = std::exp(sigma * u);
-    const Vec4 a(1.0, u, e * std::sin(omega * u), e * std::cos(omega * u));
-    ata.selfadjointView<Eigen::Lower>().rankUpdate(a, d.w[i]);
+    double es, ec;
+    ph.At(d.u[i], &es, &ec);
+    const Vec4 a(1.0, d.u[i], es, ec);
+    ata.noalias() += (d.w[i] * a) * a.transpose();
     atx += d.w[i] * d.x[i] * a;
     aty += d.w[i] * d.y[i] * a;
+    xx += d.w[i] * d.x[i] * d.x[i];
+    yy += d.w[i] * d.y[i] * d.y[i];
   }
-  const auto ldlt = ata.selfadjointView<Eigen::Lower>().ldlt();
+  const auto ldlt = ata.ldlt();
   Params p;
   p.omega = omega;
   p.sigma = sigma;
   p.cx = ldlt.solve(atx);
   p.cy = ldlt.solve(aty);
-  if (cost) {
-    double c = 0;
-    for (std::size_t i = 0; i < d.size(); ++i) {
-      const double u = d.u[i], e = std::exp(sigma * u);
-      const Vec4 a(1.0, u, e * std::sin(omega * u), e * std::cos(omega * u));
-      const double rx = d.x[i] - a.dot(p.cx), ry = d.y[i] - a.dot(p.cy);
-      c += d.w[i] * (rx * rx + ry * ry);
-    }
-    *cost = c;
-  }
+  // Residual sum of squares of a least-squares solution: yᵀy − cᵀAᵀy. Its
+  // cancellation costs ~1e-9 relative here, ample for ranking frequencies.
+  if (cost) *cost = (xx - p.cx.dot(atx)) + (yy - p.cy.dot(aty));
   return p;
 }
 
@@ -175,35 +215,63 @@ struct Pass {
   double ss_x = 0, ss_y = 0;  // Σ w r² per axis
 };
 
+// Each axis's Jacobian row is a fixed linear map of the shared basis
+//   b = [1, u, es, ec, u·es, u·ec],  es = e^{σu} sin ωu, ec = e^{σu} cos ωu:
+// ∂/∂c0..c3 = b0..b3, ∂/∂ω = c2·u·ec − c3·u·es, ∂/∂σ = c2·u·es + c3·u·ec
+// (J = b·M). So H = Mᵀ(Σ w bbᵀ)M, g = Mᵀ Σ w r b, and Σ w bbᵀ needs only
+// the 18 moments Σ w u^k f, k ≤ 2, f ∈ {1, s, c, s², sc, c²}: the pass costs
+// ~40 flops a sample instead of two 6×6 outer products.
+Mat6 JacobianMap(const Vec4& c) {
+  Mat6 m = Mat6::Zero();
+  m.topLeftCorner<4, 4>().setIdentity();
+  m(5, 4) = c(2);
+  m(4, 4) = -c(3);
+  m(4, 5) = c(2);
+  m(5, 5) = c(3);
+  return m;
+}
+
 Pass Accumulate(const Data& d, const Params& p, internal::ScoreBins* scores) {
-  Mat6 hx = Mat6::Zero(), hy = Mat6::Zero();
-  Vec6 gx = Vec6::Zero(), gy = Vec6::Zero();
+  double mom[3][6] = {};  // [power of u][1, s, c, ss, sc, cc]
+  Vec6 rbx = Vec6::Zero(), rby = Vec6::Zero();
   double ssx = 0, ssy = 0;
+  Phasor ph(p.omega, p.sigma);
   for (std::size_t i = 0; i < d.size(); ++i) {
     const double u = d.u[i], w = d.w[i];
-    const double e = std::exp(p.sigma * u);
-    const double es = e * std::sin(p.omega * u), ec = e * std::cos(p.omega * u);
+    double es, ec;
+    ph.At(u, &es, &ec);
     const double rx = d.x[i] - (p.cx(0) + p.cx(1) * u + p.cx(2) * es + p.cx(3) * ec);
     const double ry = d.y[i] - (p.cy(0) + p.cy(1) * u + p.cy(2) * es + p.cy(3) * ec);
-    // ∂/∂ω (e sin ωu) = u·e cos ωu, ∂/∂ω (e cos ωu) = −u·e sin ωu;
-    // ∂/∂σ (e sin ωu) = u·e sin ωu, ∂/∂σ (e cos ωu) = u·e cos ωu.
-    Vec6 jx, jy;
-    jx << 1.0, u, es, ec, u * (p.cx(2) * ec - p.cx(3) * es), u * (p.cx(2) * es + p.cx(3) * ec);
-    jy << 1.0, u, es, ec, u * (p.cy(2) * ec - p.cy(3) * es), u * (p.cy(2) * es + p.cy(3) * ec);
-    hx.selfadjointView<Eigen::Lower>().rankUpdate(jx, w);
-    hy.selfadjointView<Eigen::Lower>().rankUpdate(jy, w);
-    gx += (w * rx) * jx;
-    gy += (w * ry) * jy;
+    const double f[6] = {1.0, es, ec, es * es, es * ec, ec * ec};
+    const double wu = w * u, wuu = wu * u;
+    for (int k = 0; k < 6; ++k) {
+      mom[0][k] += w * f[k];
+      mom[1][k] += wu * f[k];
+      mom[2][k] += wuu * f[k];
+    }
+    Vec6 b;
+    b << 1.0, u, es, ec, u * es, u * ec;
+    rbx += (w * rx) * b;
+    rby += (w * ry) * b;
     ssx += w * rx * rx;
     ssy += w * ry * ry;
     if (scores) {
-      Vec10 s;
-      s << rx * jx.head<4>(), ry * jy.head<4>(), rx * jx(4) + ry * jy(4), rx * jx(5) + ry * jy(5);
-      scores->Add(u, s);
+      Eigen::Matrix<double, 12, 1> raw;
+      raw << rx * b, ry * b;
+      scores->Add(u, raw);
     }
   }
-  hx = hx.selfadjointView<Eigen::Lower>();
-  hy = hy.selfadjointView<Eigen::Lower>();
+  // Gram matrix of b from the moments: b_i = u^{k_i} f_i.
+  constexpr int kPow[6] = {0, 1, 0, 0, 1, 1};
+  constexpr int kFun[6] = {0, 0, 1, 2, 1, 2};            // 1, 1, s, c, s, c
+  constexpr int kProd[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};  // f_i·f_j
+  Mat6 gram;
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < 6; ++j) gram(i, j) = mom[kPow[i] + kPow[j]][kProd[kFun[i]][kFun[j]]];
+  }
+  const Mat6 mx = JacobianMap(p.cx), my = JacobianMap(p.cy);
+  const Mat6 hx = mx.transpose() * gram * mx, hy = my.transpose() * gram * my;
+  const Vec6 gx = mx.transpose() * rbx, gy = my.transpose() * rby;
   // Scatter the two 6×6 blocks (x: params 0–3, 8, 9; y: 4–7, 8, 9).
   constexpr std::array<int, 6> kIx{0, 1, 2, 3, 8, 9}, kIy{4, 5, 6, 7, 8, 9};
   Pass out;
@@ -221,6 +289,18 @@ Pass Accumulate(const Data& d, const Params& p, internal::ScoreBins* scores) {
   return out;
 }
 
+// The 10 × 12 map from binned raw sums [Σ rx b, Σ ry b] to scores Jᵀr.
+Eigen::MatrixXd ScoreMap(const Params& p) {
+  const Mat6 mx = JacobianMap(p.cx), my = JacobianMap(p.cy);
+  Eigen::MatrixXd t = Eigen::MatrixXd::Zero(10, 12);
+  constexpr std::array<int, 6> kIx{0, 1, 2, 3, 8, 9}, kIy{4, 5, 6, 7, 8, 9};
+  for (int a = 0; a < 6; ++a) {
+    t.block<1, 6>(kIx[a], 0) += mx.col(a).transpose();
+    t.block<1, 6>(kIy[a], 6) += my.col(a).transpose();
+  }
+  return t;
+}
+
 struct Solution {
   Params p;
   Pass pass;  // at p
@@ -234,7 +314,7 @@ struct Solution {
 Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
                             internal::ScoreBins* scores) {
   auto pass_at = [&](const Params& q) {
-    if (scores) *scores = internal::ScoreBins(10, d.u.front(), d.span(), scores->width());
+    if (scores) *scores = internal::ScoreBins(12, d.u.front(), d.span(), scores->width());
     return Accumulate(d, q, scores);
   };
   Solution s{p, pass_at(p)};
@@ -246,6 +326,14 @@ Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
     a.diagonal() *= 1.0 + lambda;
     const Vec10 step = a.ldlt().solve(s.pass.g);
     if (!step.allFinite()) break;
+    // Converged when the proposed step is negligible: the pass at s.p is
+    // then the optimum's (and its scores are the ones the HAC needs).
+    if (std::abs(step(8)) <= 1e-10 * std::abs(s.p.omega) &&
+        std::abs(step(9)) <= 1e-10 * std::abs(s.p.omega) &&
+        step.head<8>().cwiseAbs().maxCoeff() <= 1e-9) {
+      s.converged = true;
+      break;
+    }
     const Params q = Params::Unpack(s.p.Pack() + step);
     const Pass trial = pass_at(q);
     scores_at_p = trial.cost <= s.pass.cost;
@@ -254,9 +342,7 @@ Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
       s.p = q;
       s.pass = trial;
       lambda = std::max(lambda / 10, 1e-12);
-      const bool small = std::abs(step(8)) <= 1e-10 * std::abs(q.omega) &&
-                         std::abs(step(9)) <= 1e-10 * std::abs(q.omega);
-      if (small || rel_cost < 1e-13) {
+      if (rel_cost < 1e-14) {
         s.converged = true;
         break;
       }
@@ -305,7 +391,9 @@ struct Scan {
 };
 Scan ScanFrequencies(const Data& bins) {
   Scan s;
-  constexpr int kSteps = 200;
+  // One day holds about one cycle, so the cost is broad in ω: a step of
+  // 2.5 % of ωe finds every basin.
+  constexpr int kSteps = 40;
   for (int k = 0; k <= kSteps; ++k) {
     const double w = kEarthRateRadPerH * (0.5 + 1.0 * k / kSteps);
     double c = 0;
@@ -316,25 +404,29 @@ Scan ScanFrequencies(const Data& bins) {
   return s;
 }
 
-// The refined model is fitted to the exact-geometry coordinates
-//   X = sin θx,  Y = tan θy   (expressed in degrees: rad·180/π),
-// which for a momentum vector on a circular cone about the Earth's axis are
-// exact sinusoids (h = (cos θx sin θy, −sin θx, cos θx cos θy) in the table
-// frame, with h_Z = cos θx cos θy constant on the cone). Raw angles carry the
-// tan/cos kinematic non-linearity (DOMAIN §5): a third harmonic of ~0.4″ and
-// ~0.7″ on a 2° cone, which over one cycle biases ωd by ~4e-5 and the day-3
-// extrapolation by arcseconds. For small angles X ≈ θx and Y ≈ θy to third
-// order, so α, β keep the paper's meaning.
-double ToModelX(double theta_x_deg) { return std::sin(theta_x_deg * kRadPerDeg) * kDegPerRad; }
-double ToModelY(double theta_y_deg) { return std::tan(theta_y_deg * kRadPerDeg) * kDegPerRad; }
-double FromModelX(double x) { return std::asin(std::clamp(x * kRadPerDeg, -1.0, 1.0)) * kDegPerRad; }
-double FromModelY(double y) { return std::atan(y * kRadPerDeg) * kDegPerRad; }
+// Cone coordinates in degree-equivalents (Coordinates::kCone).
+Data ToCone(const Data& d) {
+  Data c = d;
+  for (std::size_t i = 0; i < d.size(); ++i) {
+    c.x[i] = std::sin(d.x[i] * kRadPerDeg) * kDegPerRad;
+    c.y[i] = std::tan(d.y[i] * kRadPerDeg) * kDegPerRad;
+  }
+  return c;
+}
 
-Result<ModelFit> FitRefined(Data d, double t0, const FitOptions& opt) {
-  for (double& x : d.x) x = ToModelX(x);
-  for (double& y : d.y) y = ToModelY(y);
-  const double width = internal::DefaultBinWidth(d.span(), d.size());
-  const Data bins = d.size() > 4096 ? Bin(d, width) : d;
+AnglePair FromCone(double x_deg, double y_deg) {
+  return {std::asin(std::clamp(x_deg * kRadPerDeg, -1.0, 1.0)) * kDegPerRad,
+          std::atan(y_deg * kRadPerDeg) * kDegPerRad};
+}
+
+// The best binned solution for one choice of coordinates.
+struct Start {
+  Solution solution;
+  const char* how = "sidereal";
+  double scan_best = kEarthRateRadPerH;
+};
+
+Start SearchStart(const Data& bins) {
 
   // Candidates: the sidereal rate (ω ≈ ωe for any real gyro, DOMAIN §2) and
   // the three lowest local minima of the scan.
@@ -353,6 +445,7 @@ Result<ModelFit> FitRefined(Data d, double t0, const FitOptions& opt) {
   }
 
   Solution best;
+  best.pass.cost = INFINITY;
   const char* how = "sidereal";
   double best_cost = INFINITY;
   for (const auto& [name, w] : starts) {
@@ -364,14 +457,41 @@ Result<ModelFit> FitRefined(Data d, double t0, const FitOptions& opt) {
       how = name;
     }
   }
-  if (!std::isfinite(best_cost)) {
+  return {best, how, scan_best};
+}
+
+Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
+  const double width = internal::DefaultBinWidth(raw.span(), raw.size());
+  // Search each coordinate system on bin means (cheap, and bin means show
+  // a harmonic misfit above the averaged-down noise), keep the better.
+  Coordinates coords = Coordinates::kAngles;
+  Start start;
+  double start_cost = INFINITY;
+  // The search runs on ≤ 512 bin means; the cone transform of bin means
+  // differs from the mean of transforms by ~1e-10 relative, immaterial for
+  // a starting point.
+  const Data raw_bins = raw.size() > 1024 ? Bin(raw, raw.span() / 512) : raw;
+  for (Coordinates c : {Coordinates::kAngles, Coordinates::kCone}) {
+    const Start st = SearchStart(c == Coordinates::kAngles ? raw_bins : ToCone(raw_bins));
+    if (st.solution.pass.cost < start_cost) {
+      start_cost = st.solution.pass.cost;
+      start = st;
+      coords = c;
+    }
+  }
+  if (!std::isfinite(start_cost)) {
     return Error{"no_convergence", "no starting frequency led to a finite fit"};
   }
+  const Data cone = coords == Coordinates::kCone ? ToCone(raw) : Data{};
+  const Data& d = coords == Coordinates::kAngles ? raw : cone;
+  const char* how = start.how;
+  const double scan_best = start.scan_best;
 
   // Polish on every sample, binning the scores for the HAC covariance.
-  internal::ScoreBins scores(10, d.u.front(), d.span(), width);
-  Solution s = LevenbergMarquardt(d, best.p, opt.max_iterations, &scores);
+  internal::ScoreBins scores(12, d.u.front(), d.span(), width);
+  Solution s = LevenbergMarquardt(d, start.solution.p, opt.max_iterations, &scores);
   const Params& p = s.p;
+  scores.Map(ScoreMap(p));
   if (!s.converged || !p.Pack().allFinite() || !(p.omega > 0)) {
     return Error{"no_convergence", "the nonlinear fit did not converge in " +
                                        std::to_string(s.iterations) + " iterations"};
@@ -383,6 +503,7 @@ Result<ModelFit> FitRefined(Data d, double t0, const FitOptions& opt) {
 
   ModelFit f;
   f.method = Method::kRefined;
+  f.coordinates = coords;
   f.t0_unix_s = t0;
   const auto unit = [](int i) {
     Eigen::VectorXd g = Eigen::VectorXd::Zero(10);
@@ -508,11 +629,10 @@ Result<ModelFit> FitPaper(const Data& d, double t0) {
   Vec6r atx = Vec6r::Zero(), aty = Vec6r::Zero();
   for (std::size_t i = 0; i < d.size(); ++i) {
     const Vec6r a = regressors(d.u[i]);
-    ata.selfadjointView<Eigen::Lower>().rankUpdate(a);
+    ata.noalias() += a * a.transpose();
     atx += d.x[i] * a;
     aty += d.y[i] * a;
   }
-  ata = ata.selfadjointView<Eigen::Lower>();
   const auto ldlt = ata.ldlt();
   const Vec6r cx = ldlt.solve(atx), cy = ldlt.solve(aty);
 
@@ -625,7 +745,7 @@ Result<ModelFit> FitModel(const Series& window, double t0_unix_s, const FitOptio
   if (!d) return d.error();
   Result<ModelFit> f = options.method == Method::kPaper
                            ? FitPaper(*d, t0_unix_s)
-                           : FitRefined(std::move(d).value(), t0_unix_s, options);
+                           : FitRefined(*d, t0_unix_s, options);
   if (f && !AllFinite(*f)) {
     return Error{"degenerate",
                  "the fit produced non-finite values (no oscillation in the window?)"};
@@ -645,8 +765,8 @@ AnglePair EvaluateModel(const ModelFit& fit, double t_unix_s) {
                    fit.inner.amplitude_deg.value * gx * std::sin(wt + fit.inner.phase_rad.value);
   const double y = fit.outer.offset_deg.value + fit.outer.trend_deg_per_h.value * th +
                    fit.outer.amplitude_deg.value * gy * std::cos(wt + fit.outer.phase_rad.value);
-  if (paper) return {x, y};
-  return {FromModelX(x), FromModelY(y)};
+  if (fit.coordinates == Coordinates::kCone) return FromCone(x, y);
+  return {x, y};
 }
 
 Result<DriftFit> FitDriftCoefficients(const Series& window) {

@@ -123,5 +123,157 @@ TEST(RefinedFit, ExactKinematicsRecoversOscillatorAndDrift) {
   }
 }
 
+TEST(RefinedFit, BurstGapsOfTenPercent) {
+  for (int seed = 1; seed <= 3; ++seed) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    SamplingOptions s = PaperSampling(seed);
+    s.gap_fraction = 0.10;
+    s.gap_mean_s = 1800;
+    s.jitter_s = 0.05;
+    const ModelFormOptions m = PaperModel(s);
+    const CampaignResult r = RunOrDie(SimulateModelForm(s, m).value());
+    EXPECT_NEAR(r.fit_window.coverage, 0.9, 0.05);
+    EXPECT_FALSE(r.fit_window.gaps.empty());
+    EXPECT_NEAR(r.model.omega_d_rad_s.value / m.omega_d_rad_s, 1.0, kOmegaRelTol);
+    ExpectNoiseFloor(r, kPaperNoiseInnerArcsec, kPaperNoiseOuterArcsec);
+  }
+}
+
+TEST(RefinedFit, TenHertz) {
+  const SamplingOptions s = PaperSampling(4, 10.0);
+  const ModelFormOptions m = PaperModel(s);
+  const CampaignResult r = RunOrDie(SimulateModelForm(s, m).value());
+  EXPECT_EQ(r.model.diagnostics.samples, 864000u);
+  EXPECT_NEAR(r.model.omega_d_rad_s.value / m.omega_d_rad_s, 1.0, kOmegaRelTol / 3);
+  ExpectNoiseFloor(r, kPaperNoiseInnerArcsec, kPaperNoiseOuterArcsec);
+}
+
+TEST(RefinedFit, RandomWalkDriftGrowsTheResidualButNotTheFrequencyError) {
+  // Angle random walk of 2e-4 °/√h: about 3.5″ of walk over a day.
+  constexpr double kArw = 2e-4;
+  SamplingOptions s = PaperSampling(5);
+  s.noise_x_arcsec = s.noise_y_arcsec = 1.0;
+  ServoOptions servo;
+  servo.arw_deg_per_sqrt_h = kArw;
+  const Series rec = SimulateServo(s, servo).value();
+  const CampaignResult r = RunOrDie(rec);
+  const double rel = r.model.omega_d_rad_s.value / kEarthRateRadPerS - 1;
+  EXPECT_LT(std::abs(rel), 4 * r.model.omega_d_rad_s.se / kEarthRateRadPerS + 1e-6);
+  EXPECT_GT(r.evaluation.inner.std_arcsec, 1.0);  // the walk is visible
+  // The Allan deviation of the random drift sees the injected ARW.
+  ASSERT_TRUE(r.allan_inner.has_value());
+  EXPECT_NEAR(r.allan_inner->arw_deg_per_sqrt_h / kArw, 1.0, 0.5);
+}
+
+// Coverage of the standard errors: over many seeds, the truth lies within
+// 2 SE in about 95 % of cases and never below 80 % for any parameter.
+struct Coverage {
+  int hits[10] = {}, trials = 0;
+  void Add(int k, double est, double se, double truth) {
+    if (std::abs(est - truth) <= 2 * se) ++hits[k];
+  }
+};
+
+void ExpectCoverage(const Coverage& c, const char* names[10]) {
+  int total = 0;
+  for (int k = 0; k < 10; ++k) {
+    const double f = double(c.hits[k]) / c.trials;
+    total += c.hits[k];
+    std::printf("  %-8s %5.1f %%\n", names[k], 100 * f);
+    EXPECT_GE(f, 0.80) << names[k];
+  }
+  const double pooled = double(total) / (10.0 * c.trials);
+  std::printf("  pooled   %5.1f %% over %d seeds\n", 100 * pooled, c.trials);
+  EXPECT_GE(pooled, 0.88);
+  EXPECT_LE(pooled, 1.0);
+}
+
+Coverage RunCoverage(int seeds, double arw, double noise_arcsec) {
+  Coverage c;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    SamplingOptions s = PaperSampling(1000 + seed);
+    s.days = 1;  // the fit window alone; t0 = its start
+    s.noise_x_arcsec = s.noise_y_arcsec = noise_arcsec;
+    ModelFormOptions m = PaperModel(s);
+    m.t0_unix_s = s.start_unix_s;
+    m.arw_deg_per_sqrt_h = arw;
+    const Series rec = SimulateModelForm(s, m).value();
+    Result<ModelFit> f = FitModel(rec, m.t0_unix_s);
+    EXPECT_TRUE(f.ok());
+    if (!f.ok()) continue;
+    ++c.trials;
+    c.Add(0, f->inner.offset_deg.value, f->inner.offset_deg.se, m.alpha0_deg);
+    c.Add(1, f->inner.trend_deg_per_h.value, f->inner.trend_deg_per_h.se, m.alpha1_deg_per_h);
+    c.Add(2, f->inner.amplitude_deg.value, f->inner.amplitude_deg.se, m.alpha2_deg);
+    c.Add(3, f->inner.phase_rad.value, f->inner.phase_rad.se, m.phi1_rad);
+    c.Add(4, f->outer.offset_deg.value, f->outer.offset_deg.se, m.beta0_deg);
+    c.Add(5, f->outer.trend_deg_per_h.value, f->outer.trend_deg_per_h.se, m.beta1_deg_per_h);
+    c.Add(6, f->outer.amplitude_deg.value, f->outer.amplitude_deg.se, m.beta2_deg);
+    c.Add(7, f->outer.phase_rad.value, f->outer.phase_rad.se, m.phi2_rad);
+    c.Add(8, f->omega_d_rad_s.value, f->omega_d_rad_s.se, m.omega_d_rad_s);
+    c.Add(9, f->sigma_per_s.value, f->sigma_per_s.se, m.sigma_per_s);
+  }
+  return c;
+}
+
+const char* kParamNames[10] = {"alpha0", "alpha1", "alpha2", "phi1",    "beta0",
+                               "beta1",  "beta2",  "phi2",   "omega_d", "sigma"};
+
+TEST(StandardErrors, CoverWhiteNoise) {
+  std::printf("white noise 2\":\n");
+  ExpectCoverage(RunCoverage(40, 0.0, 2.0), kParamNames);
+}
+
+TEST(StandardErrors, CoverRandomWalkDrift) {
+  // Random drift dominates: OLS errors would be far too small here.
+  std::printf("angle random walk 3e-4 deg/sqrt(h) + 0.5\" white:\n");
+  ExpectCoverage(RunCoverage(40, 3e-4, 0.5), kParamNames);
+}
+
+TEST(FitModel, RejectsBadWindowsWithClearErrors) {
+  Series s;
+  for (int i = 0; i < 10; ++i) s.push_back(1.7e9 + i, 0.1, 0.2);
+  EXPECT_EQ(FitModel(s, 1.7e9).error().code, "window_too_short");
+  Series sparse;
+  for (int i = 0; i < 40; ++i) sparse.push_back(1.7e9 + 3600.0 * i, 0.1, 0.2);
+  EXPECT_EQ(FitModel(sparse, 1.7e9).error().code, "window_too_sparse");
+  Series nan = SimulateModelForm(PaperSampling(1), ModelFormOptions{}).value();
+  nan.theta_x_deg[100] = std::nan("");
+  EXPECT_EQ(FitModel(nan, nan.t_s[0]).error().code, "non_finite");
+  Series unsorted = SimulateModelForm(PaperSampling(1), ModelFormOptions{}).value();
+  std::swap(unsorted.t_s[10], unsorted.t_s[11]);
+  EXPECT_EQ(FitModel(unsorted, unsorted.t_s[0]).error().code, "unsorted");
+  // A flat record has no oscillation to fit: an error, never NaN.
+  Series flat;
+  for (int i = 0; i < 86400; i += 10) flat.push_back(1.7e9 + i, 0.5, -0.5);
+  Result<ModelFit> f = FitModel(flat, 1.7e9);
+  if (f.ok()) {
+    EXPECT_TRUE(std::isfinite(f->omega_d_rad_s.value));
+  } else {
+    EXPECT_FALSE(f.error().message.empty());
+  }
+}
+
+TEST(FitModel, ModelCurveUsesItsCoordinates) {
+  // Exact-kinematics data is fitted in cone coordinates, model-form data on
+  // raw angles; either way EvaluateModel returns table angles.
+  SamplingOptions s = PaperSampling(2);
+  s.days = 1;
+  s.noise_x_arcsec = s.noise_y_arcsec = 0;
+  ServoOptions servo;
+  const Series kin = SimulateServo(s, servo).value();
+  const ModelFit fk = FitModel(kin, kin.t_s[0]).value();
+  EXPECT_EQ(fk.coordinates, Coordinates::kCone);
+  const Series mf = SimulateModelForm(s, PaperModel(s)).value();
+  const ModelFit fm = FitModel(mf, mf.t_s[0]).value();
+  EXPECT_EQ(fm.coordinates, Coordinates::kAngles);
+  constexpr double kCurveTolArcsec = 0.01;
+  for (std::size_t i = 0; i < kin.size(); i += 997) {
+    const AnglePair a = EvaluateModel(fk, kin.t_s[i]);
+    EXPECT_NEAR(a.theta_x_deg, kin.theta_x_deg[i], kCurveTolArcsec / kArcsecPerDeg);
+    EXPECT_NEAR(a.theta_y_deg, kin.theta_y_deg[i], kCurveTolArcsec / kArcsecPerDeg);
+  }
+}
+
 }  // namespace
 }  // namespace servodrift::core

@@ -16,7 +16,12 @@
 //  - kRefined (default): joint nonlinear least squares with one ωd and one σ
 //    shared by both axes, e^{σt} kept exact, solved by variable projection
 //    (4 linear parameters per axis, 2 nonlinear) with Levenberg–Marquardt,
-//    initialised from the sidereal rate and periodogram candidates.
+//    initialised from the sidereal rate and periodogram candidates. The
+//    model is tried on the raw angles and on the cone coordinates
+//    (Coordinates); the one with the smaller fit-window residual is kept.
+//    On exact-kinematics data the cone coordinates remove the tan/cos
+//    non-linearity (DOMAIN §5), which on raw angles leaves a ~0.5″ third
+//    harmonic that biases ωd by ~4e-5 over one cycle.
 //
 // Standard errors: heteroscedasticity- and autocorrelation-consistent
 // (Newey–West sandwich on the model's scores with AR(1) prewhitening and
@@ -62,8 +67,20 @@ struct FitDiagnostics {
   double hac_bandwidth_s = 0;    // Newey–West bandwidth used for the SEs
 };
 
+// What the refined model's θx, θy stand for (see FitModel):
+//  - kAngles: the raw table angles, as in the paper;
+//  - kCone: the exact-geometry coordinates X = sin θx, Y = tan θy (in
+//    degrees, rad·180/π). A momentum vector on a circular cone about the
+//    Earth's axis (the inertial-reference test) moves in them exactly as
+//    offset + sinusoid: with h_Z = cos θx cos θy constant on the cone,
+//    dX/dt = ωe h_Z Y and dY/dt = −ωe X / h_Z. Equal to θx, θy to second
+//    order in the angles.
+enum class Coordinates { kAngles, kCone };
+const char* CoordinatesName(Coordinates c);  // "angles" / "cone"
+
 struct ModelFit {
   Method method = Method::kRefined;
+  Coordinates coordinates = Coordinates::kAngles;
   double t0_unix_s = 0;  // the origin of t
   Estimate omega_d_rad_s;
   Estimate sigma_per_s;
