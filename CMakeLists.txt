@@ -16,6 +16,9 @@ find_package(nlohmann_json 3.11 REQUIRED)
 find_package(CLI11 2.1 REQUIRED)
 find_package(spdlog 1.10 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(SQLite3 REQUIRED)
+find_package(Boost 1.74 REQUIRED)  # header-only: Asio, Beast
+find_package(OpenSSL 3 REQUIRED)   # SHA-256 for tokens, TLS
 
 # --- core: pure numerics on Eigen, no I/O -----------------------------------
 file(GLOB SERVODRIFT_CORE_SOURCES CONFIGURE_DEPENDS core/src/*.cc)
@@ -29,7 +32,8 @@ add_library(servodrift_server STATIC ${SERVODRIFT_SERVER_SOURCES})
 target_include_directories(servodrift_server PUBLIC server/include)
 target_link_libraries(servodrift_server
   PUBLIC servodrift_core nlohmann_json::nlohmann_json CLI11::CLI11
-         spdlog::spdlog Threads::Threads)
+         spdlog::spdlog Threads::Threads SQLite::SQLite3 Boost::headers
+         OpenSSL::SSL OpenSSL::Crypto)
 target_compile_definitions(servodrift_server
   PUBLIC SERVODRIFT_VERSION="${PROJECT_VERSION}")
 

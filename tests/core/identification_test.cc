@@ -151,15 +151,17 @@ TEST(RefinedFit, TenHertz) {
 TEST(RefinedFit, RandomWalkDriftGrowsTheResidualButNotTheFrequencyError) {
   // Angle random walk of 2e-4 °/√h: about 3.5″ of walk over a day.
   constexpr double kArw = 2e-4;
+  // Encoder noise low enough that the walk, not white angle noise (whose
+  // differentiated Allan slope is −1), dominates the rate's Allan curve.
   SamplingOptions s = PaperSampling(5);
-  s.noise_x_arcsec = s.noise_y_arcsec = 1.0;
+  s.noise_x_arcsec = s.noise_y_arcsec = 0.01;
   ServoOptions servo;
   servo.arw_deg_per_sqrt_h = kArw;
   const Series rec = SimulateServo(s, servo).value();
   const CampaignResult r = RunOrDie(rec);
   const double rel = r.model.omega_d_rad_s.value / kEarthRateRadPerS - 1;
   EXPECT_LT(std::abs(rel), 4 * r.model.omega_d_rad_s.se / kEarthRateRadPerS + 1e-6);
-  EXPECT_GT(r.evaluation.inner.std_arcsec, 1.0);  // the walk is visible
+  EXPECT_GT(r.evaluation.inner.std_arcsec, 0.5);  // the walk is visible
   // The Allan deviation of the random drift sees the injected ARW.
   ASSERT_TRUE(r.allan_inner.has_value());
   EXPECT_NEAR(r.allan_inner->arw_deg_per_sqrt_h / kArw, 1.0, 0.5);
