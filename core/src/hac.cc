@@ -1,11 +1,10 @@
 #include "core/src/hac.h"
 
-#include <algorithm>
-#include <cmath>
-
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <Eigen/SVD>
+#include <algorithm>
+#include <cmath>
 
 namespace servodrift::core::internal {
 
@@ -84,8 +83,7 @@ HacResult HacCovariance(const Eigen::MatrixXd& hessian, const ScoreBins& scores,
     const double bw = AndrewsBandwidth(e);
     const int lags = static_cast<int>(std::clamp(bw, 0.0, double(k) / 8));
     out.bandwidth_bins = lags;
-    const Eigen::MatrixXd recolour =
-        (Eigen::MatrixXd::Identity(p, p) - a).inverse();  // (I − A)⁻¹
+    const Eigen::MatrixXd recolour = (Eigen::MatrixXd::Identity(p, p) - a).inverse();  // (I − A)⁻¹
     s = recolour * NeweyWest(e, lags) * recolour.transpose();
   }
   const Eigen::MatrixXd hinv = hessian.ldlt().solve(Eigen::MatrixXd::Identity(p, p));

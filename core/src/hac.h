@@ -11,9 +11,8 @@
 // gaps and non-uniform sampling are handled.
 #pragma once
 
-#include <cstddef>
-
 #include <Eigen/Core>
+#include <cstddef>
 
 namespace servodrift::core::internal {
 

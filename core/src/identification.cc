@@ -6,15 +6,14 @@
 // and are converted to the public units (rad/s, 1/s, °/h) only at the end.
 #include "core/identification.h"
 
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/QR>
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <complex>
 #include <numbers>
-
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
-#include <Eigen/QR>
 #include <unsupported/Eigen/FFT>
 
 #include "core/src/hac.h"
@@ -24,9 +23,7 @@ namespace servodrift::core {
 
 const char* MethodName(Method m) { return m == Method::kPaper ? "paper" : "refined"; }
 
-const char* CoordinatesName(Coordinates c) {
-  return c == Coordinates::kAngles ? "angles" : "cone";
-}
+const char* CoordinatesName(Coordinates c) { return c == Coordinates::kAngles ? "angles" : "cone"; }
 
 Result<Method> ParseMethod(const std::string& name) {
   if (name == "refined") return Method::kRefined;
@@ -110,10 +107,9 @@ Result<Data> Prepare(const Series& s, double t0_unix_s) {
   }
   const double span_s = n > 0 ? s.t_s.back() - s.t_s.front() : 0;
   if (n < kMinSamples || span_s < kMinSpanS) {
-    return Error{"window_too_short",
-                 "fit window holds " + std::to_string(n) + " samples over " +
-                     std::to_string(span_s / kSecondsPerHour) +
-                     " h; at least 20 samples over 6 h are needed"};
+    return Error{"window_too_short", "fit window holds " + std::to_string(n) + " samples over " +
+                                         std::to_string(span_s / kSecondsPerHour) +
+                                         " h; at least 20 samples over 6 h are needed"};
   }
   if (span_s / double(n - 1) > kMaxMeanIntervalS) {
     return Error{"window_too_sparse", "fit window averages one sample per " +
@@ -263,7 +259,7 @@ Pass Accumulate(const Data& d, const Params& p, internal::ScoreBins* scores) {
   }
   // Gram matrix of b from the moments: b_i = u^{k_i} f_i.
   constexpr int kPow[6] = {0, 1, 0, 0, 1, 1};
-  constexpr int kFun[6] = {0, 0, 1, 2, 1, 2};            // 1, 1, s, c, s, c
+  constexpr int kFun[6] = {0, 0, 1, 2, 1, 2};                     // 1, 1, s, c, s, c
   constexpr int kProd[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};  // f_i·f_j
   Mat6 gram;
   for (int i = 0; i < 6; ++i) {
@@ -427,7 +423,6 @@ struct Start {
 };
 
 Start SearchStart(const Data& bins) {
-
   // Candidates: the sidereal rate (ω ≈ ωe for any real gyro, DOMAIN §2) and
   // the three lowest local minima of the scan.
   const Scan scan = ScanFrequencies(bins);
@@ -730,7 +725,8 @@ bool AllFinite(const ModelFit& f) {
     if (!std::isfinite(x)) return false;
   }
   for (const AxisModel* m : {&f.inner, &f.outer}) {
-    for (const Estimate* e : {&m->offset_deg, &m->trend_deg_per_h, &m->amplitude_deg, &m->phase_rad}) {
+    for (const Estimate* e :
+         {&m->offset_deg, &m->trend_deg_per_h, &m->amplitude_deg, &m->phase_rad}) {
       if (!std::isfinite(e->value) || !std::isfinite(e->se)) return false;
     }
     if (!std::isfinite(m->sigma_per_s)) return false;
@@ -743,9 +739,8 @@ bool AllFinite(const ModelFit& f) {
 Result<ModelFit> FitModel(const Series& window, double t0_unix_s, const FitOptions& options) {
   Result<Data> d = Prepare(window, t0_unix_s);
   if (!d) return d.error();
-  Result<ModelFit> f = options.method == Method::kPaper
-                           ? FitPaper(*d, t0_unix_s)
-                           : FitRefined(*d, t0_unix_s, options);
+  Result<ModelFit> f = options.method == Method::kPaper ? FitPaper(*d, t0_unix_s)
+                                                        : FitRefined(*d, t0_unix_s, options);
   if (f && !AllFinite(*f)) {
     return Error{"degenerate",
                  "the fit produced non-finite values (no oscillation in the window?)"};

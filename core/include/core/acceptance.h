@@ -27,11 +27,11 @@ struct Limits {
 };
 
 struct Check {
-  std::string name;   // e.g. "residual_std_inner_arcsec"
-  double value = 0;   // the estimate
-  double low = 0;     // its confidence interval
+  std::string name;  // e.g. "residual_std_inner_arcsec"
+  double value = 0;  // the estimate
+  double low = 0;    // its confidence interval
   double high = 0;
-  double limit = 0;   // upper bound on |value|
+  double limit = 0;  // upper bound on |value|
   Verdict verdict = Verdict::kPass;
 };
 
@@ -42,7 +42,7 @@ struct Acceptance {
 
 // Judges residual stds (CI from ResidualStats) and, where limits are set, the
 // trends (±2 SE) and drift constants (±2 SE).
-Acceptance Judge(const Limits& limits, const Evaluation& eval,
-                 const ModelFit& fit, const DriftFit* drift);
+Acceptance Judge(const Limits& limits, const Evaluation& eval, const ModelFit& fit,
+                 const DriftFit* drift);
 
 }  // namespace servodrift::core

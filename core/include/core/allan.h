@@ -36,13 +36,11 @@ struct AllanResult {
 // Overlapping Allan deviation of a rate series sampled every tau0_s, on the
 // octave grid m = 1, 2, 4, … up to N/4 (at least 8 independent clusters...).
 // Errors: "too_short" (fewer than 8 samples), "bad_interval" (τ0 ≤ 0).
-Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h,
-                                     double tau0_s);
+Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, double tau0_s);
 
 // Resamples an irregular rate series (t in s, ascending) onto a uniform grid
 // of interval tau0_s by bin averaging; bins with no sample become NaN.
-std::vector<double> BinUniform(const std::vector<double>& t_s,
-                               const std::vector<double>& rate,
+std::vector<double> BinUniform(const std::vector<double>& t_s, const std::vector<double>& rate,
                                double tau0_s);
 
 }  // namespace servodrift::core

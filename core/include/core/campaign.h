@@ -45,7 +45,6 @@ struct CampaignResult {
 
 // Errors: those of ValidateSeries and FitModel, plus "empty_window" when the
 // evaluation window holds no sample.
-Result<CampaignResult> RunCampaign(const Series& record,
-                                   const CampaignOptions& options);
+Result<CampaignResult> RunCampaign(const Series& record, const CampaignOptions& options);
 
 }  // namespace servodrift::core

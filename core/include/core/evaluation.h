@@ -18,7 +18,7 @@ struct ResidualStats {
   // Effective sample size after lag-1 autocorrelation, n(1−ρ)/(1+ρ) clamped
   // to [2, n]; used for the confidence interval of std.
   double n_effective = 0;
-  double std_ci_low_arcsec = 0;   // 95 % interval of std (chi-square, n_eff)
+  double std_ci_low_arcsec = 0;  // 95 % interval of std (chi-square, n_eff)
   double std_ci_high_arcsec = 0;
 };
 

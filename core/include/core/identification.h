@@ -60,11 +60,11 @@ struct FitDiagnostics {
   double condition_number = 0;  // of the final (column-scaled) Jacobian
   int iterations = 0;
   bool converged = false;
-  std::string initialisation;  // how ωd was first guessed
+  std::string initialisation;    // how ωd was first guessed
   double fft_omega_d_rad_s = 0;  // periodogram / FFT estimate, rad/s
   double rms_inner_arcsec = 0;   // fit-window residual rms
   double rms_outer_arcsec = 0;
-  double hac_bandwidth_s = 0;    // Newey–West bandwidth used for the SEs
+  double hac_bandwidth_s = 0;  // Newey–West bandwidth used for the SEs
 };
 
 // What the refined model's θx, θy stand for (see FitModel):
@@ -102,8 +102,7 @@ struct FitOptions {
 //   "window_too_sparse" fewer than 1 sample per 10 minutes on average
 //   "non_finite" / "unsorted" input
 //   "no_convergence"    the nonlinear fit did not converge
-Result<ModelFit> FitModel(const Series& window, double t0_unix_s,
-                          const FitOptions& options = {});
+Result<ModelFit> FitModel(const Series& window, double t0_unix_s, const FitOptions& options = {});
 
 // The nominal curve: the fitted model at Unix time t.
 struct AnglePair {

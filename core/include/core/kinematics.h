@@ -37,28 +37,26 @@ Eigen::Matrix3d TableToGyro(double theta_x_rad, double theta_y_rad);
 //   dθx/dt = ωe sin θy + ωdx
 //   dθy/dt = −ωe tan θx cos θy + ωdy / cos θx
 // Drift rates ωdx, ωdy and the result in rad/s.
-AngleRates ExactAngleRates(double theta_x_rad, double theta_y_rad,
-                           double drift_x_rad_s, double drift_y_rad_s);
+AngleRates ExactAngleRates(double theta_x_rad, double theta_y_rad, double drift_x_rad_s,
+                           double drift_y_rad_s);
 
 // Inverse of ExactAngleRates: drift rates from angles and their derivatives
 // (DOMAIN §5): ωdx = dθx/dt − ωe sin θy, ωdy = cos θx·dθy/dt + ωe sin θx cos θy.
-AngleRates DriftRatesFromAngles(double theta_x_rad, double theta_y_rad,
-                                double dtheta_x_rad_s, double dtheta_y_rad_s);
+AngleRates DriftRatesFromAngles(double theta_x_rad, double theta_y_rad, double dtheta_x_rad_s,
+                                double dtheta_y_rad_s);
 
 // Small-angle linearisation (paper eqs. 10–11):
 //   dθx/dt = ωdx + ωe θy,  dθy/dt = ωdy − ωe θx
-AngleRates LinearAngleRates(double theta_x_rad, double theta_y_rad,
-                            double drift_x_rad_s, double drift_y_rad_s);
+AngleRates LinearAngleRates(double theta_x_rad, double theta_y_rad, double drift_x_rad_s,
+                            double drift_y_rad_s);
 
 // Drift rates (rad/s) of the model of eq. 9 at the given angles (radians).
-AngleRates ModelDriftRates(const DriftCoefficients& c, double theta_x_rad,
-                           double theta_y_rad);
+AngleRates ModelDriftRates(const DriftCoefficients& c, double theta_x_rad, double theta_y_rad);
 
 // Gravity on the gyro axes, in units of g, for a site at latitude λ (rad).
 // In the table frame gravity is (−cos λ, 0, −sin λ) (Z toward the celestial
 // pole, Y east, X = Y × Z), so g_gyro = C(θx, θy)·(−cos λ, 0, −sin λ)ᵀ.
-Eigen::Vector3d GravityOnGyroAxes(double theta_x_rad, double theta_y_rad,
-                                  double latitude_rad);
+Eigen::Vector3d GravityOnGyroAxes(double theta_x_rad, double theta_y_rad, double latitude_rad);
 
 // Small-angle form (paper eq. 7): (−cos λ + sin λ·θy, −sin λ·θx,
 // −sin λ − cos λ·θy).

@@ -23,13 +23,13 @@ namespace servodrift::core {
 struct SamplingOptions {
   double start_unix_s = 1767225600.0;  // 2026-01-01T00:00:00Z
   double days = 3.0;
-  double rate_hz = 1.0;                // 0.1 … 100
-  double jitter_s = 0.0;               // uniform ±jitter on each timestamp
-  double gap_fraction = 0.0;           // fraction of samples missing, in bursts
-  double gap_mean_s = 600.0;           // mean burst length
-  double noise_x_arcsec = 0.0;         // encoder white noise, 1σ, inner axis
-  double noise_y_arcsec = 0.0;         // encoder white noise, 1σ, outer axis
-  double quantum_arcsec = 0.0;         // encoder resolution (0: none)
+  double rate_hz = 1.0;         // 0.1 … 100
+  double jitter_s = 0.0;        // uniform ±jitter on each timestamp
+  double gap_fraction = 0.0;    // fraction of samples missing, in bursts
+  double gap_mean_s = 600.0;    // mean burst length
+  double noise_x_arcsec = 0.0;  // encoder white noise, 1σ, inner axis
+  double noise_y_arcsec = 0.0;  // encoder white noise, 1σ, outer axis
+  double quantum_arcsec = 0.0;  // encoder resolution (0: none)
   std::uint64_t seed = 1;
 };
 
@@ -67,9 +67,7 @@ struct ModelFormOptions {
 };
 
 // Errors: "bad_option" for out-of-range rates, days, fractions or steps.
-Result<Series> SimulateServo(const SamplingOptions& sampling,
-                             const ServoOptions& servo);
-Result<Series> SimulateModelForm(const SamplingOptions& sampling,
-                                 const ModelFormOptions& model);
+Result<Series> SimulateServo(const SamplingOptions& sampling, const ServoOptions& servo);
+Result<Series> SimulateModelForm(const SamplingOptions& sampling, const ModelFormOptions& model);
 
 }  // namespace servodrift::core

@@ -19,8 +19,8 @@ struct Gap {
 
 // What a window of a record holds.
 struct WindowInfo {
-  double from_s = 0;  // requested start (Unix s, inclusive)
-  double to_s = 0;    // requested end (Unix s, exclusive)
+  double from_s = 0;               // requested start (Unix s, inclusive)
+  double to_s = 0;                 // requested end (Unix s, exclusive)
   std::size_t begin = 0, end = 0;  // index range [begin, end) into the series
   std::size_t samples = 0;
   double nominal_interval_s = 0;  // median sample interval of the whole record

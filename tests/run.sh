@@ -1,0 +1,180 @@
+#!/usr/bin/env bash
+# servodrift: every test.
+#
+#   tests/run.sh            deps, then release build + ctest, asan-ubsan build +
+#                           ctest, clang-format check, benchmark smoke run
+#   tests/run.sh --quick    release build + ctest only (plus format and smoke)
+#   tests/run.sh --bench    also run the full benchmarks (tests/bench/run.sh)
+#   tests/run.sh --no-bench-smoke   skip the benchmark smoke run
+#
+# Installs missing Debian packages first (deploy/lib/ensure-deps.sh). Every
+# step runs even when an earlier one failed (except the build and tests of a
+# preset whose configure failed), then a summary is printed; the exit status
+# is non-zero when any step failed.
+# Environment: SERVODRIFT_JOBS (build parallelism, default 2 = CI's cores).
+# shellcheck disable=SC2317  # functions below are called through step()
+set -euo pipefail
+
+cd "$(dirname "$0")/.."
+
+usage() { awk 'NR > 1 && /^#/ { if ($0 !~ /shellcheck/) { sub(/^# ?/, ""); print }; next } NR > 1 { exit }' "$0"; }
+
+QUICK=0
+BENCH_FULL=0
+BENCH_SMOKE=1
+for arg in "$@"; do
+  case "$arg" in
+    --quick) QUICK=1 ;;
+    --bench) BENCH_FULL=1 ;;
+    --no-bench-smoke) BENCH_SMOKE=0 ;;
+    -h | --help) usage; exit 0 ;;
+    *) echo "tests/run.sh: unknown option '$arg'" >&2; usage >&2; exit 1 ;;
+  esac
+done
+
+JOBS=${SERVODRIFT_JOBS:-2}
+PRESETS=(release)
+((QUICK)) || PRESETS+=(asan-ubsan)
+
+# --- step bookkeeping -------------------------------------------------------
+STEP_NAMES=()
+STEP_RESULTS=()
+STEP_SECONDS=()
+FAILED=0
+TESTS_PASSED=0
+TESTS_FAILED=0
+
+heading() {
+  if [[ -t 1 ]]; then printf '\n\033[1m=== %s ===\033[0m\n' "$*"; else printf '\n=== %s ===\n' "$*"; fi
+}
+
+# record NAME RESULT SECONDS
+record() {
+  STEP_NAMES+=("$1")
+  STEP_RESULTS+=("$2")
+  STEP_SECONDS+=("$3")
+  [[ "$2" == FAIL ]] && FAILED=1
+  return 0
+}
+
+# step NAME CMD...: runs CMD, records PASS/FAIL and its duration.
+step() {
+  local name=$1
+  shift
+  heading "$name"
+  echo "+ $*"
+  local start=$SECONDS rc=0
+  "$@" || rc=$?
+  if ((rc == 0)); then
+    record "$name" PASS $((SECONDS - start))
+  else
+    echo "!!! $name failed (exit $rc)" >&2
+    record "$name" FAIL $((SECONDS - start))
+  fi
+  return "$rc"
+}
+
+# run_ctest PRESET: ctest with its output kept, to count the tests.
+run_ctest() {
+  local preset=$1 log="build/$1/ctest.log"
+  local rc=0
+  ctest --preset "$preset" --no-tests=error 2>&1 | tee "$log" || rc=$?
+  # "100% tests passed, 0 tests failed out of 57"
+  local line passed failed total
+  line=$(grep -E '[0-9]+% tests passed, [0-9]+ tests? failed out of [0-9]+' "$log" | tail -n 1 || true)
+  if [[ -n "$line" ]]; then
+    failed=$(sed -E 's/.* ([0-9]+) tests? failed out of.*/\1/' <<<"$line")
+    total=$(sed -E 's/.*out of ([0-9]+).*/\1/' <<<"$line")
+    passed=$((total - failed))
+    TESTS_PASSED=$((TESTS_PASSED + passed))
+    TESTS_FAILED=$((TESTS_FAILED + failed))
+  elif ((rc == 0)); then
+    rc=1  # ctest said nothing we understand: do not call it a pass
+  fi
+  return "$rc"
+}
+
+format_check() {
+  local files=()
+  mapfile -t files < <(find core server tests -type f \( -name '*.h' -o -name '*.cc' \) | sort)
+  if ((${#files[@]} == 0)); then
+    echo "no C++ sources found"
+    return 1
+  fi
+  echo "$(clang-format --version | head -n 1): checking ${#files[@]} files"
+  local out rc=0
+  out=$(clang-format --dry-run --Werror "${files[@]}" 2>&1) || rc=$?
+  if ((rc != 0)); then
+    printf '%s\n' "$out" | head -n 40
+    echo "..."
+    echo "files that need clang-format (fix: clang-format -i FILE...):"
+    grep -oE '^[^ :]+\.(h|cc):[0-9]+:[0-9]+: error' <<<"$out" | cut -d: -f1 | sort -u | sed 's/^/  /'
+    return 1
+  fi
+  echo "all formatted"
+}
+
+bench_smoke() {
+  local bin=build/release/tests/bench/servodrift_bench
+  if [[ ! -x "$bin" ]]; then
+    echo "$bin not built"
+    return 1
+  fi
+  # Only proves that every benchmark runs; the figures mean nothing here.
+  # (Google Benchmark 1.7 takes --benchmark_min_time in seconds, no suffix.)
+  "$bin" --benchmark_min_time=0.001 --benchmark_repetitions=1
+}
+
+# --- the run ----------------------------------------------------------------
+TOTAL_START=$SECONDS
+heading "dependencies"
+# shellcheck source=deploy/lib/ensure-deps.sh
+source deploy/lib/ensure-deps.sh
+dep_start=$SECONDS
+if servodrift_ensure_deps; then
+  record "dependencies" PASS $((SECONDS - dep_start))
+else
+  record "dependencies" FAIL $((SECONDS - dep_start))
+  echo "cannot continue without the dependencies" >&2
+  exit 1
+fi
+
+for preset in "${PRESETS[@]}"; do
+  if step "$preset: configure" cmake --preset "$preset"; then
+    if step "$preset: build" cmake --build --preset "$preset" --parallel "$JOBS"; then
+      step "$preset: ctest" run_ctest "$preset" || true
+    else
+      record "$preset: ctest" SKIP 0
+    fi
+  else
+    record "$preset: build" SKIP 0
+    record "$preset: ctest" SKIP 0
+  fi
+done
+
+step "clang-format" format_check || true
+
+if ((BENCH_SMOKE)); then
+  step "benchmark smoke run" bench_smoke || true
+else
+  record "benchmark smoke run" SKIP 0
+fi
+
+if ((BENCH_FULL)); then
+  step "full benchmarks (tests/bench/run.sh)" tests/bench/run.sh || true
+fi
+
+# --- summary ----------------------------------------------------------------
+heading "summary"
+for i in "${!STEP_NAMES[@]}"; do
+  printf '  %-4s  %-40s %5ss\n' "${STEP_RESULTS[$i]}" "${STEP_NAMES[$i]}" "${STEP_SECONDS[$i]}"
+done
+printf '  total time %ss (presets: %s)\n' $((SECONDS - TOTAL_START)) "${PRESETS[*]}"
+if ((FAILED)); then
+  echo "tests/run.sh: FAILED (see the steps marked FAIL above)"
+else
+  echo "tests/run.sh: all steps passed"
+fi
+# The plain closing line: ctest test cases over all presets.
+echo "tests: ${TESTS_PASSED} passed, ${TESTS_FAILED} failed"
+exit "$FAILED"
