@@ -8,7 +8,6 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
-#include <Eigen/QR>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -769,53 +768,85 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
   if (!prepared) return prepared.error();
   const Data& d = *prepared;
   const std::size_t n = d.size();
-  // Integrated exact kinematics (header): columns 1, u, ∫θx du, ∫θy du.
-  Eigen::MatrixXd a(n, 4);
-  Eigen::MatrixXd y(n, 2);
-  double ix = 0, iy = 0, sin_y = 0, cos_dy = 0, sxcy = 0;
-  const double x0 = d.x[0];
-  for (std::size_t i = 0; i < n; ++i) {
-    if (i > 0) {
-      const double du = d.u[i] - d.u[i - 1];
-      const double xr0 = d.x[i - 1] * kRadPerDeg, xr1 = d.x[i] * kRadPerDeg;
-      const double yr0 = d.y[i - 1] * kRadPerDeg, yr1 = d.y[i] * kRadPerDeg;
-      ix += 0.5 * (d.x[i] + d.x[i - 1]) * du;
-      iy += 0.5 * (d.y[i] + d.y[i - 1]) * du;
-      sin_y += 0.5 * (std::sin(yr0) + std::sin(yr1)) * du;
-      cos_dy += 0.5 * (std::cos(xr0) + std::cos(xr1)) * (d.y[i] - d.y[i - 1]);
-      sxcy += 0.5 * (std::sin(xr0) * std::cos(yr0) + std::sin(xr1) * std::cos(yr1)) * du;
+  // Integrated exact kinematics (header): regressors 1, u, ∫θx du, ∫θy du;
+  // responses Yx, Yy. Integrals by the trapezoid rule on the sample times;
+  // sin/cos are taken once per sample (their trapezoid average differs from
+  // the midpoint value by O(Δθ²) ≈ 1e-10 relative).
+  std::vector<double> ix(n), iy(n), yx(n), yy(n);
+  {
+    double acc_ix = 0, acc_iy = 0, sin_y = 0, cos_dy = 0, sxcy = 0;
+    double sx0 = 0, cx0 = 0, sy0 = 0, cy0 = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double sx = std::sin(d.x[i] * kRadPerDeg), cx = std::cos(d.x[i] * kRadPerDeg);
+      const double sy = std::sin(d.y[i] * kRadPerDeg), cy = std::cos(d.y[i] * kRadPerDeg);
+      if (i > 0) {
+        const double du = d.u[i] - d.u[i - 1];
+        acc_ix += 0.5 * (d.x[i] + d.x[i - 1]) * du;
+        acc_iy += 0.5 * (d.y[i] + d.y[i - 1]) * du;
+        sin_y += 0.5 * (sy + sy0) * du;
+        cos_dy += 0.5 * (cx + cx0) * (d.y[i] - d.y[i - 1]);
+        sxcy += 0.5 * (sx * cy + sx0 * cy0) * du;
+      }
+      sx0 = sx, cx0 = cx, sy0 = sy, cy0 = cy;
+      ix[i] = acc_ix;
+      iy[i] = acc_iy;
+      // ωe in °/h turns ∫ sin(·) du [h] into degrees.
+      yx[i] = d.x[i] - d.x[0] - kEarthRateDegPerH * sin_y;
+      yy[i] = cos_dy + kEarthRateDegPerH * sxcy;
     }
-    a(Eigen::Index(i), 0) = 1.0;
-    a(Eigen::Index(i), 1) = d.u[i];
-    a(Eigen::Index(i), 2) = ix;
-    a(Eigen::Index(i), 3) = iy;
-    // ωe in °/h turns ∫ sin(·) du [h] into degrees.
-    y(Eigen::Index(i), 0) = d.x[i] - x0 - kEarthRateDegPerH * sin_y;
-    y(Eigen::Index(i), 1) = cos_dy + kEarthRateDegPerH * sxcy;
   }
-  // Column scaling keeps the QR well conditioned.
-  const Eigen::Vector4d scale = a.colwise().norm().transpose().cwiseMax(1e-300);
-  const Eigen::MatrixXd as = a * scale.cwiseInverse().asDiagonal();
-  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(as);
-  if (qr.rank() < 4) return Error{"degenerate", "drift regressors are collinear"};
-  const Eigen::MatrixXd coef_s = qr.solve(y);  // 4 × 2, scaled
-  const Eigen::MatrixXd resid = y - as * coef_s;
-
+  // Columns scaled to unit rms; normal equations solved by LDLT and one step
+  // of iterative refinement on the residuals (which recovers the accuracy a
+  // QR would give while streaming, with no n × 4 matrix).
+  const auto row = [&](std::size_t i, const Eigen::Vector4d& inv) {
+    return Eigen::Vector4d(inv(0), d.u[i] * inv(1), ix[i] * inv(2), iy[i] * inv(3));
+  };
+  Eigen::Vector4d inv = Eigen::Vector4d::Zero();
+  for (std::size_t i = 0; i < n; ++i) {
+    inv += Eigen::Vector4d(1.0, d.u[i] * d.u[i], ix[i] * ix[i], iy[i] * iy[i]);
+  }
+  inv = (inv / double(n)).cwiseSqrt().cwiseMax(1e-300).cwiseInverse();
+  Eigen::Matrix4d ata = Eigen::Matrix4d::Zero();
+  Eigen::Matrix<double, 4, 2> aty = Eigen::Matrix<double, 4, 2>::Zero();
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector4d a = row(i, inv);
+    ata.noalias() += a * a.transpose();
+    aty.col(0) += yx[i] * a;
+    aty.col(1) += yy[i] * a;
+  }
+  const Eigen::LDLT<Eigen::Matrix4d> ldlt(ata);
+  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 1e-14 * ata.trace())) {
+    return Error{"degenerate", "drift regressors are collinear (no cone motion?)"};
+  }
+  Eigen::Matrix<double, 4, 2> coef = ldlt.solve(aty);
   const double width = internal::DefaultBinWidth(d.span(), n);
   internal::ScoreBins scores(8, d.u.front(), d.span(), width);
-  for (std::size_t i = 0; i < n; ++i) {
-    const auto row = as.row(Eigen::Index(i)).transpose();
-    scores.AddSegment(d.u[i], 0, resid(Eigen::Index(i), 0) * row);
-    scores.AddSegment(d.u[i], 4, resid(Eigen::Index(i), 1) * row);
+  double ssx = 0, ssy = 0;
+  for (int pass = 0; pass < 2; ++pass) {
+    Eigen::Matrix<double, 4, 2> atr = Eigen::Matrix<double, 4, 2>::Zero();
+    ssx = ssy = 0;
+    if (pass == 1) scores = internal::ScoreBins(8, d.u.front(), d.span(), width);
+    for (std::size_t i = 0; i < n; ++i) {
+      const Eigen::Vector4d a = row(i, inv);
+      const double rx = yx[i] - a.dot(coef.col(0)), ry = yy[i] - a.dot(coef.col(1));
+      atr.col(0) += rx * a;
+      atr.col(1) += ry * a;
+      ssx += rx * rx;
+      ssy += ry * ry;
+      if (pass == 1) {
+        scores.AddSegment(d.u[i], 0, rx * a);
+        scores.AddSegment(d.u[i], 4, ry * a);
+      }
+    }
+    if (pass == 0) coef += ldlt.solve(atr);  // iterative refinement
   }
   Eigen::MatrixXd h = Eigen::MatrixXd::Zero(8, 8);
-  const Eigen::Matrix4d ata = as.transpose() * as;
   h.topLeftCorner<4, 4>() = ata;
   h.bottomRightCorner<4, 4>() = ata;
   const Eigen::MatrixXd cov = internal::HacCovariance(h, scores, 2 * n).covariance;
   auto est = [&](int axis, int k) {
     const int idx = axis * 4 + k;
-    return Estimate{coef_s(k, axis) / scale(k), std::sqrt(std::max(cov(idx, idx), 0.0)) / scale(k)};
+    return Estimate{coef(k, axis) * inv(k), std::sqrt(std::max(cov(idx, idx), 0.0)) * inv(k)};
   };
   DriftFit f;
   f.a0_deg_per_h = est(0, 1);
@@ -825,8 +856,8 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
   f.b1_per_h = est(1, 2);
   f.b2_per_h = est(1, 3);
   f.samples = n;
-  f.rms_x_deg = std::sqrt(resid.col(0).squaredNorm() / double(n));
-  f.rms_y_deg = std::sqrt(resid.col(1).squaredNorm() / double(n));
+  f.rms_x_deg = std::sqrt(ssx / double(n));
+  f.rms_y_deg = std::sqrt(ssy / double(n));
   return f;
 }
 
@@ -837,22 +868,31 @@ DriftRateSeries ExactDriftRates(const Series& s, const DriftFit* model) {
   r.t_s.reserve(n - 1);
   r.x_deg_per_h.reserve(n - 1);
   r.y_deg_per_h.reserve(n - 1);
-  for (std::size_t i = 1; i < n; ++i) {
-    const double dt_h = (s.t_s[i] - s.t_s[i - 1]) / kSecondsPerHour;
-    const double xm = 0.5 * (s.theta_x_deg[i] + s.theta_x_deg[i - 1]);
-    const double ym = 0.5 * (s.theta_y_deg[i] + s.theta_y_deg[i - 1]);
-    const double dx = (s.theta_x_deg[i] - s.theta_x_deg[i - 1]) / dt_h;  // °/h
-    const double dy = (s.theta_y_deg[i] - s.theta_y_deg[i - 1]) / dt_h;
-    const double xr = xm * kRadPerDeg, yr = ym * kRadPerDeg;
-    double wx = dx - kEarthRateDegPerH * std::sin(yr);
-    double wy = std::cos(xr) * dy + kEarthRateDegPerH * std::sin(xr) * std::cos(yr);
-    if (model) {
-      wx -= model->a0_deg_per_h.value + model->a1_per_h.value * xm + model->a2_per_h.value * ym;
-      wy -= model->b0_deg_per_h.value + model->b1_per_h.value * xm + model->b2_per_h.value * ym;
+  // Trig once per sample; midpoint values as the mean of the two ends
+  // (O(Δθ²) ≈ 1e-10 relative at 10 Hz).
+  double psx = 0, pcx = 0, psy = 0, pcy = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double sx = std::sin(s.theta_x_deg[i] * kRadPerDeg);
+    const double cx = std::cos(s.theta_x_deg[i] * kRadPerDeg);
+    const double sy = std::sin(s.theta_y_deg[i] * kRadPerDeg);
+    const double cy = std::cos(s.theta_y_deg[i] * kRadPerDeg);
+    if (i > 0) {
+      const double dt_h = (s.t_s[i] - s.t_s[i - 1]) / kSecondsPerHour;
+      const double xm = 0.5 * (s.theta_x_deg[i] + s.theta_x_deg[i - 1]);
+      const double ym = 0.5 * (s.theta_y_deg[i] + s.theta_y_deg[i - 1]);
+      const double dx = (s.theta_x_deg[i] - s.theta_x_deg[i - 1]) / dt_h;  // °/h
+      const double dy = (s.theta_y_deg[i] - s.theta_y_deg[i - 1]) / dt_h;
+      double wx = dx - kEarthRateDegPerH * 0.5 * (sy + psy);
+      double wy = 0.5 * (cx + pcx) * dy + kEarthRateDegPerH * 0.5 * (sx * cy + psx * pcy);
+      if (model) {
+        wx -= model->a0_deg_per_h.value + model->a1_per_h.value * xm + model->a2_per_h.value * ym;
+        wy -= model->b0_deg_per_h.value + model->b1_per_h.value * xm + model->b2_per_h.value * ym;
+      }
+      r.t_s.push_back(0.5 * (s.t_s[i] + s.t_s[i - 1]));
+      r.x_deg_per_h.push_back(wx);
+      r.y_deg_per_h.push_back(wy);
     }
-    r.t_s.push_back(0.5 * (s.t_s[i] + s.t_s[i - 1]));
-    r.x_deg_per_h.push_back(wx);
-    r.y_deg_per_h.push_back(wy);
+    psx = sx, pcx = cx, psy = sy, pcy = cy;
   }
   return r;
 }

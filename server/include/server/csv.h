@@ -2,6 +2,7 @@
 // (header `t,theta_x,theta_y`; t Unix seconds UTC, angles degrees).
 #pragma once
 
+#include <cstdio>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -42,8 +43,17 @@ core::Result<core::Series> ParseSamplesCsv(std::string_view text);
 // Reads a file ("-" for stdin) and parses it. Error "io" when unreadable.
 core::Result<core::Series> ReadSamplesCsv(const std::string& path);
 
-// Writes a series as CSV (header + rows, full double precision for t at
-// microsecond resolution, angles to 1e-9 degree).
+// Writes a series as CSV: the header `t,theta_x,theta_y`, then one row per
+// sample in fixed notation, t with 6 decimals (1 µs) and angles with 9
+// decimals (1e-9° = 3.6 µ″), each correctly rounded (the text of
+// std::to_chars(fixed)); so Parse(Format(s)) is within half a unit of the
+// last digit of s, and Format(Parse(Format(s))) == Format(s).
+// Non-finite values are written as to_chars does ("nan", "inf"), which the
+// parser rejects: format only validated series.
 std::string FormatSamplesCsv(const core::Series& s);
+
+// The same text written to `f` in 1 MiB blocks (no whole-file buffer) and
+// flushed. Returns an error message (strerror) or nullopt.
+std::optional<std::string> WriteSamplesCsv(const core::Series& s, std::FILE* f);
 
 }  // namespace servodrift::server
