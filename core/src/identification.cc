@@ -537,7 +537,7 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
     }
     m.amplitude_deg = {pol.amplitude, Se(ga, cov)};
     m.phase_rad = {pol.phase, Se(gp, cov)};
-    m.sigma_per_s = p.sigma / kSecondsPerHour;
+    m.sigma_per_s = {p.sigma / kSecondsPerHour, Se(unit(9), cov) / kSecondsPerHour};
     return m;
   };
   f.inner = axis(0, false);
@@ -655,6 +655,7 @@ Result<ModelFit> FitPaper(const Data& d, double t0) {
   const double resolution = kTwoPi / d.span();
   f.omega_d_rad_s = {omega / kSecondsPerHour, resolution / std::sqrt(12.0) / kSecondsPerHour};
 
+  Eigen::VectorXd sigma_grad = Eigen::VectorXd::Zero(12);  // of the mean σ
   auto axis = [&](const Vec6r& c, int base, bool cos_convention) {
     AxisModel m;
     Eigen::VectorXd g = Eigen::VectorXd::Zero(12);
@@ -679,25 +680,22 @@ Result<ModelFit> FitPaper(const Data& d, double t0) {
     g(ia) = pol.d_phase_d_a;
     g(ib) = sb * pol.d_phase_d_b;
     m.phase_rad = {pol.phase, Se(g, cov)};
-    // σ = (ga cos φ + gb sin φ) / α  (1/h).
+    // σ = (ga cos φ + gb sin φ) / α  (1/h); its SE to first order in the
+    // growth coefficients (the amplitude and phase are far better known).
     const double cph = std::cos(pol.phase), sph = std::sin(pol.phase);
-    m.sigma_per_s = (ga * cph + gb * sph) / pol.amplitude / kSecondsPerHour;
+    g.setZero();
+    g(base + (cos_convention ? 5 : 4)) = cph / pol.amplitude;
+    g(base + (cos_convention ? 4 : 5)) = sb * sph / pol.amplitude;
+    sigma_grad += 0.5 * g;
+    m.sigma_per_s = {(ga * cph + gb * sph) / pol.amplitude / kSecondsPerHour,
+                     Se(g, cov) / kSecondsPerHour};
     return m;
   };
+  // One σ for the summary: the mean of the two axes' ζω.
   f.inner = axis(cx, 0, false);
   f.outer = axis(cy, 6, true);
-  // One σ for the summary: the mean of the two axes' ζω.
-  const double sigma = 0.5 * (f.inner.sigma_per_s + f.outer.sigma_per_s);
-  // Its SE from the growth coefficients' covariance, to first order.
-  Eigen::VectorXd gs = Eigen::VectorXd::Zero(12);
-  {
-    const double phx = f.inner.phase_rad.value, phy = f.outer.phase_rad.value;
-    gs(4) = 0.5 * std::cos(phx) / f.inner.amplitude_deg.value;
-    gs(5) = 0.5 * std::sin(phx) / f.inner.amplitude_deg.value;
-    gs(6 + 5) = 0.5 * std::cos(phy) / f.outer.amplitude_deg.value;
-    gs(6 + 4) = -0.5 * std::sin(phy) / f.outer.amplitude_deg.value;
-  }
-  f.sigma_per_s = {sigma, Se(gs, cov) / kSecondsPerHour};
+  const double sigma = 0.5 * (f.inner.sigma_per_s.value + f.outer.sigma_per_s.value);
+  f.sigma_per_s = {sigma, Se(sigma_grad, cov) / kSecondsPerHour};
   const double wd = f.omega_d_rad_s.value;
   const double wn = std::hypot(wd, sigma);
   f.omega_rad_s = {wn, std::hypot(wd * f.omega_d_rad_s.se, sigma * f.sigma_per_s.se) / wn};
@@ -728,7 +726,7 @@ bool AllFinite(const ModelFit& f) {
          {&m->offset_deg, &m->trend_deg_per_h, &m->amplitude_deg, &m->phase_rad}) {
       if (!std::isfinite(e->value) || !std::isfinite(e->se)) return false;
     }
-    if (!std::isfinite(m->sigma_per_s)) return false;
+    if (!std::isfinite(m->sigma_per_s.value) || !std::isfinite(m->sigma_per_s.se)) return false;
   }
   return std::isfinite(f.diagnostics.condition_number);
 }
@@ -753,8 +751,10 @@ AnglePair EvaluateModel(const ModelFit& fit, double t_unix_s) {
   const double wt = fit.omega_d_rad_s.value * t;
   // Refined: exact e^{σt}; paper: its own linearisation 1 + ζωt per axis.
   const bool paper = fit.method == Method::kPaper;
-  const double gx = paper ? 1 + fit.inner.sigma_per_s * t : std::exp(fit.sigma_per_s.value * t);
-  const double gy = paper ? 1 + fit.outer.sigma_per_s * t : std::exp(fit.sigma_per_s.value * t);
+  const double gx =
+      paper ? 1 + fit.inner.sigma_per_s.value * t : std::exp(fit.sigma_per_s.value * t);
+  const double gy =
+      paper ? 1 + fit.outer.sigma_per_s.value * t : std::exp(fit.sigma_per_s.value * t);
   const double x = fit.inner.offset_deg.value + fit.inner.trend_deg_per_h.value * th +
                    fit.inner.amplitude_deg.value * gx * std::sin(wt + fit.inner.phase_rad.value);
   const double y = fit.outer.offset_deg.value + fit.outer.trend_deg_per_h.value * th +

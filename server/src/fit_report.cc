@@ -57,14 +57,17 @@ json AxisToJson(const core::AxisModel& a, const char* prefix) {
   Put(o, p + "2_deg", a.amplitude_deg);
   Put(o, "phi_rad", a.phase_rad);
   // Per-axis growth rate: the shared σ for `refined`, this axis's own ζω for
-  // `paper`. Core gives no standard error for it (the shared one is above).
-  o["sigma_per_s"] = Num(a.sigma_per_s);
+  // `paper`.
+  Put(o, "sigma_per_s", a.sigma_per_s);
   return o;
 }
 
 json ModelToJson(const core::ModelFit& m) {
   json o;
   o["t0_unix_s"] = Num(m.t0_unix_s);
+  // What θx, θy of the model stand for: raw angles or the exact cone
+  // coordinates sin θx, tan θy (core/identification.h, Coordinates).
+  o["coordinates"] = core::CoordinatesName(m.coordinates);
   Put(o, "omega_d_rad_s", m.omega_d_rad_s);
   Put(o, "zeta", m.zeta);
   Put(o, "sigma_per_s", m.sigma_per_s);

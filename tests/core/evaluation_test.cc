@@ -151,12 +151,12 @@ TEST(Evaluate, ResidualIsMeasuredMinusNominalInArcsec) {
   fit.inner.trend_deg_per_h.value = -0.0082;
   fit.inner.amplitude_deg.value = 1.9897;
   fit.inner.phase_rad.value = 0.3;
-  fit.inner.sigma_per_s = fit.sigma_per_s.value;
+  fit.inner.sigma_per_s = fit.sigma_per_s;
   fit.outer.offset_deg.value = -1.9288;
   fit.outer.trend_deg_per_h.value = -0.0066;
   fit.outer.amplitude_deg.value = 1.8576;
   fit.outer.phase_rad.value = -0.7;
-  fit.outer.sigma_per_s = fit.sigma_per_s.value;
+  fit.outer.sigma_per_s = fit.sigma_per_s;
 
   // Day 3 at 0.1 Hz, measured = reference model + a known residual pattern.
   const double from = fit.t0_unix_s + 86400.0;

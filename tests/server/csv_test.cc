@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <charconv>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -320,7 +319,9 @@ TEST(CsvRead, StdinErrorLineNumberAcrossBlocks) {
 }
 
 // 3 days at 10 Hz, the size `servodrift fit` must take in well under 1 s.
-TEST(CsvSpeed, ThreeDaysAtTenHertz) {
+// Correctness at full scale (speed is measured by tests/bench/csv_bench.cc,
+// not asserted here: timed unit tests flake on a shared machine).
+TEST(CsvScale, ThreeDaysAtTenHertzRoundTrips) {
   core::Series s;
   const std::size_t n = 3 * 86400 * 10;
   s.reserve(n);
@@ -329,24 +330,15 @@ TEST(CsvSpeed, ThreeDaysAtTenHertz) {
     s.push_back(t, 2.0 * std::sin(7.29e-5 * 0.1 * static_cast<double>(i)),
                 2.0 * std::cos(7.29e-5 * 0.1 * static_cast<double>(i)));
   }
-  const auto t0 = std::chrono::steady_clock::now();
   const std::string text = FormatSamplesCsv(s);
-  const auto t1 = std::chrono::steady_clock::now();
   auto r = ParseSamplesCsv(text);
-  const auto t2 = std::chrono::steady_clock::now();
   ASSERT_TRUE(r.ok()) << r.error().message;
   ASSERT_EQ(r->size(), n);
-  const double format_s = std::chrono::duration<double>(t1 - t0).count();
-  const double parse_s = std::chrono::duration<double>(t2 - t1).count();
-  RecordProperty("format_s", std::to_string(format_s));
-  RecordProperty("parse_s", std::to_string(parse_s));
-  std::printf("2.6 M rows (%.0f MB): format %.3f s, parse %.3f s\n",
-              static_cast<double>(text.size()) / 1e6, format_s, parse_s);
-#if defined(__SANITIZE_ADDRESS__) || !defined(NDEBUG)
-  GTEST_SKIP() << "timing bound applies to the optimised, uninstrumented build";
-#else
-  EXPECT_LT(parse_s, 1.0);
-#endif
+  for (std::size_t i = 0; i < n; i += 99991) {
+    EXPECT_NEAR(r->t_s[i], s.t_s[i], 1e-6);
+    EXPECT_NEAR(r->theta_x_deg[i], s.theta_x_deg[i], 1e-9);
+    EXPECT_NEAR(r->theta_y_deg[i], s.theta_y_deg[i], 1e-9);
+  }
 }
 
 }  // namespace

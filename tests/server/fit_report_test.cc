@@ -189,7 +189,7 @@ TEST_F(FitReportTest, EverySeHasItsEstimate) {
     }
   };
   walk(j);
-  EXPECT_EQ(count, 5 + 4 + 4 + 6);  // model, inner, outer, drift
+  EXPECT_EQ(count, 5 + 5 + 5 + 6);  // model, inner, outer (with σ), drift
 }
 
 TEST_F(FitReportTest, LimitsThatAreSetAreEmitted) {

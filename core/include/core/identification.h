@@ -52,7 +52,7 @@ struct AxisModel {
   Estimate phase_rad;        // φ1 / φ2, in (−π, π]
   // Per-axis growth rate; for kRefined equal to the shared σ, for kPaper
   // this axis's own ζω from its fifth and sixth coefficients.
-  double sigma_per_s = 0;
+  Estimate sigma_per_s;
 };
 
 struct FitDiagnostics {
