@@ -210,16 +210,15 @@ Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, 
 
   // Angle random walk: σ(τ) = N/√τ (τ in h, N in °/√h), fitted with slope
   // −1/2 to the heaviest run of points left of the minimum whose local slope
-  // is in [−0.75, −0.25], i.e. N = σ(τ = 1 h) of that line. Falls back to the
-  // smallest-τ point, N = σ(τ0)·√τ0.
+  // is in [−0.75, −0.25], i.e. N = σ(τ = 1 h) of that line. 0 when there is
+  // no such region: reading N off a curve dominated by white angle noise
+  // (slope −1) or bias instability would report a number that is not ARW.
   std::vector<bool> arw(np, false);
   for (std::size_t i = 0; i <= i_min; ++i) {
     arw[i] = slope[i] >= kArwSlopeMin && slope[i] <= kArwSlopeMax;
   }
   const std::vector<std::size_t> arw_run = HeaviestRun(arw, edf);
-  out.arw_deg_per_sqrt_h = arw_run.empty()
-                               ? p[0].adev_deg_per_h * std::sqrt(p[0].tau_s / kSecondsPerHour)
-                               : FixedSlopeIntercept(p, edf, arw_run, -0.5);
+  out.arw_deg_per_sqrt_h = arw_run.empty() ? 0.0 : FixedSlopeIntercept(p, edf, arw_run, -0.5);
 
   // Rate random walk: σ(τ) = K √(τ/3) (τ in h, K in (°/h)/√h), fitted with
   // slope +1/2 to the heaviest run of points right of the minimum whose local

@@ -17,6 +17,23 @@ constexpr double kCiUpperTail = 0.975;
 
 }  // namespace
 
+DriftRateSeries ResidualRates(const Evaluation& e) {
+  DriftRateSeries r;
+  const std::size_t n = e.t_s.size();
+  if (n < 2) return r;
+  r.t_s.reserve(n - 1);
+  r.x_deg_per_h.reserve(n - 1);
+  r.y_deg_per_h.reserve(n - 1);
+  for (std::size_t i = 1; i < n; ++i) {
+    // arcsec / s → °/h: × 3600 s/h / 3600 ″/° = × 1.
+    const double dt_s = e.t_s[i] - e.t_s[i - 1];
+    r.t_s.push_back(0.5 * (e.t_s[i] + e.t_s[i - 1]));
+    r.x_deg_per_h.push_back((e.inner_arcsec[i] - e.inner_arcsec[i - 1]) / dt_s);
+    r.y_deg_per_h.push_back((e.outer_arcsec[i] - e.outer_arcsec[i - 1]) / dt_s);
+  }
+  return r;
+}
+
 Evaluation Evaluate(const ModelFit& fit, const Series& window) {
   Evaluation out;
   const std::size_t n = window.size();

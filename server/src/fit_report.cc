@@ -445,8 +445,15 @@ nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::Campaig
                     {"outer", StatsToJson(r.evaluation.outer)}};
   // Per axis: the random drift's Allan deviation; null when core could not
   // compute it (record too short).
-  j["allan"] = {{"inner", r.allan_inner ? AllanToJson(*r.allan_inner) : json(nullptr)},
-                {"outer", r.allan_outer ? AllanToJson(*r.allan_outer) : json(nullptr)}};
+  const auto allan = [](const std::optional<core::AllanResult>& a) {
+    return a ? AllanToJson(*a) : json(nullptr);
+  };
+  // inner/outer: exact-kinematics drift rate minus the drift model over
+  // days 2–3; residual_*: the rate implied by the day-3 residuals.
+  j["allan"] = {{"inner", allan(r.allan_inner)},
+                {"outer", allan(r.allan_outer)},
+                {"residual_inner", allan(r.allan_residual_inner)},
+                {"residual_outer", allan(r.allan_residual_outer)}};
   j["diagnostics"] = DiagnosticsToJson(r.model.diagnostics);
   j["verdict"] = VerdictToJson(r.acceptance, opt.limits);
   j["options"] = {{"warmup_h", Num(opt.plan.warmup_h)},

@@ -24,6 +24,8 @@ struct AllanPoint {
 struct AllanResult {
   std::vector<AllanPoint> points;  // octave τ grid: τ0·2^k
   // Angle random walk N: the −1/2 slope line read at τ = 1 h, °/√h.
+  // 0 when the curve shows no −1/2 slope region (e.g. white angle noise,
+  // whose differentiated rate has slope −1, dominates).
   double arw_deg_per_sqrt_h = 0;
   // Bias instability B: minimum of the curve / 0.664, °/h.
   double bias_instability_deg_per_h = 0;

@@ -40,6 +40,10 @@ struct CampaignResult {
   // τ0 = max(nominal interval, 1 s). Absent when the record is too short.
   std::optional<AllanResult> allan_inner;
   std::optional<AllanResult> allan_outer;
+  // The same from the evaluation window's residuals (ResidualRates): the
+  // random drift as the paper defines it, independent of the drift model.
+  std::optional<AllanResult> allan_residual_inner;
+  std::optional<AllanResult> allan_residual_outer;
   Acceptance acceptance;
 };
 

@@ -33,6 +33,12 @@ struct Evaluation {
 // Residuals of `window` against the fit's nominal curve, in arcseconds.
 Evaluation Evaluate(const ModelFit& fit, const Series& window);
 
+// The random-drift rate implied by the residuals (DOMAIN §4: the residual is
+// the integral of the random drift): finite differences of the residual
+// series, converted from arcsec to °/h, at the midpoints of consecutive
+// samples.
+DriftRateSeries ResidualRates(const Evaluation& e);
+
 // Statistics of one residual series (arcsec). Empty input gives n = 0.
 ResidualStats ComputeResidualStats(const std::vector<double>& r_arcsec);
 
