@@ -91,19 +91,8 @@ struct Data {
 };
 
 Result<Data> Prepare(const Series& s, double t0_unix_s) {
+  if (Result<bool> v = ValidateSeries(s); !v) return v.error();
   const std::size_t n = s.size();
-  if (s.theta_x_deg.size() != n || s.theta_y_deg.size() != n) {
-    return Error{"bad_input", "series columns have different lengths"};
-  }
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!std::isfinite(s.t_s[i]) || !std::isfinite(s.theta_x_deg[i]) ||
-        !std::isfinite(s.theta_y_deg[i])) {
-      return Error{"non_finite", "non-finite value at sample " + std::to_string(i)};
-    }
-    if (i > 0 && !(s.t_s[i] > s.t_s[i - 1])) {
-      return Error{"unsorted", "timestamps not strictly increasing at sample " + std::to_string(i)};
-    }
-  }
   const double span_s = n > 0 ? s.t_s.back() - s.t_s.front() : 0;
   if (n < kMinSamples || span_s < kMinSpanS) {
     return Error{"window_too_short", "fit window holds " + std::to_string(n) + " samples over " +
