@@ -28,6 +28,7 @@
 #include "core/units.h"
 #include "server/csv.h"
 #include "server/fit_report.h"
+#include "server/serve.h"
 
 namespace servodrift::server {
 namespace {
@@ -507,6 +508,7 @@ int RunCli(int argc, char** argv) {
   CLI::App* simulate_cmd = AddSimulate(app, simulate);
   CLI::App* fit_cmd = AddFit(app, fit, false);
   CLI::App* compare_cmd = AddFit(app, compare, true);
+  ServeCommand serve(app);
 
   try {
     app.parse(argc, argv);
@@ -519,6 +521,7 @@ int RunCli(int argc, char** argv) {
     if (simulate_cmd->parsed()) return RunSimulate(simulate);
     if (fit_cmd->parsed()) return RunFit(fit);
     if (compare_cmd->parsed()) return RunFit(compare);
+    if (serve.parsed()) return serve.Run();
   } catch (const std::exception& e) {
     std::fprintf(stderr, "servodrift: internal error: %s\n", e.what());
     return kExitData;

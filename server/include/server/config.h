@@ -1,0 +1,93 @@
+// Settings of `servodrift serve` (issue 3 §1) and where they come from.
+//
+// Precedence, lowest to highest: built-in defaults < config file <
+// environment variables < command-line flags.
+//
+// Config file format: UTF-8 text, one `key = value` per line; blank lines and
+// lines whose first non-blank character is '#' are ignored; spaces around key
+// and value are trimmed; a value may be wrapped in double quotes. Keys:
+//   http_listen, ingest_listen   HOST:PORT (port 0: pick a free port)
+//   db                           SQLite database path (":memory:" allowed)
+//   admin_token, read_token      bearer tokens (read_token empty: reads open)
+//   workers                      worker threads (HTTP I/O and fit pool), ≥ 1
+//   log_format                   text | json
+//   header_limit_bytes, body_limit_bytes, read_timeout_s, max_connections
+// An unknown key, a malformed line or a bad value is an error that names the
+// file and the line ("FILE:LINE: ...").
+//
+// Environment: SERVODRIFT_HTTP_LISTEN, SERVODRIFT_INGEST_LISTEN,
+// SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
+// SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT.
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <string_view>
+
+#include "core/result.h"
+
+namespace servodrift::server {
+
+// Hostile-input limits of the network servers (issue 3 §5).
+struct ServerLimits {
+  std::size_t header_limit_bytes = 16 * 1024;       // request line + headers
+  std::size_t body_limit_bytes = 16 * 1024 * 1024;  // request body (413 above)
+  std::chrono::milliseconds read_timeout{30'000};   // per request / per write
+  std::size_t max_connections = 1024;               // beyond: 503 and close
+};
+
+struct ServeConfig {
+  std::string http_listen = "127.0.0.1:8080";
+  std::string ingest_listen = "127.0.0.1:7411";
+  std::string db_path = "./var/servodrift.db";
+  std::string admin_token;  // empty: generated at start (store.h GenerateToken)
+  std::string read_token;   // empty: reads need no token
+  int worker_threads = 2;
+  std::string log_format = "text";  // "text" or "json"
+  ServerLimits limits;
+};
+
+// Values given on the command line; unset fields leave lower sources alone.
+struct ConfigOverrides {
+  std::optional<std::string> config_file;
+  std::optional<std::string> http_listen;
+  std::optional<std::string> ingest_listen;
+  std::optional<std::string> db_path;
+  std::optional<int> worker_threads;
+  std::optional<std::string> log_format;
+};
+
+// Reads an environment variable; nullopt when unset. Tests inject a map.
+using EnvLookup = std::function<std::optional<std::string>(const char* name)>;
+
+// The process environment (std::getenv).
+EnvLookup ProcessEnv();
+
+// Applies the config file `flags.config_file` (if set), then `env`, then
+// `flags` to the defaults and validates the result. Errors:
+//   "config_io"     the file cannot be read (message names it)
+//   "config_parse"  "FILE:LINE: ..." for a malformed line, unknown key or bad
+//                   value in the file
+//   "config_value"  a bad value from the environment or a flag (names it)
+core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLookup& env);
+
+// Parses config-file text (`name` is used in error messages only) on top of
+// `into`. Errors as LoadConfig ("config_parse").
+core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::string& name,
+                                          ServeConfig into);
+
+// HOST:PORT. Host is a numeric IPv4/IPv6 address or "localhost" (IPv6 in
+// brackets: "[::1]:8080"); port 0..65535.
+struct ListenAddress {
+  std::string host;
+  std::uint16_t port = 0;
+};
+// Error "bad_listen" naming the text.
+core::Result<ListenAddress> ParseListenAddress(std::string_view text);
+std::string FormatListenAddress(const ListenAddress& a);
+
+}  // namespace servodrift::server

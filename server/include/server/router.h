@@ -1,0 +1,157 @@
+// The HTTP API's route table and dispatch, transport-free: a Request in, a
+// Response out through a Reply callback; no socket, no Beast (the HTTP
+// server converts), so handlers are unit-tested by calling Dispatch.
+//
+// Errors are JSON `{"error": {"code": "...", "message": "..."}}`; the one
+// mapping from an error code to an HTTP status is HttpStatusForError.
+// GET /api/v1/openapi.json is generated from the same table (OpenApi()).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "core/result.h"
+
+namespace servodrift::server {
+
+struct Metrics;
+
+// A parsed HTTP request. Header names are lower-case.
+struct Request {
+  std::string method;                          // "GET", "POST", ...
+  std::string target;                          // as received: path and query
+  std::string path;                            // percent-decoded path, no query
+  std::map<std::string, std::string> query;    // percent-decoded; last value wins
+  std::map<std::string, std::string> headers;  // lower-case names
+  std::string body;
+
+  // The header's value, or "" when absent. `name` lower-case.
+  std::string_view Header(const std::string& name) const;
+  // The query parameter, or nullopt.
+  std::optional<std::string> Query(const std::string& name) const;
+  // The token of `Authorization: Bearer <token>`, or "" when absent.
+  std::string_view BearerToken() const;
+};
+
+// Builds a Request from method, target and body (splits and decodes the
+// target). Headers are added by the caller.
+Request MakeRequest(std::string method, std::string target, std::string body = {});
+
+// A response. For a streamed body set `stream`: the server calls it until it
+// returns nullopt, writing each chunk with chunked transfer encoding (body is
+// then ignored). `stream` is called on the connection's I/O thread, one call
+// at a time.
+struct Response {
+  int status = 200;
+  std::string content_type = "application/json";
+  std::string body;
+  std::vector<std::pair<std::string, std::string>> headers;  // extra headers
+  std::function<std::optional<std::string>()> stream;
+
+  static Response Json(int status, const nlohmann::json& body);
+  static Response Text(int status, std::string body, std::string content_type = "text/plain");
+  // {"error": {"code", "message"}} with the given status.
+  static Response Error(int status, const std::string& code, const std::string& message);
+  // The same with HttpStatusForError(e).
+  static Response FromError(const core::Error& e);
+};
+
+// The HTTP status of an internal error code (core, storage, API). Unknown
+// codes are 500.
+int HttpStatusForError(const core::Error& e);
+
+// Called exactly once per request, from any thread.
+using Reply = std::function<void(Response)>;
+using PathParams = std::map<std::string, std::string>;
+// A route's handler. `req` is valid only during the call (move from it what
+// an asynchronous continuation needs). It must call `reply` exactly once,
+// now or later. An exception thrown by the call becomes a 500.
+using Handler = std::function<void(Request& req, const PathParams& params, Reply reply)>;
+
+// Who may call a route.
+//  kOpen      anyone
+//  kRead      anyone when no read token is configured, else the read or the
+//             admin token
+//  kAdmin     the admin token
+//  kRunToken  the admin token, or a token accepted by the run-token checker
+//             for the route's {id} (the run's ingest token)
+enum class Auth { kOpen, kRead, kAdmin, kRunToken };
+const char* AuthName(Auth a);  // "open" / "read" / "admin" / "run_token"
+
+struct Route {
+  std::string method;   // upper-case
+  std::string pattern;  // "/api/v1/runs/{id}": literal segments and {name} params
+  Auth auth = Auth::kOpen;
+  std::string summary;  // OpenAPI summary
+  Handler handler;
+  // OpenAPI: query parameter names, request body media types, and the
+  // response media type of a 2xx answer.
+  std::vector<std::string> query_params = {};
+  std::vector<std::string> request_types = {};
+  std::string response_type = "application/json";
+  int success_status = 200;
+};
+
+// Tokens compared in constant time (CRYPTO_memcmp over SHA-256 digests, so
+// the length of the secret does not leak either). Empty never matches.
+bool TokenEquals(std::string_view presented, std::string_view secret);
+
+struct RouterOptions {
+  std::string admin_token;  // must be non-empty for admin routes to be usable
+  std::string read_token;   // empty: kRead routes are open
+  // kRunToken: true when `token` is the ingest token of run `id`.
+  std::function<bool(const std::string& id, std::string_view token)> run_token_check;
+  Metrics* metrics = nullptr;  // HTTP requests by route and status, optional
+};
+
+// Route table. Add() all routes before the first Dispatch(); after that the
+// router is read-only and Dispatch may be called from any thread.
+class Router {
+ public:
+  explicit Router(RouterOptions options);
+
+  // Precondition: no route with the same method and pattern exists.
+  void Add(Route route);
+
+  // Matches the request, checks auth, calls the handler. Unmatched path: 404
+  // "not_found"; path matched but not the method: 405 "method_not_allowed"
+  // with an Allow header; bad or missing token: 401 "unauthorized" (with
+  // WWW-Authenticate: Bearer). A handler exception: 500 "internal" and an
+  // error log line. Thread-safe.
+  void Dispatch(Request req, Reply reply) const;
+
+  // Dispatch for tests and in-process callers: blocks until the reply.
+  Response Call(Request req) const;
+
+  // OpenAPI 3.0 document of the table (one operation per route).
+  nlohmann::json OpenApi(const std::string& title, const std::string& version) const;
+
+  const std::vector<Route>& routes() const { return routes_; }
+
+ private:
+  // Index of the matching route, params filled; nullopt and `allow` listing
+  // the methods of the matching patterns if none matches the method.
+  std::optional<std::size_t> Match(const Request& req, PathParams& params,
+                                   std::vector<std::string>& allow) const;
+  bool Authorized(const Route& r, const Request& req, const PathParams& params) const;
+
+  RouterOptions options_;
+  std::vector<Route> routes_;
+  std::vector<std::vector<std::string>> segments_;  // per route, split pattern
+};
+
+// Splits a path "/a/b/" into {"a", "b"} (empty segments dropped).
+std::vector<std::string> SplitPath(std::string_view path);
+// Percent-decoding ('+' stays '+' in paths, becomes ' ' in queries when
+// `plus_is_space`). Invalid escapes are kept verbatim.
+std::string PercentDecode(std::string_view s, bool plus_is_space);
+
+}  // namespace servodrift::server

@@ -1,0 +1,1029 @@
+// HTTP API handlers (see server/api.h, issue 3 §4).
+#include "server/api.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <atomic>
+#include <boost/asio/post.hpp>
+#include <boost/asio/thread_pool.hpp>
+#include <charconv>
+#include <cmath>
+#include <exception>
+#include <mutex>
+#include <optional>
+#include <span>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/campaign.h"
+#include "server/csv.h"
+#include "server/fit_report.h"
+#include "server/ingest_writer.h"
+#include "server/metrics.h"
+#include "server/migrations.h"
+#include "server/store.h"
+
+namespace servodrift::server {
+namespace {
+
+using nlohmann::json;
+
+constexpr std::size_t kMaxListedRejects = 100;
+constexpr std::size_t kCsvChunkBytes = 256 * 1024;
+constexpr double kSecondsPerHour = 3600.0;
+constexpr double kWindowTolS = 1e-6;  // eval.from must meet fit.to within 1 µs
+
+json Num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+json Num(const std::optional<double>& v) { return v ? Num(*v) : json(nullptr); }
+
+// The value at a JSON path, or null.
+json At(const json& j, std::initializer_list<const char*> path) {
+  const json* p = &j;
+  for (const char* k : path) {
+    if (!p->is_object()) return nullptr;
+    auto it = p->find(k);
+    if (it == p->end()) return nullptr;
+    p = &*it;
+  }
+  return *p;
+}
+
+json ParseOrEmpty(const std::string& text) {
+  json j = json::parse(text, nullptr, false);
+  return j.is_discarded() ? json::object() : j;
+}
+
+Response BadRequest(const std::string& code, const std::string& message) {
+  return Response::Error(400, code, message);
+}
+
+Response QueueFull() {
+  Response r = Response::Error(503, "queue_full", "the ingest queue is full; retry shortly");
+  r.headers.emplace_back("Retry-After", "1");
+  return r;
+}
+
+core::Result<json> ParseJsonObject(const std::string& body) {
+  json j = json::parse(body, nullptr, false);
+  if (j.is_discarded()) return core::Error{"bad_json", "request body is not valid JSON"};
+  if (!j.is_object()) return core::Error{"bad_json", "request body must be a JSON object"};
+  return j;
+}
+
+std::optional<std::int64_t> ParseInt(std::string_view s) {
+  std::int64_t v = 0;
+  auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || p != s.data() + s.size()) return std::nullopt;
+  return v;
+}
+
+std::optional<double> ParseDouble(std::string_view s) {
+  double v = 0;
+  auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || p != s.data() + s.size() || !std::isfinite(v)) return std::nullopt;
+  return v;
+}
+
+// Optional numeric query parameter; error names it.
+core::Result<std::optional<double>> QueryDouble(const Request& req, const char* name) {
+  auto v = req.Query(name);
+  if (!v || v->empty()) return std::optional<double>();
+  auto d = ParseDouble(*v);
+  if (!d) return core::Error{"bad_param", std::string(name) + ": expected a number"};
+  return std::optional<double>(*d);
+}
+
+core::Result<std::optional<std::int64_t>> QueryInt(const Request& req, const char* name) {
+  auto v = req.Query(name);
+  if (!v || v->empty()) return std::optional<std::int64_t>();
+  auto d = ParseInt(*v);
+  if (!d) return core::Error{"bad_param", std::string(name) + ": expected an integer"};
+  return std::optional<std::int64_t>(*d);
+}
+
+// Limits JSON (as stored with a run) → core::Limits. Error "invalid_argument".
+core::Result<core::Limits> ParseLimits(const json& j) {
+  core::Limits l;
+  if (j.is_null()) return l;
+  if (!j.is_object()) return core::Error{"invalid_argument", "limits must be an object"};
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    if (!it->is_number()) {
+      return core::Error{"invalid_argument", "limits." + it.key() + " must be a number"};
+    }
+    const double v = it->get<double>();
+    const std::string& k = it.key();
+    if (k == "residual_std_inner_arcsec") {
+      l.residual_std_inner_arcsec = v;
+    } else if (k == "residual_std_outer_arcsec") {
+      l.residual_std_outer_arcsec = v;
+    } else if (k == "trend_inner_abs_deg_per_h") {
+      l.trend_inner_abs_deg_per_h = v;
+    } else if (k == "trend_outer_abs_deg_per_h") {
+      l.trend_outer_abs_deg_per_h = v;
+    } else if (k == "a0_abs_deg_per_h") {
+      l.a0_abs_deg_per_h = v;
+    } else if (k == "b0_abs_deg_per_h") {
+      l.b0_abs_deg_per_h = v;
+    } else {
+      return core::Error{"invalid_argument", "unknown limit '" + k + "'"};
+    }
+  }
+  return l;
+}
+
+// Min/max decimation of (t, a, b) to at most max_points points: buckets of
+// consecutive samples, each giving its first and last time with per axis the
+// bucket's min and max in the order they occur (spikes survive).
+struct Decimated3 {
+  std::vector<double> t, a, b;
+};
+Decimated3 MinMaxDecimate(std::span<const double> t, std::span<const double> a,
+                          std::span<const double> b, int max_points) {
+  Decimated3 out;
+  const std::size_t n = t.size();
+  const std::size_t cap = static_cast<std::size_t>(std::max(2, max_points));
+  if (n <= cap) {
+    out.t.assign(t.begin(), t.end());
+    out.a.assign(a.begin(), a.end());
+    out.b.assign(b.begin(), b.end());
+    return out;
+  }
+  const std::size_t buckets = cap / 2;
+  const auto put = [&](double tt, double aa, double bb) {
+    out.t.push_back(tt);
+    out.a.push_back(aa);
+    out.b.push_back(bb);
+  };
+  for (std::size_t k = 0; k < buckets; ++k) {
+    const std::size_t lo = k * n / buckets, hi = (k + 1) * n / buckets;
+    if (lo >= hi) continue;
+    std::size_t amin = lo, amax = lo, bmin = lo, bmax = lo;
+    for (std::size_t i = lo; i < hi; ++i) {
+      if (a[i] < a[amin]) amin = i;
+      if (a[i] > a[amax]) amax = i;
+      if (b[i] < b[bmin]) bmin = i;
+      if (b[i] > b[bmax]) bmax = i;
+    }
+    if (hi - lo == 1) {
+      put(t[lo], a[lo], b[lo]);
+      continue;
+    }
+    put(t[lo], a[std::min(amin, amax)], b[std::min(bmin, bmax)]);
+    put(t[hi - 1], a[std::max(amin, amax)], b[std::max(bmin, bmax)]);
+  }
+  return out;
+}
+
+// Key numbers of a stored fit (for lists and the gyro history).
+json FitSummary(const FitRecord& f) {
+  const json r = ParseOrEmpty(f.result_json);
+  return {{"id", f.id},
+          {"run_id", f.run_id},
+          {"method", f.method},
+          {"trigger", f.trigger},
+          {"fit", {{"from", Num(f.fit_from)}, {"to", Num(f.fit_to)}}},
+          {"eval", {{"from", Num(f.eval_from)}, {"to", Num(f.eval_to)}}},
+          {"created_at", Num(f.created_at)},
+          {"stale", f.stale},
+          {"verdict", At(r, {"verdict", "result"})},
+          {"residual_std_inner_arcsec", At(r, {"residuals", "inner", "std_arcsec"})},
+          {"residual_std_outer_arcsec", At(r, {"residuals", "outer", "std_arcsec"})},
+          {"omega_d_over_sidereal", At(r, {"model", "omega_d_over_sidereal"})},
+          {"alpha1_deg_per_h", At(r, {"model", "inner", "alpha1_deg_per_h"})},
+          {"beta1_deg_per_h", At(r, {"model", "outer", "beta1_deg_per_h"})},
+          {"a0_deg_per_h", At(r, {"drift", "a0_deg_per_h"})},
+          {"b0_deg_per_h", At(r, {"drift", "b0_deg_per_h"})}};
+}
+
+json RunToJson(const RunInfo& r) {
+  return {{"id", r.id},
+          {"gyro", {{"serial", r.gyro_serial}, {"model", r.gyro_model}}},
+          {"table", {{"id", r.table_id}, {"name", r.table_name}, {"latitude_deg", r.latitude_deg}}},
+          {"plan", ParseOrEmpty(r.plan_json)},
+          {"limits", ParseOrEmpty(r.limits_json)},
+          {"metadata", ParseOrEmpty(r.metadata_json)},
+          {"status", std::string(RunStatusName(r.status))},
+          {"stage", std::string(RunStage(r))},
+          {"created_at", Num(r.created_at)},
+          {"finished_at", Num(r.finished_at)},
+          {"samples", r.samples},
+          {"first_t", Num(r.first_t)},
+          {"last_t", Num(r.last_t)},
+          {"coverage", Num(r.coverage)},
+          {"latest_fit", r.latest_fit ? FitSummary(*r.latest_fit) : json(nullptr)},
+          {"verdict", r.latest_fit ? FitSummary(*r.latest_fit)["verdict"] : json(nullptr)}};
+}
+
+// "t,theta_x,theta_y" row as FormatSamplesCsv writes it (t 6 decimals, angles
+// 9, std::to_chars fixed).
+void AppendCsvRow(std::string& out, const Sample& s) {
+  char buf[96];
+  char* p = buf;
+  char* end = buf + sizeof buf;
+  p = std::to_chars(p, end, s.t_s, std::chars_format::fixed, 6).ptr;
+  *p++ = ',';
+  p = std::to_chars(p, end, s.theta_x_deg, std::chars_format::fixed, 9).ptr;
+  *p++ = ',';
+  p = std::to_chars(p, end, s.theta_y_deg, std::chars_format::fixed, 9).ptr;
+  *p++ = '\n';
+  out.append(buf, p);
+}
+
+struct ParsedBody {
+  std::vector<Sample> samples;
+  std::vector<std::size_t> lines;  // 1-based line of each sample
+  struct Reject {
+    std::size_t line;
+    std::string error;
+  };
+  std::vector<Reject> rejects;
+};
+
+// Splits `body` into lines (LF or CRLF), calling fn(line_no, line) for each
+// non-blank line.
+template <typename F>
+void ForEachLine(std::string_view body, F&& fn) {
+  std::size_t line_no = 0;
+  while (!body.empty()) {
+    const std::size_t nl = body.find('\n');
+    std::string_view line = body.substr(0, nl);
+    body = nl == std::string_view::npos ? std::string_view() : body.substr(nl + 1);
+    ++line_no;
+    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    if (line.find_first_not_of(" \t") == std::string_view::npos) continue;
+    if (!fn(line_no, line)) return;
+  }
+}
+
+ParsedBody ParseCsvBody(std::string_view body) {
+  ParsedBody out;
+  std::optional<CsvColumns> cols;
+  ForEachLine(body, [&](std::size_t line_no, std::string_view line) {
+    if (!cols) {
+      auto h = ParseCsvHeader(line);
+      if (!h) {
+        out.rejects.push_back({line_no, h.error().message});
+        return false;  // nothing parses without a header
+      }
+      cols = *h;
+      return true;
+    }
+    Sample s;
+    if (auto err = ParseCsvSample(line, *cols, s)) {
+      out.rejects.push_back({line_no, *err});
+    } else {
+      out.samples.push_back(s);
+      out.lines.push_back(line_no);
+    }
+    return true;
+  });
+  return out;
+}
+
+ParsedBody ParseNdjsonBody(std::string_view body) {
+  ParsedBody out;
+  ForEachLine(body, [&](std::size_t line_no, std::string_view line) {
+    const json j = json::parse(line, nullptr, false);
+    if (j.is_discarded()) {
+      out.rejects.push_back({line_no, "invalid JSON"});
+      return true;
+    }
+    if (!j.is_object()) {
+      out.rejects.push_back({line_no, "expected a JSON object"});
+      return true;
+    }
+    Sample s;
+    const char* missing = nullptr;
+    for (auto [key, dst] : {std::pair<const char*, double*>{"t", &s.t_s},
+                            {"theta_x", &s.theta_x_deg},
+                            {"theta_y", &s.theta_y_deg}}) {
+      auto it = j.find(key);
+      if (it == j.end() || !it->is_number()) {
+        missing = key;
+        break;
+      }
+      *dst = it->get<double>();
+    }
+    if (missing != nullptr) {
+      out.rejects.push_back({line_no, std::string("missing or non-numeric '") + missing + "'"});
+      return true;
+    }
+    out.samples.push_back(s);
+    out.lines.push_back(line_no);
+    return true;
+  });
+  return out;
+}
+
+std::string MediaType(std::string_view content_type) {
+  std::string m(content_type.substr(0, content_type.find(';')));
+  while (!m.empty() && m.back() == ' ') m.pop_back();
+  for (char& c : m) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return m;
+}
+
+}  // namespace
+
+// Reader connections: a pool of StoreReader on the database file, or the
+// writer's own connection for ":memory:".
+class Readers {
+ public:
+  explicit Readers(IngestWriter* writer)
+      : writer_(writer), memory_(writer->db_path() == ":memory:" || writer->db_path().empty()) {}
+
+  // Runs fn(StoreReader&) and returns its value. Throws std::runtime_error if
+  // no reader connection can be opened (an internal error → 500).
+  template <typename F>
+  auto With(F&& fn) -> decltype(fn(std::declval<StoreReader&>())) {
+    using R = decltype(fn(std::declval<StoreReader&>()));
+    if (memory_) {
+      std::optional<R> out;
+      writer_->WithStore([&](Store& s) { out.emplace(fn(s.reader())); });
+      return std::move(*out);
+    }
+    std::unique_ptr<StoreReader> r = Acquire();
+    struct Release {
+      Readers* self;
+      std::unique_ptr<StoreReader>* r;
+      ~Release() { self->Put(std::move(*r)); }
+    } release{this, &r};
+    return fn(*r);
+  }
+
+ private:
+  std::unique_ptr<StoreReader> Acquire() {
+    {
+      std::lock_guard lock(mu_);
+      if (!free_.empty()) {
+        auto r = std::move(free_.back());
+        free_.pop_back();
+        return r;
+      }
+    }
+    auto opened = StoreReader::Open(writer_->db_path());
+    if (!opened) throw std::runtime_error("cannot open a reader: " + opened.error().message);
+    return std::move(opened).value();
+  }
+  void Put(std::unique_ptr<StoreReader> r) {
+    constexpr std::size_t kMaxIdle = 16;
+    std::lock_guard lock(mu_);
+    if (r && free_.size() < kMaxIdle) free_.push_back(std::move(r));
+  }
+
+  IngestWriter* writer_;
+  bool memory_;
+  std::mutex mu_;
+  std::vector<std::unique_ptr<StoreReader>> free_;
+};
+
+struct Api::Impl {
+  ApiOptions options;
+  IngestWriter* writer;
+  Metrics* metrics;
+  Metrics own_metrics;  // used when none is given
+  Readers readers;
+  Router router;
+  boost::asio::thread_pool pool;
+  std::atomic<std::size_t> pending_fits{0};
+  std::atomic<bool> stopping{false};
+  std::mutex stop_mu;
+  bool stopped = false;
+
+  Impl(ApiOptions o, IngestWriter* w, Metrics* m)
+      : options(std::move(o)),
+        writer(w),
+        metrics(m != nullptr ? m : &own_metrics),
+        readers(w),
+        router(RouterOptions{options.admin_token, options.read_token,
+                             [this](const std::string& id, std::string_view token) {
+                               return CheckRunToken(id, token);
+                             },
+                             metrics}),
+        pool(static_cast<std::size_t>(std::max(1, options.fit_threads))) {
+    AddRoutes();
+  }
+
+  bool CheckRunToken(const std::string& id, std::string_view token) {
+    auto run = ParseInt(id);
+    if (!run) return false;
+    auto ok = readers.With([&](StoreReader& r) { return r.CheckRunToken(*run, token); });
+    return ok.ok() && ok.value();
+  }
+
+  // Submits a write whose result is a core::Result<T>; `then` gets it after
+  // COMMIT (on the writer thread) and replies. Commit failure → error reply;
+  // full queue → 503.
+  template <typename T, typename Op, typename Then>
+  void SubmitWrite(const Reply& reply, std::size_t samples, Op op, Then then) {
+    auto result = std::make_shared<std::optional<core::Result<T>>>();
+    const bool queued = writer->TrySubmit(
+        [result, op = std::move(op)](Store& s) mutable { result->emplace(op(s)); },
+        [result, reply, then = std::move(then)](const Status& commit) mutable {
+          try {
+            if (!commit) return reply(Response::FromError(commit.error()));
+            if (!*result) return reply(Response::Error(500, "internal", "write did not run"));
+            then(std::move(**result), reply);
+          } catch (const std::exception& e) {
+            spdlog::error("api: completion failed: {}", e.what());
+            reply(Response::Error(500, "internal", "internal error"));
+          }
+        },
+        samples);
+    if (!queued) reply(QueueFull());
+  }
+
+  static std::optional<std::int64_t> Id(const PathParams& p, const char* name) {
+    auto it = p.find(name);
+    return it == p.end() ? std::nullopt : ParseInt(it->second);
+  }
+
+  void Add(std::string method, std::string pattern, Auth auth, std::string summary, Handler h,
+           std::vector<std::string> query = {}, std::vector<std::string> types = {},
+           int success = 200, std::string response_type = "application/json") {
+    router.Add(Route{std::move(method), std::move(pattern), auth, std::move(summary), std::move(h),
+                     std::move(query), std::move(types), std::move(response_type), success});
+  }
+
+  // ------------------------------------------------------------ routes ---
+
+  void AddRoutes() {
+#define SD_BIND(fn) [this](Request& q, const PathParams& p, Reply r) { fn(q, p, std::move(r)); }
+    Add("GET", "/healthz", Auth::kOpen, "Liveness: the process is up", SD_BIND(Healthz));
+    Add("GET", "/readyz", Auth::kOpen, "Readiness: database open and migrations applied",
+        SD_BIND(Readyz));
+    Add("GET", "/metrics", Auth::kRead, "Prometheus metrics", SD_BIND(MetricsText), {}, {}, 200,
+        "text/plain");
+    Add("GET", "/api/v1/openapi.json", Auth::kOpen, "This OpenAPI document", SD_BIND(OpenApiDoc));
+    Add("POST", "/api/v1/tables", Auth::kAdmin, "Create a servo table (returns its ingest token)",
+        SD_BIND(CreateTable), {}, {"application/json"}, 201);
+    Add("GET", "/api/v1/tables", Auth::kRead, "List servo tables", SD_BIND(ListTables));
+    Add("POST", "/api/v1/runs", Auth::kAdmin, "Create a run (returns its ingest token)",
+        SD_BIND(CreateRun), {}, {"application/json"}, 201);
+    Add("GET", "/api/v1/runs", Auth::kRead, "List runs with stage and latest verdict",
+        SD_BIND(ListRuns), {"gyro", "table", "status", "limit", "cursor"});
+    Add("GET", "/api/v1/runs/{id}", Auth::kRead, "One run: status, samples, coverage, latest fit",
+        SD_BIND(GetRun));
+    Add("POST", "/api/v1/runs/{id}/finish", Auth::kAdmin, "Finish (or abort) a run",
+        SD_BIND(FinishRun), {}, {"application/json"});
+    Add("POST", "/api/v1/runs/{id}/samples", Auth::kRunToken,
+        "Ingest samples (CSV or NDJSON); duplicates counted, conflicts and bad lines rejected",
+        SD_BIND(PostSamples), {}, {"text/csv", "application/x-ndjson"});
+    Add("GET", "/api/v1/runs/{id}/samples", Auth::kRead,
+        "Samples of a time range, min/max decimated, or the full range as streamed CSV",
+        SD_BIND(GetSamples), {"from", "to", "max_points", "format"});
+    Add("POST", "/api/v1/runs/{id}/fits", Auth::kAdmin,
+        "Fit the drift model on a window (worker pool); returns the fit JSON", SD_BIND(PostFit), {},
+        {"application/json"}, 201);
+    Add("GET", "/api/v1/runs/{id}/fits", Auth::kRead, "Fits of a run", SD_BIND(ListFits));
+    Add("GET", "/api/v1/fits/{fid}", Auth::kRead, "One fit", SD_BIND(GetFit));
+    Add("GET", "/api/v1/fits/{fid}/residuals", Auth::kRead,
+        "Evaluation-window residuals of a fit, min/max decimated", SD_BIND(GetResiduals),
+        {"max_points"});
+    Add("GET", "/api/v1/gyros/{serial}", Auth::kRead,
+        "A gyro's runs and their fits' key numbers over time", SD_BIND(GetGyro));
+#undef SD_BIND
+  }
+
+  void Healthz(Request&, const PathParams&, Reply reply) {
+    reply(Response::Json(200, {{"status", "ok"}}));
+  }
+
+  void Readyz(Request&, const PathParams&, Reply reply) {
+    auto v = readers.With([](StoreReader& r) { return r.SchemaVersion(); });
+    if (!v) return reply(Response::Error(503, "not_ready", v.error().message));
+    if (*v != LatestSchemaVersion()) {
+      return reply(Response::Error(503, "not_ready",
+                                   "schema version " + std::to_string(*v) + ", expected " +
+                                       std::to_string(LatestSchemaVersion())));
+    }
+    reply(Response::Json(200, {{"status", "ready"}, {"schema_version", *v}}));
+  }
+
+  void MetricsText(Request&, const PathParams&, Reply reply) {
+    reply(Response::Text(200, metrics->RenderPrometheus(), "text/plain; version=0.0.4"));
+  }
+
+  void OpenApiDoc(Request&, const PathParams&, Reply reply) {
+    reply(Response::Json(200, router.OpenApi("servodrift", SERVODRIFT_VERSION)));
+  }
+
+  void CreateTable(Request& req, const PathParams&, Reply reply) {
+    auto body = ParseJsonObject(req.body);
+    if (!body) return reply(Response::FromError(body.error()));
+    const json& b = *body;
+    if (!b.contains("name") || !b["name"].is_string()) {
+      return reply(BadRequest("invalid_argument", "name: expected a string"));
+    }
+    if (!b.contains("latitude_deg") || !b["latitude_deg"].is_number()) {
+      return reply(BadRequest("invalid_argument", "latitude_deg: expected a number"));
+    }
+    std::string name = b["name"].get<std::string>();
+    const double lat = b["latitude_deg"].get<double>();
+    SubmitWrite<CreatedTable>(
+        reply, 0, [name, lat](Store& s) { return s.CreateTable(name, lat); },
+        [](core::Result<CreatedTable> t, const Reply& r) {
+          if (!t) return r(Response::FromError(t.error()));
+          r(Response::Json(201,
+                           {{"id", t->id}, {"name", t->name}, {"ingest_token", t->ingest_token}}));
+        });
+  }
+
+  void ListTables(Request&, const PathParams&, Reply reply) {
+    auto tables = readers.With([](StoreReader& r) { return r.ListTables(); });
+    if (!tables) return reply(Response::FromError(tables.error()));
+    json out = json::array();
+    for (const TableInfo& t : *tables) {
+      out.push_back({{"id", t.id},
+                     {"name", t.name},
+                     {"latitude_deg", t.latitude_deg},
+                     {"created_at", Num(t.created_at)}});
+    }
+    reply(Response::Json(200, {{"tables", out}}));
+  }
+
+  void CreateRun(Request& req, const PathParams&, Reply reply) {
+    auto body = ParseJsonObject(req.body);
+    if (!body) return reply(Response::FromError(body.error()));
+    const json& b = *body;
+    RunSpec spec;
+    if (!b.contains("gyro") || !b["gyro"].is_string() || b["gyro"].get<std::string>().empty()) {
+      return reply(BadRequest("invalid_argument", "gyro: expected a serial number (string)"));
+    }
+    if (!b.contains("table") || !b["table"].is_string()) {
+      return reply(BadRequest("invalid_argument", "table: expected a table name (string)"));
+    }
+    spec.gyro_serial = b["gyro"].get<std::string>();
+    spec.table_name = b["table"].get<std::string>();
+    if (b.contains("gyro_model")) {
+      if (!b["gyro_model"].is_string()) {
+        return reply(BadRequest("invalid_argument", "gyro_model: expected a string"));
+      }
+      spec.gyro_model = b["gyro_model"].get<std::string>();
+    }
+    if (b.contains("plan")) {
+      const json& p = b["plan"];
+      if (!p.is_object()) return reply(BadRequest("invalid_argument", "plan: expected an object"));
+      for (auto [key, dst] : {std::pair<const char*, double*>{"warmup_h", &spec.plan.warmup_h},
+                              {"fit_h", &spec.plan.fit_h},
+                              {"eval_h", &spec.plan.eval_h}}) {
+        if (!p.contains(key)) continue;
+        if (!p[key].is_number() || !(p[key].get<double>() >= 0)) {
+          return reply(
+              BadRequest("invalid_argument", std::string("plan.") + key + ": expected hours ≥ 0"));
+        }
+        *dst = p[key].get<double>();
+      }
+      for (auto it = p.begin(); it != p.end(); ++it) {
+        if (it.key() != "warmup_h" && it.key() != "fit_h" && it.key() != "eval_h") {
+          return reply(BadRequest("invalid_argument", "plan: unknown key '" + it.key() + "'"));
+        }
+      }
+    }
+    if (b.contains("limits")) {
+      auto l = ParseLimits(b["limits"]);
+      if (!l) return reply(Response::FromError(l.error()));
+      spec.limits_json = b["limits"].dump();
+    }
+    if (b.contains("metadata")) {
+      if (!b["metadata"].is_object()) {
+        return reply(BadRequest("invalid_argument", "metadata: expected an object"));
+      }
+      spec.metadata_json = b["metadata"].dump();
+    }
+    SubmitWrite<CreatedRun>(
+        reply, 0, [spec = std::move(spec)](Store& s) { return s.CreateRun(spec); },
+        [](core::Result<CreatedRun> run, const Reply& r) {
+          if (!run) return r(Response::FromError(run.error()));
+          r(Response::Json(201, {{"id", run->id}, {"ingest_token", run->ingest_token}}));
+        });
+  }
+
+  void ListRuns(Request& req, const PathParams&, Reply reply) {
+    RunFilter f;
+    if (auto g = req.Query("gyro")) f.gyro_serial = *g;
+    if (auto t = req.Query("table")) f.table_name = *t;
+    if (auto s = req.Query("status"); s && !s->empty()) {
+      f.status = ParseRunStatus(*s);
+      if (!f.status) {
+        return reply(BadRequest("bad_param", "status: expected active, finished or aborted"));
+      }
+    }
+    auto limit = QueryInt(req, "limit");
+    auto cursor = QueryInt(req, "cursor");
+    if (!limit) return reply(Response::FromError(limit.error()));
+    if (!cursor) return reply(Response::FromError(cursor.error()));
+    if (*limit) f.limit = static_cast<int>(std::clamp<std::int64_t>(**limit, 1, 1000));
+    f.cursor = *cursor;
+    auto page = readers.With([&](StoreReader& r) { return r.ListRuns(f); });
+    if (!page) return reply(Response::FromError(page.error()));
+    json runs = json::array();
+    for (const RunInfo& r : page->runs) runs.push_back(RunToJson(r));
+    reply(Response::Json(
+        200, {{"runs", runs},
+              {"next_cursor", page->next_cursor ? json(*page->next_cursor) : json(nullptr)}}));
+  }
+
+  void GetRun(Request&, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    auto run = readers.With([&](StoreReader& r) { return r.GetRun(*id); });
+    if (!run) return reply(Response::FromError(run.error()));
+    reply(Response::Json(200, RunToJson(*run)));
+  }
+
+  void FinishRun(Request& req, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    RunStatus status = RunStatus::kFinished;
+    if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
+      auto body = ParseJsonObject(req.body);
+      if (!body) return reply(Response::FromError(body.error()));
+      if (body->contains("status")) {
+        const json& s = (*body)["status"];
+        auto parsed = s.is_string() ? ParseRunStatus(s.get<std::string>()) : std::nullopt;
+        if (!parsed || *parsed == RunStatus::kActive) {
+          return reply(BadRequest("invalid_argument", "status: expected finished or aborted"));
+        }
+        status = *parsed;
+      }
+    }
+    const std::int64_t run_id = *id;
+    SubmitWrite<std::monostate>(
+        reply, 0, [run_id, status](Store& s) { return s.FinishRun(run_id, status); },
+        [run_id, status](Status st, const Reply& r) {
+          if (!st) return r(Response::FromError(st.error()));
+          r(Response::Json(200, {{"id", run_id}, {"status", std::string(RunStatusName(status))}}));
+        });
+  }
+
+  void PostSamples(Request& req, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    const std::string media = MediaType(req.Header("content-type"));
+    ParsedBody parsed;
+    if (media.empty() || media == "text/csv" || media == "text/plain") {
+      parsed = ParseCsvBody(req.body);
+    } else if (media == "application/x-ndjson" || media == "application/ndjson" ||
+               media == "application/jsonl") {
+      parsed = ParseNdjsonBody(req.body);
+    } else {
+      return reply(Response::Error(415, "unsupported_media_type",
+                                   "expected text/csv or application/x-ndjson, got " + media));
+    }
+    req.body.clear();
+    req.body.shrink_to_fit();
+    auto shared = std::make_shared<ParsedBody>(std::move(parsed));
+    const std::int64_t run_id = *id;
+    Metrics* m = metrics;
+    SubmitWrite<InsertResult>(
+        reply, shared->samples.size(),
+        [run_id, shared](Store& s) {
+          return s.InsertSamples(run_id, std::span<const Sample>(shared->samples));
+        },
+        [shared, m](core::Result<InsertResult> res, const Reply& r) {
+          if (!res) return r(Response::FromError(res.error()));
+          std::vector<ParsedBody::Reject> rejects = std::move(shared->rejects);
+          for (const auto* list : {&res->invalid, &res->conflicts}) {
+            for (const RejectedSample& x : *list) {
+              rejects.push_back({shared->lines.at(x.index), x.reason});
+            }
+          }
+          std::sort(rejects.begin(), rejects.end(),
+                    [](const auto& a, const auto& b) { return a.line < b.line; });
+          json listed = json::array();
+          for (std::size_t i = 0; i < rejects.size() && i < kMaxListedRejects; ++i) {
+            listed.push_back({{"line", rejects[i].line}, {"error", rejects[i].error}});
+          }
+          m->samples_accepted.Inc(static_cast<std::uint64_t>(res->accepted));
+          m->samples_duplicate.Inc(static_cast<std::uint64_t>(res->duplicates));
+          m->samples_rejected.Inc(rejects.size());
+          r(Response::Json(rejects.empty() ? 200 : 400, {{"accepted", res->accepted},
+                                                         {"duplicates", res->duplicates},
+                                                         {"rejected", listed},
+                                                         {"rejected_total", rejects.size()}}));
+        });
+  }
+
+  void GetSamples(Request& req, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    auto from = QueryDouble(req, "from");
+    auto to = QueryDouble(req, "to");
+    auto max_points = QueryInt(req, "max_points");
+    if (!from) return reply(Response::FromError(from.error()));
+    if (!to) return reply(Response::FromError(to.error()));
+    if (!max_points) return reply(Response::FromError(max_points.error()));
+    TimeRange range;
+    if (*from) range.from_s = **from;
+    if (*to) range.to_s = **to;
+    const std::int64_t run_id = *id;
+    auto run = readers.With([&](StoreReader& r) { return r.GetRun(run_id); });
+    if (!run) return reply(Response::FromError(run.error()));
+    const std::string format = req.Query("format").value_or("json");
+    if (format == "csv") return reply(CsvStream(run_id, range));
+    if (format != "json") return reply(BadRequest("bad_param", "format: expected json or csv"));
+    int n = options.default_max_points;
+    if (*max_points) {
+      if (**max_points < 2) return reply(BadRequest("bad_param", "max_points: expected ≥ 2"));
+      n = static_cast<int>(std::min<std::int64_t>(**max_points, options.max_max_points));
+    }
+    auto d = readers.With([&](StoreReader& r) { return r.Decimated(run_id, range, n); });
+    if (!d) return reply(Response::FromError(d.error()));
+    reply(Response::Json(200, {{"t", d->points.t_s},
+                               {"theta_x", d->points.theta_x_deg},
+                               {"theta_y", d->points.theta_y_deg},
+                               {"source_count", d->source_count},
+                               {"decimated", d->decimated}}));
+  }
+
+  // The full-resolution range as chunked CSV, one store read per chunk, so
+  // memory stays at one chunk whatever the range.
+  Response CsvStream(std::int64_t run_id, TimeRange range) {
+    struct State {
+      TimeRange range;
+      bool header = false;
+      bool done = false;
+    };
+    auto st = std::make_shared<State>(State{range});
+    Response r;
+    r.content_type = "text/csv";
+    r.stream = [this, st, run_id]() -> std::optional<std::string> {
+      if (st->done) return std::nullopt;
+      std::string chunk;
+      if (!st->header) {
+        chunk = "t,theta_x,theta_y\n";
+        st->header = true;
+      }
+      bool cut = false;
+      std::optional<double> last;
+      auto n = readers.With([&](StoreReader& rd) {
+        return rd.ReadSamples(run_id, st->range, [&](std::span<const Sample> block) {
+          for (const Sample& s : block) AppendCsvRow(chunk, s);
+          last = block.back().t_s;
+          if (chunk.size() >= kCsvChunkBytes) {
+            cut = true;
+            return false;
+          }
+          return true;
+        });
+      });
+      if (!n) throw std::runtime_error("CSV export read failed: " + n.error().message);
+      if (!cut || !last) {
+        st->done = true;
+      } else {
+        st->range.from_s = static_cast<double>(TimeKeyUs(*last) + 1) / 1e6;
+      }
+      if (chunk.empty()) return std::nullopt;
+      return chunk;
+    };
+    return r;
+  }
+
+  void PostFit(Request& req, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    json b = json::object();
+    if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
+      auto body = ParseJsonObject(req.body);
+      if (!body) return reply(Response::FromError(body.error()));
+      b = std::move(body).value();
+    }
+    core::Method method = core::Method::kRefined;
+    if (b.contains("method")) {
+      if (!b["method"].is_string()) return reply(BadRequest("bad_method", "method: a string"));
+      auto m = core::ParseMethod(b["method"].get<std::string>());
+      if (!m) return reply(Response::FromError(m.error()));
+      method = *m;
+    }
+    struct Window {
+      std::optional<double> from, to;
+    };
+    const auto window = [&](const char* key, Window& w) -> std::optional<std::string> {
+      if (!b.contains(key)) return std::nullopt;
+      const json& o = b[key];
+      if (!o.is_object()) return std::string(key) + ": expected {\"from\": t, \"to\": t}";
+      for (auto [k, dst] :
+           {std::pair<const char*, std::optional<double>*>{"from", &w.from}, {"to", &w.to}}) {
+        if (!o.contains(k)) continue;
+        if (!o[k].is_number()) return std::string(key) + "." + k + ": expected Unix seconds";
+        *dst = o[k].get<double>();
+      }
+      return std::nullopt;
+    };
+    Window fit, eval;
+    if (auto e = window("fit", fit)) return reply(BadRequest("bad_window", *e));
+    if (auto e = window("eval", eval)) return reply(BadRequest("bad_window", *e));
+    if (pending_fits.fetch_add(1) >= options.max_pending_fits || stopping.load()) {
+      pending_fits.fetch_sub(1);
+      Response r = Response::Error(503, "busy", "too many fits in progress; retry later");
+      r.headers.emplace_back("Retry-After", "5");
+      return reply(std::move(r));
+    }
+    const std::int64_t run_id = *id;
+    boost::asio::post(pool, [this, run_id, method, fit, eval, reply]() {
+      struct Done {
+        std::atomic<std::size_t>& n;
+        ~Done() { n.fetch_sub(1); }
+      } done{pending_fits};
+      try {
+        RunFit(run_id, method, fit.from, fit.to, eval.from, eval.to, reply);
+      } catch (const std::exception& e) {
+        spdlog::error("api: fit of run {} failed: {}", run_id, e.what());
+        reply(Response::Error(500, "internal", "internal error"));
+      }
+    });
+  }
+
+  // On a pool thread.
+  void RunFit(std::int64_t run_id, core::Method method, std::optional<double> fit_from,
+              std::optional<double> fit_to, std::optional<double> eval_from,
+              std::optional<double> eval_to, const Reply& reply) {
+    auto run = readers.With([&](StoreReader& r) { return r.GetRun(run_id); });
+    if (!run) return reply(Response::FromError(run.error()));
+    if (!run->first_t) {
+      return reply(Response::Error(422, "empty_window", "the run has no samples yet"));
+    }
+    const TestPlan& plan = run->plan;
+    const double from = fit_from.value_or(*run->first_t + plan.warmup_h * kSecondsPerHour);
+    const double to = fit_to.value_or(from + plan.fit_h * kSecondsPerHour);
+    if (eval_from && std::abs(*eval_from - to) > kWindowTolS) {
+      return reply(BadRequest("bad_window",
+                              "eval.from must equal fit.to (the evaluation window follows the "
+                              "fit window)"));
+    }
+    const double until = eval_to.value_or(to + plan.eval_h * kSecondsPerHour);
+    if (!(to > from) || !(until > to)) {
+      return reply(BadRequest("bad_window", "windows must satisfy fit.from < fit.to < eval.to"));
+    }
+    auto series = readers.With([&](StoreReader& r) {
+      return r.LoadSeries(run_id, TimeRange{from, until});
+    });
+    if (!series) return reply(Response::FromError(series.error()));
+    if (series->empty() || !(series->t_s.front() < to)) {
+      return reply(Response::Error(422, "empty_window", "no samples in the fit window"));
+    }
+    core::CampaignOptions copt;
+    copt.fit.method = method;
+    auto limits = ParseLimits(ParseOrEmpty(run->limits_json));
+    if (!limits) return reply(Response::FromError(limits.error()));
+    copt.limits = *limits;
+    // RunCampaign measures windows from the first sample it is given.
+    copt.plan.warmup_h = 0;
+    copt.plan.fit_h = (to - series->t_s.front()) / kSecondsPerHour;
+    copt.plan.eval_h = (until - to) / kSecondsPerHour;
+    core::Result<core::CampaignResult> result = core::RunCampaign(*series, copt);
+    if (!result) {
+      metrics->fits_failed.Inc();
+      return reply(Response::FromError(result.error()));
+    }
+    json j = CampaignToJson(*result, copt);
+    json stored = j;
+    const core::Evaluation& ev = result->evaluation;
+    Decimated3 res =
+        MinMaxDecimate(ev.t_s, ev.inner_arcsec, ev.outer_arcsec, options.stored_residual_points);
+    stored["residual_series"] = {{"t", res.t}, {"inner_arcsec", res.a}, {"outer_arcsec", res.b}};
+    FitSpec spec;
+    spec.run_id = run_id;
+    spec.method = core::MethodName(method);
+    spec.trigger = "manual";
+    spec.fit_from = from;
+    spec.fit_to = to;
+    spec.eval_from = to;
+    spec.eval_to = until;
+    spec.result_json = stored.dump(-1, ' ', false, json::error_handler_t::replace);
+    Metrics* m = metrics;
+    SubmitWrite<std::int64_t>(
+        reply, 0, [spec = std::move(spec)](Store& s) { return s.SaveFit(spec); },
+        [j = std::move(j), run_id, m](core::Result<std::int64_t> fid, const Reply& r) mutable {
+          if (!fid) return r(Response::FromError(fid.error()));
+          m->fits_run.Inc();
+          j["id"] = *fid;
+          j["run_id"] = run_id;
+          r(Response::Json(201, j));
+        });
+  }
+
+  void ListFits(Request&, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    auto fits = readers.With([&](StoreReader& r) -> core::Result<std::vector<FitRecord>> {
+      auto run = r.GetRun(*id);
+      if (!run) return run.error();
+      return r.ListFits(*id);
+    });
+    if (!fits) return reply(Response::FromError(fits.error()));
+    json out = json::array();
+    for (const FitRecord& f : *fits) out.push_back(FitSummary(f));
+    reply(Response::Json(200, {{"fits", out}}));
+  }
+
+  core::Result<FitRecord> LoadFit(const PathParams& p) {
+    auto id = Id(p, "fid");
+    if (!id) return core::Error{"not_found", "no such fit"};
+    return readers.With([&](StoreReader& r) { return r.GetFit(*id); });
+  }
+
+  void GetFit(Request&, const PathParams& p, Reply reply) {
+    auto f = LoadFit(p);
+    if (!f) return reply(Response::FromError(f.error()));
+    json j = ParseOrEmpty(f->result_json);
+    j.erase("residual_series");
+    j["id"] = f->id;
+    j["run_id"] = f->run_id;
+    j["trigger"] = f->trigger;
+    j["created_at"] = Num(f->created_at);
+    j["stale"] = f->stale;
+    reply(Response::Json(200, j));
+  }
+
+  void GetResiduals(Request& req, const PathParams& p, Reply reply) {
+    auto max_points = QueryInt(req, "max_points");
+    if (!max_points) return reply(Response::FromError(max_points.error()));
+    int n = options.default_max_points;
+    if (*max_points) {
+      if (**max_points < 2) return reply(BadRequest("bad_param", "max_points: expected ≥ 2"));
+      n = static_cast<int>(std::min<std::int64_t>(**max_points, options.max_max_points));
+    }
+    auto f = LoadFit(p);
+    if (!f) return reply(Response::FromError(f.error()));
+    const json j = ParseOrEmpty(f->result_json);
+    const json s = At(j, {"residual_series"});
+    std::vector<double> t, a, b;
+    if (s.is_object()) {
+      for (auto [key, dst] : {std::pair<const char*, std::vector<double>*>{"t", &t},
+                              {"inner_arcsec", &a},
+                              {"outer_arcsec", &b}}) {
+        const json& arr = s[key];
+        if (!arr.is_array()) continue;
+        for (const json& v : arr) dst->push_back(v.is_number() ? v.get<double>() : NAN);
+      }
+    }
+    if (a.size() != t.size() || b.size() != t.size()) t.clear(), a.clear(), b.clear();
+    Decimated3 d = MinMaxDecimate(t, a, b, n);
+    json ta = json::array(), aa = json::array(), ba = json::array();
+    for (std::size_t i = 0; i < d.t.size(); ++i) {
+      ta.push_back(Num(d.t[i]));
+      aa.push_back(Num(d.a[i]));
+      ba.push_back(Num(d.b[i]));
+    }
+    reply(Response::Json(200, {{"fit_id", f->id},
+                               {"t", ta},
+                               {"inner_arcsec", aa},
+                               {"outer_arcsec", ba},
+                               {"source_count", t.size()}}));
+  }
+
+  void GetGyro(Request&, const PathParams& p, Reply reply) {
+    const std::string serial = p.at("serial");
+    auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
+      auto gyro = r.GetGyro(serial);
+      if (!gyro) return gyro.error();
+      json runs = json::array();
+      RunFilter f;
+      f.gyro_serial = serial;
+      f.limit = 1000;
+      constexpr int kMaxPages = 10;
+      for (int page = 0; page < kMaxPages; ++page) {
+        auto pg = r.ListRuns(f);
+        if (!pg) return pg.error();
+        for (const RunInfo& run : pg->runs) {
+          auto fits = r.ListFits(run.id);
+          if (!fits) return fits.error();
+          json fj = json::array();
+          for (const FitRecord& fr : *fits) fj.push_back(FitSummary(fr));
+          json rj = RunToJson(run);
+          rj["fits"] = std::move(fj);
+          runs.push_back(std::move(rj));
+        }
+        if (!pg->next_cursor) break;
+        f.cursor = pg->next_cursor;
+      }
+      return json{{"serial", gyro->serial}, {"model", gyro->model}, {"runs", runs}};
+    });
+    if (!out) return reply(Response::FromError(out.error()));
+    reply(Response::Json(200, *out));
+  }
+};
+
+Api::Api(ApiOptions options, IngestWriter* writer, Metrics* metrics)
+    : impl_(std::make_unique<Impl>(std::move(options), writer, metrics)) {}
+
+Api::~Api() { Stop(); }
+
+void Api::Handle(Request req, Reply reply) { impl_->router.Dispatch(std::move(req), reply); }
+
+Response Api::Call(Request req) { return impl_->router.Call(std::move(req)); }
+
+void Api::Stop() {
+  std::lock_guard lock(impl_->stop_mu);
+  if (impl_->stopped) return;
+  impl_->stopped = true;
+  impl_->stopping.store(true);
+  impl_->pool.join();
+}
+
+const Router& Api::router() const { return impl_->router; }
+
+}  // namespace servodrift::server

@@ -1,0 +1,208 @@
+// `servodrift serve` (see server/serve.h).
+#include "server/serve.h"
+
+#include <spdlog/pattern_formatter.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/signal_set.hpp>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include "server/api.h"
+#include "server/http.h"
+#include "server/ingest_writer.h"
+#include "server/metrics.h"
+#include "server/store.h"
+
+namespace servodrift::server {
+namespace {
+
+constexpr int kExitOk = 0;
+constexpr int kExitConfig = 1;
+constexpr int kExitRuntime = 2;
+constexpr auto kDrain = std::chrono::seconds(10);
+
+// %* in a pattern: the message as a JSON string body (escaped).
+class JsonEscapedMessage : public spdlog::custom_flag_formatter {
+ public:
+  void format(const spdlog::details::log_msg& msg, const std::tm&,
+              spdlog::memory_buf_t& dest) override {
+    static constexpr char kHex[] = "0123456789abcdef";
+    for (char c : msg.payload) {
+      const auto u = static_cast<unsigned char>(c);
+      if (c == '"' || c == '\\') {
+        dest.push_back('\\');
+        dest.push_back(c);
+      } else if (u < 0x20) {
+        const char esc[] = {'\\', 'u', '0', '0', kHex[u >> 4], kHex[u & 0xF]};
+        dest.append(esc, esc + sizeof esc);
+      } else {
+        dest.push_back(c);
+      }
+    }
+  }
+  std::unique_ptr<custom_flag_formatter> clone() const override {
+    return spdlog::details::make_unique<JsonEscapedMessage>();
+  }
+};
+
+void SetUpLogging(const std::string& format) {
+  auto logger = spdlog::get("servodrift");
+  if (!logger) logger = spdlog::stderr_color_mt("servodrift");
+  if (format == "json") {
+    auto f = std::make_unique<spdlog::pattern_formatter>(spdlog::pattern_time_type::utc);
+    f->add_flag<JsonEscapedMessage>('*').set_pattern(
+        R"({"time":"%Y-%m-%dT%H:%M:%S.%fZ","level":"%l","msg":"%*"})");
+    logger->set_formatter(std::move(f));
+  } else {
+    logger->set_pattern("%Y-%m-%dT%H:%M:%S.%e %l %v");
+  }
+  spdlog::set_default_logger(logger);
+  spdlog::set_level(spdlog::level::info);
+  spdlog::flush_on(spdlog::level::info);
+}
+
+}  // namespace
+
+int RunServe(const ConfigOverrides& flags) {
+  core::Result<ServeConfig> loaded = LoadConfig(flags, ProcessEnv());
+  if (!loaded) {
+    std::fprintf(stderr, "servodrift serve: %s\n", loaded.error().message.c_str());
+    return kExitConfig;
+  }
+  ServeConfig config = std::move(loaded).value();
+  // Installed first, so that a SIGTERM during start-up is not lost: the
+  // service then starts, and stops at once, gracefully.
+  boost::asio::io_context signals_ioc(1);
+  boost::asio::signal_set signals(signals_ioc, SIGINT, SIGTERM);
+  int received = 0;
+  signals.async_wait([&received](const boost::system::error_code& ec, int sig) {
+    if (!ec) received = sig;
+  });
+  SetUpLogging(config.log_format);
+  auto http_addr = ParseListenAddress(config.http_listen);
+  if (!http_addr) {
+    spdlog::error("{}", http_addr.error().message);
+    return kExitConfig;
+  }
+
+  if (config.admin_token.empty()) {
+    auto token = GenerateToken();
+    if (!token) {
+      spdlog::error("cannot generate an admin token: {}", token.error().message);
+      return kExitRuntime;
+    }
+    config.admin_token = *token;
+    // Printed once, on stdout, so that it can be captured; never logged.
+    std::printf("admin_token=%s\n", config.admin_token.c_str());
+    std::fflush(stdout);
+    spdlog::warn(
+        "no admin token configured: generated one (printed on stdout); set "
+        "SERVODRIFT_ADMIN_TOKEN to keep it across restarts");
+  }
+
+  if (config.db_path != ":memory:") {
+    const std::filesystem::path parent = std::filesystem::path(config.db_path).parent_path();
+    std::error_code ec;
+    if (!parent.empty()) std::filesystem::create_directories(parent, ec);
+    if (ec) {
+      spdlog::error("cannot create {}: {}", parent.string(), ec.message());
+      return kExitRuntime;
+    }
+  }
+  auto store = Store::Open(config.db_path);
+  if (!store) {
+    spdlog::error("cannot open database {}: {}", config.db_path, store.error().message);
+    return kExitRuntime;
+  }
+
+  Metrics metrics;
+  IngestWriter writer(std::move(store).value(), &metrics);
+  ApiOptions api_options;
+  api_options.admin_token = config.admin_token;
+  api_options.read_token = config.read_token;
+  api_options.fit_threads = config.worker_threads;
+  Api api(api_options, &writer, &metrics);
+
+  HttpServerOptions http_options;
+  http_options.listen = *http_addr;
+  http_options.limits = config.limits;
+  http_options.io_threads = config.worker_threads;
+  HttpServer http(
+      http_options, [&api](Request req, Reply reply) { api.Handle(std::move(req), reply); },
+      &metrics);
+  auto bound = http.Start();
+  if (!bound) {
+    spdlog::error("{}", bound.error().message);
+    api.Stop();
+    writer.Stop();
+    return kExitRuntime;
+  }
+
+  // Hook for the TCP ingest listener (issue 3 §3a): start it here on
+  // config.ingest_listen with `writer` and `metrics`, put its bound address
+  // in `ingest`, and stop it first in the shutdown sequence below.
+  const std::string ingest = "off";
+
+  spdlog::info("listening http={} ingest={} db={}", FormatListenAddress(*bound), ingest,
+               config.db_path);
+  signals_ioc.run();  // until SIGINT/SIGTERM
+
+  spdlog::info("signal {}: shutting down (drain up to {} s)", received,
+               std::chrono::duration_cast<std::chrono::seconds>(kDrain).count());
+  const auto t0 = std::chrono::steady_clock::now();
+  http.Shutdown(kDrain);  // stop accepting; requests received get their answers
+  api.Stop();             // fits already queued finish and are saved
+  writer.Stop();          // everything queued is committed
+  spdlog::info("stopped in {:.3f} s",
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  return kExitOk;
+}
+
+struct ServeCommand::Args {
+  std::string config_file, http_listen, ingest_listen, db, log_format;
+  int workers = 0;
+};
+
+ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
+  cmd_ = app.add_subcommand(
+      "serve",
+      "Run the live service: TCP/HTTP ingest into SQLite and the JSON HTTP API.\n"
+      "Settings: config file < SERVODRIFT_* environment < flags.");
+  cmd_->add_option("--config", args_->config_file,
+                   "Config file (key = value lines; see server/config.h)");
+  cmd_->add_option("--http-listen", args_->http_listen,
+                   "HTTP address HOST:PORT (default 127.0.0.1:8080; port 0: any free port)");
+  cmd_->add_option("--ingest-listen", args_->ingest_listen,
+                   "TCP ingest address HOST:PORT (default 127.0.0.1:7411)");
+  cmd_->add_option("--db", args_->db, "SQLite database path (default ./var/servodrift.db)");
+  cmd_->add_option("--workers", args_->workers, "Worker threads (HTTP I/O and fits)")
+      ->check(CLI::Range(1, 256));
+  cmd_->add_option("--log-format", args_->log_format, "Log format")
+      ->check(CLI::IsMember({"text", "json"}));
+}
+
+bool ServeCommand::parsed() const { return cmd_->parsed(); }
+
+int ServeCommand::Run() const {
+  ConfigOverrides f;
+  const auto set = [](std::optional<std::string>& dst, const std::string& v) {
+    if (!v.empty()) dst = v;
+  };
+  set(f.config_file, args_->config_file);
+  set(f.http_listen, args_->http_listen);
+  set(f.ingest_listen, args_->ingest_listen);
+  set(f.db_path, args_->db);
+  set(f.log_format, args_->log_format);
+  if (args_->workers > 0) f.worker_threads = args_->workers;
+  return RunServe(f);
+}
+
+}  // namespace servodrift::server
