@@ -285,6 +285,14 @@ Eigen::MatrixXd ScoreMap(const Params& p) {
   return t;
 }
 
+// A step is negligible when ω and σ move by ≤ 1e-10·ω (rad/h, 1/h) and every
+// linear coefficient by ≤ 1e-9 (degrees, °/h), times `slack`.
+bool NegligibleStep(const Vec10& step, double omega, double slack) {
+  return std::abs(step(8)) <= slack * 1e-10 * std::abs(omega) &&
+         std::abs(step(9)) <= slack * 1e-10 * std::abs(omega) &&
+         step.head<8>().cwiseAbs().maxCoeff() <= slack * 1e-9;
+}
+
 struct Solution {
   Params p;
   Pass pass;  // at p
@@ -310,11 +318,11 @@ Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
     a.diagonal() *= 1.0 + lambda;
     const Vec10 step = a.ldlt().solve(s.pass.g);
     if (!step.allFinite()) break;
-    // Converged when the proposed step is negligible: the pass at s.p is
-    // then the optimum's (and its scores are the ones the HAC needs).
-    if (std::abs(step(8)) <= 1e-10 * std::abs(s.p.omega) &&
-        std::abs(step(9)) <= 1e-10 * std::abs(s.p.omega) &&
-        step.head<8>().cwiseAbs().maxCoeff() <= 1e-9) {
+    // Converged when the undamped Gauss–Newton step is negligible (the damped
+    // one shrinks with λ and would prove nothing): the pass at s.p is then
+    // the optimum's, and its scores are the ones the HAC needs.
+    const Vec10 gauss_newton = s.pass.h.ldlt().solve(s.pass.g);
+    if (NegligibleStep(gauss_newton, s.p.omega, 1.0)) {
       s.converged = true;
       break;
     }
@@ -333,8 +341,9 @@ Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
     } else {
       lambda = std::max(lambda * 10, 1e-6);
       if (lambda > 1e8) {
-        // No descent possible: we are at the optimum to machine precision.
-        s.converged = std::abs(step(8)) <= 1e-7 * std::abs(s.p.omega);
+        // No descent possible: at the optimum to rounding if the undamped
+        // step is small, otherwise stuck.
+        s.converged = NegligibleStep(gauss_newton, s.p.omega, 1e3);
         break;
       }
     }
@@ -357,7 +366,9 @@ struct Polar {
 };
 Polar ToPolar(double a, double b) {  // a: cos φ part, b: sin φ part
   const double r2 = a * a + b * b, r = std::sqrt(r2);
-  return {r, std::atan2(b, a), a / r, b / r, -b / r2, a / r2};
+  double phase = std::atan2(b, a);
+  if (phase <= -std::numbers::pi) phase += 2 * std::numbers::pi;  // (−π, π]
+  return {r, phase, a / r, b / r, -b / r2, a / r2};
 }
 
 double CondOfScaled(const Eigen::MatrixXd& h) {

@@ -407,6 +407,8 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   Rows(p, cols, "condition number", "",
        [](R r) { return Printf("%.3g", r.model.diagnostics.condition_number); });
   Rows(p, cols, "initialisation", "", [](R r) { return r.model.diagnostics.initialisation; });
+  Rows(p, cols, "model coordinates", "",
+       [](R r) { return std::string(core::CoordinatesName(r.model.coordinates)); });
   Rows(p, cols, "FFT ωd", "rad/s",
        [](R r) { return Printf("%.6e", r.model.diagnostics.fft_omega_d_rad_s); });
   out += p.Render();

@@ -18,7 +18,8 @@
 //    (4 linear parameters per axis, 2 nonlinear) with Levenberg–Marquardt,
 //    initialised from the sidereal rate and periodogram candidates. The
 //    model is tried on the raw angles and on the cone coordinates
-//    (Coordinates); the one with the smaller fit-window residual is kept.
+//    (Coordinates) in the starting search (on bin means of the fit window);
+//    the one with the smaller residual there is polished on every sample.
 //    On exact-kinematics data the cone coordinates remove the tan/cos
 //    non-linearity (DOMAIN §5), which on raw angles leaves a ~0.5″ third
 //    harmonic that biases ωd by ~4e-5 over one cycle.
@@ -102,6 +103,8 @@ struct FitOptions {
 //   "window_too_sparse" fewer than 1 sample per 10 minutes on average
 //   "non_finite" / "unsorted" input
 //   "no_convergence"    the nonlinear fit did not converge
+//   "degenerate"        singular Jacobian or non-finite result (e.g. no
+//                       oscillation in the window)
 Result<ModelFit> FitModel(const Series& window, double t0_unix_s, const FitOptions& options = {});
 
 // The nominal curve: the fitted model at Unix time t.
@@ -125,7 +128,8 @@ struct DriftFit {
   double rms_x_deg = 0;  // rms residual of the integrated x regression
   double rms_y_deg = 0;
 };
-// Errors as FitModel ("window_too_short", "window_too_sparse").
+// Errors as FitModel ("window_too_short", "window_too_sparse", "non_finite",
+// "unsorted"), and "degenerate" when the regressors are collinear.
 Result<DriftFit> FitDriftCoefficients(const Series& window);
 
 // Drift-rate series by the exact kinematics (DOMAIN §5), °/h, at the
