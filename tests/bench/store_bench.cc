@@ -24,6 +24,7 @@
 
 #include "server/sqlite.h"
 #include "server/store.h"
+#include "support/temp_dir.h"
 
 namespace {
 
@@ -36,27 +37,10 @@ using servodrift::server::StoreReader;
 constexpr double kT0 = 1.7e9;
 constexpr double kDt = 0.1;  // 10 Hz
 
-class TempDir {
- public:
-  TempDir() {
-    const char* env = std::getenv("SERVODRIFT_BENCH_TMPDIR");
-    const fs::path base = env != nullptr ? fs::path(env) : fs::temp_directory_path();
-    std::string tmpl = (base / "servodrift_bench_XXXXXX").string();
-    if (mkdtemp(tmpl.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-    path_ = tmpl;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  fs::path path_;
-};
+using servodrift::test_support::TempDir;
 
 TempDir& Dir() {
-  static TempDir dir;
+  static TempDir dir("servodrift_bench_", "SERVODRIFT_BENCH_TMPDIR");
   return dir;
 }
 

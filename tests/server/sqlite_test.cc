@@ -12,29 +12,14 @@
 #include <vector>
 
 #include "server/migrations.h"
+#include "support/temp_dir.h"
 
 namespace servodrift::server {
 namespace {
 
 namespace fs = std::filesystem;
 
-// A fresh directory under the system temp dir, removed with its files.
-class TempDir {
- public:
-  TempDir() {
-    std::string tmpl = (fs::temp_directory_path() / "servodrift_sqlite_XXXXXX").string();
-    if (mkdtemp(tmpl.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-    path_ = tmpl;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  fs::path path_;
-};
+using servodrift::test_support::TempDir;
 
 Database OpenOrDie(const std::string& path, const DatabaseOptions& options = {}) {
   auto db = Database::Open(path, options);
@@ -233,7 +218,7 @@ TEST(Database, RollbackHookFiresOnRollbackOnly) {
 }
 
 TEST(Database, FileOpensInWalWithRequestedSynchronousAndForeignKeys) {
-  TempDir dir;
+  TempDir dir("servodrift_sqlite_");
   {
     Database db = OpenOrDie(dir.file("a.db"));
     EXPECT_EQ(PragmaText(db, "journal_mode"), "wal");
@@ -254,7 +239,7 @@ TEST(Database, FileOpensInWalWithRequestedSynchronousAndForeignKeys) {
 }
 
 TEST(Database, QueryOnlyConnectionRefusesWrites) {
-  TempDir dir;
+  TempDir dir("servodrift_sqlite_");
   Database writer = OpenOrDie(dir.file("q.db"));
   ASSERT_TRUE(writer.Exec("CREATE TABLE t(v INTEGER)").ok());
   DatabaseOptions ro;
@@ -267,7 +252,7 @@ TEST(Database, QueryOnlyConnectionRefusesWrites) {
 }
 
 TEST(Database, WalReaderSeesCommittedDataAndNeverBlocksTheWriter) {
-  TempDir dir;
+  TempDir dir("servodrift_sqlite_");
   Database writer = OpenOrDie(dir.file("w.db"));
   ASSERT_TRUE(writer.Exec("CREATE TABLE t(v INTEGER); INSERT INTO t VALUES (1)").ok());
   DatabaseOptions ro;
@@ -340,7 +325,7 @@ TEST(Migrations, FreshMemoryDatabaseReachesLatestVersion) {
 }
 
 TEST(Migrations, FileDatabaseReachesLatestVersionAndReopeningAppliesNothing) {
-  TempDir dir;
+  TempDir dir("servodrift_sqlite_");
   ExpectFreshDatabaseMigratesOnceThenNever(dir.file("m.db"), dir.file("m.db"));
 }
 

@@ -20,6 +20,8 @@
 #include <utility>
 #include <vector>
 
+#include "support/temp_dir.h"
+
 namespace servodrift::server {
 namespace {
 
@@ -30,22 +32,7 @@ constexpr double kNow = 1.8e9;  // "now" passed to InsertSamples
 constexpr double kDt = 0.1;     // 10 Hz
 constexpr double kEps = 1e-12;  // exact storage of doubles is expected
 
-class TempDir {
- public:
-  TempDir() {
-    std::string tmpl = (fs::temp_directory_path() / "servodrift_store_XXXXXX").string();
-    if (mkdtemp(tmpl.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-    path_ = tmpl;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  fs::path path_;
-};
+using servodrift::test_support::TempDir;
 
 std::unique_ptr<Store> OpenStore(const std::string& path, int max_block = 1024) {
   StoreOptions o;
@@ -590,7 +577,7 @@ TEST(Samples, CallerTransactionsGroupBatchesAndRollbackDropsThemAll) {
 }
 
 TEST(Samples, PersistAcrossReopenIncludingThePartialTailBlock) {
-  TempDir dir;
+  TempDir dir("servodrift_store_");
   const std::string path = dir.file("p.db");
   std::vector<Sample> source;
   std::int64_t run = 0;
@@ -806,7 +793,7 @@ TEST(Store, ReportsAreSavedAndListedNewestFirst) {
 // --- WAL: readers next to the writer ----------------------------------------------
 
 TEST(Store, ReadersSeeCommittedDataWhileAWriterTransactionIsOpen) {
-  TempDir dir;
+  TempDir dir("servodrift_store_");
   const std::string path = dir.file("wal.db");
   Fixture f = Make(path, 64);
   InsertOk(*f.store, f.run, Range(0, 500));
@@ -851,7 +838,7 @@ TEST(Store, ReadersSeeCommittedDataWhileAWriterTransactionIsOpen) {
 }
 
 TEST(Store, ReaderRefusesAnUnmigratedDatabase) {
-  TempDir dir;
+  TempDir dir("servodrift_store_");
   {
     auto db = Database::Open(dir.file("empty.db"));
     ASSERT_TRUE(db.ok());
