@@ -20,6 +20,7 @@
 #include "core/campaign.h"
 #include "server/csv.h"
 #include "server/fit_report.h"
+#include "server/ingest_protocol.h"
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
 #include "server/migrations.h"
@@ -229,92 +230,6 @@ void AppendCsvRow(std::string& out, const Sample& s) {
   p = std::to_chars(p, end, s.theta_y_deg, std::chars_format::fixed, 9).ptr;
   *p++ = '\n';
   out.append(buf, p);
-}
-
-struct ParsedBody {
-  std::vector<Sample> samples;
-  std::vector<std::size_t> lines;  // 1-based line of each sample
-  struct Reject {
-    std::size_t line;
-    std::string error;
-  };
-  std::vector<Reject> rejects;
-};
-
-// Splits `body` into lines (LF or CRLF), calling fn(line_no, line) for each
-// non-blank line.
-template <typename F>
-void ForEachLine(std::string_view body, F&& fn) {
-  std::size_t line_no = 0;
-  while (!body.empty()) {
-    const std::size_t nl = body.find('\n');
-    std::string_view line = body.substr(0, nl);
-    body = nl == std::string_view::npos ? std::string_view() : body.substr(nl + 1);
-    ++line_no;
-    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-    if (line.find_first_not_of(" \t") == std::string_view::npos) continue;
-    if (!fn(line_no, line)) return;
-  }
-}
-
-ParsedBody ParseCsvBody(std::string_view body) {
-  ParsedBody out;
-  std::optional<CsvColumns> cols;
-  ForEachLine(body, [&](std::size_t line_no, std::string_view line) {
-    if (!cols) {
-      auto h = ParseCsvHeader(line);
-      if (!h) {
-        out.rejects.push_back({line_no, h.error().message});
-        return false;  // nothing parses without a header
-      }
-      cols = *h;
-      return true;
-    }
-    Sample s;
-    if (auto err = ParseCsvSample(line, *cols, s)) {
-      out.rejects.push_back({line_no, *err});
-    } else {
-      out.samples.push_back(s);
-      out.lines.push_back(line_no);
-    }
-    return true;
-  });
-  return out;
-}
-
-ParsedBody ParseNdjsonBody(std::string_view body) {
-  ParsedBody out;
-  ForEachLine(body, [&](std::size_t line_no, std::string_view line) {
-    const json j = json::parse(line, nullptr, false);
-    if (j.is_discarded()) {
-      out.rejects.push_back({line_no, "invalid JSON"});
-      return true;
-    }
-    if (!j.is_object()) {
-      out.rejects.push_back({line_no, "expected a JSON object"});
-      return true;
-    }
-    Sample s;
-    const char* missing = nullptr;
-    for (auto [key, dst] : {std::pair<const char*, double*>{"t", &s.t_s},
-                            {"theta_x", &s.theta_x_deg},
-                            {"theta_y", &s.theta_y_deg}}) {
-      auto it = j.find(key);
-      if (it == j.end() || !it->is_number()) {
-        missing = key;
-        break;
-      }
-      *dst = it->get<double>();
-    }
-    if (missing != nullptr) {
-      out.rejects.push_back({line_no, std::string("missing or non-numeric '") + missing + "'"});
-      return true;
-    }
-    out.samples.push_back(s);
-    out.lines.push_back(line_no);
-    return true;
-  });
-  return out;
 }
 
 std::string MediaType(std::string_view content_type) {
