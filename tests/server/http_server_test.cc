@@ -17,106 +17,14 @@
 
 #include "server/http.h"
 #include "server/metrics.h"
+#include "support/http_client.h"
 
 namespace servodrift::server {
 namespace {
 
 using namespace std::chrono_literals;
 
-// A blocking loopback client with a receive deadline.
-class Client {
- public:
-  explicit Client(std::uint16_t port) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(port);
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
-  }
-  ~Client() {
-    if (fd_ >= 0) ::close(fd_);
-  }
-  bool connected() const { return connected_; }
-
-  bool Send(const std::string& s) {
-    return ::send(fd_, s.data(), s.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(s.size());
-  }
-
-  // Reads more bytes into buf_; false on EOF/error/timeout.
-  bool Fill(std::chrono::milliseconds timeout) {
-    pollfd p{fd_, POLLIN, 0};
-    if (::poll(&p, 1, static_cast<int>(timeout.count())) <= 0) return false;
-    char tmp[65536];
-    const ssize_t n = ::recv(fd_, tmp, sizeof tmp, 0);
-    if (n <= 0) return false;
-    buf_.append(tmp, static_cast<std::size_t>(n));
-    return true;
-  }
-
-  // True when the server closed the connection (EOF) within `timeout`.
-  bool ClosedWithin(std::chrono::milliseconds timeout) {
-    const auto end = std::chrono::steady_clock::now() + timeout;
-    while (std::chrono::steady_clock::now() < end) {
-      pollfd p{fd_, POLLIN, 0};
-      if (::poll(&p, 1, 20) > 0) {
-        char tmp[4096];
-        const ssize_t n = ::recv(fd_, tmp, sizeof tmp, 0);
-        if (n <= 0) return true;
-      }
-    }
-    return false;
-  }
-
-  struct Reply {
-    int status = 0;
-    std::string head;
-    std::string body;
-  };
-
-  // Reads one response (Content-Length or chunked).
-  std::optional<Reply> Read(std::chrono::milliseconds timeout = 5000ms) {
-    std::size_t end;
-    while ((end = buf_.find("\r\n\r\n")) == std::string::npos) {
-      if (!Fill(timeout)) return std::nullopt;
-    }
-    Reply r;
-    r.head = buf_.substr(0, end + 4);
-    buf_.erase(0, end + 4);
-    r.status = std::stoi(r.head.substr(9, 3));
-    std::string lower = r.head;
-    for (char& c : lower) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    const std::size_t cl = lower.find("content-length:");
-    if (cl != std::string::npos) {
-      const std::size_t n = std::stoul(lower.substr(cl + 15));
-      while (buf_.size() < n) {
-        if (!Fill(timeout)) return std::nullopt;
-      }
-      r.body = buf_.substr(0, n);
-      buf_.erase(0, n);
-    } else if (lower.find("transfer-encoding: chunked") != std::string::npos) {
-      for (;;) {
-        std::size_t eol;
-        while ((eol = buf_.find("\r\n")) == std::string::npos) {
-          if (!Fill(timeout)) return std::nullopt;
-        }
-        const std::size_t n = std::stoul(buf_.substr(0, eol), nullptr, 16);
-        while (buf_.size() < eol + 2 + n + 2) {
-          if (!Fill(timeout)) return std::nullopt;
-        }
-        r.body += buf_.substr(eol + 2, n);
-        buf_.erase(0, eol + 2 + n + 2);
-        if (n == 0) break;
-      }
-    }
-    return r;
-  }
-
- private:
-  int fd_ = -1;
-  bool connected_ = false;
-  std::string buf_;
-};
+using Client = test_support::HttpClient;
 
 std::string Get(const std::string& path, bool close = false) {
   return "GET " + path + " HTTP/1.1\r\nHost: x\r\n" + (close ? "Connection: close\r\n" : "") +
