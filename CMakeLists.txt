@@ -8,6 +8,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(SERVODRIFT_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SERVODRIFT_BUILD_BENCH "Build the Google Benchmark suite" ON)
+option(SERVODRIFT_FUZZ "Build the libFuzzer targets in tests/fuzz (needs Clang)" OFF)
 
 # Every dependency comes from the system (Debian 12 packages); nothing is
 # downloaded at configure time.
@@ -44,6 +45,14 @@ target_link_libraries(servodrift PRIVATE servodrift_server)
 if(SERVODRIFT_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+if(SERVODRIFT_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "SERVODRIFT_FUZZ needs Clang for libFuzzer "
+                        "(compiler: ${CMAKE_CXX_COMPILER_ID}); use `cmake --preset fuzz`")
+  endif()
+  add_subdirectory(tests/fuzz)
 endif()
 
 # --- storage: embed the schema migrations (appended for the storage layer) ---

@@ -2,8 +2,9 @@
 # servodrift: every test.
 #
 #   tests/run.sh            deps, then release build + ctest, asan-ubsan build +
-#                           ctest, clang-format check, benchmark smoke run
-#   tests/run.sh --quick    release build + ctest only (plus format and smoke)
+#                           ctest, fuzzing, clang-format check, benchmark smoke run
+#   tests/run.sh --quick    release build + ctest only (plus 5 s fuzzing, format
+#                           and smoke)
 #   tests/run.sh --bench    also run the full benchmarks (tests/bench/run.sh)
 #   tests/run.sh --no-bench-smoke   skip the benchmark smoke run
 #
@@ -11,7 +12,15 @@
 # step runs even when an earlier one failed (except the build and tests of a
 # preset whose configure failed), then a summary is printed; the exit status
 # is non-zero when any step failed.
-# Environment: SERVODRIFT_JOBS (build parallelism, default 2 = CI's cores).
+# Fuzzing: the `fuzz` preset (Clang 14, build/fuzz) builds only the libFuzzer
+# targets of tests/fuzz (CSV, NDJSON, TCP hello/line/server-message parsers);
+# each runs for a fixed time (30 s, 5 s with --quick) on a scratch copy of its
+# seed corpus tests/fuzz/corpus/<target> under build/fuzz/run/<target> (the
+# repository's corpus is never written). Each target counts as one test in
+# the final line; a crash or broken invariant fails it, and the input is kept
+# in build/fuzz/run/<target>/artifacts/ with the command that replays it.
+# Environment: SERVODRIFT_JOBS (build parallelism, default 2 = CI's cores),
+# SERVODRIFT_FUZZ_SECONDS (fuzzing time per target, overrides 30 / 5).
 # shellcheck disable=SC2317  # functions below are called through step()
 set -euo pipefail
 
@@ -35,6 +44,8 @@ done
 JOBS=${SERVODRIFT_JOBS:-2}
 PRESETS=(release)
 ((QUICK)) || PRESETS+=(asan-ubsan)
+FUZZ_TARGETS=(fuzz_csv fuzz_ndjson fuzz_ingest_line)
+FUZZ_SECONDS=${SERVODRIFT_FUZZ_SECONDS:-$((QUICK ? 5 : 30))}
 
 # --- step bookkeeping -------------------------------------------------------
 STEP_NAMES=()
@@ -114,6 +125,45 @@ format_check() {
   echo "all formatted"
 }
 
+# fuzz_run: each fuzz target for FUZZ_SECONDS on a scratch corpus; prints
+# libFuzzer's final figures and counts one test per target.
+fuzz_run() {
+  local target bin work rc failed=0 done_line artifact
+  for target in "${FUZZ_TARGETS[@]}"; do
+    bin=build/fuzz/tests/fuzz/$target
+    work=build/fuzz/run/$target
+    rm -rf "$work"
+    mkdir -p "$work/corpus" "$work/artifacts"
+    cp tests/fuzz/corpus/"$target"/* "$work/corpus/"
+    rc=0
+    "$bin" -max_total_time="$FUZZ_SECONDS" -timeout=10 -print_final_stats=1 \
+      -dict=tests/fuzz/wire.dict -artifact_prefix="$work/artifacts/" "$work/corpus" \
+      >"$work/fuzz.log" 2>&1 || rc=$?
+    # "#81234 DONE cov: 612 ft: 2301 corp: 310/14Kb lim: 4096 exec/s: 2707 rss: 80Mb"
+    done_line=$(grep -E '^#[0-9]+[[:space:]]+DONE' "$work/fuzz.log" | tail -n 1 || true)
+    printf '%-17s %s s: %s execs, %s exec/s, cov %s, ft %s, corpus %s\n' "$target" \
+      "$FUZZ_SECONDS" \
+      "$(sed -nE 's/^stat::number_of_executed_units: *([0-9]+).*/\1/p' "$work/fuzz.log")" \
+      "$(sed -nE 's/^stat::average_exec_per_sec: *([0-9]+).*/\1/p' "$work/fuzz.log")" \
+      "$(sed -nE 's/.* cov: ([0-9]+).*/\1/p' <<<"$done_line")" \
+      "$(sed -nE 's/.* ft: ([0-9]+).*/\1/p' <<<"$done_line")" \
+      "$(sed -nE 's/.* corp: ([^ ]+).*/\1/p' <<<"$done_line")"
+    if ((rc != 0)) || [[ -z "$done_line" ]] || [[ -n "$(ls -A "$work/artifacts")" ]]; then
+      echo "!!! $target: libFuzzer exit $rc; log $work/fuzz.log:" >&2
+      grep -E 'ERROR|invariant violated|runtime error|SUMMARY|^artifact_prefix|Test unit written' \
+        "$work/fuzz.log" | head -n 20 >&2 || true
+      for artifact in "$work"/artifacts/*; do
+        [[ -e "$artifact" ]] && echo "    replay: $bin $artifact" >&2
+      done
+      TESTS_FAILED=$((TESTS_FAILED + 1))
+      failed=1
+    else
+      TESTS_PASSED=$((TESTS_PASSED + 1))
+    fi
+  done
+  return "$failed"
+}
+
 bench_smoke() {
   local bin=build/release/tests/bench/servodrift_bench
   if [[ ! -x "$bin" ]]; then
@@ -151,6 +201,19 @@ for preset in "${PRESETS[@]}"; do
     record "$preset: ctest" SKIP 0
   fi
 done
+
+# Fuzzing: only the fuzz targets are built in build/fuzz.
+fuzz_step="fuzz: run (${FUZZ_SECONDS} s per target)"
+if step "fuzz: configure" cmake --preset fuzz; then
+  if step "fuzz: build" cmake --build --preset fuzz --parallel "$JOBS"; then
+    step "$fuzz_step" fuzz_run || true
+  else
+    record "$fuzz_step" SKIP 0
+  fi
+else
+  record "fuzz: build" SKIP 0
+  record "$fuzz_step" SKIP 0
+fi
 
 step "clang-format" format_check || true
 

@@ -14,6 +14,7 @@ SERVODRIFT_PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   python3-scipy python3-numpy
   clang-format
+  clang-14 libclang-rt-14-dev
 )
 
 # Prints the packages of "$@" that are not installed, one a line.

@@ -12,8 +12,12 @@ using nlohmann::json;
 // The three columns of a TCP data line, in order.
 constexpr CsvColumns kLineColumns{0, 1, 2, 3};
 
+// The whitespace csv.cc trims from fields, so a line the file parser
+// (ParseSamplesCsv) skips as blank is skipped here too.
+constexpr std::string_view kSpace = " \t\r\v\f";
+
 bool IsBlank(std::string_view line) {
-  return line.find_first_not_of(" \t\r") == std::string_view::npos;
+  return line.find_first_not_of(kSpace) == std::string_view::npos;
 }
 
 core::Error BadHello(std::string message) { return {"bad_hello", std::move(message)}; }
@@ -80,13 +84,14 @@ std::string FormatHello(const Hello& hello) {
     j["gyro"] = hello.gyro;
   }
   j["token"] = hello.token;
-  return j.dump();
+  // Replace, not throw, on invalid UTF-8 (e.g. a token from a command line).
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
 }
 
 ParsedLine ParseSampleLine(std::string_view line, Sample& out) {
   if (IsBlank(line)) return {LineKind::kSkip, {}};
   if (line.size() > kMaxSampleLineBytes) return {LineKind::kError, "line longer than 1024 bytes"};
-  const std::size_t first = line.find_first_not_of(" \t");
+  const std::size_t first = line.find_first_not_of(kSpace);
   if (line[first] == 't' || line[first] == 'T' || line[first] == '"') {
     auto header = ParseCsvHeader(line);
     if (header && header->t == 0 && header->theta_x == 1 && header->theta_y == 2 &&
@@ -103,13 +108,13 @@ std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t) {
 }
 
 std::string FormatHelloRefused(std::string_view error) {
-  return json{{"ok", false}, {"error", std::string(error)}}.dump(
-      -1, ' ', false, json::error_handler_t::replace);
+  return json{{"ok", false}, {"error", std::string(error)}}.dump(-1, ' ', false,
+                                                                 json::error_handler_t::replace);
 }
 
 std::string FormatLineError(std::string_view error, std::int64_t line) {
-  return json{{"error", std::string(error)}, {"line", line}}.dump(
-      -1, ' ', false, json::error_handler_t::replace);
+  return json{{"error", std::string(error)}, {"line", line}}.dump(-1, ' ', false,
+                                                                  json::error_handler_t::replace);
 }
 
 std::string FormatAck(std::optional<double> newest_t, std::int64_t count, std::int64_t lines) {
@@ -118,8 +123,7 @@ std::string FormatAck(std::optional<double> newest_t, std::int64_t count, std::i
 
 core::Result<ServerMessage> ParseServerMessage(std::string_view line) {
   const auto bad = [&](const char* why) {
-    return core::Error{"bad_message", std::string(why) + ": " +
-                                          std::string(line.substr(0, 200))};
+    return core::Error{"bad_message", std::string(why) + ": " + std::string(line.substr(0, 200))};
   };
   const json j = json::parse(line, nullptr, false);
   if (j.is_discarded() || !j.is_object()) return bad("not a JSON object");
