@@ -61,6 +61,12 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
       return "read_timeout_s: expected seconds in (0, 86400], got '" + v + "'";
     }
     c.limits.read_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
+  } else if (key == "ingest_idle_timeout_s") {
+    auto s = ParseNumber<double>(value);
+    if (!s || !(*s > 0) || *s > 7 * 86400) {
+      return "ingest_idle_timeout_s: expected seconds in (0, 604800], got '" + v + "'";
+    }
+    c.ingest_idle_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
   } else {
     return "unknown key '" + std::string(key) + "'";
   }

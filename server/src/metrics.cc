@@ -92,6 +92,13 @@ std::string Metrics::RenderPrometheus() const {
          std::to_string(live_connections.value()));
   Scalar(out, "counter", "connections_refused_total", "Connections refused over the cap.",
          u(connections_refused.value()));
+  Scalar(out, "gauge", "ingest_connections", "Open TCP ingest connections.",
+         std::to_string(ingest_connections.value()));
+  Scalar(out, "counter", "ingest_connections_refused_total",
+         "TCP ingest connections refused over the cap.", u(ingest_connections_refused.value()));
+  Scalar(out, "counter", "ingest_hello_refused_total",
+         "TCP ingest hellos refused (malformed, wrong token, inactive run, timeout).",
+         u(ingest_hello_refused.value()));
   Scalar(out, "counter", "fits_run_total", "Fits completed.", u(fits_run.value()));
   Scalar(out, "counter", "fits_failed_total", "Fits that ended in an error.",
          u(fits_failed.value()));

@@ -17,6 +17,7 @@
 
 #include "server/api.h"
 #include "server/http.h"
+#include "server/ingest_server.h"
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
 #include "server/store.h"
@@ -92,6 +93,11 @@ int RunServe(const ConfigOverrides& flags) {
     spdlog::error("{}", http_addr.error().message);
     return kExitConfig;
   }
+  auto ingest_addr = ParseListenAddress(config.ingest_listen);
+  if (!ingest_addr) {
+    spdlog::error("{}", ingest_addr.error().message);
+    return kExitConfig;
+  }
 
   if (config.admin_token.empty()) {
     auto token = GenerateToken();
@@ -146,10 +152,22 @@ int RunServe(const ConfigOverrides& flags) {
     return kExitRuntime;
   }
 
-  // Hook for the TCP ingest listener (issue 3 §3a): start it here on
-  // config.ingest_listen with `writer` and `metrics`, put its bound address
-  // in `ingest`, and stop it first in the shutdown sequence below.
-  const std::string ingest = "off";
+  // The TCP ingest listener (issue 3 §3a); stopped first on shutdown.
+  IngestServerOptions ingest_options;
+  ingest_options.listen = *ingest_addr;
+  ingest_options.limits = config.limits;
+  ingest_options.idle_timeout = config.ingest_idle_timeout;
+  ingest_options.io_threads = config.worker_threads;
+  IngestServer ingest_server(ingest_options, &writer, &metrics);
+  auto ingest_bound = ingest_server.Start();
+  if (!ingest_bound) {
+    spdlog::error("{}", ingest_bound.error().message);
+    http.Shutdown(std::chrono::milliseconds(0));
+    api.Stop();
+    writer.Stop();
+    return kExitRuntime;
+  }
+  const std::string ingest = FormatListenAddress(*ingest_bound);
 
   spdlog::info("listening http={} ingest={} db={}", FormatListenAddress(*bound), ingest,
                config.db_path);
@@ -158,6 +176,9 @@ int RunServe(const ConfigOverrides& flags) {
   spdlog::info("signal {}: shutting down (drain up to {} s)", received,
                std::chrono::duration_cast<std::chrono::seconds>(kDrain).count());
   const auto t0 = std::chrono::steady_clock::now();
+  // Each stage gets its own drain budget: TCP streams first (their pending
+  // lines are committed and acked while the writer still runs), then HTTP.
+  ingest_server.Shutdown(kDrain);
   http.Shutdown(kDrain);  // stop accepting; requests received get their answers
   api.Stop();             // fits already queued finish and are saved
   writer.Stop();          // everything queued is committed

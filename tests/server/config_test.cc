@@ -48,6 +48,19 @@ TEST_F(ConfigTest, Defaults) {
   EXPECT_EQ(c->limits.body_limit_bytes, 16u * 1024 * 1024);
   EXPECT_EQ(c->limits.read_timeout, std::chrono::seconds(30));
   EXPECT_EQ(c->limits.max_connections, 1024u);
+  EXPECT_EQ(c->ingest_idle_timeout, std::chrono::seconds(600));
+}
+
+TEST_F(ConfigTest, IngestIdleTimeout) {
+  auto c = ParseConfigText("ingest_idle_timeout_s = 1.5\n", "f", {});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->ingest_idle_timeout, std::chrono::milliseconds(1500));
+  for (const char* bad : {"0", "-3", "soon", "1e9"}) {
+    c = ParseConfigText(std::string("ingest_idle_timeout_s = ") + bad + "\n", "f", {});
+    ASSERT_FALSE(c.ok()) << bad;
+    EXPECT_NE(c.error().message.find("f:1: ingest_idle_timeout_s"), std::string::npos)
+        << c.error().message;
+  }
 }
 
 TEST_F(ConfigTest, FileThenEnvThenFlags) {

@@ -12,6 +12,8 @@
 //   workers                      worker threads (HTTP I/O and fit pool), ≥ 1
 //   log_format                   text | json
 //   header_limit_bytes, body_limit_bytes, read_timeout_s, max_connections
+//   ingest_idle_timeout_s        TCP ingest: seconds without input before a
+//                                connection is closed (blank lines count)
 // An unknown key, a malformed line or a bad value is an error that names the
 // file and the line ("FILE:LINE: ...").
 //
@@ -49,6 +51,7 @@ struct ServeConfig {
   int worker_threads = 2;
   std::string log_format = "text";  // "text" or "json"
   ServerLimits limits;
+  std::chrono::milliseconds ingest_idle_timeout{600'000};
 };
 
 // Values given on the command line; unset fields leave lower sources alone.

@@ -64,6 +64,10 @@ struct Metrics {
   // HTTP.
   Gauge live_connections;
   Counter connections_refused;  // over the connection cap
+  // TCP ingest listener.
+  Gauge ingest_connections;            // open, hello included
+  Counter ingest_connections_refused;  // over the connection cap
+  Counter ingest_hello_refused;        // bad hello, wrong token, inactive run, timeout
   // Fits.
   Counter fits_run;
   Counter fits_failed;
