@@ -24,6 +24,7 @@
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
 #include "server/migrations.h"
+#include "server/report.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -132,49 +133,6 @@ core::Result<core::Limits> ParseLimits(const json& j) {
     }
   }
   return l;
-}
-
-// Min/max decimation of (t, a, b) to at most max_points points: buckets of
-// consecutive samples, each giving its first and last time with per axis the
-// bucket's min and max in the order they occur (spikes survive).
-struct Decimated3 {
-  std::vector<double> t, a, b;
-};
-Decimated3 MinMaxDecimate(std::span<const double> t, std::span<const double> a,
-                          std::span<const double> b, int max_points) {
-  Decimated3 out;
-  const std::size_t n = t.size();
-  const std::size_t cap = static_cast<std::size_t>(std::max(2, max_points));
-  if (n <= cap) {
-    out.t.assign(t.begin(), t.end());
-    out.a.assign(a.begin(), a.end());
-    out.b.assign(b.begin(), b.end());
-    return out;
-  }
-  const std::size_t buckets = cap / 2;
-  const auto put = [&](double tt, double aa, double bb) {
-    out.t.push_back(tt);
-    out.a.push_back(aa);
-    out.b.push_back(bb);
-  };
-  for (std::size_t k = 0; k < buckets; ++k) {
-    const std::size_t lo = k * n / buckets, hi = (k + 1) * n / buckets;
-    if (lo >= hi) continue;
-    std::size_t amin = lo, amax = lo, bmin = lo, bmax = lo;
-    for (std::size_t i = lo; i < hi; ++i) {
-      if (a[i] < a[amin]) amin = i;
-      if (a[i] > a[amax]) amax = i;
-      if (b[i] < b[bmin]) bmin = i;
-      if (b[i] > b[bmax]) bmax = i;
-    }
-    if (hi - lo == 1) {
-      put(t[lo], a[lo], b[lo]);
-      continue;
-    }
-    put(t[lo], a[std::min(amin, amax)], b[std::min(bmin, bmax)]);
-    put(t[hi - 1], a[std::max(amin, amax)], b[std::max(bmin, bmax)]);
-  }
-  return out;
 }
 
 // Key numbers of a stored fit (for lists and the gyro history).
