@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "core/campaign.h"
+#include "server/campaign_job.h"
 #include "server/csv.h"
 #include "server/fit_report.h"
 #include "server/ingest_protocol.h"
@@ -102,79 +103,6 @@ core::Result<std::optional<std::int64_t>> QueryInt(const Request& req, const cha
   auto d = ParseInt(*v);
   if (!d) return core::Error{"bad_param", std::string(name) + ": expected an integer"};
   return std::optional<std::int64_t>(*d);
-}
-
-// Limits JSON (as stored with a run) → core::Limits. Error "invalid_argument".
-core::Result<core::Limits> ParseLimits(const json& j) {
-  core::Limits l;
-  if (j.is_null()) return l;
-  if (!j.is_object()) return core::Error{"invalid_argument", "limits must be an object"};
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    if (!it->is_number()) {
-      return core::Error{"invalid_argument", "limits." + it.key() + " must be a number"};
-    }
-    const double v = it->get<double>();
-    const std::string& k = it.key();
-    if (k == "residual_std_inner_arcsec") {
-      l.residual_std_inner_arcsec = v;
-    } else if (k == "residual_std_outer_arcsec") {
-      l.residual_std_outer_arcsec = v;
-    } else if (k == "trend_inner_abs_deg_per_h") {
-      l.trend_inner_abs_deg_per_h = v;
-    } else if (k == "trend_outer_abs_deg_per_h") {
-      l.trend_outer_abs_deg_per_h = v;
-    } else if (k == "a0_abs_deg_per_h") {
-      l.a0_abs_deg_per_h = v;
-    } else if (k == "b0_abs_deg_per_h") {
-      l.b0_abs_deg_per_h = v;
-    } else {
-      return core::Error{"invalid_argument", "unknown limit '" + k + "'"};
-    }
-  }
-  return l;
-}
-
-// Min/max decimation of (t, a, b) to at most max_points points: buckets of
-// consecutive samples, each giving its first and last time with per axis the
-// bucket's min and max in the order they occur (spikes survive).
-struct Decimated3 {
-  std::vector<double> t, a, b;
-};
-Decimated3 MinMaxDecimate(std::span<const double> t, std::span<const double> a,
-                          std::span<const double> b, int max_points) {
-  Decimated3 out;
-  const std::size_t n = t.size();
-  const std::size_t cap = static_cast<std::size_t>(std::max(2, max_points));
-  if (n <= cap) {
-    out.t.assign(t.begin(), t.end());
-    out.a.assign(a.begin(), a.end());
-    out.b.assign(b.begin(), b.end());
-    return out;
-  }
-  const std::size_t buckets = cap / 2;
-  const auto put = [&](double tt, double aa, double bb) {
-    out.t.push_back(tt);
-    out.a.push_back(aa);
-    out.b.push_back(bb);
-  };
-  for (std::size_t k = 0; k < buckets; ++k) {
-    const std::size_t lo = k * n / buckets, hi = (k + 1) * n / buckets;
-    if (lo >= hi) continue;
-    std::size_t amin = lo, amax = lo, bmin = lo, bmax = lo;
-    for (std::size_t i = lo; i < hi; ++i) {
-      if (a[i] < a[amin]) amin = i;
-      if (a[i] > a[amax]) amax = i;
-      if (b[i] < b[bmin]) bmin = i;
-      if (b[i] > b[bmax]) bmax = i;
-    }
-    if (hi - lo == 1) {
-      put(t[lo], a[lo], b[lo]);
-      continue;
-    }
-    put(t[lo], a[std::min(amin, amax)], b[std::min(bmin, bmax)]);
-    put(t[hi - 1], a[std::max(amin, amax)], b[std::max(bmin, bmax)]);
-  }
-  return out;
 }
 
 // Key numbers of a stored fit (for lists and the gyro history).
@@ -755,8 +683,19 @@ struct Api::Impl {
   void RunFit(std::int64_t run_id, core::Method method, std::optional<double> fit_from,
               std::optional<double> fit_to, std::optional<double> eval_from,
               std::optional<double> eval_to, const Reply& reply) {
-    auto run = readers.With([&](StoreReader& r) { return r.GetRun(run_id); });
-    if (!run) return reply(Response::FromError(run.error()));
+    struct RunAndLimits {
+      RunInfo run;
+      EffectiveLimits limits;
+    };
+    auto loaded = readers.With([&](StoreReader& r) -> core::Result<RunAndLimits> {
+      auto info = r.GetRun(run_id);
+      if (!info) return info.error();
+      auto limits = r.EffectiveLimitsOf(*info);
+      if (!limits) return limits.error();
+      return RunAndLimits{std::move(info).value(), std::move(limits).value()};
+    });
+    if (!loaded) return reply(Response::FromError(loaded.error()));
+    const RunInfo* run = &loaded->run;
     if (!run->first_t) {
       return reply(Response::Error(422, "empty_window", "the run has no samples yet"));
     }
@@ -779,26 +718,18 @@ struct Api::Impl {
     if (series->empty() || !(series->t_s.front() < to)) {
       return reply(Response::Error(422, "empty_window", "no samples in the fit window"));
     }
-    core::CampaignOptions copt;
-    copt.fit.method = method;
-    auto limits = ParseLimits(ParseOrEmpty(run->limits_json));
+    // The limits: the run's own, else its gyro model's profile, else the
+    // defaults (issue 4 §1) — the same as a scheduled fit of the window.
+    auto limits = ParseLimits(ParseOrEmpty(loaded->limits.limits_json));
     if (!limits) return reply(Response::FromError(limits.error()));
-    copt.limits = *limits;
-    // RunCampaign measures windows from the first sample it is given.
-    copt.plan.warmup_h = 0;
-    copt.plan.fit_h = (to - series->t_s.front()) / kSecondsPerHour;
-    copt.plan.eval_h = (until - to) / kSecondsPerHour;
-    core::Result<core::CampaignResult> result = core::RunCampaign(*series, copt);
-    if (!result) {
+    core::Result<FitOutcome> outcome = RunWindowFit(*series, WindowSpec{from, to, until}, *limits,
+                                                    method, options.stored_residual_points);
+    if (!outcome) {
       metrics->fits_failed.Inc();
-      return reply(Response::FromError(result.error()));
+      return reply(Response::FromError(outcome.error()));
     }
-    json j = CampaignToJson(*result, copt);
-    json stored = j;
-    const core::Evaluation& ev = result->evaluation;
-    Decimated3 res =
-        MinMaxDecimate(ev.t_s, ev.inner_arcsec, ev.outer_arcsec, options.stored_residual_points);
-    stored["residual_series"] = {{"t", res.t}, {"inner_arcsec", res.a}, {"outer_arcsec", res.b}};
+    json j = std::move(outcome.value().result);
+    const json& stored = outcome->stored;
     FitSpec spec;
     spec.run_id = run_id;
     spec.method = core::MethodName(method);

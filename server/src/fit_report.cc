@@ -28,6 +28,8 @@ void Put(json& o, const std::string& key, const core::Estimate& e) {
   o[key + "_se"] = Num(e.se);
 }
 
+}  // namespace
+
 json WindowToJson(const core::WindowInfo& w) {
   json gaps = json::array();
   // A pathological record can hold thousands of gaps; the count and the
@@ -48,6 +50,8 @@ json WindowToJson(const core::WindowInfo& w) {
           {"gaps_truncated", w.gaps.size() > kMaxGaps},
           {"longest_gap_s", Num(w.longest_gap_s)}};
 }
+
+namespace {
 
 json AxisToJson(const core::AxisModel& a, const char* prefix) {
   const std::string p = prefix;

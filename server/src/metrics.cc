@@ -95,6 +95,15 @@ std::string Metrics::RenderPrometheus() const {
   Scalar(out, "counter", "fits_run_total", "Fits completed.", u(fits_run.value()));
   Scalar(out, "counter", "fits_failed_total", "Fits that ended in an error.",
          u(fits_failed.value()));
+  Scalar(out, "counter", "scheduled_fits_run_total", "Scheduled window fits stored (status ok).",
+         u(scheduled_fits_run.value()));
+  Scalar(out, "counter", "scheduled_fits_failed_total",
+         "Scheduled window results stored as failed.", u(scheduled_fits_failed.value()));
+  Scalar(out, "counter", "scheduled_insufficient_data_total",
+         "Scheduled windows stored as insufficient_data (below minimum coverage).",
+         u(scheduled_insufficient_data.value()));
+  Scalar(out, "gauge", "jobs_queued", "Scheduled window jobs waiting in the job table.",
+         std::to_string(jobs_queued.value()));
   out += "# HELP servodrift_http_requests_total HTTP requests by route and status.\n";
   out += "# TYPE servodrift_http_requests_total counter\n";
   std::lock_guard lock(http_mu_);

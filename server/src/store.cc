@@ -118,25 +118,6 @@ std::int64_t BoundKey(double t_s) {
 
 core::Error NotFound(std::string what) { return core::Error{"not_found", std::move(what)}; }
 
-// --- JSON of the plan -----------------------------------------------------------
-
-std::string PlanJson(const TestPlan& p) {
-  return nlohmann::json{{"warmup_h", p.warmup_h}, {"fit_h", p.fit_h}, {"eval_h", p.eval_h}}.dump();
-}
-
-TestPlan ParsePlan(std::string_view text) {
-  TestPlan p;
-  const auto j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
-  if (!j.is_object()) return p;
-  auto get = [&](const char* key, double& out) {
-    if (auto it = j.find(key); it != j.end() && it->is_number()) out = it->get<double>();
-  };
-  get("warmup_h", p.warmup_h);
-  get("fit_h", p.fit_h);
-  get("eval_h", p.eval_h);
-  return p;
-}
-
 // --- write scope ----------------------------------------------------------------
 
 // Joins the caller's transaction through a savepoint, or opens its own
@@ -194,6 +175,32 @@ class WriteScope {
   } while (0)
 
 }  // namespace
+
+// --- JSON of the plan -----------------------------------------------------------
+
+std::string PlanJson(const TestPlan& p) {
+  return nlohmann::json{{"warmup_h", p.warmup_h},
+                        {"fit_h", p.fit_h},
+                        {"eval_h", p.eval_h},
+                        {"min_coverage", p.min_coverage},
+                        {"rolling", p.rolling}}
+      .dump();
+}
+
+TestPlan ParsePlan(std::string_view text) {
+  TestPlan p;
+  const auto j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (!j.is_object()) return p;
+  auto get = [&](const char* key, double& out) {
+    if (auto it = j.find(key); it != j.end() && it->is_number()) out = it->get<double>();
+  };
+  get("warmup_h", p.warmup_h);
+  get("fit_h", p.fit_h);
+  get("eval_h", p.eval_h);
+  get("min_coverage", p.min_coverage);
+  if (auto it = j.find("rolling"); it != j.end() && it->is_boolean()) p.rolling = it->get<bool>();
+  return p;
+}
 
 // --- tokens ------------------------------------------------------------------------
 
@@ -387,11 +394,14 @@ FitRecord ReadFitRow(const Statement& st) {
   f.result_json = st.ColumnText(8);
   f.created_at = st.ColumnDouble(9);
   f.stale = st.ColumnInt64(10) != 0;
+  if (!st.ColumnIsNull(11)) f.window_key = std::string(st.ColumnText(11));
+  f.status = st.ColumnText(12);
+  f.current = st.ColumnInt64(13) != 0;
   return f;
 }
 constexpr const char* kFitColumns =
     "SELECT id, run_id, method, trigger, fit_from, fit_to, eval_from, eval_to, result_json, "
-    "created_at, stale FROM fits ";
+    "created_at, stale, window_key, status, current FROM fits ";
 }  // namespace
 
 core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
@@ -604,6 +614,131 @@ core::Result<core::Series> StoreReader::LoadSeries(std::int64_t run_id, const Ti
   return s;
 }
 
+core::Result<std::int64_t> StoreReader::CountSamples(std::int64_t run_id, const TimeRange& range) {
+  auto exists = RunExists(run_id);
+  if (!exists.ok()) return exists.error();
+  if (!*exists) return NotFound("no run " + std::to_string(run_id));
+  const std::int64_t from = BoundKey(range.from_s), to = BoundKey(range.to_s);
+  if (from > to) return std::int64_t{0};
+  SD_TRY_STMT(st, *db_,
+              std::string("SELECT block_start_us, block_end_us, count ") + kBlocksInRange);
+  st->Bind(1, run_id).Bind(2, from).Bind(3, to);
+  std::vector<std::int64_t> edges;  // start keys of blocks only partly inside
+  std::int64_t n = 0;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    if (st->ColumnInt64(0) >= from && st->ColumnInt64(1) <= to) {
+      n += st->ColumnInt64(2);
+    } else {
+      edges.push_back(st->ColumnInt64(0));
+    }
+  }
+  SD_TRY_STMT(blob, *db_,
+              "SELECT count, data FROM sample_blocks WHERE run_id = ?1 AND block_start_us = ?2");
+  std::vector<Rec> recs;
+  for (std::int64_t start : edges) {
+    blob->Reset();
+    blob->Bind(1, run_id).Bind(2, start);
+    auto row = blob->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) continue;
+    SD_TRY(Decode(blob->ColumnBlob(1), blob->ColumnInt64(0), recs));
+    n += std::count_if(recs.begin(), recs.end(),
+                       [&](const Rec& r) { return r.t_us >= from && r.t_us <= to; });
+  }
+  return n;
+}
+
+// --- campaigns ------------------------------------------------------------------------
+
+core::Result<AcceptanceProfile> StoreReader::GetProfile(std::string_view model) {
+  SD_TRY_STMT(st, *db_,
+              "SELECT model, limits_json, updated_at FROM acceptance_profiles WHERE model = ?1");
+  st->Bind(1, model);
+  auto row = st->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return NotFound("no acceptance profile for model '" + std::string(model) + "'");
+  return AcceptanceProfile{std::string(st->ColumnText(0)), std::string(st->ColumnText(1)),
+                           st->ColumnDouble(2)};
+}
+
+core::Result<std::vector<AcceptanceProfile>> StoreReader::ListProfiles() {
+  SD_TRY_STMT(st, *db_,
+              "SELECT model, limits_json, updated_at FROM acceptance_profiles ORDER BY model");
+  std::vector<AcceptanceProfile> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.push_back(AcceptanceProfile{std::string(st->ColumnText(0)), std::string(st->ColumnText(1)),
+                                    st->ColumnDouble(2)});
+  }
+  return out;
+}
+
+core::Result<EffectiveLimits> StoreReader::EffectiveLimitsOf(const RunInfo& run) {
+  const auto own = nlohmann::json::parse(run.limits_json, nullptr, /*allow_exceptions=*/false);
+  if (own.is_object() && !own.empty()) return EffectiveLimits{run.limits_json, "run"};
+  if (!run.gyro_model.empty()) {
+    auto profile = GetProfile(run.gyro_model);
+    if (profile.ok()) return EffectiveLimits{profile->limits_json, "profile"};
+    if (profile.error().code != "not_found") return profile.error();
+  }
+  return EffectiveLimits{"{}", "default"};
+}
+
+core::Result<std::vector<WindowResult>> StoreReader::ListWindowResults(std::int64_t run_id) {
+  SD_TRY_STMT(st, *db_,
+              "SELECT id, window_key, status, stale, fit_from, fit_to, eval_to, created_at "
+              "FROM fits WHERE run_id = ?1 AND current = 1 AND window_key IS NOT NULL "
+              "ORDER BY fit_from, window_key");
+  st->Bind(1, run_id);
+  std::vector<WindowResult> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    WindowResult w;
+    w.fit_id = st->ColumnInt64(0);
+    w.window_key = st->ColumnText(1);
+    w.status = st->ColumnText(2);
+    w.stale = st->ColumnInt64(3) != 0;
+    w.fit_from = st->ColumnDouble(4);
+    w.fit_to = st->ColumnDouble(5);
+    w.eval_to = st->ColumnDouble(6);
+    w.created_at = st->ColumnDouble(7);
+    out.push_back(std::move(w));
+  }
+  return out;
+}
+
+core::Result<std::vector<std::int64_t>> StoreReader::ListRunsToSchedule() {
+  SD_TRY_STMT(st, *db_,
+              "SELECT r.id FROM runs r WHERE r.status = 'active' "
+              "OR NOT EXISTS (SELECT 1 FROM fits f WHERE f.run_id = r.id AND "
+              "f.window_key = 'campaign' AND f.current = 1) "
+              "OR EXISTS (SELECT 1 FROM fits f WHERE f.run_id = r.id AND "
+              "f.window_key IS NOT NULL AND f.current = 1 AND f.stale = 1) ORDER BY r.id");
+  std::vector<std::int64_t> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.push_back(st->ColumnInt64(0));
+  }
+  return out;
+}
+
+core::Result<std::int64_t> StoreReader::CountJobs(JobState state) {
+  SD_TRY_STMT(st, *db_, "SELECT COUNT(*) FROM jobs WHERE state = ?1");
+  st->Bind(1, JobStateName(state));
+  auto row = st->Step();
+  if (!row.ok()) return row.error();
+  return st->ColumnInt64(0);
+}
+
 namespace {
 
 // Min/max accumulator of one decimation bucket.
@@ -799,7 +934,7 @@ core::Result<FitRecord> StoreReader::GetFit(std::int64_t fit_id) {
 core::Result<JobRecord> StoreReader::GetJob(std::int64_t job_id) {
   SD_TRY_STMT(st, *db_,
               "SELECT id, run_id, kind, window_from, window_to, payload_json, state, attempts, "
-              "result_json, created_at, updated_at FROM jobs WHERE id = ?1");
+              "result_json, created_at, updated_at, window_key FROM jobs WHERE id = ?1");
   st->Bind(1, job_id);
   auto row = st->Step();
   if (!row.ok()) return row.error();
@@ -816,12 +951,14 @@ core::Result<JobRecord> StoreReader::GetJob(std::int64_t job_id) {
   j.result_json = st->ColumnText(8);
   j.created_at = st->ColumnDouble(9);
   j.updated_at = st->ColumnDouble(10);
+  if (!st->ColumnIsNull(11)) j.window_key = std::string(st->ColumnText(11));
   return j;
 }
 
 core::Result<std::vector<ReportRecord>> StoreReader::ListReports(int limit) {
   SD_TRY_STMT(st, *db_,
-              "SELECT id, since, until, created_at FROM reports ORDER BY id DESC LIMIT ?1");
+              "SELECT id, since, until, created_at, kind, run_id FROM reports "
+              "ORDER BY id DESC LIMIT ?1");
   st->Bind(1, std::clamp(limit, 1, 1000));
   std::vector<ReportRecord> out;
   for (;;) {
@@ -833,6 +970,8 @@ core::Result<std::vector<ReportRecord>> StoreReader::ListReports(int limit) {
     r.since = st->ColumnDouble(1);
     r.until = st->ColumnDouble(2);
     r.created_at = st->ColumnDouble(3);
+    r.kind = st->ColumnText(4);
+    if (!st->ColumnIsNull(5)) r.run_id = st->ColumnInt64(5);
     out.push_back(std::move(r));
   }
   return out;
@@ -840,7 +979,8 @@ core::Result<std::vector<ReportRecord>> StoreReader::ListReports(int limit) {
 
 core::Result<ReportRecord> StoreReader::GetReport(std::int64_t report_id) {
   SD_TRY_STMT(st, *db_,
-              "SELECT id, since, until, json, html, created_at FROM reports WHERE id = ?1");
+              "SELECT id, since, until, json, html, created_at, kind, run_id FROM reports "
+              "WHERE id = ?1");
   st->Bind(1, report_id);
   auto row = st->Step();
   if (!row.ok()) return row.error();
@@ -852,6 +992,8 @@ core::Result<ReportRecord> StoreReader::GetReport(std::int64_t report_id) {
   r.json = st->ColumnText(3);
   r.html = st->ColumnText(4);
   r.created_at = st->ColumnDouble(5);
+  r.kind = st->ColumnText(6);
+  if (!st->ColumnIsNull(7)) r.run_id = st->ColumnInt64(7);
   return r;
 }
 
@@ -1149,6 +1291,9 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
       !std::isfinite(p.fit_h) || !std::isfinite(p.eval_h)) {
     return core::Error{"invalid_argument", "plan durations must be finite and >= 0"};
   }
+  if (!(p.min_coverage >= 0 && p.min_coverage <= 1)) {
+    return core::Error{"invalid_argument", "plan min_coverage must be within [0, 1]"};
+  }
   DropTailsIfStale();
   auto scope = WriteScope::Open(db_);
   if (!scope.ok()) return scope.error();
@@ -1317,6 +1462,159 @@ core::Result<std::int64_t> Store::SaveReport(double since, double until, std::st
   st->Bind(1, since).Bind(2, until).Bind(3, json).Bind(4, html).Bind(5, NowUnixSeconds());
   SD_TRY(st->Run());
   return db_.LastInsertRowId();
+}
+
+core::Result<std::int64_t> Store::SaveReport(const ReportSpec& report) {
+  if (report.kind != "nightly" && report.kind != "on_demand" && report.kind != "run") {
+    return core::Error{"invalid_argument", "unknown report kind '" + report.kind + "'"};
+  }
+  if (report.kind == "run" && !report.run_id) {
+    return core::Error{"invalid_argument", "a run report needs a run_id"};
+  }
+  SD_TRY_STMT(st, db_,
+              "INSERT INTO reports(since, until, json, html, created_at, kind, run_id) "
+              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
+  st->Bind(1, report.since)
+      .Bind(2, report.until)
+      .Bind(3, report.json)
+      .Bind(4, report.html)
+      .Bind(5, NowUnixSeconds())
+      .Bind(6, report.kind)
+      .Bind(7, report.run_id);
+  auto s = st->Run();
+  if (!s.ok()) {
+    if (s.error().code == "sqlite_constraint" && report.run_id) {
+      return NotFound("no run " + std::to_string(*report.run_id));
+    }
+    return s.error();
+  }
+  return db_.LastInsertRowId();
+}
+
+// --- campaigns ------------------------------------------------------------------------
+
+Status Store::SetProfile(std::string_view model, std::string_view limits_json) {
+  if (model.empty()) return core::Error{"invalid_argument", "gyro model is empty"};
+  const auto j = nlohmann::json::parse(limits_json, nullptr, /*allow_exceptions=*/false);
+  if (!j.is_object()) return core::Error{"invalid_argument", "limits must be a JSON object"};
+  SD_TRY_STMT(st, db_,
+              "INSERT INTO acceptance_profiles(model, limits_json, updated_at) VALUES (?1, ?2, ?3) "
+              "ON CONFLICT(model) DO UPDATE SET limits_json = excluded.limits_json, "
+              "updated_at = excluded.updated_at");
+  st->Bind(1, model).Bind(2, j.dump()).Bind(3, NowUnixSeconds());
+  return st->Run();
+}
+
+core::Result<SavedWindowResult> Store::SaveWindowResult(const WindowResultSpec& spec) {
+  if (spec.window_key.empty()) return core::Error{"invalid_argument", "window_key is empty"};
+  if (spec.status != "ok" && spec.status != "insufficient_data" && spec.status != "failed") {
+    return core::Error{"invalid_argument", "unknown result status '" + spec.status + "'"};
+  }
+  const FitSpec& fit = spec.fit;
+  DropTailsIfStale();
+  auto scope = WriteScope::Open(db_);
+  if (!scope.ok()) return scope.error();
+  auto exists = reader_->RunExists(fit.run_id);
+  if (!exists.ok()) return exists.error();
+  if (!*exists) return NotFound("no run " + std::to_string(fit.run_id));
+
+  SavedWindowResult out;
+  if (spec.loaded_samples >= 0) {
+    auto now = reader_->CountSamples(fit.run_id, TimeRange{fit.fit_from, fit.eval_to});
+    if (!now.ok()) return now.error();
+    out.stale = *now != spec.loaded_samples;
+  }
+  {
+    SD_TRY_STMT(retire, db_,
+                "UPDATE fits SET current = 0 WHERE run_id = ?1 AND window_key = ?2 AND "
+                "current = 1 RETURNING id");
+    retire->Bind(1, fit.run_id).Bind(2, spec.window_key);
+    auto row = retire->Step();
+    if (!row.ok()) return row.error();
+    if (*row) {
+      out.retired_fit_id = retire->ColumnInt64(0);
+      auto done = retire->Step();  // at most one row (unique index); completes the update
+      if (!done.ok()) return done.error();
+    }
+  }
+  SD_TRY_STMT(st, db_,
+              "INSERT INTO fits(run_id, method, trigger, fit_from, fit_to, eval_from, eval_to, "
+              "result_json, created_at, stale, window_key, status, current) "
+              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, 1)");
+  st->Bind(1, fit.run_id)
+      .Bind(2, fit.method)
+      .Bind(3, fit.trigger)
+      .Bind(4, fit.fit_from)
+      .Bind(5, fit.fit_to)
+      .Bind(6, fit.eval_from)
+      .Bind(7, fit.eval_to)
+      .Bind(8, fit.result_json)
+      .Bind(9, NowUnixSeconds())
+      .Bind(10, std::int64_t{out.stale ? 1 : 0})
+      .Bind(11, spec.window_key)
+      .Bind(12, spec.status);
+  SD_TRY(st->Run());
+  out.fit_id = db_.LastInsertRowId();
+  SD_TRY(scope.value().Commit());
+  return out;
+}
+
+core::Result<std::optional<std::int64_t>> Store::EnqueueWindowJob(std::int64_t run_id,
+                                                                  std::string_view window_key,
+                                                                  double fit_from, double eval_to,
+                                                                  std::string_view payload_json) {
+  if (window_key.empty()) return core::Error{"invalid_argument", "window_key is empty"};
+  auto exists = reader_->RunExists(run_id);
+  if (!exists.ok()) return exists.error();
+  if (!*exists) return NotFound("no run " + std::to_string(run_id));
+  // The "not needed" test runs in the writer's transaction, so a result saved
+  // after the planner read its snapshot is taken into account.
+  SD_TRY_STMT(st, db_,
+              "INSERT INTO jobs(run_id, kind, window_from, window_to, payload_json, created_at, "
+              "updated_at, window_key) SELECT ?1, 'window_fit', ?2, ?3, ?4, ?5, ?5, ?6 "
+              "WHERE NOT EXISTS (SELECT 1 FROM fits WHERE run_id = ?1 AND window_key = ?6 AND "
+              "current = 1 AND stale = 0 AND abs(fit_from - ?2) <= 1e-6 AND "
+              "abs(eval_to - ?3) <= 1e-6) "
+              "ON CONFLICT DO NOTHING");
+  st->Bind(1, run_id)
+      .Bind(2, fit_from)
+      .Bind(3, eval_to)
+      .Bind(4, payload_json.empty() ? std::string_view("{}") : payload_json)
+      .Bind(5, NowUnixSeconds())
+      .Bind(6, window_key);
+  SD_TRY(st->Run());
+  if (db_.Changes() == 0) return std::optional<std::int64_t>();
+  return std::optional<std::int64_t>(db_.LastInsertRowId());
+}
+
+core::Result<std::optional<JobRecord>> Store::ClaimWindowJob() {
+  std::int64_t id = 0;
+  {
+    SD_TRY_STMT(st, db_,
+                "UPDATE jobs SET state = 'running', attempts = attempts + 1, updated_at = ?1 "
+                "WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND window_key IS NOT "
+                "NULL ORDER BY id LIMIT 1) RETURNING id");
+    st->Bind(1, NowUnixSeconds());
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) return std::optional<JobRecord>();
+    id = st->ColumnInt64(0);
+    auto done = st->Step();
+    if (!done.ok()) return done.error();
+  }
+  auto job = reader_->GetJob(id);
+  if (!job.ok()) return job.error();
+  return std::optional<JobRecord>(std::move(job).value());
+}
+
+Status Store::ReleaseJob(std::int64_t job_id) {
+  SD_TRY_STMT(st, db_,
+              "UPDATE jobs SET state = 'queued', updated_at = ?2 WHERE id = ?1 AND "
+              "state = 'running'");
+  st->Bind(1, job_id).Bind(2, NowUnixSeconds());
+  SD_TRY(st->Run());
+  if (db_.Changes() == 0) return NotFound("no running job " + std::to_string(job_id));
+  return OkStatus();
 }
 
 }  // namespace servodrift::server

@@ -849,5 +849,247 @@ TEST(Store, ReaderRefusesAnUnmigratedDatabase) {
   EXPECT_EQ(StoreReader::Open(dir.file("missing.db")).error().code, "sqlite_cantopen");
 }
 
+// --- campaigns (issue 4) -----------------------------------------------------------
+
+std::int64_t CountWhere(Store& store, const std::string& sql) {
+  auto st = store.db().Prepare(sql);
+  if (!st.ok()) throw std::runtime_error(st.error().message);
+  auto row = st.value().Step();
+  if (!row.ok() || !*row) throw std::runtime_error("no row");
+  return st.value().ColumnInt64(0);
+}
+
+TEST(Campaigns, PlanJsonKeepsNewFieldsAndReadsOldPlans) {
+  TestPlan p{1, 12, 6};
+  p.min_coverage = 0.75;
+  p.rolling = true;
+  const TestPlan back = ParsePlan(PlanJson(p));
+  EXPECT_EQ(back.warmup_h, 1);
+  EXPECT_EQ(back.fit_h, 12);
+  EXPECT_EQ(back.eval_h, 6);
+  EXPECT_EQ(back.min_coverage, 0.75);
+  EXPECT_TRUE(back.rolling);
+  // A plan stored before min_coverage/rolling existed.
+  const TestPlan old = ParsePlan(R"({"warmup_h":2,"fit_h":3,"eval_h":4})");
+  EXPECT_EQ(old.warmup_h, 2);
+  EXPECT_EQ(old.min_coverage, 0.9);
+  EXPECT_FALSE(old.rolling);
+
+  Fixture f = Make(":memory:");
+  RunSpec spec;
+  spec.gyro_serial = "G-P";
+  spec.table_name = "T1";
+  spec.plan = p;
+  auto run = f.store->CreateRun(spec);
+  ASSERT_TRUE(run.ok());
+  EXPECT_TRUE(f.store->reader().GetRun(run->id)->plan.rolling);
+  EXPECT_EQ(f.store->reader().GetRun(run->id)->plan.min_coverage, 0.75);
+  spec.plan.min_coverage = 1.5;
+  EXPECT_EQ(f.store->CreateRun(spec).error().code, "invalid_argument");
+}
+
+TEST(Campaigns, ProfilesAndEffectiveLimitsPrecedence) {
+  Fixture f = Make(":memory:");  // gyro model FOG-X, run limits "{}"
+  StoreReader& r = f.store->reader();
+  EXPECT_EQ(r.GetProfile("FOG-X").error().code, "not_found");
+  auto run = r.GetRun(f.run);
+  ASSERT_TRUE(run.ok());
+  auto eff = r.EffectiveLimitsOf(*run);
+  ASSERT_TRUE(eff.ok());
+  EXPECT_EQ(eff->source, "default");
+  EXPECT_EQ(eff->limits_json, "{}");
+
+  ASSERT_TRUE(f.store->SetProfile("FOG-X", R"({"residual_std_inner_arcsec": 5})").ok());
+  ASSERT_TRUE(f.store->SetProfile("FOG-X", R"({"residual_std_inner_arcsec": 4})").ok());
+  ASSERT_TRUE(f.store->SetProfile("AAA", R"({})").ok());
+  EXPECT_EQ(f.store->SetProfile("", "{}").error().code, "invalid_argument");
+  EXPECT_EQ(f.store->SetProfile("M", "[1]").error().code, "invalid_argument");
+  auto list = r.ListProfiles();
+  ASSERT_TRUE(list.ok());
+  ASSERT_EQ(list->size(), 2u);
+  EXPECT_EQ((*list)[0].model, "AAA");
+  EXPECT_EQ((*list)[1].limits_json, R"({"residual_std_inner_arcsec":4})");  // replaced
+  eff = r.EffectiveLimitsOf(*run);
+  EXPECT_EQ(eff->source, "profile");
+  EXPECT_EQ(eff->limits_json, R"({"residual_std_inner_arcsec":4})");
+
+  // A run naming its own limits uses them, whatever its model's profile.
+  RunSpec spec;
+  spec.gyro_serial = "G-001";
+  spec.table_name = "T1";
+  spec.limits_json = R"({"residual_std_outer_arcsec":3})";
+  auto own = f.store->CreateRun(spec);
+  ASSERT_TRUE(own.ok());
+  eff = r.EffectiveLimitsOf(*r.GetRun(own->id));
+  EXPECT_EQ(eff->source, "run");
+  EXPECT_EQ(eff->limits_json, R"({"residual_std_outer_arcsec":3})");
+}
+
+TEST(Campaigns, CountSamplesIsExactAcrossBlockEdges) {
+  Fixture f = Make(":memory:", 64);
+  InsertOk(*f.store, f.run, Range(0, 1000));
+  StoreReader& r = f.store->reader();
+  for (auto [a, b] : {std::pair<int, int>{0, 999}, {10, 20}, {63, 64}, {100, 900}, {999, 999}}) {
+    const TimeRange range{At(a).t_s, At(b).t_s};
+    std::int64_t expected = 0;
+    ASSERT_TRUE(r.ReadSamples(f.run, range, [&](std::span<const Sample> s) {
+                   expected += static_cast<std::int64_t>(s.size());
+                   return true;
+                 }).ok());
+    EXPECT_EQ(*r.CountSamples(f.run, range), expected) << a << ".." << b;
+    EXPECT_EQ(expected, b - a + 1);
+  }
+  EXPECT_EQ(*r.CountSamples(f.run, TimeRange{kT0 - 100, kT0 - 1}), 0);
+  EXPECT_EQ(r.CountSamples(999, {}).error().code, "not_found");
+}
+
+WindowResultSpec WindowSpecFor(std::int64_t run, const std::string& key, int from, int to) {
+  WindowResultSpec w;
+  w.fit = FitSpec{run,
+                  "refined",
+                  "schedule",
+                  At(from).t_s,
+                  At((from + to) / 2).t_s,
+                  At((from + to) / 2).t_s,
+                  At(to).t_s,
+                  R"({"n":1})"};
+  w.window_key = key;
+  return w;
+}
+
+TEST(Campaigns, SaveWindowResultKeepsExactlyOneCurrentResult) {
+  Fixture f = Make(":memory:");
+  InsertOk(*f.store, f.run, Range(0, 500));
+  auto first = f.store->SaveWindowResult(WindowSpecFor(f.run, "campaign", 0, 400));
+  ASSERT_TRUE(first.ok()) << first.error().message;
+  EXPECT_FALSE(first->retired_fit_id);
+  WindowResultSpec again = WindowSpecFor(f.run, "campaign", 0, 400);
+  again.status = "insufficient_data";
+  auto second = f.store->SaveWindowResult(again);
+  ASSERT_TRUE(second.ok());
+  EXPECT_EQ(second->retired_fit_id, first->fit_id);
+  ASSERT_TRUE(f.store->SaveWindowResult(WindowSpecFor(f.run, "day-1", 0, 200)).ok());
+
+  StoreReader& r = f.store->reader();
+  EXPECT_FALSE(r.GetFit(first->fit_id)->current);
+  const FitRecord now = *r.GetFit(second->fit_id);
+  EXPECT_TRUE(now.current);
+  EXPECT_EQ(now.status, "insufficient_data");
+  EXPECT_EQ(now.window_key, "campaign");
+  EXPECT_EQ(now.trigger, "schedule");
+  auto results = r.ListWindowResults(f.run);
+  ASSERT_TRUE(results.ok());
+  ASSERT_EQ(results->size(), 2u);
+  EXPECT_EQ(CountWhere(*f.store,
+                       "SELECT COUNT(*) FROM fits WHERE window_key = 'campaign' AND current = 1"),
+            1);
+  // The database itself refuses a second current result of a window.
+  EXPECT_FALSE(f.store->db()
+                   .Exec("INSERT INTO fits(run_id, method, fit_from, fit_to, eval_from, eval_to, "
+                         "result_json, created_at, window_key) VALUES (" +
+                         std::to_string(f.run) + ", 'x', 0, 1, 1, 2, '{}', 0, 'campaign')")
+                   .ok());
+  // Manual fits (no window) are unaffected and stay current.
+  ASSERT_TRUE(f.store->SaveFit(WindowSpecFor(f.run, "", 0, 400).fit).ok());
+  ASSERT_TRUE(f.store->SaveFit(WindowSpecFor(f.run, "", 0, 400).fit).ok());
+  EXPECT_EQ(r.ListWindowResults(f.run)->size(), 2u);
+
+  EXPECT_EQ(f.store->SaveWindowResult(WindowSpecFor(999, "campaign", 0, 400)).error().code,
+            "not_found");
+  WindowResultSpec bad = WindowSpecFor(f.run, "campaign", 0, 400);
+  bad.status = "maybe";
+  EXPECT_EQ(f.store->SaveWindowResult(bad).error().code, "invalid_argument");
+}
+
+TEST(Campaigns, SaveWindowResultStoresStaleWhenTheWindowChangedMidJob) {
+  Fixture f = Make(":memory:");
+  InsertOk(*f.store, f.run, Range(0, 100));
+  InsertOk(*f.store, f.run, Range(150, 400));
+  WindowResultSpec spec = WindowSpecFor(f.run, "campaign", 0, 300);
+  spec.loaded_samples =
+      *f.store->reader().CountSamples(f.run, {spec.fit.fit_from, spec.fit.eval_to});
+  EXPECT_EQ(spec.loaded_samples, 251);
+  auto same = f.store->SaveWindowResult(spec);
+  ASSERT_TRUE(same.ok());
+  EXPECT_FALSE(same->stale);
+  // Late samples were committed while the "job" ran: stored already stale.
+  InsertOk(*f.store, f.run, Range(120, 130));
+  auto late = f.store->SaveWindowResult(spec);
+  ASSERT_TRUE(late.ok());
+  EXPECT_TRUE(late->stale);
+  EXPECT_TRUE(f.store->reader().GetFit(late->fit_id)->stale);
+  EXPECT_TRUE(f.store->reader().ListWindowResults(f.run)->front().stale);
+}
+
+TEST(Campaigns, WindowJobsAreQueuedOnlyWhenNeeded) {
+  Fixture f = Make(":memory:");
+  InsertOk(*f.store, f.run, Range(0, 500));
+  const double from = At(0).t_s, to = At(400).t_s;
+  auto a = f.store->EnqueueWindowJob(f.run, "campaign", from, to, R"({"fit_to":1})");
+  ASSERT_TRUE(a.ok());
+  ASSERT_TRUE(a->has_value());
+  // Already queued: not again (partial unique index), nor while running.
+  EXPECT_FALSE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
+  ASSERT_TRUE(f.store->EnqueueJob(f.run, "other", 0, 1).ok());  // not a window job
+  auto claimed = f.store->ClaimWindowJob();
+  ASSERT_TRUE(claimed.ok() && claimed->has_value());
+  EXPECT_EQ((*claimed)->id, **a);
+  EXPECT_EQ((*claimed)->window_key, "campaign");
+  EXPECT_EQ((*claimed)->payload_json, R"({"fit_to":1})");
+  EXPECT_FALSE(f.store->ClaimWindowJob()->has_value());  // "other" is not claimed
+  EXPECT_FALSE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
+  // Released (transient failure) → claimable again, attempts keep counting.
+  ASSERT_TRUE(f.store->ReleaseJob(**a).ok());
+  EXPECT_EQ(f.store->ReleaseJob(**a).error().code, "not_found");
+  claimed = f.store->ClaimWindowJob();
+  ASSERT_TRUE(claimed->has_value());
+  EXPECT_EQ((*claimed)->attempts, 2);
+
+  // Done with a fresh result of the same bounds: not needed.
+  WindowResultSpec spec = WindowSpecFor(f.run, "campaign", 0, 400);
+  ASSERT_TRUE(f.store->SaveWindowResult(spec).ok());
+  ASSERT_TRUE(f.store->CompleteJob(**a, true).ok());
+  EXPECT_FALSE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
+  // Other bounds, or a stale result: needed.
+  EXPECT_TRUE(f.store->EnqueueWindowJob(f.run, "campaign", from - 5, to)->has_value());
+  EXPECT_EQ(f.store->RequeueRunningJobs().value(), 0);
+  auto b = f.store->ClaimWindowJob();
+  ASSERT_TRUE(b->has_value());
+  ASSERT_TRUE(f.store->CompleteJob((*b)->id, true).ok());
+  InsertOk(*f.store, f.run, Range(500, 501));  // outside [0, 400]: still fresh
+  EXPECT_FALSE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
+  ASSERT_TRUE(f.store->db().Exec("UPDATE fits SET stale = 1").ok());
+  EXPECT_TRUE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
+  EXPECT_EQ(f.store->EnqueueWindowJob(999, "campaign", from, to).error().code, "not_found");
+  EXPECT_EQ(*f.store->reader().CountJobs(JobState::kQueued), 2);  // "other" + this one
+}
+
+TEST(Campaigns, ListRunsToScheduleAndReportKinds) {
+  Fixture f = Make(":memory:");
+  auto ids = f.store->reader().ListRunsToSchedule();
+  ASSERT_TRUE(ids.ok());
+  EXPECT_EQ(*ids, std::vector<std::int64_t>{f.run});  // active
+  ASSERT_TRUE(f.store->FinishRun(f.run).ok());
+  EXPECT_EQ(f.store->reader().ListRunsToSchedule()->size(), 1u);  // no campaign result yet
+  ASSERT_TRUE(f.store->SaveWindowResult(WindowSpecFor(f.run, "campaign", 0, 10)).ok());
+  EXPECT_TRUE(f.store->reader().ListRunsToSchedule()->empty());
+  ASSERT_TRUE(f.store->db().Exec("UPDATE fits SET stale = 1").ok());
+  EXPECT_EQ(f.store->reader().ListRunsToSchedule()->size(), 1u);
+
+  ReportSpec rep{1, 2, "{}", "<p/>", "run", f.run};
+  auto id = f.store->SaveReport(rep);
+  ASSERT_TRUE(id.ok()) << id.error().message;
+  EXPECT_EQ(f.store->reader().GetReport(*id)->kind, "run");
+  EXPECT_EQ(f.store->reader().GetReport(*id)->run_id, f.run);
+  rep.run_id.reset();
+  EXPECT_EQ(f.store->SaveReport(rep).error().code, "invalid_argument");
+  rep.kind = "weekly";
+  EXPECT_EQ(f.store->SaveReport(rep).error().code, "invalid_argument");
+  auto plain = f.store->SaveReport(1, 2, "{}", "");
+  ASSERT_TRUE(plain.ok());
+  EXPECT_EQ(f.store->reader().ListReports()->front().kind, "on_demand");
+  EXPECT_FALSE(f.store->reader().ListReports()->front().run_id);
+}
+
 }  // namespace
 }  // namespace servodrift::server

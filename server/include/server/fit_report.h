@@ -15,6 +15,10 @@ namespace servodrift::server {
 // Non-finite numbers are never emitted: they become null.
 nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::CampaignOptions& opt);
 
+// A window's description: from, to, samples, coverage, nominal interval, and
+// its gaps (at most 100 listed; gap_count and longest_gap_s exact).
+nlohmann::json WindowToJson(const core::WindowInfo& w);
+
 // {"error": {"code": ..., "message": ...}}
 nlohmann::json ErrorToJson(const core::Error& e);
 

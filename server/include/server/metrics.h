@@ -67,6 +67,12 @@ struct Metrics {
   // Fits.
   Counter fits_run;
   Counter fits_failed;
+  // Campaign scheduler (server/scheduler.h): stored window results by status,
+  // and window jobs waiting in the job table.
+  Counter scheduled_fits_run;
+  Counter scheduled_fits_failed;
+  Counter scheduled_insufficient_data;
+  Gauge jobs_queued;
 
   // Counts one HTTP request by route pattern (e.g. "GET /api/v1/runs/{id}",
   // "unmatched" for 404s) and status code.

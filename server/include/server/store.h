@@ -130,12 +130,27 @@ struct GyroInfo {
   std::string model;  // "" when unknown
 };
 
-// The test plan of a run: durations of the three stages, hours.
+// The test plan of a run (issue 4 §1): durations of the three stages, hours,
+// measured in data time from the run's first sample.
 struct TestPlan {
   double warmup_h = 24;
   double fit_h = 24;
   double eval_h = 24;
+  // A scheduled window whose fit or evaluation part covers less than this
+  // fraction of its length (core::DescribeWindow coverage) is stored as
+  // insufficient_data instead of being fitted.
+  double min_coverage = 0.9;
+  // Rolling mode: besides the "campaign" window, fit day k and evaluate day
+  // k + 1 for every complete day after warm-up (day length = fit_h).
+  bool rolling = false;
 };
+
+// plan_json of a run: {"warmup_h", "fit_h", "eval_h", "min_coverage",
+// "rolling"}.
+std::string PlanJson(const TestPlan& plan);
+// Inverse of PlanJson; missing or mistyped keys keep their defaults, so plans
+// stored before min_coverage/rolling existed read back with the defaults.
+TestPlan ParsePlan(std::string_view plan_json);
 
 enum class RunStatus { kActive, kFinished, kAborted };
 // "active", "finished", "aborted".
@@ -168,6 +183,36 @@ struct FitRecord {
   // Set when samples were accepted inside [fit_from, eval_to] after the fit
   // was saved (out-of-order arrivals): the fit no longer matches the data.
   bool stale = false;
+  // Scheduled results (issue 4 §2): the plan window ("campaign", "day-3"),
+  // nullopt for manual fits; "ok", "insufficient_data" or "failed"; false once
+  // a re-run of the window replaced this result.
+  std::optional<std::string> window_key;
+  std::string status = "ok";
+  bool current = true;
+};
+
+// The current result of one scheduled window (StoreReader::ListWindowResults).
+struct WindowResult {
+  std::int64_t fit_id = 0;
+  std::string window_key;
+  std::string status;  // "ok", "insufficient_data", "failed"
+  bool stale = false;
+  double fit_from = 0, fit_to = 0, eval_to = 0;  // Unix seconds (data time)
+  double created_at = 0;
+};
+
+// Limits of a gyro model (issue 4 §1): the JSON of core::Limits, same keys as
+// a run's limits_json.
+struct AcceptanceProfile {
+  std::string model;
+  std::string limits_json;
+  double updated_at = 0;
+};
+
+// The limits a run is judged against and where they come from.
+struct EffectiveLimits {
+  std::string limits_json;  // "{}" for the defaults
+  std::string source;       // "run", "profile" or "default"
 };
 
 struct RunInfo {
@@ -221,6 +266,24 @@ struct FitSpec {
   std::string result_json;
 };
 
+// A scheduled window's result (Store::SaveWindowResult).
+struct WindowResultSpec {
+  FitSpec fit;  // trigger "schedule"
+  std::string window_key;
+  std::string status = "ok";  // "ok", "insufficient_data", "failed"
+  // Samples the job loaded from [fit.fit_from, fit.eval_to] (inclusive), or
+  // -1 to skip the staleness guard.
+  std::int64_t loaded_samples = -1;
+};
+
+struct SavedWindowResult {
+  std::int64_t fit_id = 0;
+  // The window held a different number of samples at save time than the job
+  // loaded (late samples committed while it ran): stored already stale.
+  bool stale = false;
+  std::optional<std::int64_t> retired_fit_id;  // the result it replaced
+};
+
 enum class JobState { kQueued, kRunning, kDone, kFailed };
 std::string_view JobStateName(JobState s);  // "queued", "running", "done", "failed"
 
@@ -234,6 +297,7 @@ struct JobRecord {
   int attempts = 0;         // incremented by each ClaimJob
   std::string result_json;  // set by CompleteJob ("" before)
   double created_at = 0, updated_at = 0;
+  std::optional<std::string> window_key;  // scheduled window jobs only
 };
 
 struct ReportRecord {
@@ -242,6 +306,15 @@ struct ReportRecord {
   std::string json;             // empty in ListReports (bodies not loaded)
   std::string html;             // empty in ListReports
   double created_at = 0;
+  std::string kind = "on_demand";      // "nightly", "on_demand" or "run"
+  std::optional<std::int64_t> run_id;  // set for kind "run"
+};
+
+struct ReportSpec {
+  double since = 0, until = 0;
+  std::string json, html;
+  std::string kind = "on_demand";  // "nightly", "on_demand" or "run"
+  std::optional<std::int64_t> run_id;
 };
 
 // ---------------------------------------------------------------------------
@@ -306,6 +379,26 @@ class StoreReader {
 
   // All samples of `range` as a core::Series (t strictly increasing).
   core::Result<core::Series> LoadSeries(std::int64_t run_id, const TimeRange& range);
+
+  // Number of samples in `range` (inclusive), exact: stored block counts for
+  // blocks wholly inside, only the (at most two) edge blocks decoded.
+  // "not_found" for an unknown run.
+  core::Result<std::int64_t> CountSamples(std::int64_t run_id, const TimeRange& range);
+
+  // --- campaigns (issue 4)
+  // "not_found" if the model has no profile.
+  core::Result<AcceptanceProfile> GetProfile(std::string_view model);
+  core::Result<std::vector<AcceptanceProfile>> ListProfiles();  // by model
+  // The run's own limits_json if it names any limit (a non-empty object), else
+  // its gyro model's profile, else "{}" (core::Limits defaults).
+  core::Result<EffectiveLimits> EffectiveLimitsOf(const RunInfo& run);
+  // Current results of the run's scheduled windows, by fit_from then key.
+  core::Result<std::vector<WindowResult>> ListWindowResults(std::int64_t run_id);
+  // Runs the scheduler must look at: active ones, and finished/aborted ones
+  // without a current "campaign" result or with a stale current result.
+  core::Result<std::vector<std::int64_t>> ListRunsToSchedule();
+  // Jobs in `state`.
+  core::Result<std::int64_t> CountJobs(JobState state);
 
   // --- fits, jobs, reports
   core::Result<std::vector<FitRecord>> ListFits(std::int64_t run_id);    // oldest first
@@ -416,9 +509,42 @@ class Store {
   Status CompleteJob(std::int64_t job_id, bool ok, std::string_view result_json = "{}");
   // Puts jobs left "running" (by a crash) back to "queued". Returns how many.
   core::Result<std::int64_t> RequeueRunningJobs();
-  // Saves a report; returns its id.
+  // Saves a report (kind "on_demand"); returns its id.
   core::Result<std::int64_t> SaveReport(double since, double until, std::string_view json,
                                         std::string_view html);
+  // Saves a report of any kind. "invalid_argument" for an unknown kind or a
+  // "run" report without run_id; "not_found" for an unknown run.
+  core::Result<std::int64_t> SaveReport(const ReportSpec& report);
+
+  // --- campaigns (issue 4)
+  // Creates or replaces the profile of gyro `model`. "invalid_argument" for an
+  // empty model or limits_json that is not a JSON object (the caller checks
+  // the keys, e.g. with ParseLimits of server/campaign_job.h).
+  Status SetProfile(std::string_view model, std::string_view limits_json);
+
+  // Stores the result of a scheduled window in one savepoint: the window's
+  // previous current result (if any) gets current = 0, the new one is
+  // inserted with current = 1 — so the window always has exactly one current
+  // result (a unique index enforces it). Staleness guard: when
+  // spec.loaded_samples ≥ 0 and the window [fit_from, eval_to] now holds a
+  // different number of samples (CountSamples), the result is stored stale.
+  // "not_found" (run), "invalid_argument" (empty key, unknown status).
+  core::Result<SavedWindowResult> SaveWindowResult(const WindowResultSpec& spec);
+
+  // Queues a job (kind "window_fit") for window `window_key` of a run unless
+  // it is not needed: nullopt when the window already has a queued or running
+  // job, or a current result that is not stale and has the same fit_from and
+  // eval_to (within 1 µs). window_from/window_to of the job are fit_from and
+  // eval_to. "not_found" (run).
+  core::Result<std::optional<std::int64_t>> EnqueueWindowJob(std::int64_t run_id,
+                                                             std::string_view window_key,
+                                                             double fit_from, double eval_to,
+                                                             std::string_view payload_json = "{}");
+  // Like ClaimJob, restricted to window jobs (window_key set).
+  core::Result<std::optional<JobRecord>> ClaimWindowJob();
+  // Puts a running job back to "queued" (a transient failure; attempts keep
+  // counting). "not_found" if no such running job.
+  Status ReleaseJob(std::int64_t job_id);
 
   // The read API on the writer connection (sees this connection's
   // uncommitted writes).
