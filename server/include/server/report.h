@@ -27,26 +27,10 @@
 
 #include "core/campaign.h"
 #include "core/series.h"
+#include "server/campaign_job.h"  // MinMaxDecimate
 #include "server/store.h"
 
 namespace servodrift::server {
-
-// ---------------------------------------------------------------------------
-// Decimation
-
-// Three aligned columns (t and two values).
-struct Decimated3 {
-  std::vector<double> t, a, b;
-};
-
-// Min/max decimation of (t, a, b) to at most max(2, max_points) points, so
-// that spikes survive: with n > cap the samples are cut into cap/2 equal-count
-// buckets and each bucket yields two points, at its first and last sample
-// time, carrying that bucket's extremes of each column in the order they
-// occurred (a and b independently). With n ≤ cap the input is returned as is.
-// Precondition: a and b have t's length.
-Decimated3 MinMaxDecimate(std::span<const double> t, std::span<const double> a,
-                          std::span<const double> b, int max_points);
 
 // ---------------------------------------------------------------------------
 // Figure data of a fit

@@ -1,0 +1,367 @@
+// The real `servodrift serve`, `feed` and `simulate` binaries on loopback, as
+// a lab runs them (issue 3 §5): 3 simulated days at 1 Hz streamed over TCP
+// with the server killed (-9) and the feeder killed mid-stream, HTTP batches
+// with duplicates, conflicts and garbage across a server kill, a slow client,
+// an oversized body, and graceful shutdown. Every check ends with the stored
+// samples compared to the source exactly: the full-resolution CSV export is
+// byte-for-byte the source file (same header, same fixed-point text).
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <fstream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <regex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "support/http_client.h"
+#include "support/process.h"
+#include "support/temp_dir.h"
+
+namespace servodrift::test_support {
+namespace {
+
+using namespace std::chrono_literals;
+using nlohmann::json;
+
+constexpr const char* kAdminToken = "service-test-admin-token";
+
+// A port that was free a moment ago (bind to 0, read it, close). A restarted
+// server must come back on the same ports so that `feed` can reconnect.
+std::uint16_t FreePort() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = 0;
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) return 0;
+  socklen_t len = sizeof a;
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  ::close(fd);
+  return ntohs(a.sin_port);
+}
+
+// FNV-1a 64 of a text: the checksum named in failure messages.
+std::uint64_t Fnv1a(const std::string& s) {
+  std::uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : s) h = (h ^ c) * 1099511628211ull;
+  return h;
+}
+
+std::size_t CountLines(const std::string& s) {
+  return static_cast<std::size_t>(std::count(s.begin(), s.end(), '\n'));
+}
+
+// The data lines of a CSV text (header dropped).
+std::vector<std::string> DataLines(const std::string& csv) {
+  std::vector<std::string> lines;
+  std::size_t pos = csv.find('\n') + 1;
+  while (pos < csv.size()) {
+    const std::size_t nl = csv.find('\n', pos);
+    lines.push_back(csv.substr(pos, nl - pos));
+    pos = nl + 1;
+  }
+  return lines;
+}
+
+class ServiceTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    http_port_ = FreePort();
+    ingest_port_ = FreePort();
+    ASSERT_NE(http_port_, 0);
+    ASSERT_NE(ingest_port_, 0);
+  }
+
+  std::string Path(const std::string& name) const { return dir_.file(name); }
+
+  // Starts (or restarts) the server on the test's ports and database, and
+  // waits for its `listening` line.
+  void StartServer(const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> argv = {SERVODRIFT_BINARY,
+                                     "serve",
+                                     "--db",
+                                     Path("lab.db"),
+                                     "--http-listen",
+                                     "127.0.0.1:" + std::to_string(http_port_),
+                                     "--ingest-listen",
+                                     "127.0.0.1:" + std::to_string(ingest_port_)};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    const std::size_t log_from = ReadWholeFile(Path("server.err")).size();
+    server_ = std::make_unique<Process>(
+        argv, Path("server.out"), Path("server.err"),
+        std::vector<std::string>{std::string("SERVODRIFT_ADMIN_TOKEN=") + kAdminToken});
+    auto line = server_->WaitForErrLine("listening http=", 30s, log_from);
+    ASSERT_TRUE(line) << "server did not start:\n" << server_->err();
+    const std::regex re("ingest=127\\.0\\.0\\.1:(\\d+)");
+    std::smatch m;
+    ASSERT_TRUE(std::regex_search(*line, m, re)) << *line;
+    ASSERT_EQ(std::stoi(m[1]), ingest_port_) << *line;
+  }
+
+  // The source campaign: `days` at 1 Hz from the servo generator.
+  std::string Simulate(const std::string& name, double days, int seed) {
+    Process sim({SERVODRIFT_BINARY, "simulate", "--days", std::to_string(days), "--seed",
+                 std::to_string(seed), "--out", Path(name)},
+                Path("sim.out"), Path("sim.err"));
+    EXPECT_EQ(sim.Wait(120s), 0) << sim.err();
+    return ReadWholeFile(Path(name));
+  }
+
+  json Call(const std::string& method, const std::string& path, const std::string& token,
+            const json& body, int expect_status) {
+    auto r = Fetch(http_port_, method, path, token, body.is_null() ? "" : body.dump());
+    EXPECT_TRUE(r) << method << " " << path << ": no answer";
+    if (!r) return json();
+    EXPECT_EQ(r->status, expect_status) << method << " " << path << ": " << r->body;
+    return json::parse(r->body, nullptr, false);
+  }
+
+  // A table and a run on it; returns {run id, run ingest token}.
+  std::pair<std::int64_t, std::string> CreateRun(const std::string& table,
+                                                 const std::string& gyro) {
+    Call("POST", "/api/v1/tables", kAdminToken, {{"name", table}, {"latitude_deg", 45.0}}, 201);
+    const json run =
+        Call("POST", "/api/v1/runs", kAdminToken, {{"gyro", gyro}, {"table", table}}, 201);
+    return {run.value("id", std::int64_t{0}), run.value("ingest_token", std::string())};
+  }
+
+  std::int64_t StoredSamples(std::int64_t run) {
+    auto r = Fetch(http_port_, "GET", "/api/v1/runs/" + std::to_string(run));
+    if (!r || r->status != 200) return -1;
+    return json::parse(r->body).value("samples", std::int64_t{-1});
+  }
+
+  std::string ExportCsv(std::int64_t run) {
+    auto r = Fetch(http_port_, "GET", "/api/v1/runs/" + std::to_string(run) + "/samples?format=csv",
+                   "", "", "", 120s);
+    EXPECT_TRUE(r && r->status == 200);
+    return r ? r->body : "";
+  }
+
+  // The export must be the source, byte for byte.
+  void ExpectStoredEqualsSource(std::int64_t run, const std::string& source) {
+    const std::string stored = ExportCsv(run);
+    EXPECT_EQ(CountLines(stored), CountLines(source));
+    EXPECT_EQ(Fnv1a(stored), Fnv1a(source));
+    if (stored != source) {
+      const auto a = DataLines(stored), b = DataLines(source);
+      std::size_t i = 0;
+      while (i < a.size() && i < b.size() && a[i] == b[i]) ++i;
+      ADD_FAILURE() << "stored and source differ from data line " << i + 1 << ": stored '"
+                    << (i < a.size() ? a[i] : "<end>") << "', source '"
+                    << (i < b.size() ? b[i] : "<end>") << "'";
+    }
+  }
+
+  std::vector<std::string> FeedArgs(std::int64_t run, const std::string& token,
+                                    const std::string& file) {
+    return {SERVODRIFT_BINARY,
+            "feed",
+            "--server",
+            "127.0.0.1:" + std::to_string(ingest_port_),
+            "--run",
+            std::to_string(run),
+            "--token",
+            token,
+            "--connect-timeout",
+            "60",
+            file};
+  }
+
+  void WaitUntilStored(std::int64_t run, std::int64_t at_least, std::chrono::seconds timeout) {
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (StoredSamples(run) < at_least && std::chrono::steady_clock::now() < end) {
+      std::this_thread::sleep_for(20ms);
+    }
+  }
+
+  TempDir dir_{"servodrift_service_test_"};
+  std::uint16_t http_port_ = 0, ingest_port_ = 0;
+  std::unique_ptr<Process> server_;
+};
+
+// 3 days at 1 Hz (259 200 samples) through `feed --follow` on a file that
+// grows as a logger writes it; the server is killed with SIGKILL and
+// restarted at a third, the feeder killed with SIGKILL at two thirds and a
+// new one started on the complete file. Nothing lost, nothing doubled.
+TEST_F(ServiceTest, FeedSurvivesKill9OfServerAndFeeder) {
+  const std::string source = Simulate("campaign.csv", 3, 11);
+  ASSERT_EQ(CountLines(source), 259'201u);  // header + 3 × 86 400
+  StartServer();
+  const auto [run, token] = CreateRun("T1", "G-0001");
+  ASSERT_GT(run, 0);
+
+  // The "logger": appends the source in chunks, as a table PC would.
+  const std::string growing = Path("growing.csv");
+  std::atomic<std::size_t> written{0};
+  std::thread writer([&] {
+    std::ofstream out(growing, std::ios::binary);
+    constexpr std::size_t kChunk = 64 * 1024;
+    for (std::size_t at = 0; at < source.size(); at += kChunk) {
+      out.write(source.data() + at,
+                static_cast<std::streamsize>(std::min(kChunk, source.size() - at)));
+      out.flush();
+      written = std::min(source.size(), at + kChunk);
+      std::this_thread::sleep_for(15ms);  // ≈ 4 MB/s: the whole file in ~2.5 s
+    }
+  });
+  std::ofstream(growing, std::ios::app).close();  // exists before feed opens it
+  auto args = FeedArgs(run, token, growing);
+  args.push_back("--follow");
+  auto feed = std::make_unique<Process>(args, Path("feed1.out"), Path("feed1.err"));
+
+  WaitUntilStored(run, 259'200 / 3, 60s);
+  const std::int64_t before_kill = StoredSamples(run);
+  server_->Signal(SIGKILL);
+  ASSERT_EQ(server_->Wait(10s), 128 + SIGKILL);
+  std::this_thread::sleep_for(300ms);  // the feeder retries meanwhile
+  StartServer();
+  EXPECT_GE(StoredSamples(run), before_kill) << "acknowledged samples lost in the crash";
+
+  WaitUntilStored(run, 2 * 259'200 / 3, 60s);
+  feed->Signal(SIGKILL);
+  ASSERT_EQ(feed->Wait(10s), 128 + SIGKILL);
+  writer.join();
+  ASSERT_EQ(written.load(), source.size());
+
+  // A new feeder on the complete file resumes from the server's last_t and
+  // exits 0 once everything is acknowledged.
+  Process feed2(FeedArgs(run, token, growing), Path("feed2.out"), Path("feed2.err"));
+  ASSERT_EQ(feed2.Wait(120s), 0) << feed2.err();
+  EXPECT_EQ(StoredSamples(run), 259'200);
+  ExpectStoredEqualsSource(run, source);
+  EXPECT_EQ(server_->err().find("ERROR"), std::string::npos) << server_->err();
+}
+
+// The same over HTTP: batches overlapping their predecessor (duplicates),
+// with a conflicting value and garbage lines injected, one batch sent to a
+// server that is killed before answering and retried after the restart.
+TEST_F(ServiceTest, HttpBatchesWithDuplicatesConflictsGarbageAndAKill) {
+  const std::string source = Simulate("campaign.csv", 0.5, 12);
+  const std::vector<std::string> lines = DataLines(source);
+  ASSERT_EQ(lines.size(), 43'200u);
+  StartServer();
+  const auto [run, token] = CreateRun("T2", "G-0002");
+  const std::string path = "/api/v1/runs/" + std::to_string(run) + "/samples";
+
+  constexpr std::size_t kBatch = 5000, kOverlap = 100;
+  std::int64_t accepted = 0, duplicates = 0;
+  int batch_no = 0;
+  for (std::size_t from = 0; from < lines.size(); from += kBatch, ++batch_no) {
+    const std::size_t begin = from >= kOverlap ? from - kOverlap : 0;
+    const std::size_t end = std::min(lines.size(), from + kBatch);
+    std::string body = "t,theta_x,theta_y\n";
+    for (std::size_t i = begin; i < end; ++i) body += lines[i] + "\n";
+    // Injected: garbage, a value that conflicts with a stored sample, a
+    // non-finite angle and an angle beyond 90°. Body line numbers: header = 1.
+    const std::size_t base = end - begin + 1;
+    std::vector<std::size_t> bad_lines;
+    if (from > 0) {
+      const std::string t_old = lines[from - 1].substr(0, lines[from - 1].find(','));
+      body += t_old + ",1.5,2.5\n";  // conflict with the previous batch
+      bad_lines.push_back(base + 1);
+    } else {
+      body += "1767225600.5,nan,0\n";
+      bad_lines.push_back(base + 1);
+    }
+    body += "this is not a sample\n";
+    body += "1767225600.25,91,0\n";
+    bad_lines.push_back(base + 2);
+    bad_lines.push_back(base + 3);
+
+    if (batch_no == 3) {
+      // Sent, then the server dies before (or while) answering; the client
+      // cannot know whether it was stored, so it sends it again.
+      HttpClient c(http_port_);
+      ASSERT_TRUE(c.Send(HttpRequest("POST", path, token, body, "text/csv")));
+      server_->Signal(SIGKILL);
+      ASSERT_EQ(server_->Wait(10s), 128 + SIGKILL);
+      StartServer();
+    }
+    auto r = Fetch(http_port_, "POST", path, token, body, "text/csv");
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 400) << r->body;
+    const json j = json::parse(r->body);
+    ASSERT_EQ(j["rejected_total"], bad_lines.size()) << r->body;
+    for (std::size_t k = 0; k < bad_lines.size(); ++k) {
+      EXPECT_EQ(j["rejected"][k]["line"], bad_lines[k]) << r->body;
+    }
+    accepted += j["accepted"].get<std::int64_t>();
+    duplicates += j["duplicates"].get<std::int64_t>();
+    if (batch_no != 3) {
+      EXPECT_EQ(j["duplicates"], begin == from ? 0 : kOverlap) << "batch " << batch_no;
+    }
+  }
+  // Every source sample was accepted exactly once over all batches; the
+  // retried batch counts as duplicates if its first copy was committed.
+  EXPECT_EQ(accepted, static_cast<std::int64_t>(lines.size()));
+  EXPECT_GE(duplicates, static_cast<std::int64_t>(kOverlap * (lines.size() / kBatch)));
+  // A clean batch of already stored samples: 200, all duplicates.
+  auto again =
+      Fetch(http_port_, "POST", path, token, "t,theta_x,theta_y\n" + lines[0] + "\n", "text/csv");
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->status, 200) << again->body;
+  EXPECT_EQ(json::parse(again->body)["duplicates"], 1);
+  ExpectStoredEqualsSource(run, source);
+}
+
+// A client that sends its headers a byte at a time is cut off at the read
+// timeout without delaying anyone else; a body over the limit gets 413.
+TEST_F(ServiceTest, SlowClientAndOversizedBody) {
+  std::ofstream(Path("serve.conf")) << "read_timeout_s = 1\nbody_limit_bytes = 100000\n";
+  StartServer({"--config", Path("serve.conf")});
+  HttpClient slow(http_port_);
+  ASSERT_TRUE(slow.connected());
+  ASSERT_TRUE(slow.Send("GET /healthz HTTP/1.1\r\nHo"));
+  const auto t0 = std::chrono::steady_clock::now();
+  auto ok = Fetch(http_port_, "GET", "/healthz");
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->status, 200);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 900ms) << "a slow client stalled others";
+  EXPECT_TRUE(slow.ClosedWithin(5s)) << "slow client not cut off";
+
+  const auto [run, token] = CreateRun("T3", "G-0003");
+  std::string big = "t,theta_x,theta_y\n";
+  while (big.size() <= 100'000) big += "1767225600.000000,1.000000000,2.000000000\n";
+  auto r = Fetch(http_port_, "POST", "/api/v1/runs/" + std::to_string(run) + "/samples", token, big,
+                 "text/csv");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 413) << r->body;
+  EXPECT_EQ(StoredSamples(run), 0);
+}
+
+// SIGTERM while `simulate --live` streams a day at 20 000× (≈ 4 s): the
+// server stops accepting, commits and acknowledges what it received, and
+// exits 0; restarted, it takes the rest, and the stored record is exactly
+// what `simulate` writes for the same seed.
+TEST_F(ServiceTest, GracefulShutdownWhileStreaming) {
+  const std::string source = Simulate("campaign.csv", 1, 13);
+  StartServer();
+  const auto [run, token] = CreateRun("T4", "G-0004");
+  Process live({SERVODRIFT_BINARY, "simulate", "--days", "1", "--seed", "13", "--live", "--server",
+                "127.0.0.1:" + std::to_string(ingest_port_), "--run", std::to_string(run),
+                "--token", token, "--speed", "20000"},
+               Path("live.out"), Path("live.err"));
+  WaitUntilStored(run, 20'000, 60s);
+  server_->Signal(SIGTERM);
+  EXPECT_EQ(server_->Wait(15s), 0) << server_->err();
+  EXPECT_NE(server_->err().find("stopped in"), std::string::npos) << server_->err();
+  StartServer();
+  EXPECT_LT(StoredSamples(run), 86'400) << "the stream ended before the shutdown: test too weak";
+  ASSERT_EQ(live.Wait(120s), 0) << live.err();
+  ExpectStoredEqualsSource(run, source);
+}
+
+}  // namespace
+}  // namespace servodrift::test_support
