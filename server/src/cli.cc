@@ -1,17 +1,21 @@
-// The `servodrift` command line (see server/cli.h): simulate, fit, compare.
+// The `servodrift` command line (see server/cli.h): simulate, fit, compare,
+// serve, feed.
 //
 // Exit codes: 0 success; 1 usage error (CLI11's message on stderr); 2 bad
 // input data, an unfittable window or an I/O failure (for JSON output an
-// {"error": {...}} object on stdout, otherwise a message on stderr).
+// {"error": {...}} object on stdout, otherwise a message on stderr). feed and
+// simulate --live: see kFeedExit* in server/feed.h (3: lines rejected).
 #include "server/cli.h"
 
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <CLI/CLI.hpp>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstring>
 #include <exception>
@@ -27,6 +31,7 @@
 #include "core/simulator.h"
 #include "core/units.h"
 #include "server/csv.h"
+#include "server/feed.h"
 #include "server/fit_report.h"
 #include "server/serve.h"
 
@@ -88,6 +93,149 @@ double SecondsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// ------------------------------------------------------------- feed ---
+
+constexpr const char* kFeedExitCodes =
+    "Exit codes: 0 every line acknowledged, none rejected; 1 usage error; 2 server not reached "
+    "within --connect-timeout, hello refused, I/O error, or stopped with lines unacknowledged; "
+    "3 finished, but lines were rejected (by the server or as unparseable).";
+
+// The connection options shared by `feed` and `simulate --live`.
+struct FeedArgs {
+  std::string server;
+  std::int64_t run = 0;
+  std::string table;
+  std::string gyro;
+  std::string token;
+  double connect_timeout_s = 60;
+  bool quiet = false;
+  CLI::Option* server_opt = nullptr;
+  CLI::Option* run_opt = nullptr;
+  CLI::Option* table_opt = nullptr;
+  CLI::Option* token_opt = nullptr;
+};
+
+void AddFeedOptions(CLI::App* cmd, FeedArgs& a, const char* group) {
+  a.server_opt =
+      cmd->add_option("--server", a.server, "TCP ingest address HOST:PORT")->group(group);
+  a.run_opt = cmd->add_option("--run", a.run, "run id (hello by run)")
+                  ->check(CLI::PositiveNumber)
+                  ->group(group);
+  a.table_opt = cmd->add_option("--table", a.table,
+                                "table name (hello by table: opens or resumes the table's active "
+                                "run of --gyro); excludes --run")
+                    ->excludes(a.run_opt)
+                    ->group(group);
+  auto* gyro = cmd->add_option("--gyro", a.gyro, "gyro serial number (with --table)")
+                   ->needs(a.table_opt)
+                   ->group(group);
+  a.table_opt->needs(gyro);
+  a.token_opt = cmd->add_option("--token", a.token,
+                                "the run's or the table's ingest token (or $SERVODRIFT_TOKEN, "
+                                "which keeps it out of the process list)")
+                    ->envname("SERVODRIFT_TOKEN")
+                    ->group(group);
+  cmd->add_option("--connect-timeout", a.connect_timeout_s,
+                  "give up when no connection is accepted for this long in a row, s")
+      ->check(CLI::Range(0.001, 86400.0))
+      ->capture_default_str()
+      ->group(group);
+  cmd->add_flag("-q,--quiet", a.quiet, "no progress line and no summary")->group(group);
+}
+
+// Options from the parsed arguments, or a usage error message.
+core::Result<FeedOptions> ToFeedOptions(const FeedArgs& a) {
+  if (a.server.empty()) return core::Error{"usage", "--server HOST:PORT is required"};
+  if (a.token.empty()) return core::Error{"usage", "--token (or $SERVODRIFT_TOKEN) is required"};
+  if (a.run == 0 && a.table.empty()) {
+    return core::Error{"usage", "give --run ID or --table NAME --gyro SERIAL"};
+  }
+  auto address = ParseServerAddress(a.server);
+  if (!address) return address.error();
+  FeedOptions o;
+  o.host = address->first;
+  o.port = address->second;
+  if (a.run > 0) {
+    o.hello.run = a.run;
+  } else {
+    o.hello.table = a.table;
+    o.hello.gyro = a.gyro;
+  }
+  o.hello.token = a.token;
+  o.connect_timeout =
+      std::chrono::milliseconds(static_cast<std::int64_t>(std::ceil(a.connect_timeout_s * 1000)));
+  return o;
+}
+
+// SIGINT/SIGTERM while feeding: the first asks for a drain, a second exits at once.
+std::atomic<bool> g_feed_stop{false};
+static_assert(std::atomic<bool>::is_always_lock_free);
+
+extern "C" void OnFeedSignal(int) {
+  if (g_feed_stop.exchange(true)) ::_exit(130);
+}
+
+// Runs the feed with signal handling, prints the summary, returns the exit code.
+int RunFeedCli(FeedOptions o, LineSource& source, bool quiet) {
+  g_feed_stop = false;
+  o.stop = &g_feed_stop;
+  struct sigaction sa {};
+  sa.sa_handler = OnFeedSignal;
+  sigemptyset(&sa.sa_mask);
+  struct sigaction old_int {
+  }, old_term{};
+  sigaction(SIGINT, &sa, &old_int);
+  sigaction(SIGTERM, &sa, &old_term);
+  std::unique_ptr<FeedObserver> observer = MakeStderrObserver(quiet);
+  const FeedSummary s = RunFeed(o, source, observer.get());
+  observer.reset();  // clears the progress line
+  sigaction(SIGINT, &old_int, nullptr);
+  sigaction(SIGTERM, &old_term, nullptr);
+  if (!quiet) {
+    std::fprintf(stderr, "%s\n", FormatFeedSummary(s).c_str());
+  } else if (s.error) {
+    std::fprintf(stderr, "servodrift feed: %s: %s\n", s.error->code.c_str(),
+                 s.error->message.c_str());
+  }
+  return FeedExitCode(s);
+}
+
+struct FeedCmdArgs {
+  FeedArgs feed;
+  std::string file = "-";
+  bool follow = false;
+};
+
+CLI::App* AddFeed(CLI::App& app, FeedCmdArgs& a) {
+  CLI::App* f = app.add_subcommand(
+      "feed",
+      "Stream a sample CSV (header t,theta_x,theta_y in any order; t Unix s UTC, angles °) to "
+      "the TCP ingest port. Resumes after the server's last_t, reconnects with backoff and "
+      "resends what was not acknowledged, so killing either side loses and doubles nothing.");
+  f->footer(kFeedExitCodes);
+  AddFeedOptions(f, a.feed, "Connection");
+  a.feed.server_opt->required();
+  a.feed.token_opt->required();
+  f->add_option("FILE", a.file, "CSV file, or '-' for stdin")->capture_default_str();
+  f->add_flag("-f,--follow", a.follow,
+              "at end of file keep waiting for appended lines (like tail -f) until SIGINT/SIGTERM");
+  return f;
+}
+
+int RunFeedCommand(const FeedCmdArgs& a) {
+  core::Result<FeedOptions> o = ToFeedOptions(a.feed);
+  if (!o) {
+    std::fprintf(stderr, "servodrift feed: %s\n", o.error().message.c_str());
+    return kFeedExitUsage;
+  }
+  auto source = FdLineSource::Open(a.file, a.follow);
+  if (!source) {
+    std::fprintf(stderr, "servodrift feed: %s\n", source.error().message.c_str());
+    return kFeedExitFailed;
+  }
+  return RunFeedCli(std::move(o).value(), **source, a.feed.quiet);
+}
+
 // --------------------------------------------------------- simulate ---
 
 struct SimulateArgs {
@@ -101,6 +249,9 @@ struct SimulateArgs {
   std::string out;
   std::string truth;
   bool verbose = false;
+  bool live = false;
+  double speed = 1;
+  FeedArgs feed;
 };
 
 CLI::App* AddSimulate(CLI::App& app, SimulateArgs& a) {
@@ -212,9 +363,24 @@ CLI::App* AddSimulate(CLI::App& app, SimulateArgs& a) {
                 "default fit window, so `fit` should recover α, β, φ as given)")
       ->group(kModel);
 
-  s->add_option("--out", a.out, "CSV output file ('-' or absent: stdout)");
+  auto* out = s->add_option("--out", a.out, "CSV output file ('-' or absent: stdout)");
   s->add_option("--truth", a.truth, "also write the true parameters as JSON to this file");
   s->add_flag("-v,--verbose", a.verbose, "log timings to stderr");
+
+  const char* kLive = "Live (stream to a server instead of writing CSV)";
+  auto* live = s->add_flag("--live", a.live,
+                           "stream the samples to the TCP ingest port (as `servodrift feed`) in "
+                           "accelerated time; needs --server, --token and --run or --table")
+                   ->excludes(out)
+                   ->group(kLive);
+  s->add_option("--speed", a.speed,
+                "data time runs this many times faster than wall time (1e6: as fast as possible)")
+      ->check(CLI::Range(1e-3, 1e12))
+      ->needs(live)
+      ->group(kLive);
+  AddFeedOptions(s, a.feed, kLive);
+  for (CLI::Option* o : {a.feed.server_opt, a.feed.run_opt, a.feed.table_opt}) o->needs(live);
+  s->footer(std::string("With --live: ") + kFeedExitCodes);
   return s;
 }
 
@@ -299,6 +465,22 @@ int RunSimulate(SimulateArgs a) {
     return kExitData;
   }
   spdlog::info("simulated {} samples in {:.3f} s", sim->size(), SecondsSince(t0));
+  if (a.live) {
+    core::Result<FeedOptions> o = ToFeedOptions(a.feed);
+    if (!o) {
+      std::fprintf(stderr, "servodrift simulate: %s\n", o.error().message.c_str());
+      return kFeedExitUsage;
+    }
+    o.value().speed = a.speed;
+    if (!a.truth.empty()) {
+      if (auto err = WriteText(a.truth, TruthJson(a, *sim).dump(2) + "\n")) {
+        std::fprintf(stderr, "servodrift simulate: %s\n", err->c_str());
+        return kExitData;
+      }
+    }
+    SeriesLineSource source(std::move(sim).value());
+    return RunFeedCli(std::move(o).value(), source, a.feed.quiet);
+  }
   const auto t1 = std::chrono::steady_clock::now();
   if (auto err = WriteCsv(a.out, *sim)) {
     std::fprintf(stderr, "servodrift simulate: %s\n", err->c_str());
@@ -503,12 +685,14 @@ int RunCli(int argc, char** argv) {
   app.require_subcommand(1);
 
   SimulateArgs simulate;
+  FeedCmdArgs feed;
   FitArgs fit;
   FitArgs compare;
   CLI::App* simulate_cmd = AddSimulate(app, simulate);
   CLI::App* fit_cmd = AddFit(app, fit, false);
   CLI::App* compare_cmd = AddFit(app, compare, true);
   ServeCommand serve(app);
+  CLI::App* feed_cmd = AddFeed(app, feed);
 
   try {
     app.parse(argc, argv);
@@ -522,6 +706,7 @@ int RunCli(int argc, char** argv) {
     if (fit_cmd->parsed()) return RunFit(fit);
     if (compare_cmd->parsed()) return RunFit(compare);
     if (serve.parsed()) return serve.Run();
+    if (feed_cmd->parsed()) return RunFeedCommand(feed);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "servodrift: internal error: %s\n", e.what());
     return kExitData;
