@@ -223,6 +223,7 @@ TEST_F(ServiceTest, FeedSurvivesKill9OfServerAndFeeder) {
 
   WaitUntilStored(run, 259'200 / 3, 60s);
   const std::int64_t before_kill = StoredSamples(run);
+  EXPECT_LT(before_kill, 259'200) << "the stream ended before the kill: test too weak";
   server_->Signal(SIGKILL);
   ASSERT_EQ(server_->Wait(10s), 128 + SIGKILL);
   std::this_thread::sleep_for(300ms);  // the feeder retries meanwhile
@@ -230,6 +231,7 @@ TEST_F(ServiceTest, FeedSurvivesKill9OfServerAndFeeder) {
   EXPECT_GE(StoredSamples(run), before_kill) << "acknowledged samples lost in the crash";
 
   WaitUntilStored(run, 2 * 259'200 / 3, 60s);
+  EXPECT_LT(StoredSamples(run), 259'200) << "the feeder finished before its kill: test too weak";
   feed->Signal(SIGKILL);
   ASSERT_EQ(feed->Wait(10s), 128 + SIGKILL);
   writer.join();

@@ -95,12 +95,12 @@ std::string FormatAck(std::optional<double> newest_t, std::int64_t count, std::i
 struct ServerMessage {
   enum class Kind { kHelloOk, kHelloRefused, kLineError, kAck };
   Kind kind = Kind::kAck;
-  std::int64_t run = 0;           // kHelloOk
-  std::optional<double> t;        // kHelloOk: last_t; kAck: newest committed t
-  std::int64_t count = 0;         // kAck
-  std::int64_t lines = 0;         // kAck
-  std::int64_t line = 0;          // kLineError
-  std::string error;              // kHelloRefused, kLineError
+  std::int64_t run = 0;     // kHelloOk
+  std::optional<double> t;  // kHelloOk: last_t; kAck: newest committed t
+  std::int64_t count = 0;   // kAck
+  std::int64_t lines = 0;   // kAck
+  std::int64_t line = 0;    // kLineError
+  std::string error;        // kHelloRefused, kLineError
 };
 
 // Parses one line sent by the server. Error "bad_message" for anything else.
