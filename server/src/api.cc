@@ -26,6 +26,8 @@
 #include "server/metrics.h"
 #include "server/migrations.h"
 #include "server/report.h"
+#include "server/schedule.h"
+#include "server/scheduler.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -113,6 +115,9 @@ json FitSummary(const FitRecord& f) {
           {"run_id", f.run_id},
           {"method", f.method},
           {"trigger", f.trigger},
+          {"window_key", f.window_key ? json(*f.window_key) : json(nullptr)},
+          {"status", f.status},
+          {"current", f.current},
           {"fit", {{"from", Num(f.fit_from)}, {"to", Num(f.fit_to)}}},
           {"eval", {{"from", Num(f.eval_from)}, {"to", Num(f.eval_to)}}},
           {"created_at", Num(f.created_at)},
@@ -127,7 +132,10 @@ json FitSummary(const FitRecord& f) {
           {"b0_deg_per_h", At(r, {"drift", "b0_deg_per_h"})}};
 }
 
-json RunToJson(const RunInfo& r) {
+// A run as the API shows it. `schedule` is RunScheduleJson (null when not
+// computed); its stage replaces the plan-only RunStage.
+json RunToJson(const RunInfo& r, json schedule = nullptr) {
+  const json stage = schedule.is_object() ? schedule["stage"] : json(std::string(RunStage(r)));
   return {{"id", r.id},
           {"gyro", {{"serial", r.gyro_serial}, {"model", r.gyro_model}}},
           {"table", {{"id", r.table_id}, {"name", r.table_name}, {"latitude_deg", r.latitude_deg}}},
@@ -135,7 +143,8 @@ json RunToJson(const RunInfo& r) {
           {"limits", ParseOrEmpty(r.limits_json)},
           {"metadata", ParseOrEmpty(r.metadata_json)},
           {"status", std::string(RunStatusName(r.status))},
-          {"stage", std::string(RunStage(r))},
+          {"stage", stage},
+          {"schedule", std::move(schedule)},
           {"created_at", Num(r.created_at)},
           {"finished_at", Num(r.finished_at)},
           {"samples", r.samples},
@@ -325,6 +334,11 @@ struct Api::Impl {
     Add("GET", "/api/v1/fits/{fid}/residuals", Auth::kRead,
         "Evaluation-window residuals of a fit, min/max decimated", SD_BIND(GetResiduals),
         {"max_points"});
+    Add("GET", "/api/v1/profiles", Auth::kRead, "Acceptance profiles (limits per gyro model)",
+        SD_BIND(ListProfiles));
+    Add("PUT", "/api/v1/profiles/{model}", Auth::kAdmin,
+        "Set a gyro model's acceptance limits (used by runs that name none)", SD_BIND(PutProfile),
+        {}, {"application/json"});
     Add("GET", "/api/v1/gyros/{serial}", Auth::kRead,
         "A gyro's runs and their fits' key numbers over time", SD_BIND(GetGyro));
 #undef SD_BIND
@@ -419,9 +433,24 @@ struct Api::Impl {
         }
         *dst = p[key].get<double>();
       }
+      if (p.contains("min_coverage")) {
+        const json& c = p["min_coverage"];
+        if (!c.is_number() || !(c.get<double>() >= 0 && c.get<double>() <= 1)) {
+          return reply(BadRequest("invalid_argument", "plan.min_coverage: expected 0 … 1"));
+        }
+        spec.plan.min_coverage = c.get<double>();
+      }
+      if (p.contains("rolling")) {
+        if (!p["rolling"].is_boolean()) {
+          return reply(BadRequest("invalid_argument", "plan.rolling: expected true or false"));
+        }
+        spec.plan.rolling = p["rolling"].get<bool>();
+      }
       for (auto it = p.begin(); it != p.end(); ++it) {
-        if (it.key() != "warmup_h" && it.key() != "fit_h" && it.key() != "eval_h") {
-          return reply(BadRequest("invalid_argument", "plan: unknown key '" + it.key() + "'"));
+        const std::string& k = it.key();
+        if (k != "warmup_h" && k != "fit_h" && k != "eval_h" && k != "min_coverage" &&
+            k != "rolling") {
+          return reply(BadRequest("invalid_argument", "plan: unknown key '" + k + "'"));
         }
       }
     }
@@ -460,21 +489,42 @@ struct Api::Impl {
     if (!cursor) return reply(Response::FromError(cursor.error()));
     if (*limit) f.limit = static_cast<int>(std::clamp<std::int64_t>(**limit, 1, 1000));
     f.cursor = *cursor;
-    auto page = readers.With([&](StoreReader& r) { return r.ListRuns(f); });
-    if (!page) return reply(Response::FromError(page.error()));
-    json runs = json::array();
-    for (const RunInfo& r : page->runs) runs.push_back(RunToJson(r));
-    reply(Response::Json(
-        200, {{"runs", runs},
-              {"next_cursor", page->next_cursor ? json(*page->next_cursor) : json(nullptr)}}));
+    auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
+      auto page = r.ListRuns(f);
+      if (!page) return page.error();
+      json runs = json::array();
+      for (const RunInfo& run : page->runs) {
+        auto j = RunWithSchedule(r, run);
+        if (!j) return j.error();
+        runs.push_back(std::move(j).value());
+      }
+      return json{{"runs", std::move(runs)},
+                  {"next_cursor", page->next_cursor ? json(*page->next_cursor) : json(nullptr)}};
+    });
+    if (!out) return reply(Response::FromError(out.error()));
+    reply(Response::Json(200, *out));
+  }
+
+  // A run with its campaign schedule (stage, progress, windows), its window
+  // results read on `r`.
+  core::Result<json> RunWithSchedule(StoreReader& r, const RunInfo& run) {
+    auto results = r.ListWindowResults(run.id);
+    if (!results) return results.error();
+    std::optional<double> rate;
+    if (options.scheduler != nullptr) rate = options.scheduler->DataRate(run.id);
+    return RunToJson(run, RunScheduleJson(run, *results, rate));
   }
 
   void GetRun(Request&, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
     if (!id) return reply(Response::Error(404, "not_found", "no such run"));
-    auto run = readers.With([&](StoreReader& r) { return r.GetRun(*id); });
-    if (!run) return reply(Response::FromError(run.error()));
-    reply(Response::Json(200, RunToJson(*run)));
+    auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
+      auto run = r.GetRun(*id);
+      if (!run) return run.error();
+      return RunWithSchedule(r, *run);
+    });
+    if (!out) return reply(Response::FromError(out.error()));
+    reply(Response::Json(200, *out));
   }
 
   void FinishRun(Request& req, const PathParams& p, Reply reply) {
@@ -496,8 +546,9 @@ struct Api::Impl {
     const std::int64_t run_id = *id;
     SubmitWrite<std::monostate>(
         reply, 0, [run_id, status](Store& s) { return s.FinishRun(run_id, status); },
-        [run_id, status](Status st, const Reply& r) {
+        [run_id, status, sched = options.scheduler](Status st, const Reply& r) {
           if (!st) return r(Response::FromError(st.error()));
+          if (sched != nullptr) sched->Poke(run_id);  // the campaign window is now complete
           r(Response::Json(200, {{"id", run_id}, {"status", std::string(RunStatusName(status))}}));
         });
   }
@@ -526,8 +577,10 @@ struct Api::Impl {
         [run_id, shared](Store& s) {
           return s.InsertSamples(run_id, std::span<const Sample>(shared->samples));
         },
-        [shared, m](core::Result<InsertResult> res, const Reply& r) {
+        [shared, m, run_id, sched = options.scheduler](core::Result<InsertResult> res,
+                                                       const Reply& r) {
           if (!res) return r(Response::FromError(res.error()));
+          if (sched != nullptr && res->accepted > 0) sched->Poke(run_id);
           std::vector<ParsedBody::Reject> rejects = std::move(shared->rejects);
           for (const auto* list : {&res->invalid, &res->conflicts}) {
             for (const RejectedSample& x : *list) {
@@ -822,6 +875,40 @@ struct Api::Impl {
                                {"source_count", t.size()}}));
   }
 
+  static json ProfileJson(const AcceptanceProfile& p) {
+    return {{"model", p.model},
+            {"limits", ParseOrEmpty(p.limits_json)},
+            {"updated_at", Num(p.updated_at)}};
+  }
+
+  void ListProfiles(Request&, const PathParams&, Reply reply) {
+    auto list = readers.With([&](StoreReader& r) { return r.ListProfiles(); });
+    if (!list) return reply(Response::FromError(list.error()));
+    json out = json::array();
+    for (const AcceptanceProfile& p : *list) out.push_back(ProfileJson(p));
+    reply(Response::Json(200, {{"profiles", out}}));
+  }
+
+  // Body: {"limits": {...}} with core::Limits' keys (ParseLimits).
+  void PutProfile(Request& req, const PathParams& p, Reply reply) {
+    const std::string model = p.at("model");
+    if (model.empty()) return reply(BadRequest("invalid_argument", "model: expected a name"));
+    auto body = ParseJsonObject(req.body);
+    if (!body) return reply(Response::FromError(body.error()));
+    if (!body->contains("limits") || !(*body)["limits"].is_object()) {
+      return reply(BadRequest("invalid_argument", "limits: expected an object"));
+    }
+    auto l = ParseLimits((*body)["limits"]);
+    if (!l) return reply(Response::FromError(l.error()));
+    const std::string limits = (*body)["limits"].dump();
+    SubmitWrite<std::monostate>(
+        reply, 0, [model, limits](Store& s) { return s.SetProfile(model, limits); },
+        [model, limits](Status st, const Reply& r) {
+          if (!st) return r(Response::FromError(st.error()));
+          r(Response::Json(200, {{"model", model}, {"limits", json::parse(limits)}}));
+        });
+  }
+
   void GetGyro(Request&, const PathParams& p, Reply reply) {
     const std::string serial = p.at("serial");
     auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
@@ -840,7 +927,9 @@ struct Api::Impl {
           if (!fits) return fits.error();
           json fj = json::array();
           for (const FitRecord& fr : *fits) fj.push_back(FitSummary(fr));
-          json rj = RunToJson(run);
+          auto with_schedule = RunWithSchedule(r, run);
+          if (!with_schedule) return with_schedule.error();
+          json rj = std::move(with_schedule).value();
           rj["fits"] = std::move(fj);
           runs.push_back(std::move(rj));
         }

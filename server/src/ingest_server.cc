@@ -441,7 +441,12 @@ class Connection : public std::enable_shared_from_this<Connection> {
           job->result.emplace(
               store.InsertSamples(run_id, std::span<const Sample>(job->batch.samples)));
         },
-        [self = shared_from_this(), job](const Status& commit) {
+        [self = shared_from_this(), job, run_id](const Status& commit) {
+          const auto& on_committed = self->state_.options.on_committed;
+          if (commit && on_committed && job->result && *job->result &&
+              (*job->result)->accepted > 0) {
+            on_committed(run_id);
+          }
           net::post(self->strand_, [self, job, commit] { self->OnBatchDone(*job, commit); });
         },
         n);

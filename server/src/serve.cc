@@ -20,6 +20,7 @@
 #include "server/ingest_server.h"
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
+#include "server/scheduler.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -131,10 +132,21 @@ int RunServe(const ConfigOverrides& flags) {
 
   Metrics metrics;
   IngestWriter writer(std::move(store).value(), &metrics);
+  // The campaign scheduler (issue 4 §2): re-queues jobs a crash left running,
+  // then plans and runs every complete window; poked by both ingest paths.
+  SchedulerOptions sched_options;
+  sched_options.worker_threads = 1;
+  Scheduler scheduler(sched_options, &writer, &metrics);
+  if (auto started = scheduler.Start(); !started) {
+    spdlog::error("cannot start the scheduler: {}", started.error().message);
+    writer.Stop();
+    return kExitRuntime;
+  }
   ApiOptions api_options;
   api_options.admin_token = config.admin_token;
   api_options.read_token = config.read_token;
   api_options.fit_threads = config.worker_threads;
+  api_options.scheduler = &scheduler;
   Api api(api_options, &writer, &metrics);
 
   HttpServerOptions http_options;
@@ -148,6 +160,7 @@ int RunServe(const ConfigOverrides& flags) {
   if (!bound) {
     spdlog::error("{}", bound.error().message);
     api.Stop();
+    scheduler.Stop();
     writer.Stop();
     return kExitRuntime;
   }
@@ -158,12 +171,14 @@ int RunServe(const ConfigOverrides& flags) {
   ingest_options.limits = config.limits;
   ingest_options.idle_timeout = config.ingest_idle_timeout;
   ingest_options.io_threads = config.worker_threads;
+  ingest_options.on_committed = [&scheduler](std::int64_t run) { scheduler.Poke(run); };
   IngestServer ingest_server(ingest_options, &writer, &metrics);
   auto ingest_bound = ingest_server.Start();
   if (!ingest_bound) {
     spdlog::error("{}", ingest_bound.error().message);
     http.Shutdown(std::chrono::milliseconds(0));
     api.Stop();
+    scheduler.Stop();
     writer.Stop();
     return kExitRuntime;
   }
@@ -181,6 +196,7 @@ int RunServe(const ConfigOverrides& flags) {
   ingest_server.Shutdown(kDrain);
   http.Shutdown(kDrain);  // stop accepting; requests received get their answers
   api.Stop();             // fits already queued finish and are saved
+  scheduler.Stop();       // a job mid-fit finishes and is saved, or re-runs after restart
   writer.Stop();          // everything queued is committed
   spdlog::info("stopped in {:.3f} s",
                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());

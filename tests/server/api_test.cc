@@ -120,7 +120,9 @@ TEST_F(ApiTest, TablesAndRuns) {
   ASSERT_EQ(run.status, 200) << run.body;
   const json r = Body(run);
   EXPECT_EQ(r["status"], "active");
-  EXPECT_EQ(r["stage"], "waiting");
+  EXPECT_EQ(r["stage"], "warming_up");  // no samples yet
+  EXPECT_EQ(r["schedule"]["stage"], "warming_up");
+  EXPECT_EQ(r["schedule"]["progress"]["plan_total_h"], 72.0);
   EXPECT_EQ(r["gyro"]["serial"], "G-1");
   EXPECT_EQ(r["samples"], 0);
   EXPECT_TRUE(r["last_t"].is_null());
@@ -311,7 +313,8 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   EXPECT_EQ(Body(list)["fits"][0]["verdict"], fit["verdict"]["result"]);
   Response run = Call("GET", run_url, "", "");
   EXPECT_EQ(Body(run)["latest_fit"]["id"], fit["id"]);
-  EXPECT_EQ(Body(run)["stage"], "eval");  // span 72 h − 10 s
+  EXPECT_EQ(Body(run)["stage"], "evaluating");  // span 72 h − 10 s: the window is not complete
+  EXPECT_EQ(Body(run)["schedule"]["next_window"]["key"], "campaign");
   Response gyro = Call("GET", "/api/v1/gyros/G-FIT", "", "");
   ASSERT_EQ(gyro.status, 200) << gyro.body;
   EXPECT_EQ(Body(gyro)["runs"][0]["fits"].size(), 1u);
@@ -328,6 +331,38 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   EXPECT_EQ(Call("POST", run_url + "/fits", "{}", "").status, 401);
 }
 
+TEST_F(ApiTest, AcceptanceProfilesPerGyroModel) {
+  const std::string limits =
+      R"({"limits": {"residual_std_inner_arcsec": 5, "a0_abs_deg_per_h": 0.1}})";
+  EXPECT_EQ(Call("PUT", "/api/v1/profiles/EG-7", limits, "").status, 401);
+  Response put = Call("PUT", "/api/v1/profiles/EG-7", limits);
+  ASSERT_EQ(put.status, 200) << put.body;
+  EXPECT_EQ(Call("PUT", "/api/v1/profiles/EG-7", R"({"limits": {"nope": 1}})").status, 400);
+  EXPECT_EQ(Call("PUT", "/api/v1/profiles/EG-7", R"({"limits": 3})").status, 400);
+  Response list = Call("GET", "/api/v1/profiles", "", "");
+  ASSERT_EQ(list.status, 200);
+  ASSERT_EQ(Body(list)["profiles"].size(), 1u);
+  EXPECT_EQ(Body(list)["profiles"][0]["model"], "EG-7");
+  EXPECT_EQ(Body(list)["profiles"][0]["limits"]["residual_std_inner_arcsec"], 5);
+  // Plans take the coverage floor and the rolling mode; bad values are 400.
+  Call("POST", "/api/v1/tables", R"({"name": "TP", "latitude_deg": 10})");
+  Response run = Call("POST", "/api/v1/runs",
+                      R"({"gyro": "G-P", "table": "TP", "plan": {"min_coverage": 0.8,
+                          "rolling": true}})");
+  ASSERT_EQ(run.status, 201) << run.body;
+  Response got = Call("GET", "/api/v1/runs/" + std::to_string(Body(run)["id"].get<int>()), "", "");
+  EXPECT_EQ(Body(got)["plan"]["min_coverage"], 0.8);
+  EXPECT_EQ(Body(got)["plan"]["rolling"], true);
+  EXPECT_EQ(
+      Call("POST", "/api/v1/runs", R"({"gyro": "G-P", "table": "TP", "plan": {"min_coverage": 2}})")
+          .status,
+      400);
+  EXPECT_EQ(
+      Call("POST", "/api/v1/runs", R"({"gyro": "G-P", "table": "TP", "plan": {"rolling": 1}})")
+          .status,
+      400);
+}
+
 TEST_F(ApiTest, OpenApiDescribesEveryRoute) {
   Response r = Call("GET", "/api/v1/openapi.json", "", "");
   ASSERT_EQ(r.status, 200);
@@ -342,7 +377,8 @@ TEST_F(ApiTest, OpenApiDescribesEveryRoute) {
   }
   for (const Route& route : api_->router().routes()) routed.emplace(route.method, route.pattern);
   EXPECT_EQ(documented, routed);
-  EXPECT_EQ(routed.size(), 17u);
+  EXPECT_TRUE(routed.count({"PUT", "/api/v1/profiles/{model}"}));
+  EXPECT_TRUE(routed.count({"GET", "/api/v1/runs/{id}"}));
 }
 
 }  // namespace

@@ -20,6 +20,7 @@
 namespace servodrift::server {
 
 class IngestWriter;
+class Scheduler;
 struct Metrics;
 
 struct ApiOptions {
@@ -32,6 +33,10 @@ struct ApiOptions {
   int max_max_points = 1'000'000;
   // Residual points kept with a stored fit (decimated min/max per bucket).
   int stored_residual_points = 20'000;
+  // The campaign scheduler (optional, borrowed; must outlive the Api): poked
+  // after every committed sample batch and run finish, and asked for the data
+  // rate shown in a run's schedule.
+  Scheduler* scheduler = nullptr;
 };
 
 class Api {

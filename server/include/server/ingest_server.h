@@ -47,6 +47,7 @@
 
 #include <chrono>
 #include <cstddef>
+#include <functional>
 #include <memory>
 
 #include "core/result.h"
@@ -65,6 +66,9 @@ struct IngestServerOptions {
   std::chrono::milliseconds idle_timeout{600'000};  // data phase, no input
   std::size_t max_pending_samples = 8192;           // per connection, see above
   int io_threads = 1;                               // ≥ 1
+  // Called on the writer thread after a batch that stored new samples of
+  // `run_id` was committed (the scheduler's Poke). Must not block.
+  std::function<void(std::int64_t run_id)> on_committed;
 };
 
 class IngestServer {
