@@ -1,16 +1,25 @@
 #!/usr/bin/env bash
 # servodrift: the full benchmarks against the issue #2 §5 targets, beside the
-# equivalent NumPy/SciPy computation (tests/bench/scipy_baseline.py).
+# equivalent NumPy/SciPy computation (tests/bench/scipy_baseline.py), then the
+# service benchmarks of issue 3 §6 (tests/bench/http_bench.sh).
 #
-#   tests/bench/run.sh [--strict] [--repeats N] [-- BENCHMARK_ARGS...]
+#   tests/bench/run.sh [--strict] [--repeats N] [--service | --no-service]
+#                      [-- BENCHMARK_ARGS...]
 #
-#  1. builds the release preset if needed (servodrift, servodrift_bench);
+#  1. builds the release preset if needed (servodrift, servodrift_bench,
+#     servodrift_ingest_load);
 #  2. simulates the paper's 3-day campaign at 10 Hz (2.6 M rows) and 1 Hz into
 #     build/bench-data/ (redone when the binary is newer than the data);
 #  3. runs servodrift_bench (console, and JSON to build/bench-data/bench.json);
 #  4. times `servodrift fit FILE` end to end (median of N runs, default 5);
 #  5. runs scipy_baseline.py on the same data;
-#  6. prints each servodrift figure beside SciPy's, the speed-up, the targets.
+#  6. prints each servodrift figure beside SciPy's, the speed-up, the targets;
+#  7. installs wrk and nginx if missing (deploy/lib/ensure-deps.sh:
+#     servodrift_ensure_bench_deps) and runs tests/bench/http_bench.sh against a
+#     live `servodrift serve`, with step 3's raw SQLite insert loops as the
+#     ingest baselines; skipped with a message when they cannot be installed.
+# --service: only step 7 (http_bench.sh runs the raw SQLite baselines itself).
+# --no-service: skip step 7.
 # --strict: exit non-zero when a target is missed (default: report only).
 # Run alone on an idle machine: the figures are wall-clock times.
 set -euo pipefail
@@ -19,11 +28,14 @@ cd "$(dirname "$0")/../.."
 
 STRICT=0
 REPEATS=5
+SERVICE=both  # both | only | skip
 BENCH_ARGS=()
 while (($#)); do
   case "$1" in
     --strict) STRICT=1; shift ;;
     --repeats) REPEATS=${2:?--repeats needs a value}; shift 2 ;;
+    --service) SERVICE=only; shift ;;
+    --no-service) SERVICE=skip; shift ;;
     --) shift; BENCH_ARGS=("$@"); break ;;
     -h | --help) awk 'NR > 1 && /^#/ { if ($0 !~ /shellcheck/) { sub(/^# ?/, ""); print }; next } NR > 1 { exit }' "$0"; exit 0 ;;
     *) echo "tests/bench/run.sh: unknown option '$1'" >&2; exit 1 ;;
@@ -45,12 +57,34 @@ heading() {
   if [[ -t 1 ]]; then printf '\n\033[1m=== %s ===\033[0m\n' "$*"; else printf '\n=== %s ===\n' "$*"; fi
 }
 
+STRICT_ARG=()
+if ((STRICT)); then STRICT_ARG=(--strict); fi
+
 heading "build (release)"
+TARGETS=(servodrift servodrift_bench servodrift_ingest_load)
 if [[ -n ${SERVODRIFT_BUILD_DIR:-} ]]; then
-  cmake --build "$BUILD" --target servodrift servodrift_bench --parallel "$JOBS"
+  cmake --build "$BUILD" --target "${TARGETS[@]}" --parallel "$JOBS"
 else
   [[ -f $BUILD/build.ninja ]] || cmake --preset release
-  cmake --build --preset release --target servodrift servodrift_bench --parallel "$JOBS"
+  cmake --build --preset release --target "${TARGETS[@]}" --parallel "$JOBS"
+fi
+
+# service_bench [HTTP_BENCH_ARGS...]: step 7; returns http_bench.sh's status.
+service_bench() {
+  # shellcheck source=deploy/lib/ensure-deps.sh
+  source deploy/lib/ensure-deps.sh
+  heading "benchmark packages (wrk, nginx)"
+  if ! servodrift_ensure_bench_deps; then
+    [[ $SERVICE == only ]] && return 1
+    echo "service benchmarks skipped: wrk/nginx missing (run tests/bench/run.sh --service as root)"
+    return 0
+  fi
+  SERVODRIFT_BUILD_DIR=$BUILD tests/bench/http_bench.sh "${STRICT_ARG[@]}" "$@"
+}
+
+if [[ $SERVICE == only ]]; then
+  service_bench
+  exit
 fi
 
 heading "data"
@@ -103,7 +137,8 @@ $PY tests/bench/scipy_baseline.py --csv "$CSV10" --csv "$CSV1" --repeats "$REPEA
   tee "$DATA/scipy.jsonl"
 
 heading "comparison"
-FIT10=$FIT10 FIT1=$FIT1 CSV10=$CSV10 CSV1=$CSV1 STRICT=$STRICT $PY - "$DATA" <<'PYEOF'
+STATUS=0
+FIT10=$FIT10 FIT1=$FIT1 CSV10=$CSV10 CSV1=$CSV1 STRICT=$STRICT $PY - "$DATA" <<'PYEOF' || STATUS=$?
 import json, os, sys
 
 data = sys.argv[1]
@@ -199,3 +234,8 @@ if missed:
     sys.exit(1 if os.environ.get("STRICT") == "1" else 0)
 print("\nall targets met")
 PYEOF
+
+if [[ $SERVICE == both ]]; then
+  service_bench --baselines "$DATA/bench.json" || STATUS=$?
+fi
+exit "$STATUS"
