@@ -8,12 +8,14 @@
 #include <boost/asio/post.hpp>
 #include <boost/asio/thread_pool.hpp>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <exception>
 #include <mutex>
 #include <optional>
 #include <span>
 #include <string>
+#include <unordered_map>
 #include <utility>
 #include <vector>
 
@@ -239,6 +241,15 @@ struct Api::Impl {
   Readers readers;
   Router router;
   boost::asio::thread_pool pool;
+  struct CachedRun {
+    std::uint64_t generation = 0;
+    std::chrono::steady_clock::time_point built;
+    std::string body;
+  };
+  static constexpr auto kRunCacheTtl = std::chrono::seconds(1);
+  static constexpr std::size_t kRunCacheMaxEntries = 4096;
+  std::mutex run_cache_mu;
+  std::unordered_map<std::int64_t, CachedRun> run_cache;  // by run id
   std::atomic<std::size_t> pending_fits{0};
   std::atomic<bool> stopping{false};
   std::mutex stop_mu;
@@ -515,16 +526,36 @@ struct Api::Impl {
     return RunToJson(run, RunScheduleJson(run, *results, rate));
   }
 
+  // GET /api/v1/runs/{id}, the most polled route (dashboards, scripts): an
+  // answer built from the database is reused while no write has been
+  // committed since (IngestWriter::generation) and it is younger than
+  // kRunCacheTtl (the schedule's ETA moves with wall time).
   void GetRun(Request&, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
     if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    const std::uint64_t generation = writer->generation();  // before the read
+    const auto now = std::chrono::steady_clock::now();
+    {
+      std::lock_guard lock(run_cache_mu);
+      auto it = run_cache.find(*id);
+      if (it != run_cache.end() && it->second.generation == generation &&
+          now - it->second.built < kRunCacheTtl) {
+        return reply(Response::Text(200, it->second.body, "application/json"));
+      }
+    }
     auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
       auto run = r.GetRun(*id);
       if (!run) return run.error();
       return RunWithSchedule(r, *run);
     });
     if (!out) return reply(Response::FromError(out.error()));
-    reply(Response::Json(200, *out));
+    Response response = Response::Json(200, *out);
+    {
+      std::lock_guard lock(run_cache_mu);
+      if (run_cache.size() >= kRunCacheMaxEntries) run_cache.clear();
+      run_cache[*id] = CachedRun{generation, now, response.body};
+    }
+    reply(std::move(response));
   }
 
   void FinishRun(Request& req, const PathParams& p, Reply reply) {

@@ -92,6 +92,7 @@ void IngestWriter::Loop() {
         if (!commit) spdlog::error("writer: COMMIT failed: {}", commit.error().message);
       }
     }
+    generation_.fetch_add(1, std::memory_order_acq_rel);
     const auto now = std::chrono::steady_clock::now();
     if (metrics_ != nullptr) {
       metrics_->commit_latency.Observe(

@@ -149,10 +149,14 @@ TEST_F(ApiTest, IngestCsvWithDuplicatesConflictsAndGarbage) {
   const std::string url = "/api/v1/runs/" + std::to_string(id) + "/samples";
   std::string first = "t,theta_x,theta_y\n";
   for (int i = 0; i < 5; ++i) first += CsvLine(t0_ + i, 0.1 * i, -0.1 * i);
+  const std::string run_url = "/api/v1/runs/" + std::to_string(id);
+  EXPECT_EQ(Body(Call("GET", run_url, "", ""))["samples"], 0);  // now cached
   Response r = Call("POST", url, first, token, "text/csv");
   ASSERT_EQ(r.status, 200) << r.body;
   EXPECT_EQ(Body(r), json::parse(R"({"accepted":5,"duplicates":0,"rejected":[],
                                      "rejected_total":0})"));
+  // The commit invalidated the cached run: the answer after an ack is fresh.
+  EXPECT_EQ(Body(Call("GET", run_url, "", ""))["samples"], 5);
 
   // Line numbers count the header as line 1.
   std::string second = "t,theta_x,theta_y\n";

@@ -13,9 +13,11 @@
 // reading (TCP), so memory never grows without bound.
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstddef>
+#include <cstdint>
 #include <deque>
 #include <functional>
 #include <memory>
@@ -71,6 +73,12 @@ class IngestWriter {
   void Stop();
 
   std::size_t queued_jobs() const;
+
+  // Advances after every group transaction (committed or rolled back), before
+  // its completions fire. So if a reader reads generation() == g before a
+  // database read and later still sees g, nothing was written in between:
+  // what it built from that read is still current (the API's response cache).
+  std::uint64_t generation() const { return generation_.load(std::memory_order_acquire); }
   const std::string& db_path() const { return path_; }
 
  private:
@@ -91,6 +99,7 @@ class IngestWriter {
   std::deque<Job> queue_;
   std::size_t queued_samples_ = 0;
   bool stopping_ = false;
+  std::atomic<std::uint64_t> generation_{0};
   std::mutex store_mu_;  // held while a group transaction is applied
   std::thread thread_;
 };
