@@ -125,6 +125,30 @@ class Session : public std::enable_shared_from_this<Session> {
         std::min<std::size_t>(state_.limits.header_limit_bytes, UINT32_MAX)));
     parser_->body_limit(state_.limits.body_limit_bytes);
     stream_.expires_after(state_.limits.read_timeout);
+    http::async_read_header(stream_, buffer_, *parser_,
+                            beast::bind_front_handler(&Session::OnHeader, shared_from_this()));
+  }
+
+  // A client that sent `Expect: 100-continue` (curl does for bodies over
+  // 1 MB) waits for "100 Continue" before sending the body — about a second
+  // if never answered. The header has passed its limits here; a declared
+  // body over the limit already failed with body_limit (413, body unread).
+  void OnHeader(beast::error_code ec, std::size_t) {
+    if (ec || parser_->is_done()) return OnRead(ec, 0);
+    const auto expect = parser_->get()[http::field::expect];
+    if (beast::iequals(expect, "100-continue")) {
+      static constexpr std::string_view kContinue = "HTTP/1.1 100 Continue\r\n\r\n";
+      net::async_write(stream_, net::buffer(kContinue.data(), kContinue.size()),
+                       [self = shared_from_this()](beast::error_code wec, std::size_t) {
+                         if (wec) return self->Close();
+                         self->ReadBody();
+                       });
+      return;
+    }
+    ReadBody();
+  }
+
+  void ReadBody() {
     http::async_read(stream_, buffer_, *parser_,
                      beast::bind_front_handler(&Session::OnRead, shared_from_this()));
   }

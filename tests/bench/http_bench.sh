@@ -160,11 +160,9 @@ BASE=http://$HTTP_ADDR/api/v1/runs/$RUN_ID
 tail -n +2 "$CSV10" | split -l 100000 -a 3 - "$TMP/chunk_"
 HEADER=$(head -1 "$CSV10")
 t0=$(date +%s.%N)
-# "Expect:" (empty) stops curl from sending Expect: 100-continue for large
-# bodies and then waiting 1 s for a "100 Continue" the server does not send.
 for chunk in "$TMP"/chunk_*; do
   { echo "$HEADER"; cat "$chunk"; } |
-    curl -sS --fail-with-body -o "$TMP/post.json" -H "Authorization: Bearer $RUN_TOKEN" -H 'Expect:' \
+    curl -sS --fail-with-body -o "$TMP/post.json" -H "Authorization: Bearer $RUN_TOKEN" \
       -H 'Content-Type: text/csv' --data-binary @- "$BASE/samples"
   [[ $(json_get rejected_total <"$TMP/post.json") == 0 ]] || die "rejects: $(cat "$TMP/post.json")"
   rm "$chunk"

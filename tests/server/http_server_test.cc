@@ -146,6 +146,32 @@ TEST_F(HttpServerTest, OversizedBodyIs413AndHeaderIs431) {
   }
 }
 
+// curl sends `Expect: 100-continue` for bodies over 1 MB and waits ~1 s for
+// the interim answer before sending the body.
+TEST_F(HttpServerTest, ExpectContinueIsAnsweredBeforeTheBody) {
+  ServerLimits limits;
+  limits.body_limit_bytes = 1000;
+  Start(limits);
+  Client c(port_);
+  ASSERT_TRUE(
+      c.Send("POST /up HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\nContent-Length: 5\r\n\r\n"));
+  auto interim = c.Read(500ms);
+  ASSERT_TRUE(interim) << "no 100 Continue";
+  EXPECT_EQ(interim->status, 100);
+  ASSERT_TRUE(c.Send("hello"));
+  auto r = c.Read();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  EXPECT_EQ(r->body, "POST /up 5");
+  // A declared body over the limit is refused at once, without asking for it.
+  Client big(port_);
+  ASSERT_TRUE(big.Send(
+      "POST /up HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\nContent-Length: 5000\r\n\r\n"));
+  auto refused = big.Read(500ms);
+  ASSERT_TRUE(refused);
+  EXPECT_EQ(refused->status, 413);
+}
+
 TEST_F(HttpServerTest, SlowClientIsCutOffWithoutStallingOthers) {
   ServerLimits l;
   l.read_timeout = 400ms;
