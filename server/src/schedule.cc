@@ -33,7 +33,10 @@ std::vector<PlannedWindow> PlanWindows(const RunInfo& run) {
   const TestPlan& p = run.plan;
   const double t0 = *run.first_t, last = *run.last_t;
   const bool active = run.status == RunStatus::kActive;
-  const auto reached = [last](double t) { return last >= t - kBoundTolS; };
+  // Data time has passed t when the next sample is due at or after t: a
+  // 3-day record at 1 Hz (last sample at 72 h − 1 s) completes a 72 h plan.
+  const double reach = last + run.sample_interval_s;
+  const auto reached = [reach](double t) { return reach >= t - kBoundTolS; };
 
   PlannedWindow c;
   c.key = kCampaignWindowKey;
@@ -81,7 +84,7 @@ ScheduleStatus ComputeSchedule(const RunInfo& run, const std::vector<WindowResul
   s.plan_total_h = PlanTotalH(p);
   const bool active = run.status == RunStatus::kActive;
   if (run.first_t && run.last_t) {
-    s.data_time_h = (*run.last_t - *run.first_t) / kSecondsPerHour;
+    s.data_time_h = (*run.last_t + run.sample_interval_s - *run.first_t) / kSecondsPerHour;
   }
   s.fraction = s.plan_total_h > 0 ? std::clamp(s.data_time_h / s.plan_total_h, 0.0, 1.0) : 1.0;
 

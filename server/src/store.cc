@@ -446,6 +446,7 @@ core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
       const double dt = spacing[spacing.size() / 2];
       const double span = *r.last_t - *r.first_t;
       r.coverage = std::clamp(static_cast<double>(r.samples) * dt / (span + dt), 0.0, 1.0);
+      r.sample_interval_s = dt;
     }
   }
   {

@@ -317,8 +317,11 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   EXPECT_EQ(Body(list)["fits"][0]["verdict"], fit["verdict"]["result"]);
   Response run = Call("GET", run_url, "", "");
   EXPECT_EQ(Body(run)["latest_fit"]["id"], fit["id"]);
-  EXPECT_EQ(Body(run)["stage"], "evaluating");  // span 72 h − 10 s: the window is not complete
-  EXPECT_EQ(Body(run)["schedule"]["next_window"]["key"], "campaign");
+  // Samples every 10 s up to 72 h − 10 s: the next is due at 72 h, so the
+  // campaign window is complete; without a scheduler its result is pending.
+  EXPECT_EQ(Body(run)["stage"], "evaluating");
+  EXPECT_EQ(Body(run)["schedule"]["windows"][0]["complete"], true);
+  EXPECT_TRUE(Body(run)["schedule"]["next_window"].is_null());
   Response gyro = Call("GET", "/api/v1/gyros/G-FIT", "", "");
   ASSERT_EQ(gyro.status, 200) << gyro.body;
   EXPECT_EQ(Body(gyro)["runs"][0]["fits"].size(), 1u);

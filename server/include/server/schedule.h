@@ -10,8 +10,9 @@
 //   "campaign": fit [t0+W, t0+W+F), eval [t0+W+F, t0+W+F+E)
 //   "day-k" (rolling plans, k ≥ 1, day length D = F): fit day k
 //       [t0+W+(k−1)D, t0+W+kD), eval day k+1 [t0+W+kD, t0+W+(k+1)D)
-// A window is complete when last_t ≥ its eval end, or — for "campaign" only —
-// when the run is finished or aborted (then what exists is evaluated, still
+// A window is complete when data time has passed its eval end (the next
+// sample is due at or after it: last_t + RunInfo::sample_interval_s ≥ end), or — for "campaign"
+// only — when the run is finished or aborted (then what exists is evaluated, still
 // coverage-checked). Rolling days are only ever evaluated complete.
 #pragma once
 
@@ -58,7 +59,7 @@ struct ScheduleStatus {
   //             run ended without any sample
   // aborted:    the run was aborted (its windows are still evaluated)
   std::string stage;
-  double data_time_h = 0;   // last_t − first_t
+  double data_time_h = 0;   // last_t + sample interval − first_t
   double plan_total_h = 0;  // W + F + E
   double fraction = 0;      // data_time_h / plan_total_h, clamped to [0, 1]
   // The first incomplete window of an active run (nullopt otherwise).

@@ -237,6 +237,9 @@ struct RunInfo {
   // samples × typical interval / span, the typical interval being the median
   // mean spacing of the newest blocks. 0 with fewer than 2 samples.
   double coverage = 0;
+  // That typical interval, seconds (0 with fewer than 2 samples): each
+  // sample stands for one interval, so the data reach last_t + interval.
+  double sample_interval_s = 0;
   std::optional<FitRecord> latest_fit;  // newest saved fit, if any
 };
 
