@@ -26,6 +26,7 @@
 #include "server/metrics.h"
 #include "server/migrations.h"
 #include "server/report.h"
+#include "server/reporting.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -327,6 +328,25 @@ struct Api::Impl {
         {"max_points"});
     Add("GET", "/api/v1/gyros/{serial}", Auth::kRead,
         "A gyro's runs and their fits' key numbers over time", SD_BIND(GetGyro));
+    // Acceptance reports (issue 4 §3).
+    Add("POST", "/api/v1/reports", Auth::kAdmin,
+        "Make and store a report of the campaigns evaluated in [since, until) (worker pool)",
+        SD_BIND(PostReport), {}, {"application/json"}, 201);
+    Add("GET", "/api/v1/reports", Auth::kRead, "Stored reports, newest first, with summary counts",
+        SD_BIND(ListReports), {"limit"});
+    // The router matches whole segments, so "/api/v1/reports/{id}.html" is
+    // this route with an id ending in ".html" (see GetReport).
+    Add("GET", "/api/v1/reports/{id}", Auth::kRead,
+        "One stored report as JSON; with the id written {id}.html its self-contained HTML page",
+        SD_BIND(GetReport));
+    Add("GET", "/api/v1/runs/{id}/report", Auth::kRead,
+        "Report of one run's current campaign result (generated on request, not stored)",
+        [this](Request&, const PathParams& p, Reply r) { GetRunReport(p, std::move(r), false); });
+    Add(
+        "GET", "/api/v1/runs/{id}/report.html", Auth::kRead,
+        "The run's report as a self-contained HTML page (generated on request, not stored)",
+        [this](Request&, const PathParams& p, Reply r) { GetRunReport(p, std::move(r), true); }, {},
+        {}, 200, "text/html");
 #undef SD_BIND
   }
 
@@ -776,7 +796,10 @@ struct Api::Impl {
     auto f = LoadFit(p);
     if (!f) return reply(Response::FromError(f.error()));
     json j = ParseOrEmpty(f->result_json);
+    // The figure arrays are big; residuals have their own route.
     j.erase("residual_series");
+    j.erase("raw_series");
+    j.erase("nominal_series");
     j["id"] = f->id;
     j["run_id"] = f->run_id;
     j["trigger"] = f->trigger;
@@ -851,6 +874,147 @@ struct Api::Impl {
     });
     if (!out) return reply(Response::FromError(out.error()));
     reply(Response::Json(200, *out));
+  }
+
+  // ----------------------------------------------------------- reports ---
+
+  // Runs `work` on the worker pool, under the bound shared with the fits
+  // (503 "busy" beyond max_pending_fits). `work` replies.
+  template <typename F>
+  void PostToPool(const Reply& reply, const char* what, F work) {
+    if (pending_fits.fetch_add(1) >= options.max_pending_fits || stopping.load()) {
+      pending_fits.fetch_sub(1);
+      Response r =
+          Response::Error(503, "busy", "too many fits and reports in progress; retry later");
+      r.headers.emplace_back("Retry-After", "5");
+      return reply(std::move(r));
+    }
+    boost::asio::post(pool, [this, reply, what, work = std::move(work)]() mutable {
+      struct Done {
+        std::atomic<std::size_t>& n;
+        ~Done() { n.fetch_sub(1); }
+      } done{pending_fits};
+      try {
+        work();
+      } catch (const std::exception& e) {
+        spdlog::error("api: {} failed: {}", what, e.what());
+        reply(Response::Error(500, "internal", "internal error"));
+      }
+    });
+  }
+
+  // {"id", "kind", "since", "until", "created_at", "run_id", "report": <json>}
+  // spliced as text: the stored report JSON is not parsed again.
+  static Response ReportResponse(int status, const ReportRecord& rec, const std::string& report) {
+    const json head = {{"id", rec.id},
+                       {"kind", rec.kind},
+                       {"since", Num(rec.since)},
+                       {"until", Num(rec.until)},
+                       {"created_at", Num(rec.created_at)},
+                       {"run_id", rec.run_id ? json(*rec.run_id) : json(nullptr)}};
+    std::string body = head.dump();
+    body.pop_back();  // the closing brace
+    body += ",\"report\":";
+    body += report;
+    body += '}';
+    return Response::Text(status, std::move(body), "application/json");
+  }
+
+  // POST /api/v1/reports {"since": t, "until": t} (both optional: 0 and now).
+  void PostReport(Request& req, const PathParams&, Reply reply) {
+    json b = json::object();
+    if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
+      auto body = ParseJsonObject(req.body);
+      if (!body) return reply(Response::FromError(body.error()));
+      b = std::move(body).value();
+    }
+    const double now = NowUnixSeconds();
+    double since = 0, until = now;
+    for (auto [key, dst] : {std::pair<const char*, double*>{"since", &since}, {"until", &until}}) {
+      if (!b.contains(key) || b[key].is_null()) continue;
+      if (!b[key].is_number() || !std::isfinite(b[key].get<double>())) {
+        return reply(BadRequest("bad_param", std::string(key) + ": expected Unix seconds"));
+      }
+      *dst = b[key].get<double>();
+    }
+    if (since > until) return reply(BadRequest("bad_param", "since must not be after until"));
+    PostToPool(reply, "report", [this, since, until, now, reply] {
+      ReportRequest rq;
+      rq.since = since;
+      rq.until = until;
+      rq.kind = "on_demand";
+      rq.generated_at = now;
+      auto made = readers.With([&](StoreReader& r) { return MakeReport(r, rq); });
+      if (!made) return reply(Response::FromError(made.error()));
+      auto spec = std::make_shared<const ReportSpec>(std::move(made).value());
+      SubmitWrite<std::int64_t>(
+          reply, 0, [spec](Store& s) { return s.SaveReport(*spec); },
+          [spec](core::Result<std::int64_t> id, const Reply& r) {
+            if (!id) return r(Response::FromError(id.error()));
+            ReportRecord rec;
+            rec.id = *id;
+            rec.kind = spec->kind;
+            rec.since = spec->since;
+            rec.until = spec->until;
+            rec.created_at = std::nan("");  // set by the store; GET shows it
+            r(ReportResponse(201, rec, spec->json));
+          });
+    });
+  }
+
+  void ListReports(Request& req, const PathParams&, Reply reply) {
+    auto limit = QueryInt(req, "limit");
+    if (!limit) return reply(Response::FromError(limit.error()));
+    constexpr std::int64_t kDefaultLimit = 50, kMaxLimit = 1000;
+    const std::int64_t n = limit->value_or(kDefaultLimit);
+    if (n < 1 || n > kMaxLimit) return reply(BadRequest("bad_param", "limit: expected 1..1000"));
+    auto items =
+        readers.With([&](StoreReader& r) { return ListReportSummaries(r, static_cast<int>(n)); });
+    if (!items) return reply(Response::FromError(items.error()));
+    json out = json::array();
+    for (const ReportListItem& it : *items) {
+      const ReportRecord& rec = it.record;
+      out.push_back({{"id", rec.id},
+                     {"kind", rec.kind},
+                     {"since", Num(rec.since)},
+                     {"until", Num(rec.until)},
+                     {"created_at", Num(rec.created_at)},
+                     {"run_id", rec.run_id ? json(*rec.run_id) : json(nullptr)},
+                     {"summary", it.summary}});
+    }
+    reply(Response::Json(200, {{"reports", out}}));
+  }
+
+  // GET /api/v1/reports/{id} (JSON) and /api/v1/reports/{id}.html.
+  void GetReport(Request&, const PathParams& p, Reply reply) {
+    std::string_view text = p.at("id");
+    constexpr std::string_view kHtml = ".html";
+    const bool html = text.ends_with(kHtml);
+    if (html) text.remove_suffix(kHtml.size());
+    auto id = ParseInt(text);
+    if (!id) return reply(Response::Error(404, "not_found", "no such report"));
+    auto rec = readers.With([&](StoreReader& r) { return r.GetReport(*id); });
+    if (!rec) return reply(Response::FromError(rec.error()));
+    if (html) return reply(Response::Text(200, std::move(rec->html), "text/html; charset=utf-8"));
+    reply(ReportResponse(200, *rec, rec->json));
+  }
+
+  // GET /api/v1/runs/{id}/report[.html]: the report JSON itself (kind "run").
+  void GetRunReport(const PathParams& p, Reply reply, bool html) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    const std::int64_t run_id = *id;
+    PostToPool(reply, "run report", [this, run_id, html, reply] {
+      ReportRequest rq;
+      rq.kind = "run";
+      rq.run_id = run_id;
+      rq.generated_at = NowUnixSeconds();
+      auto made = readers.With([&](StoreReader& r) { return MakeReport(r, rq); });
+      if (!made) return reply(Response::FromError(made.error()));
+      if (html)
+        return reply(Response::Text(200, std::move(made->html), "text/html; charset=utf-8"));
+      reply(Response::Text(200, std::move(made->json), "application/json"));
+    });
   }
 };
 

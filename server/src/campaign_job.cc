@@ -7,6 +7,7 @@
 
 #include "core/units.h"
 #include "server/fit_report.h"
+#include "server/report.h"
 
 namespace servodrift::server {
 
@@ -102,6 +103,9 @@ core::Result<FitOutcome> RunWindowFit(const core::Series& series, const WindowSp
   const core::Evaluation& ev = result->evaluation;
   Decimated3 res = MinMaxDecimate(ev.t_s, ev.inner_arcsec, ev.outer_arcsec, residual_points);
   out.stored["residual_series"] = {{"t", res.t}, {"inner_arcsec", res.a}, {"outer_arcsec", res.b}};
+  // The report figures (raw angles, nominal curve): stored with the fit so a
+  // report never reloads samples to draw them.
+  out.stored.update(FigureSeries(series, *result));
   return out;
 }
 

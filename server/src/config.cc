@@ -67,6 +67,12 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
       return "ingest_idle_timeout_s: expected seconds in (0, 604800], got '" + v + "'";
     }
     c.ingest_idle_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
+  } else if (key == "report_time") {
+    auto t = ParseTimeOfDay(value);
+    if (!t) return "report_time: expected HH:MM (00:00..23:59), got '" + v + "'";
+    c.report_time = *t;
+  } else if (key == "reports_dir") {
+    c.reports_dir = v;
   } else {
     return "unknown key '" + std::string(key) + "'";
   }
@@ -74,6 +80,17 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
 }
 
 }  // namespace
+
+std::optional<TimeOfDay> ParseTimeOfDay(std::string_view text) {
+  const std::size_t colon = text.find(':');
+  if (colon == std::string_view::npos || colon == 0 || colon > 2) return std::nullopt;
+  const std::string_view mm = text.substr(colon + 1);
+  if (mm.size() != 2) return std::nullopt;
+  auto h = ParseNumber<unsigned>(text.substr(0, colon));
+  auto m = ParseNumber<unsigned>(mm);
+  if (!h || !m || *h > 23 || *m > 59) return std::nullopt;
+  return TimeOfDay{static_cast<int>(*h), static_cast<int>(*m)};
+}
 
 EnvLookup ProcessEnv() {
   return [](const char* name) -> std::optional<std::string> {
@@ -131,6 +148,8 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
       {"SERVODRIFT_READ_TOKEN", "read_token"},
       {"SERVODRIFT_WORKERS", "workers"},
       {"SERVODRIFT_LOG_FORMAT", "log_format"},
+      {"SERVODRIFT_REPORT_TIME", "report_time"},
+      {"SERVODRIFT_REPORTS_DIR", "reports_dir"},
   };
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {

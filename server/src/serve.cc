@@ -20,6 +20,7 @@
 #include "server/ingest_server.h"
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
+#include "server/nightly.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -136,6 +137,17 @@ int RunServe(const ConfigOverrides& flags) {
   api_options.read_token = config.read_token;
   api_options.fit_threads = config.worker_threads;
   Api api(api_options, &writer, &metrics);
+
+  // --- nightly acceptance report (issue 4 §3). Its destructor stops it, and
+  // runs before the writer's (declared after it); a save refused by a
+  // stopping writer is abandoned.
+  NightlyOptions nightly_options;
+  nightly_options.hour = config.report_time.hour;
+  nightly_options.minute = config.report_time.minute;
+  nightly_options.reports_dir = config.reports_dir;
+  NightlyReporter nightly(nightly_options, &writer);
+  nightly.Start();
+  // --- end nightly
 
   HttpServerOptions http_options;
   http_options.listen = *http_addr;

@@ -342,7 +342,7 @@ TEST_F(ApiTest, OpenApiDescribesEveryRoute) {
   }
   for (const Route& route : api_->router().routes()) routed.emplace(route.method, route.pattern);
   EXPECT_EQ(documented, routed);
-  EXPECT_EQ(routed.size(), 17u);
+  EXPECT_EQ(routed.size(), 22u);
 }
 
 }  // namespace

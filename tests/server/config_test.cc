@@ -63,6 +63,44 @@ TEST_F(ConfigTest, IngestIdleTimeout) {
   }
 }
 
+TEST_F(ConfigTest, ReportTimeAndReportsDir) {
+  auto c = LoadConfig({}, MapEnv({}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->report_time.hour, 2);
+  EXPECT_EQ(c->report_time.minute, 0);
+  EXPECT_TRUE(c->reports_dir.empty());
+
+  c = ParseConfigText("report_time = 23:59\nreports_dir = \"/var/lib/sd reports\"\n", "f", {});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->report_time.hour, 23);
+  EXPECT_EQ(c->report_time.minute, 59);
+  EXPECT_EQ(c->reports_dir, "/var/lib/sd reports");
+  c = ParseConfigText("report_time = 7:05\n", "f", {});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->report_time.hour, 7);
+  EXPECT_EQ(c->report_time.minute, 5);
+
+  for (const char* bad :
+       {"24:00", "02:60", "2", "02:5", "02:000", ":30", "-1:00", "02-00", "x:yz", "123:00", ""}) {
+    c = ParseConfigText(std::string("# nightly\nreport_time = ") + bad + "\n", "f.conf", {});
+    ASSERT_FALSE(c.ok()) << bad;
+    EXPECT_EQ(c.error().code, "config_parse");
+    EXPECT_NE(c.error().message.find("f.conf:2: report_time"), std::string::npos)
+        << c.error().message;
+  }
+
+  c = LoadConfig(
+      {}, MapEnv({{"SERVODRIFT_REPORT_TIME", "03:30"}, {"SERVODRIFT_REPORTS_DIR", "/tmp/r"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->report_time.hour, 3);
+  EXPECT_EQ(c->report_time.minute, 30);
+  EXPECT_EQ(c->reports_dir, "/tmp/r");
+  c = LoadConfig({}, MapEnv({{"SERVODRIFT_REPORT_TIME", "noon"}}));
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.error().code, "config_value");
+  EXPECT_NE(c.error().message.find("SERVODRIFT_REPORT_TIME"), std::string::npos);
+}
+
 TEST_F(ConfigTest, FileThenEnvThenFlags) {
   Write(
       "# servodrift\n"

@@ -28,7 +28,9 @@ struct WindowSpec {
 struct FitOutcome {
   core::CampaignOptions options;  // as passed to core::RunCampaign
   nlohmann::json result;          // CampaignToJson: what POST …/fits answers
-  nlohmann::json stored;          // result + "residual_series" (decimated): what is stored
+  // What is stored: result + "residual_series" (decimated) + the report
+  // figures "raw_series" and "nominal_series" (server/report.h FigureSeries).
+  nlohmann::json stored;
 };
 
 // Runs core::RunCampaign on `series` (the samples of [fit_from, eval_to]) with

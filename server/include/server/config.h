@@ -14,12 +14,17 @@
 //   header_limit_bytes, body_limit_bytes, read_timeout_s, max_connections
 //   ingest_idle_timeout_s        TCP ingest: seconds without input before a
 //                                connection is closed (blank lines count)
+//   report_time                  HH:MM local time of the nightly report
+//                                (24 h clock, default 02:00)
+//   reports_dir                  directory the nightly reports are also
+//                                written to (empty: database only)
 // An unknown key, a malformed line or a bad value is an error that names the
 // file and the line ("FILE:LINE: ...").
 //
 // Environment: SERVODRIFT_HTTP_LISTEN, SERVODRIFT_INGEST_LISTEN,
 // SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
-// SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT.
+// SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
+// SERVODRIFT_REPORTS_DIR.
 #pragma once
 
 #include <chrono>
@@ -42,6 +47,16 @@ struct ServerLimits {
   std::size_t max_connections = 1024;               // beyond: 503 and close
 };
 
+// A local wall-clock time of day.
+struct TimeOfDay {
+  int hour = 0;    // 0..23
+  int minute = 0;  // 0..59
+};
+
+// "HH:MM" (one or two digit hour 0..23, two digit minute 00..59); nullopt
+// for anything else.
+std::optional<TimeOfDay> ParseTimeOfDay(std::string_view text);
+
 struct ServeConfig {
   std::string http_listen = "127.0.0.1:8080";
   std::string ingest_listen = "127.0.0.1:7411";
@@ -52,6 +67,8 @@ struct ServeConfig {
   std::string log_format = "text";  // "text" or "json"
   ServerLimits limits;
   std::chrono::milliseconds ingest_idle_timeout{600'000};
+  TimeOfDay report_time{2, 0};  // nightly report, local time
+  std::string reports_dir;      // empty: reports are only stored in the database
 };
 
 // Values given on the command line; unset fields leave lower sources alone.
