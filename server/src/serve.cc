@@ -21,6 +21,7 @@
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
 #include "server/scheduler.h"
+#include "server/nightly.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -149,6 +150,14 @@ int RunServe(const ConfigOverrides& flags) {
   api_options.scheduler = &scheduler;
   Api api(api_options, &writer, &metrics);
 
+  // The nightly acceptance report (issue 4 §3) at report_time, local.
+  NightlyOptions nightly_options;
+  nightly_options.hour = config.report_time.hour;
+  nightly_options.minute = config.report_time.minute;
+  nightly_options.reports_dir = config.reports_dir;
+  NightlyReporter nightly(nightly_options, &writer);
+  nightly.Start();
+
   HttpServerOptions http_options;
   http_options.listen = *http_addr;
   http_options.limits = config.limits;
@@ -196,6 +205,7 @@ int RunServe(const ConfigOverrides& flags) {
   ingest_server.Shutdown(kDrain);
   http.Shutdown(kDrain);  // stop accepting; requests received get their answers
   api.Stop();             // fits already queued finish and are saved
+  nightly.Stop();         // a report being made is finished and saved
   scheduler.Stop();       // a job mid-fit finishes and is saved, or re-runs after restart
   writer.Stop();          // everything queued is committed
   spdlog::info("stopped in {:.3f} s",

@@ -386,6 +386,7 @@ TEST_F(ApiTest, OpenApiDescribesEveryRoute) {
   EXPECT_EQ(documented, routed);
   EXPECT_TRUE(routed.count({"PUT", "/api/v1/profiles/{model}"}));
   EXPECT_TRUE(routed.count({"GET", "/api/v1/runs/{id}"}));
+  EXPECT_TRUE(routed.count({"POST", "/api/v1/reports"}));
 }
 
 }  // namespace
