@@ -18,6 +18,10 @@ ALTER TABLE fits ADD COLUMN status TEXT NOT NULL DEFAULT 'ok'
   CHECK (status IN ('ok', 'insufficient_data', 'failed'));
 ALTER TABLE fits ADD COLUMN current INTEGER NOT NULL DEFAULT 1 CHECK (current IN (0, 1));
 -- Exactly one current result per window, enforced by the database.
+-- The figure series of a fit (residual_series, raw_series, nominal_series:
+-- about 1 MB of JSON), apart from result_json so that listing runs and fits,
+-- which parse result_json, stays cheap.
+ALTER TABLE fits ADD COLUMN series_json TEXT NOT NULL DEFAULT '{}';
 CREATE UNIQUE INDEX fits_current_window ON fits(run_id, window_key)
   WHERE current = 1 AND window_key IS NOT NULL;
 

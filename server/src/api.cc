@@ -28,9 +28,9 @@
 #include "server/metrics.h"
 #include "server/migrations.h"
 #include "server/report.h"
+#include "server/reporting.h"
 #include "server/schedule.h"
 #include "server/scheduler.h"
-#include "server/reporting.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -844,6 +844,7 @@ struct Api::Impl {
     spec.eval_from = to;
     spec.eval_to = until;
     spec.result_json = stored.dump(-1, ' ', false, json::error_handler_t::replace);
+    spec.series_json = outcome->series.dump(-1, ' ', false, json::error_handler_t::replace);
     Metrics* m = metrics;
     SubmitWrite<std::int64_t>(
         reply, 0, [spec = std::move(spec)](Store& s) { return s.SaveFit(spec); },
@@ -879,11 +880,7 @@ struct Api::Impl {
   void GetFit(Request&, const PathParams& p, Reply reply) {
     auto f = LoadFit(p);
     if (!f) return reply(Response::FromError(f.error()));
-    json j = ParseOrEmpty(f->result_json);
-    // The figure arrays are big; residuals have their own route.
-    j.erase("residual_series");
-    j.erase("raw_series");
-    j.erase("nominal_series");
+    json j = ParseOrEmpty(f->result_json);  // the figure series are stored apart
     j["id"] = f->id;
     j["run_id"] = f->run_id;
     j["trigger"] = f->trigger;
@@ -900,9 +897,11 @@ struct Api::Impl {
       if (**max_points < 2) return reply(BadRequest("bad_param", "max_points: expected ≥ 2"));
       n = static_cast<int>(std::min<std::int64_t>(**max_points, options.max_max_points));
     }
-    auto f = LoadFit(p);
-    if (!f) return reply(Response::FromError(f.error()));
-    const json j = ParseOrEmpty(f->result_json);
+    auto id = Id(p, "fid");
+    if (!id) return reply(Response::Error(404, "not_found", "no such fit"));
+    auto series = readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
+    if (!series) return reply(Response::FromError(series.error()));
+    const json j = ParseOrEmpty(*series);
     const json s = At(j, {"residual_series"});
     std::vector<double> t, a, b;
     if (s.is_object()) {
@@ -922,7 +921,7 @@ struct Api::Impl {
       aa.push_back(Num(d.a[i]));
       ba.push_back(Num(d.b[i]));
     }
-    reply(Response::Json(200, {{"fit_id", f->id},
+    reply(Response::Json(200, {{"fit_id", *id},
                                {"t", ta},
                                {"inner_arcsec", aa},
                                {"outer_arcsec", ba},

@@ -102,10 +102,11 @@ core::Result<FitOutcome> RunWindowFit(const core::Series& series, const WindowSp
   out.stored = out.result;
   const core::Evaluation& ev = result->evaluation;
   Decimated3 res = MinMaxDecimate(ev.t_s, ev.inner_arcsec, ev.outer_arcsec, residual_points);
-  out.stored["residual_series"] = {{"t", res.t}, {"inner_arcsec", res.a}, {"outer_arcsec", res.b}};
+  out.series = {
+      {"residual_series", {{"t", res.t}, {"inner_arcsec", res.a}, {"outer_arcsec", res.b}}}};
   // The report figures (raw angles, nominal curve): stored with the fit so a
   // report never reloads samples to draw them.
-  out.stored.update(FigureSeries(series, *result));
+  out.series.update(FigureSeries(series, *result));
   return out;
 }
 

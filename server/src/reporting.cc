@@ -108,6 +108,16 @@ core::Result<ReportCampaign> Campaign(StoreReader& reader, const RunInfo& run, F
   auto history = History(reader, run);
   if (!history) return history.error();
   c.history = std::move(history).value();
+  // The figures are stored apart (series_json); the builder reads them from
+  // the fit's JSON.
+  auto series = reader.GetFitSeries(fit.id);
+  if (!series) return series.error();
+  json merged = json::parse(fit.result_json, nullptr, false);
+  const json figures = json::parse(*series, nullptr, false);
+  if (merged.is_object() && figures.is_object()) {
+    merged.update(figures);
+    fit.result_json = merged.dump(-1, ' ', false, json::error_handler_t::replace);
+  }
   c.fit = std::move(fit);
   return c;
 }

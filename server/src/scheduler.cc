@@ -393,6 +393,7 @@ struct Scheduler::Impl {
     if (!limits) return fail(limits.error(), windows);
     auto outcome = RunWindowFit(series, w, *limits, method, options.stored_residual_points);
     if (!outcome) return fail(outcome.error(), windows);
+    spec.fit.series_json = Dump(outcome->series);
     json stored = std::move(outcome.value().stored);
     stored["status"] = "ok";
     stored["window_key"] = spec.window_key;

@@ -20,8 +20,8 @@
 #include "server/ingest_server.h"
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
-#include "server/scheduler.h"
 #include "server/nightly.h"
+#include "server/scheduler.h"
 #include "server/store.h"
 
 namespace servodrift::server {

@@ -932,6 +932,15 @@ core::Result<FitRecord> StoreReader::GetFit(std::int64_t fit_id) {
   return ReadFitRow(*st);
 }
 
+core::Result<std::string> StoreReader::GetFitSeries(std::int64_t fit_id) {
+  SD_TRY_STMT(st, *db_, "SELECT series_json FROM fits WHERE id = ?1");
+  st->Bind(1, fit_id);
+  auto row = st->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return NotFound("no fit " + std::to_string(fit_id));
+  return std::string(st->ColumnText(0));
+}
+
 core::Result<JobRecord> StoreReader::GetJob(std::int64_t job_id) {
   SD_TRY_STMT(st, *db_,
               "SELECT id, run_id, kind, window_from, window_to, payload_json, state, attempts, "
@@ -1376,7 +1385,8 @@ core::Result<InsertResult> Store::InsertSamples(std::int64_t run_id,
 core::Result<std::int64_t> Store::SaveFit(const FitSpec& fit) {
   SD_TRY_STMT(st, db_,
               "INSERT INTO fits(run_id, method, trigger, fit_from, fit_to, eval_from, eval_to, "
-              "result_json, created_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
+              "result_json, created_at, series_json) "
+              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)");
   st->Bind(1, fit.run_id)
       .Bind(2, fit.method)
       .Bind(3, fit.trigger)
@@ -1385,7 +1395,8 @@ core::Result<std::int64_t> Store::SaveFit(const FitSpec& fit) {
       .Bind(6, fit.eval_from)
       .Bind(7, fit.eval_to)
       .Bind(8, fit.result_json)
-      .Bind(9, NowUnixSeconds());
+      .Bind(9, NowUnixSeconds())
+      .Bind(10, fit.series_json);
   auto s = st->Run();
   if (!s.ok()) {
     if (s.error().code == "sqlite_constraint")
@@ -1540,8 +1551,8 @@ core::Result<SavedWindowResult> Store::SaveWindowResult(const WindowResultSpec& 
   }
   SD_TRY_STMT(st, db_,
               "INSERT INTO fits(run_id, method, trigger, fit_from, fit_to, eval_from, eval_to, "
-              "result_json, created_at, stale, window_key, status, current) "
-              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, 1)");
+              "result_json, created_at, stale, window_key, status, current, series_json) "
+              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, 1, ?13)");
   st->Bind(1, fit.run_id)
       .Bind(2, fit.method)
       .Bind(3, fit.trigger)
@@ -1553,7 +1564,8 @@ core::Result<SavedWindowResult> Store::SaveWindowResult(const WindowResultSpec& 
       .Bind(9, NowUnixSeconds())
       .Bind(10, std::int64_t{out.stale ? 1 : 0})
       .Bind(11, spec.window_key)
-      .Bind(12, spec.status);
+      .Bind(12, spec.status)
+      .Bind(13, fit.series_json);
   SD_TRY(st->Run());
   out.fit_id = db_.LastInsertRowId();
   SD_TRY(scope.value().Commit());

@@ -206,11 +206,13 @@ class ReportingTest : public ::testing::Test {
     json stored = outcome->stored;
     stored["status"] = "ok";
     stored["window_key"] = "campaign";
-    return SaveResult(run, w, "ok", stored.dump(), static_cast<std::int64_t>(series->size()));
+    return SaveResult(run, w, "ok", stored.dump(), static_cast<std::int64_t>(series->size()),
+                      outcome->series.dump());
   }
 
   std::int64_t SaveResult(std::int64_t run, const WindowSpec& w, const std::string& status,
-                          const std::string& result_json, std::int64_t loaded = -1) {
+                          const std::string& result_json, std::int64_t loaded = -1,
+                          const std::string& series_json = "{}") {
     WindowResultSpec spec;
     spec.window_key = "campaign";
     spec.status = status;
@@ -218,6 +220,7 @@ class ReportingTest : public ::testing::Test {
     spec.fit.run_id = run;
     spec.fit.method = "refined";
     spec.fit.trigger = "schedule";
+    spec.fit.series_json = series_json;
     spec.fit.fit_from = w.fit_from;
     spec.fit.fit_to = w.fit_to;
     spec.fit.eval_from = w.fit_to;
@@ -280,7 +283,10 @@ TEST_F(ReportingTest, StoredFitsCarryFigureSeriesButGetFitOmitsThem) {
   const std::int64_t fid = SaveCampaign(run, t0_);
   auto f = Reader()->GetFit(fid);
   ASSERT_TRUE(f.ok());
-  const json stored = json::parse(f->result_json);
+  EXPECT_FALSE(json::parse(f->result_json).contains("raw_series"));  // kept apart
+  auto series = Reader()->GetFitSeries(fid);
+  ASSERT_TRUE(series.ok());
+  const json stored = json::parse(*series);
   for (const char* k : {"raw_series", "nominal_series", "residual_series"}) {
     ASSERT_TRUE(stored.contains(k)) << k;
     EXPECT_GT(stored[k]["t"].size(), 100u) << k;

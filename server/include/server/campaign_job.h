@@ -28,9 +28,12 @@ struct WindowSpec {
 struct FitOutcome {
   core::CampaignOptions options;  // as passed to core::RunCampaign
   nlohmann::json result;          // CampaignToJson: what POST …/fits answers
-  // What is stored: result + "residual_series" (decimated) + the report
-  // figures "raw_series" and "nominal_series" (server/report.h FigureSeries).
+  // What is stored as the fit's result_json (result; callers add their keys).
   nlohmann::json stored;
+  // What is stored as its series_json: {"residual_series" (min/max
+  // decimated), "raw_series", "nominal_series" (server/report.h
+  // FigureSeries)} — the figures, kept apart from the small result.
+  nlohmann::json series;
 };
 
 // Runs core::RunCampaign on `series` (the samples of [fit_from, eval_to]) with

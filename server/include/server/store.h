@@ -267,6 +267,9 @@ struct FitSpec {
   std::string trigger = "manual";
   double fit_from = 0, fit_to = 0, eval_from = 0, eval_to = 0;
   std::string result_json;
+  // The figure series ({"residual_series", "raw_series", "nominal_series"}),
+  // stored apart (StoreReader::GetFitSeries).
+  std::string series_json = "{}";
 };
 
 // A scheduled window's result (Store::SaveWindowResult).
@@ -404,8 +407,10 @@ class StoreReader {
   core::Result<std::int64_t> CountJobs(JobState state);
 
   // --- fits, jobs, reports
-  core::Result<std::vector<FitRecord>> ListFits(std::int64_t run_id);    // oldest first
-  core::Result<FitRecord> GetFit(std::int64_t fit_id);                   // "not_found"
+  core::Result<std::vector<FitRecord>> ListFits(std::int64_t run_id);  // oldest first
+  core::Result<FitRecord> GetFit(std::int64_t fit_id);                 // "not_found"
+  // The fit's figure series JSON (FitSpec::series_json); "not_found".
+  core::Result<std::string> GetFitSeries(std::int64_t fit_id);
   core::Result<JobRecord> GetJob(std::int64_t job_id);                   // "not_found"
   core::Result<std::vector<ReportRecord>> ListReports(int limit = 100);  // newest first
   core::Result<ReportRecord> GetReport(std::int64_t report_id);          // "not_found"
