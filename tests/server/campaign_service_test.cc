@@ -11,6 +11,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <fstream>
+#include <map>
 #include <string>
 #include <thread>
 #include <vector>
@@ -126,6 +128,29 @@ TEST_F(CampaignServiceTest, ScheduledVerdictsMatchTheCliAndSurviveKillsAndLateSa
       }
     }
   }
+
+  // An on-demand report lists both gyros with their verdicts; its HTML page
+  // parses as XML and holds the four figures of each campaign.
+  const json made = Call("POST", "/api/v1/reports", kAdminToken, json{{"since", 0}}, 201);
+  std::map<std::string, std::string> verdicts;
+  for (const json& c : made["report"]["campaigns"]) {
+    verdicts[c["serial"].get<std::string>()] = c["verdict"]["result"].get<std::string>();
+  }
+  EXPECT_EQ(verdicts, (std::map<std::string, std::string>{{"BAD-1", "fail"}, {"GOOD-1", "pass"}}));
+  const std::string report_id = std::to_string(made["id"].get<std::int64_t>());
+  auto html = Fetch(http_port_, "GET", "/api/v1/reports/" + report_id + ".html");
+  ASSERT_TRUE(html);
+  ASSERT_EQ(html->status, 200);
+  std::ofstream(Path("report.html"), std::ios::binary) << html->body;
+  Process check({"/usr/bin/python3", "-c",
+                 "import sys, xml.etree.ElementTree as ET\n"
+                 "root = ET.parse(sys.argv[1]).getroot()\n"
+                 "n = sum(1 for e in root.iter() if e.tag.rsplit('}', 1)[-1] == 'svg')\n"
+                 "print(n)\n",
+                 Path("report.html")},
+                Path("check.out"), Path("check.err"));
+  ASSERT_EQ(check.Wait(60s), 0) << check.err();
+  EXPECT_GE(std::stoi(check.out()), 8) << "figures per campaign: 4";
 
   // A late sample inside the finished evaluation window (between two 1 Hz
   // samples, t0 + 60 h + 0.5 s) makes the result stale and re-runs it.
