@@ -17,7 +17,9 @@
 #  7. installs wrk and nginx if missing (deploy/lib/ensure-deps.sh:
 #     servodrift_ensure_bench_deps) and runs tests/bench/http_bench.sh against a
 #     live `servodrift serve`, with step 3's raw SQLite insert loops as the
-#     ingest baselines; skipped with a message when they cannot be installed.
+#     ingest baselines; skipped with a message when they cannot be installed;
+#     then tests/bench/campaign_bench.sh (issue 4 §5: ack latency of 50 live
+#     runs at 10 Hz while scheduled fits run).
 # --service: only step 7 (http_bench.sh runs the raw SQLite baselines itself).
 # --no-service: skip step 7.
 # --strict: exit non-zero when a target is missed (default: report only).
@@ -79,7 +81,11 @@ service_bench() {
     echo "service benchmarks skipped: wrk/nginx missing (run tests/bench/run.sh --service as root)"
     return 0
   fi
-  SERVODRIFT_BUILD_DIR=$BUILD tests/bench/http_bench.sh "${STRICT_ARG[@]}" "$@"
+  local status=0
+  SERVODRIFT_BUILD_DIR=$BUILD tests/bench/http_bench.sh "${STRICT_ARG[@]}" "$@" || status=$?
+  heading "campaign benchmark (issue 4 §5)"
+  SERVODRIFT_BUILD_DIR=$BUILD tests/bench/campaign_bench.sh "${STRICT_ARG[@]}" || status=$?
+  return "$status"
 }
 
 if [[ $SERVICE == only ]]; then
