@@ -15,7 +15,6 @@
 #include <cstdint>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <regex>
 #include <string>
 #include <thread>
 #include <utility>
@@ -99,10 +98,10 @@ class LiveServiceTest : public ::testing::Test {
         std::vector<std::string>{std::string("SERVODRIFT_ADMIN_TOKEN=") + kAdminToken});
     auto line = server_->WaitForErrLine("listening http=", 30s, log_from);
     ASSERT_TRUE(line) << "server did not start:\n" << server_->err();
-    const std::regex re("ingest=127\\.0\\.0\\.1:(\\d+)");
-    std::smatch m;
-    ASSERT_TRUE(std::regex_search(*line, m, re)) << *line;
-    ASSERT_EQ(std::stoi(m[1]), ingest_port_) << *line;
+    // The ingest listener is up, on the port asked for (plain string search:
+    // libstdc++'s <regex> trips -Wmaybe-uninitialized under the sanitizers).
+    const std::string want = " ingest=127.0.0.1:" + std::to_string(ingest_port_) + " ";
+    ASSERT_NE(line->find(want), std::string::npos) << *line;
   }
 
   // The source campaign: `days` at 1 Hz from the servo generator.
