@@ -17,8 +17,10 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
+#include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -30,6 +32,7 @@
 #include "core/kinematics.h"
 #include "core/simulator.h"
 #include "core/units.h"
+#include "server/backup.h"
 #include "server/csv.h"
 #include "server/feed.h"
 #include "server/fit_report.h"
@@ -675,6 +678,44 @@ int RunFit(FitArgs a) {
 
 }  // namespace
 
+// `servodrift backup DEST [--db PATH]` (issue 5 §3; see server/backup.h).
+struct BackupArgs {
+  std::string db;
+  std::string dest;
+};
+
+CLI::App* AddBackup(CLI::App& app, BackupArgs& a) {
+  CLI::App* cmd = app.add_subcommand(
+      "backup",
+      "Copy the service database while `servodrift serve` runs (SQLite online backup: one "
+      "consistent snapshot, checked, written to DEST.tmp and renamed). Restore: stop the "
+      "server, put the copy in place of the database, delete its -wal and -shm files, start.");
+  cmd->add_option("DEST", a.dest, "backup file to write")->required();
+  cmd->add_option("--db", a.db,
+                  "database to copy (default: $SERVODRIFT_DB, else ./var/servodrift.db)");
+  return cmd;
+}
+
+int RunBackup(BackupArgs a) {
+  if (a.db.empty()) {
+    const char* env = std::getenv("SERVODRIFT_DB");
+    a.db = env != nullptr && *env != 0 ? env : "./var/servodrift.db";
+  }
+  if (!std::filesystem::exists(a.db)) {
+    std::fprintf(stderr, "servodrift backup: no database at %s\n", a.db.c_str());
+    return kExitData;
+  }
+  auto stats = BackupDatabase(a.db, a.dest);
+  if (!stats) {
+    std::fprintf(stderr, "servodrift backup: %s\n", stats.error().message.c_str());
+    return kExitData;
+  }
+  std::fprintf(stderr, "servodrift backup: %s -> %s: %lld pages, %.1f MB in %.2f s, checked\n",
+               a.db.c_str(), a.dest.c_str(), static_cast<long long>(stats->pages),
+               static_cast<double>(stats->bytes) / 1e6, stats->seconds);
+  return kExitOk;
+}
+
 int RunCli(int argc, char** argv) {
   CLI::App app{
       "servodrift " SERVODRIFT_VERSION
@@ -693,6 +734,8 @@ int RunCli(int argc, char** argv) {
   CLI::App* compare_cmd = AddFit(app, compare, true);
   ServeCommand serve(app);
   CLI::App* feed_cmd = AddFeed(app, feed);
+  BackupArgs backup;
+  CLI::App* backup_cmd = AddBackup(app, backup);
 
   try {
     app.parse(argc, argv);
@@ -707,6 +750,7 @@ int RunCli(int argc, char** argv) {
     if (compare_cmd->parsed()) return RunFit(compare);
     if (serve.parsed()) return serve.Run();
     if (feed_cmd->parsed()) return RunFeedCommand(feed);
+    if (backup_cmd->parsed()) return RunBackup(backup);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "servodrift: internal error: %s\n", e.what());
     return kExitData;
