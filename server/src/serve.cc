@@ -4,13 +4,20 @@
 #include <spdlog/pattern_formatter.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
+#include <cerrno>
 #include <chrono>
 #include <csignal>
+#include <cstddef>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <string>
@@ -55,6 +62,28 @@ class JsonEscapedMessage : public spdlog::custom_flag_formatter {
     return spdlog::details::make_unique<JsonEscapedMessage>();
   }
 };
+
+// The systemd readiness protocol (sd_notify(3), Type=notify): one datagram
+// such as "READY=1" to the unix socket named by $NOTIFY_SOCKET (a leading '@'
+// is the abstract namespace). Without the variable nothing happens.
+void NotifySystemd(const std::string& state) {
+  const char* path = std::getenv("NOTIFY_SOCKET");
+  if (path == nullptr || (path[0] != '/' && path[0] != '@')) return;
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  const std::size_t len = std::strlen(path);
+  if (len >= sizeof addr.sun_path) return;
+  std::memcpy(addr.sun_path, path, len);
+  if (addr.sun_path[0] == '@') addr.sun_path[0] = '\0';
+  const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  if (fd < 0) return;
+  const auto size = static_cast<socklen_t>(offsetof(sockaddr_un, sun_path) + len);
+  if (::sendto(fd, state.data(), state.size(), MSG_NOSIGNAL, reinterpret_cast<sockaddr*>(&addr),
+               size) < 0) {
+    spdlog::warn("sd_notify to {} failed: {}", path, std::strerror(errno));
+  }
+  ::close(fd);
+}
 
 void SetUpLogging(const std::string& format) {
   auto logger = spdlog::get("servodrift");
@@ -195,7 +224,10 @@ int RunServe(const ConfigOverrides& flags) {
 
   spdlog::info("listening http={} ingest={} db={}", FormatListenAddress(*bound), ingest,
                config.db_path);
+  NotifySystemd("READY=1\nSTATUS=listening http=" + FormatListenAddress(*bound) +
+                " ingest=" + ingest);
   signals_ioc.run();  // until SIGINT/SIGTERM
+  NotifySystemd("STOPPING=1");
 
   spdlog::info("signal {}: shutting down (drain up to {} s)", received,
                std::chrono::duration_cast<std::chrono::seconds>(kDrain).count());

@@ -218,3 +218,20 @@ TEST(ListenAddress, ParsesAndFormats) {
 
 }  // namespace
 }  // namespace servodrift::server
+
+namespace servodrift::server {
+namespace {
+
+// The example shipped for the systemd deployment is a valid config file.
+TEST(DeployConfig, ExampleConfigLoads) {
+  ConfigOverrides flags;
+  flags.config_file = std::string(SERVODRIFT_SOURCE_DIR) + "/deploy/servodrift.conf.example";
+  auto c = LoadConfig(flags, [](const char*) -> std::optional<std::string> { return {}; });
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->db_path, "/var/lib/servodrift/servodrift.db");
+  EXPECT_EQ(c->ingest_listen, "0.0.0.0:7411");
+  EXPECT_EQ(c->log_format, "json");
+}
+
+}  // namespace
+}  // namespace servodrift::server

@@ -6,10 +6,15 @@
 // samples compared to the source exactly: the full-resolution CSV export is
 // byte-for-byte the source file (same header, same fixed-point text).
 #include <gtest/gtest.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <chrono>
+#include <cstring>
 #include <fstream>
 #include <string>
 #include <thread>
@@ -194,6 +199,33 @@ TEST_F(ServiceTest, GracefulShutdownWhileStreaming) {
   EXPECT_LT(StoredSamples(run), 86'400) << "the stream ended before the shutdown: test too weak";
   ASSERT_EQ(live.Wait(120s), 0) << live.err();
   ExpectStoredEqualsSource(run, source);
+}
+
+// Type=notify: READY=1 once both listeners are up, STOPPING=1 on SIGTERM.
+TEST_F(ServiceTest, NotifiesSystemdWhenReadyAndStopping) {
+  const std::string sock_path = Path("notify.sock");
+  const int fd = ::socket(AF_UNIX, SOCK_DGRAM, 0);
+  ASSERT_GE(fd, 0);
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  ASSERT_LT(sock_path.size(), sizeof addr.sun_path);
+  std::memcpy(addr.sun_path, sock_path.c_str(), sock_path.size() + 1);
+  ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+  const auto receive = [fd]() -> std::string {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 10'000) <= 0) return "";
+    char buf[512];
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    return n > 0 ? std::string(buf, static_cast<std::size_t>(n)) : "";
+  };
+  StartServer({}, {"NOTIFY_SOCKET=" + sock_path});
+  const std::string ready = receive();
+  EXPECT_EQ(ready.rfind("READY=1\n", 0), 0u) << ready;
+  EXPECT_NE(ready.find("ingest=127.0.0.1:" + std::to_string(ingest_port_)), std::string::npos);
+  server_->Signal(SIGTERM);
+  EXPECT_EQ(receive(), "STOPPING=1");
+  EXPECT_EQ(server_->Wait(15s), 0);
+  ::close(fd);
 }
 
 }  // namespace

@@ -82,7 +82,7 @@ class LiveServiceTest : public ::testing::Test {
 
   // Starts (or restarts) the server on the test's ports and database, and
   // waits for its `listening` line.
-  void StartServer(const std::vector<std::string>& extra = {}) {
+  void StartServer(const std::vector<std::string>& extra = {}, std::vector<std::string> env = {}) {
     std::vector<std::string> argv = {SERVODRIFT_BINARY,
                                      "serve",
                                      "--db",
@@ -93,9 +93,10 @@ class LiveServiceTest : public ::testing::Test {
                                      "127.0.0.1:" + std::to_string(ingest_port_)};
     argv.insert(argv.end(), extra.begin(), extra.end());
     const std::size_t log_from = ReadWholeFile(Path("server.err")).size();
-    server_ = std::make_unique<Process>(
-        argv, Path("server.out"), Path("server.err"),
-        std::vector<std::string>{std::string("SERVODRIFT_ADMIN_TOKEN=") + kAdminToken});
+    server_ = std::make_unique<Process>(argv, Path("server.out"), Path("server.err"), [&] {
+      env.push_back(std::string("SERVODRIFT_ADMIN_TOKEN=") + kAdminToken);
+      return env;
+    }());
     auto line = server_->WaitForErrLine("listening http=", 30s, log_from);
     ASSERT_TRUE(line) << "server did not start:\n" << server_->err();
     // The ingest listener is up, on the port asked for (plain string search:
