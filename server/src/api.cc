@@ -25,6 +25,7 @@
 #include "server/fit_report.h"
 #include "server/ingest_protocol.h"
 #include "server/ingest_writer.h"
+#include "server/json_util.h"
 #include "server/metrics.h"
 #include "server/migrations.h"
 #include "server/report.h"
@@ -43,25 +44,7 @@ constexpr std::size_t kCsvChunkBytes = 256 * 1024;
 constexpr double kSecondsPerHour = 3600.0;
 constexpr double kWindowTolS = 1e-6;  // eval.from must meet fit.to within 1 µs
 
-json Num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
-json Num(const std::optional<double>& v) { return v ? Num(*v) : json(nullptr); }
-
-// The value at a JSON path, or null.
-json At(const json& j, std::initializer_list<const char*> path) {
-  const json* p = &j;
-  for (const char* k : path) {
-    if (!p->is_object()) return nullptr;
-    auto it = p->find(k);
-    if (it == p->end()) return nullptr;
-    p = &*it;
-  }
-  return *p;
-}
-
-json ParseOrEmpty(const std::string& text) {
-  json j = json::parse(text, nullptr, false);
-  return j.is_discarded() ? json::object() : j;
-}
+json ParseOrEmpty(const std::string& text) { return ParseOr(text, json::object()); }
 
 Response BadRequest(const std::string& code, const std::string& message) {
   return Response::Error(400, code, message);

@@ -10,6 +10,7 @@
 #include <functional>
 
 #include "core/units.h"
+#include "server/json_util.h"
 
 namespace servodrift::server {
 namespace {
@@ -17,10 +18,6 @@ namespace {
 using nlohmann::json;
 
 // ---------------------------------------------------------------- JSON ---
-
-// A finite number, or null: JSON has no NaN/Inf and scripts must never see
-// them disguised as numbers.
-json Num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 // key and key_se.
 void Put(json& o, const std::string& key, const core::Estimate& e) {

@@ -4,6 +4,8 @@
 #include <nlohmann/json.hpp>
 #include <utility>
 
+#include "server/json_util.h"
+
 namespace servodrift::server {
 namespace {
 
@@ -32,8 +34,6 @@ std::optional<std::string> StringField(const json& j, const char* key, std::stri
   out = it->get<std::string>();
   return std::nullopt;
 }
-
-json OptionalNumber(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
 
 // Splits `body` into lines (LF or CRLF), calling fn(line_no, line) for each
 // non-blank line until fn returns false.
@@ -104,7 +104,7 @@ ParsedLine ParseSampleLine(std::string_view line, Sample& out) {
 }
 
 std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t) {
-  return json{{"ok", true}, {"run", run}, {"last_t", OptionalNumber(last_t)}}.dump();
+  return json{{"ok", true}, {"run", run}, {"last_t", Num(last_t)}}.dump();
 }
 
 std::string FormatHelloRefused(std::string_view error) {
@@ -118,7 +118,7 @@ std::string FormatLineError(std::string_view error, std::int64_t line) {
 }
 
 std::string FormatAck(std::optional<double> newest_t, std::int64_t count, std::int64_t lines) {
-  return json{{"ack", OptionalNumber(newest_t)}, {"count", count}, {"lines", lines}}.dump();
+  return json{{"ack", Num(newest_t)}, {"count", count}, {"lines", lines}}.dump();
 }
 
 core::Result<ServerMessage> ParseServerMessage(std::string_view line) {

@@ -16,16 +16,13 @@
 #include <utility>
 
 #include "core/identification.h"
+#include "server/json_util.h"
 
 namespace servodrift::server {
 
 using nlohmann::json;
 
 namespace {
-
-// A finite number, or null (JSON has no NaN/Inf).
-json Num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
-json Num(const std::optional<double>& v) { return v ? Num(*v) : json(nullptr); }
 
 json NumArray(const std::vector<double>& v) {
   json a = json::array();

@@ -14,6 +14,7 @@
 #include <tuple>
 #include <utility>
 
+#include "server/json_util.h"
 #include "server/report.h"
 
 namespace servodrift::server {
@@ -23,23 +24,7 @@ using nlohmann::json;
 
 constexpr std::string_view kCampaignWindow = "campaign";
 
-json Num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
-
-json ParseOrNull(const std::string& text) {
-  json j = json::parse(text, nullptr, false);
-  return j.is_discarded() ? json(nullptr) : j;
-}
-
-json At(const json& j, std::initializer_list<const char*> path) {
-  const json* p = &j;
-  for (const char* k : path) {
-    if (!p->is_object()) return nullptr;
-    auto it = p->find(k);
-    if (it == p->end()) return nullptr;
-    p = &*it;
-  }
-  return *p;
-}
+json ParseOrNull(const std::string& text) { return ParseOr(text, nullptr); }
 
 void PutLe64(unsigned char* out, std::uint64_t v) {
   for (int i = 0; i < 8; ++i) out[i] = static_cast<unsigned char>(v >> (8 * i));

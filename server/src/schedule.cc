@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "core/units.h"
+#include "server/json_util.h"
 
 namespace servodrift::server {
 namespace {
@@ -13,8 +14,6 @@ using core::kSecondsPerHour;
 using nlohmann::json;
 
 constexpr double kBoundTolS = 1e-6;  // bounds equal within 1 µs (the key resolution)
-
-json Num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 const WindowResult* Find(const std::vector<WindowResult>& results, const std::string& key) {
   for (const WindowResult& r : results) {
