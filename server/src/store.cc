@@ -1383,10 +1383,22 @@ core::Result<InsertResult> Store::InsertSamples(std::int64_t run_id,
 }
 
 core::Result<std::int64_t> Store::SaveFit(const FitSpec& fit) {
+  auto id = InsertFit(fit, /*stale=*/false, std::nullopt, "ok");
+  if (!id && id.error().code == "sqlite_constraint") {
+    return NotFound("no run " + std::to_string(fit.run_id));
+  }
+  return id;
+}
+
+// The one INSERT of a fit row: manual fits (no window key) and scheduled
+// window results (SaveWindowResult) alike; current = 1.
+core::Result<std::int64_t> Store::InsertFit(const FitSpec& fit, bool stale,
+                                            const std::optional<std::string>& window_key,
+                                            std::string_view status) {
   SD_TRY_STMT(st, db_,
               "INSERT INTO fits(run_id, method, trigger, fit_from, fit_to, eval_from, eval_to, "
-              "result_json, created_at, series_json) "
-              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)");
+              "result_json, created_at, stale, window_key, status, current, series_json) "
+              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, 1, ?13)");
   st->Bind(1, fit.run_id)
       .Bind(2, fit.method)
       .Bind(3, fit.trigger)
@@ -1396,13 +1408,11 @@ core::Result<std::int64_t> Store::SaveFit(const FitSpec& fit) {
       .Bind(7, fit.eval_to)
       .Bind(8, fit.result_json)
       .Bind(9, NowUnixSeconds())
-      .Bind(10, fit.series_json);
-  auto s = st->Run();
-  if (!s.ok()) {
-    if (s.error().code == "sqlite_constraint")
-      return NotFound("no run " + std::to_string(fit.run_id));
-    return s.error();
-  }
+      .Bind(10, std::int64_t{stale ? 1 : 0})
+      .Bind(11, window_key)
+      .Bind(12, status)
+      .Bind(13, fit.series_json);
+  SD_TRY(st->Run());
   return db_.LastInsertRowId();
 }
 
@@ -1549,25 +1559,9 @@ core::Result<SavedWindowResult> Store::SaveWindowResult(const WindowResultSpec& 
       if (!done.ok()) return done.error();
     }
   }
-  SD_TRY_STMT(st, db_,
-              "INSERT INTO fits(run_id, method, trigger, fit_from, fit_to, eval_from, eval_to, "
-              "result_json, created_at, stale, window_key, status, current, series_json) "
-              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, 1, ?13)");
-  st->Bind(1, fit.run_id)
-      .Bind(2, fit.method)
-      .Bind(3, fit.trigger)
-      .Bind(4, fit.fit_from)
-      .Bind(5, fit.fit_to)
-      .Bind(6, fit.eval_from)
-      .Bind(7, fit.eval_to)
-      .Bind(8, fit.result_json)
-      .Bind(9, NowUnixSeconds())
-      .Bind(10, std::int64_t{out.stale ? 1 : 0})
-      .Bind(11, spec.window_key)
-      .Bind(12, spec.status)
-      .Bind(13, fit.series_json);
-  SD_TRY(st->Run());
-  out.fit_id = db_.LastInsertRowId();
+  auto id = InsertFit(fit, out.stale, spec.window_key, spec.status);
+  if (!id) return id.error();
+  out.fit_id = *id;
   SD_TRY(scope.value().Commit());
   return out;
 }

@@ -569,6 +569,9 @@ class Store {
   Store(Database db, const StoreOptions& options);
   // Forgets the in-memory tails if a rollback happened (tails_stale_).
   void DropTailsIfStale();
+  core::Result<std::int64_t> InsertFit(const FitSpec& fit, bool stale,
+                                       const std::optional<std::string>& window_key,
+                                       std::string_view status);
 
   Database db_;
   int max_block_;
