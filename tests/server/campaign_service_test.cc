@@ -17,6 +17,7 @@
 #include <thread>
 #include <vector>
 
+#include "support/html_check.h"
 #include "support/live_service.h"
 
 namespace servodrift::test_support {
@@ -141,16 +142,9 @@ TEST_F(CampaignServiceTest, ScheduledVerdictsMatchTheCliAndSurviveKillsAndLateSa
   auto html = Fetch(http_port_, "GET", "/api/v1/reports/" + report_id + ".html");
   ASSERT_TRUE(html);
   ASSERT_EQ(html->status, 200);
-  std::ofstream(Path("report.html"), std::ios::binary) << html->body;
-  Process check({"/usr/bin/python3", "-c",
-                 "import sys, xml.etree.ElementTree as ET\n"
-                 "root = ET.parse(sys.argv[1]).getroot()\n"
-                 "n = sum(1 for e in root.iter() if e.tag.rsplit('}', 1)[-1] == 'svg')\n"
-                 "print(n)\n",
-                 Path("report.html")},
-                Path("check.out"), Path("check.err"));
-  ASSERT_EQ(check.Wait(60s), 0) << check.err();
-  EXPECT_GE(std::stoi(check.out()), 8) << "figures per campaign: 4";
+  const json page = InspectHtml(dir_, html->body);
+  ASSERT_EQ(page["campaigns"].size(), 2u) << page.dump();
+  for (const json& c : page["campaigns"]) EXPECT_GE(c["svg"], 4) << "figures per campaign";
 
   // A late sample inside the finished evaluation window (between two 1 Hz
   // samples, t0 + 60 h + 0.5 s) makes the result stale and re-runs it.

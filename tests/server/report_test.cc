@@ -19,6 +19,7 @@
 
 #include "core/simulator.h"
 #include "server/fit_report.h"
+#include "support/html_check.h"
 #include "support/temp_dir.h"
 
 namespace servodrift::server {
@@ -434,58 +435,6 @@ TEST(SvgTest, LogAxesUseDecadesAndSkipNonPositive) {
 // ---------------------------------------------------------------------------
 // HTML
 
-// Runs Python's XML parser (well-formedness) and HTML parser over a file and
-// returns what they found, as JSON.
-json ParseWithPython(const test_support::TempDir& dir, const std::string& html_path) {
-  const std::string script = dir.file("check.py");
-  std::ofstream(script) << R"py(
-import json, sys, xml.etree.ElementTree as ET
-from html.parser import HTMLParser
-src = open(sys.argv[1], encoding="utf-8").read()
-root = ET.fromstring(src)  # raises on anything not well-formed
-def local(tag):
-    return tag.rsplit("}", 1)[-1]
-out = {"root": local(root.tag), "campaigns": [], "scripts": 0, "external": 0, "styles": 0}
-for el in root.iter():
-    t = local(el.tag)
-    if t == "script":
-        out["scripts"] += 1
-    if t == "style":
-        out["styles"] += 1
-    for k in el.attrib:
-        if local(k) in ("src", "href"):
-            out["external"] += 1
-    if t == "section" and "campaign" in el.get("class", "").split():
-        svgs = [e for e in el.iter() if local(e.tag) == "svg"]
-        polys = [e for e in el.iter() if local(e.tag) == "polyline"]
-        npts = [len(p.get("points", "").split()) for p in polys]
-        h2 = next(e for e in el.iter() if local(e.tag) == "h2")
-        out["campaigns"].append({"svg": len(svgs), "polylines": len(polys),
-                                 "min_points": min(npts) if npts else 0,
-                                 "h2": "".join(h2.itertext())})
-class P(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.tags = {}
-    def handle_starttag(self, tag, attrs):
-        self.tags[tag] = self.tags.get(tag, 0) + 1
-    handle_startendtag = handle_starttag
-p = P()
-p.feed(src)
-out["html_tags"] = p.tags
-print(json.dumps(out))
-)py";
-  const std::string out = dir.file("out.json");
-  const std::string cmd = "/usr/bin/python3 " + script + " " + html_path + " > " + out;
-  const int rc = std::system(cmd.c_str());
-  if (rc != 0) {
-    ADD_FAILURE() << "python failed (" << rc << "): the HTML does not parse";
-    return json();
-  }
-  std::ifstream in(out);
-  return json::parse(in);
-}
-
 TEST_F(ReportTest, HtmlParsesEscapesAndHasFourFiguresPerCampaign) {
   const std::string evil = "<script>alert('x')</script> & \"q\"";
   std::vector<ReportCampaign> in = {Campaign(evil, 12, 22), Campaign("SN-A", 10, 20)};
@@ -509,9 +458,7 @@ TEST_F(ReportTest, HtmlParsesEscapesAndHasFourFiguresPerCampaign) {
   EXPECT_NE(html.find("page-break-before"), std::string::npos);
 
   test_support::TempDir dir("report_test_");
-  const std::string path = dir.file("report.html");
-  std::ofstream(path, std::ios::binary) << html;
-  const json parsed = ParseWithPython(dir, path);
+  const json parsed = test_support::InspectHtml(dir, html);
   ASSERT_TRUE(parsed.is_object());
   EXPECT_EQ(parsed["root"], "html");
   EXPECT_EQ(parsed["scripts"], 0);

@@ -34,6 +34,7 @@
 #include "server/metrics.h"
 #include "server/nightly.h"
 #include "server/store.h"
+#include "support/html_check.h"
 #include "support/temp_dir.h"
 
 namespace servodrift::server {
@@ -55,48 +56,6 @@ TestPlan ShortPlan() {
   p.fit_h = 12;
   p.eval_h = 6;
   return p;
-}
-
-// Python's XML parser (well-formedness) and HTML parser over a file: the
-// root tag, scripts, external references and the campaign sections.
-json ParseWithPython(const TempDir& dir, const std::string& html) {
-  const std::string page = dir.file("page.html");
-  std::ofstream(page, std::ios::binary) << html;
-  const std::string script = dir.file("check.py");
-  std::ofstream(script) << R"py(
-import json, sys, xml.etree.ElementTree as ET
-from html.parser import HTMLParser
-src = open(sys.argv[1], encoding="utf-8").read()
-root = ET.fromstring(src)
-def local(tag):
-    return tag.rsplit("}", 1)[-1]
-out = {"root": local(root.tag), "scripts": 0, "external": 0, "campaigns": [], "svg": 0}
-for el in root.iter():
-    t = local(el.tag)
-    if t == "script":
-        out["scripts"] += 1
-    if t == "svg":
-        out["svg"] += 1
-    for k in el.attrib:
-        if local(k) in ("src", "href"):
-            out["external"] += 1
-    if t == "section" and "campaign" in el.get("class", "").split():
-        h2 = next(e for e in el.iter() if local(e.tag) == "h2")
-        out["campaigns"].append("".join(h2.itertext()))
-class P(HTMLParser):
-    pass
-P().feed(src)
-print(json.dumps(out))
-)py";
-  const std::string out = dir.file("out.json");
-  const std::string cmd = "/usr/bin/python3 " + script + " " + page + " > " + out;
-  const int rc = std::system(cmd.c_str());
-  if (rc != 0) {
-    ADD_FAILURE() << "python failed (" << rc << "): the HTML does not parse";
-    return json();
-  }
-  std::ifstream in(out);
-  return json::parse(in);
 }
 
 std::string ReadFile(const fs::path& p) {
@@ -402,13 +361,13 @@ TEST_F(ReportingTest, PostReportListsCampaignsWithVerdictsHistoryAndHashes) {
   ASSERT_EQ(page.status, 200);
   EXPECT_EQ(page.content_type, "text/html; charset=utf-8");
   EXPECT_EQ(page.body.rfind("<!DOCTYPE html>", 0), 0u);
-  const json parsed = ParseWithPython(dir_, page.body);
+  const json parsed = test_support::InspectHtml(dir_, page.body);
   ASSERT_TRUE(parsed.is_object());
   EXPECT_EQ(parsed["root"], "html");
   EXPECT_EQ(parsed["scripts"], 0);
   EXPECT_EQ(parsed["external"], 0);
   ASSERT_EQ(parsed["campaigns"].size(), 3u);
-  EXPECT_EQ(parsed["campaigns"][2], "Gyro SN-B — run #" + std::to_string(f.b));
+  EXPECT_EQ(parsed["campaigns"][2]["h2"], "Gyro SN-B — run #" + std::to_string(f.b));
   EXPECT_GE(parsed["svg"].get<int>(), 12);  // four figures per campaign
 }
 
@@ -476,7 +435,7 @@ TEST_F(ReportingTest, RunReportRoutes) {
   r = Call("GET", "/api/v1/runs/" + std::to_string(f.b) + "/report.html", "", "");
   ASSERT_EQ(r.status, 200);
   EXPECT_EQ(r.content_type, "text/html; charset=utf-8");
-  const json parsed = ParseWithPython(dir_, r.body);
+  const json parsed = test_support::InspectHtml(dir_, r.body);
   ASSERT_TRUE(parsed.is_object());
   ASSERT_EQ(parsed["campaigns"].size(), 1u);
 
