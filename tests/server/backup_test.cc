@@ -56,8 +56,16 @@ TEST_F(BackupTest, BackupWhileIngestingThenRestoreAndResume) {
   fs::remove(Path("lab.db-wal"));
   fs::remove(Path("lab.db-shm"));
   fs::copy_file(Path("copy.db"), Path("lab.db"), fs::copy_options::overwrite_existing);
+  {
+    // The restored database holds what the backup held (checked on the file:
+    // once the server is up the streamer reconnects and adds to it at once).
+    auto restored = server::StoreReader::Open(Path("lab.db"));
+    ASSERT_TRUE(restored.ok()) << restored.error().message;
+    auto info = (*restored)->GetRun(run);
+    ASSERT_TRUE(info.ok()) << info.error().message;
+    EXPECT_EQ(info->samples, in_copy);
+  }
   StartServer();
-  EXPECT_LE(StoredSamples(run), after_backup);
   ASSERT_EQ(live.Wait(120s), 0) << live.err();
   // What was acknowledged after the backup is gone with the restore (and
   // `feed` only resumes after last_t), so the source is sent again over HTTP:
