@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <exception>
+#include <future>
 #include <mutex>
 #include <optional>
 #include <span>
@@ -32,6 +33,7 @@
 #include "server/reporting.h"
 #include "server/schedule.h"
 #include "server/scheduler.h"
+#include "server/static_files.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -313,6 +315,9 @@ struct Api::Impl {
         SD_BIND(ListRuns), {"gyro", "table", "status", "limit", "cursor"});
     Add("GET", "/api/v1/runs/{id}", Auth::kRead, "One run: status, samples, coverage, latest fit",
         SD_BIND(GetRun));
+    Add("GET", "/api/v1/runs/{id}/live", Auth::kRead,
+        "Server-Sent Events: new samples (min/max decimated) and run updates as they commit",
+        SD_BIND(LiveRun), {"after", "max_points"}, {}, 200, "text/event-stream");
     Add("POST", "/api/v1/runs/{id}/finish", Auth::kAdmin, "Finish (or abort) a run",
         SD_BIND(FinishRun), {}, {"application/json"});
     Add("POST", "/api/v1/runs/{id}/samples", Auth::kRunToken,
@@ -329,6 +334,9 @@ struct Api::Impl {
     Add("GET", "/api/v1/fits/{fid}/residuals", Auth::kRead,
         "Evaluation-window residuals of a fit, min/max decimated", SD_BIND(GetResiduals),
         {"max_points"});
+    Add("GET", "/api/v1/fits/{fid}/series", Auth::kRead,
+        "Figure data of a fit: days 2-3 recorded, the fitted nominal curve, day-3 residuals",
+        SD_BIND(GetFitSeries), {"max_points"});
     Add("GET", "/api/v1/profiles", Auth::kRead, "Acceptance profiles (limits per gyro model)",
         SD_BIND(ListProfiles));
     Add("PUT", "/api/v1/profiles/{model}", Auth::kAdmin,
@@ -536,29 +544,138 @@ struct Api::Impl {
   void GetRun(Request&, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
     if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    auto body = RunBody(*id);
+    if (!body) return reply(Response::FromError(body.error()));
+    reply(Response::Text(200, std::move(body).value(), "application/json"));
+  }
+
+  // The JSON of GET /api/v1/runs/{id}, reused while no write has committed
+  // since it was built (and for at most kRunCacheTtl: the schedule's ETA
+  // moves with the clock).
+  core::Result<std::string> RunBody(std::int64_t id) {
     const std::uint64_t generation = writer->generation();  // before the read
     const auto now = std::chrono::steady_clock::now();
     {
       std::lock_guard lock(run_cache_mu);
-      auto it = run_cache.find(*id);
+      auto it = run_cache.find(id);
       if (it != run_cache.end() && it->second.generation == generation &&
           now - it->second.built < kRunCacheTtl) {
-        return reply(Response::Text(200, it->second.body, "application/json"));
+        return it->second.body;
       }
     }
     auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
-      auto run = r.GetRun(*id);
+      auto run = r.GetRun(id);
       if (!run) return run.error();
       return RunWithSchedule(r, *run);
     });
-    if (!out) return reply(Response::FromError(out.error()));
-    Response response = Response::Json(200, *out);
+    if (!out) return out.error();
+    std::string body = out->dump(-1, ' ', false, json::error_handler_t::replace);
     {
       std::lock_guard lock(run_cache_mu);
       if (run_cache.size() >= kRunCacheMaxEntries) run_cache.clear();
-      run_cache[*id] = CachedRun{generation, now, response.body};
+      run_cache[id] = CachedRun{generation, now, body};
     }
-    reply(std::move(response));
+    return body;
+  }
+
+  // GET /api/v1/runs/{id}/live: Server-Sent Events (issue 5 §1), the
+  // dashboard's live plot. Events:
+  //   retry: 2000                        first, the client's reconnect delay
+  //   event: run, data: GET /runs/{id}   at start and after a commit (≤ 1/s)
+  //   event: samples, id: T, data: {t, theta_x, theta_y, source_count,
+  //       decimated}                      the samples with t > the last sent,
+  //                                       min/max decimated to max_points
+  //   ": keep-alive"                      a comment after 15 s of silence
+  // The stream starts after t = `after` (or the Last-Event-ID header, which
+  // an EventSource sends when it reconnects); without either, after the
+  // run's newest sample now. The session polls the producer every 250 ms;
+  // it reads the store only when IngestWriter::generation() has moved (some
+  // commit happened), so an idle stream costs one atomic load per poll.
+  void LiveRun(Request& req, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    auto after = QueryDouble(req, "after");
+    auto max_points = QueryInt(req, "max_points");
+    if (!after) return reply(Response::FromError(after.error()));
+    if (!max_points) return reply(Response::FromError(max_points.error()));
+    int n = options.default_max_points;
+    if (*max_points) {
+      if (**max_points < 2) return reply(BadRequest("bad_param", "max_points: expected ≥ 2"));
+      n = static_cast<int>(std::min<std::int64_t>(**max_points, options.default_max_points * 10));
+    }
+    std::optional<double> start = *after;
+    if (const std::string_view last_id = req.Header("last-event-id"); !last_id.empty()) {
+      start = ParseDouble(last_id);
+      if (!start) return reply(BadRequest("bad_param", "Last-Event-ID: expected a time"));
+    }
+    const std::int64_t run_id = *id;
+    auto run = readers.With([&](StoreReader& r) { return r.GetRun(run_id); });
+    if (!run) return reply(Response::FromError(run.error()));
+    if (!start) start = run->last_t.value_or(-INFINITY);
+    reply(LiveStream(run_id, *start, n));
+  }
+
+  Response LiveStream(std::int64_t run_id, double after, int max_points) {
+    using Clock = std::chrono::steady_clock;
+    static constexpr auto kRunEvery = std::chrono::seconds(1);
+    static constexpr auto kKeepAlive = std::chrono::seconds(15);
+    struct State {
+      double after;  // newest t sent
+      bool started = false;
+      std::uint64_t samples_gen = 0, run_gen = 0;  // generation last looked at
+      Clock::time_point run_sent, last_write;
+    };
+    auto st = std::make_shared<State>();
+    st->after = after;
+    Response r;
+    r.content_type = "text/event-stream";
+    r.headers.emplace_back("Cache-Control", "no-cache");
+    r.headers.emplace_back("X-Accel-Buffering", "no");  // nginx: pass events through at once
+    r.stream_poll = std::chrono::milliseconds(250);
+    r.stream = [this, st, run_id, max_points]() -> std::optional<std::string> {
+      const auto now = Clock::now();
+      const std::uint64_t gen = writer->generation();  // before the reads
+      std::string out;
+      if (!st->started) {
+        st->started = true;
+        st->samples_gen = st->run_gen = gen - 1;  // look once at the start
+        out += "retry: 2000\n\n";
+      }
+      if (gen != st->samples_gen) {
+        st->samples_gen = gen;
+        TimeRange range;
+        if (std::isfinite(st->after))
+          range.from_s = static_cast<double>(TimeKeyUs(st->after) + 1) / 1e6;
+        auto d =
+            readers.With([&](StoreReader& rd) { return rd.Decimated(run_id, range, max_points); });
+        if (!d) throw std::runtime_error("live samples: " + d.error().message);
+        if (!d->points.t_s.empty()) {
+          st->after = d->points.t_s.back();
+          char id[64];
+          std::snprintf(id, sizeof id, "%.6f", st->after);
+          const json data = {{"t", d->points.t_s},
+                             {"theta_x", d->points.theta_x_deg},
+                             {"theta_y", d->points.theta_y_deg},
+                             {"source_count", d->source_count},
+                             {"decimated", d->decimated}};
+          out += "event: samples\nid: ";
+          out += id;
+          out += "\ndata: " + data.dump() + "\n\n";
+        }
+      }
+      if (st->run_gen != gen &&
+          (st->run_sent == Clock::time_point() || now - st->run_sent >= kRunEvery)) {
+        auto body = RunBody(run_id);
+        if (!body) throw std::runtime_error("live run: " + body.error().message);
+        st->run_gen = gen;
+        st->run_sent = now;
+        out += "event: run\ndata: " + *body + "\n\n";
+      }
+      if (out.empty() && now - st->last_write >= kKeepAlive) out = ": keep-alive\n\n";
+      if (!out.empty()) st->last_write = now;
+      return out;
+    };
+    return r;
   }
 
   void FinishRun(Request& req, const PathParams& p, Reply reply) {
@@ -872,20 +989,18 @@ struct Api::Impl {
     reply(Response::Json(200, j));
   }
 
-  void GetResiduals(Request& req, const PathParams& p, Reply reply) {
+  // max_points of a figure request: the default, or ≥ 2 capped at max_max_points.
+  core::Result<int> MaxPoints(const Request& req) const {
     auto max_points = QueryInt(req, "max_points");
-    if (!max_points) return reply(Response::FromError(max_points.error()));
-    int n = options.default_max_points;
-    if (*max_points) {
-      if (**max_points < 2) return reply(BadRequest("bad_param", "max_points: expected ≥ 2"));
-      n = static_cast<int>(std::min<std::int64_t>(**max_points, options.max_max_points));
-    }
-    auto id = Id(p, "fid");
-    if (!id) return reply(Response::Error(404, "not_found", "no such fit"));
-    auto series = readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
-    if (!series) return reply(Response::FromError(series.error()));
-    const json j = ParseOrEmpty(*series);
-    const json s = At(j, {"residual_series"});
+    if (!max_points) return max_points.error();
+    if (!*max_points) return options.default_max_points;
+    if (**max_points < 2) return core::Error{"bad_param", "max_points: expected ≥ 2"};
+    return static_cast<int>(std::min<std::int64_t>(**max_points, options.max_max_points));
+  }
+
+  // A stored residual series {t, inner_arcsec, outer_arcsec} re-decimated to
+  // ≤ n points (min/max per bucket); empty arrays when absent or malformed.
+  static json ResidualSeries(const json& s, int n) {
     std::vector<double> t, a, b;
     if (s.is_object()) {
       for (auto [key, dst] : {std::pair<const char*, std::vector<double>*>{"t", &t},
@@ -904,11 +1019,41 @@ struct Api::Impl {
       aa.push_back(Num(d.a[i]));
       ba.push_back(Num(d.b[i]));
     }
-    reply(Response::Json(200, {{"fit_id", *id},
-                               {"t", ta},
-                               {"inner_arcsec", aa},
-                               {"outer_arcsec", ba},
-                               {"source_count", t.size()}}));
+    return {{"t", ta}, {"inner_arcsec", aa}, {"outer_arcsec", ba}, {"source_count", t.size()}};
+  }
+
+  core::Result<json> LoadFitSeries(const PathParams& p) {
+    auto id = Id(p, "fid");
+    if (!id) return core::Error{"not_found", "no such fit"};
+    auto series = readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
+    if (!series) return series.error();
+    return ParseOrEmpty(*series);
+  }
+
+  void GetResiduals(Request& req, const PathParams& p, Reply reply) {
+    auto n = MaxPoints(req);
+    if (!n) return reply(Response::FromError(n.error()));
+    auto series = LoadFitSeries(p);
+    if (!series) return reply(Response::FromError(series.error()));
+    json out = ResidualSeries(At(*series, {"residual_series"}), *n);
+    out["fit_id"] = *Id(p, "fid");
+    reply(Response::Json(200, out));
+  }
+
+  // The figure data of a fit (server/report.h FigureSeries): days 2–3 as
+  // recorded, the fitted nominal curve over them, and the day-3 residuals
+  // (re-decimated to max_points). A member is null when the fit has none.
+  void GetFitSeries(Request& req, const PathParams& p, Reply reply) {
+    auto n = MaxPoints(req);
+    if (!n) return reply(Response::FromError(n.error()));
+    auto series = LoadFitSeries(p);
+    if (!series) return reply(Response::FromError(series.error()));
+    const json residual = At(*series, {"residual_series"});
+    reply(Response::Json(
+        200, {{"fit_id", *Id(p, "fid")},
+              {"raw_series", At(*series, {"raw_series"})},
+              {"nominal_series", At(*series, {"nominal_series"})},
+              {"residual_series", residual.is_object() ? ResidualSeries(residual, *n) : json()}}));
   }
 
   static json ProfileJson(const AcceptanceProfile& p) {
@@ -1125,9 +1270,39 @@ Api::Api(ApiOptions options, IngestWriter* writer, Metrics* metrics)
 
 Api::~Api() { Stop(); }
 
-void Api::Handle(Request req, Reply reply) { impl_->router.Dispatch(std::move(req), reply); }
+namespace {
 
-Response Api::Call(Request req) { return impl_->router.Call(std::move(req)); }
+// Paths the route table owns; everything else may be a dashboard file.
+bool IsApiPath(std::string_view path) {
+  for (std::string_view api : {"/api/", "/healthz", "/readyz", "/metrics"}) {
+    if (path.substr(0, api.size()) == api) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+void Api::Handle(Request req, Reply reply) {
+  if (req.method == "GET" && !IsApiPath(req.path)) {
+    if (const StaticFiles* web = impl_->options.web; web != nullptr) {
+      if (auto file = web->Serve(req)) return reply(std::move(*file));
+    } else if (req.path == "/") {
+      return reply(Response::Text(
+          404,
+          "servodrift: the dashboard is not installed here. Build it (cd web && npm ci && "
+          "npm run build) and start `servodrift serve --web-root web/dist`; the JSON API is "
+          "at /api/v1/ (see /api/v1/openapi.json).\n"));
+    }
+  }
+  impl_->router.Dispatch(std::move(req), reply);
+}
+
+Response Api::Call(Request req) {
+  auto promise = std::make_shared<std::promise<Response>>();
+  std::future<Response> f = promise->get_future();
+  Handle(std::move(req), [promise](Response r) { promise->set_value(std::move(r)); });
+  return f.get();
+}
 
 void Api::Stop() {
   std::lock_guard lock(impl_->stop_mu);

@@ -73,6 +73,8 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     c.report_time = *t;
   } else if (key == "reports_dir") {
     c.reports_dir = v;
+  } else if (key == "web_root") {
+    c.web_root = v;
   } else {
     return "unknown key '" + std::string(key) + "'";
   }
@@ -150,6 +152,7 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
       {"SERVODRIFT_LOG_FORMAT", "log_format"},
       {"SERVODRIFT_REPORT_TIME", "report_time"},
       {"SERVODRIFT_REPORTS_DIR", "reports_dir"},
+      {"SERVODRIFT_WEB_ROOT", "web_root"},
   };
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {
@@ -169,6 +172,7 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   if (auto e = flag("--ingest-listen", "ingest_listen", flags.ingest_listen)) return *e;
   if (auto e = flag("--db", "db", flags.db_path)) return *e;
   if (auto e = flag("--log-format", "log_format", flags.log_format)) return *e;
+  if (auto e = flag("--web-root", "web_root", flags.web_root)) return *e;
   if (flags.worker_threads) {
     if (auto e = flag("--workers", "workers", std::to_string(*flags.worker_threads))) return *e;
   }

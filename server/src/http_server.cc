@@ -11,6 +11,7 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
@@ -88,7 +89,8 @@ Request ToRequest(http::request<http::string_body>&& in) {
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
-  Session(tcp::socket&& socket, ServerState& state) : stream_(std::move(socket)), state_(state) {}
+  Session(tcp::socket&& socket, ServerState& state)
+      : stream_(std::move(socket)), timer_(stream_.get_executor()), state_(state) {}
 
   ~Session() {
     std::lock_guard lock(state_.mu);
@@ -113,6 +115,7 @@ class Session : public std::enable_shared_from_this<Session> {
   void NotifyShutdown() {
     net::post(stream_.get_executor(), [self = shared_from_this()] {
       if (!self->busy_) self->stream_.cancel();
+      self->timer_.cancel();  // a waiting stream ends its body (WriteChunk sees stopping)
     });
   }
 
@@ -236,27 +239,44 @@ class Session : public std::enable_shared_from_this<Session> {
     res->chunked(true);
     const bool close = res->need_eof();
     auto sr = std::make_shared<http::response_serializer<http::empty_body>>(*res);
-    auto producer =
-        std::make_shared<std::function<std::optional<std::string>()>>(std::move(r.stream));
-    http::async_write_header(
-        stream_, *sr,
-        [self = shared_from_this(), res, sr, producer, close](beast::error_code ec, std::size_t) {
-          if (ec) return self->Close();
-          self->WriteChunk(producer, close);
-        });
+    auto producer = std::make_shared<Producer>(std::move(r.stream));
+    const auto poll = r.stream_poll;
+    http::async_write_header(stream_, *sr,
+                             [self = shared_from_this(), res, sr, producer, poll, close](
+                                 beast::error_code ec, std::size_t) {
+                               if (ec) return self->Close();
+                               self->WriteChunk(producer, poll, close);
+                             });
   }
 
-  void WriteChunk(std::shared_ptr<std::function<std::optional<std::string>()>> producer,
-                  bool close) {
+  using Producer = std::function<std::optional<std::string>()>;
+
+  // Writes the producer's next chunk. An empty chunk is "nothing yet" (it
+  // would end the body if written): with a poll interval the session waits on
+  // its timer and asks again, or ends the body when the server is stopping.
+  void WriteChunk(std::shared_ptr<Producer> producer, std::chrono::milliseconds poll, bool close) {
     std::optional<std::string> chunk;
     try {
       do {
+        if (poll.count() > 0 && state_.stopping.load()) {
+          chunk.reset();
+          break;
+        }
         chunk = (*producer)();
-      } while (chunk && chunk->empty());  // an empty chunk would end the body
+      } while (chunk && chunk->empty() && poll.count() == 0);
     } catch (const std::exception& e) {
       // Headers are out: the only honest signal left is a truncated body.
       spdlog::error("http: response stream failed: {}", e.what());
       return Close();
+    }
+    if (chunk && chunk->empty()) {
+      timer_.expires_after(poll);
+      timer_.async_wait([self = shared_from_this(), producer, poll, close](beast::error_code ec) {
+        // Cancelled by NotifyShutdown: WriteChunk ends the body.
+        if (ec && ec != net::error::operation_aborted) return self->Close();
+        self->WriteChunk(producer, poll, close);
+      });
+      return;
     }
     stream_.expires_after(state_.limits.read_timeout);
     if (!chunk) {
@@ -267,12 +287,12 @@ class Session : public std::enable_shared_from_this<Session> {
       return;
     }
     auto data = std::make_shared<std::string>(std::move(*chunk));
-    net::async_write(
-        stream_, http::make_chunk(net::buffer(*data)),
-        [self = shared_from_this(), data, producer, close](beast::error_code ec, std::size_t) {
-          if (ec) return self->Close();
-          self->WriteChunk(producer, close);
-        });
+    net::async_write(stream_, http::make_chunk(net::buffer(*data)),
+                     [self = shared_from_this(), data, producer, poll, close](beast::error_code ec,
+                                                                              std::size_t) {
+                       if (ec) return self->Close();
+                       self->WriteChunk(producer, poll, close);
+                     });
   }
 
   void OnWrite(bool close, beast::error_code ec) {
@@ -287,6 +307,7 @@ class Session : public std::enable_shared_from_this<Session> {
   }
 
   beast::tcp_stream stream_;
+  net::steady_timer timer_;  // a streamed response waiting for data
   ServerState& state_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;

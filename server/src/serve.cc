@@ -20,6 +20,7 @@
 #include <cstring>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "server/api.h"
@@ -29,6 +30,7 @@
 #include "server/metrics.h"
 #include "server/nightly.h"
 #include "server/scheduler.h"
+#include "server/static_files.h"
 #include "server/store.h"
 
 namespace servodrift::server {
@@ -172,7 +174,35 @@ int RunServe(const ConfigOverrides& flags) {
     writer.Stop();
     return kExitRuntime;
   }
+  // The dashboard (issue 5 §1): web_root, else the installed copy beside the
+  // binary (PREFIX/bin/servodrift → PREFIX/share/servodrift/web), else none.
+  std::optional<StaticFiles> web;
+  {
+    std::filesystem::path root = config.web_root;
+    if (root.empty()) {
+      std::error_code ec;
+      const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+      const auto installed = exe.parent_path().parent_path() / "share" / "servodrift" / "web";
+      if (!ec && std::filesystem::is_directory(installed, ec)) root = installed;
+    }
+    if (root.empty()) {
+      spdlog::warn("dashboard: not served (no web_root, and no {} beside the binary)",
+                   "../share/servodrift/web");
+    } else {
+      auto files = StaticFiles::Load(root);
+      if (!files) {
+        spdlog::error("{}", files.error().message);
+        scheduler.Stop();
+        writer.Stop();
+        return kExitConfig;
+      }
+      web.emplace(std::move(files).value());
+      spdlog::info("dashboard: {} files ({} KiB) from {}", web->file_count(),
+                   web->total_bytes() / 1024, web->root().string());
+    }
+  }
   ApiOptions api_options;
+  api_options.web = web ? &*web : nullptr;
   api_options.admin_token = config.admin_token;
   api_options.read_token = config.read_token;
   api_options.fit_threads = config.worker_threads;
@@ -246,7 +276,7 @@ int RunServe(const ConfigOverrides& flags) {
 }
 
 struct ServeCommand::Args {
-  std::string config_file, http_listen, ingest_listen, db, log_format;
+  std::string config_file, http_listen, ingest_listen, db, log_format, web_root;
   int workers = 0;
 };
 
@@ -262,6 +292,9 @@ ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
   cmd_->add_option("--ingest-listen", args_->ingest_listen,
                    "TCP ingest address HOST:PORT (default 127.0.0.1:7411)");
   cmd_->add_option("--db", args_->db, "SQLite database path (default ./var/servodrift.db)");
+  cmd_->add_option("--web-root", args_->web_root,
+                   "Dashboard files to serve at / (web/dist after `npm run build`; default "
+                   "PREFIX/share/servodrift/web beside the binary, if present)");
   cmd_->add_option("--workers", args_->workers, "Worker threads (HTTP I/O and fits)")
       ->check(CLI::Range(1, 256));
   cmd_->add_option("--log-format", args_->log_format, "Log format")
@@ -280,6 +313,7 @@ int ServeCommand::Run() const {
   set(f.ingest_listen, args_->ingest_listen);
   set(f.db_path, args_->db);
   set(f.log_format, args_->log_format);
+  set(f.web_root, args_->web_root);
   if (args_->workers > 0) f.worker_threads = args_->workers;
   return RunServe(f);
 }

@@ -311,6 +311,29 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   ASSERT_EQ(res.status, 200);
   EXPECT_LE(Body(res)["t"].size(), 200u);
   EXPECT_GT(Body(res)["t"].size(), 100u);
+  // The figure data: days 2–3 recorded, the nominal curve over the same span
+  // (close to the data: the residual std is ~2″/7″), the residuals decimated.
+  Response ser = Call("GET", "/api/v1/fits/" + fid + "/series?max_points=300", "", "");
+  ASSERT_EQ(ser.status, 200) << ser.body.substr(0, 300);
+  const json sj = Body(ser);
+  const json& raw = sj["raw_series"];
+  const json& nominal = sj["nominal_series"];
+  ASSERT_TRUE(raw.is_object());
+  ASSERT_TRUE(nominal.is_object());
+  ASSERT_GT(raw["t"].size(), 100u);
+  EXPECT_EQ(raw["theta_x"].size(), raw["t"].size());
+  ASSERT_GE(nominal["t"].size(), 2u);
+  EXPECT_EQ(nominal["t"].front(), raw["t"].front());
+  EXPECT_EQ(nominal["t"].back(), raw["t"].back());
+  EXPECT_NEAR(nominal["theta_x"].front().get<double>(), raw["theta_x"].front().get<double>(),
+              30.0 / 3600);
+  EXPECT_NEAR(nominal["theta_y"].back().get<double>(), raw["theta_y"].back().get<double>(),
+              60.0 / 3600);
+  EXPECT_LE(sj["residual_series"]["t"].size(), 300u);
+  EXPECT_GT(sj["residual_series"]["t"].size(), 100u);
+  EXPECT_EQ(sj["residual_series"]["source_count"], Body(res)["source_count"]);
+  EXPECT_EQ(Call("GET", "/api/v1/fits/" + fid + "/series?max_points=1", "", "").status, 400);
+  EXPECT_EQ(Call("GET", "/api/v1/fits/999999/series", "", "").status, 404);
   Response list = Call("GET", run_url + "/fits", "", "");
   ASSERT_EQ(list.status, 200);
   ASSERT_EQ(Body(list)["fits"].size(), 1u);

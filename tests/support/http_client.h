@@ -63,6 +63,20 @@ class HttpClient {
     return false;
   }
 
+  // Reads until the bytes received so far contain `needle` (for a stream
+  // such as Server-Sent Events); false on EOF/error or after `timeout`.
+  bool ReadUntil(const std::string& needle, std::chrono::milliseconds timeout) {
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (buf_.find(needle) == std::string::npos) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+          end - std::chrono::steady_clock::now());
+      if (left.count() <= 0 || !Fill(left)) return false;
+    }
+    return true;
+  }
+  // Everything received and not yet consumed by Read().
+  const std::string& buffered() const { return buf_; }
+
   struct Reply {
     int status = 0;
     std::string head;

@@ -21,6 +21,7 @@ namespace servodrift::server {
 
 class IngestWriter;
 class Scheduler;
+class StaticFiles;
 struct Metrics;
 
 struct ApiOptions {
@@ -37,6 +38,10 @@ struct ApiOptions {
   // after every committed sample batch and run finish, and asked for the data
   // rate shown in a run's schedule.
   Scheduler* scheduler = nullptr;
+  // The dashboard (optional, borrowed; must outlive the Api): a GET outside
+  // /api/, /healthz, /readyz and /metrics is answered from these files.
+  // Without it, GET / says how to install the dashboard.
+  const StaticFiles* web = nullptr;
 };
 
 class Api {
@@ -49,7 +54,8 @@ class Api {
   Api(const Api&) = delete;
   Api& operator=(const Api&) = delete;
 
-  // The RequestHandler of the HTTP server. Replies exactly once.
+  // The RequestHandler of the HTTP server: the dashboard's files, else the
+  // route table. Replies exactly once.
   void Handle(Request req, Reply reply);
 
   // Handle() and wait: for tests and in-process callers.

@@ -18,13 +18,16 @@
 //                                (24 h clock, default 02:00)
 //   reports_dir                  directory the nightly reports are also
 //                                written to (empty: database only)
+//   web_root                     directory of the dashboard's files (web/dist
+//                                after `npm run build`); served at / (empty:
+//                                <binary>/../share/servodrift/web if present)
 // An unknown key, a malformed line or a bad value is an error that names the
 // file and the line ("FILE:LINE: ...").
 //
 // Environment: SERVODRIFT_HTTP_LISTEN, SERVODRIFT_INGEST_LISTEN,
 // SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
 // SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
-// SERVODRIFT_REPORTS_DIR.
+// SERVODRIFT_REPORTS_DIR, SERVODRIFT_WEB_ROOT.
 #pragma once
 
 #include <chrono>
@@ -69,6 +72,7 @@ struct ServeConfig {
   std::chrono::milliseconds ingest_idle_timeout{600'000};
   TimeOfDay report_time{2, 0};  // nightly report, local time
   std::string reports_dir;      // empty: reports are only stored in the database
+  std::string web_root;         // dashboard files; empty: see serve.h (installed copy or none)
 };
 
 // Values given on the command line; unset fields leave lower sources alone.
@@ -79,6 +83,7 @@ struct ConfigOverrides {
   std::optional<std::string> db_path;
   std::optional<int> worker_threads;
   std::optional<std::string> log_format;
+  std::optional<std::string> web_root;
 };
 
 // Reads an environment variable; nullopt when unset. Tests inject a map.

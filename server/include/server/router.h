@@ -7,6 +7,7 @@
 // GET /api/v1/openapi.json is generated from the same table (OpenApi()).
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -48,13 +49,17 @@ Request MakeRequest(std::string method, std::string target, std::string body = {
 // A response. For a streamed body set `stream`: the server calls it until it
 // returns nullopt, writing each chunk with chunked transfer encoding (body is
 // then ignored). `stream` is called on the connection's I/O thread, one call
-// at a time.
+// at a time. An empty chunk means "nothing yet": with `stream_poll` > 0 the
+// server calls again after that interval (a long-lived stream such as
+// Server-Sent Events; it ends when the server shuts down or the client goes
+// away), with stream_poll == 0 at once.
 struct Response {
   int status = 200;
   std::string content_type = "application/json";
   std::string body;
   std::vector<std::pair<std::string, std::string>> headers;  // extra headers
   std::function<std::optional<std::string>()> stream;
+  std::chrono::milliseconds stream_poll{0};
 
   static Response Json(int status, const nlohmann::json& body);
   static Response Text(int status, std::string body, std::string content_type = "text/plain");
