@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # servodrift: every test.
 #
-#   tests/run.sh            deps, then release build + ctest, asan-ubsan build +
-#                           ctest, fuzzing, clang-format check, benchmark smoke run
+#   tests/run.sh            deps, then release build + ctest, the browser test
+#                           and deploy tests, asan-ubsan build + ctest,
+#                           fuzzing, clang-format check, benchmark smoke run
 #   tests/run.sh --quick    release build + ctest only (plus 5 s fuzzing, format
 #                           and smoke)
 #   tests/run.sh --bench    also run the full benchmarks (tests/bench/run.sh)
@@ -164,6 +165,19 @@ fuzz_run() {
   return "$failed"
 }
 
+# script_test CMD...: a test that is a whole program (browser, deploy);
+# counts as one test in the final line.
+script_test() {
+  local rc=0
+  "$@" || rc=$?
+  if ((rc == 0)); then
+    TESTS_PASSED=$((TESTS_PASSED + 1))
+  else
+    TESTS_FAILED=$((TESTS_FAILED + 1))
+  fi
+  return "$rc"
+}
+
 bench_smoke() {
   local bin=build/release/tests/bench/servodrift_bench
   if [[ ! -x "$bin" ]]; then
@@ -188,6 +202,7 @@ else
   echo "cannot continue without the dependencies" >&2
   exit 1
 fi
+step "test dependencies" servodrift_ensure_test_deps || true
 
 for preset in "${PRESETS[@]}"; do
   if step "$preset: configure" cmake --preset "$preset"; then
@@ -200,6 +215,20 @@ for preset in "${PRESETS[@]}"; do
     record "$preset: build" SKIP 0
     record "$preset: ctest" SKIP 0
   fi
+done
+
+# The dashboard and the deployment, on the release binary: the browser test
+# (tests/web, Playwright driving Debian's chromium; screenshots in
+# tests/artifacts/web/) and the scripts of tests/deploy (nginx proxy, install,
+# the demo).
+if step "web: npm ci + build" servodrift_build_web; then
+  step "browser e2e (tests/web)" script_test node tests/web/dashboard_e2e.mjs || true
+else
+  record "browser e2e (tests/web)" SKIP 0
+fi
+for deploy_test in tests/deploy/*_test.sh; do
+  [[ -e "$deploy_test" ]] || continue
+  step "deploy: $(basename "$deploy_test" .sh)" script_test bash "$deploy_test" || true
 done
 
 # Fuzzing: only the fuzz targets are built in build/fuzz.

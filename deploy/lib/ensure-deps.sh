@@ -1,9 +1,17 @@
 # shellcheck shell=bash
 # Installs the Debian 12 packages servodrift needs to build, test and run.
-# Sourced by deploy/demo.sh and tests/run.sh; defines servodrift_ensure_deps.
+# Sourced by deploy/demo.sh, deploy/install.sh, tests/run.sh and
+# tests/bench/run.sh; defines
+#   servodrift_ensure_deps        build + run: compilers, libraries, Node.js/npm
+#                                 (for web/), clang for the fuzzers
+#   servodrift_ensure_test_deps   tests/run.sh: Debian's chromium (browser
+#                                 test), nginx + curl + openssl (proxy/TLS tests)
+#   servodrift_ensure_bench_deps  tests/bench/run.sh --service: wrk, nginx, curl
 #
 # Only missing packages are installed, and `apt-get update` runs only when
 # something is missing, so a second run costs one dpkg-query.
+# Node.js: a machine that already has `node` and `npm` on PATH (Debian's or
+# NodeSource's) keeps them; otherwise Debian's nodejs and npm are installed.
 # Set SERVODRIFT_SKIP_DEPS=1 to skip the check (e.g. on a non-Debian machine
 # where the dependencies were installed another way).
 
@@ -16,6 +24,13 @@ SERVODRIFT_PACKAGES=(
   clang-format
   clang-14 libclang-rt-14-dev
 )
+# The browser test drives Debian's chromium (/usr/bin/chromium) headless.
+SERVODRIFT_TEST_PACKAGES=(chromium fonts-liberation nginx curl openssl)
+# wrk drives the HTTP benchmarks; nginx is their static-file baseline.
+# Debian's nginx package enables and starts a system service on port 80 when
+# installed (unless policy-rc.d forbids it); no test or benchmark uses that
+# service: each runs its own nginx from a temp config on a free port.
+SERVODRIFT_BENCH_PACKAGES=(wrk nginx curl)
 
 # Prints the packages of "$@" that are not installed, one a line.
 servodrift_missing_packages() {
@@ -28,32 +43,36 @@ servodrift_missing_packages() {
   done
 }
 
-servodrift_ensure_deps() {
+# servodrift_install_packages LABEL PKG...: installs those of PKG... that are
+# missing (apt-get update first), then checks that none is still missing.
+servodrift_install_packages() {
+  local label=$1
+  shift
   if [[ "${SERVODRIFT_SKIP_DEPS:-0}" == 1 ]]; then
-    echo "deps: skipped (SERVODRIFT_SKIP_DEPS=1)"
+    echo "$label: skipped (SERVODRIFT_SKIP_DEPS=1)"
     return 0
   fi
   if ! command -v dpkg-query >/dev/null 2>&1; then
-    echo "deps: dpkg-query not found; this script expects Debian 12." >&2
-    echo "      Install the packages listed in deploy/lib/ensure-deps.sh, then" >&2
-    echo "      rerun with SERVODRIFT_SKIP_DEPS=1." >&2
+    echo "$label: dpkg-query not found; this script expects Debian 12." >&2
+    echo "      Install: $*" >&2
+    echo "      then rerun with SERVODRIFT_SKIP_DEPS=1." >&2
     return 1
   fi
 
   local missing=()
-  mapfile -t missing < <(servodrift_missing_packages "${SERVODRIFT_PACKAGES[@]}")
+  mapfile -t missing < <(servodrift_missing_packages "$@")
   if ((${#missing[@]} == 0)); then
-    echo "deps: all ${#SERVODRIFT_PACKAGES[@]} packages present"
+    echo "$label: all $# packages present"
     return 0
   fi
 
-  echo "deps: installing ${#missing[@]} missing package(s): ${missing[*]}"
+  echo "$label: installing ${#missing[@]} missing package(s): ${missing[*]}"
   local sudo=()
   if ((EUID != 0)); then
     if command -v sudo >/dev/null 2>&1; then
       sudo=(sudo)
     else
-      echo "deps: not root and no sudo; install as root: apt-get install ${missing[*]}" >&2
+      echo "$label: not root and no sudo; install as root: apt-get install ${missing[*]}" >&2
       return 1
     fi
   fi
@@ -61,57 +80,53 @@ servodrift_ensure_deps() {
   "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive \
     apt-get install -y -q --no-install-recommends "${missing[@]}"
 
-  mapfile -t missing < <(servodrift_missing_packages "${SERVODRIFT_PACKAGES[@]}")
+  mapfile -t missing < <(servodrift_missing_packages "$@")
   if ((${#missing[@]} != 0)); then
-    echo "deps: still missing after apt-get install: ${missing[*]}" >&2
+    echo "$label: still missing after apt-get install: ${missing[*]}" >&2
     return 1
   fi
-  echo "deps: done"
+  echo "$label: done"
 }
 
-# --- benchmarks only (tests/bench/http_bench.sh) ---------------------------------
-# wrk drives the HTTP benchmarks; nginx is their static-file baseline. Needed
-# only by tests/bench/run.sh --service, which calls servodrift_ensure_bench_deps.
-# Debian's nginx package enables and starts a system service on port 80 when
-# installed (unless policy-rc.d forbids it); the benchmark never uses that
-# service: it runs its own nginx from a temp config on a free port.
-SERVODRIFT_BENCH_PACKAGES=(wrk nginx curl)
+servodrift_ensure_deps() {
+  local packages=("${SERVODRIFT_PACKAGES[@]}")
+  if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
+    packages+=(nodejs npm)
+  fi
+  servodrift_install_packages deps "${packages[@]}"
+}
+
+servodrift_ensure_test_deps() {
+  servodrift_install_packages "test deps" "${SERVODRIFT_TEST_PACKAGES[@]}"
+}
 
 servodrift_ensure_bench_deps() {
-  if [[ "${SERVODRIFT_SKIP_DEPS:-0}" == 1 ]]; then
-    echo "bench deps: skipped (SERVODRIFT_SKIP_DEPS=1)"
-    return 0
-  fi
-  if ! command -v dpkg-query >/dev/null 2>&1; then
-    echo "bench deps: dpkg-query not found; install: ${SERVODRIFT_BENCH_PACKAGES[*]}" >&2
+  servodrift_install_packages "bench deps" "${SERVODRIFT_BENCH_PACKAGES[@]}"
+}
+
+# servodrift_build_web: web/dist from web/src with `npm ci` (from the
+# committed package-lock.json, only when node_modules is older than the lock)
+# and `npm run build` (only when a source is newer than dist). Needs network
+# access to the npm registry on the first run only.
+servodrift_build_web() {
+  local web
+  web="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)/web"
+  if [[ ! -f "$web/package.json" ]]; then
+    echo "web: no web/package.json; dashboard not built" >&2
     return 1
   fi
-
-  local missing=()
-  mapfile -t missing < <(servodrift_missing_packages "${SERVODRIFT_BENCH_PACKAGES[@]}")
-  if ((${#missing[@]} == 0)); then
-    echo "bench deps: all ${#SERVODRIFT_BENCH_PACKAGES[@]} packages present"
-    return 0
+  local stamp="$web/node_modules/.servodrift-lock.sha256" want
+  want=$(sha256sum "$web/package-lock.json" | cut -d' ' -f1)
+  if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
+    echo "web: npm ci"
+    (cd "$web" && npm ci --no-audit --no-fund --loglevel=error) || return 1
+    echo "$want" >"$stamp"
   fi
-
-  echo "bench deps: installing ${#missing[@]} missing package(s): ${missing[*]}"
-  local sudo=()
-  if ((EUID != 0)); then
-    if command -v sudo >/dev/null 2>&1; then
-      sudo=(sudo)
-    else
-      echo "bench deps: not root and no sudo; install as root: apt-get install ${missing[*]}" >&2
-      return 1
-    fi
+  if [[ ! -f "$web/dist/index.html" ]] ||
+    [[ -n "$(find "$web/src" "$web/scripts" "$web/package.json" -newer "$web/dist/index.html" -print -quit 2>/dev/null)" ]]; then
+    echo "web: npm run build"
+    (cd "$web" && npm run --silent build) || return 1
+  else
+    echo "web: dist up to date"
   fi
-  "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get update -q
-  "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive \
-    apt-get install -y -q --no-install-recommends "${missing[@]}"
-
-  mapfile -t missing < <(servodrift_missing_packages "${SERVODRIFT_BENCH_PACKAGES[@]}")
-  if ((${#missing[@]} != 0)); then
-    echo "bench deps: still missing after apt-get install: ${missing[*]}" >&2
-    return 1
-  fi
-  echo "bench deps: done"
 }

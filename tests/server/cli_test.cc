@@ -236,6 +236,21 @@ TEST_F(CliTest, ServoGeneratorRoundTrip) {
   EXPECT_DOUBLE_EQ(j["verdict"]["limits"]["trend_inner_abs_deg_per_h"].get<double>(), 0.01);
 }
 
+// A dashboard directory that is missing (or not built) stops `serve` at
+// start-up with the reason, before it listens.
+TEST_F(CliTest, ServeWithBadWebRootExitsOne) {
+  fs::create_directories(Path("unbuilt"));
+  for (const std::string& root : {Path("no-such-dir"), Path("unbuilt")}) {
+    const Output o =
+        Run("serve --db :memory: --http-listen 127.0.0.1:0 --ingest-listen "
+            "127.0.0.1:0 --web-root '" +
+            root + "'");
+    EXPECT_EQ(o.exit_code, 1) << o.err;
+    EXPECT_NE(o.err.find("web_root " + root), std::string::npos) << o.err;
+    EXPECT_EQ(o.err.find("listening"), std::string::npos) << o.err;
+  }
+}
+
 TEST_F(CliTest, UnwritableOutputExitsTwo) {
   const Output o = Run("simulate --days 0.1 --out /nonexistent/dir/x.csv");
   EXPECT_EQ(o.exit_code, 2);

@@ -101,6 +101,21 @@ TEST_F(ConfigTest, ReportTimeAndReportsDir) {
   EXPECT_NE(c.error().message.find("SERVODRIFT_REPORT_TIME"), std::string::npos);
 }
 
+TEST_F(ConfigTest, WebRootFromFileEnvAndFlag) {
+  auto c = ParseConfigText("web_root = /usr/local/share/servodrift/web\n", "f", {});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->web_root, "/usr/local/share/servodrift/web");
+  c = LoadConfig({}, MapEnv({{"SERVODRIFT_WEB_ROOT", "/srv/web"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->web_root, "/srv/web");
+  ConfigOverrides flags;
+  flags.web_root = "web/dist";
+  c = LoadConfig(flags, MapEnv({{"SERVODRIFT_WEB_ROOT", "/srv/web"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->web_root, "web/dist");
+  EXPECT_TRUE(LoadConfig({}, MapEnv({}))->web_root.empty());
+}
+
 TEST_F(ConfigTest, FileThenEnvThenFlags) {
   Write(
       "# servodrift\n"
