@@ -1,0 +1,455 @@
+#!/usr/bin/env node
+// Browser end-to-end test of the dashboard (web/): a real `servodrift serve --web-root web/dist`
+// on a temp database and free ports, fed by the simulator — one complete 3-day campaign (fed
+// from a CSV, fitted by the scheduler, reported) and one run streamed live — and Debian's
+// chromium driven by playwright-core. Checks: the runs list shows both runs (and filters); the
+// run page draws its plots with data (series-colour pixels on the canvases, not just axes); the
+// live plot advances as samples arrive, pushed over the event stream without polling; the
+// report link opens the HTML report; the gyro and reports pages render; the page makes no
+// request off its own origin and logs no console error. Screenshots: tests/artifacts/web/.
+//
+//   (cd web && npm ci && npm run build) && node tests/web/dashboard_e2e.mjs
+//
+// Environment: SERVODRIFT_BIN (default build/release/servodrift), SERVODRIFT_ADMIN_TOKEN
+// (default: random), CHROMIUM (default /usr/bin/chromium), E2E_TIMEOUT_S (default 170).
+// Exit status 0 when every check passed, 1 otherwise (each failure is printed with its reason).
+
+import { spawn } from 'node:child_process';
+import { createRequire } from 'node:module';
+import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { dirname, join, resolve } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { randomBytes } from 'node:crypto';
+
+const repo = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
+const bin = resolve(repo, process.env.SERVODRIFT_BIN || 'build/release/servodrift');
+const webRoot = join(repo, 'web', 'dist');
+const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+const artifacts = join(repo, 'tests', 'artifacts', 'web');
+const adminToken = process.env.SERVODRIFT_ADMIN_TOKEN || randomBytes(16).toString('hex');
+const timeoutS = Number(process.env.E2E_TIMEOUT_S || 170);
+const started = Date.now();
+
+const COLORS = { x: '#1f6fb4', y: '#d9480f', nominal: '#1b1b1b' }; // web/src/plots.js
+const MIN_SERIES_PIXELS = 150; // series-colour pixels a plot with data draws (axes draw none)
+const LIVE_SPEED = 600; // × real time for the live run (1 Hz data: 600 samples/s)
+
+// ---- bookkeeping ----------------------------------------------------------------------------
+const children = new Set();
+const results = [];
+let browser = null;
+let tmp = null;
+
+function log(msg) {
+  process.stdout.write(`[${((Date.now() - started) / 1000).toFixed(1).padStart(5)} s] ${msg}\n`);
+}
+
+class CheckError extends Error {}
+function check(cond, msg) {
+  if (!cond) throw new CheckError(msg);
+}
+
+async function step(name, fn) {
+  const t0 = Date.now();
+  try {
+    await fn();
+    results.push({ name, ok: true });
+    log(`PASS ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s)`);
+    return true;
+  } catch (err) {
+    results.push({ name, ok: false, err });
+    log(`FAIL ${name}: ${err instanceof CheckError ? err.message : err.stack || err}`);
+    return false;
+  }
+}
+
+/** Polls fn() until it returns a truthy value; throws with `what` and the last value. */
+async function waitFor(what, fn, { timeoutMs = 30000, intervalMs = 200 } = {}) {
+  const end = Date.now() + timeoutMs;
+  let last;
+  for (;;) {
+    try {
+      last = await fn();
+      if (last) return last;
+    } catch (err) {
+      last = err.message;
+    }
+    if (Date.now() > end) {
+      throw new CheckError(`timed out after ${timeoutMs / 1000} s waiting for ${what} (last: ${JSON.stringify(last)?.slice(0, 300)})`);
+    }
+    await new Promise((r) => setTimeout(r, intervalMs));
+  }
+}
+
+function run(args, { name, capture = false } = {}) {
+  const child = spawn(bin, args, { stdio: ['ignore', capture ? 'pipe' : 'ignore', 'pipe'] });
+  children.add(child);
+  let stderr = '';
+  let stdout = '';
+  child.stderr.on('data', (d) => { stderr = (stderr + d).slice(-8000); });
+  if (capture) child.stdout.on('data', (d) => { stdout += d; });
+  const done = new Promise((res) => {
+    child.on('exit', (code, signal) => { children.delete(child); res({ code, signal, stderr, stdout }); });
+    child.on('error', (err) => { children.delete(child); res({ code: -1, signal: null, stderr: String(err), stdout }); });
+  });
+  child.done = done;
+  child.label = name || args[0];
+  child.stderrText = () => stderr;
+  return child;
+}
+
+async function runOk(args, name) {
+  const r = await run(args, { name }).done;
+  check(r.code === 0, `${name}: exit ${r.code ?? r.signal}: ${r.stderr.trim().slice(-600)}`);
+  return r;
+}
+
+async function stop(child, graceMs = 5000) {
+  if (child.exitCode !== null || child.signalCode !== null) return;
+  child.kill('SIGTERM');
+  const killed = await Promise.race([child.done, new Promise((r) => setTimeout(() => r(null), graceMs))]);
+  if (killed === null) {
+    child.kill('SIGKILL');
+    await child.done;
+  }
+}
+
+async function cleanup() {
+  if (browser) {
+    await browser.close().catch(() => {});
+    browser = null;
+  }
+  await Promise.all([...children].map((c) => stop(c)));
+  if (tmp) rmSync(tmp, { recursive: true, force: true });
+  tmp = null;
+}
+
+process.on('exit', () => {
+  for (const c of children) { try { c.kill('SIGKILL'); } catch { /* gone */ } }
+});
+for (const sig of ['SIGINT', 'SIGTERM']) {
+  process.on(sig, async () => {
+    log(`interrupted (${sig})`);
+    await cleanup();
+    process.exit(130);
+  });
+}
+const watchdog = setTimeout(async () => {
+  log(`FAIL: the whole test exceeded ${timeoutS} s`);
+  await cleanup();
+  process.exit(1);
+}, timeoutS * 1000);
+watchdog.unref();
+
+// ---- server and data ------------------------------------------------------------------------
+let base = '';
+let ingest = '';
+
+async function api(path, { method = 'GET', body, token } = {}) {
+  const headers = { Accept: 'application/json' };
+  if (token) headers.Authorization = `Bearer ${token}`;
+  if (body !== undefined) headers['Content-Type'] = 'application/json';
+  const res = await fetch(new URL(path, base), { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+  const text = await res.text();
+  let json = null;
+  try { json = JSON.parse(text); } catch { /* not JSON */ }
+  if (!res.ok) throw new CheckError(`${method} ${path}: HTTP ${res.status} ${text.slice(0, 300)}`);
+  return json;
+}
+
+async function startServer() {
+  const server = run(['serve', '--http-listen', '127.0.0.1:0', '--ingest-listen', '127.0.0.1:0',
+    '--db', join(tmp, 'e2e.db'), '--web-root', webRoot], { name: 'server' });
+  const m = await waitFor('the server\'s "listening http=… ingest=…" line', () => {
+    if (server.exitCode !== null) throw new Error(`server exited ${server.exitCode}: ${server.stderrText().slice(-600)}`);
+    return server.stderrText().match(/listening http=(\S+) ingest=(\S+) db=(\S+)/);
+  }, { timeoutMs: 20000, intervalMs: 50 });
+  base = `http://${m[1]}/`;
+  ingest = m[2];
+  log(`server: http=${m[1]} ingest=${m[2]}`);
+  return server;
+}
+
+async function createTable(name) {
+  const t = await api('api/v1/tables', { method: 'POST', body: { name, latitude_deg: 39.9 }, token: adminToken });
+  check(typeof t.ingest_token === 'string' && t.ingest_token, `table ${name}: no ingest token in ${JSON.stringify(t)}`);
+  return t.ingest_token;
+}
+
+async function runOf(gyro) {
+  const r = await api(`api/v1/runs?gyro=${encodeURIComponent(gyro)}`);
+  return r.runs && r.runs[0];
+}
+
+// ---- browser helpers ------------------------------------------------------------------------
+/** Counts, on the canvas of plot `name`, pixels of each colour (L1 RGB distance ≤ 60, alpha ≥ 64)
+ *  and all painted pixels; returns also a hash of the pixels. */
+async function canvasStats(page, name, colors) {
+  return page.evaluate(([plot, cols]) => {
+    const canvas = document.querySelector(`[data-plot="${plot}"] canvas`);
+    if (!canvas) return null;
+    const { width, height } = canvas;
+    const d = canvas.getContext('2d').getImageData(0, 0, width, height).data;
+    const rgb = cols.map((hex) => [1, 3, 5].map((i) => parseInt(hex.slice(i, i + 2), 16)));
+    const counts = rgb.map(() => 0);
+    let painted = 0;
+    let hash = 2166136261;
+    for (let i = 0; i < d.length; i += 4) {
+      const a = d[i + 3];
+      hash = Math.imul(hash ^ d[i] ^ (d[i + 1] << 8) ^ (d[i + 2] << 16) ^ (a << 24), 16777619) >>> 0;
+      if (a === 0) continue;
+      painted += 1;
+      if (a < 64) continue;
+      for (let k = 0; k < rgb.length; k += 1) {
+        const [r, g, b] = rgb[k];
+        if (Math.abs(d[i] - r) + Math.abs(d[i + 1] - g) + Math.abs(d[i + 2] - b) <= 60) counts[k] += 1;
+      }
+    }
+    return { width, height, painted, counts, hash };
+  }, [name, colors]);
+}
+
+async function expectPlotWithData(page, name, colorNames, minPixels = MIN_SERIES_PIXELS) {
+  const info = await waitFor(`plot ${name} to hold data`, () => page.evaluate((n) => {
+    const p = window.__dashboard && window.__dashboard.plots[n];
+    return p && p.points > 0 ? p : null;
+  }, name), { timeoutMs: 20000 });
+  const colors = colorNames.map((c) => COLORS[c]);
+  // the canvas is drawn on the next frame after setData: poll the pixels too
+  const stats = await waitFor(`plot ${name} to draw its series (${colorNames.join(', ')})`, async () => {
+    const s = await canvasStats(page, name, colors);
+    return s && s.counts.every((c) => c >= minPixels) ? s : null;
+  }, { timeoutMs: 10000 });
+  return { info, stats };
+}
+
+const dbg = (page, expr) => page.evaluate(expr);
+
+// ---- the test -------------------------------------------------------------------------------
+async function main() {
+  for (const [what, path, hint] of [
+    ['servodrift binary', bin, 'build it (cmake --preset release && cmake --build build/release) or set SERVODRIFT_BIN'],
+    ['web/dist/index.html', join(webRoot, 'index.html'), 'run `npm ci && npm run build` in web/'],
+    ['web/dist/vendor/uPlot.iife.min.js', join(webRoot, 'vendor', 'uPlot.iife.min.js'), 'run `npm ci && npm run build` in web/'],
+    ['chromium', chromiumPath, 'apt-get install chromium, or set CHROMIUM'],
+    ['playwright-core', join(repo, 'web', 'node_modules', 'playwright-core', 'package.json'), 'run `npm ci` in web/'],
+  ]) {
+    if (!existsSync(path)) {
+      log(`FAIL setup: ${what} not found at ${path}: ${hint}`);
+      return false;
+    }
+  }
+  const require = createRequire(join(repo, 'web', 'package.json'));
+  const { chromium } = require('playwright-core');
+  mkdirSync(artifacts, { recursive: true });
+  tmp = mkdtempSync(join(tmpdir(), 'servodrift-web-e2e-'));
+  process.env.SERVODRIFT_ADMIN_TOKEN = adminToken;
+
+  let complete = null; // the fed, fitted and reported run (the second campaign of E2E-100)
+  let earlier = null; // the first campaign of E2E-100
+  let live = null; // the streamed run
+  let reportId = null;
+  const setupOk = await step('setup: server, two fitted campaigns of one gyro, a report and a live stream', async () => {
+    await startServer();
+    const [tok1, tok2] = [await createTable('E2E-T1'), await createTable('E2E-T2')];
+    const csv = join(tmp, 'campaign.csv');
+    await runOk(['simulate', '--days', '3', '--rate-hz', '1', '--seed', '11', '--out', csv], 'simulate');
+    await runOk(['feed', '--server', ingest, '--table', 'E2E-T1', '--gyro', 'E2E-100', '--token', tok1, '--quiet', csv], 'feed');
+    complete = await waitFor('the scheduled fit of the fed campaign', async () => {
+      const r = await runOf('E2E-100');
+      return r && r.verdict && r.latest_fit && r.latest_fit.status === 'ok' ? r : null;
+    }, { timeoutMs: 60000, intervalMs: 250 });
+    log(`campaign run #${complete.id}: ${complete.samples} samples, verdict ${complete.verdict}`);
+    // a second, later campaign of the same gyro on the same table (after finishing the first)
+    await api(`api/v1/runs/${complete.id}/finish`, { method: 'POST', body: {}, token: adminToken });
+    const csv2 = join(tmp, 'campaign2.csv');
+    await runOk(['simulate', '--days', '3', '--rate-hz', '1', '--seed', '13', '--start', String(1767225600 + 5 * 86400), '--out', csv2], 'simulate 2');
+    await runOk(['feed', '--server', ingest, '--table', 'E2E-T1', '--gyro', 'E2E-100', '--token', tok1, '--quiet', csv2], 'feed 2');
+    earlier = complete;
+    complete = await waitFor('the scheduled fit of the second campaign', async () => {
+      const r = await runOf('E2E-100');
+      return r && r.id !== earlier.id && r.verdict && r.latest_fit && r.latest_fit.status === 'ok' ? r : null;
+    }, { timeoutMs: 60000, intervalMs: 250 });
+    log(`second campaign run #${complete.id}: verdict ${complete.verdict}`);
+    const rep = await api('api/v1/reports', { method: 'POST', body: {}, token: adminToken });
+    reportId = rep.id;
+    check(Number.isInteger(reportId), `POST /api/v1/reports: no id in ${JSON.stringify(rep).slice(0, 200)}`);
+    run(['simulate', '--days', '3', '--rate-hz', '1', '--seed', '12', '--live', '--speed', String(LIVE_SPEED),
+      '--server', ingest, '--table', 'E2E-T2', '--gyro', 'E2E-200', '--token', tok2], { name: 'live simulate' });
+    live = await waitFor('the live run to have samples', async () => {
+      const r = await runOf('E2E-200');
+      return r && r.samples > 0 ? r : null;
+    }, { timeoutMs: 20000 });
+    log(`live run #${live.id} streaming at ${LIVE_SPEED}× real time`);
+  });
+  if (!setupOk) return false;
+
+  await step('static files: index.html and vendored uPlot served with ETag, 304 on If-None-Match', async () => {
+    const res = await fetch(base);
+    check(res.status === 200, `GET /: HTTP ${res.status}`);
+    check((res.headers.get('content-type') || '').startsWith('text/html'), `GET /: content-type ${res.headers.get('content-type')}`);
+    const html = await res.text();
+    check(html.includes('vendor/uPlot.iife.min.js') && html.includes('app.js'), 'GET /: not the dashboard\'s index.html');
+    const etag = res.headers.get('etag');
+    check(etag, 'GET /: no ETag header');
+    const again = await fetch(base, { headers: { 'If-None-Match': etag } });
+    check(again.status === 304, `GET / with If-None-Match: HTTP ${again.status}, expected 304`);
+    const js = await fetch(new URL('vendor/uPlot.iife.min.js', base));
+    check(js.status === 200 && (await js.text()).includes('uPlot'), `GET /vendor/uPlot.iife.min.js: HTTP ${js.status}`);
+  });
+
+  browser = await chromium.launch({ executablePath: chromiumPath, headless: true, args: ['--no-sandbox'] });
+  const context = await browser.newContext({ viewport: { width: 1400, height: 1000 } });
+  const problems = [];
+  const origin = new URL(base).origin;
+  const requests = [];
+  const watch = (page) => {
+    page.on('console', (m) => {
+      if (m.type() === 'error') problems.push(`console error on ${page.url()}: ${m.text()} ${JSON.stringify(m.location())}`);
+    });
+    page.on('pageerror', (e) => problems.push(`uncaught exception on ${page.url()}: ${e.message}`));
+    page.on('request', (r) => {
+      const u = r.url();
+      requests.push(u);
+      if (!u.startsWith(`${origin}/`) && !u.startsWith('data:') && !u.startsWith('blob:')) problems.push(`request off the page's origin: ${u}`);
+    });
+  };
+  context.on('page', watch);
+  const statuses = new Map();
+  context.on('response', (r) => statuses.set(r.url(), r.status()));
+  const page = await context.newPage();
+  page.setDefaultTimeout(20000);
+  const shot = (name) => page.screenshot({ path: join(artifacts, name), fullPage: true });
+
+  await step('runs list shows the runs with stage, progress and verdict, and filters by gyro and status', async () => {
+    await page.goto(`${base}#/runs`);
+    for (const r of [earlier, complete, live]) await page.locator(`tr[data-run="${r.id}"]`).waitFor();
+    const row = page.locator(`tr[data-run="${complete.id}"]`);
+    const verdict = await row.locator('[data-verdict]').getAttribute('data-verdict');
+    check(verdict === complete.verdict, `run #${complete.id}: verdict badge ${verdict}, API says ${complete.verdict}`);
+    check((await row.innerText()).includes('E2E-100'), `run #${complete.id}: row lacks the gyro serial`);
+    check(await row.locator('.progress').count() === 1, 'no progress bar in the run row');
+    const liveRow = await page.locator(`tr[data-run="${live.id}"]`).innerText();
+    check(liveRow.includes('E2E-200') && /warming up|fitting|evaluating|waiting/i.test(liveRow), `live run row: ${liveRow}`);
+    await shot('runs.png');
+    await page.locator('input[name="gyro"]').fill('E2E-100');
+    await waitFor('the gyro filter to leave only the runs of E2E-100', async () => {
+      const ids = await dbg(page, () => window.__dashboard.runs && window.__dashboard.runs.ids);
+      return ids && ids.length === 2 && ids.includes(complete.id) && ids.includes(earlier.id) && (await page.locator('tr[data-run]').count()) === 2;
+    });
+    await page.locator('select[name="status"]').selectOption('finished');
+    await waitFor('the status filter to leave the finished run', async () => {
+      const ids = await dbg(page, () => window.__dashboard.runs && window.__dashboard.runs.ids);
+      return ids && ids.length === 1 && ids[0] === earlier.id && (await page.locator('tr[data-run]').count()) === 1;
+    });
+    check(page.url().includes('gyro=E2E-100') && page.url().includes('status=finished'), `filters not in the URL: ${page.url()}`);
+  });
+
+  await step('run page of the fitted campaign: plots with data, nominal curve, Table-1 and coefficients', async () => {
+    await page.goto(`${base}#/runs/${complete.id}`);
+    await waitFor('the fit to load', () => dbg(page, () => window.__dashboard.fit && window.__dashboard.fit.status === 'ok'));
+    for (const [name, colors] of [['live_x', ['x']], ['live_y', ['y']], ['phase', ['x', 'nominal']],
+      ['nominal_x', ['x', 'nominal']], ['nominal_y', ['y', 'nominal']], ['residuals', ['x', 'y']], ['allan', ['x', 'y']]]) {
+      const { info, stats } = await expectPlotWithData(page, name, colors);
+      log(`  ${name}: ${info.points} points, series pixels ${stats.counts.join('/')} of ${stats.width}×${stats.height}`);
+    }
+    const nominal = await dbg(page, () => window.__dashboard.plots.nominal_x.series.map((s) => s.points));
+    check(nominal.length === 2 && nominal[0] > 100 && nominal[1] > 100, `nominal_x: measured/nominal point counts ${nominal}`);
+    const t1 = await page.locator('table.table1 tbody tr').allInnerTexts();
+    check(t1.length === 2 && t1.every((r) => /\d\.\d+/.test(r)), `Table-1 rows: ${JSON.stringify(t1)}`);
+    const coeffs = await page.locator('table.coeffs').innerText();
+    check(/α0[\s\S]*±[\s\S]*β2/.test(coeffs), `coefficient table lacks values with standard errors: ${coeffs.slice(0, 200)}`);
+    const drift = await page.locator('table.drift').innerText();
+    check(['a0', 'a1', 'a2', 'b0', 'b1', 'b2'].every((k) => drift.includes(k)) && drift.includes('±'), `drift table: ${drift.slice(0, 200)}`);
+    const checks = await page.locator('table.checks [data-verdict]').count();
+    check(checks >= 2, `verdict checks: ${checks} rows`);
+    const header = await page.locator('.run-header').innerText();
+    check(header.includes('E2E-100') && header.toLowerCase().includes(complete.verdict), `run header: ${header.slice(0, 300)}`);
+    const link = await page.locator('#run-report-link').getAttribute('href');
+    const rep = await fetch(new URL(link, page.url()));
+    check(rep.status === 200 && (rep.headers.get('content-type') || '').startsWith('text/html'), `run report link ${link}: HTTP ${rep.status}`);
+    await shot('run-complete.png');
+  });
+
+  await step('live plot advances as samples arrive, pushed over the event stream (no polling)', async () => {
+    const before = requests.length;
+    await page.goto(`${base}#/runs/${live.id}`);
+    await waitFor('the live stream to open', () => dbg(page, () => window.__dashboard.live && window.__dashboard.live.state === 'open'));
+    check(requests.slice(before).some((u) => u.includes(`/api/v1/runs/${live.id}/live`)), 'no request to the live event stream');
+    await expectPlotWithData(page, 'live_x', ['x']);
+    await expectPlotWithData(page, 'live_y', ['y']);
+    await expectPlotWithData(page, 'phase', ['x']);
+    const a = await dbg(page, () => ({ ...window.__dashboard.live, xMax: window.__dashboard.plots.live_x.xMax }));
+    const pixA = await canvasStats(page, 'live_x', [COLORS.x]);
+    await shot('run-live-1.png');
+    const mark = requests.length;
+    const b = await waitFor('pushed samples to advance the live plot by ≥ 60 s of data', () => dbg(page, () => ({
+      ...window.__dashboard.live, xMax: window.__dashboard.plots.live_x.xMax,
+    })).then((s) => (s.pushedPoints > a.pushedPoints && s.lastT >= a.lastT + 60 && s.xMax >= a.lastT + 60 ? s : null)), { timeoutMs: 30000 });
+    log(`  live: last sample +${(b.lastT - a.lastT).toFixed(0)} s of data, ${b.pushedPoints - a.pushedPoints} points pushed in ${b.events - a.events} events, ${b.points} shown`);
+    // the page follows the server: what the server has now reaches the plot
+    const serverLast = (await api(`api/v1/runs/${live.id}`)).last_t;
+    await waitFor(`the live plot to reach the server's last sample ${serverLast}`, () => dbg(page, () => window.__dashboard.plots.live_x.xMax).then((x) => x >= serverLast), { timeoutMs: 15000 });
+    const polled = requests.slice(mark).filter((u) => /\/api\/v1\/runs\/\d+\/samples/.test(u));
+    const refetches = (await dbg(page, () => window.__dashboard.live.refetches)) - a.refetches;
+    check(polled.length <= refetches, `the page polled the samples route ${polled.length} times while live (bound re-fetches: ${refetches})`);
+    const pixB = await canvasStats(page, 'live_x', [COLORS.x]);
+    check(pixB.hash !== pixA.hash, 'the live θx canvas did not change while samples arrived');
+    check(pixB.counts[0] >= MIN_SERIES_PIXELS, `live θx canvas: ${pixB.counts[0]} series pixels`);
+    const bounded = await dbg(page, () => window.__dashboard.live.points);
+    check(bounded <= 40000, `live buffer holds ${bounded} points (bound exceeded)`);
+    await shot('run-live-2.png');
+  });
+
+  await step('reports page lists the report and its HTML link opens', async () => {
+    await page.goto(`${base}#/reports`);
+    const link = page.locator(`tr[data-report="${reportId}"] a.report-html`);
+    await link.waitFor();
+    await shot('reports.png');
+    const [popup] = await Promise.all([context.waitForEvent('page'), link.click()]);
+    await popup.waitForLoadState('load');
+    check(popup.url().endsWith(`/api/v1/reports/${reportId}.html`), `the link opened ${popup.url()}`);
+    check(statuses.get(popup.url()) === 200, `report HTML: HTTP ${statuses.get(popup.url())}`);
+    const info = await popup.evaluate(() => ({ type: document.contentType, svgs: document.querySelectorAll('svg').length, text: document.body.innerText }));
+    check(info.type === 'text/html', `report content type ${info.type}`);
+    check(info.text.includes('E2E-100'), 'the report does not name gyro E2E-100');
+    check(info.svgs > 0, 'the report has no figures (svg)');
+    await popup.screenshot({ path: join(artifacts, 'report.png'), fullPage: false });
+    await popup.close();
+  });
+
+  await step('gyro page shows both campaigns over time with their verdicts', async () => {
+    await page.goto(`${base}#/gyros/E2E-100`);
+    // one campaign: one filled marker per series (a few dozen pixels each; an empty plot has none)
+    const std = await expectPlotWithData(page, 'gyro_std', ['x', 'y'], 20);
+    check(std.info.series.every((s) => s.points === 2), `gyro_std: ${JSON.stringify(std.info.series)} (expected 2 campaigns per axis)`);
+    await expectPlotWithData(page, 'gyro_bias', ['x', 'y'], 20);
+    const rows = await page.locator('#gyro-campaigns tbody tr').allInnerTexts();
+    check(rows.length === 2, `gyro campaigns table: ${rows.length} rows, expected 2`);
+    check(rows[0].includes(`#${complete.id}`) && rows[1].includes(`#${earlier.id}`), `campaign rows (newest first): ${JSON.stringify(rows)}`);
+    check(rows.every((r) => /pass|marginal|fail/i.test(r)), `campaign rows lack verdicts: ${JSON.stringify(rows)}`);
+    await shot('gyro.png');
+  });
+
+  await step('no console errors, uncaught exceptions or off-origin requests', async () => {
+    check(problems.length === 0, `${problems.length} problem(s):\n  ${problems.join('\n  ')}`);
+  });
+  return true;
+}
+
+let ok = false;
+try {
+  ok = await main();
+} catch (err) {
+  log(`FAIL: ${err.stack || err}`);
+  ok = false;
+} finally {
+  await cleanup();
+  clearTimeout(watchdog);
+}
+const failed = results.filter((r) => !r.ok).length;
+const passed = results.length - failed;
+log(`screenshots in ${artifacts}`);
+process.stdout.write(`dashboard_e2e: ${passed} passed, ${failed} failed\n`);
+process.exit(ok && failed === 0 ? 0 : 1);

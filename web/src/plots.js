@@ -1,0 +1,286 @@
+// uPlot wrappers: time-series plots (UTC axis), the θx–θy phase portrait (uPlot mode 2) and
+// the log-log Allan deviation with confidence bands. Each Plot resizes with its container and
+// publishes its point counts in window.__dashboard.plots[name] and data-points on its element.
+
+import { dbg } from './state.js';
+
+const uPlot = window.uPlot;
+
+export const COLORS = {
+  x: '#1f6fb4',
+  y: '#d9480f',
+  nominal: '#1b1b1b',
+  inner: '#1f6fb4',
+  outer: '#d9480f',
+  residualInner: '#5aa9e6',
+  residualOuter: '#f59f00',
+  std: '#2f9e44',
+};
+
+const utc = (ts) => uPlot.tzDate(new Date(ts * 1000), 'Etc/UTC');
+
+function countPoints(data, mode) {
+  const counts = [];
+  if (mode === 2) {
+    for (let i = 1; i < data.length; i += 1) counts.push(data[i] && data[i][0] ? data[i][0].length : 0);
+    return counts;
+  }
+  for (let i = 1; i < data.length; i += 1) {
+    let n = 0;
+    const s = data[i] || [];
+    for (let j = 0; j < s.length; j += 1) if (s[j] !== null && s[j] !== undefined) n += 1;
+    counts.push(n);
+  }
+  return counts;
+}
+
+/** One uPlot in `container` (an element that is emptied). opts are uPlot options without width;
+ *  height defaults to 240 (or `aspect`× the width for square plots). */
+export class Plot {
+  constructor(container, name, opts, data, { aspect = null } = {}) {
+    this.container = container;
+    this.name = name;
+    this.aspect = aspect;
+    this.mode = opts.mode || 1;
+    container.classList.add('plot');
+    container.dataset.plot = name;
+    const width = Math.max(280, Math.floor(container.clientWidth || 600));
+    const height = aspect ? Math.round(width * aspect) : (opts.height || 240);
+    this.u = new uPlot({ ...opts, width, height }, data, container);
+    this.publish(data);
+    this.resize = () => {
+      const w = Math.max(280, Math.floor(this.container.clientWidth));
+      if (Math.abs(w - this.u.width) < 2) return;
+      this.u.setSize({ width: w, height: this.aspect ? Math.round(w * this.aspect) : this.u.height });
+    };
+    this.observer = new ResizeObserver(() => this.resize());
+    this.observer.observe(container);
+  }
+
+  setData(data, resetScales = true) {
+    this.u.setData(data, resetScales);
+    this.publish(data);
+  }
+
+  publish(data) {
+    const counts = countPoints(data, this.mode);
+    const total = counts.reduce((a, b) => a + b, 0);
+    this.container.dataset.points = String(total);
+    dbg.plots[this.name] = {
+      points: total,
+      series: this.u.series.slice(1).map((s, i) => ({
+        label: s.label,
+        color: typeof s._stroke === 'string' ? s._stroke : null,
+        points: counts[i] || 0,
+      })),
+      selector: `[data-plot="${this.name}"] canvas`,
+      xMax: this.mode === 1 && data[0] && data[0].length ? data[0][data[0].length - 1] : null,
+    };
+  }
+
+  destroy() {
+    this.observer.disconnect();
+    this.u.destroy();
+    delete dbg.plots[this.name];
+  }
+}
+
+/** x range for a few sparse points: the data's span with 5 % padding, ±1 day around a single
+ *  point. Computed from the data (uPlot widens a single time point by 86 400 000 s), so the plot
+ *  using it should not zoom. */
+export function paddedTimeRange(u) {
+  const t = (u.data[0] || []).filter((v) => Number.isFinite(v));
+  if (t.length === 0) return [0, 86400];
+  const min = t[0];
+  const max = t[t.length - 1];
+  const pad = max > min ? (max - min) * 0.05 : 86400;
+  return [min - pad, max + pad];
+}
+
+const line = (label, color, extra = {}) => ({
+  label, stroke: color, width: 1.25, points: { show: false }, ...extra,
+});
+
+// Time-axis tick labels in UTC, 24 h: 'HH:mm' with the date under the first tick of each day;
+// dates alone when ticks are a day or more apart.
+function utcTicks(u, splits, axisIdx, space, incr) {
+  let prevDay = null;
+  return splits.map((v) => {
+    if (v === null || v === undefined) return '';
+    const iso = new Date(v * 1000).toISOString();
+    const day = iso.slice(5, 10);
+    if (incr >= 86400 * 28) return iso.slice(0, 7);
+    if (incr >= 86400) return day;
+    const time = incr < 60 ? iso.slice(11, 19) : iso.slice(11, 16);
+    const label = day !== prevDay ? `${time}\n${day}` : time;
+    prevDay = day;
+    return label;
+  });
+}
+
+// Value-axis tick labels with as many decimals as the tick step needs; scientific for tiny or
+// huge magnitudes (drift coefficients are ~1e-5 /h).
+export function numTicks(u, splits, axisIdx, space, incr) {
+  const vals = splits.filter((v) => v !== null && v !== undefined);
+  const mag = vals.reduce((m, v) => Math.max(m, Math.abs(v)), 0);
+  const step = incr > 0 ? incr : mag || 1;
+  if (mag > 0 && (mag < 1e-3 || mag >= 1e6)) {
+    const d = Math.max(0, Math.min(6, Math.floor(Math.log10(mag)) - Math.floor(Math.log10(step))));
+    return splits.map((v) => (v === null || v === undefined ? '' : v === 0 ? '0' : v.toExponential(d)));
+  }
+  const dec = Math.max(0, Math.min(8, -Math.floor(Math.log10(step) + 1e-9)));
+  return splits.map((v) => (v === null || v === undefined ? '' : v.toFixed(dec)));
+}
+
+/** Options for a time plot: series [{label, color, width?, dash?, spanGaps?}], y axis label. */
+export function timeOptions({ title, yLabel, series, height = 240, syncKey, hooks, cursor = {}, xRange }) {
+  return {
+    title,
+    height,
+    tzDate: utc,
+    scales: { x: { time: true, ...(xRange ? { range: xRange } : {}) } },
+    axes: [
+      { stroke: '#555', grid: { stroke: '#eceff3' }, ticks: { stroke: '#d0d5dc' }, values: utcTicks, space: 60 },
+      { label: yLabel, size: 70, stroke: '#555', grid: { stroke: '#eceff3' }, ticks: { stroke: '#d0d5dc' }, values: numTicks },
+    ],
+    series: [
+      { label: 'UTC', value: '{YYYY}-{MM}-{DD} {HH}:{mm}:{ss}' },
+      ...series.map((s) => line(s.label, s.color, {
+        width: s.width || 1.25, dash: s.dash, spanGaps: s.spanGaps || false,
+        value: (u, v) => (v === null || v === undefined ? '—' : v.toFixed(s.decimals ?? 4)),
+      })),
+    ],
+    cursor: { ...(syncKey ? { sync: { key: syncKey } } : {}), ...cursor },
+    hooks: hooks || {},
+    legend: { live: true },
+  };
+}
+
+/** Join series that have their own time bases into uPlot's aligned form: [[t, y1, y2], [t, y3]]
+ *  → [t*, y1*, y2*, y3*] with nulls where a series has no sample at a time. */
+export function joinSeries(tables) {
+  const nonEmpty = tables.filter((tb) => tb && tb[0] && tb[0].length);
+  if (nonEmpty.length === 0) {
+    return [[], ...tables.flatMap((tb) => (tb ? tb.slice(1).map(() => []) : [[]]))];
+  }
+  return uPlot.join(tables.map((tb) => (tb && tb[0] ? tb : [[], []])));
+}
+
+function equalRange(data) {
+  // Same span on both axes (the portrait is square), centred on the data.
+  let xmin = Infinity; let xmax = -Infinity; let ymin = Infinity; let ymax = -Infinity;
+  for (let i = 1; i < data.length; i += 1) {
+    const [xs, ys] = data[i] || [[], []];
+    for (let j = 0; j < xs.length; j += 1) {
+      const x = xs[j]; const y = ys[j];
+      if (x === null || y === null || !Number.isFinite(x) || !Number.isFinite(y)) continue;
+      if (x < xmin) xmin = x; if (x > xmax) xmax = x;
+      if (y < ymin) ymin = y; if (y > ymax) ymax = y;
+    }
+  }
+  if (!Number.isFinite(xmin)) return { x: [-1, 1], y: [-1, 1] };
+  const span = Math.max(xmax - xmin, ymax - ymin, 1e-6) * 1.08;
+  const cx = (xmin + xmax) / 2; const cy = (ymin + ymax) / 2;
+  return { x: [cx - span / 2, cx + span / 2], y: [cy - span / 2, cy + span / 2] };
+}
+
+// Path through the points in their order (uPlot's linear path assumes x sorted and merges
+// points by pixel column, which draws false vertical strokes for a parametric curve).
+function xyPath(u, seriesIdx) {
+  const s = u.series[seriesIdx];
+  const [xs, ys] = u.data[seriesIdx] || [[], []];
+  const xk = s.facets[0].scale;
+  const yk = s.facets[1].scale;
+  const path = new Path2D();
+  let pen = false;
+  for (let i = 0; i < xs.length; i += 1) {
+    const x = xs[i]; const y = ys[i];
+    if (x === null || y === null || x === undefined || y === undefined) { pen = false; continue; }
+    const px = u.valToPos(x, xk, true);
+    const py = u.valToPos(y, yk, true);
+    if (pen) path.lineTo(px, py); else path.moveTo(px, py);
+    pen = true;
+  }
+  return { stroke: path, fill: null, clip: null, band: null, gaps: null, flags: 0 };
+}
+
+/** θx–θy phase portrait. data: [null, [xs, ys] (measured), [xs, ys] (nominal)]. */
+export function phaseOptions() {
+  let ranges = { x: [-1, 1], y: [-1, 1] };
+  return {
+    mode: 2,
+    height: 360,
+    scales: {
+      x: { time: false, auto: true, range: (u) => { ranges = equalRange(u.data); return ranges.x; } },
+      y: { auto: true, range: () => ranges.y },
+    },
+    axes: [
+      { label: 'θx (°)', stroke: '#555', grid: { stroke: '#eceff3' } },
+      { label: 'θy (°)', size: 64, stroke: '#555', grid: { stroke: '#eceff3' } },
+    ],
+    series: [
+      {},
+      { label: 'measured', stroke: COLORS.x, width: 1, paths: xyPath, points: { show: false }, facets: [{ scale: 'x', auto: true }, { scale: 'y', auto: true }] },
+      { label: 'nominal (fit)', stroke: COLORS.nominal, width: 1.5, dash: [6, 4], paths: xyPath, points: { show: false }, facets: [{ scale: 'x', auto: true }, { scale: 'y', auto: true }] },
+    ],
+    cursor: { drag: { x: false, y: false, setScale: false }, points: { show: false } },
+    legend: { live: false },
+  };
+}
+
+/** Allan deviation plot of several curves, each with its 95 % interval as a band.
+ *  curves: [{label, color, points: [{tau_s, adev_deg_per_h, ci_low, ci_high}], band?: bool, dash?}]
+ *  → {opts, data}. */
+export function allanPlot(curves) {
+  const taus = [...new Set(curves.flatMap((c) => c.points.map((p) => p.tau_s)))]
+    .filter((t) => Number.isFinite(t) && t > 0).sort((a, b) => a - b);
+  const index = new Map(taus.map((t, i) => [t, i]));
+  const col = () => taus.map(() => null);
+  const series = [{ label: 'τ (s)', value: (u, v) => (v === null || v === undefined ? '—' : `${v} s`) }];
+  const data = [taus];
+  const bands = [];
+  const pos = (v) => (Number.isFinite(v) && v > 0 ? v : null);
+  for (const c of curves) {
+    const adev = col(); const lo = col(); const hi = col();
+    for (const p of c.points) {
+      const i = index.get(p.tau_s);
+      if (i === undefined) continue;
+      adev[i] = pos(p.adev_deg_per_h); lo[i] = pos(p.ci_low); hi[i] = pos(p.ci_high);
+    }
+    const fmt = (u, v) => (v === null || v === undefined ? '—' : v.toExponential(3));
+    series.push({ label: c.label, stroke: c.color, width: 1.75, dash: c.dash, value: fmt, points: { show: true, size: 4, fill: c.color } });
+    data.push(adev);
+    if (c.band) {
+      const base = data.length;
+      series.push({ label: `${c.label} 95 % low`, stroke: 'transparent', width: 0, points: { show: false }, value: fmt, show: true });
+      series.push({ label: `${c.label} 95 % high`, stroke: 'transparent', width: 0, points: { show: false }, value: fmt, show: true });
+      data.push(lo, hi);
+      bands.push({ series: [base + 1, base], fill: `${c.color}33` });
+    }
+  }
+  const hidden = series.map((s, i) => (s.label.includes('95 %') ? i : -1)).filter((i) => i > 0);
+  const opts = {
+    height: 300,
+    hooks: {
+      init: [(u) => {
+        const rows = u.root.querySelectorAll('.u-legend .u-series');
+        for (const i of hidden) if (rows[i]) rows[i].style.display = 'none';
+      }],
+    },
+    scales: { x: { time: false, distr: 3 }, y: { distr: 3 } },
+    axes: [
+      { label: 'τ (s)', stroke: '#555', grid: { stroke: '#eceff3' }, values: (u, v) => v.map(fmtTick) },
+      { label: 'Allan deviation (°/h)', size: 72, stroke: '#555', grid: { stroke: '#eceff3' }, values: (u, v) => v.map(fmtTick) },
+    ],
+    series,
+    bands,
+    legend: { live: true },
+  };
+  return { opts, data };
+}
+
+function fmtTick(v) {
+  if (v === null || v === undefined) return '';
+  if (v >= 1e-2 && v < 1e5) return String(+v.toPrecision(3));
+  return v.toExponential(0);
+}

@@ -1,0 +1,120 @@
+// #/gyros/SERIAL — every campaign of one gyro over time: residual std and drift coefficients
+// per evaluated window (plots), and a table of the campaigns with their verdicts.
+
+import { api, isAbort, ApiError } from '../api.js';
+import { h, clear, fmtTime, fmtNum, fmtSe, fmtPct, verdictBadge, stageBadge } from '../dom.js';
+import { Plot, COLORS, timeOptions, paddedTimeRange } from '../plots.js';
+import { dbg } from '../state.js';
+
+const DETAIL_MAX = 40; // fits whose full drift coefficients (with SE) are fetched
+
+export function renderGyro(root, { serial }, ctx) {
+  const controller = new AbortController();
+  const signal = controller.signal;
+  const plots = [];
+  const head = h('div', { class: 'card-head' }, h('h1', {}, 'Gyro ', serial));
+  const body = h('div', {}, h('p', { class: 'muted' }, 'Loading…'));
+  const stdPlot = h('div', { id: 'plot-gyro-std' });
+  const biasPlot = h('div', { id: 'plot-gyro-bias' });
+  const coefPlot = h('div', { id: 'plot-gyro-coef' });
+  clear(root).append(
+    h('section', { class: 'card' }, head, body),
+    h('div', { class: 'grid-3' },
+      h('section', { class: 'card' }, h('h2', {}, 'Residual std (″)'), stdPlot),
+      h('section', { class: 'card' }, h('h2', {}, 'Constant drift a0, b0 (°/h)'), biasPlot),
+      h('section', { class: 'card' }, h('h2', {}, 'a1, a2, b1, b2 (1/h)'), coefPlot)),
+    h('section', { class: 'card' }, h('h2', {}, 'Campaigns'), h('div', { id: 'gyro-campaigns' })));
+  const campaigns = root.querySelector('#gyro-campaigns');
+
+  (async () => {
+    try {
+      const g = await api(`api/v1/gyros/${encodeURIComponent(serial)}`, { signal });
+      const runs = (g.runs || []).slice().sort((a, b) => (a.first_t ?? 0) - (b.first_t ?? 0));
+      // one point per evaluated window: the current fits with a result
+      const points = [];
+      for (const r of runs) {
+        for (const f of r.fits || []) {
+          if (f.status !== 'ok' || f.current === false) continue;
+          const t = f.eval && Number.isFinite(f.eval.from) ? f.eval.from : r.first_t;
+          points.push({ run: r, fit: f, t });
+        }
+      }
+      points.sort((a, b) => a.t - b.t || a.fit.id - b.fit.id);
+      const details = new Map();
+      await Promise.all(points.slice(-DETAIL_MAX).map(async (p) => {
+        try {
+          details.set(p.fit.id, await api(`api/v1/fits/${p.fit.id}`, { signal }));
+        } catch (err) {
+          if (isAbort(err)) throw err;
+        }
+      }));
+      dbg.gyro = { serial, runs: runs.length, points: points.length };
+      clear(body).append(
+        h('p', {}, g.model ? `Model ${g.model} · ` : '', `${runs.length} run${runs.length === 1 ? '' : 's'}, ${points.length} evaluated window${points.length === 1 ? '' : 's'}. `,
+          h('a', { href: `#/runs?gyro=${encodeURIComponent(serial)}` }, 'Runs of this gyro')));
+
+      const t = points.map((p) => p.t);
+      const dd = (p, k) => {
+        const d = details.get(p.fit.id);
+        if (d && d.drift && Number.isFinite(d.drift[k])) return d.drift[k];
+        return Number.isFinite(p.fit[k]) ? p.fit[k] : null;
+      };
+      const opts = (yLabel, series) => {
+        const o = timeOptions({ yLabel, height: 220, series, syncKey: `gyro-${serial}`, xRange: paddedTimeRange, cursor: { drag: { x: false, y: false } } });
+        for (const s of o.series.slice(1)) s.points = { show: true, size: 8, fill: s.stroke };
+        return o;
+      };
+      plots.push(new Plot(stdPlot, 'gyro_std', opts('std (″)', [
+        { label: 'inner ″', color: COLORS.inner, decimals: 3 }, { label: 'outer ″', color: COLORS.outer, decimals: 3 }]),
+      [t, points.map((p) => p.fit.residual_std_inner_arcsec ?? null), points.map((p) => p.fit.residual_std_outer_arcsec ?? null)]));
+      plots.push(new Plot(biasPlot, 'gyro_bias', opts('°/h', [
+        { label: 'a0 °/h', color: COLORS.inner, decimals: 6 }, { label: 'b0 °/h', color: COLORS.outer, decimals: 6 }]),
+      [t, points.map((p) => dd(p, 'a0_deg_per_h')), points.map((p) => dd(p, 'b0_deg_per_h'))]));
+      plots.push(new Plot(coefPlot, 'gyro_coef', opts('1/h', [
+        { label: 'a1', color: '#1f6fb4', decimals: 8 }, { label: 'a2', color: '#74c0fc', decimals: 8 },
+        { label: 'b1', color: '#d9480f', decimals: 8 }, { label: 'b2', color: '#ffa94d', decimals: 8 }]),
+      [t, ...['a1_per_h', 'a2_per_h', 'b1_per_h', 'b2_per_h'].map((k) => points.map((p) => dd(p, k)))]));
+
+      const rows = [];
+      for (const r of runs.slice().reverse()) {
+        const fits = (r.fits || []).filter((f) => f.current !== false);
+        const rowsFor = fits.length ? fits : [null];
+        for (const f of rowsFor) {
+          const d = f ? details.get(f.id) : null;
+          const drift = d && d.drift;
+          rows.push([
+            h('a', { href: `#/runs/${r.id}` }, `#${r.id}`),
+            r.table ? r.table.name : '—',
+            `${fmtTime(r.first_t, { seconds: false })} – ${fmtTime(r.last_t, { seconds: false })}`,
+            stageBadge(r.schedule ? r.schedule.stage : r.stage),
+            fmtPct(r.coverage),
+            f ? `#${f.id} ${f.window_key || ''}` : '—',
+            f && f.eval ? fmtTime(f.eval.from, { seconds: false }) : '—',
+            f && f.status === 'ok' ? `${fmtNum(f.residual_std_inner_arcsec, 4)} / ${fmtNum(f.residual_std_outer_arcsec, 4)}` : (f ? f.status.replace(/_/g, ' ') : '—'),
+            drift ? fmtSe(drift.a0_deg_per_h, drift.a0_deg_per_h_se) : (f ? fmtNum(f.a0_deg_per_h, 4) : '—'),
+            drift ? fmtSe(drift.b0_deg_per_h, drift.b0_deg_per_h_se) : (f ? fmtNum(f.b0_deg_per_h, 4) : '—'),
+            f && Number.isFinite(f.omega_d_over_sidereal) ? fmtNum(f.omega_d_over_sidereal, 7) : '—',
+            verdictBadge(f ? f.verdict : r.verdict, { status: f && f.status }),
+          ]);
+        }
+      }
+      clear(campaigns).append(rows.length ? h('div', { class: 'table-wrap' }, h('table', { class: 'data' },
+        h('thead', {}, h('tr', {}, ['Run', 'Table', 'Data (UTC)', 'Stage', 'Coverage', 'Fit', 'Eval from', 'Residual std ″ (x / y)', 'a0 (°/h)', 'b0 (°/h)', 'ωd / ωe', 'Verdict'].map((c) => h('th', { scope: 'col' }, c)))),
+        h('tbody', {}, rows.map((cells) => h('tr', {}, cells.map((c) => h('td', {}, c))))))) : h('p', { class: 'empty' }, 'No campaigns.'));
+      dbg.ready = true;
+    } catch (err) {
+      if (isAbort(err)) return;
+      if (err instanceof ApiError && err.status === 404) {
+        clear(body).append(h('p', {}, `No gyro ${serial}. `, h('a', { href: '#/runs' }, 'Back to the runs.')));
+        return;
+      }
+      ctx.error(err);
+    }
+  })();
+
+  return () => {
+    controller.abort();
+    for (const p of plots) p.destroy();
+    dbg.gyro = null;
+  };
+}

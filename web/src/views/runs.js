@@ -1,0 +1,129 @@
+// #/runs?gyro=&table=&status= — the runs list: filters, stage, progress and verdict at a glance.
+// The list refreshes every few seconds while the page is visible.
+
+import { api, isAbort } from '../api.js';
+import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar } from '../dom.js';
+import { dbg } from '../state.js';
+
+const REFRESH_MS = 5000;
+const PAGE = 100;
+
+export function renderRuns(root, { query }, ctx) {
+  const filters = {
+    gyro: query.get('gyro') || '',
+    table: query.get('table') || '',
+    status: query.get('status') || '',
+  };
+  const controller = new AbortController();
+  let timer = null;
+  let shown = PAGE;
+
+  const gyroInput = h('input', { type: 'search', name: 'gyro', value: filters.gyro, placeholder: 'serial', spellcheck: 'false', list: 'gyro-serials' });
+  const serials = h('datalist', { id: 'gyro-serials' });
+  const tableSelect = h('select', { name: 'table' }, h('option', { value: '' }, 'any'));
+  const statusSelect = h('select', { name: 'status' },
+    ['', 'active', 'finished', 'aborted'].map((s) => h('option', { value: s, selected: s === filters.status }, s || 'any')));
+  const summary = h('span', { class: 'muted', id: 'runs-summary' });
+  const body = h('div', { class: 'runs-body' }, h('p', { class: 'muted' }, 'Loading runs…'));
+  const more = h('button', { type: 'button', hidden: true, onclick: () => { shown += PAGE; load(); } }, 'Show more');
+
+  const form = h('form', { class: 'filters', onsubmit: (e) => { e.preventDefault(); apply(); } },
+    h('label', {}, 'Gyro ', gyroInput), serials,
+    h('label', {}, 'Table ', tableSelect),
+    h('label', {}, 'Status ', statusSelect),
+    h('button', { type: 'button', onclick: () => { gyroInput.value = ''; tableSelect.value = ''; statusSelect.value = ''; apply(); } }, 'Clear'),
+    summary);
+  let debounce = null;
+  gyroInput.addEventListener('input', () => { clearTimeout(debounce); debounce = setTimeout(apply, 300); });
+  tableSelect.addEventListener('change', apply);
+  statusSelect.addEventListener('change', apply);
+
+  clear(root).append(h('section', { class: 'card' },
+    h('div', { class: 'card-head' }, h('h1', {}, 'Runs'), form), body, more));
+
+  function apply() {
+    filters.gyro = gyroInput.value.trim();
+    filters.table = tableSelect.value;
+    filters.status = statusSelect.value;
+    const q = new URLSearchParams(Object.entries(filters).filter(([, v]) => v));
+    const hash = `#/runs${q.toString() ? `?${q}` : ''}`;
+    if (window.location.hash !== hash) history.replaceState(null, '', hash);
+    shown = PAGE;
+    load();
+  }
+
+  api('api/v1/tables', { signal: controller.signal }).then((r) => {
+    for (const t of r.tables || []) {
+      tableSelect.append(h('option', { value: t.name, selected: t.name === filters.table }, t.name));
+    }
+    if (filters.table && tableSelect.value !== filters.table) {
+      tableSelect.append(h('option', { value: filters.table, selected: true }, filters.table));
+    }
+  }).catch((err) => { if (!isAbort(err)) ctx.error(err); });
+
+  let seq = 0;
+  async function load() {
+    clearTimeout(timer);
+    const mine = ++seq;
+    try {
+      const r = await api('api/v1/runs', {
+        params: { ...filters, limit: Math.min(shown, 1000) }, signal: controller.signal,
+      });
+      if (mine !== seq) return;
+      ctx.clearError();
+      draw(r.runs || [], r.next_cursor !== null && r.next_cursor !== undefined);
+      dbg.ready = true;
+    } catch (err) {
+      if (isAbort(err)) return;
+      ctx.error(err);
+    }
+    if (!controller.signal.aborted && mine === seq) timer = setTimeout(tick, REFRESH_MS);
+  }
+  function tick() {
+    if (document.visibilityState === 'hidden') { timer = setTimeout(tick, REFRESH_MS); return; }
+    load();
+  }
+
+  function draw(runs, hasMore) {
+    dbg.runs = { count: runs.length, ids: runs.map((r) => r.id) };
+    summary.textContent = `${runs.length} run${runs.length === 1 ? '' : 's'}${hasMore ? '+' : ''}`;
+    more.hidden = !hasMore;
+    clear(serials);
+    for (const s of [...new Set(runs.map((r) => r.gyro && r.gyro.serial).filter(Boolean))].sort()) {
+      serials.append(h('option', { value: s }));
+    }
+    if (runs.length === 0) {
+      clear(body).append(h('p', { class: 'empty' }, 'No runs match these filters.'));
+      return;
+    }
+    const rows = runs.map((r) => {
+      const f = r.latest_fit;
+      const sched = r.schedule || {};
+      return h('tr', { 'data-run': r.id },
+        h('td', {}, h('a', { href: `#/runs/${r.id}` }, `#${r.id}`)),
+        h('td', {}, r.gyro && r.gyro.serial ? h('a', { href: `#/gyros/${encodeURIComponent(r.gyro.serial)}` }, r.gyro.serial) : '—',
+          r.gyro && r.gyro.model ? h('span', { class: 'muted' }, ` ${r.gyro.model}`) : null),
+        h('td', {}, r.table ? r.table.name : '—'),
+        h('td', {}, h('span', { class: `status status-${r.status}` }, r.status)),
+        h('td', {}, stageBadge(sched.stage || r.stage)),
+        h('td', { class: 'col-progress' }, progressBar(sched.progress)),
+        h('td', { class: 'num' }, Number(r.samples || 0).toLocaleString('en')),
+        h('td', { class: 'num' }, fmtPct(r.coverage)),
+        h('td', {}, fmtTime(r.last_t)),
+        h('td', { class: 'num' }, f && f.status === 'ok'
+          ? `${fmtNum(f.residual_std_inner_arcsec, 3)} / ${fmtNum(f.residual_std_outer_arcsec, 3)}` : '—'),
+        h('td', {}, verdictBadge(r.verdict, { status: f && f.status })));
+    });
+    clear(body).append(h('div', { class: 'table-wrap' }, h('table', { class: 'data runs' },
+      h('thead', {}, h('tr', {}, ['Run', 'Gyro', 'Table', 'Status', 'Stage', 'Progress', 'Samples',
+        'Coverage', 'Last sample (UTC)', 'Residual std ″ (x / y)', 'Verdict'].map((c) => h('th', { scope: 'col' }, c)))),
+      h('tbody', {}, rows))));
+  }
+
+  load();
+  return () => {
+    controller.abort();
+    clearTimeout(timer);
+    clearTimeout(debounce);
+  };
+}
