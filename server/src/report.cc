@@ -1188,6 +1188,25 @@ std::string RenderReportHtml(const json& report) {
   } else {
     h.El("p", "No evaluation completed in this period.");
   }
+  // Windows that ended without an evaluation (fit failed, too little data):
+  // listed so that a missing gyro is never silently absent.
+  const json& skipped = At(report, "not_evaluated");
+  if (skipped.is_array() && !skipped.empty()) {
+    h.El("h3", "Not evaluated (" + std::to_string(skipped.size()) + ")");
+    h.Raw("<table><thead>");
+    h.Row({"Gyro", "Run", "Fit", "Status", "Fit coverage", "Eval coverage", "Reason"}, true);
+    h.Raw("</thead><tbody>");
+    for (const json& n : skipped) {
+      const json& error = At(n, "error");
+      const std::string reason =
+          error.is_object() ? StrAt(error, "message", Str(error)) : Str(error);
+      h.Row({StrAt(n, "serial"), "#" + Str(At(n, "run_id")), "#" + Str(At(n, "fit_id")),
+             StrAt(n, "status"), FmtFixed(At(n, "coverage.fit"), 3),
+             FmtFixed(At(n, "coverage.eval"), 3), reason},
+            false, {"", "", "", "", "n", "n", ""});
+    }
+    h.Raw("</tbody></table>");
+  }
   h.Raw("</section>");
 
   if (campaigns.is_array()) {

@@ -126,7 +126,9 @@ std::optional<Response> StaticFiles::Serve(const Request& req) const {
   Response r;
   r.content_type = f.content_type;
   r.headers.emplace_back("ETag", f.etag);
-  r.headers.emplace_back("Cache-Control", f.html ? "no-cache" : "public, max-age=3600");
+  // File names carry no content hash, so every file is revalidated (a 304
+  // costs one round trip): a new release is never mixed with stale modules.
+  r.headers.emplace_back("Cache-Control", "no-cache");
   r.headers.emplace_back("X-Content-Type-Options", "nosniff");
   if (f.html) {
     r.headers.emplace_back("Content-Security-Policy", kHtmlPolicy);

@@ -494,6 +494,26 @@ TEST_F(ReportTest, OneCampaignReportSizeAndTime) {
   EXPECT_EQ(html, RenderReportHtml(report)) << "rendering is deterministic";
 }
 
+TEST(RenderReportHtmlTest, NotEvaluatedWindowsAreListed) {
+  json r = BuildReport(ReportMeta{}, {});
+  r["not_evaluated"] = json::array(
+      {{{"run_id", 7},
+        {"serial", "GX-<9>"},
+        {"fit_id", 12},
+        {"status", "insufficient_data"},
+        {"coverage", {{"fit", 0.41}, {"eval", nullptr}}},
+        {"error",
+         {{"code", "insufficient_data"}, {"message", "fit window coverage 0.41 < 0.9"}}}}});
+  const std::string html = RenderReportHtml(r);
+  EXPECT_NE(html.find("Not evaluated (1)"), std::string::npos);
+  EXPECT_NE(html.find("GX-&lt;9&gt;"), std::string::npos);  // escaped
+  EXPECT_NE(html.find("insufficient_data"), std::string::npos);
+  EXPECT_NE(html.find("0.410"), std::string::npos);
+  EXPECT_NE(html.find("fit window coverage 0.41 &lt; 0.9"), std::string::npos);
+  EXPECT_EQ(RenderReportHtml(BuildReport(ReportMeta{}, {})).find("Not evaluated"),
+            std::string::npos);
+}
+
 TEST(RenderReportHtmlTest, EmptyReportStillRenders) {
   const json r = BuildReport(ReportMeta{}, {});
   EXPECT_EQ(r["summary"]["campaigns"], 0);

@@ -86,7 +86,7 @@ TEST_F(StaticFilesTest, ServesFilesWithTypesEtagsAndCacheHeaders) {
   auto js = web->Serve(Get("/app.js"));
   ASSERT_TRUE(js);
   EXPECT_EQ(js->content_type, "text/javascript; charset=utf-8");
-  EXPECT_EQ(HeaderOf(*js, "Cache-Control"), "public, max-age=3600");
+  EXPECT_EQ(HeaderOf(*js, "Cache-Control"), "no-cache");  // revalidated: names are not hashed
   EXPECT_EQ(HeaderOf(*js, "X-Content-Type-Options"), "nosniff");
   EXPECT_NE(HeaderOf(*js, "ETag"), etag);
   EXPECT_EQ(web->Serve(Get("/vendor/lib.css"))->content_type, "text/css; charset=utf-8");

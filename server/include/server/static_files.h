@@ -8,10 +8,11 @@
 // anything but regular files are skipped. Restart to serve new files.
 //
 // Caching: every file has a strong ETag (SHA-256 of its bytes) and
-// `If-None-Match` is answered 304. HTML pages are `Cache-Control: no-cache`
-// (always revalidated, so a new dashboard is seen at once); other files
-// `public, max-age=3600`. HTML pages also carry a Content-Security-Policy
-// that allows nothing from another origin.
+// `If-None-Match` is answered 304. Every file is `Cache-Control: no-cache`
+// (kept, but revalidated on each use: the names carry no content hash, so a
+// longer max-age could mix a new index.html with stale modules after an
+// upgrade). HTML pages also carry a Content-Security-Policy that allows
+// nothing from another origin.
 #pragma once
 
 #include <cstddef>
