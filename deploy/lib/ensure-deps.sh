@@ -5,7 +5,8 @@
 #   servodrift_ensure_deps        build + run: compilers, libraries, Node.js/npm
 #                                 (for web/), clang for the fuzzers
 #   servodrift_ensure_test_deps   tests/run.sh: Debian's chromium (browser
-#                                 test), nginx + curl + openssl (proxy/TLS tests)
+#                                 test), nginx + its stream module, curl,
+#                                 openssl (proxy and TLS tests)
 #   servodrift_ensure_bench_deps  tests/bench/run.sh --service: wrk, nginx, curl
 #
 # Only missing packages are installed, and `apt-get update` runs only when
@@ -20,12 +21,12 @@ SERVODRIFT_PACKAGES=(
   libeigen3-dev libsqlite3-dev libboost-dev libssl-dev nlohmann-json3-dev
   libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  python3-scipy python3-numpy
+  python3-scipy python3-numpy curl
   clang-format
   clang-14 libclang-rt-14-dev
 )
 # The browser test drives Debian's chromium (/usr/bin/chromium) headless.
-SERVODRIFT_TEST_PACKAGES=(chromium fonts-liberation nginx curl openssl)
+SERVODRIFT_TEST_PACKAGES=(chromium fonts-liberation nginx libnginx-mod-stream curl openssl)
 # wrk drives the HTTP benchmarks; nginx is their static-file baseline.
 # Debian's nginx package enables and starts a system service on port 80 when
 # installed (unless policy-rc.d forbids it); no test or benchmark uses that
