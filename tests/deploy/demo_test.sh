@@ -40,24 +40,15 @@ TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-demo-test.XXXXXX")
 DEMO_PID=
 SERVER_PID=
 HOLDER_PID=
+# shellcheck source=tests/deploy/lib.sh
+source tests/deploy/lib.sh
 cleanup() {
-  local pid
-  for pid in "$DEMO_PID" "$SERVER_PID" "$HOLDER_PID"; do
-    if [[ -n $pid ]]; then kill -TERM "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; fi
-  done
+  stop_pids "$DEMO_PID" "$SERVER_PID" "$HOLDER_PID"
   rm -rf "$TMP"
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-FAILS=0
-pass() { echo "ok   - $*"; }
-fail() { echo "FAIL - $*"; FAILS=$((FAILS + 1)); }
-check() { # check DESCRIPTION COMMAND...
-  local what=$1
-  shift
-  if "$@"; then pass "$what"; else fail "$what"; fi
-}
 now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
 

@@ -10,10 +10,8 @@
 #   3. --prefix /opt/servodrift: every path in the units and config rewritten.
 #   4. The installed binary runs with the installed config and token (db,
 #      listen addresses and reports dir overridden to a temp dir and free
-#      ports): /healthz, an admin write with the token and without, and — when
-#      the binary knows web_root and a dashboard was installed — / serves the
-#      installed index.html. With a binary that does not know web_root yet the
-#      key is dropped from a copy of the config (said so: SKIP).
+#      ports): /healthz, an admin write with the token and without, and /
+#      serves the installed index.html.
 #   5. --uninstall: the installed files go, config and token stay.
 # Needs the release binary (SERVODRIFT_BIN, default build/release/servodrift),
 # curl; nothing is built (install.sh uses SERVODRIFT_BIN).
@@ -28,24 +26,15 @@ export SERVODRIFT_BIN=$BIN
 
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-install-test.XXXXXX")
 SERVER_PID=
+# shellcheck source=tests/deploy/lib.sh
+source tests/deploy/lib.sh
 cleanup() {
-  if [[ -n $SERVER_PID ]]; then
-    kill -TERM "$SERVER_PID" 2>/dev/null || true
-    wait "$SERVER_PID" 2>/dev/null || true
-  fi
+  stop_pids "$SERVER_PID"
   rm -rf "$TMP"
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-FAILS=0
-pass() { echo "ok   - $*"; }
-fail() { echo "FAIL - $*"; FAILS=$((FAILS + 1)); }
-check() { # check DESCRIPTION COMMAND...
-  local what=$1
-  shift
-  if "$@"; then pass "$what"; else fail "$what"; fi
-}
 mode_is() { [[ -e $2 && $(stat -c %a "$2") == "$1" ]]; }
 has_line() { grep -qxF -- "$2" "$1"; }
 
@@ -155,18 +144,8 @@ check "without a dashboard: web_root commented out (servodrift refuses a missing
 
 # --- 4. the installed binary with the installed config ----------------------------
 IBIN=$P/bin/servodrift
-RUN_CONF=$CONF
-WEB_ARGS=()
-if "$IBIN" serve --help 2>/dev/null | grep -q -- '--web-root'; then
-  WEB=1
-  # the config's web_root names the live path; the staged copy is elsewhere
-  WEB_ARGS=(--web-root "$P/share/servodrift/web")
-else
-  WEB=0
-  grep -v '^web_root' "$CONF" >"$TMP/servodrift.conf"
-  RUN_CONF=$TMP/servodrift.conf
-  echo "SKIP - this binary does not know web_root yet: serving with the key dropped from a copy of the config"
-fi
+# the config's web_root names the live path; the staged copy is elsewhere
+WEB_ARGS=(--web-root "$P/share/servodrift/web")
 mkdir -p "$TMP/state" "$TMP/reports"
 (
   set -a
@@ -174,7 +153,7 @@ mkdir -p "$TMP/state" "$TMP/reports"
   source "$ENVF"
   set +a
   cd "$TMP/state"
-  exec env -u SERVODRIFT_READ_TOKEN SERVODRIFT_REPORTS_DIR="$TMP/reports" "$IBIN" serve --config "$RUN_CONF" \
+  exec env -u SERVODRIFT_READ_TOKEN SERVODRIFT_REPORTS_DIR="$TMP/reports" "$IBIN" serve --config "$CONF" \
     --db "$TMP/state/servodrift.db" --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 "${WEB_ARGS[@]}"
 ) >"$TMP/server.log" 2>&1 &
 SERVER_PID=$!
@@ -201,13 +180,9 @@ else
     -H 'Content-Type: application/json' -d '{"name": "T-install", "latitude_deg": 45}' "$BASE/api/v1/tables")
   check "POST /api/v1/tables with admin.env's token: 201 ($code)" test "$code" = 201
   check "the database is where the flag put it" test -f "$TMP/state/servodrift.db"
-  if ((WEB)); then
-    code=$(curl -sS -o "$TMP/index.html" -w '%{http_code} %{content_type}' "$BASE/")
-    check "GET /: 200 text/html ($code)" bash -c "[[ '$code' == '200 text/html'* ]]"
-    check "GET /: the installed index.html" cmp -s "$TMP/index.html" "$P/share/servodrift/web/index.html"
-  else
-    echo "SKIP - GET / serves the dashboard (this binary has no web_root yet)"
-  fi
+  code=$(curl -sS -o "$TMP/index.html" -w '%{http_code} %{content_type}' "$BASE/")
+  check "GET /: 200 text/html ($code)" bash -c "[[ '$code' == '200 text/html'* ]]"
+  check "GET /: the installed index.html" cmp -s "$TMP/index.html" "$P/share/servodrift/web/index.html"
   kill -TERM "$SERVER_PID"
   rc=0
   wait "$SERVER_PID" || rc=$?

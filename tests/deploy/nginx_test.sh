@@ -14,11 +14,10 @@
 #   - a 17 MiB body gets 413 from nginx (client_max_body_size), never reaching
 #     servodrift;
 #   - the Server-Sent Events route /api/v1/runs/{id}/live delivers an event
-#     within 5 s of a sample being posted (curl -N) — skipped, saying so, while
-#     the binary has no such route;
+#     within 5 s of a sample being posted (curl -N);
 #   - with nginx's stream module installed (libnginx-mod-stream): the TCP
 #     ingest protocol over TLS through deploy/nginx/servodrift-stream.conf —
-#     hello, samples, ack — else skipped, saying so.
+#     hello, samples, ack (without the module this check fails, saying so).
 # Every process started is stopped on exit. Needs nginx, openssl, curl,
 # python3 and the release binary (SERVODRIFT_BIN, default build/release/servodrift).
 set -euo pipefail
@@ -38,27 +37,15 @@ TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-nginx-test.XXXXXX")
 SERVER_PID=
 NGINX_PID=
 SSE_PID=
+# shellcheck source=tests/deploy/lib.sh
+source tests/deploy/lib.sh
 cleanup() {
-  local pid
-  for pid in "$SSE_PID" "$NGINX_PID" "$SERVER_PID"; do
-    if [[ -n $pid ]]; then
-      kill -TERM "$pid" 2>/dev/null || true
-      wait "$pid" 2>/dev/null || true
-    fi
-  done
+  stop_pids "$SSE_PID" "$NGINX_PID" "$SERVER_PID"
   rm -rf "$TMP"
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-FAILS=0
-pass() { echo "ok   - $*"; }
-fail() { echo "FAIL - $*"; FAILS=$((FAILS + 1)); }
-check() { # check DESCRIPTION COMMAND...
-  local what=$1
-  shift
-  if "$@"; then pass "$what"; else fail "$what"; fi
-}
 die() { echo "nginx_test: $*" >&2; exit 1; }
 free_ports() { # free_ports N: N distinct ports free on 127.0.0.1 just now
   python3 -c '
@@ -227,35 +214,30 @@ samples=$("${CURL[@]}" "$PROXY/api/v1/runs/$RUN_ID" | jfield samples)
 check "servodrift got nothing of it (still $samples samples)" test "$samples" = 100003
 
 # --- Server-Sent Events --------------------------------------------------------------
-if curl -sS "$DIRECT/api/v1/openapi.json" | grep -q '/api/v1/runs/{id}/live'; then
-  "${CURL[@]/--max-time/--connect-timeout}" -N -D "$TMP/sse.hdr" --max-time 60 \
-    "$PROXY/api/v1/runs/$RUN_ID/live" >"$TMP/sse.out" 2>"$TMP/sse.err" &
-  SSE_PID=$!
-  for ((i = 0; i < 100; i++)); do
-    grep -q '^HTTP/[0-9.]* 200' "$TMP/sse.hdr" 2>/dev/null && break
-    sleep 0.05
-  done
-  check "SSE through the proxy: 200, text/event-stream" \
-    bash -c "grep -q '^HTTP/[0-9.]* 200' '$TMP/sse.hdr' && grep -qi '^content-type: text/event-stream' '$TMP/sse.hdr'"
-  TS=$((T0 + 200000))
-  before=$(wc -c <"$TMP/sse.out")
-  printf 't,theta_x,theta_y\n%d.000000,0.3,2.3\n' "$TS" >"$TMP/one.csv"
-  t_post=$(date +%s.%N)
-  post_csv "$TMP/one.csv" >/dev/null
-  got=
-  for ((i = 0; i < 100; i++)); do # 5 s
-    if tail -c "+$((before + 1))" "$TMP/sse.out" | grep -q "^data:.*$TS"; then got=1; break; fi
-    sleep 0.05
-  done
-  lag=$(awk -v a="$t_post" -v b="$(date +%s.%N)" 'BEGIN { printf "%.2f", b - a }')
-  check "SSE through the proxy: an event with the posted sample (t=$TS) within 5 s (${got:+after $lag s})" \
-    test -n "$got"
-  kill -TERM "$SSE_PID" 2>/dev/null || true
-  wait "$SSE_PID" 2>/dev/null || true
-  SSE_PID=
-else
-  echo "SKIP - SSE through the proxy: this binary has no /api/v1/runs/{id}/live route yet"
-fi
+"${CURL[@]/--max-time/--connect-timeout}" -N -D "$TMP/sse.hdr" --max-time 60 \
+  "$PROXY/api/v1/runs/$RUN_ID/live" >"$TMP/sse.out" 2>"$TMP/sse.err" &
+SSE_PID=$!
+for ((i = 0; i < 100; i++)); do
+  grep -q '^HTTP/[0-9.]* 200' "$TMP/sse.hdr" 2>/dev/null && break
+  sleep 0.05
+done
+check "SSE through the proxy: 200, text/event-stream" \
+  bash -c "grep -q '^HTTP/[0-9.]* 200' '$TMP/sse.hdr' && grep -qi '^content-type: text/event-stream' '$TMP/sse.hdr'"
+TS=$((T0 + 200000))
+before=$(wc -c <"$TMP/sse.out")
+printf 't,theta_x,theta_y\n%d.000000,0.3,2.3\n' "$TS" >"$TMP/one.csv"
+t_post=$(date +%s.%N)
+post_csv "$TMP/one.csv" >/dev/null
+got=
+for ((i = 0; i < 100; i++)); do # 5 s
+  if tail -c "+$((before + 1))" "$TMP/sse.out" | grep -q "^data:.*$TS"; then got=1; break; fi
+  sleep 0.05
+done
+lag=$(awk -v a="$t_post" -v b="$(date +%s.%N)" 'BEGIN { printf "%.2f", b - a }')
+check "SSE through the proxy: an event with the posted sample (t=$TS) within 5 s (${got:+after $lag s})" \
+  test -n "$got"
+stop_pids "$SSE_PID"
+SSE_PID=
 
 # --- TCP ingest over TLS (stream module) ---------------------------------------------
 if ((STREAM)); then
@@ -280,11 +262,10 @@ EOF
   check "TCP ingest over TLS through nginx's stream proxy: hello ok, 3 samples acked ($out)" \
     python3 -c 'import json, sys; j = json.loads(sys.argv[1]); sys.exit(0 if j["hello"].get("ok") and j["ack"].get("count") == 3 else 1)' "$out"
 else
-  echo "SKIP - TCP ingest over TLS via deploy/nginx/servodrift-stream.conf: no nginx stream module ($STREAM_MODULE; apt-get install libnginx-mod-stream)"
+  fail "TCP ingest over TLS via deploy/nginx/servodrift-stream.conf: no nginx stream module ($STREAM_MODULE; apt-get install libnginx-mod-stream)"
 fi
 
-kill -TERM "$NGINX_PID" 2>/dev/null || true
-wait "$NGINX_PID" 2>/dev/null || true
+stop_pids "$NGINX_PID"
 NGINX_PID=
 if ((FAILS)); then
   echo "nginx_test: $FAILS check(s) FAILED"
