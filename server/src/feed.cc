@@ -31,6 +31,9 @@ using std::chrono::milliseconds;
 constexpr std::size_t kReadChunk = 65536;
 constexpr std::size_t kMaxSourceLine = 65536;
 constexpr milliseconds kStopPoll{100};
+// Paced sending wakes at most this often and sends every sample due by then:
+// one wakeup per sample would cost a core at thousands of samples a second.
+constexpr milliseconds kPaceTick{10};
 constexpr milliseconds kConnectAttemptMax{5000};
 
 std::string Errno(const char* what) { return std::string(what) + ": " + std::strerror(errno); }
@@ -738,7 +741,7 @@ FeedSummary Feeder::Run() {
     // Wait for the socket, the source or a timer.
     const auto t = Clock::now();
     auto wake = std::min({t + kStopPoll, next_progress_, last_write_ + o_.keepalive});
-    if (held_) wake = std::min(wake, held_due_);
+    if (held_) wake = std::min(wake, std::max(held_due_, t + kPaceTick));
     if (source_waiting_) wake = std::min(wake, source_retry_);
     if (stopping_) wake = std::min(wake, drain_deadline_);
     const bool can_fill = !stopping_ && !source_done_ && window_.size() < o_.window_lines &&
@@ -751,7 +754,7 @@ FeedSummary Feeder::Run() {
       fds[nfds++] = {source_.wait_fd(), POLLIN, 0};
     }
     const auto ms = std::chrono::duration_cast<milliseconds>(wake - t).count();
-    const int r = ::poll(fds, nfds, ms <= 0 ? 0 : static_cast<int>(ms) + (held_ ? 0 : 1));
+    const int r = ::poll(fds, nfds, ms <= 0 ? 0 : static_cast<int>(ms) + 1);
     if (r < 0 && errno != EINTR) {
       Disconnect(Errno("poll"));
       continue;

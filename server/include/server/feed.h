@@ -157,7 +157,9 @@ struct FeedOptions {
   Hello hello;  // run, or table + gyro; and the token
 
   // Pacing: > 0 sends sample i no earlier than wall = start + (t_i − t_0)/speed,
-  // start and t_0 taken at the first sample sent; 0 sends as fast as possible.
+  // start and t_0 taken at the first sample sent, and at most ~10 ms later
+  // (the samples due are sent together, every 10 ms at most); 0 sends as fast
+  // as possible.
   double speed = 0;
 
   std::chrono::milliseconds connect_timeout{60000};  // no accepted hello this long: give up
