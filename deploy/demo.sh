@@ -289,7 +289,7 @@ for serial in "${FAST_SERIALS[@]}" "$LIVE_SERIAL"; do
   [[ $API_STATUS == 201 ]] && echo "table $table: created" || echo "table $table: exists"
 done
 
-declare -A RUN_OF=() TOKEN_OF=() START_OF=() SEED_OF=() LAST_OF=()
+declare -A RUN_OF=() TOKEN_OF=() START_OF=() SEED_OF=()
 # prepare_run SERIAL SEED: resumes the run in runs/SERIAL.env if it is still
 # active and its campaign not yet evaluated, else creates a new one.
 prepare_run() {
@@ -299,12 +299,12 @@ prepare_run() {
     # shellcheck disable=SC1090
     source "$state"
     api GET "/api/v1/runs/$RUN_ID"
-    local status=- stage=- last_t=- data_h=-
+    local status=- stage=- data_h=-
     [[ $API_STATUS == 200 ]] &&
-      read -r status stage last_t data_h < <(jget status stage last_t schedule.progress.data_time_h)
+      read -r status stage data_h < <(jget status stage schedule.progress.data_time_h)
     if [[ $status == active && $stage != "done" ]]; then
       RUN_OF[$serial]=$RUN_ID TOKEN_OF[$serial]=$RUN_TOKEN START_OF[$serial]=$RUN_START
-      SEED_OF[$serial]=$RUN_SEED LAST_OF[$serial]=${last_t#-}
+      SEED_OF[$serial]=$RUN_SEED
       echo "run $RUN_ID ($serial on ${TABLE_OF[$serial]}): resumed after $(printf '%.1f' "${data_h/#-/0}") h of data"
       return 0
     fi
@@ -332,52 +332,17 @@ prepare_run ESG-0102 "${MARGINAL_SEEDS[$(((SESSION - 1) % ${#MARGINAL_SEEDS[@]})
 prepare_run ESG-0103 "$((100 + SESSION))"
 prepare_run "$LIVE_SERIAL" "$((200 + SESSION))"
 
-# The pacer: copies a CSV to stdout at SPEED x real time (by its t column), in
-# batches at most every 0.1 s, after skipping rows with t <= AFTER (what the
-# server already has). `simulate --live` paces the same way but wakes up for
-# every sample, which costs a core at these speeds; this pipe costs ~1 %.
-PACER='
-import sys, time
-speed, path = float(sys.argv[1]), sys.argv[2]
-after = float(sys.argv[3]) if sys.argv[3] else float("-inf")
-out = sys.stdout
-try:
-    with open(path) as f:
-        out.write(f.readline())
-        t0, w0, batch = None, time.monotonic(), []
-        for line in f:
-            t = float(line.split(",", 1)[0])
-            if t <= after:
-                continue
-            if t0 is None:
-                t0 = t
-            ahead = w0 + (t - t0) / speed - time.monotonic()
-            if ahead > 0:
-                out.write("".join(batch))
-                out.flush()
-                batch = []
-                time.sleep(max(ahead, 0.1))
-            batch.append(line)
-        out.write("".join(batch))
-        out.flush()
-except (BrokenPipeError, KeyboardInterrupt):
-    sys.exit(1)
-'
-
-# stream SERIAL SPEED: simulates the serial's 3-day record into streams/ and
-# feeds it through the pacer to `servodrift feed` on its run, in the
-# background, in its own process group (stop_streams signals the group; the
-# wrapper shell traps TERM, so it waits for the feeder to drain and exit).
+# stream SERIAL SPEED: `servodrift simulate --live` streams the serial's
+# 3-day record to its run at SPEED x real time, in the background, in its own
+# process group (stop_streams signals it: the feeder drains and exits 0). A
+# resumed run gets the same record again (same seed and start); the feeder
+# skips what the server already holds (t <= the hello's last_t).
 stream() {
-  local serial=$1 speed=$2 csv=$DIR/streams/$1.csv
-  mkdir -p "$DIR/streams"
+  local serial=$1 speed=$2
   # shellcheck disable=SC2086 # SIM_OPTS_OF holds separate options
-  "$BIN" simulate --days 3 --seed "${SEED_OF[$serial]}" --start "${START_OF[$serial]}" \
-    ${SIM_OPTS_OF[$serial]} --out "$csv"
-  # shellcheck disable=SC2016 # expanded by the inner bash
-  SERVODRIFT_TOKEN=${TOKEN_OF[$serial]} setsid bash -c \
-    'trap : TERM; "$1" -c "$2" "$3" "$4" "$5" | "$6" feed --server "$7" --run "$8" --connect-timeout 30 --quiet -' \
-    pace "$PY" "$PACER" "$speed" "$csv" "${LAST_OF[$serial]:-}" "$BIN" "$INGEST" "${RUN_OF[$serial]}" \
+  SERVODRIFT_TOKEN=${TOKEN_OF[$serial]} setsid "$BIN" simulate --days 3 \
+    --seed "${SEED_OF[$serial]}" --start "${START_OF[$serial]}" ${SIM_OPTS_OF[$serial]} \
+    --live --server "$INGEST" --run "${RUN_OF[$serial]}" --speed "$speed" --quiet \
     >"$DIR/logs/$serial.log" 2>&1 </dev/null &
   STREAM_OF[$serial]=$!
 }
@@ -426,7 +391,6 @@ while ((${#VERDICT_OF[@]} < ${#FAST_SERIALS[@]})); do
       wait "$pid" || rc=$?
       unset "STREAM_OF[$serial]"
       ((rc == 0)) || die "the stream of $serial exited with status $rc: $(tail -n 3 "$DIR/logs/$serial.log")"
-      rm -f "$DIR/streams/$serial.csv"
       api_ok POST "/api/v1/runs/${RUN_OF[$serial]}/finish" '{}' 200 409
       echo "  +$(since "$T_UP") s  $serial: all 72 h streamed, run ${RUN_OF[$serial]} finished"
     fi
