@@ -100,7 +100,8 @@ double SecondsSince(std::chrono::steady_clock::time_point t0) {
 
 constexpr const char* kFeedExitCodes =
     "Exit codes: 0 every line acknowledged, none rejected; 1 usage error; 2 server not reached "
-    "within --connect-timeout, hello refused, I/O error, or stopped with lines unacknowledged; "
+    "within --connect-timeout, hello refused, TLS failure (certificate not verified), I/O "
+    "error, or stopped with lines unacknowledged; "
     "3 finished, but lines were rejected (by the server or as unparseable).";
 
 // The connection options shared by `feed` and `simulate --live`.
@@ -112,7 +113,11 @@ struct FeedArgs {
   std::string token;
   double connect_timeout_s = 60;
   bool quiet = false;
+  bool tls = false;
+  std::string ca_file;
   CLI::Option* server_opt = nullptr;
+  CLI::Option* tls_opt = nullptr;
+  CLI::Option* ca_opt = nullptr;
   CLI::Option* run_opt = nullptr;
   CLI::Option* table_opt = nullptr;
   CLI::Option* token_opt = nullptr;
@@ -143,6 +148,14 @@ void AddFeedOptions(CLI::App* cmd, FeedArgs& a, const char* group) {
       ->check(CLI::Range(0.001, 86400.0))
       ->capture_default_str()
       ->group(group);
+  a.tls_opt = cmd->add_flag("--tls", a.tls,
+                            "connect with TLS, verifying the server certificate and host name "
+                            "(against the system trust store unless --ca is given)")
+                  ->group(group);
+  a.ca_opt = cmd->add_option("--ca", a.ca_file,
+                             "PEM CA certificate(s) to verify the server with; implies --tls")
+                 ->check(CLI::ExistingFile)
+                 ->group(group);
   cmd->add_flag("-q,--quiet", a.quiet, "no progress line and no summary")->group(group);
 }
 
@@ -165,6 +178,8 @@ core::Result<FeedOptions> ToFeedOptions(const FeedArgs& a) {
     o.hello.gyro = a.gyro;
   }
   o.hello.token = a.token;
+  o.tls = a.tls || !a.ca_file.empty();
+  o.ca_file = a.ca_file;
   o.connect_timeout =
       std::chrono::milliseconds(static_cast<std::int64_t>(std::ceil(a.connect_timeout_s * 1000)));
   return o;
@@ -382,7 +397,10 @@ CLI::App* AddSimulate(CLI::App& app, SimulateArgs& a) {
       ->needs(live)
       ->group(kLive);
   AddFeedOptions(s, a.feed, kLive);
-  for (CLI::Option* o : {a.feed.server_opt, a.feed.run_opt, a.feed.table_opt}) o->needs(live);
+  for (CLI::Option* o :
+       {a.feed.server_opt, a.feed.run_opt, a.feed.table_opt, a.feed.tls_opt, a.feed.ca_opt}) {
+    o->needs(live);
+  }
   s->footer(std::string("With --live: ") + kFeedExitCodes);
   return s;
 }

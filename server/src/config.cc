@@ -73,10 +73,60 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     c.report_time = *t;
   } else if (key == "reports_dir") {
     c.reports_dir = v;
+  } else if (key == "tls_cert") {
+    c.tls_cert = v;
+  } else if (key == "tls_key") {
+    c.tls_key = v;
   } else {
     return "unknown key '" + std::string(key) + "'";
   }
   return std::nullopt;
+}
+
+// Where tls_cert and tls_key were last set ("FILE:LINE" or the variable), for
+// the both-or-neither check once every source is applied.
+struct TlsOrigins {
+  std::string cert, key;
+  bool cert_in_file = false, key_in_file = false;
+
+  void Note(std::string_view setting, std::string where, bool in_file) {
+    if (setting == "tls_cert") {
+      cert = std::move(where);
+      cert_in_file = in_file;
+    } else if (setting == "tls_key") {
+      key = std::move(where);
+      key_in_file = in_file;
+    }
+  }
+};
+
+core::Result<ServeConfig> ParseText(std::string_view text, const std::string& name,
+                                    ServeConfig into, TlsOrigins* origins) {
+  int line_no = 0;
+  while (!text.empty()) {
+    const std::size_t nl = text.find('\n');
+    std::string_view line = text.substr(0, nl);
+    text = nl == std::string_view::npos ? std::string_view() : text.substr(nl + 1);
+    ++line_no;
+    line = Trim(line);
+    if (line.empty() || line.front() == '#') continue;
+    const auto where = name + ":" + std::to_string(line_no) + ": ";
+    const std::size_t eq = line.find('=');
+    if (eq == std::string_view::npos) {
+      return core::Error{"config_parse", where + "expected 'key = value'"};
+    }
+    const std::string_view key = Trim(line.substr(0, eq));
+    std::string_view value = Trim(line.substr(eq + 1));
+    if (key.empty()) return core::Error{"config_parse", where + "missing key before '='"};
+    if (value.size() >= 2 && value.front() == '"' && value.back() == '"') {
+      value = value.substr(1, value.size() - 2);
+    } else if (!value.empty() && value.front() == '"') {
+      return core::Error{"config_parse", where + "unterminated quoted value"};
+    }
+    if (auto err = Apply(into, key, value)) return core::Error{"config_parse", where + *err};
+    if (origins != nullptr) origins->Note(key, name + ":" + std::to_string(line_no), true);
+  }
+  return into;
 }
 
 }  // namespace
@@ -102,41 +152,19 @@ EnvLookup ProcessEnv() {
 
 core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::string& name,
                                           ServeConfig into) {
-  int line_no = 0;
-  while (!text.empty()) {
-    const std::size_t nl = text.find('\n');
-    std::string_view line = text.substr(0, nl);
-    text = nl == std::string_view::npos ? std::string_view() : text.substr(nl + 1);
-    ++line_no;
-    line = Trim(line);
-    if (line.empty() || line.front() == '#') continue;
-    const auto where = name + ":" + std::to_string(line_no) + ": ";
-    const std::size_t eq = line.find('=');
-    if (eq == std::string_view::npos) {
-      return core::Error{"config_parse", where + "expected 'key = value'"};
-    }
-    const std::string_view key = Trim(line.substr(0, eq));
-    std::string_view value = Trim(line.substr(eq + 1));
-    if (key.empty()) return core::Error{"config_parse", where + "missing key before '='"};
-    if (value.size() >= 2 && value.front() == '"' && value.back() == '"') {
-      value = value.substr(1, value.size() - 2);
-    } else if (!value.empty() && value.front() == '"') {
-      return core::Error{"config_parse", where + "unterminated quoted value"};
-    }
-    if (auto err = Apply(into, key, value)) return core::Error{"config_parse", where + *err};
-  }
-  return into;
+  return ParseText(text, name, std::move(into), nullptr);
 }
 
 core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLookup& env) {
   ServeConfig c;
+  TlsOrigins tls_from;
   if (flags.config_file) {
     std::ifstream in(*flags.config_file, std::ios::binary);
     if (!in)
       return core::Error{"config_io", "cannot read config file '" + *flags.config_file + "'"};
     std::stringstream ss;
     ss << in.rdbuf();
-    auto parsed = ParseConfigText(ss.str(), *flags.config_file, std::move(c));
+    auto parsed = ParseText(ss.str(), *flags.config_file, std::move(c), &tls_from);
     if (!parsed) return parsed.error();
     c = std::move(parsed).value();
   }
@@ -150,13 +178,26 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
       {"SERVODRIFT_LOG_FORMAT", "log_format"},
       {"SERVODRIFT_REPORT_TIME", "report_time"},
       {"SERVODRIFT_REPORTS_DIR", "reports_dir"},
+      {"SERVODRIFT_TLS_CERT", "tls_cert"},
+      {"SERVODRIFT_TLS_KEY", "tls_key"},
   };
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {
       if (auto err = Apply(c, key, *v)) {
         return core::Error{"config_value", std::string(var) + ": " + *err};
       }
+      tls_from.Note(key, var, false);
     }
+  }
+  // TLS needs both files; one alone is a mistake, named where it was made.
+  if (c.tls_cert.empty() != c.tls_key.empty()) {
+    const bool cert = !c.tls_cert.empty();
+    const std::string& where = cert ? tls_from.cert : tls_from.key;
+    const bool in_file = cert ? tls_from.cert_in_file : tls_from.key_in_file;
+    const std::string what =
+        cert ? "tls_cert is set but tls_key is not" : "tls_key is set but tls_cert is not";
+    return core::Error{in_file ? "config_parse" : "config_value",
+                       where + ": " + what + " (TLS needs both, or neither)"};
   }
   const auto flag = [&](const char* name, const char* key,
                         const std::optional<std::string>& v) -> std::optional<core::Error> {

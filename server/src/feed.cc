@@ -5,6 +5,9 @@
 #include <netdb.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
+#include <openssl/bio.h>
+#include <openssl/err.h>
+#include <openssl/ssl.h>
 #include <poll.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
@@ -13,6 +16,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <charconv>
+#include <climits>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -21,6 +25,8 @@
 #include <random>
 #include <utility>
 #include <vector>
+
+#include "server/tls.h"
 
 namespace servodrift::server {
 namespace {
@@ -297,6 +303,74 @@ core::Result<int> Connect(const std::string& host, std::uint16_t port, milliseco
   return core::Error{"unreachable", host + ":" + service + ": " + last};
 }
 
+// ---- TLS over the non-blocking socket ----
+//
+// OpenSSL's own socket BIO writes with write(2), which raises SIGPIPE on a
+// connection the server closed; this one uses send(MSG_NOSIGNAL) as the
+// plain path does. EOF reads as 0 without retry (SSL_ERROR_SYSCALL).
+
+int FdOf(BIO* b) { return static_cast<int>(reinterpret_cast<std::intptr_t>(BIO_get_data(b))); }
+
+int BioWrite(BIO* b, const char* data, int len) {
+  BIO_clear_retry_flags(b);
+  const ssize_t n =
+      ::send(FdOf(b), data, static_cast<std::size_t>(len), MSG_NOSIGNAL | MSG_DONTWAIT);
+  if (n < 0) {
+    if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) BIO_set_retry_write(b);
+    return -1;
+  }
+  return static_cast<int>(n);
+}
+
+int BioRead(BIO* b, char* data, int len) {
+  BIO_clear_retry_flags(b);
+  const ssize_t n = ::recv(FdOf(b), data, static_cast<std::size_t>(len), MSG_DONTWAIT);
+  if (n < 0) {
+    if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) BIO_set_retry_read(b);
+    return -1;
+  }
+  return static_cast<int>(n);
+}
+
+long BioCtrl(BIO*, int cmd, long, void*) { return cmd == BIO_CTRL_FLUSH ? 1 : 0; }
+
+int BioCreate(BIO*) { return 1; }
+
+BIO* NewSocketBio(int fd) {
+  static BIO_METHOD* const kMethod = [] {
+    BIO_METHOD* m = BIO_meth_new(BIO_get_new_index() | BIO_TYPE_SOURCE_SINK, "servodrift-feed");
+    if (m != nullptr) {
+      BIO_meth_set_write(m, BioWrite);
+      BIO_meth_set_read(m, BioRead);
+      BIO_meth_set_ctrl(m, BioCtrl);
+      BIO_meth_set_create(m, BioCreate);
+    }
+    return m;
+  }();
+  if (kMethod == nullptr) return nullptr;
+  BIO* b = BIO_new(kMethod);
+  if (b == nullptr) return nullptr;
+  BIO_set_data(b, reinterpret_cast<void*>(static_cast<std::intptr_t>(fd)));
+  BIO_set_init(b, 1);
+  return b;
+}
+
+struct SslFree {
+  void operator()(SSL* ssl) const { SSL_free(ssl); }
+};
+using SslPtr = std::unique_ptr<SSL, SslFree>;
+
+// Why an SSL_read/SSL_write/SSL_connect failed with `err` (SSL_get_error).
+std::string TlsIoFailure(const SSL* ssl, int err) {
+  if (err == SSL_ERROR_ZERO_RETURN) return "the server closed the connection";
+  if (err == SSL_ERROR_SYSCALL) {
+    const int e = errno;
+    ERR_clear_error();
+    return e != 0 ? std::strerror(e) : "the server closed the connection";
+  }
+  return DescribeTlsFailure(ssl, "TLS error " + std::to_string(err));
+}
+
 std::string FormatUtc(double t_s) {
   if (!std::isfinite(t_s)) return "?";
   const std::time_t t = static_cast<std::time_t>(std::floor(t_s));
@@ -329,10 +403,15 @@ class Feeder {
   };
 
   bool Stopping() const { return stopping_; }
+  bool Ended() const {
+    return s_.error && (s_.error->code == "hello_refused" || s_.error->code == "tls");
+  }
   void Fail(std::string code, std::string message) {
     if (!s_.error) s_.error = core::Error{std::move(code), std::move(message)};
   }
   void TryConnect();
+  bool Handshake(std::string& why);
+  void CloseConnection();
   bool AwaitHello(ServerMessage& reply, std::string& why);
   void Disconnect(const std::string& why);
   void Fill();
@@ -355,7 +434,9 @@ class Feeder {
   FeedSummary s_;
 
   Clock::time_point start_ = Clock::now();
+  std::shared_ptr<TlsContext> tls_;  // null: plain TCP
   Socket sock_;
+  SslPtr ssl_;  // the TLS session on sock_ (tls_ set)
   bool connected_ = false;
   Clock::time_point outage_start_ = start_;
   Clock::time_point next_attempt_ = start_;
@@ -404,10 +485,15 @@ void Feeder::TryConnect() {
     out_off_ = 0;
     in_.clear();
     ServerMessage reply;
-    if (AwaitHello(reply, why)) {
+    const bool secured = !tls_ || Handshake(why);
+    if (Ended()) {  // the TLS handshake failed for good
+      CloseConnection();
+      return;
+    }
+    if (secured && AwaitHello(reply, why)) {
       if (reply.kind == ServerMessage::Kind::kHelloRefused) {
         Fail("hello_refused", "the server refused the hello: " + reply.error);
-        sock_.Close();
+        CloseConnection();
         return;
       }
       // Accepted.
@@ -438,7 +524,7 @@ void Feeder::TryConnect() {
       window_ = std::move(keep);
       return;
     }
-    sock_.Close();
+    CloseConnection();
   } else {
     why = fd.error().message;
   }
@@ -447,6 +533,64 @@ void Feeder::TryConnect() {
   const double wait = std::uniform_real_distribution<double>(b / 2, b)(rng_);
   next_attempt_ = Clock::now() + milliseconds(static_cast<std::int64_t>(wait));
   backoff_ = std::min(backoff_ * 2, o_.backoff_max);
+}
+
+// The TLS client handshake on the connected sock_, within hello_timeout.
+// False with `why` on a failure that deserves a retry (timeout, reset, EOF:
+// the server may be restarting); a verification failure or another TLS
+// protocol error ends the feed (error "tls") — retrying would not fix it.
+bool Feeder::Handshake(std::string& why) {
+  ERR_clear_error();
+  ssl_.reset(SSL_new(tls_->native().native_handle()));
+  BIO* bio = ssl_ ? NewSocketBio(sock_.fd()) : nullptr;
+  if (bio == nullptr) {
+    Fail("tls", "cannot set up TLS: " + DescribeTlsFailure(ssl_.get(), "out of memory"));
+    return false;
+  }
+  SSL_set_bio(ssl_.get(), bio, bio);
+  SSL_set_mode(ssl_.get(), SSL_MODE_ENABLE_PARTIAL_WRITE | SSL_MODE_ACCEPT_MOVING_WRITE_BUFFER);
+  if (auto e = SetTlsPeerName(ssl_.get(), o_.host)) {
+    Fail("tls", e->message);
+    return false;
+  }
+  const std::string server = o_.host + ":" + std::to_string(o_.port);
+  const auto deadline = Clock::now() + o_.hello_timeout;
+  while (true) {
+    ERR_clear_error();
+    errno = 0;
+    const int r = SSL_connect(ssl_.get());
+    if (r == 1) return true;
+    const int err = SSL_get_error(ssl_.get(), r);
+    if (err != SSL_ERROR_WANT_READ && err != SSL_ERROR_WANT_WRITE) {
+      const std::string reason = TlsIoFailure(ssl_.get(), err);
+      if (err == SSL_ERROR_SSL) {
+        Fail("tls", "TLS handshake with " + server + " failed: " + reason);
+      } else {
+        why = "TLS handshake: " + reason;
+      }
+      return false;
+    }
+    const auto now = Clock::now();
+    if (now >= deadline) {
+      why = "no TLS handshake within " + std::to_string(o_.hello_timeout.count()) + " ms";
+      return false;
+    }
+    if (o_.stop != nullptr && o_.stop->load()) {
+      why = "stopped";
+      return false;
+    }
+    pollfd p{sock_.fd(), static_cast<short>(err == SSL_ERROR_WANT_READ ? POLLIN : POLLOUT), 0};
+    const auto wait = std::min(std::chrono::duration_cast<milliseconds>(deadline - now), kStopPoll);
+    if (::poll(&p, 1, static_cast<int>(wait.count()) + 1) < 0 && errno != EINTR) {
+      why = Errno("poll");
+      return false;
+    }
+  }
+}
+
+void Feeder::CloseConnection() {
+  ssl_.reset();
+  sock_.Close();
 }
 
 // Sends the hello (in out_) and reads the reply line. False with `why` on a
@@ -477,6 +621,14 @@ bool Feeder::AwaitHello(ServerMessage& reply, std::string& why) {
       why = "stopped";
       return false;
     }
+    // Bytes OpenSSL has decrypted already are not seen by poll().
+    if (ssl_ && SSL_pending(ssl_.get()) > 0) {
+      if (!Receive()) {
+        why = last_failure_;
+        return false;
+      }
+      continue;
+    }
     pollfd p{sock_.fd(), static_cast<short>(POLLIN | (OutPending() > 0 ? POLLOUT : 0)), 0};
     const auto wait = std::min(std::chrono::duration_cast<milliseconds>(deadline - now), kStopPoll);
     if (::poll(&p, 1, static_cast<int>(wait.count()) + 1) < 0 && errno != EINTR) {
@@ -500,7 +652,7 @@ void Feeder::Disconnect(const std::string& why) {
     outage_start_ = Clock::now();
   }
   connected_ = false;
-  sock_.Close();
+  CloseConnection();
   out_.clear();
   out_off_ = 0;
   in_.clear();
@@ -584,6 +736,22 @@ void Feeder::Fill() {
 
 bool Feeder::Flush() {
   while (OutPending() > 0) {
+    if (ssl_) {
+      ERR_clear_error();
+      errno = 0;
+      const int len = static_cast<int>(std::min<std::size_t>(OutPending(), INT_MAX));
+      const int r = SSL_write(ssl_.get(), out_.data() + out_off_, len);
+      if (r <= 0) {
+        const int err = SSL_get_error(ssl_.get(), r);
+        // WANT_READ: the socket is always polled for input; retried after.
+        if (err == SSL_ERROR_WANT_WRITE || err == SSL_ERROR_WANT_READ) break;
+        last_failure_ = "send: " + TlsIoFailure(ssl_.get(), err);
+        return false;
+      }
+      out_off_ += static_cast<std::size_t>(r);
+      last_write_ = Clock::now();
+      continue;
+    }
     const ssize_t n =
         ::send(sock_.fd(), out_.data() + out_off_, OutPending(), MSG_NOSIGNAL | MSG_DONTWAIT);
     if (n < 0) {
@@ -608,7 +776,22 @@ bool Feeder::Flush() {
 bool Feeder::Receive() {
   char buf[16384];
   while (true) {
-    const ssize_t n = ::recv(sock_.fd(), buf, sizeof buf, MSG_DONTWAIT);
+    ssize_t n;
+    if (ssl_) {
+      ERR_clear_error();
+      errno = 0;
+      const int r = SSL_read(ssl_.get(), buf, static_cast<int>(sizeof buf));
+      if (r <= 0) {
+        const int err = SSL_get_error(ssl_.get(), r);
+        if (err == SSL_ERROR_WANT_READ || err == SSL_ERROR_WANT_WRITE) return true;
+        last_failure_ = TlsIoFailure(ssl_.get(), err);
+        if (err != SSL_ERROR_ZERO_RETURN) last_failure_ = "receive: " + last_failure_;
+        return false;
+      }
+      n = r;
+    } else {
+      n = ::recv(sock_.fd(), buf, sizeof buf, MSG_DONTWAIT);
+    }
     if (n < 0) {
       if (errno == EINTR) continue;
       if (errno == EAGAIN || errno == EWOULDBLOCK) return true;
@@ -687,7 +870,15 @@ void Feeder::Progress(bool force) {
 }
 
 FeedSummary Feeder::Run() {
-  while (true) {
+  if (o_.tls || !o_.ca_file.empty()) {
+    auto ctx = MakeClientTlsContext(o_.ca_file);
+    if (ctx) {
+      tls_ = std::move(ctx).value();
+    } else {
+      Fail("tls", ctx.error().message);
+    }
+  }
+  while (!Ended()) {
     const auto now = Clock::now();
     if (!stopping_ && o_.stop != nullptr && o_.stop->load()) {
       stopping_ = true;
@@ -695,7 +886,7 @@ FeedSummary Feeder::Run() {
       drain_deadline_ = now + o_.drain_timeout;
       held_.reset();
     }
-    if (s_.error && s_.error->code == "hello_refused") break;
+    if (Ended()) break;
     const bool no_more = source_done_ || stopping_;
     if (no_more && !held_ && window_.empty()) break;
     if (stopping_ && now >= drain_deadline_) break;
@@ -767,8 +958,13 @@ FeedSummary Feeder::Run() {
     }
   }
   if (sock_.open()) {
+    if (ssl_) {
+      ERR_clear_error();
+      SSL_shutdown(ssl_.get());  // close_notify, not waiting for the server's
+      ERR_clear_error();
+    }
     ::shutdown(sock_.fd(), SHUT_WR);
-    sock_.Close();
+    CloseConnection();
   }
   s_.unsettled = 0;
   for (const Entry& e : window_) s_.unsettled += e.rejected ? 0 : 1;

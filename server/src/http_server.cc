@@ -31,6 +31,7 @@
 
 #include "server/http.h"
 #include "server/metrics.h"
+#include "server/tls.h"
 
 namespace servodrift::server {
 namespace {
@@ -41,6 +42,8 @@ namespace net = boost::asio;
 using tcp = net::ip::tcp;
 
 constexpr char kServerName[] = "servodrift/" SERVODRIFT_VERSION;
+// How long a closing TLS connection waits for the client's close_notify.
+constexpr auto kTlsShutdownTimeout = std::chrono::seconds(1);
 // What a connection over the cap gets before it is closed.
 const std::string& RefusedResponse() {
   static const std::string kResponse = [] {
@@ -64,6 +67,7 @@ struct ServerState {
   RequestHandler handler;
   ServerLimits limits;
   Metrics* metrics = nullptr;
+  std::shared_ptr<TlsContext> tls;  // null: plain HTTP
   std::atomic<bool> stopping{false};
   mutable std::mutex mu;
   std::condition_variable all_closed;
@@ -88,7 +92,8 @@ Request ToRequest(http::request<http::string_body>&& in) {
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
-  Session(tcp::socket&& socket, ServerState& state) : stream_(std::move(socket)), state_(state) {}
+  Session(tcp::socket&& socket, ServerState& state)
+      : stream_(std::move(socket), state.tls.get()), state_(state) {}
 
   ~Session() {
     std::lock_guard lock(state_.mu);
@@ -105,7 +110,7 @@ class Session : public std::enable_shared_from_this<Session> {
       if (state_.metrics != nullptr) state_.metrics->live_connections.Add(1);
     }
     net::dispatch(stream_.get_executor(),
-                  beast::bind_front_handler(&Session::DoRead, shared_from_this()));
+                  beast::bind_front_handler(&Session::DoHandshake, shared_from_this()));
   }
 
   // Shutdown: an idle connection (waiting for a request) is closed; a busy
@@ -117,6 +122,24 @@ class Session : public std::enable_shared_from_this<Session> {
   }
 
  private:
+  // TLS: the handshake, under the read timeout (a client that connects and
+  // never handshakes is cut off like one that never sends a request). It is
+  // idle time for NotifyShutdown (busy_ false): a shutdown cancels it.
+  void DoHandshake() {
+    if (!stream_.is_tls()) return DoRead();
+    if (state_.stopping.load()) return Close();
+    stream_.expires_after(state_.limits.read_timeout);
+    stream_.tls()->async_handshake(
+        net::ssl::stream_base::server, [self = shared_from_this()](beast::error_code ec) {
+          if (ec) {
+            spdlog::debug("http: TLS handshake failed: {}", ec.message());
+            return self->Close();
+          }
+          self->tls_established_ = true;
+          self->DoRead();
+        });
+  }
+
   void DoRead() {
     busy_ = false;
     if (state_.stopping.load()) return Close();
@@ -280,19 +303,29 @@ class Session : public std::enable_shared_from_this<Session> {
     DoRead();
   }
 
+  // TLS: close_notify first (so that the client can tell the end from a
+  // truncation), waiting at most kTlsShutdownTimeout for the client's.
   void Close() {
+    if (tls_established_ && stream_.socket().is_open()) {
+      tls_established_ = false;
+      stream_.expires_after(kTlsShutdownTimeout);
+      stream_.tls()->async_shutdown(
+          [self = shared_from_this()](beast::error_code) { self->Close(); });
+      return;
+    }
     beast::error_code ec;
     stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
     stream_.close();
   }
 
-  beast::tcp_stream stream_;
+  MaybeTlsStream<beast::tcp_stream> stream_;
   ServerState& state_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
   unsigned version_ = 11;
   bool keep_alive_ = true;
-  bool busy_ = false;  // a request is being handled or answered
+  bool busy_ = false;             // a request is being handled or answered
+  bool tls_established_ = false;  // handshake done, no TLS shutdown begun
 };
 
 struct HttpServer::Impl {
@@ -329,7 +362,8 @@ struct HttpServer::Impl {
         if (state.metrics != nullptr) state.metrics->connections_refused.Inc();
         beast::error_code wec;
         socket.non_blocking(true, wec);
-        socket.write_some(net::buffer(RefusedResponse()), wec);
+        // Over TLS the plain 503 would be noise: the connection just closes.
+        if (!state.tls) socket.write_some(net::buffer(RefusedResponse()), wec);
         socket.shutdown(tcp::socket::shutdown_both, wec);
         socket.close(wec);
       } else {
@@ -349,6 +383,7 @@ HttpServer::HttpServer(HttpServerOptions options, RequestHandler handler, Metric
   impl_->state.handler = std::move(handler);
   impl_->state.limits = impl_->options.limits;
   impl_->state.metrics = metrics;
+  impl_->state.tls = impl_->options.tls;
 }
 
 HttpServer::~HttpServer() { Shutdown(std::chrono::milliseconds(0)); }

@@ -39,6 +39,7 @@
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
 #include "server/store.h"
+#include "server/tls.h"
 
 namespace servodrift::server {
 namespace {
@@ -139,16 +140,16 @@ struct IngestState {
 class Connection : public std::enable_shared_from_this<Connection> {
  public:
   Connection(tcp::socket&& socket, IngestState& state)
-      : socket_(std::move(socket)),
-        strand_(socket_.get_executor()),
+      : stream_(std::move(socket), state.options.tls.get()),
+        strand_(stream_.get_executor()),
         read_timer_(strand_),
         write_timer_(strand_),
         retry_timer_(strand_),
         state_(state) {
     error_code ec;
-    const tcp::endpoint peer = socket_.remote_endpoint(ec);
+    const tcp::endpoint peer = stream_.next_layer().remote_endpoint(ec);
     peer_ = ec ? std::string("?") : peer.address().to_string() + ":" + std::to_string(peer.port());
-    socket_.set_option(tcp::no_delay(true), ec);
+    stream_.next_layer().set_option(tcp::no_delay(true), ec);
   }
 
   ~Connection() {
@@ -166,9 +167,11 @@ class Connection : public std::enable_shared_from_this<Connection> {
       if (state_.metrics != nullptr) state_.metrics->ingest_connections.Add(1);
     }
     net::dispatch(strand_, [self = shared_from_this()] {
-      self->ArmReadTimer(self->state_.options.limits.read_timeout);  // whole-hello deadline
+      // The whole-hello deadline (the TLS handshake included).
+      self->ArmReadTimer(self->state_.options.limits.read_timeout);
       // Accepted while Shutdown was taking its list of connections.
       if (self->state_.stopping.load()) self->StopReading();
+      if (self->stream_.is_tls() && !self->stop_reading_) return self->StartHandshake();
       self->Pump();
     });
   }
@@ -193,7 +196,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
 
   // Decides what to do next; called after every event.
   void Pump() {
-    if (closed_ || closing_) return;
+    if (closed_ || closing_ || handshaking_) return;
     const bool finishing = eof_ || stop_reading_;
     switch (phase_) {
       case Phase::kHello:
@@ -227,10 +230,33 @@ class Connection : public std::enable_shared_from_this<Connection> {
   // progress (socket cancel would abort it too; OnWrite cancels then).
   void StopReading() {
     stop_reading_ = true;
-    if (reading_ && !writing_ && !lingering_) {
+    if ((reading_ || handshaking_) && !writing_ && !lingering_) {
       error_code ec;
-      socket_.cancel(ec);
+      stream_.next_layer().cancel(ec);
     }
+  }
+
+  // ---------------------------------------------------------------- TLS ---
+
+  void StartHandshake() {
+    handshaking_ = true;
+    stream_.tls()->async_handshake(
+        net::ssl::stream_base::server,
+        [self = shared_from_this()](const error_code& ec) { self->OnHandshake(ec); });
+  }
+
+  void OnHandshake(const error_code& ec) {
+    handshaking_ = false;
+    if (closed_) return;
+    if (ec) {
+      // Also a plain-text client on the TLS port, or a shutdown (aborted).
+      if (ec != net::error::operation_aborted) {
+        spdlog::info("ingest {}: TLS handshake failed: {}", peer_, ec.message());
+      }
+      return HardClose();
+    }
+    tls_established_ = true;
+    Pump();
   }
 
   // ------------------------------------------------------------ reading ---
@@ -238,7 +264,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
   void StartRead() {
     reading_ = true;
     if (phase_ == Phase::kData) ArmReadTimer(state_.options.idle_timeout);
-    socket_.async_read_some(
+    stream_.async_read_some(
         net::buffer(rbuf_),
         [self = shared_from_this()](const error_code& ec, std::size_t n) { self->OnRead(ec, n); });
   }
@@ -561,7 +587,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
       self->HardClose();
     });
     net::async_write(
-        socket_, net::buffer(wbuf_),
+        stream_, net::buffer(wbuf_),
         [self = shared_from_this()](const error_code& ec, std::size_t) { self->OnWrite(ec); });
   }
 
@@ -577,7 +603,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
     queued_bytes_ -= std::min(queued_bytes_, wbuf_.size());
     if (stop_reading_ && reading_ && !lingering_) {
       error_code cec;
-      socket_.cancel(cec);
+      stream_.next_layer().cancel(cec);
     }
     if (!outq_.empty()) return StartWrite();
     if (closing_) return FinishClose();
@@ -605,8 +631,9 @@ class Connection : public std::enable_shared_from_this<Connection> {
       spdlog::info("ingest {}: run {}: closing after {} samples, {} lines", peer_, run_id_, count_,
                    submitted_lines_);
     }
+    if (stream_.is_tls()) return CloseTls();
     error_code ec;
-    socket_.shutdown(tcp::socket::shutdown_send, ec);
+    stream_.next_layer().shutdown(tcp::socket::shutdown_send, ec);
     if (eof_ || ec) return HardClose();
     // Discard input until the client closes too (or the linger time ends),
     // so that unread input does not turn the close into a reset.
@@ -615,9 +642,22 @@ class Connection : public std::enable_shared_from_this<Connection> {
     Linger();
   }
 
+  // TLS: close_notify, then the client's close_notify (or EOF, an error, the
+  // linger time) ends it. Input that arrives meanwhile fails the TLS shutdown
+  // and the socket closes at once: acks the client has not read may then be
+  // lost to a reset, which costs a resend (they were committed), not data.
+  void CloseTls() {
+    if (!tls_established_ || !stream_.next_layer().is_open()) return HardClose();
+    tls_established_ = false;
+    lingering_ = true;
+    ArmReadTimer(kLinger);
+    stream_.tls()->async_shutdown(
+        [self = shared_from_this()](const error_code&) { self->HardClose(); });
+  }
+
   void Linger() {
     reading_ = true;
-    socket_.async_read_some(
+    stream_.async_read_some(
         net::buffer(rbuf_),
         [self = shared_from_this()](const error_code& ec, std::size_t n) { self->OnRead(ec, n); });
   }
@@ -626,8 +666,8 @@ class Connection : public std::enable_shared_from_this<Connection> {
     if (closed_) return;
     closed_ = true;
     error_code ec;
-    socket_.shutdown(tcp::socket::shutdown_both, ec);
-    socket_.close(ec);
+    stream_.next_layer().shutdown(tcp::socket::shutdown_both, ec);
+    stream_.next_layer().close(ec);
     read_timer_.cancel();
     write_timer_.cancel();
     retry_timer_.cancel();
@@ -651,6 +691,11 @@ class Connection : public std::enable_shared_from_this<Connection> {
 
   void OnReadTimeout() {
     if (lingering_) return HardClose();
+    if (handshaking_) {
+      spdlog::info("ingest {}: no TLS handshake within {} ms; closing", peer_,
+                   state_.options.limits.read_timeout.count());
+      return HardClose();
+    }
     if (phase_ == Phase::kHello) {
       spdlog::info("ingest {}: no hello within {} ms; closing", peer_,
                    state_.options.limits.read_timeout.count());
@@ -663,7 +708,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
     }
   }
 
-  tcp::socket socket_;
+  MaybeTlsStream<tcp::socket> stream_;
   net::any_io_executor strand_;
   net::steady_timer read_timer_;   // hello deadline, idle timeout, linger
   net::steady_timer write_timer_;  // per-write timeout
@@ -685,7 +730,9 @@ class Connection : public std::enable_shared_from_this<Connection> {
   bool closing_ = false;       // writing the last messages
   bool lingering_ = false;     // send side shut down, discarding input
   bool closed_ = false;
-  bool in_flight_ = false;  // an InsertSamples job is queued or running
+  bool handshaking_ = false;      // TLS handshake in progress
+  bool tls_established_ = false;  // handshake done, no TLS shutdown begun
+  bool in_flight_ = false;        // an InsertSamples job is queued or running
   bool retry_armed_ = false;
   std::uint64_t timer_gen_ = 0;
   std::uint64_t write_gen_ = 0;
@@ -734,7 +781,8 @@ struct IngestServer::Impl {
         if (state.metrics != nullptr) state.metrics->ingest_connections_refused.Inc();
         error_code wec;
         socket.non_blocking(true, wec);
-        socket.write_some(net::buffer(RefusedLine()), wec);
+        // Over TLS the plain refusal would be noise: the connection just closes.
+        if (!state.options.tls) socket.write_some(net::buffer(RefusedLine()), wec);
         socket.shutdown(tcp::socket::shutdown_send, wec);
         socket.close(wec);
       } else {

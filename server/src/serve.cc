@@ -30,6 +30,7 @@
 #include "server/nightly.h"
 #include "server/scheduler.h"
 #include "server/store.h"
+#include "server/tls.h"
 
 namespace servodrift::server {
 namespace {
@@ -129,6 +130,17 @@ int RunServe(const ConfigOverrides& flags) {
     spdlog::error("{}", ingest_addr.error().message);
     return kExitConfig;
   }
+  // TLS for both listeners: the files are read now, so that a bad one stops
+  // the start rather than the first connection.
+  std::shared_ptr<TlsContext> tls;
+  if (!config.tls_cert.empty()) {
+    auto made = MakeServerTlsContext(config.tls_cert, config.tls_key);
+    if (!made) {
+      spdlog::error("{}", made.error().message);
+      return kExitConfig;
+    }
+    tls = std::move(made).value();
+  }
 
   if (config.admin_token.empty()) {
     auto token = GenerateToken();
@@ -191,6 +203,7 @@ int RunServe(const ConfigOverrides& flags) {
   http_options.listen = *http_addr;
   http_options.limits = config.limits;
   http_options.io_threads = config.worker_threads;
+  http_options.tls = tls;
   HttpServer http(
       http_options, [&api](Request req, Reply reply) { api.Handle(std::move(req), reply); },
       &metrics);
@@ -210,6 +223,7 @@ int RunServe(const ConfigOverrides& flags) {
   ingest_options.idle_timeout = config.ingest_idle_timeout;
   ingest_options.io_threads = config.worker_threads;
   ingest_options.on_committed = [&scheduler](std::int64_t run) { scheduler.Poke(run); };
+  ingest_options.tls = tls;
   IngestServer ingest_server(ingest_options, &writer, &metrics);
   auto ingest_bound = ingest_server.Start();
   if (!ingest_bound) {
@@ -222,8 +236,8 @@ int RunServe(const ConfigOverrides& flags) {
   }
   const std::string ingest = FormatListenAddress(*ingest_bound);
 
-  spdlog::info("listening http={} ingest={} db={}", FormatListenAddress(*bound), ingest,
-               config.db_path);
+  spdlog::info("listening http={} ingest={} db={}{}", FormatListenAddress(*bound), ingest,
+               config.db_path, tls ? " tls=on" : "");
   NotifySystemd("READY=1\nSTATUS=listening http=" + FormatListenAddress(*bound) +
                 " ingest=" + ingest);
   signals_ioc.run();  // until SIGINT/SIGTERM

@@ -216,6 +216,69 @@ TEST(ListenAddress, ParsesAndFormats) {
   EXPECT_FALSE(ParseListenAddress("host:-1").ok());
 }
 
+TEST_F(ConfigTest, TlsCertAndKeyFromTheFileOrTheEnvironment) {
+  auto c = LoadConfig({}, MapEnv({}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->tls_cert, "");  // TLS is off by default
+  EXPECT_EQ(c->tls_key, "");
+
+  Write("tls_cert = /etc/sd/cert.pem\ntls_key = \"/etc/sd/key one.pem\"\n");
+  ConfigOverrides flags;
+  flags.config_file = path_.string();
+  c = LoadConfig(flags, MapEnv({}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->tls_cert, "/etc/sd/cert.pem");
+  EXPECT_EQ(c->tls_key, "/etc/sd/key one.pem");
+
+  // The environment replaces one (a renewed certificate) or turns TLS off.
+  c = LoadConfig(flags, MapEnv({{"SERVODRIFT_TLS_CERT", "/run/new.pem"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->tls_cert, "/run/new.pem");
+  EXPECT_EQ(c->tls_key, "/etc/sd/key one.pem");
+  c = LoadConfig(flags, MapEnv({{"SERVODRIFT_TLS_CERT", ""}, {"SERVODRIFT_TLS_KEY", ""}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->tls_cert, "");
+  EXPECT_EQ(c->tls_key, "");
+
+  // Environment only.
+  c = LoadConfig({}, MapEnv({{"SERVODRIFT_TLS_CERT", "c.pem"}, {"SERVODRIFT_TLS_KEY", "k.pem"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->tls_cert, "c.pem");
+  EXPECT_EQ(c->tls_key, "k.pem");
+}
+
+TEST_F(ConfigTest, TlsCertWithoutKeyIsAnErrorNamingWhereItWasSet) {
+  Write("# tls\ndb = /x.db\ntls_cert = cert.pem\n");
+  ConfigOverrides flags;
+  flags.config_file = path_.string();
+  auto c = LoadConfig(flags, MapEnv({}));
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.error().code, "config_parse");
+  EXPECT_EQ(c.error().message, path_.string() +
+                                   ":3: tls_cert is set but tls_key is not (TLS needs both, "
+                                   "or neither)");
+
+  // The key from the environment completes it.
+  c = LoadConfig(flags, MapEnv({{"SERVODRIFT_TLS_KEY", "key.pem"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->tls_key, "key.pem");
+
+  // A key alone in the environment names the variable.
+  c = LoadConfig({}, MapEnv({{"SERVODRIFT_TLS_KEY", "key.pem"}}));
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.error().code, "config_value");
+  EXPECT_EQ(c.error().message,
+            "SERVODRIFT_TLS_KEY: tls_key is set but tls_cert is not (TLS needs both, or neither)");
+
+  // Emptying the key in the environment leaves the file's cert alone: named there.
+  Write("tls_cert = cert.pem\ntls_key = key.pem\n");
+  c = LoadConfig(flags, MapEnv({{"SERVODRIFT_TLS_KEY", ""}}));
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.error().code, "config_parse");
+  EXPECT_NE(c.error().message.find(path_.string() + ":1: tls_cert is set"), std::string::npos)
+      << c.error().message;
+}
+
 }  // namespace
 }  // namespace servodrift::server
 

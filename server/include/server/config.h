@@ -18,13 +18,20 @@
 //                                (24 h clock, default 02:00)
 //   reports_dir                  directory the nightly reports are also
 //                                written to (empty: database only)
+//   tls_cert, tls_key            PEM certificate chain and private key: when
+//                                set (both, or neither — one alone is an
+//                                error naming where it was set), the HTTP and
+//                                the TCP ingest listeners speak TLS only.
+//                                Relative paths are taken from the working
+//                                directory; an empty value unsets. The files
+//                                are read by `serve` at start-up.
 // An unknown key, a malformed line or a bad value is an error that names the
 // file and the line ("FILE:LINE: ...").
 //
 // Environment: SERVODRIFT_HTTP_LISTEN, SERVODRIFT_INGEST_LISTEN,
 // SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
 // SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
-// SERVODRIFT_REPORTS_DIR.
+// SERVODRIFT_REPORTS_DIR, SERVODRIFT_TLS_CERT, SERVODRIFT_TLS_KEY.
 #pragma once
 
 #include <chrono>
@@ -69,6 +76,8 @@ struct ServeConfig {
   std::chrono::milliseconds ingest_idle_timeout{600'000};
   TimeOfDay report_time{2, 0};  // nightly report, local time
   std::string reports_dir;      // empty: reports are only stored in the database
+  std::string tls_cert;         // PEM chain; empty (with tls_key): no TLS
+  std::string tls_key;          // PEM private key
 };
 
 // Values given on the command line; unset fields leave lower sources alone.
@@ -93,6 +102,9 @@ EnvLookup ProcessEnv();
 //   "config_parse"  "FILE:LINE: ..." for a malformed line, unknown key or bad
 //                   value in the file
 //   "config_value"  a bad value from the environment or a flag (names it)
+// tls_cert without tls_key (or the reverse) after every source is applied is
+// "config_parse" naming FILE:LINE when the lone one was set in the file, else
+// "config_value" naming the variable.
 core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLookup& env);
 
 // Parses config-file text (`name` is used in error messages only) on top of

@@ -26,6 +26,13 @@
 //    start or from the last disconnect) ends it too.
 //  - stop (e.g. set by SIGINT/SIGTERM): stop reading the source, wait up to
 //    drain_timeout for the acks of what was sent, then return.
+//  - TLS (FeedOptions::tls or ca_file): every connection does a TLS
+//    handshake (within hello_timeout) before the hello. The server
+//    certificate must chain to ca_file (or the system trust store) and name
+//    `host` (DNS name, sent as SNI; or IP address). A failed verification or
+//    another TLS protocol failure ends the feed at once (error "tls"), like a
+//    refused hello; a reset or EOF during the handshake is retried like any
+//    lost connection.
 //
 // Threads: RunFeed runs on the calling thread (one non-blocking socket and
 // poll(); no other threads). Sources and observers are called on it only.
@@ -156,6 +163,11 @@ struct FeedOptions {
   std::uint16_t port = 0;
   Hello hello;  // run, or table + gyro; and the token
 
+  // TLS when `tls` is true or `ca_file` is set: the server is verified
+  // against the PEM CA bundle ca_file, or the system trust store when empty.
+  bool tls = false;
+  std::string ca_file;
+
   // Pacing: > 0 sends sample i no earlier than wall = start + (t_i − t_0)/speed,
   // start and t_0 taken at the first sample sent; 0 sends as fast as possible.
   double speed = 0;
@@ -191,7 +203,8 @@ struct FeedSummary {
   double elapsed_s = 0;
   bool stopped = false;  // ended by `stop`
   // Set when the feed failed: "hello_refused" (the server's reason),
-  // "unreachable" (connect_timeout passed; the last failure), "io" (source).
+  // "unreachable" (connect_timeout passed; the last failure), "io" (source),
+  // "tls" (CA file unusable, certificate not verified, TLS protocol failure).
   std::optional<core::Error> error;
 
   std::int64_t rejected() const { return rejected_server + rejected_local; }
@@ -200,8 +213,9 @@ struct FeedSummary {
 // Exit codes of `servodrift feed` and `simulate --live` (also in --help).
 inline constexpr int kFeedExitOk = 0;        // every line acked, none rejected
 inline constexpr int kFeedExitUsage = 1;     // usage or configuration error
-inline constexpr int kFeedExitFailed = 2;    // unreachable in time, hello refused, I/O
-                                             // error, or stopped with lines unacked
+inline constexpr int kFeedExitFailed = 2;    // unreachable in time, hello refused, TLS
+                                             // failure, I/O error, or stopped with lines
+                                             // unacked
 inline constexpr int kFeedExitRejected = 3;  // finished, but lines were rejected
 
 // 2 for an error or unsettled lines, else 3 if anything was rejected, else 0.

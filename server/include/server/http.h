@@ -10,6 +10,13 @@
 // written, so at most one pending response per connection). Beyond
 // max_connections a new connection gets a 503 and is closed.
 //
+// TLS (options.tls set): every connection is TLS, nothing else is spoken.
+// The handshake runs under read_timeout like a read (a client that connects
+// and never handshakes is cut off; one that speaks plain HTTP fails the
+// handshake and is closed); a connection beyond max_connections is closed
+// without the 503, which it could not read. On close the server sends
+// close_notify and waits at most a second for the client's.
+//
 // Requests are handed to a RequestHandler, a plain function of Request →
 // Response (see server/router.h) that never sees a socket. It runs on an I/O
 // thread and must not block for long: heavy work goes to a worker pool and
@@ -28,6 +35,7 @@
 namespace servodrift::server {
 
 struct Metrics;
+class TlsContext;
 
 // Handles one request and calls `reply` exactly once (now or later, from any
 // thread). Exceptions thrown by the call are caught: 500 and a log line.
@@ -37,6 +45,8 @@ struct HttpServerOptions {
   ListenAddress listen{"127.0.0.1", 0};
   ServerLimits limits;
   int io_threads = 1;  // ≥ 1
+  // Server TLS context (MakeServerTlsContext); null: plain HTTP.
+  std::shared_ptr<TlsContext> tls;
 };
 
 class HttpServer {

@@ -43,6 +43,14 @@
 // sending side and discards input for up to a second (so that unread client
 // data does not turn the close into a reset that could destroy acks the
 // client has not read yet).
+//
+// TLS (options.tls set): every connection is TLS, nothing else is spoken.
+// The handshake comes before the hello and counts against the hello deadline
+// (limits.read_timeout from the connect); a failed handshake (a plain-text
+// client, a client that rejects the certificate) closes the connection. The
+// close is TLS's: close_notify, then up to a second for the client's.
+// Beyond max_connections the connection is closed without the refusal line,
+// which a TLS client could not read.
 #pragma once
 
 #include <chrono>
@@ -57,6 +65,7 @@ namespace servodrift::server {
 
 class IngestWriter;
 struct Metrics;
+class TlsContext;
 
 struct IngestServerOptions {
   ListenAddress listen{"127.0.0.1", 0};
@@ -69,6 +78,8 @@ struct IngestServerOptions {
   // Called on the writer thread after a batch that stored new samples of
   // `run_id` was committed (the scheduler's Poke). Must not block.
   std::function<void(std::int64_t run_id)> on_committed;
+  // Server TLS context (MakeServerTlsContext); null: plain TCP.
+  std::shared_ptr<TlsContext> tls;
 };
 
 class IngestServer {
