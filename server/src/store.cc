@@ -605,9 +605,14 @@ core::Result<std::int64_t> StoreReader::ReadSamples(
 }
 
 core::Result<core::Series> StoreReader::LoadSeries(std::int64_t run_id, const TimeRange& range) {
+  // One reservation for the exact count (block counts; at most two edge
+  // blocks decoded). Reserving per block would reallocate and copy the whole
+  // series once per 1024 samples: quadratic, minutes for 3 days at 10 Hz.
+  auto count = CountSamples(run_id, range);
+  if (!count.ok()) return count.error();
   core::Series s;
+  s.reserve(static_cast<std::size_t>(*count));
   auto n = ReadSamples(run_id, range, [&](std::span<const Sample> block) {
-    s.reserve(s.size() + block.size());
     for (const Sample& x : block) s.push_back(x.t_s, x.theta_x_deg, x.theta_y_deg);
     return true;
   });

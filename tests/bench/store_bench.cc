@@ -246,4 +246,22 @@ void BM_ReadSamples(benchmark::State& state) {
 }
 BENCHMARK(BM_ReadSamples)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// What a scheduled or manual fit loads: the whole series in memory. Against
+// BM_ReadSamples (the same decode without keeping the samples) it shows the
+// cost of building the Series (one reservation; it used to reserve per block
+// and copy the series once per 1024 samples).
+void BM_LoadSeries(benchmark::State& state) {
+  QueryFixture& q = Queries();
+  auto reader = Check(StoreReader::Open(q.path));
+  for (auto _ : state) {
+    servodrift::core::Series s = Check(reader->LoadSeries(q.run, {}));
+    if (static_cast<std::int64_t>(s.size()) != kThreeDays10Hz) {
+      state.SkipWithError("wrong sample count");
+    }
+    benchmark::DoNotOptimize(s);
+  }
+  state.SetItemsProcessed(state.iterations() * kThreeDays10Hz);
+}
+BENCHMARK(BM_LoadSeries)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 }  // namespace
