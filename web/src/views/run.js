@@ -292,7 +292,9 @@ export function renderRun(root, { id }, ctx) {
           ['Latest fit', f ? `#${f.id} · ${f.method} · ${f.trigger}${f.stale ? ' · stale' : ''}` : 'none yet'],
           ['Residual std', f && f.status === 'ok' ? `${fmtNum(f.residual_std_inner_arcsec, 4)}″ / ${fmtNum(f.residual_std_outer_arcsec, 4)}″` : '—'],
           ['ωd / ωe', f && Number.isFinite(f.omega_d_over_sidereal) ? fmtNum(f.omega_d_over_sidereal, 8) : '—'],
-          ['Report', h('a', { href: apiUrl(`api/v1/runs/${r.id}/report.html`), target: '_blank', rel: 'noopener', id: 'run-report-link' }, 'campaign report (HTML)')],
+          ['Report', f && f.status === 'ok'
+            ? h('a', { href: apiUrl(`api/v1/runs/${r.id}/report.html`), target: '_blank', rel: 'noopener', id: 'run-report-link' }, 'campaign report (HTML)')
+            : h('span', { class: 'muted' }, 'once the campaign is evaluated')],
         ])),
     );
   }
