@@ -4,8 +4,9 @@
 #   tests/run.sh            deps, then release build + ctest, the browser test
 #                           and deploy tests, asan-ubsan build + ctest,
 #                           fuzzing, clang-format check, benchmark smoke run
-#   tests/run.sh --quick    release build + ctest only (plus 5 s fuzzing, format
-#                           and smoke)
+#   tests/run.sh --quick    release build + ctest, the browser test and the
+#                           nginx and install tests (not the demo test), 5 s
+#                           fuzzing, format and smoke
 #   tests/run.sh --bench    also run the full benchmarks (tests/bench/run.sh)
 #   tests/run.sh --no-bench-smoke   skip the benchmark smoke run
 #
@@ -230,7 +231,12 @@ else
 fi
 for deploy_test in tests/deploy/*_test.sh; do
   [[ -e "$deploy_test" ]] || continue
-  step "deploy: $(basename "$deploy_test" .sh)" script_test bash "$deploy_test" || true
+  name="deploy: $(basename "$deploy_test" .sh)"
+  if ((QUICK)) && [[ $deploy_test == */demo_test.sh ]]; then
+    record "$name" SKIP 0  # minutes: the demo twice
+    continue
+  fi
+  step "$name" script_test bash "$deploy_test" || true
 done
 
 # Fuzzing: only the fuzz targets are built in build/fuzz.

@@ -13,6 +13,8 @@
 # something is missing, so a second run costs one dpkg-query.
 # Node.js: a machine that already has `node` and `npm` on PATH (Debian's or
 # NodeSource's) keeps them; otherwise Debian's nodejs and npm are installed.
+# The dashboard builds with Debian 12's Node.js 18; the browser test
+# (playwright-core) needs Node.js >= 20, which the CI machines have.
 # Set SERVODRIFT_SKIP_DEPS=1 to skip the check (e.g. on a non-Debian machine
 # where the dependencies were installed another way).
 
@@ -21,7 +23,7 @@ SERVODRIFT_PACKAGES=(
   libeigen3-dev libsqlite3-dev libboost-dev libssl-dev nlohmann-json3-dev
   libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  python3-scipy python3-numpy curl
+  python3-scipy python3-numpy curl ca-certificates
   clang-format
   clang-14 libclang-rt-14-dev
 )
@@ -116,16 +118,19 @@ servodrift_build_web() {
     echo "web: no web/package.json; dashboard not built" >&2
     return 1
   fi
-  local stamp="$web/node_modules/.servodrift-lock.sha256" want
+  local stamp="$web/node_modules/.servodrift-lock.sha256" want installed=0
   want=$(sha256sum "$web/package-lock.json" | cut -d' ' -f1)
   if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
     echo "web: npm ci"
     (cd "$web" && npm ci --no-audit --no-fund --loglevel=error) || return 1
     echo "$want" >"$stamp"
+    installed=1
   fi
-  if [[ ! -f "$web/dist/index.html" ]] ||
+  # Rebuilt after an npm ci too: the vendored libraries in dist come from node_modules.
+  if ((installed)) || [[ ! -f "$web/dist/index.html" ]] ||
     [[ -n "$(find "$web/src" "$web/scripts" "$web/package.json" -newer "$web/dist/index.html" -print -quit 2>/dev/null)" ]]; then
     echo "web: npm run build"
+    rm -rf "$web/dist"  # no file of an older build survives
     (cd "$web" && npm run --silent build) || return 1
   else
     echo "web: dist up to date"

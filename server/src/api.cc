@@ -595,24 +595,25 @@ struct Api::Impl {
     auto id = Id(p, "id");
     if (!id) return reply(Response::Error(404, "not_found", "no such run"));
     auto after = QueryDouble(req, "after");
-    auto max_points = QueryInt(req, "max_points");
     if (!after) return reply(Response::FromError(after.error()));
-    if (!max_points) return reply(Response::FromError(max_points.error()));
-    int n = options.default_max_points;
-    if (*max_points) {
-      if (**max_points < 2) return reply(BadRequest("bad_param", "max_points: expected ≥ 2"));
-      n = static_cast<int>(std::min<std::int64_t>(**max_points, options.default_max_points * 10));
-    }
+    auto n = MaxPoints(req);
+    if (!n) return reply(Response::FromError(n.error()));
     std::optional<double> start = *after;
     if (const std::string_view last_id = req.Header("last-event-id"); !last_id.empty()) {
       start = ParseDouble(last_id);
       if (!start) return reply(BadRequest("bad_param", "Last-Event-ID: expected a time"));
     }
+    // Unix seconds a sample can have (the store keys t in microseconds, so a
+    // wild value must not reach the key conversion).
+    constexpr double kMaxAbsT = 1e11;
+    if (start && std::fabs(*start) > kMaxAbsT) {
+      return reply(BadRequest("bad_param", "after / Last-Event-ID: not a plausible time"));
+    }
     const std::int64_t run_id = *id;
     auto run = readers.With([&](StoreReader& r) { return r.GetRun(run_id); });
     if (!run) return reply(Response::FromError(run.error()));
     if (!start) start = run->last_t.value_or(-INFINITY);
-    reply(LiveStream(run_id, *start, n));
+    reply(LiveStream(run_id, *start, *n));
   }
 
   Response LiveStream(std::int64_t run_id, double after, int max_points) {
@@ -1274,10 +1275,8 @@ namespace {
 
 // Paths the route table owns; everything else may be a dashboard file.
 bool IsApiPath(std::string_view path) {
-  for (std::string_view api : {"/api/", "/healthz", "/readyz", "/metrics"}) {
-    if (path.substr(0, api.size()) == api) return true;
-  }
-  return false;
+  if (path.substr(0, 5) == "/api/") return true;
+  return path == "/healthz" || path == "/readyz" || path == "/metrics";
 }
 
 }  // namespace

@@ -132,6 +132,32 @@ int RunServe(const ConfigOverrides& flags) {
     spdlog::error("{}", ingest_addr.error().message);
     return kExitConfig;
   }
+  // The dashboard (issue 5 §1), read before the database is touched: web_root,
+  // else the installed copy beside the binary (PREFIX/bin/servodrift →
+  // PREFIX/share/servodrift/web), else none.
+  std::optional<StaticFiles> web;
+  {
+    std::filesystem::path root = config.web_root;
+    if (root.empty()) {
+      std::error_code ec;
+      const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+      const auto installed = exe.parent_path().parent_path() / "share" / "servodrift" / "web";
+      if (!ec && std::filesystem::is_directory(installed, ec)) root = installed;
+    }
+    if (root.empty()) {
+      spdlog::warn("dashboard: not served (no web_root, and no {} beside the binary)",
+                   "../share/servodrift/web");
+    } else {
+      auto files = StaticFiles::Load(root);
+      if (!files) {
+        spdlog::error("{}", files.error().message);
+        return kExitConfig;
+      }
+      web.emplace(std::move(files).value());
+      spdlog::info("dashboard: {} files ({} KiB) from {}", web->file_count(),
+                   web->total_bytes() / 1024, web->root().string());
+    }
+  }
   // TLS for both listeners: the files are read now, so that a bad one stops
   // the start rather than the first connection.
   std::shared_ptr<TlsContext> tls;
@@ -185,33 +211,6 @@ int RunServe(const ConfigOverrides& flags) {
     spdlog::error("cannot start the scheduler: {}", started.error().message);
     writer.Stop();
     return kExitRuntime;
-  }
-  // The dashboard (issue 5 §1): web_root, else the installed copy beside the
-  // binary (PREFIX/bin/servodrift → PREFIX/share/servodrift/web), else none.
-  std::optional<StaticFiles> web;
-  {
-    std::filesystem::path root = config.web_root;
-    if (root.empty()) {
-      std::error_code ec;
-      const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
-      const auto installed = exe.parent_path().parent_path() / "share" / "servodrift" / "web";
-      if (!ec && std::filesystem::is_directory(installed, ec)) root = installed;
-    }
-    if (root.empty()) {
-      spdlog::warn("dashboard: not served (no web_root, and no {} beside the binary)",
-                   "../share/servodrift/web");
-    } else {
-      auto files = StaticFiles::Load(root);
-      if (!files) {
-        spdlog::error("{}", files.error().message);
-        scheduler.Stop();
-        writer.Stop();
-        return kExitConfig;
-      }
-      web.emplace(std::move(files).value());
-      spdlog::info("dashboard: {} files ({} KiB) from {}", web->file_count(),
-                   web->total_bytes() / 1024, web->root().string());
-    }
   }
   ApiOptions api_options;
   api_options.web = web ? &*web : nullptr;

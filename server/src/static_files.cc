@@ -31,12 +31,12 @@ std::string StrongEtag(std::string_view bytes) {
 
 // True when an If-None-Match value ("a", "b" / W/"a" / *) names `etag`.
 bool EtagMatches(std::string_view header, std::string_view etag) {
-  if (header.find('*') != std::string_view::npos) return true;
   while (!header.empty()) {
     const std::size_t comma = header.find(',');
     std::string_view tag = header.substr(0, comma);
     while (!tag.empty() && (tag.front() == ' ' || tag.front() == '\t')) tag.remove_prefix(1);
     while (!tag.empty() && (tag.back() == ' ' || tag.back() == '\t')) tag.remove_suffix(1);
+    if (tag == "*") return true;
     if (tag.substr(0, 2) == "W/") tag.remove_prefix(2);  // weak comparison (RFC 9110 §13.1.2)
     if (tag == etag) return true;
     if (comma == std::string_view::npos) break;

@@ -124,6 +124,7 @@ std::optional<core::Error> SetTlsPeerName(SSL* ssl, const std::string& host) {
 }
 
 std::string DescribeTlsFailure(const SSL* ssl, const std::string& fallback) {
+  if (ssl == nullptr) return OpenSslReason(fallback);
   const long verify = SSL_get_verify_result(ssl);
   if (verify != X509_V_OK) {
     ERR_clear_error();

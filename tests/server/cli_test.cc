@@ -237,17 +237,17 @@ TEST_F(CliTest, ServoGeneratorRoundTrip) {
 }
 
 // A dashboard directory that is missing (or not built) stops `serve` at
-// start-up with the reason, before it listens.
+// start-up with the reason, before it opens the database or listens.
 TEST_F(CliTest, ServeWithBadWebRootExitsOne) {
   fs::create_directories(Path("unbuilt"));
   for (const std::string& root : {Path("no-such-dir"), Path("unbuilt")}) {
     const Output o =
-        Run("serve --db :memory: --http-listen 127.0.0.1:0 --ingest-listen "
-            "127.0.0.1:0 --web-root '" +
-            root + "'");
+        Run("serve --db '" + Path("web.db") +
+            "' --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --web-root '" + root + "'");
     EXPECT_EQ(o.exit_code, 1) << o.err;
     EXPECT_NE(o.err.find("web_root " + root), std::string::npos) << o.err;
     EXPECT_EQ(o.err.find("listening"), std::string::npos) << o.err;
+    EXPECT_FALSE(fs::exists(Path("web.db"))) << "the database was opened before the check";
   }
 }
 

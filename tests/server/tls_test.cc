@@ -356,6 +356,21 @@ class HttpsTest : public TlsContextTest {
             };
             return reply(std::move(r));
           }
+          if (req.path == "/poll") {
+            // A long-lived stream (as Server-Sent Events): "nothing yet" until
+            // released, one chunk, then nothing until the server stops.
+            auto sent = std::make_shared<bool>(false);
+            Response r;
+            r.content_type = "text/event-stream";
+            r.stream_poll = 20ms;
+            r.stream = [this, sent]() -> std::optional<std::string> {
+              poll_calls_++;
+              if (*sent || !poll_release_.load()) return std::string();
+              *sent = true;
+              return std::string("tick\n");
+            };
+            return reply(std::move(r));
+          }
           reply(Response::Text(200, req.method + " " + req.path + " " + req.body));
         },
         &metrics_);
@@ -375,6 +390,8 @@ class HttpsTest : public TlsContextTest {
   std::shared_ptr<TlsContext> client_;
   std::uint16_t port_ = 0;
   std::atomic<bool> slow_started_{false};
+  std::atomic<bool> poll_release_{false};
+  std::atomic<int> poll_calls_{0};
   std::vector<std::thread> workers_;
 };
 
@@ -470,6 +487,28 @@ TEST_F(HttpsTest, GracefulShutdownFinishesATlsRequestInFlight) {
   EXPECT_EQ(r.error, "");
   EXPECT_EQ(r.status, 200);
   EXPECT_EQ(r.body, "slow done");
+  EXPECT_EQ(r.shutdown_error, "");
+  EXPECT_EQ(server_->live_connections(), 0u);
+}
+
+// A polled stream over TLS: the session waits on its timer between "nothing
+// yet" answers, sends the chunk once released, and a shutdown ends the body
+// (last chunk) and closes with close_notify both ways, within the drain.
+TEST_F(HttpsTest, PolledStreamWaitsThenShutdownEndsItCleanly) {
+  ASSERT_NO_FATAL_FAILURE(Start());
+  auto pending =
+      std::async(std::launch::async, [&] { return Https(port_, *client_, "GET", "/poll"); });
+  ASSERT_TRUE(WaitFor([&] { return poll_calls_.load() >= 5; }));  // waited on its timer
+  poll_release_ = true;
+  const int calls = poll_calls_.load();
+  ASSERT_TRUE(WaitFor([&] { return poll_calls_.load() >= calls + 5; }));  // and idles again
+  const auto t0 = std::chrono::steady_clock::now();
+  server_->Shutdown(5000ms);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 3s);
+  const HttpsReply r = pending.get();
+  EXPECT_EQ(r.error, "");
+  EXPECT_EQ(r.status, 200);
+  EXPECT_EQ(r.body, "tick\n");
   EXPECT_EQ(r.shutdown_error, "");
   EXPECT_EQ(server_->live_connections(), 0u);
 }

@@ -99,6 +99,8 @@ TEST_F(StaticFilesTest, ServesFilesWithTypesEtagsAndCacheHeaders) {
   EXPECT_TRUE(same->body.empty());
   EXPECT_EQ(web->Serve(Get("/", "\"other\", W/" + etag))->status, 304);
   EXPECT_EQ(web->Serve(Get("/", "\"other\""))->status, 200);
+  EXPECT_EQ(web->Serve(Get("/", "*"))->status, 304);
+  EXPECT_EQ(web->Serve(Get("/", "\"a*b\""))->status, 200);  // only a bare * is the wildcard
 }
 
 TEST_F(StaticFilesTest, NothingOutsideTheRootIsReachable) {
@@ -254,6 +256,10 @@ TEST_F(LiveTest, BadRequestsAreRefusedBeforeStreaming) {
   EXPECT_EQ(Call("GET", "/api/v1/runs/999/live", "", "").status, 404);
   EXPECT_EQ(Call("GET", Url("/live?after=x"), "", "").status, 400);
   EXPECT_EQ(Call("GET", Url("/live?max_points=1"), "", "").status, 400);
+  EXPECT_EQ(Call("GET", Url("/live?after=1e300"), "", "").status, 400);  // no key overflow
+  Request wild = Get(Url("/live"));
+  wild.headers["last-event-id"] = "-1e300";
+  EXPECT_EQ(api_->Call(std::move(wild)).status, 400);
   Request bad = Get(Url("/live"));
   bad.headers["last-event-id"] = "yesterday";
   EXPECT_EQ(api_->Call(std::move(bad)).status, 400);
@@ -308,6 +314,14 @@ TEST(WebApiTest, ApiServesTheDashboardBesideTheRoutes) {
   EXPECT_EQ(missing.status, 404);
   EXPECT_EQ(missing.content_type, "application/json");
   EXPECT_EQ(api.Call(Get("/nothing.js")).status, 404);
+  WriteFile(dir.path() / "metrics-help.html", "x");  // not an API path: only /metrics is
+  auto web2 = StaticFiles::Load(dir.path());
+  ASSERT_TRUE(web2.ok());
+  o.web = &*web2;
+  Api api2(o, &writer, &metrics);
+  EXPECT_EQ(api2.Call(Get("/metrics-help.html")).body, "x");
+  EXPECT_EQ(api2.Call(Get("/metrics")).status, 200);
+  api2.Stop();
   EXPECT_EQ(api.Call(MakeRequest("POST", "/")).status, 404);
 
   ApiOptions bare = o;

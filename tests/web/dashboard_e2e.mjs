@@ -33,6 +33,7 @@ const started = Date.now();
 
 const COLORS = { x: '#1f6fb4', y: '#d9480f', nominal: '#1b1b1b' }; // web/src/plots.js
 const MIN_SERIES_PIXELS = 150; // series-colour pixels a plot with data draws (axes draw none)
+const LIVE_POINT_BOUND = 30000; // web/src/views/run.js: points kept in the browser
 const LIVE_SPEED = 600; // × real time for the live run (1 Hz data: 600 samples/s)
 
 // ---- bookkeeping ----------------------------------------------------------------------------
@@ -393,7 +394,10 @@ async function main() {
     await waitFor(`the live plot to reach the server's last sample ${serverLast}`, () => dbg(page, () => window.__dashboard.plots.live_x.xMax).then((x) => x >= serverLast), { timeoutMs: 15000 });
     const polled = requests.slice(mark).filter((u) => /\/api\/v1\/runs\/\d+\/samples/.test(u));
     const refetches = (await dbg(page, () => window.__dashboard.live.refetches)) - a.refetches;
-    check(polled.length <= refetches, `the page polled the samples route ${polled.length} times while live (bound re-fetches: ${refetches})`);
+    // Below the page's point bound it has no reason to fetch samples at all: any request
+    // to the samples route would be polling. (Above it, one re-fetch per crossing.)
+    const allowed = b.points < LIVE_POINT_BOUND ? 0 : refetches;
+    check(polled.length <= allowed, `the page polled the samples route ${polled.length} times while live (${b.points} points shown, bound re-fetches: ${refetches})`);
     const pixB = await canvasStats(page, 'live_x', [COLORS.x]);
     check(pixB.hash !== pixA.hash, 'the live θx canvas did not change while samples arrived');
     check(pixB.counts[0] >= MIN_SERIES_PIXELS, `live θx canvas: ${pixB.counts[0]} series pixels`);
