@@ -13,7 +13,8 @@
 //   - live run page for 15 s: frames, long tasks, points pushed, heap before/after.
 // Prints a table and writes build/bench-data/dashboard.json. No thresholds on timings; exit 1
 // when the page shows an error (__dashboard.errors, console errors, uncaught exceptions), a plot
-// stays empty, or a step fails.
+// stays empty, or a step fails. Process, server, API and browser plumbing shared with the
+// browser e2e test: tests/web/harness.mjs.
 //
 //   node tests/bench/dashboard_bench.mjs
 //
@@ -21,24 +22,20 @@
 // (default: random), CHROMIUM (default /usr/bin/chromium), BENCH_TIMEOUT_S (whole run, default
 // 400), BENCH_FIT_TIMEOUT_S (wait for the scheduled fit, default 240).
 
-import { spawn } from 'node:child_process';
-import { createRequire } from 'node:module';
-import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
-import { cpus, tmpdir } from 'node:os';
-import { dirname, join, resolve } from 'node:path';
-import { fileURLToPath } from 'node:url';
-import { randomBytes } from 'node:crypto';
+import { existsSync, mkdirSync, readFileSync, writeFileSync } from 'node:fs';
+import { cpus } from 'node:os';
+import { join } from 'node:path';
+import {
+  adminToken, bin, check, CheckError, chromiumPath, createHarness, loadChromium, missing, playwrightPackage, repo, sleep, webRoot,
+} from '../web/harness.mjs';
 
-const repo = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
-const bin = resolve(repo, process.env.SERVODRIFT_BIN || 'build/release/servodrift');
-const webRoot = join(repo, 'web', 'dist');
-const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
 const outDir = join(repo, 'build', 'bench-data');
 const cachedCsv = join(outDir, 'paper-3d-10hz.csv');
-const adminToken = process.env.SERVODRIFT_ADMIN_TOKEN || randomBytes(16).toString('hex');
 const timeoutS = Number(process.env.BENCH_TIMEOUT_S || 400);
 const fitTimeoutS = Number(process.env.BENCH_FIT_TIMEOUT_S || 240);
-const started = Date.now();
+// a failed check inside a wait (a stored fit that failed, a page showing errors) ends it at once
+const { log, waitFor, run, runOk, stop, cleanup, watchdog, makeTmp, api, startServer, createTable, launchBrowser } =
+  createHarness({ timeoutS, what: 'the benchmark', checksAbortWaits: true });
 
 const BIG_SAMPLES = 3 * 86400 * 10;
 const BIG_PLOTS = ['live_x', 'live_y', 'phase', 'nominal_x', 'nominal_y', 'residuals', 'allan'];
@@ -50,130 +47,17 @@ const ZOOMS = 5;
 const ZOOM_FRACTION = 0.25; // each drag selects the middle quarter of the shown range
 
 // ---- bookkeeping ----------------------------------------------------------------------------
-const children = new Set();
 const problems = [];
-let browser = null;
 let tmp = null;
 
-function log(msg) {
-  process.stdout.write(`[${((Date.now() - started) / 1000).toFixed(1).padStart(5)} s] ${msg}\n`);
-}
-
-class BenchError extends Error {}
-function check(cond, msg) {
-  if (!cond) throw new BenchError(msg);
-}
-
 const loadavg = () => readFileSync('/proc/loadavg', 'utf8').trim();
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-
-async function waitFor(what, fn, { timeoutMs = 30000, intervalMs = 200 } = {}) {
-  const end = Date.now() + timeoutMs;
-  let last;
-  for (;;) {
-    try {
-      last = await fn();
-      if (last) return last;
-    } catch (err) {
-      if (err instanceof BenchError) throw err;
-      last = err.message;
-    }
-    if (Date.now() > end) {
-      throw new BenchError(`timed out after ${timeoutMs / 1000} s waiting for ${what} (last: ${JSON.stringify(last)?.slice(0, 300)})`);
-    }
-    await sleep(intervalMs);
-  }
-}
-
-function run(args, { name } = {}) {
-  const child = spawn(bin, args, { stdio: ['ignore', 'ignore', 'pipe'] });
-  children.add(child);
-  let stderr = '';
-  child.stderr.on('data', (d) => { stderr = (stderr + d).slice(-8000); });
-  child.done = new Promise((res) => {
-    child.on('exit', (code, signal) => { children.delete(child); res({ code, signal, stderr }); });
-    child.on('error', (err) => { children.delete(child); res({ code: -1, signal: null, stderr: String(err) }); });
-  });
-  child.label = name || args[0];
-  child.stderrText = () => stderr;
-  return child;
-}
-
-async function runOk(args, name) {
-  const r = await run(args, { name }).done;
-  check(r.code === 0, `${name}: exit ${r.code ?? r.signal}: ${r.stderr.trim().slice(-600)}`);
-  return r;
-}
-
-async function stop(child, graceMs = 5000) {
-  if (child.exitCode !== null || child.signalCode !== null) return;
-  child.kill('SIGTERM');
-  const done = await Promise.race([child.done, sleep(graceMs).then(() => null)]);
-  if (done === null) {
-    child.kill('SIGKILL');
-    await child.done;
-  }
-}
-
-async function cleanup() {
-  if (browser) {
-    await browser.close().catch(() => {});
-    browser = null;
-  }
-  await Promise.all([...children].map((c) => stop(c)));
-  if (tmp) rmSync(tmp, { recursive: true, force: true });
-  tmp = null;
-}
-
-process.on('exit', () => {
-  for (const c of children) { try { c.kill('SIGKILL'); } catch { /* gone */ } }
-});
-for (const sig of ['SIGINT', 'SIGTERM']) {
-  process.on(sig, async () => {
-    log(`interrupted (${sig})`);
-    await cleanup();
-    process.exit(130);
-  });
-}
-const watchdog = setTimeout(async () => {
-  log(`FAIL: the benchmark exceeded ${timeoutS} s`);
-  await cleanup();
-  process.exit(1);
-}, timeoutS * 1000);
-watchdog.unref();
 
 // ---- server and API -------------------------------------------------------------------------
 let base = '';
 let ingest = '';
 
-async function api(path, { method = 'GET', body, token } = {}) {
-  const headers = { Accept: 'application/json' };
-  if (token) headers.Authorization = `Bearer ${token}`;
-  if (body !== undefined) headers['Content-Type'] = 'application/json';
-  const res = await fetch(new URL(path, base), { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-  const text = await res.text();
-  let json = null;
-  try { json = JSON.parse(text); } catch { /* not JSON */ }
-  if (!res.ok) throw new BenchError(`${method} ${path}: HTTP ${res.status} ${text.slice(0, 300)}`);
-  return json;
-}
-
-async function startServer() {
-  const server = run(['serve', '--http-listen', '127.0.0.1:0', '--ingest-listen', '127.0.0.1:0',
-    '--db', join(tmp, 'bench.db'), '--web-root', webRoot], { name: 'server' });
-  const m = await waitFor('the server\'s "listening http=… ingest=…" line', () => {
-    if (server.exitCode !== null) throw new BenchError(`server exited ${server.exitCode}: ${server.stderrText().slice(-600)}`);
-    return server.stderrText().match(/listening http=(\S+) ingest=(\S+) db=(\S+)/);
-  }, { timeoutMs: 20000, intervalMs: 50 });
-  base = `http://${m[1]}/`;
-  ingest = m[2];
-  log(`server: http=${m[1]} ingest=${m[2]}`);
-  return server;
-}
-
 async function createRun(table, gyro) {
-  const t = await api('api/v1/tables', { method: 'POST', body: { name: table, latitude_deg: 39.9 }, token: adminToken });
-  check(t && t.ingest_token, `table ${table}: no ingest token`);
+  await createTable(table);
   const r = await api('api/v1/runs', {
     method: 'POST', token: adminToken,
     body: { gyro, table, plan: { warmup_h: 24, fit_h: 24, eval_h: 24 } },
@@ -377,22 +261,20 @@ async function zoomOnce(page) {
 
 // ---- the benchmark --------------------------------------------------------------------------
 async function main() {
-  for (const [what, path, hint] of [
+  const absent = missing([
     ['servodrift binary', bin, 'build it or set SERVODRIFT_BIN'],
     ['web/dist/index.html', join(webRoot, 'index.html'), 'run `npm ci && npm run build` in web/'],
     ['chromium', chromiumPath, 'apt-get install chromium, or set CHROMIUM'],
-    ['playwright-core', join(repo, 'web', 'node_modules', 'playwright-core', 'package.json'), 'run `npm ci` in web/'],
-  ]) {
-    check(existsSync(path), `setup: ${what} not found at ${path}: ${hint}`);
-  }
-  const require = createRequire(join(repo, 'web', 'package.json'));
-  const { chromium } = require('playwright-core');
-  tmp = mkdtempSync(join(tmpdir(), 'servodrift-dash-bench-'));
+    ['playwright-core', playwrightPackage, 'run `npm ci` in web/'],
+  ]);
+  check(!absent, `setup: ${absent}`);
+  const chromium = loadChromium();
+  tmp = makeTmp('servodrift-dash-bench-');
   process.env.SERVODRIFT_ADMIN_TOKEN = adminToken;
   const out = { machine: { ncpu: cpus().length, loadavg_start: loadavg() } };
   log(`load average at start: ${out.machine.loadavg_start} (${out.machine.ncpu} cores)`);
 
-  await startServer();
+  ({ base, ingest } = await startServer(join(tmp, 'bench.db')));
   const big = await createRun('BENCH-T1', 'BENCH-10HZ');
   const liveRun = await createRun('BENCH-T2', 'BENCH-LIVE');
 
@@ -418,7 +300,7 @@ async function main() {
   t0 = Date.now();
   const fitted = await waitFor('the scheduled campaign fit', async () => {
     const r = await api(`api/v1/runs/${big.id}`);
-    if (r.latest_fit && r.latest_fit.status && r.latest_fit.status !== 'ok') throw new BenchError(`scheduled fit status ${r.latest_fit.status}`);
+    if (r.latest_fit && r.latest_fit.status && r.latest_fit.status !== 'ok') throw new CheckError(`scheduled fit status ${r.latest_fit.status}`);
     return r.latest_fit && r.verdict ? r : null;
   }, { timeoutMs: fitTimeoutS * 1000, intervalMs: 100 });
   setup.fit_wait_s = (Date.now() - t0) / 1000;
@@ -427,7 +309,7 @@ async function main() {
   out.setup = setup;
 
   // browser
-  browser = await chromium.launch({ executablePath: chromiumPath, headless: true, args: ['--no-sandbox'] });
+  const browser = await launchBrowser(chromium);
   const context = await browser.newContext({ viewport: { width: 1400, height: 1000 } });
   const watch = (page) => {
     page.on('console', (m) => { if (m.type() === 'error') problems.push(`console error on ${page.url()}: ${m.text()}`); });
@@ -476,7 +358,7 @@ async function main() {
   const sim = run(['simulate', '--live', '--days', '1', '--rate-hz', '10', '--speed', String(LIVE_SPEED), '--start', String(start),
     '--server', ingest, '--run', String(liveRun.id), '--token', liveRun.ingest_token, '--quiet'], { name: 'live simulate' });
   await waitFor('the live run to have samples', async () => {
-    if (sim.exitCode !== null) throw new BenchError(`live simulate exited ${sim.exitCode}: ${sim.stderrText().slice(-400)}`);
+    if (sim.exitCode !== null) throw new CheckError(`live simulate exited ${sim.exitCode}: ${sim.stderrText().slice(-400)}`);
     return (await api(`api/v1/runs/${liveRun.id}`)).samples > 0;
   }, { timeoutMs: 20000 });
   // a new tab (the big run's is closed), so that the timings count from its navigation
@@ -577,7 +459,7 @@ try {
   result = await main();
   ok = problems.length === 0;
 } catch (err) {
-  log(`FAIL: ${err instanceof BenchError ? err.message : err.stack || err}`);
+  log(`FAIL: ${err instanceof CheckError ? err.message : err.stack || err}`);
 } finally {
   await cleanup();
   clearTimeout(watchdog);

@@ -13,23 +13,19 @@
 // Environment: SERVODRIFT_BIN (default build/release/servodrift), SERVODRIFT_ADMIN_TOKEN
 // (default: random), CHROMIUM (default /usr/bin/chromium), E2E_TIMEOUT_S (default 170).
 // Exit status 0 when every check passed, 1 otherwise (each failure is printed with its reason).
+// Process, server, API and browser plumbing shared with tests/bench/dashboard_bench.mjs:
+// tests/web/harness.mjs.
 
-import { spawn } from 'node:child_process';
-import { createRequire } from 'node:module';
-import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
-import { tmpdir } from 'node:os';
-import { dirname, join, resolve } from 'node:path';
-import { fileURLToPath } from 'node:url';
-import { randomBytes } from 'node:crypto';
+import { mkdirSync } from 'node:fs';
+import { join } from 'node:path';
+import {
+  adminToken, bin, check, CheckError, chromiumPath, createHarness, loadChromium, missing, playwrightPackage, repo, webRoot,
+} from './harness.mjs';
 
-const repo = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
-const bin = resolve(repo, process.env.SERVODRIFT_BIN || 'build/release/servodrift');
-const webRoot = join(repo, 'web', 'dist');
-const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
 const artifacts = join(repo, 'tests', 'artifacts', 'web');
-const adminToken = process.env.SERVODRIFT_ADMIN_TOKEN || randomBytes(16).toString('hex');
 const timeoutS = Number(process.env.E2E_TIMEOUT_S || 170);
-const started = Date.now();
+const { log, waitFor, run, runOk, cleanup, watchdog, makeTmp, api, startServer, createTable, launchBrowser } =
+  createHarness({ timeoutS, what: 'the whole test' });
 
 const COLORS = { x: '#1f6fb4', y: '#d9480f', nominal: '#1b1b1b' }; // web/src/plots.js
 const MIN_SERIES_PIXELS = 150; // series-colour pixels a plot with data draws (axes draw none)
@@ -37,19 +33,8 @@ const LIVE_POINT_BOUND = 30000; // web/src/views/run.js: points kept in the brow
 const LIVE_SPEED = 600; // × real time for the live run (1 Hz data: 600 samples/s)
 
 // ---- bookkeeping ----------------------------------------------------------------------------
-const children = new Set();
 const results = [];
-let browser = null;
 let tmp = null;
-
-function log(msg) {
-  process.stdout.write(`[${((Date.now() - started) / 1000).toFixed(1).padStart(5)} s] ${msg}\n`);
-}
-
-class CheckError extends Error {}
-function check(cond, msg) {
-  if (!cond) throw new CheckError(msg);
-}
 
 async function step(name, fn) {
   const t0 = Date.now();
@@ -65,118 +50,9 @@ async function step(name, fn) {
   }
 }
 
-/** Polls fn() until it returns a truthy value; throws with `what` and the last value. */
-async function waitFor(what, fn, { timeoutMs = 30000, intervalMs = 200 } = {}) {
-  const end = Date.now() + timeoutMs;
-  let last;
-  for (;;) {
-    try {
-      last = await fn();
-      if (last) return last;
-    } catch (err) {
-      last = err.message;
-    }
-    if (Date.now() > end) {
-      throw new CheckError(`timed out after ${timeoutMs / 1000} s waiting for ${what} (last: ${JSON.stringify(last)?.slice(0, 300)})`);
-    }
-    await new Promise((r) => setTimeout(r, intervalMs));
-  }
-}
-
-function run(args, { name, capture = false } = {}) {
-  const child = spawn(bin, args, { stdio: ['ignore', capture ? 'pipe' : 'ignore', 'pipe'] });
-  children.add(child);
-  let stderr = '';
-  let stdout = '';
-  child.stderr.on('data', (d) => { stderr = (stderr + d).slice(-8000); });
-  if (capture) child.stdout.on('data', (d) => { stdout += d; });
-  const done = new Promise((res) => {
-    child.on('exit', (code, signal) => { children.delete(child); res({ code, signal, stderr, stdout }); });
-    child.on('error', (err) => { children.delete(child); res({ code: -1, signal: null, stderr: String(err), stdout }); });
-  });
-  child.done = done;
-  child.label = name || args[0];
-  child.stderrText = () => stderr;
-  return child;
-}
-
-async function runOk(args, name) {
-  const r = await run(args, { name }).done;
-  check(r.code === 0, `${name}: exit ${r.code ?? r.signal}: ${r.stderr.trim().slice(-600)}`);
-  return r;
-}
-
-async function stop(child, graceMs = 5000) {
-  if (child.exitCode !== null || child.signalCode !== null) return;
-  child.kill('SIGTERM');
-  const killed = await Promise.race([child.done, new Promise((r) => setTimeout(() => r(null), graceMs))]);
-  if (killed === null) {
-    child.kill('SIGKILL');
-    await child.done;
-  }
-}
-
-async function cleanup() {
-  if (browser) {
-    await browser.close().catch(() => {});
-    browser = null;
-  }
-  await Promise.all([...children].map((c) => stop(c)));
-  if (tmp) rmSync(tmp, { recursive: true, force: true });
-  tmp = null;
-}
-
-process.on('exit', () => {
-  for (const c of children) { try { c.kill('SIGKILL'); } catch { /* gone */ } }
-});
-for (const sig of ['SIGINT', 'SIGTERM']) {
-  process.on(sig, async () => {
-    log(`interrupted (${sig})`);
-    await cleanup();
-    process.exit(130);
-  });
-}
-const watchdog = setTimeout(async () => {
-  log(`FAIL: the whole test exceeded ${timeoutS} s`);
-  await cleanup();
-  process.exit(1);
-}, timeoutS * 1000);
-watchdog.unref();
-
 // ---- server and data ------------------------------------------------------------------------
 let base = '';
 let ingest = '';
-
-async function api(path, { method = 'GET', body, token } = {}) {
-  const headers = { Accept: 'application/json' };
-  if (token) headers.Authorization = `Bearer ${token}`;
-  if (body !== undefined) headers['Content-Type'] = 'application/json';
-  const res = await fetch(new URL(path, base), { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-  const text = await res.text();
-  let json = null;
-  try { json = JSON.parse(text); } catch { /* not JSON */ }
-  if (!res.ok) throw new CheckError(`${method} ${path}: HTTP ${res.status} ${text.slice(0, 300)}`);
-  return json;
-}
-
-async function startServer() {
-  const server = run(['serve', '--http-listen', '127.0.0.1:0', '--ingest-listen', '127.0.0.1:0',
-    '--db', join(tmp, 'e2e.db'), '--web-root', webRoot], { name: 'server' });
-  const m = await waitFor('the server\'s "listening http=… ingest=…" line', () => {
-    if (server.exitCode !== null) throw new Error(`server exited ${server.exitCode}: ${server.stderrText().slice(-600)}`);
-    return server.stderrText().match(/listening http=(\S+) ingest=(\S+) db=(\S+)/);
-  }, { timeoutMs: 20000, intervalMs: 50 });
-  base = `http://${m[1]}/`;
-  ingest = m[2];
-  log(`server: http=${m[1]} ingest=${m[2]}`);
-  return server;
-}
-
-async function createTable(name) {
-  const t = await api('api/v1/tables', { method: 'POST', body: { name, latitude_deg: 39.9 }, token: adminToken });
-  check(typeof t.ingest_token === 'string' && t.ingest_token, `table ${name}: no ingest token in ${JSON.stringify(t)}`);
-  return t.ingest_token;
-}
 
 async function runOf(gyro) {
   const r = await api(`api/v1/runs?gyro=${encodeURIComponent(gyro)}`);
@@ -229,22 +105,20 @@ const dbg = (page, expr) => page.evaluate(expr);
 
 // ---- the test -------------------------------------------------------------------------------
 async function main() {
-  for (const [what, path, hint] of [
+  const absent = missing([
     ['servodrift binary', bin, 'build it (cmake --preset release && cmake --build build/release) or set SERVODRIFT_BIN'],
     ['web/dist/index.html', join(webRoot, 'index.html'), 'run `npm ci && npm run build` in web/'],
     ['web/dist/vendor/uPlot.iife.min.js', join(webRoot, 'vendor', 'uPlot.iife.min.js'), 'run `npm ci && npm run build` in web/'],
     ['chromium', chromiumPath, 'apt-get install chromium, or set CHROMIUM'],
-    ['playwright-core', join(repo, 'web', 'node_modules', 'playwright-core', 'package.json'), 'run `npm ci` in web/'],
-  ]) {
-    if (!existsSync(path)) {
-      log(`FAIL setup: ${what} not found at ${path}: ${hint}`);
-      return false;
-    }
+    ['playwright-core', playwrightPackage, 'run `npm ci` in web/'],
+  ]);
+  if (absent) {
+    log(`FAIL setup: ${absent}`);
+    return false;
   }
-  const require = createRequire(join(repo, 'web', 'package.json'));
-  const { chromium } = require('playwright-core');
+  const chromium = loadChromium();
   mkdirSync(artifacts, { recursive: true });
-  tmp = mkdtempSync(join(tmpdir(), 'servodrift-web-e2e-'));
+  tmp = makeTmp('servodrift-web-e2e-');
   process.env.SERVODRIFT_ADMIN_TOKEN = adminToken;
 
   let complete = null; // the fed, fitted and reported run (the second campaign of E2E-100)
@@ -252,8 +126,8 @@ async function main() {
   let live = null; // the streamed run
   let reportId = null;
   const setupOk = await step('setup: server, two fitted campaigns of one gyro, a report and a live stream', async () => {
-    await startServer();
-    const [tok1, tok2] = [await createTable('E2E-T1'), await createTable('E2E-T2')];
+    ({ base, ingest } = await startServer(join(tmp, 'e2e.db')));
+    const [tok1, tok2] = [(await createTable('E2E-T1')).ingest_token, (await createTable('E2E-T2')).ingest_token];
     const csv = join(tmp, 'campaign.csv');
     await runOk(['simulate', '--days', '3', '--rate-hz', '1', '--seed', '11', '--out', csv], 'simulate');
     await runOk(['feed', '--server', ingest, '--table', 'E2E-T1', '--gyro', 'E2E-100', '--token', tok1, '--quiet', csv], 'feed');
@@ -300,7 +174,7 @@ async function main() {
     check(js.status === 200 && (await js.text()).includes('uPlot'), `GET /vendor/uPlot.iife.min.js: HTTP ${js.status}`);
   });
 
-  browser = await chromium.launch({ executablePath: chromiumPath, headless: true, args: ['--no-sandbox'] });
+  const browser = await launchBrowser(chromium);
   const context = await browser.newContext({ viewport: { width: 1400, height: 1000 } });
   const problems = [];
   const origin = new URL(base).origin;
