@@ -143,6 +143,16 @@ json RunToJson(const RunInfo& r, json schedule = nullptr) {
           {"verdict", r.latest_fit ? FitSummary(*r.latest_fit)["verdict"] : json(nullptr)}};
 }
 
+// A decimated range as GET …/samples and the live stream's samples event
+// send it: {t, theta_x, theta_y, source_count, decimated}.
+json DecimatedJson(const DecimatedSeries& d) {
+  return {{"t", d.points.t_s},
+          {"theta_x", d.points.theta_x_deg},
+          {"theta_y", d.points.theta_y_deg},
+          {"source_count", d.source_count},
+          {"decimated", d.decimated}};
+}
+
 // "t,theta_x,theta_y" row as FormatSamplesCsv writes it (t 6 decimals, angles
 // 9, std::to_chars fixed).
 void AppendCsvRow(std::string& out, const Sample& s) {
@@ -654,14 +664,9 @@ struct Api::Impl {
           st->after = d->points.t_s.back();
           char id[64];
           std::snprintf(id, sizeof id, "%.6f", st->after);
-          const json data = {{"t", d->points.t_s},
-                             {"theta_x", d->points.theta_x_deg},
-                             {"theta_y", d->points.theta_y_deg},
-                             {"source_count", d->source_count},
-                             {"decimated", d->decimated}};
           out += "event: samples\nid: ";
           out += id;
-          out += "\ndata: " + data.dump() + "\n\n";
+          out += "\ndata: " + DecimatedJson(*d).dump() + "\n\n";
         }
       }
       if (st->run_gen != gen &&
@@ -780,11 +785,7 @@ struct Api::Impl {
     }
     auto d = readers.With([&](StoreReader& r) { return r.Decimated(run_id, range, n); });
     if (!d) return reply(Response::FromError(d.error()));
-    reply(Response::Json(200, {{"t", d->points.t_s},
-                               {"theta_x", d->points.theta_x_deg},
-                               {"theta_y", d->points.theta_y_deg},
-                               {"source_count", d->source_count},
-                               {"decimated", d->decimated}}));
+    reply(Response::Json(200, DecimatedJson(*d)));
   }
 
   // The full-resolution range as chunked CSV, one store read per chunk, so
