@@ -16,13 +16,14 @@
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
 #include "server/store.h"
+#include "support/api_fixture.h"
 
 namespace servodrift::server {
 namespace {
 
 using nlohmann::json;
 
-constexpr char kAdmin[] = "test-admin-token";
+constexpr const char* kAdmin = test_support::kAdminToken;
 
 std::string Fixed(double v, int decimals) {
   char buf[64];
@@ -34,32 +35,13 @@ std::string CsvLine(double t, double x, double y) {
   return Fixed(t, 6) + "," + Fixed(x, 9) + "," + Fixed(y, 9) + "\n";
 }
 
-class ApiTest : public ::testing::Test {
+class ApiTest : public test_support::ApiFixture {
  protected:
   void SetUp() override {
-    auto store = Store::Open(":memory:");
-    ASSERT_TRUE(store.ok()) << store.error().message;
-    writer_ = std::make_unique<IngestWriter>(std::move(store).value(), &metrics_);
-    ApiOptions o;
-    o.admin_token = kAdmin;
-    api_ = std::make_unique<Api>(o, writer_.get(), &metrics_);
+    ASSERT_NO_FATAL_FAILURE(ApiFixture::SetUp());
     // Whole seconds, four days ago: inside the accepted time range.
     t0_ = std::floor(NowUnixSeconds() / 86400.0) * 86400.0 - 4 * 86400.0;
   }
-  void TearDown() override {
-    api_->Stop();
-    writer_->Stop();
-  }
-
-  Response Call(const std::string& method, const std::string& target, const std::string& body = "",
-                const std::string& token = kAdmin, const std::string& type = "") {
-    Request r = MakeRequest(method, target, body);
-    if (!token.empty()) r.headers["authorization"] = "Bearer " + token;
-    if (!type.empty()) r.headers["content-type"] = type;
-    return api_->Call(std::move(r));
-  }
-
-  static json Body(const Response& r) { return json::parse(r.body); }
 
   // Creates table "T1" and a run; returns {id, token}.
   std::pair<std::int64_t, std::string> MakeRun(const std::string& serial = "G-1") {
@@ -76,9 +58,6 @@ class ApiTest : public ::testing::Test {
     return {j["id"].get<std::int64_t>(), j["ingest_token"].get<std::string>()};
   }
 
-  Metrics metrics_;
-  std::unique_ptr<IngestWriter> writer_;
-  std::unique_ptr<Api> api_;
   double t0_ = 0;
 };
 

@@ -49,6 +49,7 @@
 #include "server/ingest_writer.h"
 #include "server/metrics.h"
 #include "server/store.h"
+#include "support/http_client.h"
 #include "support/live_service.h"
 #include "support/process.h"
 #include "support/temp_dir.h"
@@ -214,44 +215,7 @@ HttpsReply Https(std::uint16_t port, TlsContext& client, const std::string& meth
 }
 
 // A plain TCP client: sends raw bytes, reads until the server closes.
-class RawClient {
- public:
-  explicit RawClient(std::uint16_t port) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(port);
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
-  }
-  ~RawClient() { ::close(fd_); }
-  RawClient(const RawClient&) = delete;
-  RawClient& operator=(const RawClient&) = delete;
-
-  bool connected() const { return connected_; }
-  bool Send(const std::string& s) {
-    return ::send(fd_, s.data(), s.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(s.size());
-  }
-  // Everything the server sent until it closed (EOF or reset); nullopt if it
-  // did not close within `timeout`.
-  std::optional<std::string> ReadUntilClosed(std::chrono::milliseconds timeout) {
-    const auto end = std::chrono::steady_clock::now() + timeout;
-    std::string got;
-    while (std::chrono::steady_clock::now() < end) {
-      pollfd p{fd_, POLLIN, 0};
-      if (::poll(&p, 1, 20) <= 0) continue;
-      char buf[4096];
-      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
-      if (n <= 0) return got;
-      got.append(buf, static_cast<std::size_t>(n));
-    }
-    return std::nullopt;
-  }
-
- private:
-  int fd_ = -1;
-  bool connected_ = false;
-};
+using RawClient = test_support::HttpClient;
 
 template <class Pred>
 bool WaitFor(Pred pred, std::chrono::milliseconds timeout = kWaitLimit) {

@@ -19,6 +19,7 @@
 #include "server/metrics.h"
 #include "server/static_files.h"
 #include "server/store.h"
+#include "support/api_fixture.h"
 #include "support/http_client.h"
 #include "support/temp_dir.h"
 
@@ -30,7 +31,7 @@ using nlohmann::json;
 using test_support::HttpClient;
 using test_support::TempDir;
 
-constexpr char kAdmin[] = "test-admin-token";
+constexpr const char* kAdmin = test_support::kAdminToken;
 
 void WriteFile(const fs::path& p, const std::string& text) {
   fs::create_directories(p.parent_path());
@@ -132,15 +133,10 @@ TEST_F(StaticFilesTest, LoadErrorsNameTheDirectory) {
 }
 
 // An Api on an in-memory store, with a run to stream.
-class LiveTest : public ::testing::Test {
+class LiveTest : public test_support::ApiFixture {
  protected:
   void SetUp() override {
-    auto store = Store::Open(":memory:");
-    ASSERT_TRUE(store.ok()) << store.error().message;
-    writer_ = std::make_unique<IngestWriter>(std::move(store).value(), &metrics_);
-    ApiOptions o;
-    o.admin_token = kAdmin;
-    api_ = std::make_unique<Api>(o, writer_.get(), &metrics_);
+    ASSERT_NO_FATAL_FAILURE(ApiFixture::SetUp());
     t0_ = std::floor(NowUnixSeconds() / 86400.0) * 86400.0 - 2 * 86400.0;
     Call("POST", "/api/v1/tables", R"({"name": "T1", "latitude_deg": 45.5})");
     Response r = Call("POST", "/api/v1/runs", R"({"gyro": "G-LIVE", "table": "T1"})");
@@ -148,18 +144,6 @@ class LiveTest : public ::testing::Test {
     const json j = json::parse(r.body);
     run_ = j["id"].get<std::int64_t>();
     token_ = j["ingest_token"].get<std::string>();
-  }
-  void TearDown() override {
-    api_->Stop();
-    writer_->Stop();
-  }
-
-  Response Call(const std::string& method, const std::string& target, const std::string& body = "",
-                const std::string& token = kAdmin, const std::string& type = "") {
-    Request r = MakeRequest(method, target, body);
-    if (!token.empty()) r.headers["authorization"] = "Bearer " + token;
-    if (!type.empty()) r.headers["content-type"] = type;
-    return api_->Call(std::move(r));
   }
 
   // Posts samples t0 + i, i in [from, to), and waits for the 200.
@@ -187,9 +171,6 @@ class LiveTest : public ::testing::Test {
     return json::parse(text.substr(data + 6, end - data - 6));
   }
 
-  Metrics metrics_;
-  std::unique_ptr<IngestWriter> writer_;
-  std::unique_ptr<Api> api_;
   double t0_ = 0;
   std::int64_t run_ = 0;
   std::string token_;

@@ -49,18 +49,27 @@ class HttpClient {
     return true;
   }
 
-  // True when the server closed the connection (EOF) within `timeout`.
-  bool ClosedWithin(std::chrono::milliseconds timeout) {
+  // Everything received until the server closed the connection (EOF or
+  // reset), including bytes already buffered; nullopt if it did not close
+  // within `timeout`.
+  std::optional<std::string> ReadUntilClosed(std::chrono::milliseconds timeout) {
     const auto end = std::chrono::steady_clock::now() + timeout;
+    std::string got = std::move(buf_);
+    buf_.clear();
     while (std::chrono::steady_clock::now() < end) {
       pollfd p{fd_, POLLIN, 0};
-      if (::poll(&p, 1, 20) > 0) {
-        char tmp[4096];
-        const ssize_t n = ::recv(fd_, tmp, sizeof tmp, 0);
-        if (n <= 0) return true;
-      }
+      if (::poll(&p, 1, 20) <= 0) continue;
+      char tmp[4096];
+      const ssize_t n = ::recv(fd_, tmp, sizeof tmp, 0);
+      if (n <= 0) return got;
+      got.append(tmp, static_cast<std::size_t>(n));
     }
-    return false;
+    return std::nullopt;
+  }
+
+  // True when the server closed the connection (EOF) within `timeout`.
+  bool ClosedWithin(std::chrono::milliseconds timeout) {
+    return ReadUntilClosed(timeout).has_value();
   }
 
   // Reads until the bytes received so far contain `needle` (for a stream

@@ -1,0 +1,54 @@
+// A test fixture: the HTTP API's handlers on an in-memory store, called
+// directly (no socket). Tests derive from it and add their own data.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <utility>
+
+#include "server/api.h"
+#include "server/ingest_writer.h"
+#include "server/metrics.h"
+#include "server/store.h"
+
+namespace servodrift::test_support {
+
+inline constexpr char kAdminToken[] = "test-admin-token";
+
+class ApiFixture : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto store = server::Store::Open(":memory:");
+    ASSERT_TRUE(store.ok()) << store.error().message;
+    writer_ = std::make_unique<server::IngestWriter>(std::move(store).value(), &metrics_);
+    server::ApiOptions o;
+    o.admin_token = kAdminToken;
+    api_ = std::make_unique<server::Api>(o, writer_.get(), &metrics_);
+  }
+  void TearDown() override {
+    api_->Stop();
+    writer_->Stop();
+  }
+
+  // One request: method, target, body, bearer token (default the admin
+  // token; "" for none) and content type ("" for none).
+  server::Response Call(const std::string& method, const std::string& target,
+                        const std::string& body = "", const std::string& token = kAdminToken,
+                        const std::string& type = "") {
+    server::Request r = server::MakeRequest(method, target, body);
+    if (!token.empty()) r.headers["authorization"] = "Bearer " + token;
+    if (!type.empty()) r.headers["content-type"] = type;
+    return api_->Call(std::move(r));
+  }
+
+  static nlohmann::json Body(const server::Response& r) { return nlohmann::json::parse(r.body); }
+
+  server::Metrics metrics_;
+  std::unique_ptr<server::IngestWriter> writer_;
+  std::unique_ptr<server::Api> api_;
+};
+
+}  // namespace servodrift::test_support
