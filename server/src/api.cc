@@ -273,10 +273,13 @@ struct Api::Impl {
   }
 
   // Submits a write whose result is a core::Result<T>; `then` gets it after
-  // COMMIT (on the writer thread) and replies. Commit failure → error reply;
-  // full queue → 503.
+  // COMMIT (on the writer thread) and replies. Commit failure → error reply
+  // (a storage failure: 503 storage_unavailable); full queue → 503. While
+  // storage is failing (IngestWriter::degraded) writes are refused at once
+  // with 503 storage_unavailable: the writer's probe finds out when it works.
   template <typename T, typename Op, typename Then>
   void SubmitWrite(const Reply& reply, std::size_t samples, Op op, Then then) {
+    if (writer->degraded()) return reply(Response::StorageUnavailable(writer->health().reason));
     auto result = std::make_shared<std::optional<core::Result<T>>>();
     const bool queued = writer->TrySubmit(
         [result, op = std::move(op)](Store& s) mutable { result->emplace(op(s)); },
@@ -381,6 +384,14 @@ struct Api::Impl {
   }
 
   void Readyz(Request&, const PathParams&, Reply reply) {
+    if (const StorageHealth h = writer->health(); h.degraded) {
+      Response r =
+          Response::Error(503, "not_ready",
+                          "storage failing (" + h.kind + ") since " + UtcIso8601(h.since_s) + ": " +
+                              h.reason + "; writes are refused or retried, nothing is acked");
+      r.headers.emplace_back("Retry-After", "5");
+      return reply(std::move(r));
+    }
     auto v = readers.With([](StoreReader& r) { return r.SchemaVersion(); });
     if (!v) return reply(Response::Error(503, "not_ready", v.error().message));
     if (*v != LatestSchemaVersion()) {

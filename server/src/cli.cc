@@ -34,6 +34,7 @@
 #include "core/units.h"
 #include "server/backup.h"
 #include "server/csv.h"
+#include "server/db_check.h"
 #include "server/feed.h"
 #include "server/fit_report.h"
 #include "server/serve.h"
@@ -734,6 +735,49 @@ int RunBackup(BackupArgs a) {
   return kExitOk;
 }
 
+// `servodrift check [--db PATH] [--full]` (see server/db_check.h).
+struct CheckArgs {
+  std::string db;
+  bool full = false;
+};
+
+CLI::App* AddCheck(CLI::App& app, CheckArgs& a) {
+  CLI::App* cmd = app.add_subcommand(
+      "check",
+      "Check the service database for corruption (SQLite quick_check, or integrity_check with "
+      "--full) on a read-only connection, safe beside a running server. Exit 0 when intact, "
+      "2 when corrupt or unreadable (restore a backup: see `servodrift backup --help`).");
+  cmd->add_option("--db", a.db,
+                  "database to check (default: $SERVODRIFT_DB, else ./var/servodrift.db)");
+  cmd->add_flag("--full", a.full, "also check every index entry against its row (slower)");
+  return cmd;
+}
+
+int RunCheck(CheckArgs a) {
+  if (a.db.empty()) {
+    const char* env = std::getenv("SERVODRIFT_DB");
+    a.db = env != nullptr && *env != 0 ? env : "./var/servodrift.db";
+  }
+  if (!std::filesystem::exists(a.db)) {
+    std::fprintf(stderr, "servodrift check: no database at %s\n", a.db.c_str());
+    return kExitData;
+  }
+  auto report = CheckDatabase(a.db, a.full ? CheckDepth::kFull : CheckDepth::kQuick);
+  if (!report) {
+    const std::string& code = report.error().code;
+    const bool corrupt = code == "sqlite_corrupt" || code == "sqlite_notadb";
+    std::fprintf(stderr, "servodrift check: %s: %s: %s\n", a.db.c_str(),
+                 corrupt ? "CORRUPT" : "cannot check", report.error().message.c_str());
+    return kExitData;
+  }
+  for (const std::string& p : report->problems) {
+    std::fprintf(stderr, "servodrift check: %s: %s\n", a.db.c_str(), p.c_str());
+  }
+  std::fprintf(stderr, "servodrift check: %s: %s (%s check, %.2f s)\n", a.db.c_str(),
+               report->ok ? "ok" : "CORRUPT", a.full ? "full" : "quick", report->seconds);
+  return report->ok ? kExitOk : kExitData;
+}
+
 int RunCli(int argc, char** argv) {
   CLI::App app{
       "servodrift " SERVODRIFT_VERSION
@@ -754,6 +798,8 @@ int RunCli(int argc, char** argv) {
   CLI::App* feed_cmd = AddFeed(app, feed);
   BackupArgs backup;
   CLI::App* backup_cmd = AddBackup(app, backup);
+  CheckArgs check;
+  CLI::App* check_cmd = AddCheck(app, check);
 
   try {
     app.parse(argc, argv);
@@ -769,6 +815,7 @@ int RunCli(int argc, char** argv) {
     if (serve.parsed()) return serve.Run();
     if (feed_cmd->parsed()) return RunFeedCommand(feed);
     if (backup_cmd->parsed()) return RunBackup(backup);
+    if (check_cmd->parsed()) return RunCheck(check);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "servodrift: internal error: %s\n", e.what());
     return kExitData;

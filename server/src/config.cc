@@ -79,6 +79,17 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     c.tls_cert = v;
   } else if (key == "tls_key") {
     c.tls_key = v;
+  } else if (key == "startup_check") {
+    if (v != "quick" && v != "full" && v != "off") {
+      return "startup_check: expected quick, full or off, got '" + v + "'";
+    }
+    c.startup_check = v;
+  } else if (key == "startup_check_timeout_s") {
+    auto s = ParseNumber<double>(value);
+    if (!s || !(*s > 0) || *s > 86400) {
+      return "startup_check_timeout_s: expected seconds in (0, 86400], got '" + v + "'";
+    }
+    c.startup_check_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
   } else {
     return "unknown key '" + std::string(key) + "'";
   }
@@ -183,6 +194,7 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
       {"SERVODRIFT_WEB_ROOT", "web_root"},
       {"SERVODRIFT_TLS_CERT", "tls_cert"},
       {"SERVODRIFT_TLS_KEY", "tls_key"},
+      {"SERVODRIFT_STARTUP_CHECK", "startup_check"},
   };
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {

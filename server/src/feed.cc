@@ -26,6 +26,7 @@
 #include <utility>
 #include <vector>
 
+#include "server/json_util.h"
 #include "server/tls.h"
 
 namespace servodrift::server {
@@ -374,16 +375,6 @@ std::string TlsIoFailure(const SSL* ssl, int err) {
   return DescribeTlsFailure(ssl, "TLS error " + std::to_string(err));
 }
 
-std::string FormatUtc(double t_s) {
-  if (!std::isfinite(t_s)) return "?";
-  const std::time_t t = static_cast<std::time_t>(std::floor(t_s));
-  std::tm tm{};
-  if (gmtime_r(&t, &tm) == nullptr) return "?";
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
 double Seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
 class Feeder {
@@ -413,6 +404,12 @@ class Feeder {
     if (!s_.error) s_.error = core::Error{std::move(code), std::move(message)};
   }
   void TryConnect();
+  // A refused hello the server means as "not now" (retry_ms, or the words of
+  // servers that predate it).
+  static bool TemporaryRefusal(const ServerMessage& reply);
+  // The next connection attempt: after the jittered backoff (which doubles),
+  // and no sooner than `at_least`.
+  void ScheduleRetry(milliseconds at_least);
   bool Handshake(std::string& why);
   void CloseConnection();
   bool AwaitHello(ServerMessage& reply, std::string& why);
@@ -447,6 +444,8 @@ class Feeder {
   std::string last_failure_;
   bool first_hello_ = true;
   bool acked_on_connection_ = false;
+  bool refusal_noticed_ = false;  // a temporary refusal was reported
+  bool busy_noticed_ = false;     // a {"busy"} since the last ack was reported
 
   std::deque<Entry> window_;
   std::int64_t conn_line_ = 0;
@@ -495,11 +494,23 @@ void Feeder::TryConnect() {
     }
     if (secured && AwaitHello(reply, why)) {
       if (reply.kind == ServerMessage::Kind::kHelloRefused) {
-        Fail("hello_refused", "the server refused the hello: " + reply.error);
         CloseConnection();
+        if (!TemporaryRefusal(reply)) {
+          Fail("hello_refused", "the server refused the hello: " + reply.error);
+          return;
+        }
+        // Refused for now (connection cap, storage failing, shutting down):
+        // wait as the server says, at least the backoff, then try again.
+        last_failure_ = "hello refused for now: " + reply.error;
+        if (!refusal_noticed_) {
+          observer_->OnNotice(last_failure_ + "; retrying");
+          refusal_noticed_ = true;
+        }
+        ScheduleRetry(milliseconds(reply.retry_ms.value_or(0)));
         return;
       }
       // Accepted.
+      refusal_noticed_ = false;
       connected_ = true;
       acked_on_connection_ = false;
       conn_line_ = 1;
@@ -532,9 +543,25 @@ void Feeder::TryConnect() {
     why = fd.error().message;
   }
   last_failure_ = why;
+  ScheduleRetry(milliseconds(0));
+}
+
+bool Feeder::TemporaryRefusal(const ServerMessage& reply) {
+  if (reply.retry_ms) return true;
+  // Servers that predate retry_ms said so only in words.
+  for (std::string_view temporary :
+       {"too many connections", "internal error", "server shutting down", "storage unavailable"}) {
+    if (reply.error.starts_with(temporary)) return true;
+  }
+  return false;
+}
+
+void Feeder::ScheduleRetry(milliseconds at_least) {
   const double b = static_cast<double>(backoff_.count());
-  const double wait = std::uniform_real_distribution<double>(b / 2, b)(rng_);
-  next_attempt_ = Clock::now() + milliseconds(static_cast<std::int64_t>(wait));
+  const auto wait =
+      std::max(at_least, milliseconds(static_cast<std::int64_t>(
+                             std::uniform_real_distribution<double>(b / 2, b)(rng_))));
+  next_attempt_ = Clock::now() + wait;
   backoff_ = std::min(backoff_ * 2, o_.backoff_max);
 }
 
@@ -831,6 +858,7 @@ void Feeder::Handle(std::string_view line) {
   switch (m->kind) {
     case ServerMessage::Kind::kAck: {
       acked_on_connection_ = true;
+      busy_noticed_ = false;
       if (m->t) s_.last_acked_t = m->t;
       while (!window_.empty() && window_.front().conn_line <= m->lines) {
         if (!window_.front().rejected) ++s_.acked;
@@ -852,6 +880,17 @@ void Feeder::Handle(std::string_view line) {
       }
       break;
     }
+    case ServerMessage::Kind::kBusy:
+      // The server keeps the lines and retries storing them: keep waiting
+      // (Receive reset the ack timeout), say so once per episode.
+      ++s_.busy;
+      if (!busy_noticed_) {
+        observer_->OnNotice("server: " + m->error + "; it keeps the " +
+                            std::to_string(window_.size()) +
+                            " unacknowledged lines and retries storing them");
+        busy_noticed_ = true;
+      }
+      break;
     case ServerMessage::Kind::kHelloOk:
     case ServerMessage::Kind::kHelloRefused:
       observer_->OnNotice("ignoring an unexpected hello answer: " + std::string(line));
@@ -988,7 +1027,7 @@ class StderrObserver final : public FeedObserver {
     char buf[64];
     std::snprintf(buf, sizeof buf, "  %.0f samples/s", rate);
     line += buf;
-    if (s.last_acked_t) line += "  (last t " + FormatUtc(*s.last_acked_t) + ")";
+    if (s.last_acked_t) line += "  (last t " + UtcIso8601(*s.last_acked_t) + ")";
     std::fprintf(stderr, "\r%s\x1b[K", line.c_str());
     std::fflush(stderr);
     shown_ = true;

@@ -107,9 +107,15 @@ std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t) {
   return json{{"ok", true}, {"run", run}, {"last_t", Num(last_t)}}.dump();
 }
 
-std::string FormatHelloRefused(std::string_view error) {
-  return json{{"ok", false}, {"error", std::string(error)}}.dump(-1, ' ', false,
-                                                                 json::error_handler_t::replace);
+std::string FormatHelloRefused(std::string_view error, std::optional<std::int64_t> retry_ms) {
+  json j{{"ok", false}, {"error", std::string(error)}};
+  if (retry_ms) j["retry_ms"] = *retry_ms;
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
+std::string FormatBusy(std::string_view reason, std::int64_t retry_ms) {
+  return json{{"busy", std::string(reason)}, {"retry_ms", retry_ms}}.dump(
+      -1, ' ', false, json::error_handler_t::replace);
 }
 
 std::string FormatLineError(std::string_view error, std::int64_t line) {
@@ -151,6 +157,15 @@ core::Result<ServerMessage> ParseServerMessage(std::string_view line) {
     }
     m.kind = ServerMessage::Kind::kHelloRefused;
     if (auto e = j.find("error"); e != j.end() && e->is_string()) m.error = e->get<std::string>();
+    if (auto r = integer("retry_ms"); r && *r >= 0) m.retry_ms = *r;
+    return m;
+  }
+  if (auto busy = j.find("busy"); busy != j.end()) {
+    auto r = integer("retry_ms");
+    if (!busy->is_string() || !r || *r < 0) return bad("busy without reason/retry_ms");
+    m.kind = ServerMessage::Kind::kBusy;
+    m.error = busy->get<std::string>();
+    m.retry_ms = *r;
     return m;
   }
   if (auto ack = j.find("ack"); ack != j.end()) {

@@ -54,11 +54,16 @@ constexpr std::size_t kReadChunkBytes = 64 * 1024;
 constexpr std::size_t kMaxQueuedOutputBytes = 1024 * 1024;
 // Retry period when the writer queue is full.
 constexpr auto kSubmitRetry = std::chrono::milliseconds(5);
+// Retry of a batch that met a storage failure: exponential backoff.
+constexpr auto kStorageRetryInitial = std::chrono::milliseconds(100);
+constexpr auto kStorageRetryMax = std::chrono::milliseconds(5000);
+// What a temporarily refused hello tells the client to wait.
+constexpr std::int64_t kHelloRetryMs = 1000;
 // How long a closing connection discards input before the socket is closed.
 constexpr auto kLinger = std::chrono::seconds(1);
 
 const std::string& RefusedLine() {
-  static const std::string kLine = FormatHelloRefused("too many connections") + "\n";
+  static const std::string kLine = FormatHelloRefused("too many connections", kHelloRetryMs) + "\n";
   return kLine;
 }
 
@@ -93,7 +98,7 @@ struct HelloOutcome {
   std::optional<double> last_t;
   bool created = false;
   std::optional<std::string> refused;  // reason sent to the client
-  std::optional<std::string> failed;   // storage error (logged; client told "internal error")
+  std::optional<core::Error> failed;   // storage or internal error (logged; client told to retry)
 };
 
 }  // namespace
@@ -381,7 +386,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
     if (closed_) return;
     if (state_.Submit(apply, done, 0)) return;
     // Writer queue full (or stopping): retry unless the server is going down.
-    if (state_.stopping.load()) return RefuseHello("server shutting down");
+    if (state_.stopping.load()) return RefuseHello("server shutting down", kHelloRetryMs);
     retry_timer_.expires_after(kSubmitRetry);
     retry_timer_.async_wait([self = shared_from_this(), apply = std::move(apply),
                              done = std::move(done)](const error_code& ec) mutable {
@@ -396,11 +401,11 @@ class Connection : public std::enable_shared_from_this<Connection> {
     std::int64_t run_id = 0;
     if (h.run) {
       auto ok = reader.CheckRunToken(*h.run, h.token);
-      if (!ok) return void(out.failed = ok.error().message);
+      if (!ok) return void(out.failed = ok.error());
       // One message for a wrong token and an unknown run: ids cannot be probed.
       if (!*ok) return void(out.refused = "unknown run or wrong token");
       auto run = reader.GetRun(*h.run);
-      if (!run) return void(out.failed = run.error().message);
+      if (!run) return void(out.failed = run.error());
       if (run->status != RunStatus::kActive) {
         out.refused = "run " + std::to_string(*h.run) + " is " +
                       std::string(RunStatusName(run->status)) + ", not active";
@@ -409,27 +414,28 @@ class Connection : public std::enable_shared_from_this<Connection> {
       run_id = *h.run;
     } else {
       auto ok = reader.CheckTableToken(h.table, h.token);
-      if (!ok) return void(out.failed = ok.error().message);
+      if (!ok) return void(out.failed = ok.error());
       if (!*ok) return void(out.refused = "unknown table or wrong token");
       auto id = store.OpenOrResumeRun(h.table, h.gyro, &out.created);
-      if (!id) return void(out.failed = id.error().message);
+      if (!id) return void(out.failed = id.error());
       run_id = *id;
     }
     auto last = reader.LastSampleTime(run_id);
-    if (!last) return void(out.failed = last.error().message);
+    if (!last) return void(out.failed = last.error());
     out.last_t = *last;
     out.run = run_id;
   }
 
   void OnHelloDone(const HelloOutcome& outcome, const Status& commit) {
     if (closed_) return;
-    if (!commit) {
-      spdlog::error("ingest {}: hello commit failed: {}", peer_, commit.error().message);
-      return RefuseHello("internal error");
-    }
-    if (outcome.failed) {
-      spdlog::error("ingest {}: hello failed: {}", peer_, *outcome.failed);
-      return RefuseHello("internal error");
+    // A failure of the store (or any other internal one) is temporary for
+    // the client: it is told to come back, never that its hello is wrong.
+    if (!commit || outcome.failed) {
+      const core::Error& e = !commit ? commit.error() : *outcome.failed;
+      spdlog::error("ingest {}: hello failed: {}", peer_, e.message);
+      return RefuseHello(
+          IsStorageFailure(e) ? "storage unavailable: " + e.message : std::string("internal error"),
+          kHelloRetryMs);
     }
     if (outcome.refused || !outcome.run) return RefuseHello(outcome.refused.value_or("refused"));
     run_id_ = *outcome.run;
@@ -443,10 +449,10 @@ class Connection : public std::enable_shared_from_this<Connection> {
     Pump();
   }
 
-  void RefuseHello(const std::string& reason) {
+  void RefuseHello(const std::string& reason, std::optional<std::int64_t> retry_ms = std::nullopt) {
     if (state_.metrics != nullptr) state_.metrics->ingest_hello_refused.Inc();
     spdlog::info("ingest {}: hello refused: {}", peer_, reason);
-    Send(FormatHelloRefused(reason));
+    Send(FormatHelloRefused(reason, retry_ms));
     stop_reading_ = true;
     fatal_ = true;
     if (reading_) StopReading();
@@ -457,6 +463,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
 
   void SubmitPending() {
     auto job = std::make_shared<InsertJob>();
+    job->submitted_before = submitted_lines_;
     job->batch = std::move(pending_);
     pending_ = Batch{};
     job->batch.last_line = processed_lines_;
@@ -493,6 +500,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
 
   struct InsertJob {
     Batch batch;
+    std::int64_t submitted_before = 0;  // submitted_lines_ before this batch
     std::optional<core::Result<InsertResult>> result;
   };
 
@@ -500,15 +508,23 @@ class Connection : public std::enable_shared_from_this<Connection> {
     in_flight_ = false;
     if (closed_) return;
     Batch& b = job.batch;
-    std::string failure;
+    std::optional<core::Error> failure;
     if (!commit) {
-      failure = commit.error().message;
+      failure = commit.error();
     } else if (!job.result) {
-      failure = "write did not run";
+      failure = core::Error{"internal", "write did not run"};
     } else if (!*job.result) {
-      failure = job.result->error().message;
+      failure = job.result->error();
     }
-    if (!failure.empty()) return FailBatch(b, failure);
+    if (failure) {
+      // Final only when the run itself refuses the data; a failure of the
+      // store (or anything unexpected) is retried, never rejected per line.
+      if (failure->code == "run_not_active" || failure->code == "not_found") {
+        return FailBatch(b, failure->message);
+      }
+      return RetryBatch(job, *failure);
+    }
+    storage_backoff_ = std::chrono::milliseconds(0);
     const InsertResult& res = job.result->value();
     std::vector<LineError> errors = std::move(b.errors);
     for (const auto* list : {&res.invalid, &res.conflicts}) {
@@ -544,8 +560,40 @@ class Connection : public std::enable_shared_from_this<Connection> {
     Send(std::move(out));
   }
 
-  // The batch was not stored: every one of its lines gets an error line, then
-  // the connection closes (the client resends from its last ack).
+  // The batch met a storage failure: nothing of it was stored. It goes back
+  // in front of the lines read since, the client is told {"busy":…}, reading
+  // stops (the pending bound holds the client back), and the batch is
+  // submitted again after a backoff — until it commits or the connection
+  // ends, its lines unacked (the client resends them on its next connection).
+  void RetryBatch(InsertJob& job, const core::Error& e) {
+    Batch b = std::move(job.batch);
+    const auto append = [](auto& to, auto& from) {
+      to.insert(to.end(), std::make_move_iterator(from.begin()),
+                std::make_move_iterator(from.end()));
+    };
+    append(b.samples, pending_.samples);
+    append(b.lines, pending_.lines);
+    append(b.errors, pending_.errors);
+    pending_ = std::move(b);
+    submitted_lines_ = job.submitted_before;
+    storage_backoff_ = storage_backoff_.count() == 0
+                           ? kStorageRetryInitial
+                           : std::min(storage_backoff_ * 2, kStorageRetryMax);
+    spdlog::warn("ingest {}: run {}: {} samples not stored yet ({}); retrying in {} ms", peer_,
+                 run_id_, pending_.samples.size(), e.message, storage_backoff_.count());
+    Send(
+        FormatBusy((IsStorageFailure(e) ? "storage unavailable: " : "not stored yet: ") + e.message,
+                   storage_backoff_.count()));
+    retry_armed_ = true;
+    retry_timer_.expires_after(storage_backoff_);
+    retry_timer_.async_wait([self = shared_from_this()](const error_code& ec) {
+      self->retry_armed_ = false;
+      if (!ec) self->Pump();
+    });
+  }
+
+  // The batch cannot be stored (the run is not active any more, or gone):
+  // every one of its lines gets an error line, then the connection closes.
   void FailBatch(const Batch& b, const std::string& why) {
     spdlog::warn("ingest {}: run {}: batch of {} samples not stored: {}", peer_, run_id_,
                  b.samples.size(), why);
@@ -710,9 +758,10 @@ class Connection : public std::enable_shared_from_this<Connection> {
 
   MaybeTlsStream<tcp::socket> stream_;
   net::any_io_executor strand_;
-  net::steady_timer read_timer_;   // hello deadline, idle timeout, linger
-  net::steady_timer write_timer_;  // per-write timeout
-  net::steady_timer retry_timer_;  // writer queue full
+  net::steady_timer read_timer_;                  // hello deadline, idle timeout, linger
+  net::steady_timer write_timer_;                 // per-write timeout
+  net::steady_timer retry_timer_;                 // writer queue full, storage failing
+  std::chrono::milliseconds storage_backoff_{0};  // 0 while storage works
   IngestState& state_;
   std::string peer_;
 

@@ -4,6 +4,8 @@
 #include <spdlog/spdlog.h>
 
 #include <exception>
+#include <optional>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -57,13 +59,28 @@ std::size_t IngestWriter::queued_jobs() const {
   return queue_.size();
 }
 
+StorageHealth IngestWriter::health() const {
+  std::lock_guard lock(health_mu_);
+  return health_;
+}
+
 void IngestWriter::Loop() {
   std::vector<Job> batch;
   for (;;) {
     {
       std::unique_lock lock(mu_);
-      cv_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
-      if (queue_.empty()) return;  // stopping and drained
+      const auto ready = [this] { return stopping_ || !queue_.empty(); };
+      if (degraded()) {
+        cv_.wait_for(lock, options_.probe_interval, ready);
+      } else {
+        cv_.wait(lock, ready);
+      }
+      if (queue_.empty()) {
+        if (stopping_) return;  // stopping and drained
+        lock.unlock();
+        Probe();  // degraded and idle
+        continue;
+      }
       while (!queue_.empty() && batch.size() < options_.max_batch_jobs) {
         queued_samples_ -= queue_.front().samples;
         batch.push_back(std::move(queue_.front()));
@@ -71,27 +88,7 @@ void IngestWriter::Loop() {
       }
       if (metrics_ != nullptr) metrics_->queue_depth.Set(static_cast<std::int64_t>(queue_.size()));
     }
-    Status commit = OkStatus();
-    {
-      std::lock_guard store_lock(store_mu_);
-      core::Result<Transaction> tx = store_->Begin();
-      if (!tx) {
-        commit = tx.error();
-        spdlog::error("writer: BEGIN failed: {}", tx.error().message);
-      } else {
-        for (Job& job : batch) {
-          try {
-            job.apply(*store_);
-          } catch (const std::exception& e) {
-            spdlog::error("writer: job failed: {}", e.what());
-          } catch (...) {
-            spdlog::error("writer: job failed with a non-standard exception");
-          }
-        }
-        commit = tx.value().Commit();
-        if (!commit) spdlog::error("writer: COMMIT failed: {}", commit.error().message);
-      }
-    }
+    const Status commit = ApplyGroup(batch);
     generation_.fetch_add(1, std::memory_order_acq_rel);
     const auto now = std::chrono::steady_clock::now();
     if (metrics_ != nullptr) {
@@ -108,6 +105,102 @@ void IngestWriter::Loop() {
       }
     }
     batch.clear();
+  }
+}
+
+Status IngestWriter::ApplyGroup(std::vector<Job>& batch) {
+  const StorageFailureTally& tally = ThreadStorageFailures();
+  const std::uint64_t before = tally.count;
+  Status commit = OkStatus();
+  {
+    std::lock_guard store_lock(store_mu_);
+    core::Result<Transaction> tx = store_->Begin();
+    // After a storage failure SQLite may roll back the whole transaction; the
+    // jobs after it must not then run in autocommit, one commit each.
+    const auto lost = [&]() -> std::optional<core::Error> {
+      if (store_->db().InTransaction()) return std::nullopt;
+      return tally.count > before
+                 ? tally.last
+                 : core::Error{"sqlite_abort", "the group transaction was rolled back"};
+    };
+    if (!tx) {
+      commit = tx.error();
+      spdlog::error("writer: BEGIN failed: {}", tx.error().message);
+    } else {
+      for (Job& job : batch) {
+        if (auto e = lost()) {
+          commit = *e;
+          break;
+        }
+        try {
+          job.apply(*store_);
+        } catch (const std::exception& e) {
+          spdlog::error("writer: job failed: {}", e.what());
+        } catch (...) {
+          spdlog::error("writer: job failed with a non-standard exception");
+        }
+      }
+      if (commit) {
+        if (auto e = lost()) commit = *e;
+      }
+      if (commit) {
+        commit = tx.value().Commit();
+        if (!commit) spdlog::error("writer: COMMIT failed: {}", commit.error().message);
+      } else {
+        spdlog::error("writer: group of {} jobs rolled back: {}", batch.size(),
+                      commit.error().message);
+      }
+    }
+  }
+  NoteOutcome(commit, before, /*probe=*/false);
+  return commit;
+}
+
+void IngestWriter::Probe() {
+  const std::uint64_t before = ThreadStorageFailures().count;
+  Status s = OkStatus();
+  {
+    std::lock_guard store_lock(store_mu_);
+    core::Result<Transaction> tx = store_->Begin();
+    if (!tx) {
+      s = tx.error();
+    } else {
+      s = store_->Probe();
+      if (s) s = tx.value().Commit();
+    }
+  }
+  NoteOutcome(s, before, /*probe=*/true);
+}
+
+void IngestWriter::NoteOutcome(const Status& commit, std::uint64_t failures_before, bool probe) {
+  const StorageFailureTally& tally = ThreadStorageFailures();
+  const bool failed = !commit || tally.count != failures_before;
+  if (!failed) {
+    if (!degraded()) return;
+    std::lock_guard lock(health_mu_);
+    spdlog::warn("writer: storage recovered after {:.1f} s ({})",
+                 NowUnixSeconds() - health_.since_s, health_.reason);
+    health_.degraded = false;
+    degraded_.store(false, std::memory_order_release);
+    if (metrics_ != nullptr) metrics_->storage_degraded.Set(0);
+    return;
+  }
+  const core::Error& e = !commit ? commit.error() : tally.last;
+  const std::string kind(IsStorageFailure(e) ? StorageFailureKind(e) : "other");
+  std::lock_guard lock(health_mu_);
+  if (!health_.degraded) {
+    spdlog::error("writer: storage failing ({}): {}; writes are retried, not acknowledged", kind,
+                  e.message);
+    health_.since_s = NowUnixSeconds();
+  }
+  health_.degraded = true;
+  health_.kind = kind;
+  health_.reason = e.message;
+  if (!probe) ++health_.failures;
+  degraded_.store(true, std::memory_order_release);
+  if (metrics_ != nullptr) {
+    metrics_->storage_degraded.Set(1);
+    if (!probe) metrics_->CountStorageError(kind);
   }
 }
 

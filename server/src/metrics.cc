@@ -74,6 +74,17 @@ std::uint64_t Metrics::HttpRequests(const std::string& route, int status) const 
   return it == http_requests_.end() ? 0 : it->second;
 }
 
+void Metrics::CountStorageError(const std::string& kind) {
+  std::lock_guard lock(http_mu_);
+  ++storage_errors_[kind];
+}
+
+std::uint64_t Metrics::StorageErrors(const std::string& kind) const {
+  std::lock_guard lock(http_mu_);
+  auto it = storage_errors_.find(kind);
+  return it == storage_errors_.end() ? 0 : it->second;
+}
+
 std::string Metrics::RenderPrometheus() const {
   std::string out;
   out.reserve(4096);
@@ -111,9 +122,18 @@ std::string Metrics::RenderPrometheus() const {
          u(scheduled_insufficient_data.value()));
   Scalar(out, "gauge", "jobs_queued", "Scheduled window jobs waiting in the job table.",
          std::to_string(jobs_queued.value()));
+  Scalar(out, "gauge", "storage_degraded",
+         "1 while storage fails (disk full, I/O error, ...): writes are retried, not acked.",
+         std::to_string(storage_degraded.value()));
+  std::lock_guard lock(http_mu_);
+  out += "# HELP servodrift_storage_errors_total Storage failures met by the writer, by kind.\n";
+  out += "# TYPE servodrift_storage_errors_total counter\n";
+  for (const auto& [kind, n] : storage_errors_) {
+    out += "servodrift_storage_errors_total{kind=\"" + EscapeLabel(kind) + "\"} " +
+           std::to_string(n) + "\n";
+  }
   out += "# HELP servodrift_http_requests_total HTTP requests by route and status.\n";
   out += "# TYPE servodrift_http_requests_total counter\n";
-  std::lock_guard lock(http_mu_);
   for (const auto& [key, n] : http_requests_) {
     out += "servodrift_http_requests_total{route=\"" + EscapeLabel(key.first) + "\",status=\"" +
            std::to_string(key.second) + "\"} " + std::to_string(n) + "\n";

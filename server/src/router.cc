@@ -125,8 +125,22 @@ Response Response::Error(int status, const std::string& code, const std::string&
   return Json(status, json{{"error", {{"code", code}, {"message", message}}}});
 }
 
+namespace {
+// A failure of the store ("sqlite_*" codes; server/sqlite.h IsStorageFailure,
+// which this room cannot include): the request may succeed later.
+bool IsStorageFailureCode(std::string_view code) { return code.starts_with("sqlite_"); }
+}  // namespace
+
 Response Response::FromError(const core::Error& e) {
+  if (IsStorageFailureCode(e.code)) return StorageUnavailable(e.message);
   return Error(HttpStatusForError(e), e.code, e.message);
+}
+
+Response Response::StorageUnavailable(const std::string& reason) {
+  Response r = Error(503, "storage_unavailable",
+                     "storage is failing (" + reason + "); nothing was stored, retry later");
+  r.headers.emplace_back("Retry-After", "5");
+  return r;
 }
 
 int HttpStatusForError(const core::Error& e) {
@@ -171,9 +185,9 @@ int HttpStatusForError(const core::Error& e) {
       {"queue_full", 503},
       {"unavailable", 503},
       {"shutting_down", 503},
-      {"sqlite_busy", 503},
-      {"sqlite_locked", 503},
+      {"storage_unavailable", 503},
   };
+  if (IsStorageFailureCode(e.code)) return 503;
   auto it = kStatus.find(e.code);
   return it == kStatus.end() ? 500 : it->second;
 }

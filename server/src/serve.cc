@@ -24,6 +24,7 @@
 #include <string>
 
 #include "server/api.h"
+#include "server/db_check.h"
 #include "server/http.h"
 #include "server/ingest_server.h"
 #include "server/ingest_writer.h"
@@ -194,9 +195,40 @@ int RunServe(const ConfigOverrides& flags) {
       return kExitRuntime;
     }
   }
-  auto store = Store::Open(config.db_path);
+  if (config.db_path != ":memory:" && config.startup_check != "off" &&
+      std::filesystem::exists(config.db_path)) {
+    const CheckDepth depth =
+        config.startup_check == "full" ? CheckDepth::kFull : CheckDepth::kQuick;
+    auto checked = CheckDatabase(config.db_path, depth, config.startup_check_timeout);
+    if (!checked || !checked->problems.empty()) {
+      std::string what = !checked ? checked.error().message : checked->problems.front();
+      if (checked && checked->problems.size() > 1) {
+        what += " (and " + std::to_string(checked->problems.size() - 1) + " more)";
+      }
+      spdlog::error(
+          "database {} is corrupt: {}; not serving it. Restore the newest backup (README: "
+          "Backup and restore); `servodrift check --db {}` lists the problems",
+          config.db_path, what, config.db_path);
+      return kExitRuntime;
+    }
+    if (!checked->completed) {
+      spdlog::warn("database {}: {} check not finished within {:.0f} s; serving anyway",
+                   config.db_path, config.startup_check,
+                   std::chrono::duration<double>(config.startup_check_timeout).count());
+    } else {
+      spdlog::info("database {}: {} check ok in {:.2f} s", config.db_path, config.startup_check,
+                   checked->seconds);
+    }
+  }
+  StoreOptions store_options;
+  store_options.holder = "servodrift serve";
+  auto store = Store::Open(config.db_path, store_options);
   if (!store) {
-    spdlog::error("cannot open database {}: {}", config.db_path, store.error().message);
+    if (store.error().code == "database_in_use") {
+      spdlog::error("{}", store.error().message);
+    } else {
+      spdlog::error("cannot open database {}: {}", config.db_path, store.error().message);
+    }
     return kExitRuntime;
   }
 

@@ -86,12 +86,28 @@ core::Error ConnectionError(sqlite3* db, int rc, std::string_view context) {
 
 }  // namespace
 
+namespace {
+thread_local StorageFailureTally t_storage_failures;
+}  // namespace
+
 core::Error SqliteError(int result_code, std::string_view message) {
   std::string code = "sqlite_";
   code += PrimaryCodeName(result_code & 0xff);
-  return core::Error{std::move(code), message.empty() ? std::string(sqlite3_errstr(result_code))
-                                                      : std::string(message)};
+  core::Error e{std::move(code),
+                message.empty() ? std::string(sqlite3_errstr(result_code)) : std::string(message)};
+  ++t_storage_failures.count;
+  t_storage_failures.last = e;
+  return e;
 }
+
+bool IsStorageFailure(const core::Error& e) { return e.code.starts_with("sqlite_"); }
+
+std::string_view StorageFailureKind(const core::Error& e) {
+  if (!IsStorageFailure(e)) return {};
+  return std::string_view(e.code).substr(7);
+}
+
+const StorageFailureTally& ThreadStorageFailures() { return t_storage_failures; }
 
 // --- Statement ---------------------------------------------------------------
 
@@ -227,7 +243,8 @@ core::Result<Database> Database::Open(const std::string& path, const DatabaseOpt
     if (options.create) flags |= SQLITE_OPEN_CREATE;
   }
   sqlite3* handle = nullptr;
-  const int rc = sqlite3_open_v2(path.c_str(), &handle, flags, nullptr);
+  const int rc = sqlite3_open_v2(path.c_str(), &handle, flags,
+                                 options.vfs.empty() ? nullptr : options.vfs.c_str());
   db.db_ = handle;  // closed by ~Database even on failure
   if (rc != SQLITE_OK) return ConnectionError(handle, rc, "opening " + path);
   sqlite3_extended_result_codes(handle, 1);

@@ -1233,8 +1233,10 @@ struct Store::Impl {
   }
 };
 
-Store::Store(Database db, const StoreOptions& options)
-    : db_(std::move(db)), max_block_(std::clamp(options.max_block_samples, 16, 65536)) {
+Store::Store(WriterLock lock, Database db, const StoreOptions& options)
+    : lock_(std::move(lock)),
+      db_(std::move(db)),
+      max_block_(std::clamp(options.max_block_samples, 16, 65536)) {
   reader_ = std::make_unique<StoreReader>(&db_);
   db_.SetRollbackHook([this] { tails_stale_ = true; });
 }
@@ -1248,11 +1250,18 @@ core::Result<std::unique_ptr<Store>> Store::Open(const std::string& path,
   o.busy_timeout_ms = options.busy_timeout_ms;
   o.page_size = options.page_size;
   o.wal_autocheckpoint_pages = options.wal_autocheckpoint_pages;
+  o.vfs = options.vfs;
+  WriterLock lock;
+  if (path != ":memory:" && !path.empty()) {
+    auto locked = WriterLock::Acquire(path, options.holder);
+    if (!locked.ok()) return locked.error();
+    lock = std::move(locked).value();
+  }
   auto db = Database::Open(path, o);
   if (!db.ok()) return db.error();
   auto applied = ApplyMigrations(db.value());
   if (!applied.ok()) return applied.error();
-  return std::unique_ptr<Store>(new Store(std::move(db).value(), options));
+  return std::unique_ptr<Store>(new Store(std::move(lock), std::move(db).value(), options));
 }
 
 void Store::DropTailsIfStale() {
@@ -1265,6 +1274,14 @@ void Store::DropTailsIfStale() {
 core::Result<Transaction> Store::Begin() {
   DropTailsIfStale();
   return db_.Begin();
+}
+
+Status Store::Probe() {
+  SD_TRY_STMT(st, db_,
+              "INSERT INTO writer_probe(id, at) VALUES (1, ?1) "
+              "ON CONFLICT(id) DO UPDATE SET at = excluded.at");
+  st->Bind(1, NowUnixSeconds());
+  return st->Run();
 }
 
 core::Result<CreatedTable> Store::CreateTable(std::string_view name, double latitude_deg) {

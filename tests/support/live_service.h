@@ -86,7 +86,7 @@ class LiveServiceTest : public ::testing::Test {
     std::vector<std::string> argv = {SERVODRIFT_BINARY,
                                      "serve",
                                      "--db",
-                                     Path("lab.db"),
+                                     db_path_.empty() ? Path("lab.db") : db_path_,
                                      "--http-listen",
                                      "127.0.0.1:" + std::to_string(http_port_),
                                      "--ingest-listen",
@@ -195,6 +195,7 @@ class LiveServiceTest : public ::testing::Test {
   }
 
   TempDir dir_{"servodrift_live_service_"};
+  std::string db_path_;  // the database of StartServer; "" = Path("lab.db")
   std::uint16_t http_port_ = 0, ingest_port_ = 0;
   std::unique_ptr<Process> server_;
 };

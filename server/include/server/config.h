@@ -83,6 +83,11 @@ struct ServeConfig {
   std::string web_root;         // dashboard files; empty: see serve.h (installed copy or none)
   std::string tls_cert;         // PEM chain; empty (with tls_key): no TLS
   std::string tls_key;          // PEM private key
+  // Corruption check of an existing database before serving (db_check.h):
+  // "quick" (default), "full" or "off"; a check still running after
+  // startup_check_timeout is reported incomplete and the server starts.
+  std::string startup_check = "quick";
+  std::chrono::milliseconds startup_check_timeout{60'000};
 };
 
 // Values given on the command line; unset fields leave lower sources alone.

@@ -22,8 +22,16 @@
 //    order: in an unsorted source, older lines within that leading run are
 //    skipped too (only at start-up — later reconnects resend the window).
 //  - A refused hello ends the feed at once (no retry: a wrong token does not
-//    become right). No accepted hello for connect_timeout in a row (from the
-//    start or from the last disconnect) ends it too.
+//    become right) — unless the refusal is temporary (it carries retry_ms:
+//    the connection cap, storage failing, a shutdown; or, from servers that
+//    predate retry_ms, says "too many connections", "internal error",
+//    "server shutting down" or "storage unavailable"), which is retried like
+//    a lost connection, no sooner than retry_ms. No accepted hello for
+//    connect_timeout in a row (from the start or from the last disconnect)
+//    ends it too.
+//  - {"busy":…} from the server (it could not store what it received and
+//    retries by itself) keeps every line in the window and counts as an
+//    answer for ack_timeout: the feed waits, it never drops those lines.
 //  - stop (e.g. set by SIGINT/SIGTERM): stop reading the source, wait up to
 //    drain_timeout for the acks of what was sent, then return.
 //  - TLS (FeedOptions::tls or ca_file): every connection does a TLS
@@ -200,6 +208,7 @@ struct FeedSummary {
   std::int64_t unsettled = 0;          // sent but not settled when the feed ended
   std::int64_t connections = 0;        // accepted hellos
   std::int64_t reconnects = 0;         // accepted hellos after the first
+  std::int64_t busy = 0;               // {"busy"} messages: storage failing on the server
   std::optional<double> last_acked_t;  // the newest t of the last ack
   std::int64_t run = 0;                // run id from the last accepted hello
   double elapsed_s = 0;

@@ -15,6 +15,17 @@
 //   server → client  {"ok":true,"run":ID,"last_t":T|null}   hello accepted
 //                    {"ok":false,"error":"..."}              hello refused;
 //                                                            then close
+//                    {"ok":false,"error":"...","retry_ms":N}  refused for
+//                                         now (connection cap, storage
+//                                         failing, shutting down): the client
+//                                         may reconnect after N ms
+//                    {"busy":"...","retry_ms":N}   the server could not store
+//                      what it received (a full disk, an I/O error): it keeps
+//                      the unacknowledged lines, stops reading and retries
+//                      them itself, the next attempt in about N ms. No line
+//                      is rejected for a storage failure: the ack follows once
+//                      they are committed. Sent again at each failed retry,
+//                      so a client can tell a waiting server from a dead one.
 //                    {"error":"...","line":K}   line K was not stored (bad
 //                                               line, invalid or conflicting
 //                                               sample); the stream goes on
@@ -88,19 +99,23 @@ ParsedLine ParseSampleLine(std::string_view line, Sample& out);
 // Server messages (TCP)
 
 std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t);
-std::string FormatHelloRefused(std::string_view error);
+std::string FormatHelloRefused(std::string_view error,
+                               std::optional<std::int64_t> retry_ms = std::nullopt);
+std::string FormatBusy(std::string_view reason, std::int64_t retry_ms);
 std::string FormatLineError(std::string_view error, std::int64_t line);
 std::string FormatAck(std::optional<double> newest_t, std::int64_t count, std::int64_t lines);
 
 struct ServerMessage {
-  enum class Kind { kHelloOk, kHelloRefused, kLineError, kAck };
+  enum class Kind { kHelloOk, kHelloRefused, kLineError, kAck, kBusy };
   Kind kind = Kind::kAck;
   std::int64_t run = 0;     // kHelloOk
   std::optional<double> t;  // kHelloOk: last_t; kAck: newest committed t
   std::int64_t count = 0;   // kAck
   std::int64_t lines = 0;   // kAck
   std::int64_t line = 0;    // kLineError
-  std::string error;        // kHelloRefused, kLineError
+  std::string error;        // kHelloRefused, kLineError; kBusy: the reason
+  // kBusy; kHelloRefused when the refusal is temporary (else nullopt).
+  std::optional<std::int64_t> retry_ms;
 };
 
 // Parses one line sent by the server. Error "bad_message" for anything else.

@@ -11,6 +11,21 @@
 // The queue is bounded in jobs and in samples: TrySubmit refuses (returns
 // false) when full, and the caller answers 503 + Retry-After (HTTP) or stops
 // reading (TCP), so memory never grows without bound.
+//
+// Storage failures (a full disk, an I/O error, a busy or corrupt database:
+// any "sqlite_*" error, IsStorageFailure) are never final for the data. A
+// failed BEGIN or COMMIT fails every job of the group with that error; a
+// failure met inside a job (its own savepoint rolled back) is that job's
+// result. Either way the callers answer "retry" — TCP: the batch is kept and
+// retried with backoff, the client told {"busy":…} (server/ingest_protocol.h);
+// HTTP: 503 storage_unavailable with Retry-After — and nothing is acked. If
+// SQLite rolls back the whole group transaction after such an error, the
+// jobs still to run are not run in autocommit: they fail with the error too.
+// The writer is then *degraded* (health(), /readyz, the storage_degraded
+// gauge, storage_errors_total by kind) until a group commits without any
+// storage failure; while degraded and idle it commits a probe write
+// (Store::Probe) every probe_interval, so it recovers by itself when space
+// returns even when no client is writing.
 #pragma once
 
 #include <atomic>
@@ -22,7 +37,9 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "server/sqlite.h"
 #include "server/store.h"
@@ -35,6 +52,17 @@ struct IngestWriterOptions {
   std::size_t max_queued_jobs = 4096;
   std::size_t max_queued_samples = 4'000'000;  // ≈ 100 MB of Sample structs
   std::size_t max_batch_jobs = 1024;           // jobs per group transaction
+  // While degraded and idle: how often to try a probe write.
+  std::chrono::milliseconds probe_interval{1000};
+};
+
+// The writer's view of storage (IngestWriter::health).
+struct StorageHealth {
+  bool degraded = false;
+  std::string kind;            // StorageFailureKind of the latest failure ("full", ...)
+  std::string reason;          // its message
+  double since_s = 0;          // Unix seconds when the writer became degraded
+  std::uint64_t failures = 0;  // storage failures met since start
 };
 
 class IngestWriter {
@@ -74,6 +102,10 @@ class IngestWriter {
 
   std::size_t queued_jobs() const;
 
+  // Thread-safe snapshot; degraded() is the cheap check for a request path.
+  StorageHealth health() const;
+  bool degraded() const { return degraded_.load(std::memory_order_acquire); }
+
   // Advances after every group transaction (committed or rolled back), before
   // its completions fire. So if a reader reads generation() == g before a
   // database read and later still sees g, nothing was written in between:
@@ -89,6 +121,14 @@ class IngestWriter {
     std::chrono::steady_clock::time_point enqueued;
   };
   void Loop();
+  // Runs one group transaction over `batch`; returns the status every job's
+  // Done gets.
+  Status ApplyGroup(std::vector<Job>& batch);
+  // The degraded writer's recovery probe (Store::Probe in a transaction).
+  void Probe();
+  // Records the outcome of a group or probe (writer thread): degraded when
+  // it failed or met a storage failure, healthy again otherwise.
+  void NoteOutcome(const Status& commit, std::uint64_t failures_before, bool probe);
 
   std::unique_ptr<Store> store_;
   std::string path_;
@@ -100,6 +140,9 @@ class IngestWriter {
   std::size_t queued_samples_ = 0;
   bool stopping_ = false;
   std::atomic<std::uint64_t> generation_{0};
+  std::atomic<bool> degraded_{false};
+  mutable std::mutex health_mu_;  // guards health_
+  StorageHealth health_;
   std::mutex store_mu_;  // held while a group transaction is applied
   std::thread thread_;
 };

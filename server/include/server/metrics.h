@@ -77,6 +77,13 @@ struct Metrics {
   Counter scheduled_fits_failed;
   Counter scheduled_insufficient_data;
   Gauge jobs_queued;
+  // Storage (server/ingest_writer.h): 1 while the writer is degraded.
+  Gauge storage_degraded;
+
+  // Counts one storage failure met by the writer, by kind ("full", "ioerr",
+  // "busy", "corrupt", ...; StorageFailureKind).
+  void CountStorageError(const std::string& kind);
+  std::uint64_t StorageErrors(const std::string& kind) const;
 
   // Counts one HTTP request by route pattern (e.g. "GET /api/v1/runs/{id}",
   // "unmatched" for 404s) and status code.
@@ -88,8 +95,9 @@ struct Metrics {
   std::string RenderPrometheus() const;
 
  private:
-  mutable std::mutex http_mu_;
+  mutable std::mutex http_mu_;  // guards http_requests_ and storage_errors_
   std::map<std::pair<std::string, int>, std::uint64_t> http_requests_;  // bounded by routes
+  std::map<std::string, std::uint64_t> storage_errors_;                 // bounded by SQLite's codes
 };
 
 }  // namespace servodrift::server

@@ -65,8 +65,12 @@ struct Response {
   static Response Text(int status, std::string body, std::string content_type = "text/plain");
   // {"error": {"code", "message"}} with the given status.
   static Response Error(int status, const std::string& code, const std::string& message);
-  // The same with HttpStatusForError(e).
+  // The same with HttpStatusForError(e); a storage failure ("sqlite_*") is
+  // StorageUnavailable, never a 500.
   static Response FromError(const core::Error& e);
+  // 503 storage_unavailable with Retry-After: nothing was stored, the same
+  // request may succeed later (server/ingest_writer.h).
+  static Response StorageUnavailable(const std::string& reason);
 };
 
 // The HTTP status of an internal error code (core, storage, API). Unknown

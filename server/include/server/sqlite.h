@@ -40,6 +40,27 @@ inline Status OkStatus() { return std::monostate{}; }
 // by SQLite's own description of the code (sqlite3_errstr).
 core::Error SqliteError(int result_code, std::string_view message = {});
 
+// True for an error of the store itself ("sqlite_*": a full disk, an I/O
+// error, a busy or corrupt database), as opposed to an error about the data
+// ("invalid_argument", "not_found", a conflict). A storage failure says
+// nothing about the write that met it: callers never turn it into a final
+// rejection, but into a retryable answer (see server/ingest_writer.h).
+bool IsStorageFailure(const core::Error& e);
+
+// The kind of a storage failure for metrics and /readyz: SQLite's primary
+// code name ("full", "ioerr", "busy", "corrupt", ...); "" for other errors.
+std::string_view StorageFailureKind(const core::Error& e);
+
+// Storage failures made by SqliteError on the calling thread since it
+// started: how many, and the latest. The writer thread compares the count
+// before and after a group transaction, so that a failure met by any write
+// of the group is seen even when the caller handled it and COMMIT succeeded.
+struct StorageFailureTally {
+  std::uint64_t count = 0;
+  core::Error last;
+};
+const StorageFailureTally& ThreadStorageFailures();
+
 // PRAGMA synchronous for a write connection. kFull (default) makes every
 // COMMIT durable across power loss; kNormal in WAL mode may lose the last
 // commits on power loss but never corrupts.
@@ -66,6 +87,9 @@ struct DatabaseOptions {
   int page_size = 0;
   // PRAGMA wal_autocheckpoint in pages; 0 keeps SQLite's default (1000).
   int wal_autocheckpoint_pages = 0;
+  // Name of a registered SQLite VFS to open the file through ("" = the
+  // default). Tests use a fault-injecting one (tests/support/fault_vfs.h).
+  std::string vfs;
 };
 
 class Database;

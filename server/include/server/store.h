@@ -35,6 +35,7 @@
 #include "core/series.h"
 #include "server/csv.h"  // Sample {t_s, theta_x_deg, theta_y_deg}
 #include "server/sqlite.h"
+#include "server/writer_lock.h"
 
 namespace servodrift::server {
 
@@ -442,13 +443,19 @@ struct StoreOptions {
   // Samples per stored block (24 bytes each). Bigger blocks mean fewer rows;
   // smaller ones cheaper tail rewrites. Clamped to [16, 65536].
   int max_block_samples = 1024;
+  // Who this writer is, for the message a second writer gets (WriterLock).
+  std::string holder = "servodrift";
+  // See DatabaseOptions::vfs.
+  std::string vfs;
 };
 
 class Store {
  public:
   // Opens (creating if needed) the database at `path` (or ":memory:"), with
   // WAL, the requested synchronous mode, foreign keys, and applies pending
-  // migrations.
+  // migrations. A file database is locked for this writer first
+  // (server/writer_lock.h): while the Store lives, another Store::Open of
+  // the same file fails with "database_in_use" naming the holder.
   static core::Result<std::unique_ptr<Store>> Open(const std::string& path,
                                                    const StoreOptions& options = {});
 
@@ -554,6 +561,10 @@ class Store {
   // counting). "not_found" if no such running job.
   Status ReleaseJob(std::int64_t job_id);
 
+  // Rewrites the one row of writer_probe: a write that shows whether storage
+  // takes writes (IngestWriter's recovery probe). sqlite_* errors.
+  Status Probe();
+
   // The read API on the writer connection (sees this connection's
   // uncommitted writes).
   StoreReader& reader() { return *reader_; }
@@ -566,13 +577,14 @@ class Store {
   struct Impl;  // insert machinery (store.cc)
   friend struct Impl;
 
-  Store(Database db, const StoreOptions& options);
+  Store(WriterLock lock, Database db, const StoreOptions& options);
   // Forgets the in-memory tails if a rollback happened (tails_stale_).
   void DropTailsIfStale();
   core::Result<std::int64_t> InsertFit(const FitSpec& fit, bool stale,
                                        const std::optional<std::string>& window_key,
                                        std::string_view status);
 
+  WriterLock lock_;  // released after db_ is closed (declared first)
   Database db_;
   int max_block_;
   std::unique_ptr<StoreReader> reader_;
