@@ -161,6 +161,14 @@ class Session : public std::enable_shared_from_this<Session> {
   // if never answered. The header has passed its limits here; a declared
   // body over the limit already failed with body_limit (413, body unread).
   void OnHeader(beast::error_code ec, std::size_t) {
+    if (!ec && !SupportedTransferCoding()) {
+      // The body cannot be delimited: answer and close, never read it as the
+      // next request (request smuggling).
+      return SendError(501, "not_implemented",
+                       "Transfer-Encoding '" +
+                           std::string(parser_->get()[http::field::transfer_encoding]) +
+                           "' is not supported (only chunked)");
+    }
     if (ec || parser_->is_done()) return OnRead(ec, 0);
     const auto expect = parser_->get()[http::field::expect];
     if (beast::iequals(expect, "100-continue")) {
@@ -173,6 +181,21 @@ class Session : public std::enable_shared_from_this<Session> {
       return;
     }
     ReadBody();
+  }
+
+  // No Transfer-Encoding, or exactly "chunked" (one coding, any case).
+  bool SupportedTransferCoding() const {
+    const auto& h = parser_->get();
+    std::size_t n = 0;
+    for (auto it = h.find(http::field::transfer_encoding);
+         it != h.end() && it->name() == http::field::transfer_encoding; ++it) {
+      ++n;
+      beast::string_view v = it->value();
+      while (!v.empty() && (v.front() == ' ' || v.front() == '\t')) v.remove_prefix(1);
+      while (!v.empty() && (v.back() == ' ' || v.back() == '\t')) v.remove_suffix(1);
+      if (n > 1 || !beast::iequals(v, "chunked")) return false;
+    }
+    return true;
   }
 
   void ReadBody() {

@@ -146,6 +146,33 @@ TEST_F(HttpServerTest, OversizedBodyIs413AndHeaderIs431) {
   }
 }
 
+// A transfer coding the server cannot decode leaves the body undelimited:
+// 501 and close, and the body's bytes are never run as a second request.
+TEST_F(HttpServerTest, UnknownTransferCodingIs501AndClosesTheConnection) {
+  Start();
+  const std::string smuggled = "GET /smuggled HTTP/1.1\r\nHost: x\r\n\r\n";
+  for (const std::string coding : {"xchunked", "gzip, chunked", "chunked, gzip", "identity"}) {
+    Client c(port_);
+    ASSERT_TRUE(c.Send("POST /x HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: " + coding + "\r\n\r\n" +
+                       smuggled));
+    auto r = c.Read();
+    ASSERT_TRUE(r) << coding;
+    EXPECT_EQ(r->status, 501) << coding;
+    EXPECT_NE(r->body.find("not_implemented"), std::string::npos) << coding;
+    EXPECT_FALSE(c.Read(500ms)) << coding << ": the body was answered as a request";
+    EXPECT_TRUE(c.ClosedWithin(2000ms)) << coding;
+  }
+  // Chunked (any case) still works.
+  Client c(port_);
+  ASSERT_TRUE(
+      c.Send("POST /x HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: Chunked\r\n\r\n"
+             "3\r\nxyz\r\n0\r\n\r\n"));
+  auto r = c.Read();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  EXPECT_EQ(r->body, "POST /x 3");
+}
+
 // curl sends `Expect: 100-continue` for bodies over 1 MB and waits ~1 s for
 // the interim answer before sending the body.
 TEST_F(HttpServerTest, ExpectContinueIsAnsweredBeforeTheBody) {
