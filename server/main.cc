@@ -1,3 +1,3 @@
-#include "server/cli.h"
+#include "app/cli.h"
 
 int main(int argc, char** argv) { return servodrift::server::RunCli(argc, argv); }

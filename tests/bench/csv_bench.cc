@@ -9,7 +9,7 @@
 
 #include "core/series.h"
 #include "core/simulator.h"
-#include "server/csv.h"
+#include "wire/csv.h"
 
 namespace {
 

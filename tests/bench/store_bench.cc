@@ -22,8 +22,8 @@
 #include <string>
 #include <vector>
 
-#include "server/sqlite.h"
-#include "server/store.h"
+#include "storage/sqlite.h"
+#include "storage/store.h"
 #include "support/temp_dir.h"
 
 namespace {

@@ -13,8 +13,8 @@ set(SERVODRIFT_FUZZ_SANITIZE address,undefined)
 set(SERVODRIFT_FUZZ_FLAGS -fno-sanitize-recover=all -fno-omit-frame-pointer)
 
 add_library(servodrift_fuzz_parsers OBJECT
-  ${PROJECT_SOURCE_DIR}/server/src/csv.cc
-  ${PROJECT_SOURCE_DIR}/server/src/ingest_protocol.cc)
+  ${PROJECT_SOURCE_DIR}/server/wire/csv.cc
+  ${PROJECT_SOURCE_DIR}/server/wire/ingest_protocol.cc)
 target_include_directories(servodrift_fuzz_parsers
   PUBLIC ${PROJECT_SOURCE_DIR}/server/include ${PROJECT_SOURCE_DIR}/core/include)
 target_link_libraries(servodrift_fuzz_parsers PUBLIC nlohmann_json::nlohmann_json)

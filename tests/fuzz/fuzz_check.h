@@ -9,7 +9,7 @@
 #include <cstdlib>
 #include <string_view>
 
-#include "server/csv.h"
+#include "wire/csv.h"
 
 // Aborts with the failed condition; a macro for __FILE__/__LINE__/#cond.
 #define FUZZ_CHECK(cond)                                                                  \

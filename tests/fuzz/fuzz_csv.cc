@@ -15,8 +15,8 @@
 #include <string_view>
 
 #include "fuzz_check.h"
-#include "server/csv.h"
-#include "server/ingest_protocol.h"
+#include "wire/csv.h"
+#include "wire/ingest_protocol.h"
 
 namespace servodrift::fuzz {
 namespace {

@@ -16,7 +16,7 @@
 #include <string_view>
 
 #include "fuzz_check.h"
-#include "server/ingest_protocol.h"
+#include "wire/ingest_protocol.h"
 
 namespace servodrift::fuzz {
 namespace {

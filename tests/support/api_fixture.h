@@ -9,10 +9,10 @@
 #include <string>
 #include <utility>
 
-#include "server/api.h"
-#include "server/ingest_writer.h"
-#include "server/metrics.h"
-#include "server/store.h"
+#include "api/api.h"
+#include "storage/ingest_writer.h"
+#include "metrics/metrics.h"
+#include "storage/store.h"
 
 namespace servodrift::test_support {
 

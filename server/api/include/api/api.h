@@ -1,0 +1,75 @@
+// The JSON HTTP API of `servodrift serve` (issue 3 §4) on the Store: the
+// route table and its handlers. Transport-free: Handle() takes a Request and
+// replies a Response, so tests call it without a socket.
+//
+// Threads: Handle() may be called from any thread (the HTTP I/O threads).
+// Reads run on the calling thread on a pooled StoreReader (file database) or
+// on the writer's connection between group commits (":memory:"). Writes are
+// jobs of the IngestWriter, answered after COMMIT. Fits run on a fixed
+// worker pool (boost::asio::thread_pool), never on an I/O thread; at most
+// max_pending_fits wait or run, beyond that 503 "busy".
+#pragma once
+
+#include <cstddef>
+#include <memory>
+#include <string>
+
+#include "app/config.h"
+#include "net/router.h"
+
+namespace servodrift::server {
+
+class IngestWriter;
+class Scheduler;
+class StaticFiles;
+struct Metrics;
+
+struct ApiOptions {
+  std::string admin_token;  // required (non-empty) for admin routes
+  std::string read_token;   // empty: reads open
+  int fit_threads = 2;
+  std::size_t max_pending_fits = 8;
+  // Samples listed by GET …/samples when max_points is not given, and its cap.
+  int default_max_points = 2000;
+  int max_max_points = 1'000'000;
+  // Residual points kept with a stored fit (decimated min/max per bucket).
+  int stored_residual_points = 20'000;
+  // The campaign scheduler (optional, borrowed; must outlive the Api): poked
+  // after every committed sample batch and run finish, and asked for the data
+  // rate shown in a run's schedule.
+  Scheduler* scheduler = nullptr;
+  // The dashboard (optional, borrowed; must outlive the Api): a GET outside
+  // /api/, /healthz, /readyz and /metrics is answered from these files.
+  // Without it, GET / says how to install the dashboard.
+  const StaticFiles* web = nullptr;
+};
+
+class Api {
+ public:
+  // Borrows `writer` and `metrics` (both must outlive the Api). Opens reader
+  // connections lazily on writer->db_path() unless it is ":memory:".
+  Api(ApiOptions options, IngestWriter* writer, Metrics* metrics);
+  // Stop().
+  ~Api();
+  Api(const Api&) = delete;
+  Api& operator=(const Api&) = delete;
+
+  // The RequestHandler of the HTTP server: the dashboard's files, else the
+  // route table. Replies exactly once.
+  void Handle(Request req, Reply reply);
+
+  // Handle() and wait: for tests and in-process callers.
+  Response Call(Request req);
+
+  // Stops taking fits, waits for those queued or running, joins the pool.
+  // Idempotent. Call before stopping the writer.
+  void Stop();
+
+  const Router& router() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace servodrift::server

@@ -1,0 +1,255 @@
+// Settings of `servodrift serve` (see app/config.h).
+#include "app/config.h"
+
+#include <charconv>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <utility>
+
+namespace servodrift::server {
+namespace {
+
+std::string_view Trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) {
+    s.remove_suffix(1);
+  }
+  return s;
+}
+
+template <typename T>
+std::optional<T> ParseNumber(std::string_view s) {
+  T v{};
+  const char* end = s.data() + s.size();
+  auto [p, ec] = std::from_chars(s.data(), end, v);
+  if (ec != std::errc() || p != end) return std::nullopt;
+  return v;
+}
+
+// Applies one setting. Returns an error message (without location) or
+// nullopt. `key` uses the config-file names.
+std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::string_view value) {
+  const std::string v(value);
+  if (key == "http_listen" || key == "ingest_listen") {
+    auto a = ParseListenAddress(v);
+    if (!a) return a.error().message;
+    (key == "http_listen" ? c.http_listen : c.ingest_listen) = v;
+  } else if (key == "db") {
+    if (v.empty()) return std::string("db: empty path");
+    c.db_path = v;
+  } else if (key == "admin_token") {
+    c.admin_token = v;
+  } else if (key == "read_token") {
+    c.read_token = v;
+  } else if (key == "workers") {
+    auto n = ParseNumber<int>(value);
+    if (!n || *n < 1 || *n > 256) return "workers: expected an integer 1..256, got '" + v + "'";
+    c.worker_threads = *n;
+  } else if (key == "log_format") {
+    if (v != "text" && v != "json") return "log_format: expected text or json, got '" + v + "'";
+    c.log_format = v;
+  } else if (key == "header_limit_bytes" || key == "body_limit_bytes" || key == "max_connections") {
+    auto n = ParseNumber<std::size_t>(value);
+    if (!n || *n == 0) return std::string(key) + ": expected a positive integer, got '" + v + "'";
+    if (key == "header_limit_bytes") c.limits.header_limit_bytes = *n;
+    if (key == "body_limit_bytes") c.limits.body_limit_bytes = *n;
+    if (key == "max_connections") c.limits.max_connections = *n;
+  } else if (key == "read_timeout_s") {
+    auto s = ParseNumber<double>(value);
+    if (!s || !(*s > 0) || *s > 86400) {
+      return "read_timeout_s: expected seconds in (0, 86400], got '" + v + "'";
+    }
+    c.limits.read_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
+  } else if (key == "ingest_idle_timeout_s") {
+    auto s = ParseNumber<double>(value);
+    if (!s || !(*s > 0) || *s > 7 * 86400) {
+      return "ingest_idle_timeout_s: expected seconds in (0, 604800], got '" + v + "'";
+    }
+    c.ingest_idle_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
+  } else if (key == "report_time") {
+    auto t = ParseTimeOfDay(value);
+    if (!t) return "report_time: expected HH:MM (00:00..23:59), got '" + v + "'";
+    c.report_time = *t;
+  } else if (key == "reports_dir") {
+    c.reports_dir = v;
+  } else if (key == "web_root") {
+    c.web_root = v;
+  } else if (key == "tls_cert") {
+    c.tls_cert = v;
+  } else if (key == "tls_key") {
+    c.tls_key = v;
+  } else {
+    return "unknown key '" + std::string(key) + "'";
+  }
+  return std::nullopt;
+}
+
+// Where tls_cert and tls_key were last set ("FILE:LINE" or the variable), for
+// the both-or-neither check once every source is applied.
+struct TlsOrigins {
+  std::string cert, key;
+  bool cert_in_file = false, key_in_file = false;
+
+  void Note(std::string_view setting, std::string where, bool in_file) {
+    if (setting == "tls_cert") {
+      cert = std::move(where);
+      cert_in_file = in_file;
+    } else if (setting == "tls_key") {
+      key = std::move(where);
+      key_in_file = in_file;
+    }
+  }
+};
+
+core::Result<ServeConfig> ParseText(std::string_view text, const std::string& name,
+                                    ServeConfig into, TlsOrigins* origins) {
+  int line_no = 0;
+  while (!text.empty()) {
+    const std::size_t nl = text.find('\n');
+    std::string_view line = text.substr(0, nl);
+    text = nl == std::string_view::npos ? std::string_view() : text.substr(nl + 1);
+    ++line_no;
+    line = Trim(line);
+    if (line.empty() || line.front() == '#') continue;
+    const auto where = name + ":" + std::to_string(line_no) + ": ";
+    const std::size_t eq = line.find('=');
+    if (eq == std::string_view::npos) {
+      return core::Error{"config_parse", where + "expected 'key = value'"};
+    }
+    const std::string_view key = Trim(line.substr(0, eq));
+    std::string_view value = Trim(line.substr(eq + 1));
+    if (key.empty()) return core::Error{"config_parse", where + "missing key before '='"};
+    if (value.size() >= 2 && value.front() == '"' && value.back() == '"') {
+      value = value.substr(1, value.size() - 2);
+    } else if (!value.empty() && value.front() == '"') {
+      return core::Error{"config_parse", where + "unterminated quoted value"};
+    }
+    if (auto err = Apply(into, key, value)) return core::Error{"config_parse", where + *err};
+    if (origins != nullptr) origins->Note(key, name + ":" + std::to_string(line_no), true);
+  }
+  return into;
+}
+
+}  // namespace
+
+std::optional<TimeOfDay> ParseTimeOfDay(std::string_view text) {
+  const std::size_t colon = text.find(':');
+  if (colon == std::string_view::npos || colon == 0 || colon > 2) return std::nullopt;
+  const std::string_view mm = text.substr(colon + 1);
+  if (mm.size() != 2) return std::nullopt;
+  auto h = ParseNumber<unsigned>(text.substr(0, colon));
+  auto m = ParseNumber<unsigned>(mm);
+  if (!h || !m || *h > 23 || *m > 59) return std::nullopt;
+  return TimeOfDay{static_cast<int>(*h), static_cast<int>(*m)};
+}
+
+EnvLookup ProcessEnv() {
+  return [](const char* name) -> std::optional<std::string> {
+    const char* v = std::getenv(name);  // NOLINT(concurrency-mt-unsafe): read at start
+    if (v == nullptr) return std::nullopt;
+    return std::string(v);
+  };
+}
+
+core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::string& name,
+                                          ServeConfig into) {
+  return ParseText(text, name, std::move(into), nullptr);
+}
+
+core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLookup& env) {
+  ServeConfig c;
+  TlsOrigins tls_from;
+  if (flags.config_file) {
+    std::ifstream in(*flags.config_file, std::ios::binary);
+    if (!in)
+      return core::Error{"config_io", "cannot read config file '" + *flags.config_file + "'"};
+    std::stringstream ss;
+    ss << in.rdbuf();
+    auto parsed = ParseText(ss.str(), *flags.config_file, std::move(c), &tls_from);
+    if (!parsed) return parsed.error();
+    c = std::move(parsed).value();
+  }
+  static constexpr std::pair<const char*, const char*> kEnv[] = {
+      {"SERVODRIFT_HTTP_LISTEN", "http_listen"},
+      {"SERVODRIFT_INGEST_LISTEN", "ingest_listen"},
+      {"SERVODRIFT_DB", "db"},
+      {"SERVODRIFT_ADMIN_TOKEN", "admin_token"},
+      {"SERVODRIFT_READ_TOKEN", "read_token"},
+      {"SERVODRIFT_WORKERS", "workers"},
+      {"SERVODRIFT_LOG_FORMAT", "log_format"},
+      {"SERVODRIFT_REPORT_TIME", "report_time"},
+      {"SERVODRIFT_REPORTS_DIR", "reports_dir"},
+      {"SERVODRIFT_WEB_ROOT", "web_root"},
+      {"SERVODRIFT_TLS_CERT", "tls_cert"},
+      {"SERVODRIFT_TLS_KEY", "tls_key"},
+  };
+  for (const auto& [var, key] : kEnv) {
+    if (auto v = env(var)) {
+      if (auto err = Apply(c, key, *v)) {
+        return core::Error{"config_value", std::string(var) + ": " + *err};
+      }
+      tls_from.Note(key, var, false);
+    }
+  }
+  // TLS needs both files; one alone is a mistake, named where it was made.
+  if (c.tls_cert.empty() != c.tls_key.empty()) {
+    const bool cert = !c.tls_cert.empty();
+    const std::string& where = cert ? tls_from.cert : tls_from.key;
+    const bool in_file = cert ? tls_from.cert_in_file : tls_from.key_in_file;
+    const std::string what =
+        cert ? "tls_cert is set but tls_key is not" : "tls_key is set but tls_cert is not";
+    return core::Error{in_file ? "config_parse" : "config_value",
+                       where + ": " + what + " (TLS needs both, or neither)"};
+  }
+  const auto flag = [&](const char* name, const char* key,
+                        const std::optional<std::string>& v) -> std::optional<core::Error> {
+    if (!v) return std::nullopt;
+    if (auto err = Apply(c, key, *v))
+      return core::Error{"config_value", std::string(name) + ": " + *err};
+    return std::nullopt;
+  };
+  if (auto e = flag("--http-listen", "http_listen", flags.http_listen)) return *e;
+  if (auto e = flag("--ingest-listen", "ingest_listen", flags.ingest_listen)) return *e;
+  if (auto e = flag("--db", "db", flags.db_path)) return *e;
+  if (auto e = flag("--log-format", "log_format", flags.log_format)) return *e;
+  if (auto e = flag("--web-root", "web_root", flags.web_root)) return *e;
+  if (flags.worker_threads) {
+    if (auto e = flag("--workers", "workers", std::to_string(*flags.worker_threads))) return *e;
+  }
+  return c;
+}
+
+core::Result<ListenAddress> ParseListenAddress(std::string_view text) {
+  const auto bad = [&](const std::string& why) {
+    return core::Error{"bad_listen", "bad listen address '" + std::string(text) + "': " + why};
+  };
+  ListenAddress a;
+  std::string_view port;
+  if (!text.empty() && text.front() == '[') {
+    const std::size_t close = text.find(']');
+    if (close == std::string_view::npos || close + 1 >= text.size() || text[close + 1] != ':') {
+      return bad("expected [IPV6]:PORT");
+    }
+    a.host = std::string(text.substr(1, close - 1));
+    port = text.substr(close + 2);
+  } else {
+    const std::size_t colon = text.rfind(':');
+    if (colon == std::string_view::npos) return bad("expected HOST:PORT");
+    a.host = std::string(text.substr(0, colon));
+    if (a.host.find(':') != std::string::npos) return bad("IPv6 hosts go in brackets");
+    port = text.substr(colon + 1);
+  }
+  if (a.host.empty()) return bad("empty host");
+  auto p = ParseNumber<unsigned>(port);
+  if (!p || *p > 65535) return bad("port must be 0..65535");
+  a.port = static_cast<std::uint16_t>(*p);
+  return a;
+}
+
+std::string FormatListenAddress(const ListenAddress& a) {
+  const bool v6 = a.host.find(':') != std::string::npos;
+  return (v6 ? "[" + a.host + "]" : a.host) + ":" + std::to_string(a.port);
+}
+
+}  // namespace servodrift::server

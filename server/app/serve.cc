@@ -1,0 +1,334 @@
+// `servodrift serve` (see app/serve.h).
+#include "app/serve.h"
+
+#include <spdlog/pattern_formatter.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/signal_set.hpp>
+#include <cerrno>
+#include <chrono>
+#include <csignal>
+#include <cstddef>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "api/api.h"
+#include "net/http_server.h"
+#include "ingest/ingest_server.h"
+#include "storage/ingest_writer.h"
+#include "metrics/metrics.h"
+#include "reports/nightly.h"
+#include "campaigns/scheduler.h"
+#include "net/static_files.h"
+#include "storage/store.h"
+#include "tls/tls.h"
+
+namespace servodrift::server {
+namespace {
+
+constexpr int kExitOk = 0;
+constexpr int kExitConfig = 1;
+constexpr int kExitRuntime = 2;
+constexpr auto kDrain = std::chrono::seconds(10);
+
+// %* in a pattern: the message as a JSON string body (escaped).
+class JsonEscapedMessage : public spdlog::custom_flag_formatter {
+ public:
+  void format(const spdlog::details::log_msg& msg, const std::tm&,
+              spdlog::memory_buf_t& dest) override {
+    static constexpr char kHex[] = "0123456789abcdef";
+    for (char c : msg.payload) {
+      const auto u = static_cast<unsigned char>(c);
+      if (c == '"' || c == '\\') {
+        dest.push_back('\\');
+        dest.push_back(c);
+      } else if (u < 0x20) {
+        const char esc[] = {'\\', 'u', '0', '0', kHex[u >> 4], kHex[u & 0xF]};
+        dest.append(esc, esc + sizeof esc);
+      } else {
+        dest.push_back(c);
+      }
+    }
+  }
+  std::unique_ptr<custom_flag_formatter> clone() const override {
+    return spdlog::details::make_unique<JsonEscapedMessage>();
+  }
+};
+
+// The systemd readiness protocol (sd_notify(3), Type=notify): one datagram
+// such as "READY=1" to the unix socket named by $NOTIFY_SOCKET (a leading '@'
+// is the abstract namespace). Without the variable nothing happens.
+void NotifySystemd(const std::string& state) {
+  const char* path = std::getenv("NOTIFY_SOCKET");
+  if (path == nullptr || (path[0] != '/' && path[0] != '@')) return;
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  const std::size_t len = std::strlen(path);
+  if (len >= sizeof addr.sun_path) return;
+  std::memcpy(addr.sun_path, path, len);
+  if (addr.sun_path[0] == '@') addr.sun_path[0] = '\0';
+  const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  if (fd < 0) return;
+  const auto size = static_cast<socklen_t>(offsetof(sockaddr_un, sun_path) + len);
+  if (::sendto(fd, state.data(), state.size(), MSG_NOSIGNAL, reinterpret_cast<sockaddr*>(&addr),
+               size) < 0) {
+    spdlog::warn("sd_notify to {} failed: {}", path, std::strerror(errno));
+  }
+  ::close(fd);
+}
+
+void SetUpLogging(const std::string& format) {
+  auto logger = spdlog::get("servodrift");
+  if (!logger) logger = spdlog::stderr_color_mt("servodrift");
+  if (format == "json") {
+    auto f = std::make_unique<spdlog::pattern_formatter>(spdlog::pattern_time_type::utc);
+    f->add_flag<JsonEscapedMessage>('*').set_pattern(
+        R"({"time":"%Y-%m-%dT%H:%M:%S.%fZ","level":"%l","msg":"%*"})");
+    logger->set_formatter(std::move(f));
+  } else {
+    logger->set_pattern("%Y-%m-%dT%H:%M:%S.%e %l %v");
+  }
+  spdlog::set_default_logger(logger);
+  spdlog::set_level(spdlog::level::info);
+  spdlog::flush_on(spdlog::level::info);
+}
+
+}  // namespace
+
+int RunServe(const ConfigOverrides& flags) {
+  core::Result<ServeConfig> loaded = LoadConfig(flags, ProcessEnv());
+  if (!loaded) {
+    std::fprintf(stderr, "servodrift serve: %s\n", loaded.error().message.c_str());
+    return kExitConfig;
+  }
+  ServeConfig config = std::move(loaded).value();
+  // Installed first, so that a SIGTERM during start-up is not lost: the
+  // service then starts, and stops at once, gracefully.
+  boost::asio::io_context signals_ioc(1);
+  boost::asio::signal_set signals(signals_ioc, SIGINT, SIGTERM);
+  int received = 0;
+  signals.async_wait([&received](const boost::system::error_code& ec, int sig) {
+    if (!ec) received = sig;
+  });
+  SetUpLogging(config.log_format);
+  auto http_addr = ParseListenAddress(config.http_listen);
+  if (!http_addr) {
+    spdlog::error("{}", http_addr.error().message);
+    return kExitConfig;
+  }
+  auto ingest_addr = ParseListenAddress(config.ingest_listen);
+  if (!ingest_addr) {
+    spdlog::error("{}", ingest_addr.error().message);
+    return kExitConfig;
+  }
+  // The dashboard (issue 5 §1), read before the database is touched: web_root,
+  // else the installed copy beside the binary (PREFIX/bin/servodrift →
+  // PREFIX/share/servodrift/web), else none.
+  std::optional<StaticFiles> web;
+  {
+    std::filesystem::path root = config.web_root;
+    if (root.empty()) {
+      std::error_code ec;
+      const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+      const auto installed = exe.parent_path().parent_path() / "share" / "servodrift" / "web";
+      if (!ec && std::filesystem::is_directory(installed, ec)) root = installed;
+    }
+    if (root.empty()) {
+      spdlog::warn("dashboard: not served (no web_root, and no {} beside the binary)",
+                   "../share/servodrift/web");
+    } else {
+      auto files = StaticFiles::Load(root);
+      if (!files) {
+        spdlog::error("{}", files.error().message);
+        return kExitConfig;
+      }
+      web.emplace(std::move(files).value());
+      spdlog::info("dashboard: {} files ({} KiB) from {}", web->file_count(),
+                   web->total_bytes() / 1024, web->root().string());
+    }
+  }
+  // TLS for both listeners: the files are read now, so that a bad one stops
+  // the start rather than the first connection.
+  std::shared_ptr<TlsContext> tls;
+  if (!config.tls_cert.empty()) {
+    auto made = MakeServerTlsContext(config.tls_cert, config.tls_key);
+    if (!made) {
+      spdlog::error("{}", made.error().message);
+      return kExitConfig;
+    }
+    tls = std::move(made).value();
+  }
+
+  if (config.admin_token.empty()) {
+    auto token = GenerateToken();
+    if (!token) {
+      spdlog::error("cannot generate an admin token: {}", token.error().message);
+      return kExitRuntime;
+    }
+    config.admin_token = *token;
+    // Printed once, on stdout, so that it can be captured; never logged.
+    std::printf("admin_token=%s\n", config.admin_token.c_str());
+    std::fflush(stdout);
+    spdlog::warn(
+        "no admin token configured: generated one (printed on stdout); set "
+        "SERVODRIFT_ADMIN_TOKEN to keep it across restarts");
+  }
+
+  if (config.db_path != ":memory:") {
+    const std::filesystem::path parent = std::filesystem::path(config.db_path).parent_path();
+    std::error_code ec;
+    if (!parent.empty()) std::filesystem::create_directories(parent, ec);
+    if (ec) {
+      spdlog::error("cannot create {}: {}", parent.string(), ec.message());
+      return kExitRuntime;
+    }
+  }
+  auto store = Store::Open(config.db_path);
+  if (!store) {
+    spdlog::error("cannot open database {}: {}", config.db_path, store.error().message);
+    return kExitRuntime;
+  }
+
+  Metrics metrics;
+  IngestWriter writer(std::move(store).value(), &metrics);
+  // The campaign scheduler (issue 4 §2): re-queues jobs a crash left running,
+  // then plans and runs every complete window; poked by both ingest paths.
+  SchedulerOptions sched_options;
+  sched_options.worker_threads = 1;
+  Scheduler scheduler(sched_options, &writer, &metrics);
+  if (auto started = scheduler.Start(); !started) {
+    spdlog::error("cannot start the scheduler: {}", started.error().message);
+    writer.Stop();
+    return kExitRuntime;
+  }
+  ApiOptions api_options;
+  api_options.web = web ? &*web : nullptr;
+  api_options.admin_token = config.admin_token;
+  api_options.read_token = config.read_token;
+  api_options.fit_threads = config.worker_threads;
+  api_options.scheduler = &scheduler;
+  Api api(api_options, &writer, &metrics);
+
+  // The nightly acceptance report (issue 4 §3) at report_time, local.
+  NightlyOptions nightly_options;
+  nightly_options.hour = config.report_time.hour;
+  nightly_options.minute = config.report_time.minute;
+  nightly_options.reports_dir = config.reports_dir;
+  NightlyReporter nightly(nightly_options, &writer);
+  nightly.Start();
+
+  HttpServerOptions http_options;
+  http_options.listen = *http_addr;
+  http_options.limits = config.limits;
+  http_options.io_threads = config.worker_threads;
+  http_options.tls = tls;
+  HttpServer http(
+      http_options, [&api](Request req, Reply reply) { api.Handle(std::move(req), reply); },
+      &metrics);
+  auto bound = http.Start();
+  if (!bound) {
+    spdlog::error("{}", bound.error().message);
+    api.Stop();
+    scheduler.Stop();
+    writer.Stop();
+    return kExitRuntime;
+  }
+
+  // The TCP ingest listener (issue 3 §3a); stopped first on shutdown.
+  IngestServerOptions ingest_options;
+  ingest_options.listen = *ingest_addr;
+  ingest_options.limits = config.limits;
+  ingest_options.idle_timeout = config.ingest_idle_timeout;
+  ingest_options.io_threads = config.worker_threads;
+  ingest_options.on_committed = [&scheduler](std::int64_t run) { scheduler.Poke(run); };
+  ingest_options.tls = tls;
+  IngestServer ingest_server(ingest_options, &writer, &metrics);
+  auto ingest_bound = ingest_server.Start();
+  if (!ingest_bound) {
+    spdlog::error("{}", ingest_bound.error().message);
+    http.Shutdown(std::chrono::milliseconds(0));
+    api.Stop();
+    scheduler.Stop();
+    writer.Stop();
+    return kExitRuntime;
+  }
+  const std::string ingest = FormatListenAddress(*ingest_bound);
+
+  spdlog::info("listening http={} ingest={} db={}{}", FormatListenAddress(*bound), ingest,
+               config.db_path, tls ? " tls=on" : "");
+  NotifySystemd("READY=1\nSTATUS=listening http=" + FormatListenAddress(*bound) +
+                " ingest=" + ingest);
+  signals_ioc.run();  // until SIGINT/SIGTERM
+  NotifySystemd("STOPPING=1");
+
+  spdlog::info("signal {}: shutting down (drain up to {} s)", received,
+               std::chrono::duration_cast<std::chrono::seconds>(kDrain).count());
+  const auto t0 = std::chrono::steady_clock::now();
+  // Each stage gets its own drain budget: TCP streams first (their pending
+  // lines are committed and acked while the writer still runs), then HTTP.
+  ingest_server.Shutdown(kDrain);
+  http.Shutdown(kDrain);  // stop accepting; requests received get their answers
+  api.Stop();             // fits already queued finish and are saved
+  nightly.Stop();         // a report being made is finished and saved
+  scheduler.Stop();       // a job mid-fit finishes and is saved, or re-runs after restart
+  writer.Stop();          // everything queued is committed
+  spdlog::info("stopped in {:.3f} s",
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  return kExitOk;
+}
+
+struct ServeCommand::Args {
+  std::string config_file, http_listen, ingest_listen, db, log_format, web_root;
+  int workers = 0;
+};
+
+ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
+  cmd_ = app.add_subcommand(
+      "serve",
+      "Run the live service: TCP/HTTP ingest into SQLite and the JSON HTTP API.\n"
+      "Settings: config file < SERVODRIFT_* environment < flags.");
+  cmd_->add_option("--config", args_->config_file,
+                   "Config file (key = value lines; see app/config.h)");
+  cmd_->add_option("--http-listen", args_->http_listen,
+                   "HTTP address HOST:PORT (default 127.0.0.1:8080; port 0: any free port)");
+  cmd_->add_option("--ingest-listen", args_->ingest_listen,
+                   "TCP ingest address HOST:PORT (default 127.0.0.1:7411)");
+  cmd_->add_option("--db", args_->db, "SQLite database path (default ./var/servodrift.db)");
+  cmd_->add_option("--web-root", args_->web_root,
+                   "Dashboard files to serve at / (web/dist after `npm run build`; default "
+                   "PREFIX/share/servodrift/web beside the binary, if present)");
+  cmd_->add_option("--workers", args_->workers, "Worker threads (HTTP I/O and fits)")
+      ->check(CLI::Range(1, 256));
+  cmd_->add_option("--log-format", args_->log_format, "Log format")
+      ->check(CLI::IsMember({"text", "json"}));
+}
+
+bool ServeCommand::parsed() const { return cmd_->parsed(); }
+
+int ServeCommand::Run() const {
+  ConfigOverrides f;
+  const auto set = [](std::optional<std::string>& dst, const std::string& v) {
+    if (!v.empty()) dst = v;
+  };
+  set(f.config_file, args_->config_file);
+  set(f.http_listen, args_->http_listen);
+  set(f.ingest_listen, args_->ingest_listen);
+  set(f.db_path, args_->db);
+  set(f.log_format, args_->log_format);
+  set(f.web_root, args_->web_root);
+  if (args_->workers > 0) f.worker_threads = args_->workers;
+  return RunServe(f);
+}
+
+}  // namespace servodrift::server

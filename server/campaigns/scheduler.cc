@@ -1,0 +1,506 @@
+// The campaign scheduler engine (see campaigns/scheduler.h).
+#include "campaigns/scheduler.h"
+
+#include <spdlog/spdlog.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <condition_variable>
+#include <cstring>
+#include <deque>
+#include <future>
+#include <limits>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "campaigns/window_fit.h"
+#include "reports/fit_format.h"
+#include "storage/ingest_writer.h"
+#include "metrics/metrics.h"
+#include "campaigns/campaign_schedule.h"
+#include "storage/store.h"
+
+namespace servodrift::server {
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+// How long a write waits for room in a full writer queue before giving up.
+constexpr auto kMaxSubmitWait = std::chrono::seconds(10);
+constexpr auto kSubmitRetry = std::chrono::milliseconds(20);
+// Data-rate observations kept per run (DataRate).
+constexpr double kRateWindowS = 120;
+constexpr std::size_t kMaxRateObservations = 64;
+
+// Lowers the calling thread's CPU priority: on Linux setpriority(PRIO_PROCESS)
+// on a TID changes that thread only.
+void LowerThreadPriority(int nice_value) {
+  if (nice_value <= 0) return;
+  const auto tid = static_cast<id_t>(gettid());
+  if (setpriority(PRIO_PROCESS, tid, std::min(nice_value, 19)) != 0) {
+    spdlog::warn("scheduler: setpriority({}) failed: {}", nice_value, std::strerror(errno));
+  }
+}
+
+double WallSeconds() {
+  return std::chrono::duration<double>(Clock::now().time_since_epoch()).count();
+}
+
+std::string Dump(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+
+json ErrorJson(const core::Error& e) { return {{"code", e.code}, {"message", e.message}}; }
+
+}  // namespace
+
+struct Scheduler::Impl {
+  SchedulerOptions options;
+  IngestWriter* writer;
+  Metrics own_metrics;
+  Metrics* metrics;
+  bool memory;
+
+  mutable std::mutex mu;  // guards everything below up to the threads
+  std::condition_variable plan_cv;
+  std::condition_variable work_cv;
+  std::condition_variable idle_cv;
+  std::set<std::int64_t> dirty;
+  bool started = false;
+  bool stopping = false;
+  bool planning = false;
+  bool scanned = false;                 // the first full scan is done
+  std::uint64_t gen = 1;                // bumped whenever a planning pass queued jobs
+  std::vector<bool> busy;               // per worker: claiming or running a job
+  std::vector<std::uint64_t> seen_gen;  // per worker: gen at its last empty claim
+
+  struct RateObservation {
+    double wall_s;
+    double last_t;
+  };
+  mutable std::mutex rate_mu;
+  std::map<std::int64_t, std::deque<RateObservation>> rates;
+
+  std::thread planner;
+  std::vector<std::thread> workers;
+
+  Impl(SchedulerOptions o, IngestWriter* w, Metrics* m)
+      : options(std::move(o)),
+        writer(w),
+        metrics(m != nullptr ? m : &own_metrics),
+        memory(w->db_path() == ":memory:" || w->db_path().empty()) {
+    options.worker_threads = std::max(1, options.worker_threads);
+    options.max_attempts = std::max(1, options.max_attempts);
+  }
+
+  bool Stopping() const {
+    std::lock_guard lock(mu);
+    return stopping;
+  }
+
+  // --- store access ----------------------------------------------------------
+
+  // Runs fn(StoreReader&) on `own` (opened on first use) or, for ":memory:",
+  // on the writer's connection between group commits.
+  template <typename F>
+  auto Read(std::unique_ptr<StoreReader>& own, F&& fn)
+      -> decltype(fn(std::declval<StoreReader&>())) {
+    using R = decltype(fn(std::declval<StoreReader&>()));
+    if (memory) {
+      // (Not std::optional<R>: GCC 12 warns falsely, -Wfree-nonheap-object.)
+      R out = core::Error{"internal", "read did not run"};
+      writer->WithStore([&](Store& s) { out = fn(s.reader()); });
+      return out;
+    }
+    if (!own) {
+      auto opened = StoreReader::Open(writer->db_path());
+      if (!opened) return R(opened.error());
+      own = std::move(opened).value();
+    }
+    return fn(*own);
+  }
+
+  // Runs op(Store&) as a writer job and waits for its COMMIT. Errors: op's,
+  // the commit's, or "writer_unavailable" when the writer refuses jobs for
+  // kMaxSubmitWait or the scheduler is stopping.
+  template <typename T, typename Op>
+  core::Result<T> Write(Op op) {
+    auto result = std::make_shared<std::optional<core::Result<T>>>();
+    auto commit = std::make_shared<std::promise<Status>>();
+    std::future<Status> committed = commit->get_future();
+    const auto deadline = Clock::now() + kMaxSubmitWait;
+    while (!writer->TrySubmit([result, op](Store& s) mutable { result->emplace(op(s)); },
+                              [commit](const Status& c) { commit->set_value(c); })) {
+      if (Stopping() || Clock::now() > deadline) {
+        return core::Error{"writer_unavailable", "the ingest writer does not take jobs"};
+      }
+      std::this_thread::sleep_for(kSubmitRetry);
+    }
+    Status c = committed.get();
+    if (!c) return c.error();
+    if (!*result) return core::Error{"internal", "write did not run"};
+    return std::move(**result);
+  }
+
+  // --- data rate -------------------------------------------------------------
+
+  void ObserveRate(const RunInfo& run) {
+    std::lock_guard lock(rate_mu);
+    if (run.status != RunStatus::kActive || !run.last_t) {
+      rates.erase(run.id);
+      return;
+    }
+    const double now = WallSeconds();
+    auto& d = rates[run.id];
+    d.push_back(RateObservation{now, *run.last_t});
+    while (d.size() > 2 && now - d.front().wall_s > kRateWindowS) d.pop_front();
+    while (d.size() > kMaxRateObservations) d.pop_front();
+  }
+
+  std::optional<double> DataRate(std::int64_t run_id) const {
+    std::lock_guard lock(rate_mu);
+    auto it = rates.find(run_id);
+    if (it == rates.end() || it->second.size() < 2) return std::nullopt;
+    const RateObservation &a = it->second.front(), &b = it->second.back();
+    if (b.wall_s - a.wall_s < 1.0) return std::nullopt;
+    return (b.last_t - a.last_t) / (b.wall_s - a.wall_s);
+  }
+
+  // --- planner ---------------------------------------------------------------
+
+  // Queues the jobs run `run_id` needs. Returns how many were queued.
+  int PlanRun(std::unique_ptr<StoreReader>& reader, std::int64_t run_id) {
+    struct State {
+      RunInfo run;
+      std::vector<WindowResult> results;
+    };
+    auto state = Read(reader, [&](StoreReader& r) -> core::Result<State> {
+      auto run = r.GetRun(run_id);
+      if (!run) return run.error();
+      auto results = r.ListWindowResults(run_id);
+      if (!results) return results.error();
+      return State{std::move(run).value(), std::move(results).value()};
+    });
+    if (!state) {
+      if (state.error().code != "not_found") {
+        spdlog::warn("scheduler: cannot read run {}: {}", run_id, state.error().message);
+      }
+      return 0;
+    }
+    ObserveRate(state->run);
+    std::vector<PlannedWindow> todo = WindowsToRun(state->run, state->results);
+    if (todo.empty()) return 0;
+    const std::string method = core::MethodName(options.method);
+    auto queued =
+        Write<int>([run_id, todo = std::move(todo), method](Store& s) -> core::Result<int> {
+          int n = 0;
+          for (const PlannedWindow& w : todo) {
+            const json payload = {{"fit_to", w.window.fit_to}, {"method", method}};
+            auto id = s.EnqueueWindowJob(run_id, w.key, w.window.fit_from, w.window.eval_to,
+                                         payload.dump());
+            if (!id) return id.error();
+            if (*id) ++n;
+          }
+          return n;
+        });
+    if (!queued) {
+      spdlog::warn("scheduler: cannot queue jobs of run {}: {}", run_id, queued.error().message);
+      return 0;
+    }
+    return *queued;
+  }
+
+  void PlannerLoop() {
+    LowerThreadPriority(options.worker_nice);
+    std::unique_ptr<StoreReader> reader;
+    auto next_full = Clock::now();  // a full scan first
+    auto next_tick = Clock::now();
+    for (;;) {
+      std::set<std::int64_t> runs;
+      bool full = false;
+      {
+        std::unique_lock lock(mu);
+        plan_cv.wait_until(lock, next_tick, [this] { return stopping; });
+        if (stopping) return;
+        next_tick = Clock::now() + options.tick;
+        runs.swap(dirty);
+        full = Clock::now() >= next_full;
+        planning = true;
+      }
+      if (full) {
+        auto ids = Read(reader, [](StoreReader& r) { return r.ListRunsToSchedule(); });
+        if (ids) {
+          runs.insert(ids->begin(), ids->end());
+        } else {
+          spdlog::warn("scheduler: cannot list runs: {}", ids.error().message);
+        }
+        next_full = Clock::now() + options.full_scan_interval;
+      }
+      int queued = 0;
+      for (std::int64_t id : runs) {
+        if (Stopping()) break;
+        queued += PlanRun(reader, id);
+      }
+      auto waiting = Read(reader, [](StoreReader& r) { return r.CountJobs(JobState::kQueued); });
+      if (waiting) metrics->jobs_queued.Set(*waiting);
+      {
+        std::lock_guard lock(mu);
+        planning = false;
+        if (full) scanned = true;
+        if (queued > 0) ++gen;
+      }
+      if (queued > 0) work_cv.notify_all();
+      idle_cv.notify_all();
+    }
+  }
+
+  // --- workers ---------------------------------------------------------------
+
+  // Stores a window result and completes its job in one savepoint of one
+  // writer job: either both happen or neither.
+  void Save(const JobRecord& job, WindowResultSpec spec) {
+    const bool ok = spec.status != "failed";
+    const std::string status = spec.status;
+    auto saved = Write<SavedWindowResult>([spec = std::move(spec), job_id = job.id,
+                                           ok](Store& s) -> core::Result<SavedWindowResult> {
+      if (auto sp = s.db().Exec("SAVEPOINT scheduler_save"); !sp) return sp.error();
+      auto undo = [&s] { (void)s.db().Exec("ROLLBACK TO scheduler_save; RELEASE scheduler_save"); };
+      auto r = s.SaveWindowResult(spec);
+      if (!r) {
+        undo();
+        return r.error();
+      }
+      const json summary = {{"fit_id", r->fit_id}, {"status", spec.status}};
+      if (auto c = s.CompleteJob(job_id, ok, summary.dump()); !c) {
+        undo();
+        return c.error();
+      }
+      if (auto rel = s.db().Exec("RELEASE scheduler_save"); !rel) {
+        undo();
+        return rel.error();
+      }
+      return r;
+    });
+    if (!saved) {
+      spdlog::error("scheduler: cannot store the result of job {} (run {}): {}", job.id, job.run_id,
+                    saved.error().message);
+      // Let it be claimed again (attempts count); if even that fails it stays
+      // running and Start() requeues it.
+      (void)Write<std::monostate>([id = job.id](Store& s) { return s.ReleaseJob(id); });
+      return;
+    }
+    if (status == "ok") {
+      metrics->scheduled_fits_run.Inc();
+    } else if (status == "failed") {
+      metrics->scheduled_fits_failed.Inc();
+    } else {
+      metrics->scheduled_insufficient_data.Inc();
+    }
+    // Late samples arrived while the job ran: the result is stale already.
+    if (saved->stale) Poke(job.run_id);
+  }
+
+  void Process(std::unique_ptr<StoreReader>& reader, const JobRecord& job) {
+    const json payload = json::parse(job.payload_json, nullptr, false);
+    WindowSpec w;
+    w.fit_from = job.window_from;
+    w.eval_to = job.window_to;
+    w.fit_to = std::numeric_limits<double>::quiet_NaN();
+    core::Method method = options.method;
+    if (payload.is_object()) {
+      if (auto it = payload.find("fit_to"); it != payload.end() && it->is_number()) {
+        w.fit_to = it->get<double>();
+      }
+      if (auto it = payload.find("method"); it != payload.end() && it->is_string()) {
+        if (auto m = core::ParseMethod(it->get<std::string>())) method = *m;
+      }
+    }
+    WindowResultSpec spec;
+    spec.window_key = job.window_key.value_or("");
+    spec.fit.run_id = job.run_id;
+    spec.fit.method = core::MethodName(method);
+    spec.fit.trigger = "schedule";
+    spec.fit.fit_from = w.fit_from;
+    spec.fit.fit_to = w.fit_to;
+    spec.fit.eval_from = w.fit_to;
+    spec.fit.eval_to = w.eval_to;
+    const auto fail = [&](const core::Error& e, json extra = json::object()) {
+      spec.status = "failed";
+      extra["status"] = "failed";
+      extra["window_key"] = spec.window_key;
+      extra["error"] = ErrorJson(e);
+      spec.fit.result_json = Dump(extra);
+      Save(job, std::move(spec));
+    };
+    if (!std::isfinite(w.fit_to)) {
+      spec.fit.fit_to = spec.fit.eval_from = w.fit_from;
+      return fail(core::Error{"bad_job", "job payload has no fit_to"});
+    }
+    if (job.attempts > options.max_attempts) {
+      return fail(core::Error{"attempts_exhausted", "the window's job was claimed " +
+                                                        std::to_string(job.attempts) +
+                                                        " times without storing a result"});
+    }
+
+    struct Loaded {
+      RunInfo run;
+      EffectiveLimits limits;
+      core::Series series;
+    };
+    auto loaded = Read(reader, [&](StoreReader& r) -> core::Result<Loaded> {
+      auto run = r.GetRun(job.run_id);
+      if (!run) return run.error();
+      auto limits = r.EffectiveLimitsOf(*run);
+      if (!limits) return limits.error();
+      auto series = r.LoadSeries(job.run_id, TimeRange{w.fit_from, w.eval_to});
+      if (!series) return series.error();
+      return Loaded{std::move(run).value(), std::move(limits).value(), std::move(series).value()};
+    });
+    if (!loaded) {
+      if (loaded.error().code == "not_found") {  // the run is gone
+        (void)Write<std::monostate>([id = job.id, e = loaded.error()](Store& s) {
+          return s.CompleteJob(id, false, json{{"error", ErrorJson(e)}}.dump());
+        });
+        return;
+      }
+      spdlog::warn("scheduler: job {} cannot load its window: {}", job.id, loaded.error().message);
+      if (job.attempts >= options.max_attempts) return fail(loaded.error());
+      (void)Write<std::monostate>([id = job.id](Store& s) { return s.ReleaseJob(id); });
+      std::this_thread::sleep_for(options.tick);
+      return;
+    }
+    const core::Series& series = loaded->series;
+    spec.loaded_samples = static_cast<std::int64_t>(series.size());
+    const CoverageCheck coverage = CheckCoverage(series, w, loaded->run.plan.min_coverage);
+    if (!coverage.sufficient) {
+      spec.status = "insufficient_data";
+      json j = InsufficientDataJson(coverage);
+      j["window_key"] = spec.window_key;
+      spec.fit.result_json = Dump(j);
+      return Save(job, std::move(spec));
+    }
+    const json windows = {{"fit_window", WindowToJson(coverage.fit)},
+                          {"eval_window", WindowToJson(coverage.eval)}};
+    auto limits = ParseLimits(json::parse(loaded->limits.limits_json, nullptr, false));
+    if (!limits) return fail(limits.error(), windows);
+    auto outcome = RunWindowFit(series, w, *limits, method, options.stored_residual_points);
+    if (!outcome) return fail(outcome.error(), windows);
+    spec.fit.series_json = Dump(outcome->series);
+    json stored = std::move(outcome.value().stored);
+    stored["status"] = "ok";
+    stored["window_key"] = spec.window_key;
+    stored["limits_source"] = loaded->limits.source;
+    spec.status = "ok";
+    spec.fit.result_json = Dump(stored);
+    Save(job, std::move(spec));
+  }
+
+  void WorkerLoop(std::size_t index) {
+    LowerThreadPriority(options.worker_nice);
+    std::unique_ptr<StoreReader> reader;
+    for (;;) {
+      std::uint64_t my_gen = 0;
+      {
+        std::lock_guard lock(mu);
+        if (stopping) break;
+        my_gen = gen;
+        busy[index] = true;
+      }
+      auto job = Write<std::optional<JobRecord>>([](Store& s) { return s.ClaimWindowJob(); });
+      if (job && job->has_value()) {
+        Process(reader, **job);
+        continue;
+      }
+      if (!job) spdlog::warn("scheduler: cannot claim a job: {}", job.error().message);
+      std::unique_lock lock(mu);
+      busy[index] = false;
+      if (job) seen_gen[index] = my_gen;  // the queue was empty at my_gen
+      idle_cv.notify_all();
+      if (job) {
+        work_cv.wait(lock, [&] { return stopping || gen != my_gen; });
+      } else {
+        work_cv.wait_for(lock, options.tick, [&] { return stopping; });
+      }
+    }
+    std::lock_guard lock(mu);
+    busy[index] = false;
+  }
+
+  void Poke(std::int64_t run_id) {
+    {
+      std::lock_guard lock(mu);
+      if (stopping) return;
+      dirty.insert(run_id);
+    }
+    idle_cv.notify_all();
+  }
+
+  bool Idle() const {
+    if (!scanned || planning || !dirty.empty()) return false;
+    for (std::size_t i = 0; i < busy.size(); ++i) {
+      if (busy[i] || seen_gen[i] != gen) return false;
+    }
+    return true;
+  }
+};
+
+Scheduler::Scheduler(SchedulerOptions options, IngestWriter* writer, Metrics* metrics)
+    : impl_(std::make_unique<Impl>(std::move(options), writer, metrics)) {}
+
+Scheduler::~Scheduler() { Stop(); }
+
+Status Scheduler::Start() {
+  {
+    std::lock_guard lock(impl_->mu);
+    if (impl_->started) return core::Error{"already_started", "the scheduler is running"};
+  }
+  auto requeued = impl_->Write<std::int64_t>([](Store& s) { return s.RequeueRunningJobs(); });
+  if (!requeued) return requeued.error();
+  if (*requeued > 0) spdlog::info("scheduler: re-running {} interrupted job(s)", *requeued);
+  std::lock_guard lock(impl_->mu);
+  impl_->started = true;
+  const auto n = static_cast<std::size_t>(impl_->options.worker_threads);
+  impl_->busy.assign(n, false);
+  impl_->seen_gen.assign(n, 0);
+  impl_->planner = std::thread([this] { impl_->PlannerLoop(); });
+  for (std::size_t i = 0; i < n; ++i) {
+    impl_->workers.emplace_back([this, i] { impl_->WorkerLoop(i); });
+  }
+  return OkStatus();
+}
+
+void Scheduler::Poke(std::int64_t run_id) { impl_->Poke(run_id); }
+
+void Scheduler::Stop() {
+  {
+    std::lock_guard lock(impl_->mu);
+    if (!impl_->started || impl_->stopping) return;
+    impl_->stopping = true;
+  }
+  impl_->plan_cv.notify_all();
+  impl_->work_cv.notify_all();
+  impl_->idle_cv.notify_all();
+  if (impl_->planner.joinable()) impl_->planner.join();
+  for (std::thread& t : impl_->workers) {
+    if (t.joinable()) t.join();
+  }
+}
+
+std::optional<double> Scheduler::DataRate(std::int64_t run_id) const {
+  return impl_->DataRate(run_id);
+}
+
+bool Scheduler::WaitIdle(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(impl_->mu);
+  return impl_->idle_cv.wait_for(lock, timeout, [this] { return impl_->Idle(); });
+}
+
+}  // namespace servodrift::server

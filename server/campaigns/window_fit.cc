@@ -1,0 +1,139 @@
+// The shared window fit (see campaigns/window_fit.h).
+#include "campaigns/window_fit.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "core/units.h"
+#include "reports/fit_format.h"
+#include "reports/report_builder.h"
+
+namespace servodrift::server {
+
+using nlohmann::json;
+
+core::Result<core::Limits> ParseLimits(const json& j) {
+  core::Limits l;
+  if (j.is_null()) return l;
+  if (!j.is_object()) return core::Error{"invalid_argument", "limits must be an object"};
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    if (!it->is_number()) {
+      return core::Error{"invalid_argument", "limits." + it.key() + " must be a number"};
+    }
+    const double v = it->get<double>();
+    const std::string& k = it.key();
+    if (k == "residual_std_inner_arcsec") {
+      l.residual_std_inner_arcsec = v;
+    } else if (k == "residual_std_outer_arcsec") {
+      l.residual_std_outer_arcsec = v;
+    } else if (k == "trend_inner_abs_deg_per_h") {
+      l.trend_inner_abs_deg_per_h = v;
+    } else if (k == "trend_outer_abs_deg_per_h") {
+      l.trend_outer_abs_deg_per_h = v;
+    } else if (k == "a0_abs_deg_per_h") {
+      l.a0_abs_deg_per_h = v;
+    } else if (k == "b0_abs_deg_per_h") {
+      l.b0_abs_deg_per_h = v;
+    } else {
+      return core::Error{"invalid_argument", "unknown limit '" + k + "'"};
+    }
+  }
+  return l;
+}
+
+Decimated3 MinMaxDecimate(std::span<const double> t, std::span<const double> a,
+                          std::span<const double> b, int max_points) {
+  Decimated3 out;
+  const std::size_t n = t.size();
+  const std::size_t cap = static_cast<std::size_t>(std::max(2, max_points));
+  if (n <= cap) {
+    out.t.assign(t.begin(), t.end());
+    out.a.assign(a.begin(), a.end());
+    out.b.assign(b.begin(), b.end());
+    return out;
+  }
+  const std::size_t buckets = cap / 2;
+  const auto put = [&](double tt, double aa, double bb) {
+    out.t.push_back(tt);
+    out.a.push_back(aa);
+    out.b.push_back(bb);
+  };
+  for (std::size_t k = 0; k < buckets; ++k) {
+    const std::size_t lo = k * n / buckets, hi = (k + 1) * n / buckets;
+    if (lo >= hi) continue;
+    std::size_t amin = lo, amax = lo, bmin = lo, bmax = lo;
+    for (std::size_t i = lo; i < hi; ++i) {
+      if (a[i] < a[amin]) amin = i;
+      if (a[i] > a[amax]) amax = i;
+      if (b[i] < b[bmin]) bmin = i;
+      if (b[i] > b[bmax]) bmax = i;
+    }
+    if (hi - lo == 1) {
+      put(t[lo], a[lo], b[lo]);
+      continue;
+    }
+    put(t[lo], a[std::min(amin, amax)], b[std::min(bmin, bmax)]);
+    put(t[hi - 1], a[std::max(amin, amax)], b[std::max(bmin, bmax)]);
+  }
+  return out;
+}
+
+core::Result<FitOutcome> RunWindowFit(const core::Series& series, const WindowSpec& window,
+                                      const core::Limits& limits, core::Method method,
+                                      int residual_points) {
+  if (!(window.fit_to > window.fit_from) || !(window.eval_to > window.fit_to)) {
+    return core::Error{"bad_window", "windows must satisfy fit.from < fit.to < eval.to"};
+  }
+  if (series.empty() || !(series.t_s.front() < window.fit_to)) {
+    return core::Error{"empty_window", "no samples in the fit window"};
+  }
+  FitOutcome out;
+  core::CampaignOptions& copt = out.options;
+  copt.fit.method = method;
+  copt.limits = limits;
+  // RunCampaign measures windows from the first sample it is given.
+  copt.plan.warmup_h = 0;
+  copt.plan.fit_h = (window.fit_to - series.t_s.front()) / core::kSecondsPerHour;
+  copt.plan.eval_h = (window.eval_to - window.fit_to) / core::kSecondsPerHour;
+  core::Result<core::CampaignResult> result = core::RunCampaign(series, copt);
+  if (!result) return result.error();
+  out.result = CampaignToJson(*result, copt);
+  out.stored = out.result;
+  const core::Evaluation& ev = result->evaluation;
+  Decimated3 res = MinMaxDecimate(ev.t_s, ev.inner_arcsec, ev.outer_arcsec, residual_points);
+  out.series = {
+      {"residual_series", {{"t", res.t}, {"inner_arcsec", res.a}, {"outer_arcsec", res.b}}}};
+  // The report figures (raw angles, nominal curve): stored with the fit so a
+  // report never reloads samples to draw them.
+  out.series.update(FigureSeries(series, *result));
+  return out;
+}
+
+CoverageCheck CheckCoverage(const core::Series& series, const WindowSpec& window,
+                            double min_coverage) {
+  CoverageCheck c;
+  c.min_coverage = min_coverage;
+  const double nominal = core::NominalInterval(series);
+  c.fit = core::DescribeWindow(series, window.fit_from, window.fit_to, nominal);
+  c.eval = core::DescribeWindow(series, window.fit_to, window.eval_to, nominal);
+  if (!(nominal > 0)) {
+    // Fewer than two samples: nothing is covered; the whole window is a gap.
+    for (core::WindowInfo* w : {&c.fit, &c.eval}) {
+      w->coverage = 0;
+      w->gaps = {core::Gap{w->from_s, w->to_s}};
+      w->longest_gap_s = w->to_s - w->from_s;
+    }
+  }
+  c.sufficient = c.fit.coverage >= min_coverage && c.eval.coverage >= min_coverage;
+  return c;
+}
+
+json InsufficientDataJson(const CoverageCheck& check) {
+  return {{"status", "insufficient_data"},
+          {"min_coverage", check.min_coverage},
+          {"fit_window", WindowToJson(check.fit)},
+          {"eval_window", WindowToJson(check.eval)}};
+}
+
+}  // namespace servodrift::server

@@ -1,0 +1,95 @@
+// Process metrics of `servodrift serve`, rendered in the Prometheus text
+// exposition format (version 0.0.4) by GET /metrics.
+//
+// All members are thread-safe: counters and gauges are atomics, the
+// histogram's buckets are atomics, the labelled HTTP counter takes a mutex.
+// A Metrics object is shared by the HTTP server, the router, the ingest
+// writer and the fit pool; it must outlive all of them.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <map>
+#include <mutex>
+#include <string>
+#include <utility>
+
+namespace servodrift::server {
+
+class Counter {
+ public:
+  void Inc(std::uint64_t n = 1) { v_.fetch_add(n, std::memory_order_relaxed); }
+  std::uint64_t value() const { return v_.load(std::memory_order_relaxed); }
+
+ private:
+  std::atomic<std::uint64_t> v_{0};
+};
+
+class Gauge {
+ public:
+  void Set(std::int64_t v) { v_.store(v, std::memory_order_relaxed); }
+  void Add(std::int64_t d) { v_.fetch_add(d, std::memory_order_relaxed); }
+  std::int64_t value() const { return v_.load(std::memory_order_relaxed); }
+
+ private:
+  std::atomic<std::int64_t> v_{0};
+};
+
+// Latency histogram in seconds with fixed bucket bounds from 100 µs to 10 s
+// (cumulative buckets rendered as Prometheus `_bucket{le=...}`).
+class LatencyHistogram {
+ public:
+  static constexpr std::array<double, 12> kBoundsS = {1e-4, 2.5e-4, 5e-4, 1e-3, 2.5e-3, 5e-3,
+                                                      1e-2, 2.5e-2, 5e-2, 0.1,  1.0,    10.0};
+  // Records one observation (negative values count as 0).
+  void Observe(double seconds);
+  std::uint64_t count() const { return count_.load(std::memory_order_relaxed); }
+  // Appends the `# TYPE`, `_bucket`, `_sum` and `_count` lines for `name`.
+  void Render(const std::string& name, const std::string& help, std::string& out) const;
+
+ private:
+  std::array<std::atomic<std::uint64_t>, kBoundsS.size() + 1> buckets_{};  // last: +Inf
+  std::atomic<std::uint64_t> count_{0};
+  std::atomic<std::uint64_t> sum_ns_{0};
+};
+
+struct Metrics {
+  // Ingest (HTTP and TCP alike).
+  Counter samples_accepted;
+  Counter samples_duplicate;
+  Counter samples_rejected;
+  LatencyHistogram commit_latency;  // enqueue → COMMIT done, per batch
+  Gauge queue_depth;                // batches waiting for the writer
+  // HTTP.
+  Gauge live_connections;
+  Counter connections_refused;  // over the connection cap
+  // TCP ingest listener.
+  Gauge ingest_connections;            // open, hello included
+  Counter ingest_connections_refused;  // over the connection cap
+  Counter ingest_hello_refused;        // bad hello, wrong token, inactive run, timeout
+  // Fits.
+  Counter fits_run;
+  Counter fits_failed;
+  // Campaign scheduler (campaigns/scheduler.h): stored window results by status,
+  // and window jobs waiting in the job table.
+  Counter scheduled_fits_run;
+  Counter scheduled_fits_failed;
+  Counter scheduled_insufficient_data;
+  Gauge jobs_queued;
+
+  // Counts one HTTP request by route pattern (e.g. "GET /api/v1/runs/{id}",
+  // "unmatched" for 404s) and status code.
+  void CountHttpRequest(const std::string& route, int status);
+  std::uint64_t HttpRequests(const std::string& route, int status) const;
+
+  // The whole registry in Prometheus text format, names prefixed
+  // `servodrift_`.
+  std::string RenderPrometheus() const;
+
+ private:
+  mutable std::mutex http_mu_;
+  std::map<std::pair<std::string, int>, std::uint64_t> http_requests_;  // bounded by routes
+};
+
+}  // namespace servodrift::server

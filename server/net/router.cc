@@ -1,0 +1,398 @@
+// Route table, dispatch, auth, error mapping and OpenAPI generation (see
+// net/router.h).
+#include "net/router.h"
+
+#include <openssl/crypto.h>
+#include <openssl/sha.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cctype>
+#include <exception>
+#include <future>
+#include <set>
+#include <unordered_map>
+
+#include "metrics/metrics.h"
+
+namespace servodrift::server {
+
+using nlohmann::json;
+
+std::string_view Request::Header(const std::string& name) const {
+  auto it = headers.find(name);
+  return it == headers.end() ? std::string_view() : std::string_view(it->second);
+}
+
+std::optional<std::string> Request::Query(const std::string& name) const {
+  auto it = query.find(name);
+  if (it == query.end()) return std::nullopt;
+  return it->second;
+}
+
+std::string_view Request::BearerToken() const {
+  std::string_view h = Header("authorization");
+  constexpr std::string_view kBearer = "Bearer ";
+  if (h.size() <= kBearer.size()) return {};
+  for (std::size_t i = 0; i < kBearer.size(); ++i) {
+    const char a = h[i], b = kBearer[i];
+    if ((a | 0x20) != (b | 0x20)) return {};  // case-insensitive scheme
+  }
+  h.remove_prefix(kBearer.size());
+  while (!h.empty() && h.front() == ' ') h.remove_prefix(1);
+  while (!h.empty() && (h.back() == ' ' || h.back() == '\t')) h.remove_suffix(1);
+  return h;
+}
+
+std::string PercentDecode(std::string_view s, bool plus_is_space) {
+  const auto hex = [](char c) -> int {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+  };
+  std::string out;
+  out.reserve(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const char c = s[i];
+    if (c == '%' && i + 2 < s.size()) {
+      const int hi = hex(s[i + 1]), lo = hex(s[i + 2]);
+      if (hi >= 0 && lo >= 0) {
+        out.push_back(static_cast<char>(hi * 16 + lo));
+        i += 2;
+        continue;
+      }
+    }
+    out.push_back(plus_is_space && c == '+' ? ' ' : c);
+  }
+  return out;
+}
+
+std::vector<std::string> SplitPath(std::string_view path) {
+  std::vector<std::string> out;
+  while (!path.empty()) {
+    const std::size_t slash = path.find('/');
+    const std::string_view seg = path.substr(0, slash);
+    if (!seg.empty()) out.emplace_back(seg);
+    if (slash == std::string_view::npos) break;
+    path.remove_prefix(slash + 1);
+  }
+  return out;
+}
+
+Request MakeRequest(std::string method, std::string target, std::string body) {
+  Request r;
+  r.method = std::move(method);
+  r.target = std::move(target);
+  r.body = std::move(body);
+  std::string_view t = r.target;
+  const std::size_t q = t.find('?');
+  r.path = PercentDecode(t.substr(0, q), false);
+  if (q != std::string_view::npos) {
+    std::string_view qs = t.substr(q + 1);
+    while (!qs.empty()) {
+      const std::size_t amp = qs.find('&');
+      const std::string_view kv = qs.substr(0, amp);
+      if (!kv.empty()) {
+        const std::size_t eq = kv.find('=');
+        r.query[PercentDecode(kv.substr(0, eq), true)] =
+            eq == std::string_view::npos ? std::string() : PercentDecode(kv.substr(eq + 1), true);
+      }
+      if (amp == std::string_view::npos) break;
+      qs.remove_prefix(amp + 1);
+    }
+  }
+  return r;
+}
+
+Response Response::Json(int status, const json& body) {
+  Response r;
+  r.status = status;
+  r.body = body.dump(-1, ' ', false, json::error_handler_t::replace);
+  return r;
+}
+
+Response Response::Text(int status, std::string body, std::string content_type) {
+  Response r;
+  r.status = status;
+  r.body = std::move(body);
+  r.content_type = std::move(content_type);
+  return r;
+}
+
+Response Response::Error(int status, const std::string& code, const std::string& message) {
+  return Json(status, json{{"error", {{"code", code}, {"message", message}}}});
+}
+
+Response Response::FromError(const core::Error& e) {
+  return Error(HttpStatusForError(e), e.code, e.message);
+}
+
+int HttpStatusForError(const core::Error& e) {
+  static const std::unordered_map<std::string, int> kStatus = {
+      // Request shape.
+      {"bad_request", 400},
+      {"bad_json", 400},
+      {"bad_csv", 400},
+      {"bad_header", 400},
+      {"bad_row", 400},
+      {"bad_method", 400},
+      {"bad_param", 400},
+      {"bad_window", 400},
+      {"rejected", 400},
+      {"invalid", 400},
+      {"invalid_argument", 400},
+      {"unsupported_media_type", 415},
+      // Auth.
+      {"unauthorized", 401},
+      {"forbidden", 403},
+      // Resources.
+      {"not_found", 404},
+      {"method_not_allowed", 405},
+      {"exists", 409},
+      {"already_exists", 409},
+      {"conflict", 409},
+      {"run_finished", 409},
+      {"run_not_active", 409},
+      {"payload_too_large", 413},
+      {"header_too_large", 431},
+      // Fits on data that cannot be fitted: understood but unprocessable.
+      {"empty_input", 422},
+      {"empty_window", 422},
+      {"window_too_short", 422},
+      {"window_too_sparse", 422},
+      {"no_convergence", 422},
+      {"non_finite", 422},
+      {"unsorted", 422},
+      {"bad_plan", 422},
+      // Back-pressure and availability.
+      {"busy", 503},
+      {"queue_full", 503},
+      {"unavailable", 503},
+      {"shutting_down", 503},
+      {"sqlite_busy", 503},
+      {"sqlite_locked", 503},
+  };
+  auto it = kStatus.find(e.code);
+  return it == kStatus.end() ? 500 : it->second;
+}
+
+const char* AuthName(Auth a) {
+  switch (a) {
+    case Auth::kOpen:
+      return "open";
+    case Auth::kRead:
+      return "read";
+    case Auth::kAdmin:
+      return "admin";
+    case Auth::kRunToken:
+      return "run_token";
+  }
+  return "open";
+}
+
+bool TokenEquals(std::string_view presented, std::string_view secret) {
+  if (presented.empty() || secret.empty()) return false;
+  unsigned char a[SHA256_DIGEST_LENGTH], b[SHA256_DIGEST_LENGTH];
+  SHA256(reinterpret_cast<const unsigned char*>(presented.data()), presented.size(), a);
+  SHA256(reinterpret_cast<const unsigned char*>(secret.data()), secret.size(), b);
+  return CRYPTO_memcmp(a, b, sizeof a) == 0;
+}
+
+Router::Router(RouterOptions options) : options_(std::move(options)) {}
+
+void Router::Add(Route route) {
+  segments_.push_back(SplitPath(route.pattern));
+  routes_.push_back(std::move(route));
+}
+
+std::optional<std::size_t> Router::Match(const Request& req, PathParams& params,
+                                         std::vector<std::string>& allow) const {
+  const std::vector<std::string> segs = SplitPath(req.path);
+  for (std::size_t i = 0; i < routes_.size(); ++i) {
+    const std::vector<std::string>& pat = segments_[i];
+    if (pat.size() != segs.size()) continue;
+    PathParams p;
+    bool ok = true;
+    for (std::size_t k = 0; k < pat.size() && ok; ++k) {
+      const std::string& s = pat[k];
+      if (s.size() >= 2 && s.front() == '{' && s.back() == '}') {
+        p[s.substr(1, s.size() - 2)] = segs[k];
+      } else {
+        ok = s == segs[k];
+      }
+    }
+    if (!ok) continue;
+    if (routes_[i].method == req.method || (req.method == "HEAD" && routes_[i].method == "GET")) {
+      params = std::move(p);
+      return i;
+    }
+    allow.push_back(routes_[i].method);
+  }
+  return std::nullopt;
+}
+
+bool Router::Authorized(const Route& r, const Request& req, const PathParams& params) const {
+  const std::string_view token = req.BearerToken();
+  const bool admin = TokenEquals(token, options_.admin_token);
+  switch (r.auth) {
+    case Auth::kOpen:
+      return true;
+    case Auth::kRead:
+      return options_.read_token.empty() || admin || TokenEquals(token, options_.read_token);
+    case Auth::kAdmin:
+      return admin;
+    case Auth::kRunToken: {
+      if (admin) return true;
+      if (token.empty() || !options_.run_token_check) return false;
+      auto it = params.find("id");
+      return it != params.end() && options_.run_token_check(it->second, token);
+    }
+  }
+  return false;
+}
+
+void Router::Dispatch(Request req, Reply reply) const {
+  PathParams params;
+  std::vector<std::string> allow;
+  const std::optional<std::size_t> idx = Match(req, params, allow);
+  const std::string label = idx ? routes_[*idx].method + " " + routes_[*idx].pattern
+                                : (allow.empty() ? "unmatched" : "method_not_allowed");
+  Metrics* metrics = options_.metrics;
+  // Every reply passes here: count it once.
+  auto shared = std::make_shared<Reply>(std::move(reply));
+  Reply counted = [shared, metrics, label](Response resp) {
+    if (metrics != nullptr) metrics->CountHttpRequest(label, resp.status);
+    (*shared)(std::move(resp));
+  };
+  if (!idx) {
+    if (allow.empty()) {
+      counted(Response::Error(404, "not_found", "no route for " + req.path));
+    } else {
+      std::sort(allow.begin(), allow.end());
+      std::string a;
+      for (const std::string& m : allow) a += (a.empty() ? "" : ", ") + m;
+      Response r =
+          Response::Error(405, "method_not_allowed",
+                          req.method + " is not allowed on " + req.path + " (allowed: " + a + ")");
+      r.headers.emplace_back("Allow", a);
+      counted(std::move(r));
+    }
+    return;
+  }
+  const Route& route = routes_[*idx];
+  if (!Authorized(route, req, params)) {
+    Response r =
+        Response::Error(401, "unauthorized",
+                        req.BearerToken().empty() ? "this route needs Authorization: Bearer <token>"
+                                                  : "the token is not valid for this route");
+    r.headers.emplace_back("WWW-Authenticate", "Bearer");
+    counted(std::move(r));
+    return;
+  }
+  // The request boundary: nothing unexpected escapes a handler. A handler
+  // that threw after replying has replied; otherwise answer 500.
+  auto replied = std::make_shared<std::atomic<bool>>(false);
+  Reply once = [replied, counted](Response resp) {
+    if (!replied->exchange(true)) counted(std::move(resp));
+  };
+  try {
+    route.handler(req, params, once);
+  } catch (const std::exception& e) {
+    spdlog::error("{} {}: unhandled exception: {}", req.method, req.path, e.what());
+    once(Response::Error(500, "internal", "internal error"));
+  } catch (...) {
+    spdlog::error("{} {}: unhandled non-standard exception", req.method, req.path);
+    once(Response::Error(500, "internal", "internal error"));
+  }
+}
+
+Response Router::Call(Request req) const {
+  auto promise = std::make_shared<std::promise<Response>>();
+  std::future<Response> f = promise->get_future();
+  Dispatch(std::move(req), [promise](Response r) { promise->set_value(std::move(r)); });
+  return f.get();
+}
+
+json Router::OpenApi(const std::string& title, const std::string& version) const {
+  json paths = json::object();
+  const json error_schema = {{"$ref", "#/components/schemas/Error"}};
+  for (std::size_t i = 0; i < routes_.size(); ++i) {
+    const Route& r = routes_[i];
+    json op;
+    op["summary"] = r.summary;
+    op["operationId"] = [&] {
+      std::string id = r.method;
+      for (const std::string& s : segments_[i]) {
+        std::string seg;
+        for (char c : s) {
+          if (c != '{' && c != '}') seg.push_back(c == '-' || c == '.' ? '_' : c);
+        }
+        id += "_" + seg;
+      }
+      return id;
+    }();
+    op["x-auth"] = AuthName(r.auth);
+    json params = json::array();
+    for (const std::string& s : segments_[i]) {
+      if (s.size() >= 2 && s.front() == '{') {
+        params.push_back({{"name", s.substr(1, s.size() - 2)},
+                          {"in", "path"},
+                          {"required", true},
+                          {"schema", {{"type", "string"}}}});
+      }
+    }
+    for (const std::string& q : r.query_params) {
+      params.push_back(
+          {{"name", q}, {"in", "query"}, {"required", false}, {"schema", {{"type", "string"}}}});
+    }
+    if (!params.empty()) op["parameters"] = params;
+    if (!r.request_types.empty()) {
+      json content = json::object();
+      for (const std::string& t : r.request_types) content[t] = {{"schema", json::object()}};
+      op["requestBody"] = {{"required", true}, {"content", content}};
+    }
+    json responses = json::object();
+    responses[std::to_string(r.success_status)] = {
+        {"description", "success"}, {"content", {{r.response_type, {{"schema", json::object()}}}}}};
+    responses["default"] = {{"description", "error"},
+                            {"content", {{"application/json", {{"schema", error_schema}}}}}};
+    op["responses"] = responses;
+    switch (r.auth) {
+      case Auth::kOpen:
+        op["security"] = json::array();
+        break;
+      case Auth::kRead:
+        op["security"] = json::array({json::object(), {{"bearer", json::array()}}});
+        break;
+      case Auth::kAdmin:
+      case Auth::kRunToken:
+        op["security"] = json::array({{{"bearer", json::array()}}});
+        break;
+    }
+    std::string method = r.method;
+    std::transform(method.begin(), method.end(), method.begin(),
+                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    paths[r.pattern][method] = op;
+  }
+  return {
+      {"openapi", "3.0.3"},
+      {"info", {{"title", title}, {"version", version}}},
+      {"paths", paths},
+      {"components",
+       {{"securitySchemes", {{"bearer", {{"type", "http"}, {"scheme", "bearer"}}}}},
+        {"schemas",
+         {{"Error",
+           {{"type", "object"},
+            {"required", {"error"}},
+            {"properties",
+             {{"error",
+               {{"type", "object"},
+                {"required", {"code", "message"}},
+                {"properties",
+                 {{"code", {{"type", "string"}}}, {"message", {{"type", "string"}}}}}}}}}}}}}}},
+  };
+}
+
+}  // namespace servodrift::server

@@ -1,0 +1,484 @@
+// The fit JSON contract and the human Table-1 report (see reports/fit_format.h).
+#include "reports/fit_format.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <cstdarg>
+#include <cstdio>
+#include <ctime>
+#include <functional>
+
+#include "core/units.h"
+#include "wire/json_util.h"
+
+namespace servodrift::server {
+namespace {
+
+using nlohmann::json;
+
+// ---------------------------------------------------------------- JSON ---
+
+// key and key_se.
+void Put(json& o, const std::string& key, const core::Estimate& e) {
+  o[key] = Num(e.value);
+  o[key + "_se"] = Num(e.se);
+}
+
+}  // namespace
+
+json WindowToJson(const core::WindowInfo& w) {
+  json gaps = json::array();
+  // A pathological record can hold thousands of gaps; the count and the
+  // longest are always exact, the list stops at kMaxGaps entries.
+  constexpr std::size_t kMaxGaps = 100;
+  for (std::size_t i = 0; i < w.gaps.size() && i < kMaxGaps; ++i) {
+    gaps.push_back({{"from", Num(w.gaps[i].from_s)},
+                    {"to", Num(w.gaps[i].to_s)},
+                    {"duration_s", Num(w.gaps[i].to_s - w.gaps[i].from_s)}});
+  }
+  return {{"from", Num(w.from_s)},
+          {"to", Num(w.to_s)},
+          {"samples", w.samples},
+          {"coverage", Num(w.coverage)},
+          {"nominal_interval_s", Num(w.nominal_interval_s)},
+          {"gap_count", w.gaps.size()},
+          {"gaps", std::move(gaps)},
+          {"gaps_truncated", w.gaps.size() > kMaxGaps},
+          {"longest_gap_s", Num(w.longest_gap_s)}};
+}
+
+namespace {
+
+json AxisToJson(const core::AxisModel& a, const char* prefix) {
+  const std::string p = prefix;
+  json o;
+  Put(o, p + "0_deg", a.offset_deg);
+  Put(o, p + "1_deg_per_h", a.trend_deg_per_h);
+  Put(o, p + "2_deg", a.amplitude_deg);
+  Put(o, "phi_rad", a.phase_rad);
+  // Per-axis growth rate: the shared σ for `refined`, this axis's own ζω for
+  // `paper`.
+  Put(o, "sigma_per_s", a.sigma_per_s);
+  return o;
+}
+
+json ModelToJson(const core::ModelFit& m) {
+  json o;
+  o["t0_unix_s"] = Num(m.t0_unix_s);
+  // What θx, θy of the model stand for: raw angles or the exact cone
+  // coordinates sin θx, tan θy (core/identification.h, Coordinates).
+  o["coordinates"] = core::CoordinatesName(m.coordinates);
+  Put(o, "omega_d_rad_s", m.omega_d_rad_s);
+  Put(o, "zeta", m.zeta);
+  Put(o, "sigma_per_s", m.sigma_per_s);
+  Put(o, "omega_rad_s", m.omega_rad_s);
+  Put(o, "omega_d_over_sidereal",
+      core::Estimate{m.omega_d_rad_s.value / core::kEarthRateRadPerS,
+                     m.omega_d_rad_s.se / core::kEarthRateRadPerS});
+  o["inner"] = AxisToJson(m.inner, "alpha");
+  o["outer"] = AxisToJson(m.outer, "beta");
+  return o;
+}
+
+json DriftToJson(const core::DriftFit& d) {
+  json o;
+  Put(o, "a0_deg_per_h", d.a0_deg_per_h);
+  Put(o, "a1_per_h", d.a1_per_h);
+  Put(o, "a2_per_h", d.a2_per_h);
+  Put(o, "b0_deg_per_h", d.b0_deg_per_h);
+  Put(o, "b1_per_h", d.b1_per_h);
+  Put(o, "b2_per_h", d.b2_per_h);
+  o["samples"] = d.samples;
+  o["rms_x_deg"] = Num(d.rms_x_deg);
+  o["rms_y_deg"] = Num(d.rms_y_deg);
+  return o;
+}
+
+json StatsToJson(const core::ResidualStats& s) {
+  return {{"mean_arcsec", Num(s.mean_arcsec)},
+          {"std_arcsec", Num(s.std_arcsec)},
+          {"max_abs_arcsec", Num(s.max_abs_arcsec)},
+          {"n", s.n},
+          {"n_effective", Num(s.n_effective)},
+          {"std_ci_low_arcsec", Num(s.std_ci_low_arcsec)},
+          {"std_ci_high_arcsec", Num(s.std_ci_high_arcsec)}};
+}
+
+json AllanToJson(const core::AllanResult& a) {
+  json points = json::array();
+  for (const core::AllanPoint& p : a.points) {
+    points.push_back({{"tau_s", Num(p.tau_s)},
+                      {"adev_deg_per_h", Num(p.adev_deg_per_h)},
+                      {"ci_low", Num(p.ci_low_deg_per_h)},
+                      {"ci_high", Num(p.ci_high_deg_per_h)},
+                      {"clusters", p.clusters}});
+  }
+  return {{"points", std::move(points)},
+          {"arw_deg_per_sqrt_h", Num(a.arw_deg_per_sqrt_h)},
+          {"bias_instability_deg_per_h", Num(a.bias_instability_deg_per_h)},
+          {"bias_instability_tau_s", Num(a.bias_instability_tau_s)},
+          {"rrw_deg_per_h_per_sqrt_h", Num(a.rrw_deg_per_h_per_sqrt_h)}};
+}
+
+json DiagnosticsToJson(const core::FitDiagnostics& d) {
+  return {{"samples", d.samples},
+          {"condition_number", Num(d.condition_number)},
+          {"iterations", d.iterations},
+          {"converged", d.converged},
+          {"initialisation", d.initialisation},
+          {"fft_omega_d_rad_s", Num(d.fft_omega_d_rad_s)},
+          {"rms_inner_arcsec", Num(d.rms_inner_arcsec)},
+          {"rms_outer_arcsec", Num(d.rms_outer_arcsec)},
+          {"hac_bandwidth_s", Num(d.hac_bandwidth_s)}};
+}
+
+json LimitsToJson(const core::Limits& l) {
+  json o = {{"residual_std_inner_arcsec", Num(l.residual_std_inner_arcsec)},
+            {"residual_std_outer_arcsec", Num(l.residual_std_outer_arcsec)}};
+  if (l.trend_inner_abs_deg_per_h)
+    o["trend_inner_abs_deg_per_h"] = Num(*l.trend_inner_abs_deg_per_h);
+  if (l.trend_outer_abs_deg_per_h)
+    o["trend_outer_abs_deg_per_h"] = Num(*l.trend_outer_abs_deg_per_h);
+  if (l.a0_abs_deg_per_h) o["a0_abs_deg_per_h"] = Num(*l.a0_abs_deg_per_h);
+  if (l.b0_abs_deg_per_h) o["b0_abs_deg_per_h"] = Num(*l.b0_abs_deg_per_h);
+  return o;
+}
+
+json VerdictToJson(const core::Acceptance& a, const core::Limits& l) {
+  json checks = json::array();
+  for (const core::Check& c : a.checks) {
+    checks.push_back({{"name", c.name},
+                      {"value", Num(c.value)},
+                      {"low", Num(c.low)},
+                      {"high", Num(c.high)},
+                      {"limit", Num(c.limit)},
+                      {"verdict", core::VerdictName(c.verdict)}});
+  }
+  return {{"result", core::VerdictName(a.verdict)},
+          {"limits", LimitsToJson(l)},
+          {"checks", std::move(checks)}};
+}
+
+// --------------------------------------------------------------- table ---
+
+std::string Printf(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
+std::string Printf(const char* fmt, ...) {
+  char buf[512];
+  va_list ap;
+  va_start(ap, fmt);
+  const int n = std::vsnprintf(buf, sizeof buf, fmt, ap);
+  va_end(ap);
+  if (n < 0) return {};
+  return std::string(buf, static_cast<std::size_t>(std::min<int>(n, sizeof buf - 1)));
+}
+
+// "2026-01-02 00:00:00 UTC" (whole seconds).
+std::string IsoUtc(double unix_s) {
+  if (!std::isfinite(unix_s)) return "n/a";
+  const std::time_t t = static_cast<std::time_t>(std::floor(unix_s));
+  std::tm tm{};
+  if (gmtime_r(&t, &tm) == nullptr) return "n/a";
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M:%S", &tm);
+  return std::string(buf) + " UTC";
+}
+
+// Display width of UTF-8 text (code points; all used here are one column).
+std::size_t Width(const std::string& s) {
+  std::size_t w = 0;
+  for (unsigned char c : s) w += (c & 0xC0) != 0x80;
+  return w;
+}
+
+// A text table: first column left-aligned, the others right-aligned.
+// A row with a single cell is a section heading.
+class TextTable {
+ public:
+  void Row(std::vector<std::string> cells) { rows_.push_back(std::move(cells)); }
+  void Heading(std::string text) { rows_.push_back({std::move(text)}); }
+
+  std::string Render() const {
+    std::vector<std::size_t> width;
+    for (const auto& r : rows_) {
+      if (r.size() < 2) continue;
+      if (width.size() < r.size()) width.resize(r.size(), 0);
+      for (std::size_t i = 0; i < r.size(); ++i) width[i] = std::max(width[i], Width(r[i]));
+    }
+    std::string out;
+    for (const auto& r : rows_) {
+      if (r.size() < 2) {
+        out += r.empty() ? "" : r[0];
+        out += '\n';
+        continue;
+      }
+      std::string line = "  ";
+      for (std::size_t i = 0; i < r.size(); ++i) {
+        const std::string pad(width[i] - Width(r[i]), ' ');
+        if (i == 0) {
+          line += r[i] + pad;
+        } else {
+          line += "   " + pad + r[i];
+        }
+      }
+      while (!line.empty() && line.back() == ' ') line.pop_back();
+      out += line + '\n';
+    }
+    return out;
+  }
+
+ private:
+  std::vector<std::vector<std::string>> rows_;
+};
+
+std::string Fixed(double v, int decimals) {
+  if (!std::isfinite(v)) return "n/a";
+  return Printf("%.*f", decimals, v);
+}
+
+// "value ± se" with the value in printf format `vf` and se to 2 significant
+// digits.
+std::string Pm(const core::Estimate& e, const char* vf) {
+  if (!std::isfinite(e.value)) return "n/a";
+  std::string s = Printf(vf, e.value);
+  s += " ± ";
+  s += std::isfinite(e.se) ? Printf("%.2g", e.se) : "n/a";
+  return s;
+}
+
+// "value ± se" in fixed notation with at least min_decimals decimals, and
+// enough to show the SE's second significant digit.
+std::string PmFixed(const core::Estimate& e, int min_decimals) {
+  int decimals = min_decimals;
+  if (std::isfinite(e.se) && e.se > 0) {
+    decimals = std::clamp(1 - static_cast<int>(std::floor(std::log10(e.se))), min_decimals, 12);
+  }
+  if (!std::isfinite(e.value)) return "n/a";
+  return Printf("%.*f", decimals, e.value) + " ± " +
+         (std::isfinite(e.se) ? Printf("%.2g", e.se) : std::string("n/a"));
+}
+
+using Getter = std::function<std::string(const core::CampaignResult&)>;
+
+void Rows(TextTable& t, const std::vector<TableColumn>& cols, const std::string& name,
+          const std::string& unit, const Getter& get) {
+  std::vector<std::string> row = {name, unit};
+  for (const TableColumn& c : cols) row.push_back(c.result != nullptr ? get(*c.result) : "—");
+  t.Row(std::move(row));
+}
+
+std::string WindowLine(const char* name, const core::WindowInfo& w) {
+  return Printf("  %-5s %s .. %s  %zu samples, coverage %.1f %%, %zu gaps (longest %.0f s)", name,
+                IsoUtc(w.from_s).c_str(), IsoUtc(w.to_s).c_str(), w.samples, 100.0 * w.coverage,
+                w.gaps.size(), w.longest_gap_s);
+}
+
+std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOptions& opt) {
+  std::string out;
+  const core::CampaignResult* first = nullptr;
+  std::string labels;
+  for (const TableColumn& c : cols) {
+    if (first == nullptr && c.result != nullptr) first = c.result;
+    if (!labels.empty()) labels += " vs ";
+    labels += c.label;
+  }
+  out += "servodrift " SERVODRIFT_VERSION " — servo drift test report (method: " + labels + ")\n";
+  out += Printf("Plan: warm-up %.4g h, fit %.4g h, evaluation %.4g h, from the first sample\n",
+                opt.plan.warmup_h, opt.plan.fit_h, opt.plan.eval_h);
+  for (const TableColumn& c : cols) {
+    if (c.error) {
+      out += "  " + c.label + ": error " + c.error->code + ": " + c.error->message + "\n";
+    }
+  }
+  if (first == nullptr) return out;
+  out += WindowLine("fit", first->fit_window) + "\n";
+  out += WindowLine("eval", first->eval_window) + "\n\n";
+
+  const bool single = cols.size() == 1;
+  TextTable t;
+
+  // Table 1: evaluation-window residuals per axis.
+  t.Heading("Table 1. Residuals over the evaluation window (measured − nominal curve)");
+  {
+    std::vector<std::string> head = {"", ""};
+    for (const TableColumn& c : cols) {
+      const std::string tag = single ? "" : c.label + " ";
+      head.push_back(tag + "mean (″)");
+      head.push_back(tag + "std (″)");
+      if (single) {
+        head.push_back("std 95 % CI (″)");
+        head.push_back("max |r| (″)");
+        head.push_back("n");
+      }
+    }
+    t.Row(head);
+    for (int axis = 0; axis < 2; ++axis) {
+      std::vector<std::string> row = {axis == 0 ? "inner axis" : "outer axis", ""};
+      for (const TableColumn& c : cols) {
+        if (c.result == nullptr) {
+          row.insert(row.end(), single ? 5 : 2, "—");
+          continue;
+        }
+        const core::ResidualStats& s =
+            axis == 0 ? c.result->evaluation.inner : c.result->evaluation.outer;
+        row.push_back(Fixed(s.mean_arcsec, 3));
+        row.push_back(Fixed(s.std_arcsec, 3));
+        if (single) {
+          row.push_back(Fixed(s.std_ci_low_arcsec, 3) + " .. " + Fixed(s.std_ci_high_arcsec, 3));
+          row.push_back(Fixed(s.max_abs_arcsec, 3));
+          row.push_back(std::to_string(s.n));
+        }
+      }
+      t.Row(row);
+    }
+  }
+  out += t.Render();
+  out += "\n";
+
+  // Parameters: one "value ± SE" cell per column.
+  TextTable p;
+  {
+    std::vector<std::string> head = {"parameter", "unit"};
+    for (const TableColumn& c : cols) head.push_back(c.label);
+    p.Row(head);
+  }
+  p.Heading("Model (t from the fit-window start; θx: sin(ωd t + φ1), θy: cos(ωd t + φ2))");
+  using R = const core::CampaignResult&;
+  Rows(p, cols, "α0", "°", [](R r) { return PmFixed(r.model.inner.offset_deg, 4); });
+  Rows(p, cols, "α1", "°/h", [](R r) { return PmFixed(r.model.inner.trend_deg_per_h, 4); });
+  Rows(p, cols, "α2", "°", [](R r) { return PmFixed(r.model.inner.amplitude_deg, 4); });
+  Rows(p, cols, "φ1", "rad", [](R r) { return PmFixed(r.model.inner.phase_rad, 4); });
+  Rows(p, cols, "β0", "°", [](R r) { return PmFixed(r.model.outer.offset_deg, 4); });
+  Rows(p, cols, "β1", "°/h", [](R r) { return PmFixed(r.model.outer.trend_deg_per_h, 4); });
+  Rows(p, cols, "β2", "°", [](R r) { return PmFixed(r.model.outer.amplitude_deg, 4); });
+  Rows(p, cols, "φ2", "rad", [](R r) { return PmFixed(r.model.outer.phase_rad, 4); });
+  Rows(p, cols, "ωd", "rad/s", [](R r) { return Pm(r.model.omega_d_rad_s, "%.9e"); });
+  Rows(p, cols, "ωd/ωe", "", [](R r) {
+    return Pm({r.model.omega_d_rad_s.value / core::kEarthRateRadPerS,
+               r.model.omega_d_rad_s.se / core::kEarthRateRadPerS},
+              "%.8f");
+  });
+  Rows(p, cols, "ωd/ωe − 1", "ppm", [](R r) {
+    return Pm({(r.model.omega_d_rad_s.value / core::kEarthRateRadPerS - 1.0) * 1e6,
+               r.model.omega_d_rad_s.se / core::kEarthRateRadPerS * 1e6},
+              "%+.2f");
+  });
+  Rows(p, cols, "σ = ζω", "1/s", [](R r) { return Pm(r.model.sigma_per_s, "%.4e"); });
+  Rows(p, cols, "ζ", "", [](R r) { return Pm(r.model.zeta, "%.4e"); });
+  Rows(p, cols, "ω", "rad/s", [](R r) { return Pm(r.model.omega_rad_s, "%.9e"); });
+  p.Heading(
+      "Drift coefficients (exact kinematics; ωdx = a0 + a1 θx + a2 θy, ωdy = b0 + b1 θx + b2 θy)");
+  Rows(p, cols, "a0", "°/h", [](R r) { return Pm(r.drift.a0_deg_per_h, "%.4e"); });
+  Rows(p, cols, "a1", "1/h", [](R r) { return Pm(r.drift.a1_per_h, "%.4e"); });
+  Rows(p, cols, "a2", "1/h", [](R r) { return Pm(r.drift.a2_per_h, "%.4e"); });
+  Rows(p, cols, "b0", "°/h", [](R r) { return Pm(r.drift.b0_deg_per_h, "%.4e"); });
+  Rows(p, cols, "b1", "1/h", [](R r) { return Pm(r.drift.b1_per_h, "%.4e"); });
+  Rows(p, cols, "b2", "1/h", [](R r) { return Pm(r.drift.b2_per_h, "%.4e"); });
+  p.Heading("Random drift (Allan deviation of the drift rate minus the drift model)");
+  using AllanOf = std::function<double(const core::AllanResult&)>;
+  const auto allan_rows = [&](const std::string& name, const std::string& unit, const AllanOf& f,
+                              const char* vf) {
+    Rows(p, cols, name, unit, [&](R r) {
+      auto one = [&](const std::optional<core::AllanResult>& a) {
+        return a && std::isfinite(f(*a)) ? Printf(vf, f(*a)) : std::string("n/a");
+      };
+      return one(r.allan_inner) + " / " + one(r.allan_outer);
+    });
+  };
+  allan_rows(
+      "angle random walk, inner / outer", "°/√h",
+      [](const core::AllanResult& a) { return a.arw_deg_per_sqrt_h; }, "%.3e");
+  allan_rows(
+      "bias instability, inner / outer", "°/h",
+      [](const core::AllanResult& a) { return a.bias_instability_deg_per_h; }, "%.3e");
+  allan_rows(
+      "  at τ", "s", [](const core::AllanResult& a) { return a.bias_instability_tau_s; }, "%.0f");
+  allan_rows(
+      "rate random walk, inner / outer", "°/h/√h",
+      [](const core::AllanResult& a) { return a.rrw_deg_per_h_per_sqrt_h; }, "%.3e");
+  p.Heading("Diagnostics");
+  Rows(p, cols, "fit rms inner / outer", "″", [](R r) {
+    return Fixed(r.model.diagnostics.rms_inner_arcsec, 3) + " / " +
+           Fixed(r.model.diagnostics.rms_outer_arcsec, 3);
+  });
+  Rows(p, cols, "iterations (converged)", "", [](R r) {
+    return std::to_string(r.model.diagnostics.iterations) +
+           (r.model.diagnostics.converged ? " (yes)" : " (no)");
+  });
+  Rows(p, cols, "condition number", "",
+       [](R r) { return Printf("%.3g", r.model.diagnostics.condition_number); });
+  Rows(p, cols, "initialisation", "", [](R r) { return r.model.diagnostics.initialisation; });
+  Rows(p, cols, "model coordinates", "",
+       [](R r) { return std::string(core::CoordinatesName(r.model.coordinates)); });
+  Rows(p, cols, "FFT ωd", "rad/s",
+       [](R r) { return Printf("%.6e", r.model.diagnostics.fft_omega_d_rad_s); });
+  out += p.Render();
+  out += "\n";
+
+  // Verdict: each check with its interval and limit.
+  TextTable v;
+  v.Heading("Verdict");
+  v.Row({"check", "method", "value", "interval", "limit", "verdict"});
+  for (const TableColumn& c : cols) {
+    if (c.result == nullptr) continue;
+    for (const core::Check& k : c.result->acceptance.checks) {
+      v.Row({k.name, c.label, Printf("%.4g", k.value), Printf("%.4g .. %.4g", k.low, k.high),
+             Printf("%.4g", k.limit), core::VerdictName(k.verdict)});
+    }
+  }
+  out += v.Render();
+  for (const TableColumn& c : cols) {
+    if (c.result == nullptr) continue;
+    std::string verdict = core::VerdictName(c.result->acceptance.verdict);
+    for (char& ch : verdict) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+    out += "  => " + c.label + ": " + verdict + "\n";
+  }
+  return out;
+}
+
+}  // namespace
+
+nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::CampaignOptions& opt) {
+  json j;
+  j["method"] = core::MethodName(r.model.method);
+  j["windows"] = {{"fit", WindowToJson(r.fit_window)}, {"eval", WindowToJson(r.eval_window)}};
+  j["model"] = ModelToJson(r.model);
+  j["drift"] = DriftToJson(r.drift);
+  j["residuals"] = {{"inner", StatsToJson(r.evaluation.inner)},
+                    {"outer", StatsToJson(r.evaluation.outer)}};
+  // Per axis: the random drift's Allan deviation; null when core could not
+  // compute it (record too short).
+  const auto allan = [](const std::optional<core::AllanResult>& a) {
+    return a ? AllanToJson(*a) : json(nullptr);
+  };
+  // inner/outer: exact-kinematics drift rate minus the drift model over
+  // days 2–3; residual_*: the rate implied by the day-3 residuals.
+  j["allan"] = {{"inner", allan(r.allan_inner)},
+                {"outer", allan(r.allan_outer)},
+                {"residual_inner", allan(r.allan_residual_inner)},
+                {"residual_outer", allan(r.allan_residual_outer)}};
+  j["diagnostics"] = DiagnosticsToJson(r.model.diagnostics);
+  j["verdict"] = VerdictToJson(r.acceptance, opt.limits);
+  j["options"] = {{"warmup_h", Num(opt.plan.warmup_h)},
+                  {"fit_h", Num(opt.plan.fit_h)},
+                  {"eval_h", Num(opt.plan.eval_h)},
+                  {"method", core::MethodName(opt.fit.method)},
+                  {"max_iterations", opt.fit.max_iterations}};
+  j["software"] = {{"name", "servodrift"}, {"version", SERVODRIFT_VERSION}};
+  return j;
+}
+
+nlohmann::json ErrorToJson(const core::Error& e) {
+  return {{"error", {{"code", e.code}, {"message", e.message}}}};
+}
+
+std::string CampaignToTable(const core::CampaignResult& r, const core::CampaignOptions& opt) {
+  return Report({TableColumn{core::MethodName(r.model.method), &r, std::nullopt}}, opt);
+}
+
+std::string ComparisonTable(const std::vector<TableColumn>& columns,
+                            const core::CampaignOptions& opt) {
+  return Report(columns, opt);
+}
+
+}  // namespace servodrift::server

@@ -1,0 +1,314 @@
+// Acceptance reports from the store (see reports/report_from_store.h).
+#include "reports/report_from_store.h"
+
+#include <openssl/evp.h>
+
+#include <algorithm>
+#include <array>
+#include <bit>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <span>
+#include <string_view>
+#include <tuple>
+#include <utility>
+
+#include "wire/json_util.h"
+#include "reports/report_builder.h"
+
+namespace servodrift::server {
+namespace {
+
+using nlohmann::json;
+
+constexpr std::string_view kCampaignWindow = "campaign";
+
+json ParseOrNull(const std::string& text) { return ParseOr(text, nullptr); }
+
+void PutLe64(unsigned char* out, std::uint64_t v) {
+  for (int i = 0; i < 8; ++i) out[i] = static_cast<unsigned char>(v >> (8 * i));
+}
+
+// Ids of the rows an SQL query (one int64 column) returns, with `bind`
+// applied first. The cached statement is released before returning, so the
+// caller may run other queries on the ids.
+template <typename Bind>
+core::Result<std::vector<std::int64_t>> Ids(Database& db, std::string_view sql, Bind bind) {
+  auto st = db.Cached(sql);
+  if (!st) return st.error();
+  bind(**st);
+  std::vector<std::int64_t> out;
+  for (;;) {
+    auto row = (*st)->Step();
+    if (!row) return row.error();
+    if (!*row) break;
+    out.push_back((*st)->ColumnInt64(0));
+  }
+  return out;
+}
+
+// Loads runs once per report.
+class RunCache {
+ public:
+  explicit RunCache(StoreReader& r) : reader_(r) {}
+  core::Result<const RunInfo*> Get(std::int64_t id) {
+    auto it = runs_.find(id);
+    if (it == runs_.end()) {
+      auto run = reader_.GetRun(id);
+      if (!run) return run.error();
+      it = runs_.emplace(id, std::move(run).value()).first;
+    }
+    return &it->second;
+  }
+
+ private:
+  StoreReader& reader_;
+  std::map<std::int64_t, RunInfo> runs_;
+};
+
+// The earlier campaigns of the run's gyro (see reporting.h).
+core::Result<std::vector<FitRecord>> History(StoreReader& reader, const RunInfo& run) {
+  auto ids = Ids(reader.db(),
+                 "SELECT f.id FROM fits f JOIN runs r ON r.id = f.run_id "
+                 "WHERE r.gyro_id = ?1 AND f.run_id < ?2 AND f.window_key = 'campaign' "
+                 "AND f.current = 1 AND f.status = 'ok' ORDER BY f.eval_to, f.run_id, f.id",
+                 [&](Statement& st) { st.Bind(1, run.gyro_id).Bind(2, run.id); });
+  if (!ids) return ids.error();
+  std::vector<FitRecord> out;
+  for (std::int64_t id : *ids) {
+    auto f = reader.GetFit(id);
+    if (!f) return f.error();
+    out.push_back(std::move(f).value());
+  }
+  return out;
+}
+
+core::Result<ReportCampaign> Campaign(StoreReader& reader, const RunInfo& run, FitRecord fit) {
+  ReportCampaign c;
+  c.run = run;
+  auto hash = SamplesSha256(reader, run.id, TimeRange{fit.fit_from, fit.eval_to});
+  if (!hash) return hash.error();
+  c.samples_sha256 = std::move(hash).value();
+  auto history = History(reader, run);
+  if (!history) return history.error();
+  c.history = std::move(history).value();
+  // The figures are stored apart (series_json); the builder reads them from
+  // the fit's JSON.
+  auto series = reader.GetFitSeries(fit.id);
+  if (!series) return series.error();
+  json merged = json::parse(fit.result_json, nullptr, false);
+  const json figures = json::parse(*series, nullptr, false);
+  if (merged.is_object() && figures.is_object()) {
+    merged.update(figures);
+    fit.result_json = merged.dump(-1, ' ', false, json::error_handler_t::replace);
+  }
+  c.fit = std::move(fit);
+  return c;
+}
+
+json NotEvaluated(const RunInfo& run, const FitRecord& fit) {
+  const json r = ParseOrNull(fit.result_json);
+  return {
+      {"run_id", run.id},
+      {"serial", run.gyro_serial},
+      {"fit_id", fit.id},
+      {"status", fit.status},
+      {"created_at", Num(fit.created_at)},
+      {"coverage",
+       {{"fit", At(r, {"fit_window", "coverage"})}, {"eval", At(r, {"eval_window", "coverage"})}}},
+      {"error", At(r, {"error"})}};
+}
+
+struct Collected {
+  std::vector<ReportCampaign> campaigns;
+  std::vector<std::tuple<std::string, std::int64_t, std::int64_t, json>> skipped;
+  double since = 0, until = 0;
+};
+
+core::Result<Collected> CollectRange(StoreReader& reader, const ReportRequest& req) {
+  Collected out;
+  out.since = req.since;
+  out.until = req.until;
+  auto ids = Ids(reader.db(),
+                 "SELECT id FROM fits WHERE window_key = 'campaign' AND current = 1 "
+                 "AND created_at >= ?1 AND created_at < ?2 ORDER BY id",
+                 [&](Statement& st) { st.Bind(1, req.since).Bind(2, req.until); });
+  if (!ids) return ids.error();
+  RunCache runs(reader);
+  for (std::int64_t id : *ids) {
+    auto fit = reader.GetFit(id);
+    if (!fit) return fit.error();
+    auto run = runs.Get(fit->run_id);
+    if (!run) return run.error();
+    if (fit->status != "ok") {
+      out.skipped.emplace_back((*run)->gyro_serial, (*run)->id, fit->id, NotEvaluated(**run, *fit));
+      continue;
+    }
+    auto c = Campaign(reader, **run, std::move(fit).value());
+    if (!c) return c.error();
+    out.campaigns.push_back(std::move(c).value());
+  }
+  return out;
+}
+
+core::Result<Collected> CollectRun(StoreReader& reader, std::int64_t run_id) {
+  auto run = reader.GetRun(run_id);
+  if (!run) return run.error();
+  auto results = reader.ListWindowResults(run_id);
+  if (!results) return results.error();
+  const auto it = std::find_if(results->begin(), results->end(), [](const WindowResult& w) {
+    return w.window_key == kCampaignWindow;
+  });
+  const std::string name = "run " + std::to_string(run_id);
+  if (it == results->end()) {
+    return core::Error{"not_found", name + " has no evaluated campaign yet"};
+  }
+  if (it->status != "ok") {
+    return core::Error{"not_found",
+                       name + " has no evaluated campaign: its campaign window is " + it->status};
+  }
+  auto fit = reader.GetFit(it->fit_id);
+  if (!fit) return fit.error();
+  Collected out;
+  out.since = out.until = fit->created_at;
+  auto c = Campaign(reader, *run, std::move(fit).value());
+  if (!c) return c.error();
+  out.campaigns.push_back(std::move(c).value());
+  return out;
+}
+
+core::Result<ReportSpec> Make(StoreReader& reader, const ReportRequest& req) {
+  auto collected = req.kind == "run" ? CollectRun(reader, *req.run_id) : CollectRange(reader, req);
+  if (!collected) return collected.error();
+  Collected c = std::move(collected).value();
+  ReportMeta meta;
+  meta.software_version = SERVODRIFT_VERSION;
+  meta.generated_at = req.generated_at;
+  meta.since = c.since;
+  meta.until = c.until;
+  meta.kind = req.kind;
+  meta.figure_points = req.figure_points;
+  json report = BuildReport(meta, c.campaigns);
+  std::sort(c.skipped.begin(), c.skipped.end(), [](const auto& a, const auto& b) {
+    return std::tie(std::get<0>(a), std::get<1>(a), std::get<2>(a)) <
+           std::tie(std::get<0>(b), std::get<1>(b), std::get<2>(b));
+  });
+  json skipped = json::array();
+  for (auto& s : c.skipped) skipped.push_back(std::move(std::get<3>(s)));
+  report["summary"]["not_evaluated"] = skipped.size();
+  report["not_evaluated"] = std::move(skipped);
+
+  ReportSpec spec;
+  spec.since = c.since;
+  spec.until = c.until;
+  spec.kind = req.kind;
+  spec.run_id = req.kind == "run" ? req.run_id : std::nullopt;
+  spec.html = RenderReportHtml(report);
+  spec.json = report.dump(-1, ' ', false, json::error_handler_t::replace);
+  return spec;
+}
+
+}  // namespace
+
+core::Result<std::string> SamplesSha256(StoreReader& reader, std::int64_t run_id,
+                                        const TimeRange& range) {
+  const std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(),
+                                                                    &EVP_MD_CTX_free);
+  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1) {
+    return core::Error{"crypto_failed", "cannot initialise SHA-256"};
+  }
+  bool ok = true;
+  std::vector<unsigned char> buf;
+  auto n = reader.ReadSamples(run_id, range, [&](std::span<const Sample> block) {
+    buf.resize(block.size() * 24);
+    unsigned char* p = buf.data();
+    for (const Sample& s : block) {
+      PutLe64(p, static_cast<std::uint64_t>(TimeKeyUs(s.t_s)));
+      PutLe64(p + 8, std::bit_cast<std::uint64_t>(s.theta_x_deg));
+      PutLe64(p + 16, std::bit_cast<std::uint64_t>(s.theta_y_deg));
+      p += 24;
+    }
+    ok = EVP_DigestUpdate(ctx.get(), buf.data(), buf.size()) == 1;
+    return ok;
+  });
+  if (!n) return n.error();
+  std::array<unsigned char, EVP_MAX_MD_SIZE> md{};
+  unsigned int len = 0;
+  if (!ok || EVP_DigestFinal_ex(ctx.get(), md.data(), &len) != 1) {
+    return core::Error{"crypto_failed", "SHA-256 failed"};
+  }
+  static constexpr char kHex[] = "0123456789abcdef";
+  std::string hex;
+  hex.reserve(2 * len);
+  for (unsigned int i = 0; i < len; ++i) {
+    hex.push_back(kHex[md[i] >> 4]);
+    hex.push_back(kHex[md[i] & 0xF]);
+  }
+  return hex;
+}
+
+core::Result<ReportSpec> MakeReport(StoreReader& reader, const ReportRequest& req) {
+  if (req.kind != "nightly" && req.kind != "on_demand" && req.kind != "run") {
+    return core::Error{"invalid_argument", "unknown report kind '" + req.kind + "'"};
+  }
+  if (req.kind == "run") {
+    if (!req.run_id) return core::Error{"invalid_argument", "a run report needs a run_id"};
+  } else if (!std::isfinite(req.since) || !std::isfinite(req.until) || req.since > req.until) {
+    return core::Error{"invalid_argument", "since and until must be finite with since <= until"};
+  }
+  // One snapshot for every read (unless the caller already holds one).
+  Database& db = reader.db();
+  std::optional<Transaction> tx;
+  if (!db.InTransaction()) {
+    auto t = db.Begin(/*immediate=*/false);
+    if (!t) return t.error();
+    tx.emplace(std::move(t).value());
+  }
+  core::Result<ReportSpec> out = Make(reader, req);
+  // Read-only: COMMIT just ends the snapshot (a ROLLBACK would also fire the
+  // writer connection's rollback hook for ":memory:").
+  if (tx) {
+    auto c = tx->Commit();
+    if (!c && out) return c.error();
+  }
+  return out;
+}
+
+core::Result<std::optional<double>> LastNightlyUntil(StoreReader& reader) {
+  auto st = reader.db().Cached(
+      "SELECT until FROM reports WHERE kind = 'nightly' ORDER BY id DESC LIMIT 1");
+  if (!st) return st.error();
+  auto row = (*st)->Step();
+  if (!row) return row.error();
+  if (!*row) return std::optional<double>();
+  return std::optional<double>((*st)->ColumnDouble(0));
+}
+
+core::Result<std::vector<ReportListItem>> ListReportSummaries(StoreReader& reader, int limit) {
+  auto st = reader.db().Cached(
+      "SELECT id, since, until, created_at, kind, run_id, "
+      "CASE WHEN json_valid(json) THEN json_extract(json, '$.summary') END "
+      "FROM reports ORDER BY id DESC LIMIT ?1");
+  if (!st) return st.error();
+  (*st)->Bind(1, std::clamp(limit, 1, 1000));
+  std::vector<ReportListItem> out;
+  for (;;) {
+    auto row = (*st)->Step();
+    if (!row) return row.error();
+    if (!*row) break;
+    Statement& s = **st;
+    ReportListItem item;
+    item.record.id = s.ColumnInt64(0);
+    item.record.since = s.ColumnDouble(1);
+    item.record.until = s.ColumnDouble(2);
+    item.record.created_at = s.ColumnDouble(3);
+    item.record.kind = s.ColumnText(4);
+    if (!s.ColumnIsNull(5)) item.record.run_id = s.ColumnInt64(5);
+    item.summary = s.ColumnIsNull(6) ? json(nullptr) : ParseOrNull(std::string(s.ColumnText(6)));
+    out.push_back(std::move(item));
+  }
+  return out;
+}
+
+}  // namespace servodrift::server

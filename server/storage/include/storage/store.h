@@ -1,0 +1,583 @@
+// The service's storage: servo tables, gyros, runs, samples, fits, jobs and
+// reports in one SQLite database (schema/ migrations, WAL).
+//
+// Two classes:
+//  * Store — the single writer. Owns the writer connection; the caller
+//    guarantees that only one thread uses it. Creates entities, ingests
+//    samples, saves fits/jobs/reports. Store::reader() gives the read API on the
+//    writer connection itself (handy for tests and for ":memory:").
+//  * StoreReader — the read API on its own connection (StoreReader::Open), one
+//    per reader thread. With WAL a reader sees the last committed state and
+//    never blocks, nor is blocked by, the writer.
+//
+// Units (DOMAIN.md §6): time as Unix seconds UTC (double), angles in degrees.
+// Samples are keyed by time rounded to integer microseconds; a stored t is
+// that key / 1e6.
+//
+// Errors (core::Error codes): "not_found", "already_exists",
+// "invalid_argument", "run_not_active", "corrupt_block", and "sqlite_*" from
+// SQLite (see sqlite.h).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+#include <unordered_map>
+#include <vector>
+
+#include "core/result.h"
+#include "core/series.h"
+#include "wire/csv.h"  // Sample {t_s, theta_x_deg, theta_y_deg}
+#include "storage/sqlite.h"
+
+namespace servodrift::server {
+
+// ---------------------------------------------------------------------------
+// Tokens
+
+// A fresh random token: 32 bytes from OpenSSL RAND_bytes, as 64 lower-case hex
+// characters. Error "random_failed" if the CSPRNG fails.
+core::Result<std::string> GenerateToken();
+
+// SHA-256 of the token's bytes (32 raw bytes) — the form stored in the DB.
+std::string HashToken(std::string_view token);
+
+// Constant-time check (CRYPTO_memcmp) that SHA-256(presented) equals
+// `stored_hash` (32 raw bytes). False for a hash of the wrong length.
+bool TokenMatches(std::string_view presented, std::string_view stored_hash);
+
+// ---------------------------------------------------------------------------
+// Samples
+
+// Key of a timestamp: t rounded to the nearest integer microsecond.
+// Precondition: t finite and within ±9.2e12 s.
+std::int64_t TimeKeyUs(double t_s);
+
+// Validation of one incoming sample (issue 3 §3c). Returns the rejection
+// reason, or nullopt when acceptable:
+//   "non-finite value"                      t, x or y NaN/inf
+//   "|theta_x| > 90 deg" / "|theta_y| > 90 deg"
+//   "t before 2000-01-01"                   t < 946684800
+//   "t more than one day in the future"     t > now_s + 86400
+std::optional<std::string> ValidateSample(double t_s, double theta_x_deg, double theta_y_deg,
+                                          double now_s);
+
+// The wall clock as Unix seconds.
+double NowUnixSeconds();
+
+// A rejected sample of an InsertSamples batch.
+struct RejectedSample {
+  std::size_t index = 0;  // position in the batch passed to InsertSamples
+  double t_s = 0;
+  std::string reason;  // ValidateSample's reason, or for conflicts
+                       // "conflict: a different sample is stored at this t"
+};
+
+struct InsertResult {
+  std::int64_t accepted = 0;              // newly stored
+  std::int64_t duplicates = 0;            // identical to a stored (or earlier in-batch) sample
+  std::vector<RejectedSample> conflicts;  // different value at a stored t; not stored
+  std::vector<RejectedSample> invalid;    // failed ValidateSample; not stored
+  // Newest t among the batch's samples that are now stored (accepted or
+  // duplicate); nullopt when none. What a TCP ack reports after commit.
+  std::optional<double> newest_t_s;
+};
+
+// Inclusive time range on microsecond keys; the defaults are unbounded.
+struct TimeRange {
+  double from_s = -std::numeric_limits<double>::infinity();
+  double to_s = std::numeric_limits<double>::infinity();
+};
+
+// Output of StoreReader::Decimated.
+struct DecimatedSeries {
+  // At most max_points points in time order (t strictly increasing except that
+  // a one-sample bucket yields one point).
+  core::Series points;
+  // Samples in the range (exact).
+  std::int64_t source_count = 0;
+  // False when the range held ≤ max_points samples and `points` are the raw
+  // samples.
+  bool decimated = false;
+};
+
+// ---------------------------------------------------------------------------
+// Entities
+
+struct TableInfo {
+  std::int64_t id = 0;
+  std::string name;
+  double latitude_deg = 0;
+  double created_at = 0;  // Unix seconds
+};
+
+// What CreateTable returns: the only time the plain token is visible.
+struct CreatedTable {
+  std::int64_t id = 0;
+  std::string name;
+  std::string ingest_token;
+};
+
+struct GyroInfo {
+  std::int64_t id = 0;
+  std::string serial;
+  std::string model;  // "" when unknown
+};
+
+// The test plan of a run (issue 4 §1): durations of the three stages, hours,
+// measured in data time from the run's first sample.
+struct TestPlan {
+  double warmup_h = 24;
+  double fit_h = 24;
+  double eval_h = 24;
+  // A scheduled window whose fit or evaluation part covers less than this
+  // fraction of its length (core::DescribeWindow coverage) is stored as
+  // insufficient_data instead of being fitted.
+  double min_coverage = 0.9;
+  // Rolling mode: besides the "campaign" window, fit day k and evaluate day
+  // k + 1 for every complete day after warm-up (day length = fit_h).
+  bool rolling = false;
+};
+
+// plan_json of a run: {"warmup_h", "fit_h", "eval_h", "min_coverage",
+// "rolling"}.
+std::string PlanJson(const TestPlan& plan);
+// Inverse of PlanJson; missing or mistyped keys keep their defaults, so plans
+// stored before min_coverage/rolling existed read back with the defaults.
+TestPlan ParsePlan(std::string_view plan_json);
+
+enum class RunStatus { kActive, kFinished, kAborted };
+// "active", "finished", "aborted".
+std::string_view RunStatusName(RunStatus s);
+// Inverse of RunStatusName; nullopt for anything else.
+std::optional<RunStatus> ParseRunStatus(std::string_view name);
+
+struct RunSpec {
+  std::string gyro_serial;  // required; the gyro is created if unknown
+  std::string gyro_model;   // optional; sets the model if the gyro has none
+  std::string table_name;   // required; must exist ("not_found")
+  TestPlan plan;
+  std::string limits_json = "{}";    // stored verbatim (caller validates JSON)
+  std::string metadata_json = "{}";  // stored verbatim
+};
+
+struct CreatedRun {
+  std::int64_t id = 0;
+  std::string ingest_token;
+};
+
+struct FitRecord {
+  std::int64_t id = 0;
+  std::int64_t run_id = 0;
+  std::string method;                                           // "refined", "paper", ...
+  std::string trigger;                                          // "manual", "auto", ...
+  double fit_from = 0, fit_to = 0, eval_from = 0, eval_to = 0;  // Unix seconds
+  std::string result_json;
+  double created_at = 0;
+  // Set when samples were accepted inside [fit_from, eval_to] after the fit
+  // was saved (out-of-order arrivals): the fit no longer matches the data.
+  bool stale = false;
+  // Scheduled results (issue 4 §2): the plan window ("campaign", "day-3"),
+  // nullopt for manual fits; "ok", "insufficient_data" or "failed"; false once
+  // a re-run of the window replaced this result.
+  std::optional<std::string> window_key;
+  std::string status = "ok";
+  bool current = true;
+};
+
+// The current result of one scheduled window (StoreReader::ListWindowResults).
+struct WindowResult {
+  std::int64_t fit_id = 0;
+  std::string window_key;
+  std::string status;  // "ok", "insufficient_data", "failed"
+  bool stale = false;
+  double fit_from = 0, fit_to = 0, eval_to = 0;  // Unix seconds (data time)
+  double created_at = 0;
+};
+
+// Limits of a gyro model (issue 4 §1): the JSON of core::Limits, same keys as
+// a run's limits_json.
+struct AcceptanceProfile {
+  std::string model;
+  std::string limits_json;
+  double updated_at = 0;
+};
+
+// The limits a run is judged against and where they come from.
+struct EffectiveLimits {
+  std::string limits_json;  // "{}" for the defaults
+  std::string source;       // "run", "profile" or "default"
+};
+
+struct RunInfo {
+  std::int64_t id = 0;
+  std::int64_t gyro_id = 0;
+  std::string gyro_serial;
+  std::string gyro_model;
+  std::int64_t table_id = 0;
+  std::string table_name;
+  double latitude_deg = 0;  // the table's
+  TestPlan plan;
+  std::string plan_json;  // {"warmup_h":..,"fit_h":..,"eval_h":..}
+  std::string limits_json;
+  std::string metadata_json;
+  RunStatus status = RunStatus::kActive;
+  double created_at = 0;
+  std::optional<double> finished_at;
+  std::int64_t samples = 0;       // committed samples
+  std::optional<double> first_t;  // oldest stored t
+  std::optional<double> last_t;   // newest stored t
+  // Estimated fraction of [first_t, last_t] covered by samples, in [0, 1]:
+  // samples × typical interval / span, the typical interval being the median
+  // mean spacing of the newest blocks. 0 with fewer than 2 samples.
+  double coverage = 0;
+  // That typical interval, seconds (0 with fewer than 2 samples): each
+  // sample stands for one interval, so the data reach last_t + interval.
+  double sample_interval_s = 0;
+  std::optional<FitRecord> latest_fit;  // newest saved fit, if any
+};
+
+// Stage of a run from its plan and the stored span (last_t - first_t):
+// "waiting" (no samples), "warmup", "fit", "eval", "complete" (span ≥ plan).
+std::string_view RunStage(const RunInfo& run);
+
+struct RunFilter {
+  std::optional<std::string> gyro_serial;
+  std::optional<std::string> table_name;
+  std::optional<RunStatus> status;
+  int limit = 100;                     // clamped to [1, 1000]
+  std::optional<std::int64_t> cursor;  // from a previous page's next_cursor
+};
+
+// Runs newest first (by id).
+struct RunPage {
+  std::vector<RunInfo> runs;
+  std::optional<std::int64_t> next_cursor;  // set when more runs may follow
+};
+
+struct FitSpec {
+  std::int64_t run_id = 0;
+  std::string method;
+  std::string trigger = "manual";
+  double fit_from = 0, fit_to = 0, eval_from = 0, eval_to = 0;
+  std::string result_json;
+  // The figure series ({"residual_series", "raw_series", "nominal_series"}),
+  // stored apart (StoreReader::GetFitSeries).
+  std::string series_json = "{}";
+};
+
+// A scheduled window's result (Store::SaveWindowResult).
+struct WindowResultSpec {
+  FitSpec fit;  // trigger "schedule"
+  std::string window_key;
+  std::string status = "ok";  // "ok", "insufficient_data", "failed"
+  // Samples the job loaded from [fit.fit_from, fit.eval_to] (inclusive), or
+  // -1 to skip the staleness guard.
+  std::int64_t loaded_samples = -1;
+};
+
+struct SavedWindowResult {
+  std::int64_t fit_id = 0;
+  // The window held a different number of samples at save time than the job
+  // loaded (late samples committed while it ran): stored already stale.
+  bool stale = false;
+  std::optional<std::int64_t> retired_fit_id;  // the result it replaced
+};
+
+enum class JobState { kQueued, kRunning, kDone, kFailed };
+std::string_view JobStateName(JobState s);  // "queued", "running", "done", "failed"
+
+struct JobRecord {
+  std::int64_t id = 0;
+  std::int64_t run_id = 0;
+  std::string kind;  // e.g. "fit"
+  double window_from = 0, window_to = 0;
+  std::string payload_json;  // free-form parameters ("{}" by default)
+  JobState state = JobState::kQueued;
+  int attempts = 0;         // incremented by each ClaimJob
+  std::string result_json;  // set by CompleteJob ("" before)
+  double created_at = 0, updated_at = 0;
+  std::optional<std::string> window_key;  // scheduled window jobs only
+};
+
+struct ReportRecord {
+  std::int64_t id = 0;
+  double since = 0, until = 0;  // Unix seconds covered by the report
+  std::string json;             // empty in ListReports (bodies not loaded)
+  std::string html;             // empty in ListReports
+  double created_at = 0;
+  std::string kind = "on_demand";      // "nightly", "on_demand" or "run"
+  std::optional<std::int64_t> run_id;  // set for kind "run"
+};
+
+struct ReportSpec {
+  double since = 0, until = 0;
+  std::string json, html;
+  std::string kind = "on_demand";  // "nightly", "on_demand" or "run"
+  std::optional<std::int64_t> run_id;
+};
+
+// ---------------------------------------------------------------------------
+// Reader
+
+// Read API on one connection. Not thread-safe: one thread at a time.
+class StoreReader {
+ public:
+  // Opens a read-only connection to an existing, migrated database file.
+  // Errors: sqlite_cantopen; "schema_too_old" if migrations are missing.
+  static core::Result<std::unique_ptr<StoreReader>> Open(const std::string& path,
+                                                         int busy_timeout_ms = 5000);
+
+  // A reader over a connection owned elsewhere (Store::reader()).
+  explicit StoreReader(Database* db);
+  StoreReader(const StoreReader&) = delete;
+  StoreReader& operator=(const StoreReader&) = delete;
+  ~StoreReader();
+
+  // --- tables and gyros
+  core::Result<std::vector<TableInfo>> ListTables();        // by name
+  core::Result<TableInfo> GetTable(std::string_view name);  // "not_found"
+  core::Result<GyroInfo> GetGyro(std::string_view serial);  // "not_found"
+
+  // --- runs
+  // "not_found" if no such run.
+  core::Result<RunInfo> GetRun(std::int64_t run_id);
+  core::Result<RunPage> ListRuns(const RunFilter& filter);
+  // The newest active run on table `table_name` for gyro `gyro_serial`
+  // ("not_found" if there is none) — for the TCP hello by table.
+  core::Result<std::int64_t> ActiveRunForTable(std::string_view table_name,
+                                               std::string_view gyro_serial);
+
+  // --- auth (constant-time comparison of SHA-256 hashes). False for a wrong
+  // token and for an unknown run/table (same work either way).
+  core::Result<bool> CheckRunToken(std::int64_t run_id, std::string_view token);
+  core::Result<bool> CheckTableToken(std::string_view table_name, std::string_view token);
+
+  // --- samples
+  // Newest stored t of the run (nullopt when none). Error "not_found" for an
+  // unknown run. What the TCP hello answers as last_t.
+  core::Result<std::optional<double>> LastSampleTime(std::int64_t run_id);
+
+  // Streams the samples of `range` in time order, one call per stored block
+  // (≤ the block size, never empty); memory is one block. Stop early by
+  // returning false from `on_block`. Returns the number of samples passed.
+  // The whole call reads one snapshot; while it lasts, WAL checkpoints cannot
+  // pass it, so a slow consumer (a network client) should be given a bound.
+  core::Result<std::int64_t> ReadSamples(
+      std::int64_t run_id, const TimeRange& range,
+      const std::function<bool(std::span<const Sample>)>& on_block);
+
+  // The samples of `range` reduced to at most `max_points` (≥ 2; smaller is
+  // treated as 2) points. Consecutive samples are grouped into buckets of
+  // about source_count / (max_points / 2) samples; each bucket gives two
+  // points, at its first and its last sample time, carrying per axis the
+  // bucket's minimum and maximum in the order they occur. So every bucket's
+  // extremes — spikes included — survive. Whole stored blocks inside the
+  // range are summarised from their stored min/max without decoding.
+  core::Result<DecimatedSeries> Decimated(std::int64_t run_id, const TimeRange& range,
+                                          int max_points);
+
+  // All samples of `range` as a core::Series (t strictly increasing).
+  core::Result<core::Series> LoadSeries(std::int64_t run_id, const TimeRange& range);
+
+  // Number of samples in `range` (inclusive), exact: stored block counts for
+  // blocks wholly inside, only the (at most two) edge blocks decoded.
+  // "not_found" for an unknown run.
+  core::Result<std::int64_t> CountSamples(std::int64_t run_id, const TimeRange& range);
+
+  // --- campaigns (issue 4)
+  // "not_found" if the model has no profile.
+  core::Result<AcceptanceProfile> GetProfile(std::string_view model);
+  core::Result<std::vector<AcceptanceProfile>> ListProfiles();  // by model
+  // The run's own limits_json if it names any limit (a non-empty object), else
+  // its gyro model's profile, else "{}" (core::Limits defaults).
+  core::Result<EffectiveLimits> EffectiveLimitsOf(const RunInfo& run);
+  // Current results of the run's scheduled windows, by fit_from then key.
+  core::Result<std::vector<WindowResult>> ListWindowResults(std::int64_t run_id);
+  // Runs the scheduler must look at: active ones, and finished/aborted ones
+  // without a current "campaign" result or with a stale current result.
+  core::Result<std::vector<std::int64_t>> ListRunsToSchedule();
+  // Jobs in `state`.
+  core::Result<std::int64_t> CountJobs(JobState state);
+
+  // --- fits, jobs, reports
+  core::Result<std::vector<FitRecord>> ListFits(std::int64_t run_id);  // oldest first
+  core::Result<FitRecord> GetFit(std::int64_t fit_id);                 // "not_found"
+  // The fit's figure series JSON (FitSpec::series_json); "not_found".
+  core::Result<std::string> GetFitSeries(std::int64_t fit_id);
+  core::Result<JobRecord> GetJob(std::int64_t job_id);                   // "not_found"
+  core::Result<std::vector<ReportRecord>> ListReports(int limit = 100);  // newest first
+  core::Result<ReportRecord> GetReport(std::int64_t report_id);          // "not_found"
+
+  // Highest applied migration (see migrations.h).
+  core::Result<int> SchemaVersion();
+
+  Database& db() { return *db_; }
+
+ private:
+  friend class Store;
+  struct Block;  // decoded block summary (store.cc)
+  core::Result<RunInfo> ReadRunRow(Statement& st);
+  core::Result<bool> RunExists(std::int64_t run_id);
+
+  std::unique_ptr<Database> owned_;  // set by Open()
+  Database* db_;
+};
+
+// ---------------------------------------------------------------------------
+// Writer
+
+struct StoreOptions {
+  Synchronous synchronous = Synchronous::kFull;
+  int busy_timeout_ms = 5000;
+  // See DatabaseOptions (page_size applies when the file is created).
+  int page_size = 0;
+  int wal_autocheckpoint_pages = 0;
+  // Samples per stored block (24 bytes each). Bigger blocks mean fewer rows;
+  // smaller ones cheaper tail rewrites. Clamped to [16, 65536].
+  int max_block_samples = 1024;
+};
+
+class Store {
+ public:
+  // Opens (creating if needed) the database at `path` (or ":memory:"), with
+  // WAL, the requested synchronous mode, foreign keys, and applies pending
+  // migrations.
+  static core::Result<std::unique_ptr<Store>> Open(const std::string& path,
+                                                   const StoreOptions& options = {});
+
+  Store(const Store&) = delete;
+  Store& operator=(const Store&) = delete;
+  ~Store();
+
+  // Begins a write transaction (BEGIN IMMEDIATE) on the writer connection.
+  // Every write below joins an open transaction; without one it runs in its
+  // own. The ingest loop does: tx = Begin(); InsertSamples(...)...;
+  // tx.Commit() at most every 50 ms, then acks. A rollback (explicit,
+  // destructor, or failed commit) also drops the in-memory tail blocks, which
+  // are reloaded from the database on next use.
+  core::Result<Transaction> Begin();
+
+  // --- tables and gyros
+  // Error "already_exists" for a taken name; "invalid_argument" for an empty
+  // name or a latitude outside [-90, 90].
+  core::Result<CreatedTable> CreateTable(std::string_view name, double latitude_deg);
+  // Returns the gyro with `serial`, creating it if unknown. A non-empty
+  // `model` is recorded when the gyro has none yet.
+  core::Result<GyroInfo> GetOrCreateGyro(std::string_view serial, std::string_view model = {});
+
+  // --- runs
+  // Creates an active run. Errors: "not_found" (table), "invalid_argument"
+  // (empty serial, negative plan durations).
+  core::Result<CreatedRun> CreateRun(const RunSpec& spec);
+  // Sets status (kFinished or kAborted) and finished_at. "not_found";
+  // "run_not_active" if already finished/aborted; "invalid_argument" for
+  // kActive.
+  Status FinishRun(std::int64_t run_id, RunStatus status = RunStatus::kFinished);
+  // The newest active run of (table, gyro); creates one with the default plan
+  // if there is none (TCP hello by table). `created` tells which happened.
+  // The new run's own token is not returned (the client authenticated with
+  // the table token).
+  core::Result<std::int64_t> OpenOrResumeRun(std::string_view table_name,
+                                             std::string_view gyro_serial, bool* created = nullptr);
+
+  // --- samples
+  // Stores a batch (issue 3 §3c): each sample is validated (ValidateSample
+  // against `now_s`, default wall clock) and keyed by TimeKeyUs(t). A key
+  // already stored with the same (x, y) is a duplicate (counted, not stored
+  // again); with different values a conflict (reported, stored value kept).
+  // Within a batch the first occurrence wins. Any order is accepted; the
+  // common in-order append touches only the run's tail block (kept in memory,
+  // its row upserted once per call), older blocks are read, merged and
+  // rewritten (split when over the block size). Also updates the run's
+  // sample count / first / last t and marks overlapping fits stale.
+  // Atomic: on error nothing of this batch is stored (savepoint).
+  // Errors: "not_found" (run), "run_not_active", sqlite_*.
+  core::Result<InsertResult> InsertSamples(std::int64_t run_id, std::span<const Sample> samples,
+                                           std::optional<double> now_s = std::nullopt);
+
+  // --- fits, jobs, reports
+  // Saves a fit; returns its id. "not_found" (run).
+  core::Result<std::int64_t> SaveFit(const FitSpec& fit);
+  // Queues a job; returns its id. "not_found" (run).
+  core::Result<std::int64_t> EnqueueJob(std::int64_t run_id, std::string_view kind,
+                                        double window_from, double window_to,
+                                        std::string_view payload_json = "{}");
+  // Takes the oldest queued job (state → running, attempts + 1); nullopt when
+  // the queue is empty.
+  core::Result<std::optional<JobRecord>> ClaimJob();
+  // Marks a running job done (ok) or failed, storing `result_json`.
+  // "not_found" if no such running job.
+  Status CompleteJob(std::int64_t job_id, bool ok, std::string_view result_json = "{}");
+  // Puts jobs left "running" (by a crash) back to "queued". Returns how many.
+  core::Result<std::int64_t> RequeueRunningJobs();
+  // Saves a report (kind "on_demand"); returns its id.
+  core::Result<std::int64_t> SaveReport(double since, double until, std::string_view json,
+                                        std::string_view html);
+  // Saves a report of any kind. "invalid_argument" for an unknown kind or a
+  // "run" report without run_id; "not_found" for an unknown run.
+  core::Result<std::int64_t> SaveReport(const ReportSpec& report);
+
+  // --- campaigns (issue 4)
+  // Creates or replaces the profile of gyro `model`. "invalid_argument" for an
+  // empty model or limits_json that is not a JSON object (the caller checks
+  // the keys, e.g. with ParseLimits of campaigns/window_fit.h).
+  Status SetProfile(std::string_view model, std::string_view limits_json);
+
+  // Stores the result of a scheduled window in one savepoint: the window's
+  // previous current result (if any) gets current = 0, the new one is
+  // inserted with current = 1 — so the window always has exactly one current
+  // result (a unique index enforces it). Staleness guard: when
+  // spec.loaded_samples ≥ 0 and the window [fit_from, eval_to] now holds a
+  // different number of samples (CountSamples), the result is stored stale.
+  // "not_found" (run), "invalid_argument" (empty key, unknown status).
+  core::Result<SavedWindowResult> SaveWindowResult(const WindowResultSpec& spec);
+
+  // Queues a job (kind "window_fit") for window `window_key` of a run unless
+  // it is not needed: nullopt when the window already has a queued or running
+  // job, or a current result that is not stale and has the same fit_from and
+  // eval_to (within 1 µs). window_from/window_to of the job are fit_from and
+  // eval_to. "not_found" (run).
+  core::Result<std::optional<std::int64_t>> EnqueueWindowJob(std::int64_t run_id,
+                                                             std::string_view window_key,
+                                                             double fit_from, double eval_to,
+                                                             std::string_view payload_json = "{}");
+  // Like ClaimJob, restricted to window jobs (window_key set).
+  core::Result<std::optional<JobRecord>> ClaimWindowJob();
+  // Puts a running job back to "queued" (a transient failure; attempts keep
+  // counting). "not_found" if no such running job.
+  Status ReleaseJob(std::int64_t job_id);
+
+  // The read API on the writer connection (sees this connection's
+  // uncommitted writes).
+  StoreReader& reader() { return *reader_; }
+  Database& db() { return db_; }
+  const std::string& path() const { return db_.path(); }
+  int max_block_samples() const { return max_block_; }
+
+ private:
+  struct Tail;  // in-memory copy of a run's newest block (store.cc)
+  struct Impl;  // insert machinery (store.cc)
+  friend struct Impl;
+
+  Store(Database db, const StoreOptions& options);
+  // Forgets the in-memory tails if a rollback happened (tails_stale_).
+  void DropTailsIfStale();
+  core::Result<std::int64_t> InsertFit(const FitSpec& fit, bool stale,
+                                       const std::optional<std::string>& window_key,
+                                       std::string_view status);
+
+  Database db_;
+  int max_block_;
+  std::unique_ptr<StoreReader> reader_;
+  std::unordered_map<std::int64_t, std::unique_ptr<Tail>> tails_;  // by run id
+  bool tails_stale_ = false;  // set by the rollback hook, which may run mid-call
+};
+
+}  // namespace servodrift::server

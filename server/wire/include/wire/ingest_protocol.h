@@ -1,0 +1,131 @@
+// The two ingest wire formats (issue 3 §3) as pure functions on text, shared
+// by the servers (HTTP POST …/samples, the TCP listener), the `servodrift
+// feed` client and the fuzz targets. No I/O here.
+//
+// TCP line protocol (one message per line, LF or CRLF; lines are numbered
+// from 1 per connection, the hello being line 1):
+//   client → server  line 1: hello, a JSON object, either
+//                      {"run": ID, "token": "..."}               a run's token
+//                      {"table": NAME, "gyro": SERIAL, "token": "..."}
+//                                         the table's token; opens or resumes
+//                                         that table's active run of the gyro
+//                    then one sample per line `t,theta_x,theta_y` (Unix
+//                    seconds UTC, degrees). A header line
+//                    `t,theta_x,theta_y` and blank lines are skipped.
+//   server → client  {"ok":true,"run":ID,"last_t":T|null}   hello accepted
+//                    {"ok":false,"error":"..."}              hello refused;
+//                                                            then close
+//                    {"error":"...","line":K}   line K was not stored (bad
+//                                               line, invalid or conflicting
+//                                               sample); the stream goes on
+//                    {"ack":T|null,"count":N,"lines":K}
+//                      after each commit: T the newest t committed on this
+//                      connection (null before any), N the samples stored on
+//                      this connection (new + duplicates), K the last line
+//                      number whose fate is final (stored, or reported in an
+//                      error line sent before this ack). `lines` is an
+//                      addition to the issue's {"ack","count"}: it lets a
+//                      client drop exactly the lines that are settled, even
+//                      for out-of-order data.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/result.h"
+#include "wire/csv.h"  // Sample
+
+namespace servodrift::server {
+
+// Longest hello line and sample line the TCP listener accepts (bytes, without
+// the newline). A longer sample line is reported as an error and skipped; a
+// longer hello closes the connection.
+inline constexpr std::size_t kMaxHelloBytes = 4096;
+inline constexpr std::size_t kMaxSampleLineBytes = 1024;
+
+// ---------------------------------------------------------------------------
+// Hello
+
+struct Hello {
+  std::optional<std::int64_t> run;  // set: by run id
+  std::string table;                // set (with gyro) when run is not
+  std::string gyro;
+  std::string token;
+};
+
+// Parses a hello line. Exactly one of `run` (a positive integer) or
+// `table` + `gyro` (non-empty strings) must be given, and `token` (non-empty
+// string). Unknown keys are ignored. Error "bad_hello" with a reason.
+core::Result<Hello> ParseHello(std::string_view line);
+
+// The hello as one JSON line, without the newline.
+std::string FormatHello(const Hello& hello);
+
+// ---------------------------------------------------------------------------
+// Sample lines (TCP)
+
+enum class LineKind {
+  kSample,  // `out` holds the sample
+  kSkip,    // blank or a `t,theta_x,theta_y` header
+  kError,   // `error` says why
+};
+
+struct ParsedLine {
+  LineKind kind = LineKind::kSkip;
+  std::string error;
+};
+
+// Parses one TCP data line `t,theta_x,theta_y` (spaces around fields and a
+// trailing CR tolerated; exactly three fields). Only the syntax is checked
+// here; ValidateSample (store.h) judges the values when stored.
+ParsedLine ParseSampleLine(std::string_view line, Sample& out);
+
+// ---------------------------------------------------------------------------
+// Server messages (TCP)
+
+std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t);
+std::string FormatHelloRefused(std::string_view error);
+std::string FormatLineError(std::string_view error, std::int64_t line);
+std::string FormatAck(std::optional<double> newest_t, std::int64_t count, std::int64_t lines);
+
+struct ServerMessage {
+  enum class Kind { kHelloOk, kHelloRefused, kLineError, kAck };
+  Kind kind = Kind::kAck;
+  std::int64_t run = 0;     // kHelloOk
+  std::optional<double> t;  // kHelloOk: last_t; kAck: newest committed t
+  std::int64_t count = 0;   // kAck
+  std::int64_t lines = 0;   // kAck
+  std::int64_t line = 0;    // kLineError
+  std::string error;        // kHelloRefused, kLineError
+};
+
+// Parses one line sent by the server. Error "bad_message" for anything else.
+core::Result<ServerMessage> ParseServerMessage(std::string_view line);
+
+// ---------------------------------------------------------------------------
+// HTTP bodies (POST /api/v1/runs/{id}/samples)
+
+struct ParsedBody {
+  std::vector<Sample> samples;
+  std::vector<std::size_t> lines;  // 1-based line of each sample
+  struct Reject {
+    std::size_t line;
+    std::string error;
+  };
+  std::vector<Reject> rejects;  // syntax errors, in line order
+};
+
+// text/csv: a header naming t, theta_x, theta_y (any order, extra columns
+// ignored), then data lines. Blank lines are skipped. Without a valid header
+// nothing parses: one reject for the header line.
+ParsedBody ParseCsvBody(std::string_view body);
+
+// application/x-ndjson: one {"t":…,"theta_x":…,"theta_y":…} object per line
+// (numbers; other keys ignored). Blank lines are skipped.
+ParsedBody ParseNdjsonBody(std::string_view body);
+
+}  // namespace servodrift::server

@@ -1,0 +1,427 @@
+// The campaign scheduler engine (server/campaigns/scheduler.cc) in-process, on a
+// real database file: Store + IngestWriter + Scheduler, simulated streams on
+// a short plan (warm-up 1 h, fit 12 h, evaluation 6 h at 0.1 Hz). Checks the
+// scheduled result against the manual fit route, one current result per
+// window through re-runs, insufficient coverage, late samples, a crash
+// mid-job, the attempts cap, fit errors, rolling windows and profile limits.
+#include "campaigns/scheduler.h"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <functional>
+#include <future>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "core/simulator.h"
+#include "core/units.h"
+#include "api/api.h"
+#include "campaigns/window_fit.h"
+#include "storage/ingest_writer.h"
+#include "metrics/metrics.h"
+#include "campaigns/campaign_schedule.h"
+#include "storage/store.h"
+#include "support/temp_dir.h"
+
+namespace servodrift::server {
+namespace {
+
+using nlohmann::json;
+using servodrift::test_support::TempDir;
+
+constexpr double kH = 3600.0;
+constexpr double kRateHz = 0.1;
+constexpr auto kIdleTimeout = std::chrono::seconds(120);
+constexpr char kAdmin[] = "admin-token";
+
+SchedulerOptions Fast() {
+  SchedulerOptions o;
+  o.tick = std::chrono::milliseconds(20);
+  o.full_scan_interval = std::chrono::milliseconds(200);
+  return o;
+}
+
+TestPlan ShortPlan() {
+  TestPlan p;
+  p.warmup_h = 1;
+  p.fit_h = 12;
+  p.eval_h = 6;
+  return p;
+}
+
+class SchedulerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    // Whole hours, three days ago: inside the accepted time range.
+    t0_ = std::floor(NowUnixSeconds() / kH) * kH - 3 * 86400.0;
+    path_ = dir_.file("sched.db");
+    auto store = Store::Open(path_);
+    ASSERT_TRUE(store.ok()) << store.error().message;
+    ASSERT_TRUE((*store)->CreateTable("T1", 45.5).ok());
+  }
+  void TearDown() override { Close(); }
+
+  void Open(SchedulerOptions o = Fast()) {
+    auto store = Store::Open(path_);
+    ASSERT_TRUE(store.ok()) << store.error().message;
+    writer_ = std::make_unique<IngestWriter>(std::move(store).value(), &metrics_);
+    scheduler_ = std::make_unique<Scheduler>(o, writer_.get(), &metrics_);
+    auto started = scheduler_->Start();
+    ASSERT_TRUE(started.ok()) << started.error().message;
+  }
+  void Close() {
+    if (scheduler_) scheduler_->Stop();
+    if (writer_) writer_->Stop();
+    scheduler_.reset();
+    writer_.reset();
+  }
+
+  // Runs fn on the writer thread and waits for its commit.
+  template <typename T>
+  T Apply(std::function<T(Store&)> fn) {
+    auto out = std::make_shared<std::optional<T>>();
+    std::promise<Status> done;
+    auto committed = done.get_future();
+    EXPECT_TRUE(writer_->TrySubmit([out, fn](Store& s) { out->emplace(fn(s)); },
+                                   [&done](const Status& c) { done.set_value(c); }));
+    const Status c = committed.get();
+    if (!c.ok()) throw std::runtime_error(c.error().message);
+    return std::move(**out);
+  }
+
+  std::int64_t MakeRun(TestPlan plan, const std::string& limits = "{}") {
+    RunSpec spec;
+    spec.gyro_serial = "G-" + std::to_string(++runs_);
+    spec.gyro_model = "FOG-X";
+    spec.table_name = "T1";
+    spec.plan = plan;
+    spec.limits_json = limits;
+    auto run = Apply<core::Result<CreatedRun>>([spec](Store& s) { return s.CreateRun(spec); });
+    if (!run.ok()) throw std::runtime_error(run.error().message);
+    return run->id;
+  }
+
+  // `hours` of the paper's model form at 0.1 Hz from t0, a 6 h oscillation
+  // (so a 12 h fit window holds two periods), encoder noise 2″ / 3″.
+  core::Series Simulate(double hours) const {
+    core::SamplingOptions s;
+    s.start_unix_s = t0_;
+    s.days = hours / 24.0;
+    s.rate_hz = kRateHz;
+    s.noise_x_arcsec = 2;
+    s.noise_y_arcsec = 3;
+    core::ModelFormOptions m;
+    m.t0_unix_s = t0_;
+    m.omega_d_rad_s = 2 * 3.14159265358979 / (6 * kH);
+    auto series = core::SimulateModelForm(s, m);
+    if (!series.ok()) throw std::runtime_error(series.error().message);
+    return std::move(series).value();
+  }
+
+  // Inserts the samples with t in [t0 + from_h, t0 + to_h) in batches, as the
+  // ingest path does, poking the scheduler after each commit.
+  void Insert(std::int64_t run, const core::Series& s, double from_h, double to_h) {
+    std::vector<Sample> batch;
+    auto flush = [&] {
+      if (batch.empty()) return;
+      auto res = Apply<core::Result<InsertResult>>(
+          [run, batch](Store& st) { return st.InsertSamples(run, batch); });
+      ASSERT_TRUE(res.ok()) << res.error().message;
+      ASSERT_EQ(res->accepted, static_cast<std::int64_t>(batch.size()));
+      scheduler_->Poke(run);
+      batch.clear();
+    };
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      if (s.t_s[i] < t0_ + from_h * kH || s.t_s[i] >= t0_ + to_h * kH) continue;
+      batch.push_back(Sample{s.t_s[i], s.theta_x_deg[i], s.theta_y_deg[i]});
+      if (batch.size() == 1000) flush();
+    }
+    flush();
+  }
+
+  void WaitIdle() { ASSERT_TRUE(scheduler_->WaitIdle(kIdleTimeout)) << "scheduler not idle"; }
+
+  std::unique_ptr<StoreReader> Reader() {
+    auto r = StoreReader::Open(path_);
+    if (!r.ok()) throw std::runtime_error(r.error().message);
+    return std::move(r).value();
+  }
+
+  std::vector<WindowResult> Results(std::int64_t run) {
+    auto r = Reader()->ListWindowResults(run);
+    if (!r.ok()) throw std::runtime_error(r.error().message);
+    return std::move(r).value();
+  }
+
+  std::int64_t Count(const std::string& sql) {
+    auto db = Database::Open(path_);
+    if (!db.ok()) throw std::runtime_error(db.error().message);
+    auto st = db.value().Prepare(sql);
+    if (!st.ok()) throw std::runtime_error(st.error().message);
+    auto row = st.value().Step();
+    if (!row.ok() || !*row) throw std::runtime_error("no row");
+    return st.value().ColumnInt64(0);
+  }
+
+  json Stored(std::int64_t fit_id) {
+    auto f = Reader()->GetFit(fit_id);
+    if (!f.ok()) throw std::runtime_error(f.error().message);
+    return json::parse(f->result_json);
+  }
+
+  TempDir dir_{"servodrift_sched_"};
+  std::string path_;
+  double t0_ = 0;
+  int runs_ = 0;
+  Metrics metrics_;
+  std::unique_ptr<IngestWriter> writer_;
+  std::unique_ptr<Scheduler> scheduler_;
+};
+
+TEST_F(SchedulerTest, ScheduledFitRunsWhenTheWindowCompletesAndMatchesTheManualFit) {
+  Open();
+  // The gyro model's profile applies: the run names no limits.
+  ASSERT_TRUE(Apply<Status>([](Store& s) {
+                return s.SetProfile("FOG-X", R"({"residual_std_inner_arcsec": 4.5})");
+              }).ok());
+  const std::int64_t run = MakeRun(ShortPlan());
+  const core::Series series = Simulate(20);
+
+  // 18 h of data: the evaluation window (13–19 h) is not complete yet.
+  Insert(run, series, 0, 18);
+  WaitIdle();
+  EXPECT_TRUE(Results(run).empty());
+  auto info = Reader()->GetRun(run);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(RunScheduleJson(*info, {})["stage"], "evaluating");
+
+  Insert(run, series, 18, 20);
+  WaitIdle();
+  const auto results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  const WindowResult& r = results[0];
+  EXPECT_EQ(r.window_key, "campaign");
+  EXPECT_EQ(r.status, "ok");
+  EXPECT_FALSE(r.stale);
+  EXPECT_NEAR(r.fit_from, t0_ + 1 * kH, 1e-6);
+  EXPECT_NEAR(r.fit_to, t0_ + 13 * kH, 1e-6);
+  EXPECT_NEAR(r.eval_to, t0_ + 19 * kH, 1e-6);
+  auto fit = Reader()->GetFit(r.fit_id);
+  ASSERT_TRUE(fit.ok());
+  EXPECT_EQ(fit->trigger, "schedule");
+  EXPECT_EQ(fit->method, "refined");
+  EXPECT_TRUE(fit->current);
+  const json stored = json::parse(fit->result_json);
+  EXPECT_EQ(stored["limits_source"], "profile");
+  EXPECT_EQ(stored["verdict"]["limits"]["residual_std_inner_arcsec"], 4.5);
+  EXPECT_NEAR(stored["residuals"]["inner"]["std_arcsec"].get<double>(), 2.0, 0.5);
+  EXPECT_EQ(metrics_.scheduled_fits_run.value(), 1u);
+  info = Reader()->GetRun(run);
+  EXPECT_EQ(RunScheduleJson(*info, results)["stage"], "done");
+
+  // The same window through the shared function and through the manual fit
+  // route: identical numbers.
+  auto window = Reader()->LoadSeries(run, TimeRange{r.fit_from, r.eval_to});
+  ASSERT_TRUE(window.ok());
+  core::Limits limits;
+  limits.residual_std_inner_arcsec = 4.5;
+  auto direct = RunWindowFit(*window, WindowSpec{r.fit_from, r.fit_to, r.eval_to}, limits,
+                             core::Method::kRefined);
+  ASSERT_TRUE(direct.ok()) << direct.error().message;
+  json bare = stored;
+  for (const char* extra : {"status", "window_key", "limits_source"}) bare.erase(extra);
+  EXPECT_EQ(bare, direct->stored);
+  ApiOptions ao;
+  ao.admin_token = kAdmin;
+  Api api(ao, writer_.get(), &metrics_);
+  Request req = MakeRequest("POST", "/api/v1/runs/" + std::to_string(run) + "/fits",
+                            json{{"fit", {{"from", r.fit_from}, {"to", r.fit_to}}},
+                                 {"eval", {{"from", r.fit_to}, {"to", r.eval_to}}}}
+                                .dump());
+  req.headers["authorization"] = std::string("Bearer ") + kAdmin;
+  const Response manual = api.Call(std::move(req));
+  api.Stop();
+  ASSERT_EQ(manual.status, 201) << manual.body.substr(0, 400);
+  const json mj = json::parse(manual.body);
+  for (const char* key : {"model", "drift", "residuals", "verdict"}) {
+    EXPECT_EQ(stored[key], mj[key]) << key;
+  }
+
+  // Pokes without new data change nothing: still one scheduled result.
+  scheduler_->Poke(run);
+  WaitIdle();
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits WHERE trigger = 'schedule'"), 1);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM jobs WHERE state = 'done'"), 1);
+}
+
+TEST_F(SchedulerTest, LowCoverageIsInsufficientDataAndLateSamplesReRunTheWindow) {
+  Open();
+  const std::int64_t run = MakeRun(ShortPlan());
+  const core::Series series = Simulate(20);
+  // A 3 h hole in the 12 h fit window: coverage 0.75 < 0.9.
+  Insert(run, series, 0, 3);
+  Insert(run, series, 6, 20);
+  WaitIdle();
+  auto results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  EXPECT_EQ(results[0].status, "insufficient_data");
+  const std::int64_t first = results[0].fit_id;
+  const json j = Stored(first);
+  EXPECT_EQ(j["status"], "insufficient_data");
+  EXPECT_NEAR(j["fit_window"]["coverage"].get<double>(), 0.75, 0.01);
+  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 1.0, 0.01);
+  ASSERT_EQ(j["fit_window"]["gaps"].size(), 1u);
+  EXPECT_NEAR(j["fit_window"]["gaps"][0]["from"].get<double>(), t0_ + 3 * kH, 11);
+  EXPECT_NEAR(j["fit_window"]["gaps"][0]["to"].get<double>(), t0_ + 6 * kH, 11);
+  EXPECT_EQ(metrics_.scheduled_insufficient_data.value(), 1u);
+  auto info = Reader()->GetRun(run);
+  EXPECT_EQ(RunScheduleJson(*info, results)["stage"], "insufficient_data");
+
+  // The hole arrives late: the result goes stale, the window is re-run.
+  Insert(run, series, 3, 6);
+  WaitIdle();
+  results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  EXPECT_EQ(results[0].status, "ok");
+  EXPECT_FALSE(results[0].stale);
+  EXPECT_NE(results[0].fit_id, first);
+  auto old = Reader()->GetFit(first);
+  EXPECT_FALSE(old->current);
+  EXPECT_TRUE(old->stale);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits WHERE window_key = 'campaign'"), 2);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits WHERE window_key = 'campaign' AND current = 1"), 1);
+}
+
+TEST_F(SchedulerTest, AFinishedRunIsEvaluatedWithWhatExists) {
+  Open();
+  const std::int64_t run = MakeRun(ShortPlan());
+  Insert(run, Simulate(20), 0, 15);  // evaluation window 13–19 h only 2 h filled
+  WaitIdle();
+  EXPECT_TRUE(Results(run).empty());  // active, incomplete: nothing yet
+  ASSERT_TRUE(Apply<Status>([run](Store& s) { return s.FinishRun(run); }).ok());
+  scheduler_->Poke(run);
+  WaitIdle();
+  const auto results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  EXPECT_EQ(results[0].status, "insufficient_data");
+  const json j = Stored(results[0].fit_id);
+  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 2.0 / 6.0, 0.01);
+  const json& gaps = j["eval_window"]["gaps"];
+  ASSERT_FALSE(gaps.empty());
+  EXPECT_NEAR(gaps.back()["to"].get<double>(), t0_ + 19 * kH, 1e-6);  // to the window's end
+}
+
+TEST_F(SchedulerTest, AFitErrorIsStoredAsFailedAndNotRetried) {
+  Open();
+  TestPlan plan;
+  plan.warmup_h = 1;
+  plan.fit_h = 4;  // < 6 h: window_too_short
+  plan.eval_h = 2;
+  const std::int64_t run = MakeRun(plan);
+  Insert(run, Simulate(8), 0, 8);
+  WaitIdle();
+  const auto results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  EXPECT_EQ(results[0].status, "failed");
+  EXPECT_EQ(Stored(results[0].fit_id)["error"]["code"], "window_too_short");
+  EXPECT_EQ(metrics_.scheduled_fits_failed.value(), 1u);
+  scheduler_->Poke(run);
+  WaitIdle();
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits"), 1);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM jobs WHERE state = 'failed'"), 1);
+}
+
+TEST_F(SchedulerTest, AJobInterruptedByACrashIsReRunAfterRestart) {
+  Open();
+  const std::int64_t run = MakeRun(ShortPlan());
+  Insert(run, Simulate(20), 0, 20);
+  WaitIdle();
+  auto results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  const WindowResult before = results[0];
+  Close();
+
+  // As if the server died mid-job: the result went stale, its re-run was
+  // claimed (state running), and nothing was stored.
+  auto claim_stale = [&](int attempts) -> std::int64_t {
+    auto store = Store::Open(path_);
+    EXPECT_TRUE(store.ok());
+    EXPECT_TRUE((*store)->db().Exec("UPDATE fits SET stale = 1 WHERE current = 1").ok());
+    const json payload = {{"fit_to", before.fit_to}, {"method", "refined"}};
+    auto id = (*store)->EnqueueWindowJob(run, "campaign", before.fit_from, before.eval_to,
+                                         payload.dump());
+    EXPECT_TRUE(id.ok() && id->has_value());
+    auto claimed = (*store)->ClaimWindowJob();
+    EXPECT_TRUE(claimed.ok() && claimed->has_value());
+    EXPECT_TRUE((*store)
+                    ->db()
+                    .Exec("UPDATE jobs SET attempts = " + std::to_string(attempts) +
+                          " WHERE state = 'running'")
+                    .ok());
+    return **id;
+  };
+  const std::int64_t job = claim_stale(1);
+  Open();  // Start() requeues it
+  WaitIdle();
+  results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  EXPECT_EQ(results[0].status, "ok");
+  EXPECT_FALSE(results[0].stale);
+  EXPECT_NE(results[0].fit_id, before.fit_id);
+  EXPECT_FALSE(Reader()->GetFit(before.fit_id)->current);
+  auto rec = Reader()->GetJob(job);
+  EXPECT_EQ(rec->state, JobState::kDone);
+  EXPECT_EQ(rec->attempts, 2);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits WHERE window_key = 'campaign' AND current = 1"), 1);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM jobs WHERE state IN ('queued', 'running')"), 0);
+  Close();
+
+  // A job that keeps dying: after max_attempts claims the window is stored
+  // failed ("attempts_exhausted") instead of being retried forever.
+  const std::int64_t doomed = claim_stale(Fast().max_attempts);
+  Open();
+  WaitIdle();
+  results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  EXPECT_EQ(results[0].status, "failed");
+  EXPECT_EQ(Stored(results[0].fit_id)["error"]["code"], "attempts_exhausted");
+  EXPECT_EQ(Reader()->GetJob(doomed)->state, JobState::kFailed);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits WHERE window_key = 'campaign' AND current = 1"), 1);
+}
+
+TEST_F(SchedulerTest, RollingPlansFitEveryCompleteDay) {
+  Open();
+  TestPlan plan;
+  plan.warmup_h = 1;
+  plan.fit_h = 12;  // day length
+  plan.eval_h = 6;
+  plan.rolling = true;
+  const std::int64_t run = MakeRun(plan, R"({"residual_std_outer_arcsec": 20})");
+  Insert(run, Simulate(38), 0, 38);  // day-1 (1–13, 13–25), day-2 (13–25, 25–37)
+  WaitIdle();
+  const auto results = Results(run);
+  ASSERT_EQ(results.size(), 3u);
+  std::vector<std::string> keys;
+  for (const WindowResult& r : results) {
+    keys.push_back(r.window_key);
+    EXPECT_EQ(r.status, "ok") << r.window_key << ": " << Stored(r.fit_id).dump().substr(0, 200);
+    EXPECT_EQ(Stored(r.fit_id)["limits_source"], "run");
+  }
+  EXPECT_EQ(keys, (std::vector<std::string>{"campaign", "day-1", "day-2"}));
+  EXPECT_NEAR(results[2].fit_from, t0_ + 13 * kH, 1e-6);
+  EXPECT_NEAR(results[2].eval_to, t0_ + 37 * kH, 1e-6);
+  // day-1 and campaign share the fit window (1–13 h): the same model.
+  EXPECT_EQ(Stored(results[0].fit_id)["model"], Stored(results[1].fit_id)["model"]);
+  auto info = Reader()->GetRun(run);
+  const json sched = RunScheduleJson(*info, results, scheduler_->DataRate(run));
+  EXPECT_EQ(sched["next_window"]["key"], "day-3");
+  EXPECT_EQ(sched["stage"], "done");
+}
+
+}  // namespace
+}  // namespace servodrift::server

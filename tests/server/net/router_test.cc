@@ -1,0 +1,224 @@
+// Router: dispatch, path params, 404/405, auth levels, error mapping, and the
+// OpenAPI document generated from the same table.
+#include "net/router.h"
+
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
+#include <utility>
+
+#include "metrics/metrics.h"
+
+namespace servodrift::server {
+namespace {
+
+using nlohmann::json;
+
+constexpr char kAdmin[] = "admin-secret";
+constexpr char kRead[] = "read-secret";
+constexpr char kRunToken[] = "run-7-token";
+
+Handler Echo(std::string name) {
+  return [name](Request& req, const PathParams& p, Reply reply) {
+    json params = json::object();
+    for (const auto& [k, v] : p) params[k] = v;
+    reply(Response::Json(200, {{"route", name}, {"params", params}, {"query", req.query}}));
+  };
+}
+
+class RouterTest : public ::testing::Test {
+ protected:
+  RouterTest() : router_(Options(kRead)) { AddRoutes(router_); }
+
+  RouterOptions Options(std::string read_token) {
+    RouterOptions o;
+    o.admin_token = kAdmin;
+    o.read_token = std::move(read_token);
+    o.run_token_check = [](const std::string& id, std::string_view token) {
+      return id == "7" && token == kRunToken;
+    };
+    o.metrics = &metrics_;
+    return o;
+  }
+
+  static void AddRoutes(Router& r) {
+    r.Add({"GET", "/healthz", Auth::kOpen, "health", Echo("health")});
+    r.Add({"GET", "/api/v1/runs", Auth::kRead, "list", Echo("list"), {"limit"}});
+    r.Add({"POST",
+           "/api/v1/runs",
+           Auth::kAdmin,
+           "create",
+           Echo("create"),
+           {},
+           {"application/json"},
+           "application/json",
+           201});
+    r.Add({"GET", "/api/v1/runs/{id}", Auth::kRead, "one", Echo("one")});
+    r.Add({"POST", "/api/v1/runs/{id}/samples", Auth::kRunToken, "ingest", Echo("ingest")});
+    r.Add({"GET", "/api/v1/fits/{fid}/residuals", Auth::kRead, "res", Echo("res")});
+    r.Add({"GET", "/boom", Auth::kOpen, "throws",
+           [](Request&, const PathParams&, Reply) { throw std::runtime_error("kaboom"); }});
+  }
+
+  static Request Req(const std::string& method, const std::string& target,
+                     const std::string& token = "") {
+    Request r = MakeRequest(method, target);
+    if (!token.empty()) r.headers["authorization"] = "Bearer " + token;
+    return r;
+  }
+
+  Metrics metrics_;
+  Router router_;
+};
+
+TEST_F(RouterTest, DispatchesWithParamsAndQuery) {
+  Response r = router_.Call(Req("GET", "/api/v1/runs/42?from=1.5&x=a%20b", kRead));
+  ASSERT_EQ(r.status, 200);
+  const json j = json::parse(r.body);
+  EXPECT_EQ(j["route"], "one");
+  EXPECT_EQ(j["params"]["id"], "42");
+  EXPECT_EQ(j["query"]["from"], "1.5");
+  EXPECT_EQ(j["query"]["x"], "a b");
+
+  r = router_.Call(Req("GET", "/api/v1/fits/9/residuals", kRead));
+  ASSERT_EQ(r.status, 200);
+  EXPECT_EQ(json::parse(r.body)["params"]["fid"], "9");
+  // Trailing slash is the same path.
+  EXPECT_EQ(router_.Call(Req("GET", "/healthz/")).status, 200);
+}
+
+TEST_F(RouterTest, UnknownPathIs404JsonError) {
+  Response r = router_.Call(Req("GET", "/api/v1/nothing"));
+  EXPECT_EQ(r.status, 404);
+  const json j = json::parse(r.body);
+  EXPECT_EQ(j["error"]["code"], "not_found");
+  EXPECT_TRUE(j["error"]["message"].is_string());
+  EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs/1/extra/deep")).status, 404);
+}
+
+TEST_F(RouterTest, WrongMethodIs405WithAllow) {
+  Response r = router_.Call(Req("DELETE", "/api/v1/runs", kAdmin));
+  EXPECT_EQ(r.status, 405);
+  EXPECT_EQ(json::parse(r.body)["error"]["code"], "method_not_allowed");
+  bool allow = false;
+  for (const auto& [k, v] : r.headers) {
+    if (k == "Allow") {
+      allow = true;
+      EXPECT_EQ(v, "GET, POST");
+    }
+  }
+  EXPECT_TRUE(allow);
+}
+
+TEST_F(RouterTest, AuthLevels) {
+  // Open.
+  EXPECT_EQ(router_.Call(Req("GET", "/healthz")).status, 200);
+  // Read: read or admin token.
+  EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs")).status, 401);
+  EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs", "wrong")).status, 401);
+  EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs", kRead)).status, 200);
+  EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs", kAdmin)).status, 200);
+  // Admin only.
+  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs", kRead)).status, 401);
+  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs", kAdmin)).status, 200);
+  // Run token: that run's token, or admin.
+  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs/7/samples", kRunToken)).status, 200);
+  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs/8/samples", kRunToken)).status, 401);
+  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs/8/samples", kAdmin)).status, 200);
+  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs/7/samples")).status, 401);
+  // 401 carries the JSON error and WWW-Authenticate.
+  Response r = router_.Call(Req("POST", "/api/v1/runs", "nope"));
+  EXPECT_EQ(json::parse(r.body)["error"]["code"], "unauthorized");
+  ASSERT_FALSE(r.headers.empty());
+  EXPECT_EQ(r.headers[0].first, "WWW-Authenticate");
+}
+
+TEST_F(RouterTest, ReadsOpenWithoutReadToken) {
+  Router open(Options(""));
+  AddRoutes(open);
+  EXPECT_EQ(open.Call(Req("GET", "/api/v1/runs")).status, 200);
+  EXPECT_EQ(open.Call(Req("POST", "/api/v1/runs")).status, 401);  // writes never open
+}
+
+TEST_F(RouterTest, HandlerExceptionBecomes500) {
+  Response r = router_.Call(Req("GET", "/boom"));
+  EXPECT_EQ(r.status, 500);
+  EXPECT_EQ(json::parse(r.body)["error"]["code"], "internal");
+}
+
+TEST_F(RouterTest, CountsRequestsByRouteAndStatus) {
+  router_.Call(Req("GET", "/api/v1/runs/1", kRead));
+  router_.Call(Req("GET", "/api/v1/runs/2", kRead));
+  router_.Call(Req("GET", "/api/v1/runs/2"));
+  router_.Call(Req("GET", "/nope"));
+  EXPECT_EQ(metrics_.HttpRequests("GET /api/v1/runs/{id}", 200), 2u);
+  EXPECT_EQ(metrics_.HttpRequests("GET /api/v1/runs/{id}", 401), 1u);
+  EXPECT_EQ(metrics_.HttpRequests("unmatched", 404), 1u);
+  const std::string text = metrics_.RenderPrometheus();
+  EXPECT_NE(text.find("servodrift_http_requests_total{route=\"GET /api/v1/runs/{id}\","
+                      "status=\"200\"} 2"),
+            std::string::npos);
+}
+
+TEST_F(RouterTest, OpenApiListsExactlyTheRoutes) {
+  const json doc = router_.OpenApi("servodrift", "test");
+  EXPECT_EQ(doc["openapi"], "3.0.3");
+  std::set<std::pair<std::string, std::string>> documented, routed;
+  for (const auto& [path, ops] : doc["paths"].items()) {
+    for (const auto& [method, op] : ops.items()) {
+      std::string m = method;
+      for (char& c : m) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+      documented.emplace(m, path);
+      EXPECT_TRUE(op.contains("summary"));
+      EXPECT_TRUE(op.contains("responses"));
+    }
+  }
+  for (const Route& r : router_.routes()) routed.emplace(r.method, r.pattern);
+  EXPECT_EQ(documented, routed);
+  // Path parameters are declared.
+  const json& one = doc["paths"]["/api/v1/runs/{id}"]["get"];
+  ASSERT_TRUE(one.contains("parameters"));
+  EXPECT_EQ(one["parameters"][0]["name"], "id");
+  EXPECT_EQ(one["parameters"][0]["in"], "path");
+  EXPECT_TRUE(doc["paths"]["/api/v1/runs"]["post"]["responses"].contains("201"));
+}
+
+TEST(TokenEquals, ConstantTimeComparisonSemantics) {
+  EXPECT_TRUE(TokenEquals("abc", "abc"));
+  EXPECT_FALSE(TokenEquals("abc", "abd"));
+  EXPECT_FALSE(TokenEquals("abc", "abcd"));
+  EXPECT_FALSE(TokenEquals("", ""));
+  EXPECT_FALSE(TokenEquals("x", ""));
+}
+
+TEST(ErrorMapping, OneTableForAllCodes) {
+  EXPECT_EQ(HttpStatusForError({"not_found", ""}), 404);
+  EXPECT_EQ(HttpStatusForError({"already_exists", ""}), 409);
+  EXPECT_EQ(HttpStatusForError({"invalid_argument", ""}), 400);
+  EXPECT_EQ(HttpStatusForError({"window_too_short", ""}), 422);
+  EXPECT_EQ(HttpStatusForError({"queue_full", ""}), 503);
+  EXPECT_EQ(HttpStatusForError({"sqlite_ioerr", ""}), 500);
+  EXPECT_EQ(HttpStatusForError({"something_new", ""}), 500);
+  const Response r = Response::FromError({"run_not_active", "finished"});
+  EXPECT_EQ(r.status, 409);
+  EXPECT_EQ(json::parse(r.body)["error"]["message"], "finished");
+}
+
+TEST(MakeRequest, SplitsAndDecodesTarget) {
+  Request r = MakeRequest("GET", "/a%2Fb/c?x=1&y=&z&w=a+b&x=2");
+  EXPECT_EQ(r.path, "/a/b/c");
+  EXPECT_EQ(r.query["x"], "2");
+  EXPECT_EQ(r.query["y"], "");
+  EXPECT_TRUE(r.query.count("z"));
+  EXPECT_EQ(r.query["w"], "a b");
+  r.headers["authorization"] = "bearer   tok ";
+  EXPECT_EQ(r.BearerToken(), "tok");
+  r.headers["authorization"] = "Basic dXNlcg==";
+  EXPECT_EQ(r.BearerToken(), "");
+  EXPECT_EQ(PercentDecode("%zz%4", false), "%zz%4");
+}
+
+}  // namespace
+}  // namespace servodrift::server
