@@ -1,19 +1,28 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# One test binary per test file (tests/<module>/<name>_test.cc mirrors
-# <module>/src/<name>.cc), so a test links only the library it exercises.
-function(servodrift_add_tests module library)
-  file(GLOB sources CONFIGURE_DEPENDS ${module}/*_test.cc)
+# One test binary per test file. tests/ mirrors the source tree:
+# tests/core/<name>_test.cc tests core/src/<name>.cc, and
+# tests/server/<room>/<name>_test.cc tests server/<room>/<name>.cc. A test
+# links only the room libraries whose headers it includes: its room's
+# (servodrift_add_tests) and, for a test that also drives other rooms, those
+# named by servodrift_test_links.
+
+# servodrift_add_tests(DIR [LIBRARY...]): a binary DIR_NAME (slashes as
+# underscores) for each DIR/NAME_test.cc, linked with LIBRARY....
+function(servodrift_add_tests dir)
+  file(GLOB sources CONFIGURE_DEPENDS ${dir}/*_test.cc)
+  string(REPLACE "/" "_" prefix "${dir}")
   foreach(source IN LISTS sources)
     get_filename_component(name ${source} NAME_WE)
-    set(target ${module}_${name})
+    set(target ${prefix}_${name})
     add_executable(${target} ${source})
     target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-    target_link_libraries(${target} PRIVATE ${library} GTest::gtest_main GTest::gmock)
+    target_link_libraries(${target} PRIVATE ${ARGN} GTest::gtest_main GTest::gmock)
     target_compile_definitions(${target} PRIVATE SERVODRIFT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-    if(module STREQUAL "server")
+    if(dir MATCHES "^server/")
       # Server tests may run the real binary.
+      target_link_libraries(${target} PRIVATE nlohmann_json::nlohmann_json)
       target_compile_definitions(${target} PRIVATE SERVODRIFT_BINARY="$<TARGET_FILE:servodrift>")
       add_dependencies(${target} servodrift)
     endif()
@@ -21,8 +30,41 @@ function(servodrift_add_tests module library)
   endforeach()
 endfunction()
 
+# servodrift_test_links(TARGET LIBRARY...): more libraries for one test.
+function(servodrift_test_links target)
+  target_link_libraries(${target} PRIVATE ${ARGN})
+endfunction()
+
 servodrift_add_tests(core servodrift_core)
-servodrift_add_tests(server servodrift_server)
+
+servodrift_add_tests(server/wire servodrift_wire)
+servodrift_add_tests(server/storage servodrift_storage)
+servodrift_add_tests(server/reports servodrift_reports)
+servodrift_add_tests(server/campaigns servodrift_campaigns)
+servodrift_add_tests(server/net servodrift_net)
+servodrift_add_tests(server/ingest servodrift_ingest)
+servodrift_add_tests(server/api servodrift_api)
+servodrift_add_tests(server/client servodrift_client)
+servodrift_add_tests(server/tls servodrift_tls)
+# cli, service and campaign_service run only the binary.
+servodrift_add_tests(server/app)
+
+# Tests that include the headers of more rooms than their own.
+servodrift_test_links(server_reports_fit_format_test servodrift_version)
+servodrift_test_links(server_reports_report_from_store_test servodrift_api servodrift_campaigns
+                      servodrift_metrics servodrift_version OpenSSL::Crypto)
+servodrift_test_links(server_campaigns_scheduler_test servodrift_api servodrift_storage
+                      servodrift_metrics)
+servodrift_test_links(server_net_http_server_test servodrift_metrics)
+servodrift_test_links(server_net_router_test servodrift_metrics)
+servodrift_test_links(server_ingest_ingest_server_test servodrift_wire servodrift_storage
+                      servodrift_metrics)
+servodrift_test_links(server_api_api_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_web_test servodrift_net servodrift_storage servodrift_metrics)
+servodrift_test_links(server_tls_tls_test servodrift_client servodrift_wire servodrift_net
+                      servodrift_ingest servodrift_storage servodrift_metrics OpenSSL::Crypto)
+servodrift_test_links(server_app_config_test servodrift_app)
+servodrift_test_links(server_app_cli_test servodrift_version)
 
 if(SERVODRIFT_BUILD_BENCH)
   add_subdirectory(bench)

@@ -1,11 +1,13 @@
 find_package(benchmark REQUIRED)
 file(GLOB SERVODRIFT_BENCH_SOURCES CONFIGURE_DEPENDS *_bench.cc)
 add_executable(servodrift_bench ${SERVODRIFT_BENCH_SOURCES})
-target_link_libraries(servodrift_bench PRIVATE servodrift_server benchmark::benchmark_main)
+target_link_libraries(servodrift_bench PRIVATE servodrift_wire servodrift_storage
+                                               benchmark::benchmark_main)
 target_include_directories(servodrift_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 
 # The TCP ingest load generator (not a Google Benchmark: tests/bench/http_bench.sh
 # runs it against a live `servodrift serve`). Not named *_bench.cc, so the glob
 # above leaves it out.
 add_executable(servodrift_ingest_load ingest_load.cc)
-target_link_libraries(servodrift_ingest_load PRIVATE servodrift_server)
+target_link_libraries(servodrift_ingest_load PRIVATE servodrift_wire servodrift_net CLI11::CLI11
+                                                      Boost::headers nlohmann_json::nlohmann_json)

@@ -3,10 +3,10 @@
 # tests/run.sh for a fixed time each, e.g.
 #   build/fuzz/tests/fuzz/fuzz_csv -max_total_time=60 CORPUS_DIR
 #
-# The parsers are compiled here from their sources (csv.cc and
+# The parsers are compiled here from the sources of the wire room (csv.cc and
 # ingest_protocol.cc need only the standard library, nlohmann/json and core's
-# headers) rather than by linking servodrift_server, whose Beast and SQLite
-# code would be slow to build and irrelevant. Both the parsers and the targets
+# headers) rather than by linking servodrift_wire, so that they are built
+# with the fuzzer's instrumentation. Both the parsers and the targets
 # are instrumented for coverage and checked by ASan and UBSan; any UBSan
 # report aborts, so libFuzzer keeps the input.
 set(SERVODRIFT_FUZZ_SANITIZE address,undefined)
@@ -16,7 +16,7 @@ add_library(servodrift_fuzz_parsers OBJECT
   ${PROJECT_SOURCE_DIR}/server/wire/csv.cc
   ${PROJECT_SOURCE_DIR}/server/wire/ingest_protocol.cc)
 target_include_directories(servodrift_fuzz_parsers
-  PUBLIC ${PROJECT_SOURCE_DIR}/server/include ${PROJECT_SOURCE_DIR}/core/include)
+  PUBLIC ${PROJECT_SOURCE_DIR}/server/wire/include ${PROJECT_SOURCE_DIR}/core/include)
 target_link_libraries(servodrift_fuzz_parsers PUBLIC nlohmann_json::nlohmann_json)
 target_compile_options(servodrift_fuzz_parsers PRIVATE
   -fsanitize=fuzzer-no-link,${SERVODRIFT_FUZZ_SANITIZE} ${SERVODRIFT_FUZZ_FLAGS})
