@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 #include <utility>
 
+#include "wire/csv.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {

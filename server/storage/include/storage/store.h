@@ -33,7 +33,7 @@
 
 #include "core/result.h"
 #include "core/series.h"
-#include "wire/csv.h"  // Sample {t_s, theta_x_deg, theta_y_deg}
+#include "wire/sample.h"
 #include "storage/sqlite.h"
 
 namespace servodrift::server {

@@ -9,15 +9,9 @@
 
 #include "core/result.h"
 #include "core/series.h"
+#include "wire/sample.h"
 
 namespace servodrift::server {
-
-// One parsed sample.
-struct Sample {
-  double t_s = 0;
-  double theta_x_deg = 0;
-  double theta_y_deg = 0;
-};
 
 // Column positions of t, theta_x, theta_y found in a header line.
 struct CsvColumns {

@@ -37,7 +37,7 @@
 #include <vector>
 
 #include "core/result.h"
-#include "wire/csv.h"  // Sample
+#include "wire/sample.h"
 
 namespace servodrift::server {
 
