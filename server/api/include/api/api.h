@@ -14,7 +14,6 @@
 #include <memory>
 #include <string>
 
-#include "app/config.h"
 #include "net/router.h"
 
 namespace servodrift::server {

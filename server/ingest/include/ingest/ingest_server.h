@@ -59,7 +59,7 @@
 #include <memory>
 
 #include "core/result.h"
-#include "app/config.h"
+#include "net/listen.h"
 
 namespace servodrift::server {
 

@@ -29,7 +29,7 @@
 #include <memory>
 
 #include "core/result.h"
-#include "app/config.h"
+#include "net/listen.h"
 #include "net/router.h"
 
 namespace servodrift::server {

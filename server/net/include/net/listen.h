@@ -1,0 +1,35 @@
+// Where and how the network servers listen: the HOST:PORT of a listener and
+// the hostile-input limits of a connection, shared by the HTTP server
+// (net/http_server.h), the TCP ingest listener (ingest/ingest_server.h) and
+// the service's settings (app/config.h).
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "core/result.h"
+
+namespace servodrift::server {
+
+// Hostile-input limits of the network servers (issue 3 §5).
+struct ServerLimits {
+  std::size_t header_limit_bytes = 16 * 1024;       // request line + headers
+  std::size_t body_limit_bytes = 16 * 1024 * 1024;  // request body (413 above)
+  std::chrono::milliseconds read_timeout{30'000};   // per request / per write
+  std::size_t max_connections = 1024;               // beyond: 503 and close
+};
+
+// HOST:PORT. Host is a numeric IPv4/IPv6 address or "localhost" (IPv6 in
+// brackets: "[::1]:8080"); port 0..65535.
+struct ListenAddress {
+  std::string host;
+  std::uint16_t port = 0;
+};
+// Error "bad_listen" naming the text.
+core::Result<ListenAddress> ParseListenAddress(std::string_view text);
+std::string FormatListenAddress(const ListenAddress& a);
+
+}  // namespace servodrift::server
