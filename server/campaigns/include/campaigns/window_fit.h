@@ -53,15 +53,6 @@ core::Result<FitOutcome> RunWindowFit(const core::Series& series, const WindowSp
 // unknown key.
 core::Result<core::Limits> ParseLimits(const nlohmann::json& j);
 
-// Min/max decimation of (t, a, b) to at most max_points points: buckets of
-// consecutive samples, each giving its first and last time with per axis the
-// bucket's min and max in the order they occur (spikes survive).
-struct Decimated3 {
-  std::vector<double> t, a, b;
-};
-Decimated3 MinMaxDecimate(std::span<const double> t, std::span<const double> a,
-                          std::span<const double> b, int max_points);
-
 // Coverage of a window's two parts (core::DescribeWindow with the nominal
 // interval of the whole loaded series).
 struct CoverageCheck {

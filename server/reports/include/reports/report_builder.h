@@ -27,7 +27,7 @@
 
 #include "core/campaign.h"
 #include "core/series.h"
-#include "campaigns/window_fit.h"  // MinMaxDecimate
+#include "reports/decimate.h"
 #include "storage/store.h"
 
 namespace servodrift::server {
