@@ -3,7 +3,9 @@
 #
 #   tests/run.sh            deps, then release build + ctest, the browser test
 #                           and deploy tests, asan-ubsan build + ctest,
-#                           fuzzing, clang-format check, benchmark smoke run
+#                           fuzzing, the arrows between the rooms of server/
+#                           (tests/check_arrows.py), clang-format check,
+#                           benchmark smoke run
 #   tests/run.sh --quick    release build + ctest, the browser test and the
 #                           nginx and install tests (not the demo test), 5 s
 #                           fuzzing, format and smoke
@@ -179,6 +181,13 @@ script_test() {
   return "$rc"
 }
 
+# arrows_check: the rooms of server/ link only what tests/check_arrows.py's
+# table allows (cmake --graphviz on a scratch configure); its self-test first
+# proves that the check catches planted wrong arrows.
+arrows_check() {
+  python3 tests/check_arrows.py --self-test && python3 tests/check_arrows.py
+}
+
 bench_smoke() {
   local bin=build/release/tests/bench/servodrift_bench
   if [[ ! -x "$bin" ]]; then
@@ -252,6 +261,7 @@ else
   record "$fuzz_step" SKIP 0
 fi
 
+step "arrows between rooms" arrows_check || true
 step "clang-format" format_check || true
 
 if ((BENCH_SMOKE)); then
