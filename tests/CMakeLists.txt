@@ -66,6 +66,16 @@ servodrift_test_links(server_tls_tls_test servodrift_client servodrift_wire serv
 servodrift_test_links(server_app_config_test servodrift_app)
 servodrift_test_links(server_app_cli_test servodrift_version)
 
+# Checks of the source tree itself (Python 3 standard library): no SQL outside
+# server/storage/, and the arrow check's own self-test (the arrow check of the
+# build, which configures a scratch tree, is a step of tests/run.sh).
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME sql_only_in_storage
+         COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/check_sql_in_storage.py
+                 --source-dir ${PROJECT_SOURCE_DIR})
+add_test(NAME arrows_self_test
+         COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/check_arrows.py --self-test)
+
 if(SERVODRIFT_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
