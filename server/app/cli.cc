@@ -47,7 +47,7 @@ constexpr int kExitOk = 0;
 constexpr int kExitUsage = 1;
 constexpr int kExitData = 2;
 
-// Paper's day-3 residual stds (DOMAIN §4), the default encoder noise.
+// Paper's day-3 residual stds (core/METHOD.md §5), the default encoder noise.
 constexpr double kPaperNoiseInnerArcsec = 2.01;
 constexpr double kPaperNoiseOuterArcsec = 7.45;
 
@@ -442,7 +442,7 @@ json TruthJson(const SimulateArgs& a, const core::Series& s) {
                   {"gm_sigma_deg_per_h", v.gm_sigma_deg_per_h},
                   {"gm_tau_s", v.gm_tau_s},
                   {"step_s", v.step_s}};
-    // The linear oscillator these coefficients make (DOMAIN §2).
+    // The linear oscillator these coefficients make (core/METHOD.md §1).
     const core::Oscillator o = core::OscillatorOf(v.drift);
     auto num = [](double x) { return std::isfinite(x) ? json(x) : json(nullptr); };
     j["oscillator"] = {{"omega_rad_s", num(o.omega_rad_s)},
@@ -696,7 +696,7 @@ int RunFit(FitArgs a) {
 
 }  // namespace
 
-// `servodrift backup DEST [--db PATH]` (issue 5 §3; see storage/backup.h).
+// `servodrift backup DEST [--db PATH]` (see storage/backup.h).
 struct BackupArgs {
   std::string db;
   std::string dest;

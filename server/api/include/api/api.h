@@ -1,4 +1,4 @@
-// The JSON HTTP API of `servodrift serve` (issue 3 §4) on the Store: the
+// The JSON HTTP API of `servodrift serve` on the Store: the
 // route table and its handlers. Transport-free: Handle() takes a Request and
 // replies a Response, so tests call it without a socket.
 //

@@ -1,4 +1,4 @@
-// Settings of `servodrift serve` (issue 3 §1) and where they come from.
+// Settings of `servodrift serve` and where they come from.
 //
 // Precedence, lowest to highest: built-in defaults < config file <
 // environment variables < command-line flags.

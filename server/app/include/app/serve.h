@@ -1,4 +1,4 @@
-// `servodrift serve`: the live service (issue 3 §1). Opens the database
+// `servodrift serve`: the live service. Opens the database
 // (applying migrations), starts the ingest writer, the API and the HTTP
 // server, logs one line with the bound addresses
 //   listening http=127.0.0.1:PORT ingest=off

@@ -1,5 +1,5 @@
 // The campaign schedule of a run as pure functions of its RunInfo and its
-// stored window results (issue 4 §1–§2): which windows the plan defines,
+// stored window results: which windows the plan defines,
 // which are complete, which need a (re-)run, and the stage/progress that
 // GET /api/v1/runs/{id} shows. No I/O; thread-safe.
 //

@@ -1,4 +1,4 @@
-// The campaign scheduler (issue 4 §2): runs the fit + evaluation of every
+// The campaign scheduler: runs the fit + evaluation of every
 // plan window (campaigns/campaign_schedule.h) automatically once the window is complete
 // in data time, stores the result with trigger "schedule" (visible through the
 // fits API), and re-runs windows whose result went stale.
@@ -22,7 +22,7 @@
 // Both run at nice `worker_nice` (setpriority on the thread's TID; Linux
 // threads have their own nice value): a fit is CPU-bound and seconds long, and
 // at nice 10 it gets ~10 % of a core that the writer / I/O threads (nice 0)
-// want, so scheduled fits cannot push ingest ack latency up (issue 4 §5). The
+// want, so scheduled fits cannot push ingest ack latency up. The
 // writer jobs the scheduler submits are small (a claim, an insert of one
 // result), so they do not delay the group commits either.
 //

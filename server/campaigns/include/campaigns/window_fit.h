@@ -1,5 +1,5 @@
 // One fit + evaluation over a stored window, shared by the manual fit route
-// (POST /api/v1/runs/{id}/fits) and the campaign scheduler (issue 4 §2), so
+// (POST /api/v1/runs/{id}/fits) and the campaign scheduler, so
 // both give identical numbers for the same window and samples.
 //
 // A window is [fit_from, fit_to) ∪ [fit_to, eval_to) in data time (sample

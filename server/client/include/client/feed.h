@@ -1,5 +1,5 @@
 // The TCP ingest client behind `servodrift feed` and `servodrift simulate
-// --live` (issue 3 §3d). It speaks the line protocol of wire/ingest_protocol.h
+// --live`. It speaks the line protocol of wire/ingest_protocol.h
 // (read its top comment: it is the contract) and promises: killing either side
 // loses nothing and doubles nothing.
 //

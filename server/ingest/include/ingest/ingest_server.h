@@ -1,5 +1,5 @@
-// The TCP line-protocol ingest listener of `servodrift serve` (issue 3 §3a,
-// §3c, §5). The wire protocol is wire/ingest_protocol.h; this is the I/O.
+// The TCP line-protocol ingest listener of `servodrift serve`. The wire
+// protocol is wire/ingest_protocol.h; this is the I/O.
 //
 // Boost.Asio, in the style of server/net/http_server.cc: an acceptor, a
 // connection per socket on its own strand kept alive by its pending

@@ -14,7 +14,7 @@
 
 namespace servodrift::server {
 
-// Hostile-input limits of the network servers (issue 3 §5).
+// Hostile-input limits of the network servers.
 struct ServerLimits {
   std::size_t header_limit_bytes = 16 * 1024;       // request line + headers
   std::size_t body_limit_bytes = 16 * 1024 * 1024;  // request body (413 above)

@@ -1,4 +1,4 @@
-// The dashboard's static files (issue 5 §1), served by `servodrift serve` at
+// The dashboard's static files, served by `servodrift serve` at
 // "/" beside the API.
 //
 // The directory (web_root, normally web/dist after `npm run build`) is read

@@ -1,5 +1,5 @@
 // Presentation of a campaign result: the JSON contract of `servodrift fit`
-// (issue #2 §3, used by the HTTP API later) and the human Table-1 report.
+// (also answered by the HTTP API) and the human Table-1 report.
 #pragma once
 
 #include <nlohmann/json.hpp>

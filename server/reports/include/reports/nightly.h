@@ -1,4 +1,4 @@
-// The nightly acceptance report (issue 4 §3): at a local wall-clock time
+// The nightly acceptance report: at a local wall-clock time
 // (config report_time, default 02:00) a report of every campaign evaluated
 // since the previous nightly report (reports/report_from_store.h), stored in the
 // database and optionally written to a directory.

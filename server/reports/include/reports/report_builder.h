@@ -1,4 +1,4 @@
-// Acceptance reports (issue 4 §3): the report JSON built from stored fits and
+// Acceptance reports: the report JSON built from stored fits and
 // its self-contained, printable HTML page with inline SVG figures.
 //
 // Everything here is a pure function: no I/O, no clock, no database. The
@@ -15,7 +15,7 @@
 //     into the report JSON, stored and served as GET /api/v1/reports/{id}.
 //  3. RenderReportHtml turns that JSON into GET /api/v1/reports/{id}.html.
 //
-// Units as everywhere (DOMAIN.md §6): time in Unix seconds UTC, angles in
+// Units as everywhere: time in Unix seconds UTC, angles in
 // degrees, residuals in arcseconds, rates in °/h.
 #pragma once
 

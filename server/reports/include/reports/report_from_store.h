@@ -1,4 +1,4 @@
-// Acceptance reports from the store (issue 4 §3): which campaigns a report
+// Acceptance reports from the store: which campaigns a report
 // covers, their gyros' histories and the hash of the samples each used, fed
 // to the pure builder of reports/report_builder.h (BuildReport, RenderReportHtml).
 //

@@ -1,4 +1,4 @@
-// `servodrift backup` (issue 5 §3): a consistent copy of a live database with
+// `servodrift backup`: a consistent copy of a live database with
 // SQLite's online backup API, safe while `servodrift serve` writes to it.
 //
 // The copy is one sqlite3_backup_step(-1): every page is read inside a single

@@ -1,4 +1,4 @@
-// The one writer of the service (issue 3 §2, §3c): a thread that owns the
+// The one writer of the service: a thread that owns the
 // Store (its writer connection) and applies every write — sample batches
 // from HTTP and TCP, table/run creation, fits — in group transactions.
 //

@@ -10,7 +10,7 @@
 //    per reader thread. With WAL a reader sees the last committed state and
 //    never blocks, nor is blocked by, the writer.
 //
-// Units (DOMAIN.md §6): time as Unix seconds UTC (double), angles in degrees.
+// Units: time as Unix seconds UTC (double), angles in degrees.
 // Samples are keyed by time rounded to integer microseconds; a stored t is
 // that key / 1e6.
 //
@@ -59,7 +59,7 @@ bool TokenMatches(std::string_view presented, std::string_view stored_hash);
 // Precondition: t finite and within ±9.2e12 s.
 std::int64_t TimeKeyUs(double t_s);
 
-// Validation of one incoming sample (issue 3 §3c). Returns the rejection
+// Validation of one incoming sample. Returns the rejection
 // reason, or nullopt when acceptable:
 //   "non-finite value"                      t, x or y NaN/inf
 //   "|theta_x| > 90 deg" / "|theta_y| > 90 deg"
@@ -130,7 +130,7 @@ struct GyroInfo {
   std::string model;  // "" when unknown
 };
 
-// The test plan of a run (issue 4 §1): durations of the three stages, hours,
+// The test plan of a run: durations of the three stages, hours,
 // measured in data time from the run's first sample.
 struct TestPlan {
   double warmup_h = 24;
@@ -183,7 +183,7 @@ struct FitRecord {
   // Set when samples were accepted inside [fit_from, eval_to] after the fit
   // was saved (out-of-order arrivals): the fit no longer matches the data.
   bool stale = false;
-  // Scheduled results (issue 4 §2): the plan window ("campaign", "day-3"),
+  // Scheduled results: the plan window ("campaign", "day-3"),
   // nullopt for manual fits; "ok", "insufficient_data" or "failed"; false once
   // a re-run of the window replaced this result.
   std::optional<std::string> window_key;
@@ -201,7 +201,7 @@ struct WindowResult {
   double created_at = 0;
 };
 
-// Limits of a gyro model (issue 4 §1): the JSON of core::Limits, same keys as
+// Limits of a gyro model: the JSON of core::Limits, same keys as
 // a run's limits_json.
 struct AcceptanceProfile {
   std::string model;
@@ -391,7 +391,7 @@ class StoreReader {
   // "not_found" for an unknown run.
   core::Result<std::int64_t> CountSamples(std::int64_t run_id, const TimeRange& range);
 
-  // --- campaigns (issue 4)
+  // --- campaigns
   // "not_found" if the model has no profile.
   core::Result<AcceptanceProfile> GetProfile(std::string_view model);
   core::Result<std::vector<AcceptanceProfile>> ListProfiles();  // by model
@@ -488,7 +488,7 @@ class Store {
                                              std::string_view gyro_serial, bool* created = nullptr);
 
   // --- samples
-  // Stores a batch (issue 3 §3c): each sample is validated (ValidateSample
+  // Stores a batch: each sample is validated (ValidateSample
   // against `now_s`, default wall clock) and keyed by TimeKeyUs(t). A key
   // already stored with the same (x, y) is a duplicate (counted, not stored
   // again); with different values a conflict (reported, stored value kept).
@@ -524,7 +524,7 @@ class Store {
   // "run" report without run_id; "not_found" for an unknown run.
   core::Result<std::int64_t> SaveReport(const ReportSpec& report);
 
-  // --- campaigns (issue 4)
+  // --- campaigns
   // Creates or replaces the profile of gyro `model`. "invalid_argument" for an
   // empty model or limits_json that is not a JSON object (the caller checks
   // the keys, e.g. with ParseLimits of campaigns/window_fit.h).

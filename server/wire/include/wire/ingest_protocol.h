@@ -1,4 +1,4 @@
-// The two ingest wire formats (issue 3 §3) as pure functions on text, shared
+// The two ingest wire formats as pure functions on text, shared
 // by the servers (HTTP POST …/samples, the TCP listener), the `servodrift
 // feed` client and the fuzz targets. No I/O here.
 //
