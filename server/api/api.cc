@@ -20,21 +20,21 @@
 #include <utility>
 #include <vector>
 
-#include "core/campaign.h"
-#include "campaigns/window_fit.h"
-#include "wire/csv.h"
-#include "reports/fit_format.h"
-#include "wire/ingest_protocol.h"
-#include "storage/ingest_writer.h"
-#include "wire/json_util.h"
-#include "metrics/metrics.h"
-#include "storage/migrations.h"
-#include "reports/report_builder.h"
-#include "reports/report_from_store.h"
 #include "campaigns/campaign_schedule.h"
 #include "campaigns/scheduler.h"
+#include "campaigns/window_fit.h"
+#include "core/campaign.h"
+#include "metrics/metrics.h"
 #include "net/static_files.h"
+#include "reports/fit_format.h"
+#include "reports/report_builder.h"
+#include "reports/report_from_store.h"
+#include "storage/ingest_writer.h"
+#include "storage/migrations.h"
 #include "storage/store.h"
+#include "wire/csv.h"
+#include "wire/ingest_protocol.h"
+#include "wire/json_util.h"
 
 namespace servodrift::server {
 namespace {

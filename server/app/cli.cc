@@ -28,15 +28,15 @@
 #include <utility>
 #include <vector>
 
+#include "app/serve.h"
+#include "client/feed.h"
 #include "core/campaign.h"
 #include "core/kinematics.h"
 #include "core/simulator.h"
 #include "core/units.h"
+#include "reports/fit_format.h"
 #include "storage/backup.h"
 #include "wire/csv.h"
-#include "client/feed.h"
-#include "reports/fit_format.h"
-#include "app/serve.h"
 
 namespace servodrift::server {
 namespace {

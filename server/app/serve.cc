@@ -24,13 +24,13 @@
 #include <string>
 
 #include "api/api.h"
-#include "net/http_server.h"
-#include "ingest/ingest_server.h"
-#include "storage/ingest_writer.h"
-#include "metrics/metrics.h"
-#include "reports/nightly.h"
 #include "campaigns/scheduler.h"
+#include "ingest/ingest_server.h"
+#include "metrics/metrics.h"
+#include "net/http_server.h"
 #include "net/static_files.h"
+#include "reports/nightly.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "tls/tls.h"
 

@@ -22,11 +22,11 @@
 #include <utility>
 #include <vector>
 
+#include "campaigns/campaign_schedule.h"
 #include "campaigns/window_fit.h"
+#include "metrics/metrics.h"
 #include "reports/fit_format.h"
 #include "storage/ingest_writer.h"
-#include "metrics/metrics.h"
-#include "campaigns/campaign_schedule.h"
 #include "storage/store.h"
 
 namespace servodrift::server {

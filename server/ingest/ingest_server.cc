@@ -35,11 +35,11 @@
 #include <utility>
 #include <vector>
 
-#include "wire/ingest_protocol.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "tls/tls.h"
+#include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
 namespace {

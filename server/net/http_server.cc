@@ -2,6 +2,8 @@
 // advanced_server example: a listener owning the acceptor, a session per
 // connection kept alive by its pending operation (shared_from_this), a strand
 // per connection. Unlike the example it drains on shutdown.
+#include "net/http_server.h"
+
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -30,7 +32,6 @@
 #include <utility>
 #include <vector>
 
-#include "net/http_server.h"
 #include "metrics/metrics.h"
 #include "tls/tls.h"
 

@@ -15,8 +15,8 @@
 #include <system_error>
 #include <utility>
 
-#include "storage/ingest_writer.h"
 #include "reports/report_from_store.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 
 namespace servodrift::server {

@@ -14,8 +14,8 @@
 #include <tuple>
 #include <utility>
 
-#include "wire/json_util.h"
 #include "reports/report_builder.h"
+#include "wire/json_util.h"
 
 namespace servodrift::server {
 namespace {

@@ -10,8 +10,8 @@
 #include <utility>
 
 #include "api/api.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 
 namespace servodrift::test_support {

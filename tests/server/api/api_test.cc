@@ -13,8 +13,8 @@
 #include <string>
 
 #include "core/simulator.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/api_fixture.h"
 

@@ -14,10 +14,10 @@
 #include <thread>
 
 #include "api/api.h"
-#include "net/http_server.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
+#include "net/http_server.h"
 #include "net/static_files.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/api_fixture.h"
 #include "support/http_client.h"

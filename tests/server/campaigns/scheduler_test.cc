@@ -18,13 +18,13 @@
 #include <string>
 #include <vector>
 
+#include "api/api.h"
+#include "campaigns/campaign_schedule.h"
+#include "campaigns/window_fit.h"
 #include "core/simulator.h"
 #include "core/units.h"
-#include "api/api.h"
-#include "campaigns/window_fit.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
-#include "campaigns/campaign_schedule.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/temp_dir.h"
 

@@ -30,8 +30,8 @@
 #include <thread>
 #include <vector>
 
-#include "wire/ingest_protocol.h"
 #include "support/temp_dir.h"
+#include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
 namespace {

@@ -28,11 +28,11 @@
 #include <thread>
 #include <vector>
 
-#include "wire/ingest_protocol.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/temp_dir.h"
+#include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
 namespace {

@@ -1,6 +1,8 @@
 // The Beast HTTP server on loopback, port 0: keep-alive, limits (413/431),
 // slow clients cut off without stalling others, the connection cap, handler
 // exceptions, chunked streaming and graceful shutdown.
+#include "net/http_server.h"
+
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
@@ -15,7 +17,6 @@
 #include <string>
 #include <thread>
 
-#include "net/http_server.h"
 #include "metrics/metrics.h"
 #include "support/http_client.h"
 

@@ -27,12 +27,12 @@
 #include <thread>
 #include <vector>
 
-#include "core/simulator.h"
 #include "api/api.h"
 #include "campaigns/window_fit.h"
-#include "storage/ingest_writer.h"
+#include "core/simulator.h"
 #include "metrics/metrics.h"
 #include "reports/nightly.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/html_check.h"
 #include "support/temp_dir.h"

@@ -43,16 +43,16 @@
 #include <vector>
 
 #include "client/feed.h"
-#include "net/http_server.h"
-#include "wire/ingest_protocol.h"
 #include "ingest/ingest_server.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
+#include "net/http_server.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/http_client.h"
 #include "support/live_service.h"
 #include "support/process.h"
 #include "support/temp_dir.h"
+#include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
 namespace {

@@ -33,8 +33,8 @@
 
 #include "core/result.h"
 #include "core/series.h"
-#include "wire/sample.h"
 #include "storage/sqlite.h"
+#include "wire/sample.h"
 
 namespace servodrift::server {
 
