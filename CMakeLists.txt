@@ -30,6 +30,11 @@ target_link_libraries(servodrift_core PUBLIC Eigen3::Eigen)
 # --- server: the rooms of the service, one library each (server/ARCHITECTURE.md)
 add_subdirectory(server)
 
+# The executable is the application library plus a thin main (at the top, so
+# it stays build/<preset>/servodrift).
+add_executable(servodrift server/main.cc)
+target_link_libraries(servodrift PRIVATE servodrift_app)
+
 if(SERVODRIFT_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

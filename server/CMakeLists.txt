@@ -28,7 +28,3 @@ add_subdirectory(ingest)     # the TCP ingest listener
 add_subdirectory(api)        # the JSON HTTP API
 add_subdirectory(client)     # `feed`: the TCP ingest client
 add_subdirectory(app)        # CLI subcommands, settings, `serve`
-
-# The executable is the application library plus a thin main.
-add_executable(servodrift main.cc)
-target_link_libraries(servodrift PRIVATE servodrift_app)
