@@ -51,6 +51,7 @@
 
 #include "core/result.h"
 #include "core/series.h"
+#include "wire/csv.h"  // CsvColumns
 #include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
