@@ -54,7 +54,7 @@
 #include <string_view>
 #include <vector>
 
-#include "app/config.h"
+#include "net/listen.h"
 #include "wire/ingest_protocol.h"
 
 namespace {
