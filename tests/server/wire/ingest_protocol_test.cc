@@ -11,6 +11,8 @@
 #include <string>
 #include <string_view>
 
+#include "wire/csv.h"  // ParseSamplesCsv, to compare with the file parser
+
 namespace servodrift::server {
 namespace {
 
