@@ -279,7 +279,7 @@ struct Api::Impl {
   // with 503 storage_unavailable: the writer's probe finds out when it works.
   template <typename T, typename Op, typename Then>
   void SubmitWrite(const Reply& reply, std::size_t samples, Op op, Then then) {
-    if (writer->degraded()) return reply(Response::StorageUnavailable(writer->health().reason));
+    if (writer->degraded()) return reply(Response::StorageUnavailable(writer->health().kind));
     auto result = std::make_shared<std::optional<core::Result<T>>>();
     const bool queued = writer->TrySubmit(
         [result, op = std::move(op)](Store& s) mutable { result->emplace(op(s)); },
@@ -385,10 +385,11 @@ struct Api::Impl {
 
   void Readyz(Request&, const PathParams&, Reply reply) {
     if (const StorageHealth h = writer->health(); h.degraded) {
+      // The kind only: SQLite's message (logged) may quote SQL.
       Response r =
           Response::Error(503, "not_ready",
-                          "storage failing (" + h.kind + ") since " + UtcIso8601(h.since_s) + ": " +
-                              h.reason + "; writes are refused or retried, nothing is acked");
+                          "storage failing (" + h.kind + ") since " + UtcIso8601(h.since_s) +
+                              "; writes are refused or retried, nothing is acked");
       r.headers.emplace_back("Retry-After", "5");
       return reply(std::move(r));
     }

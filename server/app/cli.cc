@@ -36,8 +36,8 @@
 #include "core/units.h"
 #include "reports/fit_format.h"
 #include "storage/backup.h"
-#include "wire/csv.h"
 #include "storage/db_check.h"
+#include "wire/csv.h"
 
 namespace servodrift::server {
 namespace {

@@ -30,10 +30,10 @@
 #include "net/http_server.h"
 #include "net/static_files.h"
 #include "reports/nightly.h"
+#include "storage/db_check.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "tls/tls.h"
-#include "storage/db_check.h"
 
 namespace servodrift::server {
 namespace {
@@ -195,12 +195,28 @@ int RunServe(const ConfigOverrides& flags) {
       return kExitRuntime;
     }
   }
+  // One writer per database: the lock first, so that a second `serve` stops
+  // here, before it checks a database another process is writing.
+  StoreOptions store_options;
+  store_options.holder = "servodrift serve";
+  WriterLock lock;
+  if (config.db_path != ":memory:") {
+    auto locked = WriterLock::Acquire(config.db_path, store_options.holder);
+    if (!locked) {
+      spdlog::error("{}", locked.error().message);
+      return kExitRuntime;
+    }
+    lock = std::move(locked).value();
+  }
   if (config.db_path != ":memory:" && config.startup_check != "off" &&
       std::filesystem::exists(config.db_path)) {
     const CheckDepth depth =
         config.startup_check == "full" ? CheckDepth::kFull : CheckDepth::kQuick;
     auto checked = CheckDatabase(config.db_path, depth, config.startup_check_timeout);
-    if (!checked || !checked->problems.empty()) {
+    const bool corrupt = checked ? !checked->problems.empty()
+                                 : checked.error().code == "sqlite_corrupt" ||
+                                       checked.error().code == "sqlite_notadb";
+    if (corrupt) {
       std::string what = !checked ? checked.error().message : checked->problems.front();
       if (checked && checked->problems.size() > 1) {
         what += " (and " + std::to_string(checked->problems.size() - 1) + " more)";
@@ -209,6 +225,10 @@ int RunServe(const ConfigOverrides& flags) {
           "database {} is corrupt: {}; not serving it. Restore the newest backup (README: "
           "Backup and restore); `servodrift check --db {}` lists the problems",
           config.db_path, what, config.db_path);
+      return kExitRuntime;
+    }
+    if (!checked) {
+      spdlog::error("cannot check database {}: {}", config.db_path, checked.error().message);
       return kExitRuntime;
     }
     if (!checked->completed) {
@@ -220,15 +240,9 @@ int RunServe(const ConfigOverrides& flags) {
                    checked->seconds);
     }
   }
-  StoreOptions store_options;
-  store_options.holder = "servodrift serve";
-  auto store = Store::Open(config.db_path, store_options);
+  auto store = Store::Open(config.db_path, store_options, std::move(lock));
   if (!store) {
-    if (store.error().code == "database_in_use") {
-      spdlog::error("{}", store.error().message);
-    } else {
-      spdlog::error("cannot open database {}: {}", config.db_path, store.error().message);
-    }
+    spdlog::error("cannot open database {}: {}", config.db_path, store.error().message);
     return kExitRuntime;
   }
 

@@ -42,6 +42,8 @@ constexpr milliseconds kStopPoll{100};
 // one wakeup per sample would cost a core at thousands of samples a second.
 constexpr milliseconds kPaceTick{10};
 constexpr milliseconds kConnectAttemptMax{5000};
+// The longest wait a server's retry_ms may ask for.
+constexpr std::int64_t kMaxServerRetryMs = 60'000;
 
 std::string Errno(const char* what) { return std::string(what) + ": " + std::strerror(errno); }
 
@@ -506,7 +508,9 @@ void Feeder::TryConnect() {
           observer_->OnNotice(last_failure_ + "; retrying");
           refusal_noticed_ = true;
         }
-        ScheduleRetry(milliseconds(reply.retry_ms.value_or(0)));
+        // Bounded: the value comes from the network.
+        ScheduleRetry(milliseconds(
+            std::clamp<std::int64_t>(reply.retry_ms.value_or(0), 0, kMaxServerRetryMs)));
         return;
       }
       // Accepted.

@@ -220,7 +220,9 @@ class Connection : public std::enable_shared_from_this<Connection> {
         FlushUncommitted();
       }
     }
-    if (!finishing && !reading_ && !retry_armed_ &&
+    // While storage fails, nothing more is read until the kept batch commits:
+    // what a connection holds stays bounded by max_pending_samples.
+    if (!finishing && !reading_ && !retry_armed_ && storage_backoff_.count() == 0 &&
         pending_.size() < state_.options.max_pending_samples &&
         queued_bytes_ < kMaxQueuedOutputBytes) {
       StartRead();
@@ -428,14 +430,15 @@ class Connection : public std::enable_shared_from_this<Connection> {
 
   void OnHelloDone(const HelloOutcome& outcome, const Status& commit) {
     if (closed_) return;
-    // A failure of the store (or any other internal one) is temporary for
-    // the client: it is told to come back, never that its hello is wrong.
+    // A failure of the store is temporary for the client: it is told to come
+    // back, never that its hello is wrong. Anything else (an invalid gyro
+    // serial, say) is final, with the reason.
     if (!commit || outcome.failed) {
       const core::Error& e = !commit ? commit.error() : *outcome.failed;
       spdlog::error("ingest {}: hello failed: {}", peer_, e.message);
-      return RefuseHello(
-          IsStorageFailure(e) ? "storage unavailable: " + e.message : std::string("internal error"),
-          kHelloRetryMs);
+      if (IsStorageFailure(e))
+        return RefuseHello("storage unavailable: " + e.message, kHelloRetryMs);
+      return RefuseHello(e.message);
     }
     if (outcome.refused || !outcome.run) return RefuseHello(outcome.refused.value_or("refused"));
     run_id_ = *outcome.run;
@@ -517,12 +520,10 @@ class Connection : public std::enable_shared_from_this<Connection> {
       failure = job.result->error();
     }
     if (failure) {
-      // Final only when the run itself refuses the data; a failure of the
-      // store (or anything unexpected) is retried, never rejected per line.
-      if (failure->code == "run_not_active" || failure->code == "not_found") {
-        return FailBatch(b, failure->message);
-      }
-      return RetryBatch(job, *failure);
+      // A failure of the store is retried, never rejected per line; anything
+      // else (the run finished or gone, a corrupt block) is final.
+      if (IsStorageFailure(*failure)) return RetryBatch(job, *failure);
+      return FailBatch(b, failure->message);
     }
     storage_backoff_ = std::chrono::milliseconds(0);
     const InsertResult& res = job.result->value();
@@ -561,10 +562,10 @@ class Connection : public std::enable_shared_from_this<Connection> {
   }
 
   // The batch met a storage failure: nothing of it was stored. It goes back
-  // in front of the lines read since, the client is told {"busy":…}, reading
-  // stops (the pending bound holds the client back), and the batch is
-  // submitted again after a backoff — until it commits or the connection
-  // ends, its lines unacked (the client resends them on its next connection).
+  // in front of the lines read while it was in flight, the client is told
+  // {"busy":…}, reading stops until it commits (Pump), and it is submitted
+  // again after a backoff — until it commits or the connection ends, its
+  // lines unacked (the client resends them on its next connection).
   void RetryBatch(InsertJob& job, const core::Error& e) {
     Batch b = std::move(job.batch);
     const auto append = [](auto& to, auto& from) {

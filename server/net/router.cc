@@ -125,14 +125,12 @@ Response Response::Error(int status, const std::string& code, const std::string&
   return Json(status, json{{"error", {{"code", code}, {"message", message}}}});
 }
 
-namespace {
-// A failure of the store ("sqlite_*" codes; server/sqlite.h IsStorageFailure,
-// which this room cannot include): the request may succeed later.
-bool IsStorageFailureCode(std::string_view code) { return code.starts_with("sqlite_"); }
-}  // namespace
-
 Response Response::FromError(const core::Error& e) {
-  if (IsStorageFailureCode(e.code)) return StorageUnavailable(e.message);
+  // A failure of the store (storage/sqlite.h IsStorageFailure, mapped to 503
+  // below): nothing was stored, the request may succeed later.
+  if (e.code.starts_with("sqlite_") && HttpStatusForError(e) == 503) {
+    return StorageUnavailable(e.code.substr(7));
+  }
   return Error(HttpStatusForError(e), e.code, e.message);
 }
 
@@ -186,8 +184,19 @@ int HttpStatusForError(const core::Error& e) {
       {"unavailable", 503},
       {"shutting_down", 503},
       {"storage_unavailable", 503},
+      // Failures of the store (storage/sqlite.h IsStorageFailure); other
+      // SQLite codes are bugs: 500.
+      {"sqlite_full", 503},
+      {"sqlite_ioerr", 503},
+      {"sqlite_busy", 503},
+      {"sqlite_locked", 503},
+      {"sqlite_nomem", 503},
+      {"sqlite_readonly", 503},
+      {"sqlite_cantopen", 503},
+      {"sqlite_protocol", 503},
+      {"sqlite_corrupt", 503},
+      {"sqlite_notadb", 503},
   };
-  if (IsStorageFailureCode(e.code)) return 503;
   auto it = kStatus.find(e.code);
   return it == kStatus.end() ? 500 : it->second;
 }

@@ -3,6 +3,9 @@
 
 #include <sqlite3.h>
 
+#include <condition_variable>
+#include <mutex>
+#include <thread>
 #include <utility>
 
 #include "storage/sqlite.h"
@@ -18,19 +21,33 @@ core::Result<CheckReport> CheckDatabase(const std::string& path, CheckDepth dept
   auto opened = Database::Open(path, o);
   if (!opened) return opened.error();
   Database db = std::move(opened).value();
-  // The time budget: SQLite calls the handler every 1000 VM steps; a
-  // non-zero answer interrupts the statement (SQLITE_INTERRUPT).
-  struct Deadline {
-    std::chrono::steady_clock::time_point at;
-  } deadline{t0 + budget};
+  // The time budget: a watchdog interrupts the check (sqlite3_interrupt is
+  // safe from another thread; the b-tree walk of quick_check is one VM step,
+  // so a progress handler would not be called inside it).
+  std::mutex mu;
+  std::condition_variable cv;
+  bool finished = false;
+  std::thread watchdog;
   if (budget.count() > 0) {
-    sqlite3_progress_handler(
-        db.handle(), 1000,
-        [](void* p) {
-          return std::chrono::steady_clock::now() >= static_cast<Deadline*>(p)->at ? 1 : 0;
-        },
-        &deadline);
+    watchdog = std::thread([&] {
+      std::unique_lock lock(mu);
+      if (!cv.wait_for(lock, budget, [&] { return finished; })) sqlite3_interrupt(db.handle());
+    });
   }
+  struct StopWatchdog {
+    std::mutex& mu;
+    std::condition_variable& cv;
+    bool& finished;
+    std::thread& t;
+    ~StopWatchdog() {
+      {
+        std::lock_guard lock(mu);
+        finished = true;
+      }
+      cv.notify_all();
+      if (t.joinable()) t.join();
+    }
+  } stop{mu, cv, finished, watchdog};
   const std::string sql =
       std::string(depth == CheckDepth::kFull ? "PRAGMA integrity_check(" : "PRAGMA quick_check(") +
       std::to_string(max_problems) + ")";
@@ -51,7 +68,6 @@ core::Result<CheckReport> CheckDatabase(const std::string& path, CheckDepth dept
     const std::string line(st.ColumnText(0));
     if (line != "ok") report.problems.push_back(line);
   }
-  sqlite3_progress_handler(db.handle(), 0, nullptr, nullptr);
   report.ok = report.completed && report.problems.empty();
   report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return report;

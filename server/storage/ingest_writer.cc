@@ -111,7 +111,9 @@ void IngestWriter::Loop() {
 Status IngestWriter::ApplyGroup(std::vector<Job>& batch) {
   const StorageFailureTally& tally = ThreadStorageFailures();
   const std::uint64_t before = tally.count;
+  const std::int64_t changes_before = store_->db().TotalChanges();
   Status commit = OkStatus();
+  bool wrote = false;
   {
     std::lock_guard store_lock(store_mu_);
     core::Result<Transaction> tx = store_->Begin();
@@ -121,7 +123,7 @@ Status IngestWriter::ApplyGroup(std::vector<Job>& batch) {
       if (store_->db().InTransaction()) return std::nullopt;
       return tally.count > before
                  ? tally.last
-                 : core::Error{"sqlite_abort", "the group transaction was rolled back"};
+                 : core::Error{"sqlite_busy", "the group transaction was rolled back; retry"};
     };
     if (!tx) {
       commit = tx.error();
@@ -144,6 +146,7 @@ Status IngestWriter::ApplyGroup(std::vector<Job>& batch) {
         if (auto e = lost()) commit = *e;
       }
       if (commit) {
+        wrote = store_->db().TotalChanges() != changes_before;
         commit = tx.value().Commit();
         if (!commit) spdlog::error("writer: COMMIT failed: {}", commit.error().message);
       } else {
@@ -152,7 +155,7 @@ Status IngestWriter::ApplyGroup(std::vector<Job>& batch) {
       }
     }
   }
-  NoteOutcome(commit, before, /*probe=*/false);
+  NoteOutcome(commit, before, /*probe=*/false, wrote);
   return commit;
 }
 
@@ -169,14 +172,17 @@ void IngestWriter::Probe() {
       if (s) s = tx.value().Commit();
     }
   }
-  NoteOutcome(s, before, /*probe=*/true);
+  NoteOutcome(s, before, /*probe=*/true, /*wrote=*/true);
 }
 
-void IngestWriter::NoteOutcome(const Status& commit, std::uint64_t failures_before, bool probe) {
+void IngestWriter::NoteOutcome(const Status& commit, std::uint64_t failures_before, bool probe,
+                               bool wrote) {
   const StorageFailureTally& tally = ThreadStorageFailures();
-  const bool failed = !commit || tally.count != failures_before;
+  const bool failed =
+      (!commit && IsStorageFailure(commit.error())) || tally.count != failures_before;
   if (!failed) {
-    if (!degraded()) return;
+    // Only a commit that wrote shows that storage takes writes again.
+    if (!degraded() || !commit || !wrote) return;
     std::lock_guard lock(health_mu_);
     spdlog::warn("writer: storage recovered after {:.1f} s ({})",
                  NowUnixSeconds() - health_.since_s, health_.reason);
@@ -185,8 +191,8 @@ void IngestWriter::NoteOutcome(const Status& commit, std::uint64_t failures_befo
     if (metrics_ != nullptr) metrics_->storage_degraded.Set(0);
     return;
   }
-  const core::Error& e = !commit ? commit.error() : tally.last;
-  const std::string kind(IsStorageFailure(e) ? StorageFailureKind(e) : "other");
+  const core::Error& e = !commit && IsStorageFailure(commit.error()) ? commit.error() : tally.last;
+  const std::string kind(StorageFailureKind(e));
   std::lock_guard lock(health_mu_);
   if (!health_.degraded) {
     spdlog::error("writer: storage failing ({}): {}; writes are retried, not acknowledged", kind,

@@ -95,12 +95,22 @@ core::Error SqliteError(int result_code, std::string_view message) {
   code += PrimaryCodeName(result_code & 0xff);
   core::Error e{std::move(code),
                 message.empty() ? std::string(sqlite3_errstr(result_code)) : std::string(message)};
-  ++t_storage_failures.count;
-  t_storage_failures.last = e;
+  if (IsStorageFailure(e)) {
+    ++t_storage_failures.count;
+    t_storage_failures.last = e;
+  }
   return e;
 }
 
-bool IsStorageFailure(const core::Error& e) { return e.code.starts_with("sqlite_"); }
+bool IsStorageFailure(const core::Error& e) {
+  static constexpr std::string_view kKinds[] = {
+      "sqlite_full",     "sqlite_ioerr",    "sqlite_busy",     "sqlite_locked",  "sqlite_nomem",
+      "sqlite_readonly", "sqlite_cantopen", "sqlite_protocol", "sqlite_corrupt", "sqlite_notadb"};
+  for (std::string_view k : kKinds) {
+    if (e.code == k) return true;
+  }
+  return false;
+}
 
 std::string_view StorageFailureKind(const core::Error& e) {
   if (!IsStorageFailure(e)) return {};
@@ -367,6 +377,8 @@ bool Database::InTransaction() const { return db_ != nullptr && sqlite3_get_auto
 std::int64_t Database::LastInsertRowId() const { return sqlite3_last_insert_rowid(db_); }
 
 std::int64_t Database::Changes() const { return sqlite3_changes64(db_); }
+
+std::int64_t Database::TotalChanges() const { return sqlite3_total_changes64(db_); }
 
 void Database::SetRollbackHook(std::function<void()> hook) {
   if (!hook) {

@@ -237,6 +237,60 @@ bool TokenMatches(std::string_view presented, std::string_view stored_hash) {
 
 std::int64_t TimeKeyUs(double t_s) { return std::llround(t_s * 1e6); }
 
+namespace {
+
+// Longest table name, gyro serial or model (bytes).
+constexpr std::size_t kMaxNameBytes = 128;
+
+// Why `name` cannot be a table name, gyro serial or model (`what` names it in
+// the message), or nullopt: 1..kMaxNameBytes bytes of UTF-8 without control
+// characters (C0, DEL, C1), so that names that display alike are alike.
+std::optional<std::string> ValidateName(std::string_view what, std::string_view name) {
+  if (name.empty()) return std::string(what) + " is empty";
+  if (name.size() > kMaxNameBytes) {
+    return std::string(what) + " is longer than " + std::to_string(kMaxNameBytes) + " bytes";
+  }
+  // UTF-8, without C0/C1 control characters or DEL: names that display
+  // alike must be alike.
+  for (std::size_t i = 0; i < name.size();) {
+    const auto c = static_cast<unsigned char>(name[i]);
+    std::size_t len = 0;
+    std::uint32_t cp = 0;
+    if (c < 0x80) {
+      len = 1;
+      cp = c;
+    } else if ((c & 0xE0) == 0xC0) {
+      len = 2;
+      cp = c & 0x1F;
+    } else if ((c & 0xF0) == 0xE0) {
+      len = 3;
+      cp = c & 0x0F;
+    } else if ((c & 0xF8) == 0xF0) {
+      len = 4;
+      cp = c & 0x07;
+    }
+    bool valid = len > 0 && i + len <= name.size();
+    for (std::size_t k = 1; valid && k < len; ++k) {
+      const auto cc = static_cast<unsigned char>(name[i + k]);
+      valid = (cc & 0xC0) == 0x80;
+      cp = (cp << 6) | (cc & 0x3F);
+    }
+    // Overlong forms, surrogates and values past U+10FFFF are not UTF-8.
+    static constexpr std::uint32_t kMinOfLength[] = {0, 0, 0x80, 0x800, 0x10000};
+    if (valid && (cp < kMinOfLength[len] || (cp >= 0xD800 && cp <= 0xDFFF) || cp > 0x10FFFF)) {
+      valid = false;
+    }
+    if (!valid) return std::string(what) + " is not valid UTF-8";
+    if (cp < 0x20 || cp == 0x7F || (cp >= 0x80 && cp <= 0x9F)) {
+      return std::string(what) + " contains a control character (code " + std::to_string(cp) + ")";
+    }
+    i += len;
+  }
+  return std::nullopt;
+}
+
+}  // namespace
+
 std::optional<std::string> ValidateSample(double t_s, double theta_x_deg, double theta_y_deg,
                                           double now_s) {
   if (!std::isfinite(t_s) || !std::isfinite(theta_x_deg) || !std::isfinite(theta_y_deg)) {
@@ -1245,18 +1299,23 @@ Store::~Store() { db_.SetRollbackHook({}); }
 
 core::Result<std::unique_ptr<Store>> Store::Open(const std::string& path,
                                                  const StoreOptions& options) {
-  DatabaseOptions o;
-  o.synchronous = options.synchronous;
-  o.busy_timeout_ms = options.busy_timeout_ms;
-  o.page_size = options.page_size;
-  o.wal_autocheckpoint_pages = options.wal_autocheckpoint_pages;
-  o.vfs = options.vfs;
   WriterLock lock;
   if (path != ":memory:" && !path.empty()) {
     auto locked = WriterLock::Acquire(path, options.holder);
     if (!locked.ok()) return locked.error();
     lock = std::move(locked).value();
   }
+  return Open(path, options, std::move(lock));
+}
+
+core::Result<std::unique_ptr<Store>> Store::Open(const std::string& path,
+                                                 const StoreOptions& options, WriterLock lock) {
+  DatabaseOptions o;
+  o.synchronous = options.synchronous;
+  o.busy_timeout_ms = options.busy_timeout_ms;
+  o.page_size = options.page_size;
+  o.wal_autocheckpoint_pages = options.wal_autocheckpoint_pages;
+  o.vfs = options.vfs;
   auto db = Database::Open(path, o);
   if (!db.ok()) return db.error();
   auto applied = ApplyMigrations(db.value());
@@ -1285,7 +1344,7 @@ Status Store::Probe() {
 }
 
 core::Result<CreatedTable> Store::CreateTable(std::string_view name, double latitude_deg) {
-  if (name.empty()) return core::Error{"invalid_argument", "table name is empty"};
+  if (auto bad = ValidateName("table name", name)) return core::Error{"invalid_argument", *bad};
   if (!(latitude_deg >= -90 && latitude_deg <= 90)) {
     return core::Error{"invalid_argument", "latitude_deg must be within [-90, 90]"};
   }
@@ -1307,7 +1366,10 @@ core::Result<CreatedTable> Store::CreateTable(std::string_view name, double lati
 }
 
 core::Result<GyroInfo> Store::GetOrCreateGyro(std::string_view serial, std::string_view model) {
-  if (serial.empty()) return core::Error{"invalid_argument", "gyro serial is empty"};
+  if (auto bad = ValidateName("gyro serial", serial)) return core::Error{"invalid_argument", *bad};
+  if (!model.empty()) {
+    if (auto bad = ValidateName("gyro model", model)) return core::Error{"invalid_argument", *bad};
+  }
   SD_TRY_STMT(st, db_,
               "INSERT INTO gyros(serial, model) VALUES (?1, ?2) ON CONFLICT(serial) DO UPDATE "
               "SET model = excluded.model WHERE gyros.model = '' AND excluded.model <> ''");
@@ -1317,7 +1379,9 @@ core::Result<GyroInfo> Store::GetOrCreateGyro(std::string_view serial, std::stri
 }
 
 core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
-  if (spec.gyro_serial.empty()) return core::Error{"invalid_argument", "gyro serial is empty"};
+  if (auto bad = ValidateName("gyro serial", spec.gyro_serial)) {
+    return core::Error{"invalid_argument", *bad};
+  }
   const TestPlan& p = spec.plan;
   if (!(p.warmup_h >= 0 && p.fit_h >= 0 && p.eval_h >= 0) || !std::isfinite(p.warmup_h) ||
       !std::isfinite(p.fit_h) || !std::isfinite(p.eval_h)) {
@@ -1538,7 +1602,7 @@ core::Result<std::int64_t> Store::SaveReport(const ReportSpec& report) {
 // --- campaigns ------------------------------------------------------------------------
 
 Status Store::SetProfile(std::string_view model, std::string_view limits_json) {
-  if (model.empty()) return core::Error{"invalid_argument", "gyro model is empty"};
+  if (auto bad = ValidateName("gyro model", model)) return core::Error{"invalid_argument", *bad};
   const auto j = nlohmann::json::parse(limits_json, nullptr, /*allow_exceptions=*/false);
   if (!j.is_object()) return core::Error{"invalid_argument", "limits must be a JSON object"};
   SD_TRY_STMT(st, db_,

@@ -283,6 +283,10 @@ class Stream : public std::enable_shared_from_this<Stream> {
           FillAndFlush();
         }
         return true;
+      case ServerMessage::Kind::kBusy:
+        // Storage failing on the server: it keeps the lines and retries; the
+        // acks (and their latency) come later.
+        return true;
       case ServerMessage::Kind::kLineError:
         if (sh_.line_errors++ == 0) {
           sh_.first_line_error = "line " + std::to_string(m->line) + ": " + m->error;

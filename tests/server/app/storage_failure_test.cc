@@ -26,16 +26,16 @@
 #include <vector>
 
 #include "api/api.h"
-#include "storage/db_check.h"
 #include "client/feed.h"
-#include "wire/ingest_protocol.h"
 #include "ingest/ingest_server.h"
-#include "storage/ingest_writer.h"
 #include "metrics/metrics.h"
+#include "storage/db_check.h"
+#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "storage/writer_lock.h"
 #include "support/fault_vfs.h"
 #include "support/temp_dir.h"
+#include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
 namespace {
@@ -159,9 +159,11 @@ class StorageFailureTest : public ::testing::Test {
     auto result = std::make_shared<std::optional<core::Result<InsertResult>>>();
     std::promise<Status> done;
     auto committed = done.get_future();
-    EXPECT_TRUE(
-        writer_->TrySubmit([&, result](Store& s) { result->emplace(s.InsertSamples(run_, batch)); },
-                           [&](const Status& c) { done.set_value(c); }, batch.size()));
+    if (!writer_->TrySubmit(
+            [&, result](Store& s) { result->emplace(s.InsertSamples(run_, batch)); },
+            [&](const Status& c) { done.set_value(c); }, batch.size())) {
+      return core::Error{"queue_full", "the writer refused the batch"};
+    }
     const Status c = committed.get();
     if (!c) return c.error();
     return std::move(**result);
@@ -302,7 +304,9 @@ TEST_F(StorageFailureTest, FeedRidesOutADiskFullEpisode) {
   o.hello.token = run_token_;
   o.connect_timeout = 30s;
   vfs_.SetDiskFull(true);
+  // The episode lasts kEpisode from the first failure the writer meets.
   std::thread clear([&] {
+    WaitFor([&] { return metrics_.StorageErrors("full") > 0; }, 60s);
     std::this_thread::sleep_for(kEpisode);
     vfs_.SetDiskFull(false);
   });
@@ -347,18 +351,43 @@ TEST_F(StorageFailureTest, HelloThatNeedsAWriteIsRefusedForNowAndRetried) {
     std::mutex mu;
     std::string all;
   } notices;
+  const std::uint64_t refused_before = metrics_.ingest_hello_refused.value();
   std::thread clear([&] {
+    WaitFor([&] { return metrics_.ingest_hello_refused.value() > refused_before; }, 60s);
     std::this_thread::sleep_for(kEpisode);
     vfs_.SetDiskFull(false);
   });
-  const auto t0 = std::chrono::steady_clock::now();
   const FeedSummary s = RunFeed(o, source, &notices);
   clear.join();
   EXPECT_FALSE(s.error) << s.error->message;
   EXPECT_EQ(s.acked, 100);
-  EXPECT_GE(std::chrono::steady_clock::now() - t0, kEpisode - 100ms);
+  EXPECT_GT(metrics_.ingest_hello_refused.value(), refused_before);
   EXPECT_NE(notices.all.find("hello refused for now: storage unavailable"), std::string::npos)
       << notices.all;
+}
+
+// A table hello whose serial the store refuses is refused for good, with
+// the reason: it is no storage failure, so the feed does not wait it out.
+TEST_F(StorageFailureTest, HelloWithAnInvalidSerialIsRefusedWithTheReason) {
+  StartIngest();
+  core::Series series;
+  series.t_s = {kT0};
+  series.theta_x_deg = {0.0};
+  series.theta_y_deg = {0.0};
+  SeriesLineSource source(series);
+  FeedOptions o;
+  o.host = "127.0.0.1";
+  o.port = port_;
+  o.hello.table = "T1";
+  o.hello.gyro = "G\x01";
+  o.hello.token = table_token_;
+  o.connect_timeout = 30s;
+  const auto t0 = std::chrono::steady_clock::now();
+  const FeedSummary s = RunFeed(o, source);
+  ASSERT_TRUE(s.error);
+  EXPECT_EQ(s.error->code, "hello_refused");
+  EXPECT_NE(s.error->message.find("control character"), std::string::npos) << s.error->message;
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 10s);  // not retried until the timeout
 }
 
 // The connection cap reached by clients that never send a hello: the feed
@@ -454,6 +483,10 @@ TEST_F(StorageFailureTest, HttpWritesAnswer503WithRetryAfterAndReadyzSaysWhy) {
 constexpr int kPowerCuts = 300;
 constexpr int kBatchesPerCut = 8;
 constexpr int kMaxBatchSamples = 100;
+constexpr int kWalCheckpointPages = 8;
+// At least this many samples a cut on average must end acknowledged, or the
+// cuts fell mostly before anything could be (a vacuous pass).
+constexpr std::size_t kMinAckedPerCut = 20;
 
 TEST(PowerCutTest, EveryAcknowledgedSampleSurvivesHundredsOfCuts) {
   FaultVfs& vfs = FaultVfs::Get();
@@ -481,6 +514,9 @@ TEST(PowerCutTest, EveryAcknowledgedSampleSurvivesHundredsOfCuts) {
   for (int cut = 0; cut < kPowerCuts; ++cut) {
     StoreOptions o;
     o.vfs = vfs.name();
+    // Small: checkpoints and WAL restarts happen inside a round, so cuts land
+    // in them too.
+    o.wal_autocheckpoint_pages = kWalCheckpointPages;
     auto store = Store::Open(db, o);
     ASSERT_TRUE(store.ok()) << "cut " << cut << ": " << store.error().message;
     const std::uint64_t ops_before = vfs.ops();
@@ -551,10 +587,13 @@ TEST(PowerCutTest, EveryAcknowledgedSampleSurvivesHundredsOfCuts) {
   }
   std::printf(
       "power cuts: %d (%lld torn), %lld unsynced writes undone; %zu samples acknowledged, all "
-      "present with their values; %zu stored; cut points drawn from 0..%llu file operations\n",
+      "present with their values; %zu stored of %lld submitted; cut points drawn from 0..%llu "
+      "file operations\n",
       kPowerCuts, static_cast<long long>(torn_cuts), static_cast<long long>(undone_writes),
-      acked.size(), stored_total, static_cast<unsigned long long>(ops_per_round));
+      acked.size(), stored_total, static_cast<long long>(next_index),
+      static_cast<unsigned long long>(ops_per_round));
   EXPECT_GT(undone_writes, 0);  // the cuts did hit unsynced data
+  EXPECT_GT(acked.size(), kMinAckedPerCut * kPowerCuts);
 }
 
 }  // namespace

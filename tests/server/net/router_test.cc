@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
@@ -199,7 +200,17 @@ TEST(ErrorMapping, OneTableForAllCodes) {
   EXPECT_EQ(HttpStatusForError({"invalid_argument", ""}), 400);
   EXPECT_EQ(HttpStatusForError({"window_too_short", ""}), 422);
   EXPECT_EQ(HttpStatusForError({"queue_full", ""}), 503);
-  EXPECT_EQ(HttpStatusForError({"sqlite_ioerr", ""}), 500);
+  // Failures of the store are temporary (503, Retry-After, the kind only);
+  // other SQLite codes are bugs (500).
+  EXPECT_EQ(HttpStatusForError({"sqlite_ioerr", ""}), 503);
+  EXPECT_EQ(HttpStatusForError({"sqlite_full", ""}), 503);
+  EXPECT_EQ(HttpStatusForError({"sqlite_constraint", ""}), 500);
+  const Response full = Response::FromError({"sqlite_full", "database or disk is full"});
+  EXPECT_EQ(full.status, 503);
+  EXPECT_EQ(json::parse(full.body)["error"]["code"], "storage_unavailable");
+  EXPECT_EQ(full.body.find("database or disk"), std::string::npos) << full.body;
+  EXPECT_TRUE(std::any_of(full.headers.begin(), full.headers.end(),
+                          [](const auto& h) { return h.first == "Retry-After"; }));
   EXPECT_EQ(HttpStatusForError({"something_new", ""}), 500);
   const Response r = Response::FromError({"run_not_active", "finished"});
   EXPECT_EQ(r.status, 409);

@@ -224,6 +224,34 @@ TEST(Store, TablesAreUniqueAndTokensChecked) {
   EXPECT_EQ(st.value().ColumnInt64(0), 0);
 }
 
+// Names that display alike must be alike: control characters (NUL among
+// them), invalid UTF-8 and unbounded lengths are refused with the reason.
+TEST(Store, NamesAndSerialsRefuseControlCharactersAndOverlongText) {
+  auto store = OpenStore(":memory:");
+  using namespace std::string_literals;
+  for (const std::string& bad : {"nul\0x"s, "tab\there"s, "del\x7f"s, "c1\xc2\x85"s, "bad\xff"s,
+                                 "over\xc0\xafl"s, std::string(129, 'a'), ""s}) {
+    auto t = store->CreateTable(bad, 10);
+    ASSERT_FALSE(t.ok()) << bad.size();
+    EXPECT_EQ(t.error().code, "invalid_argument");
+    EXPECT_NE(t.error().message.find("table name"), std::string::npos) << t.error().message;
+    auto g = store->GetOrCreateGyro(bad);
+    ASSERT_FALSE(g.ok());
+    EXPECT_EQ(g.error().code, "invalid_argument");
+  }
+  ASSERT_TRUE(store->CreateTable("T1", 10).ok());
+  RunSpec spec;
+  spec.table_name = "T1";
+  spec.gyro_serial = "G\n1";
+  auto r = store->CreateRun(spec);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.error().message.find("control character"), std::string::npos) << r.error().message;
+  // Non-ASCII text, '/' and exactly the limit are fine.
+  EXPECT_TRUE(store->CreateTable("Drehtisch Süd/3 – 角", 10).ok());
+  EXPECT_TRUE(store->CreateTable(std::string(128, 'b'), 10).ok());
+  EXPECT_TRUE(store->GetOrCreateGyro("ESG/0101", "ESG-2").ok());
+}
+
 TEST(Store, GyrosAreCreatedImplicitlyAndKeepTheirModel) {
   auto store = OpenStore(":memory:");
   auto g = store->GetOrCreateGyro("S1");

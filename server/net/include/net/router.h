@@ -65,11 +65,13 @@ struct Response {
   static Response Text(int status, std::string body, std::string content_type = "text/plain");
   // {"error": {"code", "message"}} with the given status.
   static Response Error(int status, const std::string& code, const std::string& message);
-  // The same with HttpStatusForError(e); a storage failure ("sqlite_*") is
-  // StorageUnavailable, never a 500.
+  // The same with HttpStatusForError(e); a failure of the store (the
+  // sqlite_* codes HttpStatusForError maps to 503) is StorageUnavailable
+  // naming only its kind.
   static Response FromError(const core::Error& e);
-  // 503 storage_unavailable with Retry-After: nothing was stored, the same
-  // request may succeed later (server/ingest_writer.h).
+  // 503 storage_unavailable with Retry-After naming the failure's kind
+  // ("full", ...): nothing was stored, the same request may succeed later
+  // (storage/ingest_writer.h).
   static Response StorageUnavailable(const std::string& reason);
 };
 

@@ -13,7 +13,7 @@
 // reading (TCP), so memory never grows without bound.
 //
 // Storage failures (a full disk, an I/O error, a busy or corrupt database:
-// any "sqlite_*" error, IsStorageFailure) are never final for the data. A
+// IsStorageFailure in storage/sqlite.h) are never final for the data. A
 // failed BEGIN or COMMIT fails every job of the group with that error; a
 // failure met inside a job (its own savepoint rolled back) is that job's
 // result. Either way the callers answer "retry" — TCP: the batch is kept and
@@ -22,8 +22,8 @@
 // SQLite rolls back the whole group transaction after such an error, the
 // jobs still to run are not run in autocommit: they fail with the error too.
 // The writer is then *degraded* (health(), /readyz, the storage_degraded
-// gauge, storage_errors_total by kind) until a group commits without any
-// storage failure; while degraded and idle it commits a probe write
+// gauge, storage_errors_total by kind) until a group that writes commits
+// without any storage failure; while degraded and idle it commits a probe write
 // (Store::Probe) every probe_interval, so it recovers by itself when space
 // returns even when no client is writing.
 #pragma once
@@ -127,8 +127,8 @@ class IngestWriter {
   // The degraded writer's recovery probe (Store::Probe in a transaction).
   void Probe();
   // Records the outcome of a group or probe (writer thread): degraded when
-  // it failed or met a storage failure, healthy again otherwise.
-  void NoteOutcome(const Status& commit, std::uint64_t failures_before, bool probe);
+  // it met a storage failure, healthy again when it committed a write.
+  void NoteOutcome(const Status& commit, std::uint64_t failures_before, bool probe, bool wrote);
 
   std::unique_ptr<Store> store_;
   std::string path_;

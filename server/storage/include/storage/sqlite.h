@@ -40,18 +40,19 @@ inline Status OkStatus() { return std::monostate{}; }
 // by SQLite's own description of the code (sqlite3_errstr).
 core::Error SqliteError(int result_code, std::string_view message = {});
 
-// True for an error of the store itself ("sqlite_*": a full disk, an I/O
-// error, a busy or corrupt database), as opposed to an error about the data
-// ("invalid_argument", "not_found", a conflict). A storage failure says
-// nothing about the write that met it: callers never turn it into a final
-// rejection, but into a retryable answer (see server/ingest_writer.h).
+// True for a failure of the store itself, which says nothing about the write
+// that met it: "sqlite_" full, ioerr, busy, locked, nomem, readonly,
+// cantopen, protocol (transient: the same write may succeed later), corrupt
+// and notadb (the database needs an operator). Callers never turn it into a
+// final rejection, but into a retryable answer (storage/ingest_writer.h).
+// Other SQLite codes (constraint, misuse, ...) are errors of the caller.
 bool IsStorageFailure(const core::Error& e);
 
 // The kind of a storage failure for metrics and /readyz: SQLite's primary
 // code name ("full", "ioerr", "busy", "corrupt", ...); "" for other errors.
 std::string_view StorageFailureKind(const core::Error& e);
 
-// Storage failures made by SqliteError on the calling thread since it
+// Storage failures (IsStorageFailure) made by SqliteError on the calling thread since it
 // started: how many, and the latest. The writer thread compares the count
 // before and after a group transaction, so that a failure met by any write
 // of the group is seen even when the caller handled it and COMMIT succeeded.
@@ -242,6 +243,8 @@ class Database {
   std::int64_t LastInsertRowId() const;
   // Rows changed by the most recent INSERT/UPDATE/DELETE.
   std::int64_t Changes() const;
+  // Rows changed by every INSERT/UPDATE/DELETE since the connection opened.
+  std::int64_t TotalChanges() const;
 
   // Called after every ROLLBACK of the whole transaction (explicit or
   // automatic), not for ROLLBACK TO a savepoint. Used by caches that must

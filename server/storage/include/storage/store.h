@@ -34,8 +34,8 @@
 #include "core/result.h"
 #include "core/series.h"
 #include "storage/sqlite.h"
-#include "wire/sample.h"
 #include "storage/writer_lock.h"
+#include "wire/sample.h"
 
 namespace servodrift::server {
 
@@ -458,6 +458,11 @@ class Store {
   // the same file fails with "database_in_use" naming the holder.
   static core::Result<std::unique_ptr<Store>> Open(const std::string& path,
                                                    const StoreOptions& options = {});
+  // The same with the writer lock already taken (WriterLock::Acquire on
+  // `path`): a caller that checks the file before opening it holds the lock
+  // throughout.
+  static core::Result<std::unique_ptr<Store>> Open(const std::string& path,
+                                                   const StoreOptions& options, WriterLock held);
 
   Store(const Store&) = delete;
   Store& operator=(const Store&) = delete;
