@@ -1,5 +1,7 @@
-// Tests of core/allan.h: overlapping Allan deviation, gap handling, noise
-// terms with units, uniform binning.
+// Tests of core/allan.h (core/METHOD.md §7): overlapping Allan deviation,
+// gap handling, Greenhall EDF, lag-1 noise identification and 95 %
+// intervals against allantools (fixtures in tests/core/fixtures, see its
+// README for how they were made), and round trips of the noise-term fit.
 #include "core/allan.h"
 
 #include <gtest/gtest.h>
@@ -7,10 +9,16 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdio>
+#include <fstream>
 #include <limits>
+#include <map>
 #include <random>
+#include <sstream>
+#include <string>
 #include <vector>
 
+#include "../../core/src/chi_square.h"
 #include "core/units.h"
 
 namespace servodrift::core {
@@ -19,9 +27,9 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 // Issue 2 §4: ADEV of white rate noise equals N/√τ within 5 %.
 constexpr double kWhiteRelTol = 0.05;
-// A point is checked against theory when its 1σ interval is at most a third
-// of the tolerance (so a 5 % miss would be a > 3σ event).
-constexpr double kCheckedCiFraction = kWhiteRelTol / 3.0;
+// A point is checked against theory when its 95 % interval (± ~1.96σ) is
+// narrow enough that a 5 % miss would be a > 3σ event.
+constexpr double kCheckedCiFraction = kWhiteRelTol * 1.96 / 3.0;
 // Rate random walk: K within ~10 %, log-log slope 1/2 within 0.1.
 constexpr double kRrwRelTol = 0.10;
 constexpr double kSlopeAbsTol = 0.10;
@@ -29,6 +37,11 @@ constexpr double kSlopeAbsTol = 0.10;
 constexpr double kGapRelTol = 0.03;
 // Brute-force reference vs the cumulative-sum implementation.
 constexpr double kReferenceRelTol = 1e-9;
+// Agreement with allantools: oadev (same sums, different order), Greenhall
+// EDF (same algorithm), chi-square interval (our quantile vs scipy's).
+constexpr double kOadevRelTol = 1e-12;
+constexpr double kEdfRelTol = 1e-10;
+constexpr double kIntervalRelTol = 1e-9;
 
 // White rate noise with angle random walk N (°/√h) sampled at τ0: each
 // sample is the mean rate over τ0, std N/√τ0 with τ0 in hours (°/h).
@@ -141,21 +154,24 @@ TEST(OverlappingAllan, WhiteRateNoiseFollowsArwLine) {
       ++checked;
     }
     EXPECT_GE(checked, 6) << "too few well-determined points";
-    EXPECT_NEAR(r->arw_deg_per_sqrt_h / kArw, 1.0, kWhiteRelTol) << "seed " << seed;
-    EXPECT_EQ(r->rrw_deg_per_h_per_sqrt_h, 0.0) << "white noise has no +1/2 region";
+    ASSERT_TRUE(r->arw_deg_per_sqrt_h.value) << r->arw_deg_per_sqrt_h.reason;
+    EXPECT_NEAR(*r->arw_deg_per_sqrt_h.value / kArw, 1.0, kWhiteRelTol) << "seed " << seed;
+    EXPECT_FALSE(r->rrw_deg_per_h_per_sqrt_h.value) << "white noise has no random walk";
+    EXPECT_FALSE(r->rrw_deg_per_h_per_sqrt_h.reason.empty());
   }
 }
 
 TEST(OverlappingAllan, ConfidenceIntervalCoversWhiteNoiseTheory) {
-  // The ~68 % interval should contain N/√τ at roughly 68 % of the points.
+  // The 95 % interval should contain N/√τ at about 95 % of the points.
   constexpr double kArw = 0.02;
   constexpr std::size_t kN = 1u << 14;
-  constexpr double kMinFraction = 0.5;
-  constexpr double kMaxFraction = 0.85;
+  constexpr double kMinFraction = 0.90;
+  constexpr double kMaxFraction = 0.99;
   int inside = 0, total = 0;
   for (std::uint64_t seed = 100; seed < 140; ++seed) {
     const Result<AllanResult> r = OverlappingAllan(WhiteRate(kN, kArw, 1.0, 0.0, seed), 1.0);
     ASSERT_TRUE(r.ok());
+    EXPECT_EQ(r->confidence, 0.95);
     for (const AllanPoint& p : r->points) {
       const double theory = kArw / std::sqrt(p.tau_s / kSecondsPerHour);
       inside += (p.ci_low_deg_per_h <= theory && theory <= p.ci_high_deg_per_h) ? 1 : 0;
@@ -176,9 +192,12 @@ TEST(OverlappingAllan, RateRandomWalkGivesHalfSlopeAndK) {
     ASSERT_TRUE(r.ok()) << r.error().message;
     EXPECT_NEAR(LogLogSlope(*r, 4 * kTau0, kN / 64 * kTau0), 0.5, kSlopeAbsTol) << seed;
     // σ(τ) = K √(τ/3), τ in hours.
-    EXPECT_NEAR(r->rrw_deg_per_h_per_sqrt_h / kRrw, 1.0, kRrwRelTol) << seed;
-    // Its minimum is at the shortest τ.
-    EXPECT_EQ(r->bias_instability_tau_s, kTau0);
+    ASSERT_TRUE(r->rrw_deg_per_h_per_sqrt_h.value) << r->rrw_deg_per_h_per_sqrt_h.reason;
+    EXPECT_NEAR(*r->rrw_deg_per_h_per_sqrt_h.value / kRrw, 1.0, kRrwRelTol) << seed;
+    // Its minimum is at the shortest τ: no flicker floor inside the range.
+    EXPECT_FALSE(r->bias_instability_tau_s);
+    EXPECT_FALSE(r->bias_instability_deg_per_h.value);
+    EXPECT_NE(r->bias_instability_deg_per_h.reason.find("no minimum"), std::string::npos);
   }
 }
 
@@ -219,34 +238,31 @@ TEST(OverlappingAllan, GapsDoNotBiasTheEstimate) {
     ++checked;
   }
   EXPECT_GE(checked, 6);
-  EXPECT_NEAR(g->arw_deg_per_sqrt_h / kArw, 1.0, kWhiteRelTol);
-  EXPECT_NEAR(g->arw_deg_per_sqrt_h / a->arw_deg_per_sqrt_h, 1.0, kGapRelTol);
+  ASSERT_TRUE(g->arw_deg_per_sqrt_h.value && a->arw_deg_per_sqrt_h.value);
+  EXPECT_NEAR(*g->arw_deg_per_sqrt_h.value / kArw, 1.0, kWhiteRelTol);
+  EXPECT_NEAR(*g->arw_deg_per_sqrt_h.value / *a->arw_deg_per_sqrt_h.value, 1.0, kGapRelTol);
 }
 
-TEST(OverlappingAllan, WhitePlusRandomWalkHasAFloor) {
-  // σ² = N²/τ + K²τ/3 has its minimum near τ = √3 N/K (≈ 62 s here);
-  // B = σ_min/0.664 at that τ.
+TEST(OverlappingAllan, WhitePlusRandomWalkHasAFloorButNoBiasInstability) {
+  // σ² = N²/τ + K²τ/3 has its minimum near τ = √3 N/K (≈ 62 s here): the
+  // curve has a minimum inside the range, but no flicker term, so B is null
+  // while N and K are read jointly.
   constexpr double kArw = 0.01, kRrw = 1.0;
   constexpr std::size_t kN = 1u << 16;
+  constexpr double kZ = 3.0;
   std::vector<double> y = WhiteRate(kN, kArw, 1.0, 0.0, 8);
   const std::vector<double> rw = RandomWalkRate(kN, kRrw, 1.0, 9);
   for (std::size_t i = 0; i < kN; ++i) y[i] += rw[i];
   const Result<AllanResult> r = OverlappingAllan(y, 1.0);
   ASSERT_TRUE(r.ok());
-  const auto min_it = std::min_element(
-      r->points.begin(), r->points.end(),
-      [](const auto& a, const auto& b) { return a.adev_deg_per_h < b.adev_deg_per_h; });
-  EXPECT_DOUBLE_EQ(r->bias_instability_deg_per_h, min_it->adev_deg_per_h / 0.664);
-  EXPECT_EQ(r->bias_instability_tau_s, min_it->tau_s);
+  ASSERT_TRUE(r->bias_instability_tau_s);
   const double tau_floor_s = std::sqrt(3.0) * kArw / kRrw * kSecondsPerHour;
-  EXPECT_GT(r->bias_instability_tau_s, tau_floor_s / 4);
-  EXPECT_LT(r->bias_instability_tau_s, tau_floor_s * 4);
-  // Both slopes are read. K comes from τ ≥ a few minutes, where an 18 h
-  // record has few independent clusters: over 50 seeds its error was 7.5 %
-  // rms, 18 % worst (ARW: 1.4 % worst), hence the looser bound.
-  constexpr double kMixedRrwRelTol = 0.3;
-  EXPECT_NEAR(r->arw_deg_per_sqrt_h / kArw, 1.0, kWhiteRelTol);
-  EXPECT_NEAR(r->rrw_deg_per_h_per_sqrt_h / kRrw, 1.0, kMixedRrwRelTol);
+  EXPECT_GT(*r->bias_instability_tau_s, tau_floor_s / 4);
+  EXPECT_LT(*r->bias_instability_tau_s, tau_floor_s * 4);
+  EXPECT_FALSE(r->bias_instability_deg_per_h.value) << *r->bias_instability_deg_per_h.value;
+  ASSERT_TRUE(r->arw_deg_per_sqrt_h.value && r->rrw_deg_per_h_per_sqrt_h.value);
+  EXPECT_NEAR(*r->arw_deg_per_sqrt_h.value, kArw, kZ * *r->arw_deg_per_sqrt_h.se);
+  EXPECT_NEAR(*r->rrw_deg_per_h_per_sqrt_h.value, kRrw, kZ * *r->rrw_deg_per_h_per_sqrt_h.se);
 }
 
 TEST(OverlappingAllan, Errors) {
@@ -263,9 +279,272 @@ TEST(OverlappingAllan, ConstantRateGivesZeroCurveAndNoNaN) {
     EXPECT_EQ(p.adev_deg_per_h, 0.0);
     EXPECT_FALSE(std::isnan(p.ci_low_deg_per_h));
   }
-  EXPECT_EQ(r->arw_deg_per_sqrt_h, 0.0);
-  EXPECT_EQ(r->rrw_deg_per_h_per_sqrt_h, 0.0);
-  EXPECT_EQ(r->bias_instability_deg_per_h, 0.0);
+  for (const NoiseTerm* t :
+       {&r->quantisation_arcsec, &r->arw_deg_per_sqrt_h, &r->bias_instability_deg_per_h,
+        &r->rrw_deg_per_h_per_sqrt_h, &r->rate_ramp_deg_per_h2}) {
+    EXPECT_FALSE(t->value);
+    EXPECT_FALSE(t->reason.empty());
+  }
+}
+
+// ---- allantools fixtures -----------------------------------------------------
+
+// A CSV with a header row, as strings by column name.
+using CsvRows = std::vector<std::map<std::string, std::string>>;
+CsvRows ReadCsv(const std::string& name) {
+  std::ifstream in(std::string(SERVODRIFT_SOURCE_DIR) + "/tests/core/fixtures/" + name);
+  CsvRows rows;
+  std::string line;
+  std::vector<std::string> header;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ',')) cells.push_back(cell);
+    if (line.back() == ',') cells.emplace_back();
+    if (header.empty()) {
+      header = cells;
+      continue;
+    }
+    std::map<std::string, std::string> row;
+    for (std::size_t i = 0; i < header.size() && i < cells.size(); ++i) row[header[i]] = cells[i];
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+// The fixture series by name (τ0 = 0.1 s).
+constexpr double kFixtureTau0 = 0.1;
+std::map<std::string, std::vector<double>> FixtureSeries() {
+  std::map<std::string, std::vector<double>> out;
+  for (const auto& row : ReadCsv("allan_series.csv")) {
+    for (const auto& [k, v] : row) out[k].push_back(std::stod(v));
+  }
+  return out;
+}
+
+TEST(AllantoolsFixture, OadevNoiseIdEdfAndIntervalAgree) {
+  const auto series = FixtureSeries();
+  ASSERT_EQ(series.size(), 5u);
+  const CsvRows expected = ReadCsv("allan_expected.csv");
+  ASSERT_EQ(expected.size(), 50u);
+  std::map<std::string, AllanResult> ours;
+  for (const auto& [name, y] : series) {
+    ASSERT_EQ(y.size(), 2048u);
+    Result<AllanResult> r = OverlappingAllan(y, kFixtureTau0);
+    ASSERT_TRUE(r.ok()) << r.error().message;
+    ours.emplace(name, std::move(r).value());
+  }
+  int with_id = 0;
+  for (const auto& row : expected) {
+    const AllanResult& r = ours.at(row.at("series"));
+    const auto m = static_cast<std::size_t>(std::stoul(row.at("m")));
+    const auto it = std::find_if(r.points.begin(), r.points.end(), [&](const AllanPoint& p) {
+      return std::llround(p.tau_s / kFixtureTau0) == static_cast<long long>(m);
+    });
+    ASSERT_NE(it, r.points.end()) << row.at("series") << " m=" << m;
+    const std::string where = row.at("series") + " m=" + std::to_string(m);
+    EXPECT_NEAR(it->tau_s / std::stod(row.at("tau_s")), 1.0, 1e-15) << where;
+    EXPECT_NEAR(it->adev_deg_per_h / std::stod(row.at("oadev")), 1.0, kOadevRelTol) << where;
+    if (row.at("alpha_lag1").empty()) {
+      EXPECT_EQ(it->noise_id, NoiseIdSource::kFittedModel) << where;
+      continue;
+    }
+    ++with_id;
+    const int alpha = std::stoi(row.at("alpha_lag1"));
+    EXPECT_EQ(Lag1NoiseId(series.at(row.at("series")), m), alpha) << where;
+    EXPECT_EQ(it->noise_id, NoiseIdSource::kLag1Acf) << where;
+    EXPECT_EQ(it->alpha, std::clamp(alpha, -2, 2)) << where;
+    EXPECT_NEAR(it->edf / std::stod(row.at("edf")), 1.0, kEdfRelTol) << where;
+    EXPECT_NEAR(it->ci_low_deg_per_h / std::stod(row.at("ci95_low")), 1.0, kIntervalRelTol)
+        << where;
+    EXPECT_NEAR(it->ci_high_deg_per_h / std::stod(row.at("ci95_high")), 1.0, kIntervalRelTol)
+        << where;
+  }
+  EXPECT_EQ(with_id, 35);
+}
+
+TEST(AllantoolsFixture, GreenhallEdfOnEveryBranch) {
+  const CsvRows grid = ReadCsv("greenhall_edf.csv");
+  ASSERT_GT(grid.size(), 250u);
+  double worst = 0;
+  for (const auto& row : grid) {
+    const int alpha = std::stoi(row.at("alpha"));
+    const auto m = static_cast<std::size_t>(std::stoul(row.at("m")));
+    const double n = std::stod(row.at("n_phase"));
+    const double expected = std::stod(row.at("edf"));
+    const double got = GreenhallEdf(alpha, m, n);
+    worst = std::max(worst, std::abs(got / expected - 1.0));
+    EXPECT_NEAR(got / expected, 1.0, kEdfRelTol) << "alpha " << alpha << " m " << m << " N " << n;
+  }
+  std::printf("Greenhall EDF vs allantools edf_greenhall: %zu cases, worst relative error %.1e\n",
+              grid.size(), worst);
+}
+
+TEST(AllantoolsFixture, ChiSquareIntervalAtEachConfidence) {
+  // The interval formula of OverlappingAllan, [σ̂ √(ν/χ²_{1−a}), σ̂ √(ν/χ²_a)]
+  // with a = (1 − confidence)/2, against allantools' confidence_interval.
+  const CsvRows grid = ReadCsv("chi2_interval.csv");
+  ASSERT_EQ(grid.size(), 32u);
+  for (const auto& row : grid) {
+    const double dev = std::stod(row.at("dev")), nu = std::stod(row.at("edf"));
+    const double c = std::stod(row.at("confidence"));
+    const double tail = 0.5 * (1.0 - c);
+    const double lo = dev * std::sqrt(nu / internal::ChiSquareQuantile(1.0 - tail, nu));
+    const double hi = dev * std::sqrt(nu / internal::ChiSquareQuantile(tail, nu));
+    EXPECT_NEAR(lo / std::stod(row.at("low")), 1.0, kIntervalRelTol) << nu << " " << c;
+    EXPECT_NEAR(hi / std::stod(row.at("high")), 1.0, kIntervalRelTol) << nu << " " << c;
+  }
+}
+
+// ---- noise-term round trips ---------------------------------------------------
+
+// Known noise terms (IEEE Std 952 units) simulated as a rate series (°/h).
+struct NoiseSpec {
+  double q_arcsec = 0, n_deg_per_sqrt_h = 0, b_deg_per_h = 0, k_deg_per_h_per_sqrt_h = 0,
+         r_deg_per_h2 = 0;
+};
+
+std::vector<double> SimulateNoise(const NoiseSpec& s, std::size_t n, double tau0_s,
+                                  std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> g(0.0, 1.0);
+  const double tau0_h = tau0_s / kSecondsPerHour;
+  std::vector<double> y(n, 0.0);
+  if (s.q_arcsec > 0) {  // white angle noise Q: y = Δθ/τ0
+    const double q = s.q_arcsec / kArcsecPerDeg;
+    double prev = q * g(rng);
+    for (double& v : y) {
+      const double next = q * g(rng);
+      v += (next - prev) / tau0_h;
+      prev = next;
+    }
+  }
+  if (s.n_deg_per_sqrt_h > 0) {
+    for (double& v : y) v += s.n_deg_per_sqrt_h / std::sqrt(tau0_h) * g(rng);
+  }
+  if (s.k_deg_per_h_per_sqrt_h > 0) {
+    const std::vector<double> rw = RandomWalkRate(n, s.k_deg_per_h_per_sqrt_h, tau0_s, seed + 1);
+    for (std::size_t i = 0; i < n; ++i) y[i] += rw[i];
+  }
+  if (s.b_deg_per_h > 0) {
+    // Flicker rate noise as a sum of first-order Gauss–Markov processes with
+    // correlation times 3 per decade from τ0 to 10× the record, each of
+    // variance B² Δ/π (Δ = ln 10 / 3): the one-sided PSD of the sum is then
+    // ≈ (B²/π)/f, whose Allan variance is (2 ln 2/π) B².
+    const double delta = std::log(10.0) / 3.0;
+    const double sd = s.b_deg_per_h * std::sqrt(delta / std::numbers::pi);
+    for (double tc = tau0_s; tc < 10.0 * static_cast<double>(n) * tau0_s; tc *= std::exp(delta)) {
+      const double phi = std::exp(-tau0_s / tc), innov = std::sqrt(1 - phi * phi) * sd;
+      double x = sd * g(rng);
+      for (double& v : y) {
+        v += x;
+        x = phi * x + innov * g(rng);
+      }
+    }
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    y[i] += s.r_deg_per_h2 * (static_cast<double>(i) + 0.5) * tau0_h;
+  }
+  return y;
+}
+
+// Per term: seeds on which it was reported, and on which the truth was
+// within 2 reported SE.
+struct TermTally {
+  int reported = 0, within_2se = 0;
+};
+
+TEST(NoiseTermFit, RecoversKnownTermsWithinTheirUncertainty) {
+  struct Case {
+    const char* name;
+    NoiseSpec spec;
+    std::size_t n;
+    double tau0_s;
+  };
+  // "Q + N" is the issue's case: 2″ white angle noise with 3″/√h ARW at 1 Hz
+  // (crossover at 1.3 h), where reading a −1/2 slope failed.
+  const Case cases[] = {
+      {"Q + N", {2.0, 3.0 / kArcsecPerDeg, 0, 0, 0}, 1u << 16, 1.0},
+      {"N + K", {0, 0.01, 0, 0.5, 0}, 1u << 16, 1.0},
+      {"Q + N + K", {1.0, 0.01, 0, 0.5, 0}, 1u << 16, 1.0},
+      // Flicker floor from 0.14 h (N) to 1.3 h (K) in a 73 h record.
+      {"N + B + K", {0, 0.005, 0.02, 0.02, 0}, 1u << 18, 1.0},
+      {"N + R", {0, 0.01, 0, 0, 1.0}, 1u << 16, 1.0},
+  };
+  constexpr int kSeeds = 40;
+  // A present term must be reported on most seeds (the flicker floor, flat
+  // and read only at an interior minimum, on fewer) and cover its truth at
+  // 2 SE on ≥ 80 % of them (nominal 95 %); an absent term may appear on at
+  // most 10 % of the seeds.
+  constexpr double kMinReported = 0.8, kMinReportedFlicker = 0.6;
+  constexpr double kMinCoverage2Se = 0.8;
+  constexpr double kMaxFalseTerms = 0.1;
+  const char* names[] = {"Q", "N", "B", "K", "R"};
+  for (const Case& c : cases) {
+    const double truth[] = {c.spec.q_arcsec, c.spec.n_deg_per_sqrt_h, c.spec.b_deg_per_h,
+                            c.spec.k_deg_per_h_per_sqrt_h, c.spec.r_deg_per_h2};
+    TermTally tally[5];
+    for (int seed = 0; seed < kSeeds; ++seed) {
+      const Result<AllanResult> r =
+          OverlappingAllan(SimulateNoise(c.spec, c.n, c.tau0_s, 5000 + seed), c.tau0_s);
+      ASSERT_TRUE(r.ok());
+      const NoiseTerm* t[] = {&r->quantisation_arcsec, &r->arw_deg_per_sqrt_h,
+                              &r->bias_instability_deg_per_h, &r->rrw_deg_per_h_per_sqrt_h,
+                              &r->rate_ramp_deg_per_h2};
+      for (int j = 0; j < 5; ++j) {
+        if (!t[j]->value) {
+          EXPECT_FALSE(t[j]->reason.empty());
+          continue;
+        }
+        ASSERT_TRUE(t[j]->se);
+        ++tally[j].reported;
+        tally[j].within_2se += std::abs(*t[j]->value - truth[j]) <= 2.0 * *t[j]->se ? 1 : 0;
+      }
+    }
+    std::printf("%-10s", c.name);
+    for (int j = 0; j < 5; ++j) {
+      if (truth[j] > 0) {
+        std::printf("  %s reported %2d/%d, 2-SE coverage %2d/%2d", names[j], tally[j].reported,
+                    kSeeds, tally[j].within_2se, tally[j].reported);
+        EXPECT_GE(tally[j].reported, (j == 2 ? kMinReportedFlicker : kMinReported) * kSeeds)
+            << c.name << " " << names[j];
+        EXPECT_GE(tally[j].within_2se, kMinCoverage2Se * tally[j].reported)
+            << c.name << " " << names[j];
+      } else {
+        std::printf("  %s false %d", names[j], tally[j].reported);
+        EXPECT_LE(tally[j].reported, kMaxFalseTerms * kSeeds) << c.name << " " << names[j];
+      }
+    }
+    std::printf("\n");
+  }
+}
+
+TEST(NoiseTermFit, AbsentAndUnreadableTermsAreNullWithAReason) {
+  // White rate noise alone: N only; the curve still falls at the longest τ,
+  // so no bias instability.
+  const Result<AllanResult> w = OverlappingAllan(WhiteRate(1u << 16, 0.01, 1.0, 0.0, 77), 1.0);
+  ASSERT_TRUE(w.ok());
+  EXPECT_TRUE(w->arw_deg_per_sqrt_h.value);
+  EXPECT_TRUE(w->arw_deg_per_sqrt_h.reason.empty());
+  EXPECT_FALSE(w->bias_instability_tau_s);
+  EXPECT_NE(w->bias_instability_deg_per_h.reason.find("still falling"), std::string::npos);
+  for (const NoiseTerm* t :
+       {&w->quantisation_arcsec, &w->rrw_deg_per_h_per_sqrt_h, &w->rate_ramp_deg_per_h2}) {
+    EXPECT_FALSE(t->value);
+    EXPECT_FALSE(t->reason.empty());
+  }
+  // ARW 0.3″/√h under 2″ of white angle noise over 18 h: their crossover is
+  // at 133 h, so the ARW is outside this record's sensitivity: null, not 0.
+  NoiseSpec s;
+  s.q_arcsec = 2.0;
+  s.n_deg_per_sqrt_h = 0.3 / kArcsecPerDeg;
+  const Result<AllanResult> q = OverlappingAllan(SimulateNoise(s, 1u << 16, 1.0, 78), 1.0);
+  ASSERT_TRUE(q.ok());
+  ASSERT_TRUE(q->quantisation_arcsec.value);
+  EXPECT_NEAR(*q->quantisation_arcsec.value, 2.0, 3 * *q->quantisation_arcsec.se);
+  EXPECT_FALSE(q->arw_deg_per_sqrt_h.value);
+  EXPECT_FALSE(q->arw_deg_per_sqrt_h.reason.empty());
 }
 
 TEST(BinUniform, AveragesIntoBinsAndMarksEmptyOnes) {

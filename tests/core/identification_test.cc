@@ -164,7 +164,8 @@ TEST(RefinedFit, RandomWalkDriftGrowsTheResidualButNotTheFrequencyError) {
   EXPECT_GT(r.evaluation.inner.std_arcsec, 0.5);  // the walk is visible
   // The Allan deviation of the random drift sees the injected ARW.
   ASSERT_TRUE(r.allan_inner.has_value());
-  EXPECT_NEAR(r.allan_inner->arw_deg_per_sqrt_h / kArw, 1.0, 0.5);
+  ASSERT_TRUE(r.allan_inner->arw_deg_per_sqrt_h.value) << r.allan_inner->arw_deg_per_sqrt_h.reason;
+  EXPECT_NEAR(*r.allan_inner->arw_deg_per_sqrt_h.value / kArw, 1.0, 0.5);
 }
 
 // Coverage of the standard errors: over many seeds, the truth lies within
