@@ -355,8 +355,9 @@ double ModelCovariance(const PointGeometry& pi, const PointGeometry& pj,
 
 // Non-negative generalised least squares of σ̂²_i on the basis. The first
 // iteration weighs each point by its Greenhall EDF, V_ii = 2σ̂⁴_i/ν_i, V
-// diagonal; the next ones use the covariance of the σ̂² under the model
-// fitted by the previous one (ModelCovariance): iteratively reweighted. The non-negativity is
+// diagonal; the next ones use the covariance of the σ̂² under the model v
+// fitted by the previous one (ModelCovariance), scaled to the observed
+// level: V_ij = Cov_ij σ̂²_i σ̂²_j / (v_i v_j). Iteratively reweighted. The non-negativity is
 // exact: every active set is tried (31 of them) and the best one whose free
 // solution is positive wins.
 Coefficients FitNoiseModel(const std::vector<double>& tau_h, const std::vector<double>& s2,
@@ -370,9 +371,13 @@ Coefficients FitNoiseModel(const std::vector<double>& tau_h, const std::vector<d
     Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n, n);
     for (Eigen::Index i = 0; i < n; ++i) cov(i, i) = 2.0 * v[i] * v[i] / edf[i];
     if (have_model) {
+      // The model's covariance, scaled down to the observed level where the
+      // model is above it, so that a model inflated where it fits badly
+      // cannot buy itself small weights.
       for (Eigen::Index i = 0; i < n; ++i) {
         for (Eigen::Index j = 0; j <= i; ++j) {
-          cov(i, j) = cov(j, i) = ModelCovariance(geo[i], geo[j], best.c, tau0_h);
+          cov(i, j) = cov(j, i) = ModelCovariance(geo[i], geo[j], best.c, tau0_h) *
+                                  std::min(1.0, s2[i] / v[i]) * std::min(1.0, s2[j] / v[j]);
         }
       }
     }
@@ -702,6 +707,11 @@ Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, 
 
   // Each term: value = √c (× unit), SE by the delta method, or the reason it
   // is not reported.
+  // A curve the model does not describe (χ² above its degrees of freedom)
+  // widens every SE by the Birge ratio √(χ²/dof).
+  const double dof =
+      std::max(1.0, static_cast<double>(used.size()) - static_cast<double>(fit.active.size()));
+  const double birge = std::sqrt(std::max(1.0, fit.chi2 / dof));
   std::array<NoiseTerm*, kTerms> terms = {&out.quantisation_arcsec, &out.arw_deg_per_sqrt_h,
                                           &out.bias_instability_deg_per_h,
                                           &out.rrw_deg_per_h_per_sqrt_h, &out.rate_ramp_deg_per_h2};
@@ -728,7 +738,7 @@ Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, 
     }
     const auto q = static_cast<Eigen::Index>(pos - fit.active.begin());
     const double c = fit.c[j];
-    const double se_c = std::sqrt(std::max(fit.cov(q, q), 0.0));
+    const double se_c = std::sqrt(std::max(fit.cov(q, q), 0.0)) * birge;
     if (c < kMinTermSignificance * se_c) {
       // The σ²-coefficient within 2 SE of 0 ⇔ the term within 4 of its own
       // (delta-method) SEs.
