@@ -105,6 +105,14 @@ json StatsToJson(const core::ResidualStats& s) {
           {"std_ci_high_arcsec", Num(s.std_ci_high_arcsec)}};
 }
 
+// A fitted noise term: key (number or null), key_se, key_reason (null when
+// the term is reported, else why it is not).
+void PutTerm(json& o, const std::string& key, const core::NoiseTerm& t) {
+  o[key] = t.value ? Num(*t.value) : json(nullptr);
+  o[key + "_se"] = t.se ? Num(*t.se) : json(nullptr);
+  o[key + "_reason"] = t.value ? json(nullptr) : json(t.reason);
+}
+
 json AllanToJson(const core::AllanResult& a) {
   json points = json::array();
   for (const core::AllanPoint& p : a.points) {
@@ -112,13 +120,25 @@ json AllanToJson(const core::AllanResult& a) {
                       {"adev_deg_per_h", Num(p.adev_deg_per_h)},
                       {"ci_low", Num(p.ci_low_deg_per_h)},
                       {"ci_high", Num(p.ci_high_deg_per_h)},
-                      {"clusters", p.clusters}});
+                      {"clusters", p.clusters},
+                      {"edf", Num(p.edf)},
+                      {"alpha", p.alpha},
+                      {"noise_id", core::NoiseIdSourceName(p.noise_id)}});
   }
-  return {{"points", std::move(points)},
-          {"arw_deg_per_sqrt_h", Num(a.arw_deg_per_sqrt_h)},
-          {"bias_instability_deg_per_h", Num(a.bias_instability_deg_per_h)},
-          {"bias_instability_tau_s", Num(a.bias_instability_tau_s)},
-          {"rrw_deg_per_h_per_sqrt_h", Num(a.rrw_deg_per_h_per_sqrt_h)}};
+  // ci_low/ci_high are at `confidence`; the terms are the IEEE Std 952 fit.
+  json o = {{"confidence", Num(a.confidence)}, {"points", std::move(points)}};
+  PutTerm(o, "quantisation_arcsec", a.quantisation_arcsec);
+  PutTerm(o, "arw_deg_per_sqrt_h", a.arw_deg_per_sqrt_h);
+  PutTerm(o, "bias_instability_deg_per_h", a.bias_instability_deg_per_h);
+  o["bias_instability_tau_s"] =
+      a.bias_instability_tau_s ? Num(*a.bias_instability_tau_s) : json(nullptr);
+  PutTerm(o, "rrw_deg_per_h_per_sqrt_h", a.rrw_deg_per_h_per_sqrt_h);
+  PutTerm(o, "rate_ramp_deg_per_h2", a.rate_ramp_deg_per_h2);
+  o["noise_fit"] = {{"points", a.fit.points},
+                    {"terms", a.fit.terms},
+                    {"chi2", Num(a.fit.chi2)},
+                    {"iterations", a.fit.iterations}};
+  return o;
 }
 
 json DiagnosticsToJson(const core::FitDiagnostics& d) {
@@ -375,27 +395,43 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   Rows(p, cols, "b1", "1/h", [](R r) { return Pm(r.drift.b1_per_h, "%.4e"); });
   Rows(p, cols, "b2", "1/h", [](R r) { return Pm(r.drift.b2_per_h, "%.4e"); });
   p.Heading("Random drift (Allan deviation of the drift rate minus the drift model)");
-  using AllanOf = std::function<double(const core::AllanResult&)>;
-  const auto allan_rows = [&](const std::string& name, const std::string& unit, const AllanOf& f,
+  // value ± SE, or "n/a" for a term that is not identifiable (the JSON and
+  // the HTML report give the reason).
+  using TermOf = std::function<const core::NoiseTerm&(const core::AllanResult&)>;
+  const auto allan_rows = [&](const std::string& name, const std::string& unit, const TermOf& f,
                               const char* vf) {
     Rows(p, cols, name, unit, [&](R r) {
       auto one = [&](const std::optional<core::AllanResult>& a) {
-        return a && std::isfinite(f(*a)) ? Printf(vf, f(*a)) : std::string("n/a");
+        if (!a || !f(*a).value) return std::string("n/a");
+        return Printf(vf, *f(*a).value) + " ± " + Printf("%.1e", f(*a).se.value_or(0.0));
       };
       return one(r.allan_inner) + " / " + one(r.allan_outer);
     });
   };
   allan_rows(
+      "white angle noise Q, inner / outer", "″",
+      [](const core::AllanResult& a) -> const core::NoiseTerm& { return a.quantisation_arcsec; },
+      "%.3g");
+  allan_rows(
       "angle random walk, inner / outer", "°/√h",
-      [](const core::AllanResult& a) { return a.arw_deg_per_sqrt_h; }, "%.3e");
+      [](const core::AllanResult& a) -> const core::NoiseTerm& { return a.arw_deg_per_sqrt_h; },
+      "%.3e");
   allan_rows(
       "bias instability, inner / outer", "°/h",
-      [](const core::AllanResult& a) { return a.bias_instability_deg_per_h; }, "%.3e");
-  allan_rows(
-      "  at τ", "s", [](const core::AllanResult& a) { return a.bias_instability_tau_s; }, "%.0f");
+      [](const core::AllanResult& a) -> const core::NoiseTerm& {
+        return a.bias_instability_deg_per_h;
+      },
+      "%.3e");
   allan_rows(
       "rate random walk, inner / outer", "°/h/√h",
-      [](const core::AllanResult& a) { return a.rrw_deg_per_h_per_sqrt_h; }, "%.3e");
+      [](const core::AllanResult& a) -> const core::NoiseTerm& {
+        return a.rrw_deg_per_h_per_sqrt_h;
+      },
+      "%.3e");
+  allan_rows(
+      "rate ramp, inner / outer", "°/h²",
+      [](const core::AllanResult& a) -> const core::NoiseTerm& { return a.rate_ramp_deg_per_h2; },
+      "%.3e");
   p.Heading("Diagnostics");
   Rows(p, cols, "fit rms inner / outer", "″", [](R r) {
     return Fixed(r.model.diagnostics.rms_inner_arcsec, 3) + " / " +

@@ -948,10 +948,14 @@ void Figures(Html& h, const json& c, int index) {
   }
   if (!pa.lines.empty()) {
     const svg::Panel panels[] = {pa};
+    const json& conf = At(c, "allan.inner.confidence");
+    const std::string pct =
+        conf.is_number() ? Sig(100.0 * conf.get<double>(), 3) + " %" : "stated-confidence";
     Figure(h, svg::Render(panels, "Allan deviation", 720, 300),
            "Figure " + n + "d. Overlapping Allan deviation of each axis's random drift rate " +
                "(drift rate minus the fitted deterministic model, fit and evaluation windows), " +
-               "with 95 % confidence whiskers.",
+               "with " + pct + " confidence whiskers (chi-square, Greenhall's equivalent " +
+               "degrees of freedom for the noise type identified at each τ).",
            false);
   } else {
     NoFigure(h, "Figure " + n + "d (Allan deviation)");
@@ -1026,6 +1030,34 @@ void Verdict(Html& h, const json& c) {
              Fmt(At(k, "low"), 5) + " – " + Fmt(At(k, "high"), 5), Fmt(At(k, "limit"), 5), kv},
             false, {"", "n", "n", "n", VerdictClass(kv)});
     }
+  }
+  h.Raw("</tbody></table>");
+}
+
+// The IEEE Std 952 noise terms fitted to each axis's Allan variance: value ±
+// SE, or why a term is not identifiable.
+void AllanTerms(Html& h, const json& c) {
+  const json& ai = At(c, "allan.inner");
+  const json& ao = At(c, "allan.outer");
+  if (!ai.is_object() && !ao.is_object()) return;
+  h.El("h3", "Random-drift noise terms (joint fit to the Allan variance, ± 1 SE)");
+  h.Raw("<table><thead>");
+  h.Row({"Term", "Unit", "Inner (θx)", "Outer (θy)"}, true);
+  h.Raw("</thead><tbody>");
+  const auto cell = [](const json& a, const std::string& key) -> std::string {
+    if (!a.is_object()) return "—";
+    if (At(a, key).is_number()) return FmtEstimate(At(a, key), At(a, key + "_se"));
+    const json& why = At(a, key + "_reason");
+    return why.is_string() ? "not identified: " + why.get<std::string>() : "—";
+  };
+  const std::pair<const char*, const char*> terms[][2] = {
+      {{"quantisation_arcsec", "white angle / quantisation noise Q"}, {"″", ""}},
+      {{"arw_deg_per_sqrt_h", "angle random walk N"}, {"°/√h", ""}},
+      {{"bias_instability_deg_per_h", "bias instability B"}, {"°/h", ""}},
+      {{"rrw_deg_per_h_per_sqrt_h", "rate random walk K"}, {"(°/h)/√h", ""}},
+      {{"rate_ramp_deg_per_h2", "rate ramp R"}, {"°/h²", ""}}};
+  for (const auto& t : terms) {
+    h.Row({t[0].second, t[1].first, cell(ai, t[0].first), cell(ao, t[0].first)});
   }
   h.Raw("</tbody></table>");
 }
@@ -1221,6 +1253,7 @@ std::string RenderReportHtml(const json& report) {
       Model(h, c);
       History(h, c);
       Figures(h, c, index);
+      AllanTerms(h, c);
       Reproducibility(h, c, meta);
       h.Raw("</section>");
     }

@@ -86,7 +86,10 @@ void ExpectNumbers(const json& j, const std::vector<std::string>& keys, const st
 
 TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
   const json j = CampaignToJson(*result_, *options_);
-  ExpectAllFiniteAndNonNull(j);
+  // Only the Allan noise terms may be null (checked below).
+  json rest = j;
+  rest.erase("allan");
+  ExpectAllFiniteAndNonNull(rest);
 
   EXPECT_EQ(j["method"], "refined");
   for (const char* w : {"fit", "eval"}) {
@@ -134,14 +137,35 @@ TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
   for (const char* axis : {"inner", "outer"}) {
     const json& a = j["allan"][axis];
     ASSERT_TRUE(a.is_object()) << "allan." << axis << " = " << a;
-    ExpectNumbers(a,
-                  {"arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "bias_instability_tau_s",
-                   "rrw_deg_per_h_per_sqrt_h"},
-                  std::string("allan.") + axis);
+    const std::string where = std::string("allan.") + axis;
+    EXPECT_DOUBLE_EQ(a["confidence"].get<double>(), 0.95);
+    // Each noise term: a number with its SE and a null reason, or null with
+    // a reason.
+    for (const char* k : {"quantisation_arcsec", "arw_deg_per_sqrt_h", "bias_instability_deg_per_h",
+                          "rrw_deg_per_h_per_sqrt_h", "rate_ramp_deg_per_h2"}) {
+      const std::string key = k;
+      ASSERT_TRUE(a.contains(key) && a.contains(key + "_se") && a.contains(key + "_reason"))
+          << where << "." << key;
+      if (a[key].is_null()) {
+        EXPECT_TRUE(a[key + "_se"].is_null()) << where << "." << key;
+        ASSERT_TRUE(a[key + "_reason"].is_string()) << where << "." << key;
+        EXPECT_FALSE(a[key + "_reason"].get<std::string>().empty());
+      } else {
+        ExpectEstimate(a, key, where);
+        EXPECT_TRUE(a[key + "_reason"].is_null()) << where << "." << key;
+      }
+    }
+    EXPECT_TRUE(a["bias_instability_tau_s"].is_null() || a["bias_instability_tau_s"].is_number());
+    ExpectNumbers(a["noise_fit"], {"points", "terms", "chi2", "iterations"}, where);
+    // White encoder noise (2.01″ / 7.45″) differentiated is white angle
+    // noise in the drift rate: the Allan fit reports a Q.
+    EXPECT_TRUE(a["quantisation_arcsec"].is_number()) << a["quantisation_arcsec_reason"];
     ASSERT_FALSE(a["points"].empty());
     for (const json& p : a["points"]) {
-      ExpectNumbers(p, {"tau_s", "adev_deg_per_h", "ci_low", "ci_high", "clusters"},
+      ExpectAllFiniteAndNonNull(p, where + ".points");
+      ExpectNumbers(p, {"tau_s", "adev_deg_per_h", "ci_low", "ci_high", "clusters", "edf", "alpha"},
                     "allan.points");
+      EXPECT_TRUE(p["noise_id"] == "lag1_acf" || p["noise_id"] == "fitted_model");
       EXPECT_LE(p["ci_low"].get<double>(), p["adev_deg_per_h"].get<double>());
       EXPECT_GE(p["ci_high"].get<double>(), p["adev_deg_per_h"].get<double>());
     }
@@ -189,7 +213,8 @@ TEST_F(FitReportTest, EverySeHasItsEstimate) {
     }
   };
   walk(j);
-  EXPECT_EQ(count, 5 + 5 + 5 + 6);  // model, inner, outer (with σ), drift
+  // model, inner, outer (with σ), drift; 5 noise terms per Allan curve (4).
+  EXPECT_EQ(count, 5 + 5 + 5 + 6 + 4 * 5);
 }
 
 TEST_F(FitReportTest, LimitsThatAreSetAreEmitted) {

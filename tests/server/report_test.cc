@@ -492,6 +492,11 @@ TEST_F(ReportTest, OneCampaignReportSizeAndTime) {
   EXPECT_LT(html.size(), 600'000u);
   EXPECT_GT(html.size(), 20'000u);
   EXPECT_EQ(html, RenderReportHtml(report)) << "rendering is deterministic";
+  // The Allan whiskers are labelled with the confidence they are computed at,
+  // and the noise terms are listed (value ± SE or why not identified).
+  EXPECT_NE(html.find("with 95 % confidence whiskers"), std::string::npos);
+  EXPECT_NE(html.find("Random-drift noise terms"), std::string::npos);
+  EXPECT_NE(html.find("white angle / quantisation noise Q"), std::string::npos);
 }
 
 TEST(RenderReportHtmlTest, NotEvaluatedWindowsAreListed) {
