@@ -228,9 +228,10 @@ export function phaseOptions() {
   };
 }
 
-/** Allan deviation plot of several curves, each with its 95 % interval as a band.
- *  curves: [{label, color, points: [{tau_s, adev_deg_per_h, ci_low, ci_high}], band?: bool, dash?}]
- *  → {opts, data}. */
+/** Allan deviation plot of several curves, each with its interval as a band, labelled with the
+ *  curve's confidence (the fit JSON's `confidence`, 0.95).
+ *  curves: [{label, color, points: [{tau_s, adev_deg_per_h, ci_low, ci_high}], band?: bool,
+ *  confidence?: number, dash?}] → {opts, data}. */
 export function allanPlot(curves) {
   const taus = [...new Set(curves.flatMap((c) => c.points.map((p) => p.tau_s)))]
     .filter((t) => Number.isFinite(t) && t > 0).sort((a, b) => a - b);
@@ -239,6 +240,7 @@ export function allanPlot(curves) {
   const series = [{ label: 'τ (s)', value: (u, v) => (v === null || v === undefined ? '—' : `${v} s`) }];
   const data = [taus];
   const bands = [];
+  const hidden = [];
   const pos = (v) => (Number.isFinite(v) && v > 0 ? v : null);
   for (const c of curves) {
     const adev = col(); const lo = col(); const hi = col();
@@ -252,13 +254,14 @@ export function allanPlot(curves) {
     data.push(adev);
     if (c.band) {
       const base = data.length;
-      series.push({ label: `${c.label} 95 % low`, stroke: 'transparent', width: 0, points: { show: false }, value: fmt, show: true });
-      series.push({ label: `${c.label} 95 % high`, stroke: 'transparent', width: 0, points: { show: false }, value: fmt, show: true });
+      const pct = `${+(100 * (Number.isFinite(c.confidence) ? c.confidence : 0.95)).toPrecision(3)} %`;
+      series.push({ label: `${c.label} ${pct} low`, stroke: 'transparent', width: 0, points: { show: false }, value: fmt, show: true });
+      series.push({ label: `${c.label} ${pct} high`, stroke: 'transparent', width: 0, points: { show: false }, value: fmt, show: true });
       data.push(lo, hi);
+      hidden.push(base, base + 1);
       bands.push({ series: [base + 1, base], fill: `${c.color}33` });
     }
   }
-  const hidden = series.map((s, i) => (s.label.includes('95 %') ? i : -1)).filter((i) => i > 0);
   const opts = {
     height: 300,
     hooks: {

@@ -79,7 +79,7 @@ export function renderRun(root, { id }, ctx) {
     h('div', { class: 'grid-2' },
       h('section', { class: 'card' }, h('h2', {}, 'Phase portrait θx–θy'), el.phaseNote, el.phase),
       h('section', { class: 'card' }, h('h2', {}, 'Allan deviation'),
-        h('p', { class: 'muted small' }, 'Drift rate minus the fitted drift model, days 2–3; bands: 95 % intervals.'),
+        h('p', { class: 'muted small' }, 'Drift rate minus the fitted drift model, days 2–3; bands: 95 % chi-square intervals (Greenhall EDF for the noise type at each τ).'),
         el.allan, el.allanTerms)),
     h('section', { class: 'card' },
       h('div', { class: 'card-head' }, h('h2', {}, 'Fit'), h('label', {}, 'Fit ', el.fitSelect)),
@@ -445,8 +445,8 @@ export function renderRun(root, { id }, ctx) {
 
     const al = fit.allan || {};
     const curves = [];
-    if (al.inner) curves.push({ label: 'inner', color: COLORS.inner, points: al.inner.points || [], band: true });
-    if (al.outer) curves.push({ label: 'outer', color: COLORS.outer, points: al.outer.points || [], band: true });
+    if (al.inner) curves.push({ label: 'inner', color: COLORS.inner, points: al.inner.points || [], band: true, confidence: al.inner.confidence });
+    if (al.outer) curves.push({ label: 'outer', color: COLORS.outer, points: al.outer.points || [], band: true, confidence: al.outer.confidence });
     if (al.residual_inner) curves.push({ label: 'residual inner', color: COLORS.residualInner, points: al.residual_inner.points || [], dash: [4, 3] });
     if (al.residual_outer) curves.push({ label: 'residual outer', color: COLORS.residualOuter, points: al.residual_outer.points || [], dash: [4, 3] });
     const a = allanPlot(curves);
@@ -501,12 +501,18 @@ export function renderRun(root, { id }, ctx) {
         Number.isFinite(c.low) ? `${fmtNum(c.low, 4)} – ${fmtNum(c.high, 4)}` : '—', fmtNum(c.limit, 4), verdictBadge(c.verdict)]),
       'data checks') : h('p', { class: 'muted' }, 'No checks.'));
 
+    // IEEE Std 952 noise terms fitted to the Allan variance: value ± SE, or "not identified" with
+    // the reason as a tooltip.
     const al = fit.allan || {};
+    const term = (a, k) => (Number.isFinite(a[k]) ? fmtSe(a[k], a[`${k}_se`])
+      : h('span', { class: 'muted', title: a[`${k}_reason`] || '' }, 'not identified'));
     const terms = ['inner', 'outer'].filter((k) => al[k]).map((k) => [k,
-      fmtNum(al[k].arw_deg_per_sqrt_h, 3), al[k].bias_instability_deg_per_h !== undefined
-        ? `${fmtNum(al[k].bias_instability_deg_per_h, 3)} (τ ${fmtNum(al[k].bias_instability_tau_s, 3)} s)` : '—',
-      fmtNum(al[k].rrw_deg_per_h_per_sqrt_h, 3)]);
-    clear(el.allanTerms).append(terms.length ? dataTable(['axis', 'ARW (°/√h)', 'bias instability (°/h)', 'RRW ((°/h)/√h)'], terms, 'data small') : null);
+      term(al[k], 'quantisation_arcsec'), term(al[k], 'arw_deg_per_sqrt_h'),
+      Number.isFinite(al[k].bias_instability_deg_per_h)
+        ? `${fmtSe(al[k].bias_instability_deg_per_h, al[k].bias_instability_deg_per_h_se)} (τ ${fmtNum(al[k].bias_instability_tau_s, 3)} s)`
+        : term(al[k], 'bias_instability_deg_per_h'),
+      term(al[k], 'rrw_deg_per_h_per_sqrt_h'), term(al[k], 'rate_ramp_deg_per_h2')]);
+    clear(el.allanTerms).append(terms.length ? dataTable(['axis', 'Q (″)', 'ARW (°/√h)', 'bias instability (°/h)', 'RRW ((°/h)/√h)', 'ramp (°/h²)'], terms, 'data small') : null);
 
     const w = fit.windows || {};
     const wrow = (name, x) => (x ? [name, `${fmtTime(x.from, { seconds: false })} – ${fmtTime(x.to, { seconds: false })}`,
