@@ -1,0 +1,119 @@
+// Settings of `servodrift serve` and where they come from.
+//
+// Precedence, lowest to highest: built-in defaults < config file <
+// environment variables < command-line flags.
+//
+// Config file format: UTF-8 text, one `key = value` per line; blank lines and
+// lines whose first non-blank character is '#' are ignored; spaces around key
+// and value are trimmed; a value may be wrapped in double quotes. Keys:
+//   http_listen, ingest_listen   HOST:PORT (port 0: pick a free port)
+//   db                           SQLite database path (":memory:" allowed)
+//   admin_token, read_token      bearer tokens (read_token empty: reads open)
+//   workers                      worker threads (HTTP I/O and fit pool), ≥ 1
+//   log_format                   text | json
+//   header_limit_bytes, body_limit_bytes, read_timeout_s, max_connections
+//   ingest_idle_timeout_s        TCP ingest: seconds without input before a
+//                                connection is closed (blank lines count)
+//   report_time                  HH:MM local time of the nightly report
+//                                (24 h clock, default 02:00)
+//   reports_dir                  directory the nightly reports are also
+//                                written to (empty: database only)
+//   web_root                     directory of the dashboard's files (web/dist
+//                                after `npm run build`); served at / (empty:
+//                                <binary>/../share/servodrift/web if present)
+//   tls_cert, tls_key            PEM certificate chain and private key: when
+//                                set (both, or neither — one alone is an
+//                                error naming where it was set), the HTTP and
+//                                the TCP ingest listeners speak TLS only.
+//                                Relative paths are taken from the working
+//                                directory; an empty value unsets. The files
+//                                are read by `serve` at start-up.
+// An unknown key, a malformed line or a bad value is an error that names the
+// file and the line ("FILE:LINE: ...").
+//
+// Environment: SERVODRIFT_HTTP_LISTEN, SERVODRIFT_INGEST_LISTEN,
+// SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
+// SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
+// SERVODRIFT_REPORTS_DIR, SERVODRIFT_WEB_ROOT, SERVODRIFT_TLS_CERT,
+// SERVODRIFT_TLS_KEY.
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <string_view>
+
+#include "core/result.h"
+#include "net/listen.h"  // ListenAddress, ServerLimits
+
+namespace servodrift::server {
+
+// A local wall-clock time of day.
+struct TimeOfDay {
+  int hour = 0;    // 0..23
+  int minute = 0;  // 0..59
+};
+
+// "HH:MM" (one or two digit hour 0..23, two digit minute 00..59); nullopt
+// for anything else.
+std::optional<TimeOfDay> ParseTimeOfDay(std::string_view text);
+
+struct ServeConfig {
+  std::string http_listen = "127.0.0.1:8080";
+  std::string ingest_listen = "127.0.0.1:7411";
+  std::string db_path = "./var/servodrift.db";
+  std::string admin_token;  // empty: generated at start (store.h GenerateToken)
+  std::string read_token;   // empty: reads need no token
+  int worker_threads = 2;
+  std::string log_format = "text";  // "text" or "json"
+  ServerLimits limits;
+  std::chrono::milliseconds ingest_idle_timeout{600'000};
+  TimeOfDay report_time{2, 0};  // nightly report, local time
+  std::string reports_dir;      // empty: reports are only stored in the database
+  std::string web_root;         // dashboard files; empty: see serve.h (installed copy or none)
+  std::string tls_cert;         // PEM chain; empty (with tls_key): no TLS
+  std::string tls_key;          // PEM private key
+  // Corruption check of an existing database before serving (db_check.h):
+  // "quick" (default), "full" or "off"; a check still running after
+  // startup_check_timeout is reported incomplete and the server starts.
+  std::string startup_check = "quick";
+  std::chrono::milliseconds startup_check_timeout{60'000};
+};
+
+// Values given on the command line; unset fields leave lower sources alone.
+struct ConfigOverrides {
+  std::optional<std::string> config_file;
+  std::optional<std::string> http_listen;
+  std::optional<std::string> ingest_listen;
+  std::optional<std::string> db_path;
+  std::optional<int> worker_threads;
+  std::optional<std::string> log_format;
+  std::optional<std::string> web_root;
+};
+
+// Reads an environment variable; nullopt when unset. Tests inject a map.
+using EnvLookup = std::function<std::optional<std::string>(const char* name)>;
+
+// The process environment (std::getenv).
+EnvLookup ProcessEnv();
+
+// Applies the config file `flags.config_file` (if set), then `env`, then
+// `flags` to the defaults and validates the result. Errors:
+//   "config_io"     the file cannot be read (message names it)
+//   "config_parse"  "FILE:LINE: ..." for a malformed line, unknown key or bad
+//                   value in the file
+//   "config_value"  a bad value from the environment or a flag (names it)
+// tls_cert without tls_key (or the reverse) after every source is applied is
+// "config_parse" naming FILE:LINE when the lone one was set in the file, else
+// "config_value" naming the variable.
+core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLookup& env);
+
+// Parses config-file text (`name` is used in error messages only) on top of
+// `into`. Errors as LoadConfig ("config_parse").
+core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::string& name,
+                                          ServeConfig into);
+
+}  // namespace servodrift::server
