@@ -90,8 +90,10 @@ Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, 
 double GreenhallEdf(int alpha, std::size_t m, double n_phase);
 
 // Lag-1 autocorrelation noise identification (Riley & Greenhall) of a rate
-// series at averaging factor m: the integer α above, or nullopt when fewer
-// than 30 gap-free averages exist. NaN samples make their average missing.
+// series at averaging factor m: the integer α as allantools'
+// autocorr_noise_id(…, data_type="freq", dmax=2) gives it (it may fall
+// outside −2 … 2; OverlappingAllan clamps it), or nullopt when fewer than 30
+// gap-free averages exist. NaN samples make their average missing.
 // core/METHOD.md §7.3.
 std::optional<int> Lag1NoiseId(const std::vector<double>& rate, std::size_t m);
 
