@@ -10,7 +10,9 @@ namespace servodrift::core {
 namespace {
 
 // Coverage factor of the ±k·SE interval used for trends and drift constants
-// (≈ 95 % for a normal estimate).
+// (≈ 95 % for a normal estimate). The SEs are those of the identified noise
+// model (core/METHOD.md §4.2), so the interval holds the random drift's
+// contribution, not only the white noise's.
 constexpr double kSeCoverage = 2.0;
 
 // Pass when the whole interval is within the limit, fail when wholly above
@@ -24,7 +26,8 @@ Verdict Classify(double low, double high, double limit) {
 Verdict Worse(Verdict a, Verdict b) { return static_cast<int>(a) >= static_cast<int>(b) ? a : b; }
 
 // Check of a residual standard deviation against its limit, using the 95 %
-// chi-square interval of ResidualStats. Fewer than 2 residuals cannot show
+// interval of ResidualStats (the law of s² under the residuals' own noise
+// model, core/METHOD.md §5.2). Fewer than 2 residuals cannot show
 // the std is within the limit: marginal.
 Check StdCheck(std::string name, const ResidualStats& s, double limit) {
   Check c;

@@ -6,6 +6,7 @@
 #include <cstddef>
 
 #include "chi_square.h"
+#include "core/src/noise_model.h"
 #include "core/units.h"
 
 namespace servodrift::core {
@@ -14,6 +15,9 @@ namespace {
 // Two-sided 95 % interval of the standard deviation.
 constexpr double kCiLowerTail = 0.025;
 constexpr double kCiUpperTail = 0.975;
+// Bins of the evaluation window for its noise model and the law of s²
+// (core/METHOD.md §5.2): the quadratic form is summed over K² bin pairs.
+constexpr int kEvalNoiseBins = 512;
 
 }  // namespace
 
@@ -46,12 +50,18 @@ Evaluation Evaluate(const ModelFit& fit, const Series& window) {
     out.inner_arcsec[i] = (window.theta_x_deg[i] - nominal.theta_x_deg) * kArcsecPerDeg;
     out.outer_arcsec[i] = (window.theta_y_deg[i] - nominal.theta_y_deg) * kArcsecPerDeg;
   }
-  out.inner = ComputeResidualStats(out.inner_arcsec);
-  out.outer = ComputeResidualStats(out.outer_arcsec);
+  out.inner = ComputeResidualStats(out.t_s, out.inner_arcsec);
+  out.outer = ComputeResidualStats(out.t_s, out.outer_arcsec);
   return out;
 }
 
 ResidualStats ComputeResidualStats(const std::vector<double>& r) {
+  std::vector<double> t(r.size());
+  for (std::size_t i = 0; i < t.size(); ++i) t[i] = static_cast<double>(i);
+  return ComputeResidualStats(t, r);
+}
+
+ResidualStats ComputeResidualStats(const std::vector<double>& t_s, const std::vector<double>& r) {
   ResidualStats s;
   s.n = r.size();
   if (s.n == 0) return s;
@@ -63,12 +73,11 @@ ResidualStats ComputeResidualStats(const std::vector<double>& r) {
   double sum = 0;
   for (double v : r) sum += v;
   const double mean = sum / n;
-  double sum_d = 0, sum_d2 = 0, sum_lag = 0, max_abs = 0;
+  double sum_d = 0, sum_d2 = 0, max_abs = 0;
   for (std::size_t i = 0; i < s.n; ++i) {
     const double d = r[i] - mean;
     sum_d += d;
     sum_d2 += d * d;
-    if (i + 1 < s.n) sum_lag += d * (r[i + 1] - mean);
     max_abs = std::max(max_abs, std::abs(r[i]));
   }
   s.mean_arcsec = mean + sum_d / n;
@@ -81,17 +90,26 @@ ResidualStats ComputeResidualStats(const std::vector<double>& r) {
   const double ss = std::max(0.0, sum_d2 - sum_d * sum_d / n);
   s.std_arcsec = std::sqrt(ss / (n - 1.0));
 
-  // Lag-1 autocorrelation ρ = Σ d_i d_{i+1} / Σ d_i², and the effective
-  // sample size of an AR(1) series n_eff = n (1 − ρ)/(1 + ρ) (e.g. Bretherton
-  // et al., J. Climate 12, 1999, eq. 31), clamped to [2, n].
-  const double rho = sum_d2 > 0 ? sum_lag / sum_d2 : 0.0;
-  double n_eff = rho > -1.0 ? n * (1.0 - rho) / (1.0 + rho) : n;
-  if (!std::isfinite(n_eff)) n_eff = n;
-  s.n_effective = std::clamp(n_eff, 2.0, n);
+  // The residual is white encoder noise plus the integral of the random
+  // drift: identify that noise model from the residuals themselves and take
+  // the law of s² under it (core/METHOD.md §5.2).
+  const double span = (t_s.back() - t_s.front()) * (1 + 1e-12);
+  internal::BinnedAxis bins(0, t_s.front(), span > 0 ? span : 1.0,
+                            internal::NoiseBins(s.n, kEvalNoiseBins));
+  for (std::size_t i = 0; i < s.n; ++i) bins.Add(t_s[i], r[i] - mean);
+  const internal::NoiseParams noise = internal::IdentifyNoise(bins);
+  const internal::SampleVarianceLaw law = internal::SampleVarianceOf(bins, noise);
+  double nu = law.dof;
+  if (!std::isfinite(nu) || !(nu > 0)) nu = n - 1.0;
+  s.n_effective = std::min(nu, n - 1.0) + 1.0;
+  s.noise.white_arcsec = std::sqrt(std::max(noise.white_var, 0.0));
+  s.noise.arw_arcsec_per_sqrt_h = std::sqrt(std::max(noise.rw_q, 0.0) * kSecondsPerHour);
+  s.noise.gm_sigma_arcsec_per_h = std::sqrt(std::max(noise.gm_var, 0.0)) * kSecondsPerHour;
+  s.noise.gm_tau_s = noise.gm_tau;
 
-  // 95 % interval of σ from (ν s²/σ²) ~ χ²_ν with ν = n_eff − 1:
+  // 95 % interval of σ = √E[s²] from (ν s²/σ²) ~ χ²_ν:
   //   [s √(ν/χ²_{0.975,ν}), s √(ν/χ²_{0.025,ν})].
-  const double nu = s.n_effective - 1.0;
+  nu = s.n_effective - 1.0;
   s.std_ci_low_arcsec =
       s.std_arcsec * std::sqrt(nu / internal::ChiSquareQuantile(kCiUpperTail, nu));
   s.std_ci_high_arcsec =

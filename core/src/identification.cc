@@ -15,7 +15,7 @@
 #include <numbers>
 #include <unsupported/Eigen/FFT>
 
-#include "core/src/hac.h"
+#include "core/src/noise_model.h"
 #include "core/units.h"
 
 namespace servodrift::core {
@@ -191,9 +191,10 @@ Params SolveLinear(const Data& d, double omega, double sigma, double* cost) {
 }
 
 // One pass over the data at p: Gauss–Newton normal equations H = JᵀWJ,
-// g = JᵀWr and the cost, optionally binning the scores Jᵢᵀrᵢ for the HAC.
+// g = JᵀWr and the cost.
 struct Pass {
   Mat10 h = Mat10::Zero();
+  Mat10 hx = Mat10::Zero(), hy = Mat10::Zero();  // each axis's share of h
   Vec10 g = Vec10::Zero();
   double cost = 0;
   double ss_x = 0, ss_y = 0;  // Σ w r² per axis
@@ -215,7 +216,7 @@ Mat6 JacobianMap(const Vec4& c) {
   return m;
 }
 
-Pass Accumulate(const Data& d, const Params& p, internal::ScoreBins* scores) {
+Pass Accumulate(const Data& d, const Params& p) {
   double mom[3][6] = {};  // [power of u][1, s, c, ss, sc, cc]
   Vec6 rbx = Vec6::Zero(), rby = Vec6::Zero();
   double ssx = 0, ssy = 0;
@@ -239,11 +240,6 @@ Pass Accumulate(const Data& d, const Params& p, internal::ScoreBins* scores) {
     rby += (w * ry) * b;
     ssx += w * rx * rx;
     ssy += w * ry * ry;
-    if (scores) {
-      Eigen::Matrix<double, 12, 1> raw;
-      raw << rx * b, ry * b;
-      scores->Add(u, raw);
-    }
   }
   // Gram matrix of b from the moments: b_i = u^{k_i} f_i.
   constexpr int kPow[6] = {0, 1, 0, 0, 1, 1};
@@ -263,17 +259,19 @@ Pass Accumulate(const Data& d, const Params& p, internal::ScoreBins* scores) {
     out.g(kIx[a]) += gx(a);
     out.g(kIy[a]) += gy(a);
     for (int b = 0; b < 6; ++b) {
-      out.h(kIx[a], kIx[b]) += hx(a, b);
-      out.h(kIy[a], kIy[b]) += hy(a, b);
+      out.hx(kIx[a], kIx[b]) += hx(a, b);
+      out.hy(kIy[a], kIy[b]) += hy(a, b);
     }
   }
+  out.h = out.hx + out.hy;
   out.ss_x = ssx;
   out.ss_y = ssy;
   out.cost = ssx + ssy;
   return out;
 }
 
-// The 10 × 12 map from binned raw sums [Σ rx b, Σ ry b] to scores Jᵀr.
+// The 10 × 12 map from the shared basis of each axis, [b (x), b (y)], to
+// the Jacobian rows J = Mᵀb scattered into the 10 parameters.
 Eigen::MatrixXd ScoreMap(const Params& p) {
   const Mat6 mx = JacobianMap(p.cx), my = JacobianMap(p.cy);
   Eigen::MatrixXd t = Eigen::MatrixXd::Zero(10, 12);
@@ -303,14 +301,9 @@ struct Solution {
 // Levenberg–Marquardt on all 10 parameters (equivalent at the optimum to
 // variable projection on (ω, σ), and it yields the full Jacobian for the
 // covariance). Each iteration is one pass over the data.
-Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
-                            internal::ScoreBins* scores) {
-  auto pass_at = [&](const Params& q) {
-    if (scores) *scores = internal::ScoreBins(12, d.u.front(), d.span(), scores->width());
-    return Accumulate(d, q, scores);
-  };
+Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations) {
+  auto pass_at = [&](const Params& q) { return Accumulate(d, q); };
   Solution s{p, pass_at(p)};
-  bool scores_at_p = true;  // the binned scores belong to s.p
   double lambda = 1e-9;
   for (int it = 0; it < max_iterations; ++it) {
     s.iterations = it + 1;
@@ -320,7 +313,7 @@ Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
     if (!step.allFinite()) break;
     // Converged when the undamped Gauss–Newton step is negligible (the damped
     // one shrinks with λ and would prove nothing): the pass at s.p is then
-    // the optimum's, and its scores are the ones the HAC needs.
+    // the optimum's.
     const Vec10 gauss_newton = s.pass.h.ldlt().solve(s.pass.g);
     if (NegligibleStep(gauss_newton, s.p.omega, 1.0)) {
       s.converged = true;
@@ -328,8 +321,7 @@ Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
     }
     const Params q = Params::Unpack(s.p.Pack() + step);
     const Pass trial = pass_at(q);
-    scores_at_p = trial.cost <= s.pass.cost;
-    if (scores_at_p) {
+    if (trial.cost <= s.pass.cost) {
       const double rel_cost = (s.pass.cost - trial.cost) / std::max(trial.cost, 1e-300);
       s.p = q;
       s.pass = trial;
@@ -348,8 +340,40 @@ Solution LevenbergMarquardt(const Data& d, Params p, int max_iterations,
       }
     }
   }
-  if (scores && !scores_at_p) pass_at(s.p);
   return s;
+}
+
+// Noise bins of a fit window (core/METHOD.md §4.1): ~1024 over the window.
+constexpr int kFitNoiseBins = 1024;
+
+// The noise of one axis in the public units (internal: degrees, hours).
+AxisNoise ToAxisNoise(const internal::NoiseParams& n) {
+  AxisNoise a;
+  a.white_arcsec = std::sqrt(std::max(n.white_var, 0.0)) * kArcsecPerDeg;
+  a.arw_arcsec_per_sqrt_h = std::sqrt(std::max(n.rw_q, 0.0)) * kArcsecPerDeg;
+  a.gm_sigma_arcsec_per_h = std::sqrt(std::max(n.gm_var, 0.0)) * kArcsecPerDeg;
+  a.gm_tau_s = n.gm_tau * kSecondsPerHour;
+  return a;
+}
+
+// One axis of a least-squares fit under the noise identified from its own
+// residuals (core/METHOD.md §4.2): S = Cov(Σ_i J_i e_i), so that
+// Cov(p̂) = H⁻¹ (Σ_axes S) H⁻¹ (the axes' noises independent).
+struct AxisScores {
+  Eigen::MatrixXd s;
+  AxisNoise noise;
+};
+AxisScores ScoresUnderNoise(const internal::BinnedAxis& b, const internal::NoiseParams& n,
+                            const Eigen::MatrixXd& jtj) {
+  return {internal::ScoreCovariance(b, n, jtj), ToAxisNoise(n)};
+}
+AxisScores ScoresUnderNoise(const internal::BinnedAxis& b, const Eigen::MatrixXd& jtj) {
+  return ScoresUnderNoise(b, internal::IdentifyNoise(b), jtj);
+}
+
+Eigen::MatrixXd Sandwich(const Eigen::MatrixXd& h, const Eigen::MatrixXd& s) {
+  const Eigen::MatrixXd hinv = h.ldlt().solve(Eigen::MatrixXd::Identity(h.rows(), h.cols()));
+  return hinv * s * hinv;
 }
 
 double Se(const Eigen::VectorXd& grad, const Eigen::MatrixXd& cov) {
@@ -444,7 +468,7 @@ Start SearchStart(const Data& bins) {
   double best_cost = INFINITY;
   for (const auto& [name, w] : starts) {
     const Params p0 = SolveLinear(bins, w, 0, nullptr);
-    const Solution s = LevenbergMarquardt(bins, p0, 100, nullptr);
+    const Solution s = LevenbergMarquardt(bins, p0, 100);
     if (std::isfinite(s.pass.cost) && s.pass.cost < best_cost * (1 - 1e-9) && s.p.omega > 0) {
       best_cost = s.pass.cost;
       best = s;
@@ -455,7 +479,6 @@ Start SearchStart(const Data& bins) {
 }
 
 Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
-  const double width = internal::DefaultBinWidth(raw.span(), raw.size());
   // Search each coordinate system on bin means (cheap, and bin means show
   // a harmonic misfit above the averaged-down noise), keep the better.
   Coordinates coords = Coordinates::kAngles;
@@ -481,18 +504,38 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
   const char* how = start.how;
   const double scan_best = start.scan_best;
 
-  // Polish on every sample, binning the scores for the HAC covariance.
-  internal::ScoreBins scores(12, d.u.front(), d.span(), width);
-  Solution s = LevenbergMarquardt(d, start.solution.p, opt.max_iterations, &scores);
+  // Polish on every sample.
+  Solution s = LevenbergMarquardt(d, start.solution.p, opt.max_iterations);
   const Params& p = s.p;
-  scores.Map(ScoreMap(p));
   if (!s.converged || !p.Pack().allFinite() || !(p.omega > 0)) {
     return Error{"no_convergence", "the nonlinear fit did not converge in " +
                                        std::to_string(s.iterations) + " iterations"};
   }
+  // Residuals and Jacobian rows at the optimum, binned per axis for the
+  // noise model and the covariance (core/METHOD.md §4).
+  const int bins = internal::NoiseBins(d.size(), kFitNoiseBins);
+  const double span = d.span() * (1 + 1e-12);
+  internal::BinnedAxis bx(6, d.u.front(), span, bins), by(6, d.u.front(), span, bins);
+  {
+    Phasor ph(p.omega, p.sigma);
+    for (std::size_t i = 0; i < d.size(); ++i) {
+      const double u = d.u[i];
+      double es, ec;
+      ph.At(u, &es, &ec);
+      const double rx = d.x[i] - (p.cx(0) + p.cx(1) * u + p.cx(2) * es + p.cx(3) * ec);
+      const double ry = d.y[i] - (p.cy(0) + p.cy(1) * u + p.cy(2) * es + p.cy(3) * ec);
+      Vec6 b;
+      b << 1.0, u, es, ec, u * es, u * ec;
+      bx.Add(u, rx, b);
+      by.Add(u, ry, b);
+    }
+    const Eigen::MatrixXd map = ScoreMap(p);
+    bx.Map(map.leftCols(6));
+    by.Map(map.rightCols(6));
+  }
   const Eigen::MatrixXd h = s.pass.h;
-  const internal::HacResult hac = internal::HacCovariance(h, scores, 2 * d.size());
-  const Eigen::MatrixXd& cov = hac.covariance;
+  const AxisScores sx = ScoresUnderNoise(bx, s.pass.hx), sy = ScoresUnderNoise(by, s.pass.hy);
+  const Eigen::MatrixXd cov = Sandwich(h, sx.s + sy.s);
   if (!cov.allFinite()) return Error{"degenerate", "the model's Jacobian is singular"};
 
   ModelFit f;
@@ -552,7 +595,8 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
   dg.fft_omega_d_rad_s = scan_best / kSecondsPerHour;
   dg.rms_inner_arcsec = std::sqrt(s.pass.ss_x / double(d.size())) * kArcsecPerDeg;
   dg.rms_outer_arcsec = std::sqrt(s.pass.ss_y / double(d.size())) * kArcsecPerDeg;
-  dg.hac_bandwidth_s = hac.bandwidth_bins * width * kSecondsPerHour;
+  dg.hac_bandwidth_s = 0;
+  f.noise = {sx.noise, sy.noise};
   return f;
 }
 
@@ -630,22 +674,24 @@ Result<ModelFit> FitPaper(const Data& d, double t0) {
   const auto ldlt = ata.ldlt();
   const Vec6r cx = ldlt.solve(atx), cy = ldlt.solve(aty);
 
-  const double width = internal::DefaultBinWidth(d.span(), d.size());
-  internal::ScoreBins scores(12, d.u.front(), d.span(), width);
+  // Residuals binned per axis for the noise model (core/METHOD.md §4); the
+  // axes share no parameter, so each axis's covariance is its own block.
+  const int bins = internal::NoiseBins(d.size(), kFitNoiseBins);
+  const double span = d.span() * (1 + 1e-12);
+  internal::BinnedAxis bx(6, d.u.front(), span, bins), by(6, d.u.front(), span, bins);
   double ssx = 0, ssy = 0;
   for (std::size_t i = 0; i < d.size(); ++i) {
     const Vec6r a = regressors(d.u[i]);
     const double rx = d.x[i] - a.dot(cx), ry = d.y[i] - a.dot(cy);
     ssx += rx * rx;
     ssy += ry * ry;
-    scores.AddSegment(d.u[i], 0, rx * a);
-    scores.AddSegment(d.u[i], 6, ry * a);
+    bx.Add(d.u[i], rx, a);
+    by.Add(d.u[i], ry, a);
   }
-  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(12, 12);
-  h.topLeftCorner<6, 6>() = ata;
-  h.bottomRightCorner<6, 6>() = ata;
-  const internal::HacResult hac = internal::HacCovariance(h, scores, 2 * d.size());
-  const Eigen::MatrixXd& cov = hac.covariance;
+  const AxisScores sx = ScoresUnderNoise(bx, ata), sy = ScoresUnderNoise(by, ata);
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(12, 12);
+  cov.topLeftCorner<6, 6>() = Sandwich(ata, sx.s);
+  cov.bottomRightCorner<6, 6>() = Sandwich(ata, sy.s);
 
   ModelFit f;
   f.method = Method::kPaper;
@@ -710,7 +756,8 @@ Result<ModelFit> FitPaper(const Data& d, double t0) {
   dg.fft_omega_d_rad_s = omega / kSecondsPerHour;
   dg.rms_inner_arcsec = std::sqrt(ssx / double(d.size())) * kArcsecPerDeg;
   dg.rms_outer_arcsec = std::sqrt(ssy / double(d.size())) * kArcsecPerDeg;
-  dg.hac_bandwidth_s = hac.bandwidth_bins * width * kSecondsPerHour;
+  dg.hac_bandwidth_s = 0;
+  f.noise = {sx.noise, sy.noise};
   return f;
 }
 
@@ -819,13 +866,16 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
     return Error{"degenerate", "drift regressors are collinear (no cone motion?)"};
   }
   Eigen::Matrix<double, 4, 2> coef = ldlt.solve(aty);
-  const double width = internal::DefaultBinWidth(d.span(), n);
-  internal::ScoreBins scores(8, d.u.front(), d.span(), width);
+  // The residuals' noise per equation (core/METHOD.md §3, §4): the x
+  // equation holds θx's white noise, the integral of the random drift ωdx
+  // and ωe∫ of θy's white noise; likewise y.
+  const int bins = internal::NoiseBins(n, kFitNoiseBins);
+  const double span = d.span() * (1 + 1e-12);
+  internal::BinnedAxis bx(4, d.u.front(), span, bins), by(4, d.u.front(), span, bins);
   double ssx = 0, ssy = 0;
   for (int pass = 0; pass < 2; ++pass) {
     Eigen::Matrix<double, 4, 2> atr = Eigen::Matrix<double, 4, 2>::Zero();
     ssx = ssy = 0;
-    if (pass == 1) scores = internal::ScoreBins(8, d.u.front(), d.span(), width);
     for (std::size_t i = 0; i < n; ++i) {
       const Eigen::Vector4d a = row(i, inv);
       const double rx = yx[i] - a.dot(coef.col(0)), ry = yy[i] - a.dot(coef.col(1));
@@ -834,19 +884,28 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
       ssx += rx * rx;
       ssy += ry * ry;
       if (pass == 1) {
-        scores.AddSegment(d.u[i], 0, rx * a);
-        scores.AddSegment(d.u[i], 4, ry * a);
+        bx.Add(d.u[i], rx, a);
+        by.Add(d.u[i], ry, a);
       }
     }
     if (pass == 0) coef += ldlt.solve(atr);  // iterative refinement
   }
-  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(8, 8);
-  h.topLeftCorner<4, 4>() = ata;
-  h.bottomRightCorner<4, 4>() = ata;
-  const Eigen::MatrixXd cov = internal::HacCovariance(h, scores, 2 * n).covariance;
+  // Each equation also integrates the other axis's white noise through the
+  // ωe sin θy (resp. ωe sin θx cos θy) term: a random walk of diffusion
+  // ωe² r_other Δt per unit time (Δt the mean sample interval), far below
+  // what the structure function can see next to the white noise yet the
+  // largest term of the a0…b2 errors when there is little random drift
+  // (core/METHOD.md §3). Added to each equation's identified walk.
+  internal::NoiseParams nx = internal::IdentifyNoise(bx), ny = internal::IdentifyNoise(by);
+  const double mean_interval_h = d.span() / double(n - 1);
+  const double we2 = kEarthRateRadPerH * kEarthRateRadPerH * mean_interval_h;
+  const double cross_x = we2 * ny.white_var, cross_y = we2 * nx.white_var;
+  nx.rw_q += cross_x;
+  ny.rw_q += cross_y;
+  const AxisScores sx = ScoresUnderNoise(bx, nx, ata), sy = ScoresUnderNoise(by, ny, ata);
+  const Eigen::MatrixXd cov[2] = {Sandwich(ata, sx.s), Sandwich(ata, sy.s)};
   auto est = [&](int axis, int k) {
-    const int idx = axis * 4 + k;
-    return Estimate{coef(k, axis) * inv(k), std::sqrt(std::max(cov(idx, idx), 0.0)) * inv(k)};
+    return Estimate{coef(k, axis) * inv(k), std::sqrt(std::max(cov[axis](k, k), 0.0)) * inv(k)};
   };
   DriftFit f;
   f.a0_deg_per_h = est(0, 1);
@@ -858,6 +917,7 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
   f.samples = n;
   f.rms_x_deg = std::sqrt(ssx / double(n));
   f.rms_y_deg = std::sqrt(ssy / double(n));
+  f.noise = {sx.noise, sy.noise};
   return f;
 }
 

@@ -50,6 +50,18 @@ json WindowToJson(const core::WindowInfo& w) {
 
 namespace {
 
+// The noise model identified from a set of residuals (core/noise_model.h).
+json AxisNoiseToJson(const core::AxisNoise& n) {
+  return {{"white_arcsec", Num(n.white_arcsec)},
+          {"arw_arcsec_per_sqrt_h", Num(n.arw_arcsec_per_sqrt_h)},
+          {"gm_sigma_arcsec_per_h", Num(n.gm_sigma_arcsec_per_h)},
+          {"gm_tau_s", Num(n.gm_tau_s)}};
+}
+
+json NoiseToJson(const core::NoiseModel& n) {
+  return {{"inner", AxisNoiseToJson(n.inner)}, {"outer", AxisNoiseToJson(n.outer)}};
+}
+
 json AxisToJson(const core::AxisModel& a, const char* prefix) {
   const std::string p = prefix;
   json o;
@@ -78,6 +90,7 @@ json ModelToJson(const core::ModelFit& m) {
                      m.omega_d_rad_s.se / core::kEarthRateRadPerS});
   o["inner"] = AxisToJson(m.inner, "alpha");
   o["outer"] = AxisToJson(m.outer, "beta");
+  o["noise"] = NoiseToJson(m.noise);
   return o;
 }
 
@@ -92,6 +105,7 @@ json DriftToJson(const core::DriftFit& d) {
   o["samples"] = d.samples;
   o["rms_x_deg"] = Num(d.rms_x_deg);
   o["rms_y_deg"] = Num(d.rms_y_deg);
+  o["noise"] = NoiseToJson(d.noise);
   return o;
 }
 
@@ -102,7 +116,8 @@ json StatsToJson(const core::ResidualStats& s) {
           {"n", s.n},
           {"n_effective", Num(s.n_effective)},
           {"std_ci_low_arcsec", Num(s.std_ci_low_arcsec)},
-          {"std_ci_high_arcsec", Num(s.std_ci_high_arcsec)}};
+          {"std_ci_high_arcsec", Num(s.std_ci_high_arcsec)},
+          {"noise", AxisNoiseToJson(s.noise)}};
 }
 
 json AllanToJson(const core::AllanResult& a) {

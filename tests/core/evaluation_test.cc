@@ -40,14 +40,14 @@ TEST(ComputeResidualStats, SingleSampleHasNoSpread) {
 }
 
 TEST(ComputeResidualStats, HandComputedRamp) {
-  // r = 1…5: mean 3, s² = (4+1+0+1+4)/4 = 2.5, max 5;
-  // ρ = Σd_i d_{i+1}/Σd² = (2 + 0 + 0 + 2)/10 = 0.4, n_eff = 5·0.6/1.4 = 15/7.
+  // r = 1…5: mean 3, s² = (4+1+0+1+4)/4 = 2.5, max 5. Five samples are
+  // too few for a drift term (core/METHOD.md §4.1): white, n_eff = n.
   const ResidualStats s = ComputeResidualStats({1, 2, 3, 4, 5});
   EXPECT_EQ(s.n, 5u);
   EXPECT_NEAR(s.mean_arcsec, 3.0, kExactTol);
   EXPECT_NEAR(s.std_arcsec, std::sqrt(2.5), kExactTol);
   EXPECT_NEAR(s.max_abs_arcsec, 5.0, kExactTol);
-  EXPECT_NEAR(s.n_effective, 15.0 / 7.0, kExactTol);
+  EXPECT_NEAR(s.n_effective, 5.0, kExactTol);
   EXPECT_LT(s.std_ci_low_arcsec, s.std_arcsec);
   EXPECT_GT(s.std_ci_high_arcsec, s.std_arcsec);
 }
@@ -88,23 +88,41 @@ TEST(ComputeResidualStats, StableWithLargeOffset) {
   EXPECT_NEAR(s.std_arcsec / (kScale * std::sqrt(2.5)), 1.0, kRelTol);
 }
 
-TEST(ComputeResidualStats, EffectiveSizeOfAr1Series) {
-  // AR(1) with φ = 0.9: n_eff/n → (1 − φ)/(1 + φ) = 1/19.
-  constexpr double kPhi = 0.9;
-  constexpr std::size_t kN = 50000;
-  constexpr double kRelTol = 0.1;
-  std::mt19937_64 rng(7);
-  std::normal_distribution<double> white(0.0, 1.0);
+TEST(ComputeResidualStats, WhiteResidualsKeepAllTheirDegreesOfFreedom) {
+  // 20000 white samples: the identified model is white (no random walk to
+  // speak of), so ν = n − 1 and the interval is the chi-square one.
+  constexpr std::size_t kN = 20000;
+  constexpr double kSigma = 2.0;
+  constexpr double kRelTol = 0.05;
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> white(0.0, kSigma);
   std::vector<double> r(kN);
-  double v = 0;
-  for (double& x : r) x = v = kPhi * v + white(rng);
+  for (double& x : r) x = white(rng);
   const ResidualStats s = ComputeResidualStats(r);
-  EXPECT_NEAR(s.n_effective / static_cast<double>(kN), (1 - kPhi) / (1 + kPhi),
-              kRelTol * (1 - kPhi) / (1 + kPhi));
-  // Fully correlated (a ramp of 1e4 points: ρ ≈ 1) clamps at 2.
+  EXPECT_GT(s.n_effective, (1 - kRelTol) * static_cast<double>(kN));
+  EXPECT_NEAR(s.noise.white_arcsec / kSigma, 1.0, kRelTol);
+}
+
+TEST(ComputeResidualStats, RandomWalkResidualsHaveFewDegreesOfFreedom) {
+  // A random walk (1″ per √sample) over 20000 samples: its sample variance
+  // has a handful of equivalent degrees of freedom (core/METHOD.md §5.2),
+  // not n; a ramp (fully correlated) has about one.
+  constexpr std::size_t kN = 20000;
+  constexpr double kMaxDof = 20;
+  std::mt19937_64 rng(12);
+  std::normal_distribution<double> step(0.0, 1.0);
+  std::vector<double> r(kN);
+  double w = 0;
+  for (double& x : r) x = w += step(rng);
+  const ResidualStats s = ComputeResidualStats(r);
+  EXPECT_LT(s.n_effective, kMaxDof);
+  EXPECT_GT(s.n_effective, 2.0);
+  EXPECT_GT(s.noise.arw_arcsec_per_sqrt_h + s.noise.gm_sigma_arcsec_per_h, 0.0);
+  EXPECT_LT(s.std_ci_low_arcsec, s.std_arcsec);
+  EXPECT_GT(s.std_ci_high_arcsec, 1.5 * s.std_arcsec);
   std::vector<double> ramp(10000);
   for (std::size_t i = 0; i < ramp.size(); ++i) ramp[i] = static_cast<double>(i);
-  EXPECT_NEAR(ComputeResidualStats(ramp).n_effective, 2.0, 1e-2);
+  EXPECT_LT(ComputeResidualStats(ramp).n_effective, 3.0);
 }
 
 TEST(ComputeResidualStats, ConfidenceIntervalCoversTrueStd) {

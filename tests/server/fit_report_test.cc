@@ -131,6 +131,20 @@ TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
   EXPECT_NEAR(j["residuals"]["inner"]["std_arcsec"].get<double>(), 2.01, 0.03 * 2.01);
   EXPECT_NEAR(j["residuals"]["outer"]["std_arcsec"].get<double>(), 7.45, 0.03 * 7.45);
 
+  // The identified noise models (core/noise_model.h): of the curve fit, of
+  // the drift fit's equations and of each axis's residuals. The white term
+  // of the residuals is the injected encoder noise.
+  const std::vector<std::string> kNoiseKeys = {"white_arcsec", "arw_arcsec_per_sqrt_h",
+                                               "gm_sigma_arcsec_per_h", "gm_tau_s"};
+  for (const char* axis : {"inner", "outer"}) {
+    ExpectNumbers(m["noise"][axis], kNoiseKeys, std::string("model.noise.") + axis);
+    ExpectNumbers(j["drift"]["noise"][axis], kNoiseKeys, std::string("drift.noise.") + axis);
+    ExpectNumbers(j["residuals"][axis]["noise"], kNoiseKeys,
+                  std::string("residuals.noise.") + axis);
+  }
+  EXPECT_NEAR(j["residuals"]["inner"]["noise"]["white_arcsec"].get<double>(), 2.01, 0.03 * 2.01);
+  EXPECT_NEAR(m["noise"]["outer"]["white_arcsec"].get<double>(), 7.45, 0.03 * 7.45);
+
   for (const char* axis : {"inner", "outer"}) {
     const json& a = j["allan"][axis];
     ASSERT_TRUE(a.is_object()) << "allan." << axis << " = " << a;

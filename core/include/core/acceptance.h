@@ -41,7 +41,8 @@ struct Acceptance {
 };
 
 // Judges residual stds (CI from ResidualStats) and, where limits are set, the
-// trends (±2 SE) and drift constants (±2 SE).
+// trends (±2 SE) and drift constants (±2 SE), every interval from the noise
+// model identified from the record (core/METHOD.md §4, §5.3).
 Acceptance Judge(const Limits& limits, const Evaluation& eval, const ModelFit& fit,
                  const DriftFit* drift);
 

@@ -15,11 +15,17 @@ struct ResidualStats {
   double mean_arcsec = 0;
   double std_arcsec = 0;  // sample standard deviation (n − 1)
   double max_abs_arcsec = 0;
-  // Effective sample size after lag-1 autocorrelation, n(1−ρ)/(1+ρ) clamped
-  // to [2, n]; used for the confidence interval of std.
+  // Effective sample size ν + 1, where ν = 2 E[s²]²/Var(s²) are the
+  // Satterthwaite degrees of freedom of the sample variance under the noise
+  // model identified from these residuals (core/METHOD.md §5.2); n − 1 + 1
+  // for white residuals.
   double n_effective = 0;
-  double std_ci_low_arcsec = 0;  // 95 % interval of std (chi-square, n_eff)
+  // 95 % interval of the residual process's standard deviation √E[s²]:
+  // s²ν/E[s²] taken as χ²_ν (core/METHOD.md §5.2).
+  double std_ci_low_arcsec = 0;
   double std_ci_high_arcsec = 0;
+  // The residuals' noise model (white, angle random walk, Gauss–Markov).
+  AxisNoise noise;
 };
 
 struct Evaluation {
@@ -39,7 +45,11 @@ Evaluation Evaluate(const ModelFit& fit, const Series& window);
 // samples.
 DriftRateSeries ResidualRates(const Evaluation& e);
 
-// Statistics of one residual series (arcsec). Empty input gives n = 0.
+// Statistics of one residual series (arcsec) sampled at t_s (s, increasing).
+// Empty input gives n = 0.
+ResidualStats ComputeResidualStats(const std::vector<double>& t_s,
+                                   const std::vector<double>& r_arcsec);
+// The same with samples 1 s apart (t = 0, 1, 2, … s).
 ResidualStats ComputeResidualStats(const std::vector<double>& r_arcsec);
 
 }  // namespace servodrift::core

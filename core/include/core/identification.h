@@ -24,16 +24,17 @@
 //    non-linearity (DOMAIN §5), which on raw angles leaves a ~0.5″ third
 //    harmonic that biases ωd by ~4e-5 over one cycle.
 //
-// Standard errors: heteroscedasticity- and autocorrelation-consistent
-// (Newey–West sandwich on the model's scores with AR(1) prewhitening and
-// Andrews' plug-in bandwidth), so that correlated residuals (random drift)
-// do not make them too small.
+// Standard errors: the covariance of the least-squares estimate under a
+// noise model identified from the fit's own residuals — per axis white angle
+// noise, angle random walk and Gauss–Markov drift — by the sandwich
+// H⁻¹ Cov(Jᵀe) H⁻¹ (core/METHOD.md §4). The identified model is reported.
 #pragma once
 
 #include <string>
 #include <vector>
 
 #include "core/estimate.h"
+#include "core/noise_model.h"
 #include "core/result.h"
 #include "core/series.h"
 #include "core/window.h"
@@ -65,7 +66,9 @@ struct FitDiagnostics {
   double fft_omega_d_rad_s = 0;  // periodogram / FFT estimate, rad/s
   double rms_inner_arcsec = 0;   // fit-window residual rms
   double rms_outer_arcsec = 0;
-  double hac_bandwidth_s = 0;  // Newey–West bandwidth used for the SEs
+  // Kept for the JSON contract; always 0 since the SEs come from the
+  // identified noise model (ModelFit::noise), not a HAC bandwidth.
+  double hac_bandwidth_s = 0;
 };
 
 // What the refined model's θx, θy stand for (see FitModel):
@@ -90,6 +93,9 @@ struct ModelFit {
   AxisModel inner;  // θx
   AxisModel outer;  // θy
   FitDiagnostics diagnostics;
+  // Noise identified from the fit residuals of each axis (core/METHOD.md
+  // §4.1); the standard errors above are computed under it.
+  NoiseModel noise;
 };
 
 struct FitOptions {
@@ -120,13 +126,16 @@ AnglePair EvaluateModel(const ModelFit& fit, double t_unix_s);
 //   ∫cos θx dθy + ωe∫sin θx cos θy dt     = c + b0 t + b1∫θx dt + b2∫θy dt
 // (θ in degrees inside the integrals of the regressors, t in hours, c a
 // nuisance intercept). Integrals by the trapezoid rule on the actual,
-// possibly non-uniform, sample times. SEs as in FitModel (HAC).
+// possibly non-uniform, sample times. SEs as in FitModel: under the noise
+// identified from each equation's residuals (core/METHOD.md §3, §4).
 struct DriftFit {
   Estimate a0_deg_per_h, a1_per_h, a2_per_h;
   Estimate b0_deg_per_h, b1_per_h, b2_per_h;
   std::size_t samples = 0;
   double rms_x_deg = 0;  // rms residual of the integrated x regression
   double rms_y_deg = 0;
+  // Noise of the x and y integrated equations' residuals (inner: x).
+  NoiseModel noise;
 };
 // Errors as FitModel ("window_too_short", "window_too_sparse", "non_finite",
 // "unsorted"), and "degenerate" when the regressors are collinear.

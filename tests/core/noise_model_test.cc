@@ -1,0 +1,268 @@
+// Tests of core/src/noise_model.{h,cc} and of the standard errors computed
+// under the identified noise model (core/METHOD.md §4): identification round
+// trips, and 2-SE coverage of every estimate with an `_se` over many seeds
+// for each noise model, printed per parameter.
+//
+// The CI tests run kCiSeeds seeds per noise model; the full table (≥ 40
+// seeds) is DISABLED_ and runs with --gtest_also_run_disabled_tests.
+#include "../../core/src/noise_model.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <functional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "core/evaluation.h"
+#include "core/identification.h"
+#include "core/kinematics.h"
+#include "core/simulator.h"
+#include "core/units.h"
+
+namespace servodrift::core {
+namespace {
+
+// Target of core/METHOD.md §4: 2-SE coverage ≥ 90 % for each drift
+// coefficient and ωd, never below 85 % for any parameter.
+constexpr double kCoverageFactor = 2.0;
+constexpr double kMinCoverageKey = 0.90;
+constexpr double kMinCoverageAny = 0.85;
+constexpr int kFullSeeds = 40;
+// In CI a smaller run: the same assertions at a wider binomial margin
+// (with 20 seeds one miss is 5 %): key ≥ 85 %, any ≥ 80 %.
+constexpr int kCiSeeds = 20;
+constexpr double kCiMinCoverageKey = 0.85;
+constexpr double kCiMinCoverageAny = 0.80;
+
+// The paper's encoder noise (unequal per axis).
+constexpr double kWhiteInnerArcsec = 2.01;
+constexpr double kWhiteOuterArcsec = 7.45;
+constexpr double kArcsecToDeg = 1.0 / kArcsecPerDeg;
+
+struct NoiseCase {
+  const char* name;
+  double white_x_arcsec, white_y_arcsec;
+  double arw_arcsec_per_sqrt_h;
+  double gm_sigma_arcsec_per_h, gm_tau_s;
+};
+
+const NoiseCase kCases[] = {
+    {"white 2.01/7.45\"", kWhiteInnerArcsec, kWhiteOuterArcsec, 0, 0, 0},
+    {"ARW 0.3\"/sqrt(h)", kWhiteInnerArcsec, kWhiteOuterArcsec, 0.3, 0, 0},
+    {"ARW 3\"/sqrt(h)", kWhiteInnerArcsec, kWhiteOuterArcsec, 3.0, 0, 0},
+    {"GM 1\"/h, 2 h", kWhiteInnerArcsec, kWhiteOuterArcsec, 0, 1.0, 7200},
+};
+
+// Per-parameter hit counts.
+struct Table {
+  std::vector<std::string> names;
+  std::vector<bool> key;  // held to kMinCoverageKey
+  std::vector<int> hits;
+  std::vector<double> z2;  // Σ z², for the printed rms z
+  int trials = 0;
+  void Add(std::size_t k, double est, double se, double truth) {
+    const double z = (est - truth) / se;
+    if (std::abs(z) <= kCoverageFactor) ++hits[k];
+    z2[k] += z * z;
+  }
+};
+
+Table MakeTable(std::vector<std::string> names, std::vector<bool> key) {
+  Table t;
+  t.hits.assign(names.size(), 0);
+  t.z2.assign(names.size(), 0);
+  t.names = std::move(names);
+  t.key = std::move(key);
+  return t;
+}
+
+void Report(const char* what, const NoiseCase& c, const Table& t, double min_key, double min_any) {
+  std::printf("%s, %s, %d seeds: 2-SE coverage (rms z)\n", what, c.name, t.trials);
+  for (std::size_t k = 0; k < t.names.size(); ++k) {
+    const double f = double(t.hits[k]) / t.trials;
+    std::printf("  %-8s %5.1f %%  (%.2f)\n", t.names[k].c_str(), 100 * f,
+                std::sqrt(t.z2[k] / t.trials));
+    EXPECT_GE(f, t.key[k] ? min_key : min_any) << c.name << " " << t.names[k];
+  }
+}
+
+void PrintNoise(const char* what, const NoiseModel& n) {
+  for (const AxisNoise* a : {&n.inner, &n.outer}) {
+    std::printf("  %s noise (seed 1): white %.3f\" ARW %.3f\"/sqrt(h) GM %.3f\"/h tau %.0f s\n",
+                what, a->white_arcsec, a->arw_arcsec_per_sqrt_h, a->gm_sigma_arcsec_per_h,
+                a->gm_tau_s);
+  }
+}
+
+SamplingOptions Sampling(const NoiseCase& c, std::uint64_t seed) {
+  SamplingOptions s;
+  s.days = 1;  // the fit window alone; t0 = its start
+  s.rate_hz = 1;
+  s.seed = seed;
+  s.noise_x_arcsec = c.white_x_arcsec;
+  s.noise_y_arcsec = c.white_y_arcsec;
+  return s;
+}
+
+// Exact kinematics (the project's servo simulator): drift coefficients, ωd
+// and σ against the oscillator the coefficients make.
+void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any) {
+  Table drift = MakeTable({"a0", "a1", "a2", "b0", "b1", "b2"}, {1, 1, 1, 1, 1, 1});
+  Table curve = MakeTable({"omega_d", "sigma"}, {1, 0});
+  ServoOptions servo;
+  servo.theta_y0_deg = 2.0;
+  servo.drift = {0.01, 2e-4, 3e-4, -0.008, -2.5e-4, 1e-4};
+  servo.arw_deg_per_sqrt_h = c.arw_arcsec_per_sqrt_h * kArcsecToDeg;
+  servo.gm_sigma_deg_per_h = c.gm_sigma_arcsec_per_h * kArcsecToDeg;
+  if (c.gm_tau_s > 0) servo.gm_tau_s = c.gm_tau_s;
+  const Oscillator osc = OscillatorOf(servo.drift);
+  const DriftCoefficients& t = servo.drift;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    const Series rec = SimulateServo(Sampling(c, 5000 + seed), servo).value();
+    Result<DriftFit> d = FitDriftCoefficients(rec);
+    Result<ModelFit> f = FitModel(rec, rec.t_s.front());
+    ASSERT_TRUE(d.ok() && f.ok());
+    ++drift.trials;
+    drift.Add(0, d->a0_deg_per_h.value, d->a0_deg_per_h.se, t.a0_deg_per_h);
+    drift.Add(1, d->a1_per_h.value, d->a1_per_h.se, t.a1_per_h);
+    drift.Add(2, d->a2_per_h.value, d->a2_per_h.se, t.a2_per_h);
+    drift.Add(3, d->b0_deg_per_h.value, d->b0_deg_per_h.se, t.b0_deg_per_h);
+    drift.Add(4, d->b1_per_h.value, d->b1_per_h.se, t.b1_per_h);
+    drift.Add(5, d->b2_per_h.value, d->b2_per_h.se, t.b2_per_h);
+    ++curve.trials;
+    curve.Add(0, f->omega_d_rad_s.value, f->omega_d_rad_s.se, osc.omega_d_rad_s);
+    curve.Add(1, f->sigma_per_s.value, f->sigma_per_s.se, osc.sigma_per_s);
+    if (seed == 1) PrintNoise("drift fit", d->noise), PrintNoise("curve fit", f->noise);
+  }
+  Report("servo: drift coefficients", c, drift, min_key, min_any);
+  Report("servo: curve", c, curve, min_key, min_any);
+}
+
+// The paper's model form with its additive random walk (no Gauss–Markov
+// option there): every curve parameter against its known truth.
+void ModelFormCoverage(const NoiseCase& c, int seeds, double min_key, double min_any) {
+  Table t = MakeTable(
+      {"alpha0", "alpha1", "alpha2", "phi1", "beta0", "beta1", "beta2", "phi2", "omega_d", "sigma"},
+      {0, 0, 0, 0, 0, 0, 0, 0, 1, 0});
+  for (int seed = 1; seed <= seeds; ++seed) {
+    const SamplingOptions s = Sampling(c, 7000 + seed);
+    ModelFormOptions m;
+    m.t0_unix_s = s.start_unix_s;
+    m.omega_d_rad_s = kEarthRateRadPerS * (1 + 2e-4);
+    m.sigma_per_s = 1e-8;
+    m.arw_deg_per_sqrt_h = c.arw_arcsec_per_sqrt_h * kArcsecToDeg;
+    const Series rec = SimulateModelForm(s, m).value();
+    Result<ModelFit> f = FitModel(rec, m.t0_unix_s);
+    ASSERT_TRUE(f.ok());
+    ++t.trials;
+    t.Add(0, f->inner.offset_deg.value, f->inner.offset_deg.se, m.alpha0_deg);
+    t.Add(1, f->inner.trend_deg_per_h.value, f->inner.trend_deg_per_h.se, m.alpha1_deg_per_h);
+    t.Add(2, f->inner.amplitude_deg.value, f->inner.amplitude_deg.se, m.alpha2_deg);
+    t.Add(3, f->inner.phase_rad.value, f->inner.phase_rad.se, m.phi1_rad);
+    t.Add(4, f->outer.offset_deg.value, f->outer.offset_deg.se, m.beta0_deg);
+    t.Add(5, f->outer.trend_deg_per_h.value, f->outer.trend_deg_per_h.se, m.beta1_deg_per_h);
+    t.Add(6, f->outer.amplitude_deg.value, f->outer.amplitude_deg.se, m.beta2_deg);
+    t.Add(7, f->outer.phase_rad.value, f->outer.phase_rad.se, m.phi2_rad);
+    t.Add(8, f->omega_d_rad_s.value, f->omega_d_rad_s.se, m.omega_d_rad_s);
+    t.Add(9, f->sigma_per_s.value, f->sigma_per_s.se, m.sigma_per_s);
+  }
+  Report("model form: curve", c, t, min_key, min_any);
+}
+
+// √E[s²] of white noise + random walk + Gauss–Markov integral sampled over
+// [0, L]: E[s²] = r + mean_t Var z(t) − mean_{t,t'} Cov(z(t), z(t')), the
+// means on a grid of kGrid points (Cov of the integrated Gauss–Markov rate
+// in closed form, core/METHOD.md §4.1).
+double TrueResidualStd(const NoiseCase& c, double span_s) {
+  constexpr int kGrid = 1000;
+  const double q = c.arw_arcsec_per_sqrt_h * c.arw_arcsec_per_sqrt_h / kSecondsPerHour;
+  const double s2 = std::pow(c.gm_sigma_arcsec_per_h / kSecondsPerHour, 2), tau = c.gm_tau_s;
+  const auto cov = [&](double a, double b) {
+    const double lo = std::min(a, b), hi = std::max(a, b);
+    double v = q * lo;
+    if (s2 > 0) {
+      v += s2 * tau *
+           (2 * lo - tau * (1 - std::exp(-lo / tau)) -
+            tau * (std::exp(-(hi - lo) / tau) - std::exp(-hi / tau)));
+    }
+    return v;
+  };
+  double diag = 0, all = 0;
+  for (int i = 0; i < kGrid; ++i) {
+    const double ti = (i + 0.5) * span_s / kGrid;
+    diag += cov(ti, ti);
+    for (int j = 0; j < kGrid; ++j) all += cov(ti, (j + 0.5) * span_s / kGrid);
+  }
+  return std::sqrt(c.white_x_arcsec * c.white_x_arcsec + diag / kGrid -
+                   all / (double(kGrid) * kGrid));
+}
+
+// The day-3 residual-std interval: residuals of white noise + the random
+// walk / Gauss–Markov integral over one day; the 95 % interval should hold
+// the process's √E[s²].
+void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
+  constexpr double kDt = 1.0;
+  constexpr int kN = 86400;
+  std::vector<double> t(kN);
+  for (int i = 0; i < kN; ++i) t[i] = kDt * i;
+  std::vector<ResidualStats> stats;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    std::mt19937_64 rng(9000 + seed);
+    std::normal_distribution<double> z(0.0, 1.0);
+    std::vector<double> r(kN);
+    double walk = 0, gm = c.gm_sigma_arcsec_per_h / kSecondsPerHour * z(rng);
+    const double rho = c.gm_tau_s > 0 ? std::exp(-kDt / c.gm_tau_s) : 0;
+    for (int i = 0; i < kN; ++i) {
+      walk += c.arw_arcsec_per_sqrt_h * std::sqrt(kDt / kSecondsPerHour) * z(rng) + gm * kDt;
+      gm = rho * gm + c.gm_sigma_arcsec_per_h / kSecondsPerHour * std::sqrt(1 - rho * rho) * z(rng);
+      r[i] = walk + c.white_x_arcsec * z(rng);
+    }
+    stats.push_back(ComputeResidualStats(t, r));
+  }
+  const double truth = TrueResidualStd(c, kN * kDt);
+  int hits = 0;
+  double width = 0;
+  for (const ResidualStats& s : stats) {
+    if (s.std_ci_low_arcsec <= truth && truth <= s.std_ci_high_arcsec) ++hits;
+    width += (s.std_ci_high_arcsec - s.std_ci_low_arcsec) / s.std_arcsec / seeds;
+  }
+  const double f = double(hits) / seeds;
+  std::printf(
+      "residual std, %s, %d seeds: 95 %% interval coverage %.1f %% (sqrt E[s2] %.3f\", "
+      "mean relative width %.3f, n_eff of the last %.1f)\n",
+      c.name, seeds, 100 * f, truth, width, stats.back().n_effective);
+  EXPECT_GE(f, min_any) << c.name;
+}
+
+TEST(NoiseCoverage, ServoDriftCoefficientsAndFrequency) {
+  for (const NoiseCase& c : kCases)
+    ServoCoverage(c, kCiSeeds, kCiMinCoverageKey, kCiMinCoverageAny);
+}
+
+TEST(NoiseCoverage, ModelFormCurveParameters) {
+  for (const NoiseCase& c : kCases) {
+    if (c.gm_sigma_arcsec_per_h > 0) continue;  // the model form has no GM option
+    ModelFormCoverage(c, kCiSeeds, kCiMinCoverageKey, kCiMinCoverageAny);
+  }
+}
+
+TEST(NoiseCoverage, ResidualStdInterval) {
+  for (const NoiseCase& c : kCases) ResidualStdCoverage(c, kCiSeeds, kCiMinCoverageAny);
+}
+
+TEST(NoiseCoverage, DISABLED_FullTable) {
+  for (const NoiseCase& c : kCases) {
+    ServoCoverage(c, kFullSeeds, kMinCoverageKey, kMinCoverageAny);
+    if (c.gm_sigma_arcsec_per_h == 0) {
+      ModelFormCoverage(c, kFullSeeds, kMinCoverageKey, kMinCoverageAny);
+    }
+    ResidualStdCoverage(c, kFullSeeds, kMinCoverageAny);
+  }
+}
+
+}  // namespace
+}  // namespace servodrift::core
