@@ -18,6 +18,10 @@ constexpr double kCiUpperTail = 0.975;
 // Bins of the evaluation window for its noise model and the law of s²
 // (core/METHOD.md §5.2): the quadratic form is summed over K² bin pairs.
 constexpr int kEvalNoiseBins = 512;
+// A drift term of the residuals is kept only when it lowers the weighted
+// cost of the structure-function fit by this much (≈ a 3σ improvement):
+// ν of s² is very sensitive to a spurious walk (core/METHOD.md §5.2).
+constexpr double kEvalMinGain = 9;
 
 }  // namespace
 
@@ -97,7 +101,7 @@ ResidualStats ComputeResidualStats(const std::vector<double>& t_s, const std::ve
   internal::BinnedAxis bins(0, t_s.front(), span > 0 ? span : 1.0,
                             internal::NoiseBins(s.n, kEvalNoiseBins));
   for (std::size_t i = 0; i < s.n; ++i) bins.Add(t_s[i], r[i] - mean);
-  const internal::NoiseParams noise = internal::IdentifyNoise(bins);
+  const internal::NoiseParams noise = internal::IdentifyNoise(bins, kEvalMinGain);
   const internal::SampleVarianceLaw law = internal::SampleVarianceOf(bins, noise);
   double nu = law.dof;
   if (!std::isfinite(nu) || !(nu > 0)) nu = n - 1.0;

@@ -175,11 +175,12 @@ Term MakeTerm(const Projection& pr, Eigen::MatrixXd u) {
 
 // Weighted non-negative least squares on three columns by enumerating the
 // active sets (7 of them). Returns the cost; *theta the solution.
-double Nnls3(const std::vector<Row>& rows, const std::vector<double>& w, bool gm_col_ok,
+// Only the active sets within `allowed` (bit 0 white, 1 walk, 2 GM).
+double Nnls3(const std::vector<Row>& rows, const std::vector<double>& w, int allowed,
              std::array<double, 3>* theta) {
   double best = std::numeric_limits<double>::infinity();
   for (int mask = 1; mask < 8; ++mask) {
-    if ((mask & 4) && !gm_col_ok) continue;
+    if ((mask & ~allowed) != 0) continue;
     std::array<int, 3> idx{};
     int m = 0;
     for (int c = 0; c < 3; ++c) {
@@ -214,7 +215,7 @@ double Nnls3(const std::vector<Row>& rows, const std::vector<double>& w, bool gm
 
 }  // namespace
 
-NoiseParams IdentifyNoise(const BinnedAxis& a) {
+NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
   const Eigen::Index kk = a.bins();
   const double b = a.width();
   const Eigen::VectorXd& n = a.count();
@@ -284,24 +285,34 @@ NoiseParams IdentifyNoise(const BinnedAxis& a) {
 
   // Weights 1/Var(statistic) ≈ dof / (2 E²), E first the observed value,
   // then the fitted one (one reweighting pass).
-  const auto fit = [&](bool with_gm, std::array<double, 3>* th) {
+  const auto fit = [&](int allowed, std::array<double, 3>* th) {
     std::vector<double> w(rows.size());
     for (std::size_t i = 0; i < rows.size(); ++i) {
       const double e = std::max(rows[i].observed, 1e-300);
       w[i] = rows[i].dof / (2 * e * e);
     }
-    double cost = Nnls3(rows, w, with_gm, th);
+    double cost = Nnls3(rows, w, allowed, th);
     for (std::size_t i = 0; i < rows.size(); ++i) {
       const double e = (*th)[0] * rows[i].white + (*th)[1] * rows[i].rw + (*th)[2] * rows[i].gm;
       const double ee = std::max(e, 1e-3 * std::max(rows[i].observed, 1e-300));
       w[i] = rows[i].dof / (2 * ee * ee);
     }
-    cost = Nnls3(rows, w, with_gm, th);
+    cost = Nnls3(rows, w, allowed, th);
     return cost;
   };
 
+  // Without selection (min_gain ≤ 0) the smallest cost wins; with it a
+  // drift term must lower the weighted cost by min_gain to be kept.
   std::array<double, 3> best{0, 0, 0};
-  double best_cost = fit(false, &best);
+  double best_cost = fit(1, &best);
+  {
+    std::array<double, 3> th{0, 0, 0};
+    const double cost = fit(3, &th);
+    if (best_cost - cost > std::max(min_gain, 0.0)) {
+      best_cost = cost;
+      best = th;
+    }
+  }
   double best_tau = 0;
   for (double tau = kMinTauBins * b; tau <= kMaxTauSpans * double(kk) * b; tau *= 2) {
     const double rho = std::exp(-b / tau);
@@ -313,8 +324,8 @@ NoiseParams IdentifyNoise(const BinnedAxis& a) {
       if (pr.p() > 0) rows[i].gm += ProjectionTerm(pr.x(), gm.u, gm.q, n, m);
     }
     std::array<double, 3> th{0, 0, 0};
-    const double cost = fit(true, &th);
-    if (cost < best_cost) {
+    const double cost = fit(7, &th);
+    if (best_cost - cost > std::max(min_gain, 0.0)) {
       best_cost = cost;
       best = th;
       best_tau = tau;

@@ -70,7 +70,10 @@ int NoiseBins(std::size_t samples, int max_bins);
 // at log-spaced lags (and the within-bin variance) on its expectation under
 // the model, the expectation taking the projection of the fit into account
 // (the regressors are the bin means of J). core/METHOD.md §4.1.
-NoiseParams IdentifyNoise(const BinnedAxis& a);
+// min_gain > 0: a drift term (walk, Gauss–Markov) is kept only when it
+// lowers the weighted cost (≈ χ²) by more than min_gain; 0 keeps the best
+// fit (conservative for standard errors).
+NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain = 0);
 
 // Covariance of the scores Σ_i J_i e_i of one axis under `n`:
 //   white_var·jtj + (random walk and Gauss–Markov terms from the binned J).
