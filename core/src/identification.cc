@@ -534,8 +534,20 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
     by.Map(map.rightCols(6));
   }
   const Eigen::MatrixXd h = s.pass.h;
-  const AxisScores sx = ScoresUnderNoise(bx, s.pass.hx), sy = ScoresUnderNoise(by, s.pass.hy);
-  const Eigen::MatrixXd cov = Sandwich(h, sx.s + sy.s);
+  internal::NoiseParams nx = internal::IdentifyNoise(bx), ny = internal::IdentifyNoise(by);
+  AxisScores sx = ScoresUnderNoise(bx, nx, s.pass.hx), sy = ScoresUnderNoise(by, ny, s.pass.hy);
+  Eigen::MatrixXd score_cov = sx.s + sy.s;
+  if (coords == Coordinates::kCone) {
+    // Exact-kinematics motion: the random drift's walk is rotated into
+    // both angles by the oscillator (core/METHOD.md §4.2); the per-axis
+    // walks are replaced by one isotropic rotated walk.
+    internal::NoiseParams wx = nx, wy = ny;
+    wx.rw_q = wy.rw_q = 0;
+    score_cov = internal::ScoreCovariance(bx, wx, s.pass.hx) +
+                internal::ScoreCovariance(by, wy, s.pass.hy) +
+                internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega);
+  }
+  const Eigen::MatrixXd cov = Sandwich(h, score_cov);
   if (!cov.allFinite()) return Error{"degenerate", "the model's Jacobian is singular"};
 
   ModelFit f;

@@ -35,9 +35,14 @@ constexpr Eigen::Index kMinBinsForDrift = 16;
 // Lags of the structure function: geometric, ratio √2, up to K/4 bins.
 constexpr double kLagRatio = 1.41421356;
 constexpr Eigen::Index kMaxLagDivisor = 4;
-// Gauss–Markov correlation times tried: 4 bins · 2^j up to 4 spans.
+// Gauss–Markov correlation times tried: 4 bins · 2^j up to a quarter of
+// the span (drift correlated over longer is indistinguishable from the
+// offset and trend the fit estimates, core/METHOD.md §4.1).
 constexpr double kMinTauBins = 4;
-constexpr double kMaxTauSpans = 4;
+constexpr double kMaxTauSpans = 0.25;
+// Cost slack of the conservative choice among near-equivalent fits (≈ 2σ
+// of a χ² difference).
+constexpr double kProfileSlack = 4;
 
 // One statistic of the residuals and its expectation per unit of each term.
 struct Row {
@@ -303,18 +308,25 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
 
   // Without selection (min_gain ≤ 0) the smallest cost wins; with it a
   // drift term must lower the weighted cost by min_gain to be kept.
+  struct Candidate {
+    std::array<double, 3> theta{0, 0, 0};
+    double tau = 0, cost = 0;
+    double LowFrequency() const { return theta[1] + 2 * theta[2] * tau; }
+  };
+  std::vector<Candidate> candidates;
   std::array<double, 3> best{0, 0, 0};
   double best_cost = fit(1, &best);
   {
     std::array<double, 3> th{0, 0, 0};
     const double cost = fit(3, &th);
+    candidates.push_back({th, 0, cost});
     if (best_cost - cost > std::max(min_gain, 0.0)) {
       best_cost = cost;
       best = th;
     }
   }
   double best_tau = 0;
-  for (double tau = kMinTauBins * b; tau <= kMaxTauSpans * double(kk) * b; tau *= 2) {
+  for (double tau = kMinTauBins * b; tau <= kMaxTauSpans * double(kk) * b; tau *= kLagRatio) {
     const double rho = std::exp(-b / tau);
     Term gm;
     if (pr.p() > 0) gm = MakeTerm(pr, UGaussMarkov(pr.a(), b, rho));
@@ -325,11 +337,27 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
     }
     std::array<double, 3> th{0, 0, 0};
     const double cost = fit(7, &th);
+    candidates.push_back({th, tau, cost});
     if (best_cost - cost > std::max(min_gain, 0.0)) {
       best_cost = cost;
       best = th;
       best_tau = tau;
     }
+  }
+  if (min_gain <= 0) {
+    // The low-frequency level q + 2σ²τ (what the offset and trend errors
+    // depend on) is poorly determined when τ is: among the candidates whose
+    // cost is within kProfileSlack of the best (≈ a 2σ region), keep the
+    // one with the largest level — an upper bound of the region rather
+    // than its most likely point (core/METHOD.md §4.1).
+    Candidate chosen{best, best_tau, best_cost};
+    for (const Candidate& c : candidates) {
+      if (c.cost <= best_cost + kProfileSlack && c.LowFrequency() > chosen.LowFrequency()) {
+        chosen = c;
+      }
+    }
+    best = chosen.theta;
+    best_tau = chosen.theta[2] > 0 ? chosen.tau : 0;
   }
   out.white_var = best[0];
   out.rw_q = best[1];
@@ -361,6 +389,25 @@ Eigen::MatrixXd ScoreCovariance(const BinnedAxis& a, const NoiseParams& np,
     for (Eigen::Index k = 0; k < kk; ++k) f.col(k) = g = rho * g + r.col(k);
     const Eigen::MatrixXd rf = r * f.transpose();
     s += np.gm_var * b * b * (rf + rf.transpose() - r * r.transpose());
+  }
+  return s;
+}
+
+Eigen::MatrixXd RotatedWalkCovariance(const BinnedAxis& bx, const BinnedAxis& by, double q,
+                                      double omega) {
+  const Eigen::Index kk = bx.bins(), p = bx.jsum().rows();
+  const double b = bx.width();
+  Eigen::MatrixXd s = Eigen::MatrixXd::Zero(p, p);
+  if (!(q > 0) || p == 0) return s;
+  Eigen::VectorXd m1 = Eigen::VectorXd::Zero(p), m2 = Eigen::VectorXd::Zero(p);
+  for (Eigen::Index k = kk - 1; k >= 0; --k) {
+    const double t = (double(k) + 0.5) * b;
+    const double c = std::cos(omega * t), sn = std::sin(omega * t);
+    // [Jx, Jy]·Φ(t): columns Jx c − Jy sn and Jx sn + Jy c.
+    m1 += bx.jsum().col(k) * c - by.jsum().col(k) * sn;
+    m2 += bx.jsum().col(k) * sn + by.jsum().col(k) * c;
+    const double dt = k == 0 ? b / 2 : b;
+    s += (q * dt) * (m1 * m1.transpose() + m2 * m2.transpose());
   }
   return s;
 }

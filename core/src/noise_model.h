@@ -81,6 +81,16 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain = 0);
 Eigen::MatrixXd ScoreCovariance(const BinnedAxis& a, const NoiseParams& n,
                                 const Eigen::MatrixXd& jtj);
 
+// Score covariance of a random walk of diffusion q per axis (isotropic)
+// whose increments are rotated by the oscillator: a rate disturbance at s
+// reaches the angles at t as Φ(t − s) = [[cos ω(t−s), sin ω(t−s)],
+// [−sin ω(t−s), cos ω(t−s)]] (the linearised servo kinematics), so
+//   S = q Σ_j Δt_j M_j M_jᵀ,  M_j = Σ_{k≥j} [ΣJx_k, ΣJy_k] Φ(t_k).
+// bx, by: the two axes on the same bins; omega in rad per time unit.
+// core/METHOD.md §4.2.
+Eigen::MatrixXd RotatedWalkCovariance(const BinnedAxis& bx, const BinnedAxis& by, double q,
+                                      double omega);
+
 // The sample variance s² of a residual series with noise `n` (a bare
 // BinnedAxis, params = 0): its expectation and Satterthwaite's equivalent
 // chi-square degrees of freedom ν = 2 E[s²]² / Var(s²). core/METHOD.md §5.2.
