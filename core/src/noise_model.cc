@@ -152,30 +152,29 @@ double GmIncrement(Eigen::Index m, double rho) {
   return s;
 }
 
-// Mean over valid pairs at lag m of −2 x_d·(U_{k+m} − U_k) + x_d·(Q_{k+m} − Q_k).
-double ProjectionTerm(const Eigen::MatrixXd& x, const Eigen::MatrixXd& u, const Eigen::MatrixXd& q,
-                      const Eigen::VectorXd& n, Eigen::Index m) {
+// Mean over valid pairs at lag m of x_d·(W_{k+m} − W_k), W = V X − 2U:
+// the projection part −2 x_dᵀ(U_{k+m} − U_k) + x_dᵀ V x_d of the pair.
+double ProjectionTerm(const Eigen::MatrixXd& x, const Eigen::MatrixXd& w, const Eigen::VectorXd& n,
+                      Eigen::Index m) {
   double s = 0;
   double pairs = 0;
+  const Eigen::Index p = x.rows();
   for (Eigen::Index k = 0; k + m < n.size(); ++k) {
     if (!(n(k) > 0 && n(k + m) > 0)) continue;
-    const auto xd = x.col(k + m) - x.col(k);
-    s += -2 * xd.dot(u.col(k + m) - u.col(k)) + xd.dot(q.col(k + m) - q.col(k));
+    const double* x1 = x.col(k + m).data();
+    const double* x0 = x.col(k).data();
+    const double* w1 = w.col(k + m).data();
+    const double* w0 = w.col(k).data();
+    for (Eigen::Index i = 0; i < p; ++i) s += (x1[i] - x0[i]) * (w1[i] - w0[i]);
     pairs += 1;
   }
   return pairs > 0 ? s / pairs : 0;
 }
 
-struct Term {
-  Eigen::MatrixXd u, q;  // U = AΣ and Q = V Xᵀ... stored as p × K
-};
-
-Term MakeTerm(const Projection& pr, Eigen::MatrixXd u) {
-  Term t;
+// W = (AΣAᵀ) X − 2 AΣ of one covariance term, from U = AΣ (p × K).
+Eigen::MatrixXd MakeTerm(const Projection& pr, const Eigen::MatrixXd& u) {
   const Eigen::MatrixXd v = u * pr.a().transpose();  // A Σ Aᵀ
-  t.q = v * pr.x();
-  t.u = std::move(u);
-  return t;
+  return v * pr.x() - 2 * u;
 }
 
 // Weighted non-negative least squares on three columns by enumerating the
@@ -258,7 +257,7 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
     if (lags.empty() || l != lags.back()) lags.push_back(l);
   }
   const Projection pr(a);
-  Term white, rw;
+  Eigen::MatrixXd white, rw;
   if (pr.p() > 0) {
     white = MakeTerm(pr, UWhite(pr.a(), n));
     rw = MakeTerm(pr, URandomWalk(pr.a(), b));
@@ -279,8 +278,8 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
     r.white = dw / pairs;
     r.rw = double(m) * b - b / 3;
     if (pr.p() > 0) {
-      r.white += ProjectionTerm(pr.x(), white.u, white.q, n, m);
-      r.rw += ProjectionTerm(pr.x(), rw.u, rw.q, n, m);
+      r.white += ProjectionTerm(pr.x(), white, n, m);
+      r.rw += ProjectionTerm(pr.x(), rw, n, m);
     }
     // Overlapping differences at lag m are correlated over m lags.
     r.dof = pairs / double(m);
@@ -326,14 +325,14 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
     }
   }
   double best_tau = 0;
-  for (double tau = kMinTauBins * b; tau <= kMaxTauSpans * double(kk) * b; tau *= kLagRatio) {
+  for (double tau = kMinTauBins * b; tau <= kMaxTauSpans * double(kk) * b; tau *= 2) {
     const double rho = std::exp(-b / tau);
-    Term gm;
+    Eigen::MatrixXd gm;
     if (pr.p() > 0) gm = MakeTerm(pr, UGaussMarkov(pr.a(), b, rho));
     for (std::size_t i = first_lag_row; i < rows.size(); ++i) {
       const Eigen::Index m = rows[i].lag;
       rows[i].gm = b * b * GmIncrement(m, rho);
-      if (pr.p() > 0) rows[i].gm += ProjectionTerm(pr.x(), gm.u, gm.q, n, m);
+      if (pr.p() > 0) rows[i].gm += ProjectionTerm(pr.x(), gm, n, m);
     }
     std::array<double, 3> th{0, 0, 0};
     const double cost = fit(7, &th);
