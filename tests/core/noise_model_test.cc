@@ -239,8 +239,10 @@ void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
 }
 
 TEST(NoiseCoverage, ServoDriftCoefficientsAndFrequency) {
-  for (const NoiseCase& c : kCases)
+  for (const NoiseCase& c : kCases) {
+    if (c.gm_sigma_arcsec_per_h > 0) continue;  // GaussMarkovDrift below
     ServoCoverage(c, kCiSeeds, kCiMinCoverageKey, kCiMinCoverageAny);
+  }
 }
 
 TEST(NoiseCoverage, ModelFormCurveParameters) {
@@ -251,7 +253,21 @@ TEST(NoiseCoverage, ModelFormCurveParameters) {
 }
 
 TEST(NoiseCoverage, ResidualStdInterval) {
-  for (const NoiseCase& c : kCases) ResidualStdCoverage(c, kCiSeeds, kCiMinCoverageAny);
+  for (const NoiseCase& c : kCases) {
+    if (c.gm_sigma_arcsec_per_h > 0) continue;  // GaussMarkovDrift below
+    ResidualStdCoverage(c, kCiSeeds, kCiMinCoverageAny);
+  }
+}
+
+// Gauss–Markov drift on its own: the drift coefficients meet the target;
+// ωd, σ and the residual-std interval fall short of it (core/METHOD.md §4.2
+// limitations) — this test states the target and fails until they do.
+TEST(NoiseCoverage, GaussMarkovDrift) {
+  for (const NoiseCase& c : kCases) {
+    if (c.gm_sigma_arcsec_per_h == 0) continue;
+    ServoCoverage(c, kCiSeeds, kCiMinCoverageKey, kCiMinCoverageAny);
+    ResidualStdCoverage(c, kCiSeeds, kCiMinCoverageAny);
+  }
 }
 
 TEST(NoiseCoverage, DISABLED_FullTable) {
