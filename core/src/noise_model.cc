@@ -343,7 +343,8 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
       best_tau = tau;
     }
   }
-  if (min_gain <= 0) {
+  // With selection, only once a drift term has passed the gate.
+  if (min_gain <= 0 || best[1] + best[2] > 0) {
     // The low-frequency level q + 2σ²τ (what the offset and trend errors
     // depend on) is poorly determined when τ is: among the candidates whose
     // cost is within kProfileSlack of the best (≈ a 2σ region), keep the
