@@ -259,9 +259,10 @@ TEST(NoiseCoverage, ResidualStdInterval) {
   }
 }
 
-// Gauss–Markov drift on its own: the drift coefficients meet the target;
-// ωd, σ and the residual-std interval fall short of it (core/METHOD.md §4.2
-// limitations) — this test states the target and fails until they do.
+// Gauss–Markov drift on its own: the drift coefficients and the
+// residual-std interval meet the target; ωd and σ fall short of it
+// (core/METHOD.md §4.2 limitations) — this test states the target and
+// fails until they do.
 TEST(NoiseCoverage, GaussMarkovDrift) {
   for (const NoiseCase& c : kCases) {
     if (c.gm_sigma_arcsec_per_h == 0) continue;
