@@ -17,7 +17,7 @@ constexpr double kCiLowerTail = 0.025;
 constexpr double kCiUpperTail = 0.975;
 // Bins of the evaluation window for its noise model and the law of s²
 // (core/METHOD.md §5.2): the quadratic form is summed over K² bin pairs.
-constexpr int kEvalNoiseBins = 512;
+constexpr int kEvalNoiseBins = 256;
 // A drift term of the residuals is kept only when it lowers the weighted
 // cost of the structure-function fit by this much (≈ a 3σ improvement):
 // ν of s² is very sensitive to a spurious walk (core/METHOD.md §5.2).
