@@ -94,7 +94,7 @@ TEST_F(ServiceTest, HttpBatchesWithDuplicatesConflictsGarbageAndAKill) {
   const std::string path = "/api/v1/runs/" + std::to_string(run) + "/samples";
 
   constexpr std::size_t kBatch = 5000, kOverlap = 100;
-  std::int64_t accepted = 0, duplicates = 0;
+  std::int64_t accepted = 0, duplicates = 0, stored_unanswered = 0;
   int batch_no = 0;
   for (std::size_t from = 0; from < lines.size(); from += kBatch, ++batch_no) {
     const std::size_t begin = from >= kOverlap ? from - kOverlap : 0;
@@ -139,11 +139,16 @@ TEST_F(ServiceTest, HttpBatchesWithDuplicatesConflictsGarbageAndAKill) {
     duplicates += j["duplicates"].get<std::int64_t>();
     if (batch_no != 3) {
       EXPECT_EQ(j["duplicates"], begin == from ? 0 : kOverlap) << "batch " << batch_no;
+    } else {
+      // Its first copy was committed (and never answered) if the kill came
+      // late: then its new samples come back as duplicates.
+      stored_unanswered = j["duplicates"].get<std::int64_t>() - static_cast<std::int64_t>(kOverlap);
     }
   }
-  // Every source sample was accepted exactly once over all batches; the
-  // retried batch counts as duplicates if its first copy was committed.
-  EXPECT_EQ(accepted, static_cast<std::int64_t>(lines.size()));
+  // Every source sample was accepted exactly once over all batches (the
+  // retried batch's first copy counted when it was committed), and stored.
+  EXPECT_EQ(accepted + stored_unanswered, static_cast<std::int64_t>(lines.size()));
+  EXPECT_EQ(StoredSamples(run), static_cast<std::int64_t>(lines.size()));
   EXPECT_GE(duplicates, static_cast<std::int64_t>(kOverlap * (lines.size() / kBatch)));
   // A clean batch of already stored samples: 200, all duplicates.
   auto again =

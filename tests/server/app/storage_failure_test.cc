@@ -54,6 +54,18 @@ Sample SampleAt(std::int64_t i) {
                 -kAngleStepDeg * static_cast<double>(i % 777)};
 }
 
+// Samples [0, n) as a feed source series.
+core::Series SeriesOf(int n) {
+  core::Series series;
+  for (int i = 0; i < n; ++i) {
+    const Sample s = SampleAt(i);
+    series.t_s.push_back(s.t_s);
+    series.theta_x_deg.push_back(s.theta_x_deg);
+    series.theta_y_deg.push_back(s.theta_y_deg);
+  }
+  return series;
+}
+
 // Polls `cond` until it holds or `timeout` passes.
 template <typename F>
 bool WaitFor(F cond, std::chrono::milliseconds timeout) {
@@ -289,14 +301,7 @@ TEST_F(StorageFailureTest, TcpBatchIsRetriedNotRejected) {
 TEST_F(StorageFailureTest, FeedRidesOutADiskFullEpisode) {
   StartIngest();
   constexpr int kSamples = 20000;
-  core::Series series;
-  for (int i = 0; i < kSamples; ++i) {
-    const Sample s = SampleAt(i);
-    series.t_s.push_back(s.t_s);
-    series.theta_x_deg.push_back(s.theta_x_deg);
-    series.theta_y_deg.push_back(s.theta_y_deg);
-  }
-  SeriesLineSource source(series);
+  SeriesLineSource source(SeriesOf(kSamples));
   FeedOptions o;
   o.host = "127.0.0.1";
   o.port = port_;
@@ -328,14 +333,7 @@ TEST_F(StorageFailureTest, HelloThatNeedsAWriteIsRefusedForNowAndRetried) {
   // Fill the WAL's free frames first, so the run creation needs new space.
   (void)Insert(0, 5000);
   ASSERT_TRUE(writer_->degraded());
-  core::Series series;
-  for (int i = 0; i < 100; ++i) {
-    const Sample s = SampleAt(i);
-    series.t_s.push_back(s.t_s);
-    series.theta_x_deg.push_back(s.theta_x_deg);
-    series.theta_y_deg.push_back(s.theta_y_deg);
-  }
-  SeriesLineSource source(series);
+  SeriesLineSource source(SeriesOf(100));
   FeedOptions o;
   o.host = "127.0.0.1";
   o.port = port_;
@@ -370,11 +368,7 @@ TEST_F(StorageFailureTest, HelloThatNeedsAWriteIsRefusedForNowAndRetried) {
 // the reason: it is no storage failure, so the feed does not wait it out.
 TEST_F(StorageFailureTest, HelloWithAnInvalidSerialIsRefusedWithTheReason) {
   StartIngest();
-  core::Series series;
-  series.t_s = {kT0};
-  series.theta_x_deg = {0.0};
-  series.theta_y_deg = {0.0};
-  SeriesLineSource source(series);
+  SeriesLineSource source(SeriesOf(1));
   FeedOptions o;
   o.host = "127.0.0.1";
   o.port = port_;
@@ -409,14 +403,7 @@ TEST_F(StorageFailureTest, FeedRetriesWhenTheConnectionCapIsReached) {
     squatters.push_back(fd);
   }
   ASSERT_TRUE(WaitFor([&] { return metrics_.ingest_connections.value() == 2; }, 2s));
-  core::Series series;
-  for (int i = 0; i < 50; ++i) {
-    const Sample s = SampleAt(i);
-    series.t_s.push_back(s.t_s);
-    series.theta_x_deg.push_back(s.theta_x_deg);
-    series.theta_y_deg.push_back(s.theta_y_deg);
-  }
-  SeriesLineSource source(series);
+  SeriesLineSource source(SeriesOf(50));
   FeedOptions o;
   o.host = "127.0.0.1";
   o.port = port_;
