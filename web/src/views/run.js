@@ -485,7 +485,7 @@ export function renderRun(root, { id }, ctx) {
         ['α2 (°)', se(mi, 'alpha2_deg'), 'β2 (°)', se(mo, 'beta2_deg')],
         ['φ1 (rad)', se(mi, 'phi_rad'), 'φ2 (rad)', se(mo, 'phi_rad')],
       ], 'data coeffs'),
-      h('p', { class: 'muted small' }, 'θx = α0 + α1 t + α2 e^{σt} sin(ωd t + φ1), θy = β0 + β1 t + β2 e^{σt} cos(ωd t + φ2); ± standard errors (HAC).'));
+      h('p', { class: 'muted small' }, 'θx = α0 + α1 t + α2 e^{σt} sin(ωd t + φ1), θy = β0 + β1 t + β2 e^{σt} cos(ωd t + φ2); ± standard errors under the noise model identified from the fit residuals (white, ARW, Gauss–Markov).'));
 
     const d = fit.drift || {};
     clear(el.drift).append(dataTable(['', 'inner', '', 'outer'], [
@@ -525,7 +525,6 @@ export function renderRun(root, { id }, ctx) {
         ['Converged', dg.converged === undefined ? '—' : (dg.converged ? `yes, ${dg.iterations} iterations` : 'no')],
         ['Start', dg.initialisation || '—'],
         ['Condition number', fmtNum(dg.condition_number, 4)],
-        ['HAC bandwidth', Number.isFinite(dg.hac_bandwidth_s) ? `${fmtNum(dg.hac_bandwidth_s, 3)} s` : '—'],
         ['FFT ωd / ωe', Number.isFinite(dg.fft_omega_d_rad_s) ? fmtNum(dg.fft_omega_d_rad_s / SIDEREAL_RAD_S, 6) : '—'],
         ['Software', fit.software ? `${fit.software.name} ${fit.software.version}` : '—'],
       ]));
