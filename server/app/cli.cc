@@ -735,7 +735,7 @@ int RunBackup(BackupArgs a) {
   return kExitOk;
 }
 
-// `servodrift check [--db PATH] [--full]` (see server/db_check.h).
+// `servodrift check [--db PATH] [--full]` (see storage/db_check.h).
 struct CheckArgs {
   std::string db;
   bool full = false;

@@ -1,4 +1,4 @@
-// Corruption checks of the service database (see server/db_check.h).
+// Corruption checks of the service database (see storage/db_check.h).
 #include "storage/db_check.h"
 
 #include <sqlite3.h>

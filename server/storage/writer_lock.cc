@@ -1,4 +1,4 @@
-// One writer per database file (see server/writer_lock.h).
+// One writer per database file (see storage/writer_lock.h).
 #include "storage/writer_lock.h"
 
 #include <fcntl.h>
