@@ -471,6 +471,7 @@ constexpr int kPowerCuts = 300;
 constexpr int kBatchesPerCut = 8;
 constexpr int kMaxBatchSamples = 100;
 constexpr int kWalCheckpointPages = 8;
+constexpr auto kCommitWait = 30s;
 // At least this many samples a cut on average must end acknowledged, or the
 // cuts fell mostly before anything could be (a vacuous pass).
 constexpr std::size_t kMinAckedPerCut = 20;
@@ -511,9 +512,7 @@ TEST(PowerCutTest, EveryAcknowledgedSampleSurvivesHundredsOfCuts) {
       vfs.CrashAfter(std::uniform_int_distribution<std::uint64_t>(0, ops_per_round)(rng));
     }
     auto writer = std::make_unique<IngestWriter>(std::move(store).value());
-    std::mutex mu;
-    std::vector<Sample> acked_now;
-    std::atomic<int> outstanding{0};
+    std::vector<Sample> acked_now;  // written by the writer thread, read after Stop
     for (int b = 0; b < kBatchesPerCut; ++b) {
       const int n = std::uniform_int_distribution<int>(1, kMaxBatchSamples)(rng);
       auto batch = std::make_shared<std::vector<Sample>>();
@@ -521,23 +520,24 @@ TEST(PowerCutTest, EveryAcknowledgedSampleSurvivesHundredsOfCuts) {
       for (int i = 0; i < n; ++i) batch->push_back(SampleAt(next_index++));
       if (next_index > 50 && b % 4 == 3) batch->push_back(SampleAt(next_index - 50));
       auto result = std::make_shared<std::optional<core::Result<InsertResult>>>();
-      ++outstanding;
+      std::promise<void> done;
+      std::future<void> committed = done.get_future();
       ASSERT_TRUE(writer->TrySubmit(
           [batch, result, run](Store& s) { result->emplace(s.InsertSamples(run, *batch)); },
           [&, batch, result](const Status& c) {
             // A commit counts as acknowledged only if it returned while the
             // power was on: its syncs all happened before the cut.
             if (c && *result && **result && !vfs.frozen()) {
-              std::lock_guard lock(mu);
               acked_now.insert(acked_now.end(), batch->begin(), batch->end());
             }
-            --outstanding;
+            done.set_value();
           },
           batch->size()));
-      std::this_thread::sleep_for(1ms);  // mostly one group commit per batch
+      // One group commit per batch, whatever the machine's speed, so the file
+      // operations of a round (where the cut falls) are the same every round.
+      ASSERT_EQ(committed.wait_for(kCommitWait), std::future_status::ready);
     }
-    writer->Stop();  // what runs after the cut goes nowhere
-    ASSERT_EQ(outstanding.load(), 0);
+    writer->Stop();
     writer.reset();  // closes the database (its last writes go nowhere either)
     const bool crashed = vfs.frozen();
     vfs.Freeze();  // a cut after the last batch if the countdown did not reach 0
