@@ -77,7 +77,7 @@ struct Metrics {
   Counter scheduled_fits_failed;
   Counter scheduled_insufficient_data;
   Gauge jobs_queued;
-  // Storage (server/ingest_writer.h): 1 while the writer is degraded.
+  // Storage (storage/ingest_writer.h): 1 while the writer is degraded.
   Gauge storage_degraded;
 
   // Counts one storage failure met by the writer, by kind ("full", "ioerr",

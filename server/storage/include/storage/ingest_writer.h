@@ -17,7 +17,7 @@
 // failed BEGIN or COMMIT fails every job of the group with that error; a
 // failure met inside a job (its own savepoint rolled back) is that job's
 // result. Either way the callers answer "retry" — TCP: the batch is kept and
-// retried with backoff, the client told {"busy":…} (server/ingest_protocol.h);
+// retried with backoff, the client told {"busy":…} (wire/ingest_protocol.h);
 // HTTP: 503 storage_unavailable with Retry-After — and nothing is acked. If
 // SQLite rolls back the whole group transaction after such an error, the
 // jobs still to run are not run in autocommit: they fail with the error too.

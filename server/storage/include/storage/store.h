@@ -454,7 +454,7 @@ class Store {
   // Opens (creating if needed) the database at `path` (or ":memory:"), with
   // WAL, the requested synchronous mode, foreign keys, and applies pending
   // migrations. A file database is locked for this writer first
-  // (server/writer_lock.h): while the Store lives, another Store::Open of
+  // (storage/writer_lock.h): while the Store lives, another Store::Open of
   // the same file fails with "database_in_use" naming the holder.
   static core::Result<std::unique_ptr<Store>> Open(const std::string& path,
                                                    const StoreOptions& options = {});
