@@ -1,4 +1,4 @@
-// HTTP API handlers (see api/api.h, issue 3 §4).
+// HTTP API handlers (see api/api.h; the routes in server/ARCHITECTURE.md).
 #include "api/api.h"
 
 #include <spdlog/spdlog.h>

@@ -695,6 +695,13 @@ int RunFit(FitArgs a) {
   return any_error ? kExitData : kExitOk;
 }
 
+// The database of `backup` and `check` without --db: $SERVODRIFT_DB, else
+// serve's default.
+std::string DefaultDbPath() {
+  const char* env = std::getenv("SERVODRIFT_DB");
+  return env != nullptr && *env != 0 ? env : "./var/servodrift.db";
+}
+
 }  // namespace
 
 // `servodrift backup DEST [--db PATH]` (see storage/backup.h).
@@ -716,10 +723,7 @@ CLI::App* AddBackup(CLI::App& app, BackupArgs& a) {
 }
 
 int RunBackup(BackupArgs a) {
-  if (a.db.empty()) {
-    const char* env = std::getenv("SERVODRIFT_DB");
-    a.db = env != nullptr && *env != 0 ? env : "./var/servodrift.db";
-  }
+  if (a.db.empty()) a.db = DefaultDbPath();
   if (!std::filesystem::exists(a.db)) {
     std::fprintf(stderr, "servodrift backup: no database at %s\n", a.db.c_str());
     return kExitData;
@@ -754,10 +758,7 @@ CLI::App* AddCheck(CLI::App& app, CheckArgs& a) {
 }
 
 int RunCheck(CheckArgs a) {
-  if (a.db.empty()) {
-    const char* env = std::getenv("SERVODRIFT_DB");
-    a.db = env != nullptr && *env != 0 ? env : "./var/servodrift.db";
-  }
+  if (a.db.empty()) a.db = DefaultDbPath();
   if (!std::filesystem::exists(a.db)) {
     std::fprintf(stderr, "servodrift check: no database at %s\n", a.db.c_str());
     return kExitData;
