@@ -164,6 +164,29 @@ class StorageFailureTest : public ::testing::Test {
     port_ = bound->port;
   }
 
+  // Feed options for the listener: the run by its token, or table T1 with
+  // gyro `gyro` by the table's token; 30 s to connect.
+  FeedOptions FeedToRun() const {
+    FeedOptions o = FeedToListener();
+    o.hello.run = run_;
+    o.hello.token = run_token_;
+    return o;
+  }
+  FeedOptions FeedToTable(const std::string& gyro) const {
+    FeedOptions o = FeedToListener();
+    o.hello.table = "T1";
+    o.hello.gyro = gyro;
+    o.hello.token = table_token_;
+    return o;
+  }
+  FeedOptions FeedToListener() const {
+    FeedOptions o;
+    o.host = "127.0.0.1";
+    o.port = port_;
+    o.connect_timeout = 30s;
+    return o;
+  }
+
   // Submits one batch of samples [from, from + n) and waits for its outcome.
   core::Result<InsertResult> Insert(std::int64_t from, std::int64_t n) {
     std::vector<Sample> batch;
@@ -302,12 +325,7 @@ TEST_F(StorageFailureTest, FeedRidesOutADiskFullEpisode) {
   StartIngest();
   constexpr int kSamples = 20000;
   SeriesLineSource source(SeriesOf(kSamples));
-  FeedOptions o;
-  o.host = "127.0.0.1";
-  o.port = port_;
-  o.hello.run = run_;
-  o.hello.token = run_token_;
-  o.connect_timeout = 30s;
+  FeedOptions o = FeedToRun();
   vfs_.SetDiskFull(true);
   // The episode lasts kEpisode from the first failure the writer meets.
   std::thread clear([&] {
@@ -334,13 +352,7 @@ TEST_F(StorageFailureTest, HelloThatNeedsAWriteIsRefusedForNowAndRetried) {
   (void)Insert(0, 5000);
   ASSERT_TRUE(writer_->degraded());
   SeriesLineSource source(SeriesOf(100));
-  FeedOptions o;
-  o.host = "127.0.0.1";
-  o.port = port_;
-  o.hello.table = "T1";
-  o.hello.gyro = "G-NEW";
-  o.hello.token = table_token_;
-  o.connect_timeout = 30s;
+  FeedOptions o = FeedToTable("G-NEW");
   struct Notices : FeedObserver {
     void OnNotice(const std::string& text) override {
       std::lock_guard lock(mu);
@@ -369,13 +381,7 @@ TEST_F(StorageFailureTest, HelloThatNeedsAWriteIsRefusedForNowAndRetried) {
 TEST_F(StorageFailureTest, HelloWithAnInvalidSerialIsRefusedWithTheReason) {
   StartIngest();
   SeriesLineSource source(SeriesOf(1));
-  FeedOptions o;
-  o.host = "127.0.0.1";
-  o.port = port_;
-  o.hello.table = "T1";
-  o.hello.gyro = "G\x01";
-  o.hello.token = table_token_;
-  o.connect_timeout = 30s;
+  FeedOptions o = FeedToTable("G\x01");
   const auto t0 = std::chrono::steady_clock::now();
   const FeedSummary s = RunFeed(o, source);
   ASSERT_TRUE(s.error);
@@ -404,11 +410,7 @@ TEST_F(StorageFailureTest, FeedRetriesWhenTheConnectionCapIsReached) {
   }
   ASSERT_TRUE(WaitFor([&] { return metrics_.ingest_connections.value() == 2; }, 2s));
   SeriesLineSource source(SeriesOf(50));
-  FeedOptions o;
-  o.host = "127.0.0.1";
-  o.port = port_;
-  o.hello.run = run_;
-  o.hello.token = run_token_;
+  FeedOptions o = FeedToRun();
   o.connect_timeout = 20s;
   const FeedSummary s = RunFeed(o, source);
   EXPECT_FALSE(s.error) << s.error->message;
