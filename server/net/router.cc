@@ -232,7 +232,18 @@ void Router::Add(Route route) {
 
 std::optional<std::size_t> Router::Match(const Request& req, PathParams& params,
                                          std::vector<std::string>& allow) const {
-  const std::vector<std::string> segs = SplitPath(req.path);
+  // Segments are split before they are decoded, so a path parameter may hold
+  // an encoded '/' ("%2F"): a gyro serial "ESG/0101" is
+  // /api/v1/gyros/ESG%2F0101. Requests built without a target split the
+  // decoded path.
+  std::vector<std::string> segs;
+  if (req.target.empty()) {
+    segs = SplitPath(req.path);
+  } else {
+    const std::string_view raw = std::string_view(req.target).substr(0, req.target.find('?'));
+    segs = SplitPath(raw);
+    for (std::string& seg : segs) seg = PercentDecode(seg, false);
+  }
   for (std::size_t i = 0; i < routes_.size(); ++i) {
     const std::vector<std::string>& pat = segments_[i];
     if (pat.size() != segs.size()) continue;

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -287,6 +288,46 @@ std::optional<std::string> ValidateName(std::string_view what, std::string_view 
     i += len;
   }
   return std::nullopt;
+}
+
+// Largest metadata object of a run (bytes of its JSON text) and deepest
+// nesting: metadata is the operator's notes (operator, rig, firmware…), not
+// a place for data.
+constexpr std::size_t kMaxMetadataBytes = 16 * 1024;
+constexpr int kMaxMetadataDepth = 8;
+
+// Why `metadata_json` cannot be a run's metadata, or nullopt: a JSON object
+// of at most kMaxMetadataBytes whose keys, at every depth, are names in the
+// sense of ValidateName ("metadata key '…'" in the message).
+std::optional<std::string> ValidateMetadata(std::string_view metadata_json) {
+  if (metadata_json.empty()) return std::nullopt;  // stored as {}
+  if (metadata_json.size() > kMaxMetadataBytes) {
+    return "metadata is longer than " + std::to_string(kMaxMetadataBytes) + " bytes";
+  }
+  const auto j = nlohmann::json::parse(metadata_json, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded() || !j.is_object()) return std::string("metadata is not a JSON object");
+  std::optional<std::string> bad;
+  const std::function<void(const nlohmann::json&, int)> walk = [&](const nlohmann::json& v,
+                                                                   int depth) {
+    if (bad) return;
+    if (v.is_structured() && depth > kMaxMetadataDepth) {
+      bad = "metadata is nested deeper than " + std::to_string(kMaxMetadataDepth) + " levels";
+      return;
+    }
+    if (v.is_object()) {
+      for (const auto& [k, child] : v.items()) {
+        if (auto why = ValidateName("metadata key", k)) {
+          bad = *why;
+          return;
+        }
+        walk(child, depth + 1);
+      }
+    } else if (v.is_array()) {
+      for (const auto& child : v) walk(child, depth + 1);
+    }
+  };
+  walk(j, 1);
+  return bad;
 }
 
 }  // namespace
@@ -1390,6 +1431,7 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
   if (!(p.min_coverage >= 0 && p.min_coverage <= 1)) {
     return core::Error{"invalid_argument", "plan min_coverage must be within [0, 1]"};
   }
+  if (auto bad = ValidateMetadata(spec.metadata_json)) return core::Error{"invalid_argument", *bad};
   DropTailsIfStale();
   auto scope = WriteScope::Open(db_);
   if (!scope.ok()) return scope.error();

@@ -328,6 +328,12 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   ASSERT_EQ(gyro.status, 200) << gyro.body;
   EXPECT_EQ(Body(gyro)["runs"][0]["fits"].size(), 1u);
   EXPECT_EQ(Call("GET", "/api/v1/gyros/NOPE", "", "").status, 404);
+  // A serial with '/' is addressed percent-encoded.
+  MakeRun("ESG/0101");
+  Response slash = Call("GET", "/api/v1/gyros/ESG%2F0101", "", "");
+  ASSERT_EQ(slash.status, 200) << slash.body;
+  EXPECT_EQ(Body(slash)["serial"], "ESG/0101");
+  EXPECT_EQ(Body(slash)["runs"].size(), 1u);
 
   // A window that is too short is 422, not a crash; bad windows 400.
   Response shortw =

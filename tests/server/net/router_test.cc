@@ -90,6 +90,21 @@ TEST_F(RouterTest, DispatchesWithParamsAndQuery) {
   EXPECT_EQ(router_.Call(Req("GET", "/healthz/")).status, 200);
 }
 
+// A parameter may hold an encoded '/': segments are split before decoding, so
+// /runs/ESG%2F01 is the one-segment id "ESG/01" (an unencoded slash is two
+// segments and matches no route).
+TEST_F(RouterTest, EncodedSlashStaysInsideItsParameter) {
+  Response r = router_.Call(Req("GET", "/api/v1/runs/ESG%2F01", kRead));
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_EQ(json::parse(r.body)["params"]["id"], "ESG/01");
+  r = router_.Call(Req("GET", "/api/v1/fits/a%2Fb%20c/residuals", kRead));
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_EQ(json::parse(r.body)["params"]["fid"], "a/b c");
+  EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs/ESG/01", kRead)).status, 404);
+  // Literal segments are compared decoded.
+  EXPECT_EQ(router_.Call(Req("GET", "/%68ealthz")).status, 200);
+}
+
 TEST_F(RouterTest, UnknownPathIs404JsonError) {
   Response r = router_.Call(Req("GET", "/api/v1/nothing"));
   EXPECT_EQ(r.status, 404);

@@ -252,6 +252,42 @@ TEST(Store, NamesAndSerialsRefuseControlCharactersAndOverlongText) {
   EXPECT_TRUE(store->GetOrCreateGyro("ESG/0101", "ESG-2").ok());
 }
 
+// Metadata keys are names too (at every depth); the object is bounded in size
+// and depth, and must be an object.
+TEST(Store, RunMetadataKeysAreNamesAndTheObjectIsBounded) {
+  auto store = OpenStore(":memory:");
+  ASSERT_TRUE(store->CreateTable("T1", 10).ok());
+  RunSpec spec;
+  spec.table_name = "T1";
+  spec.gyro_serial = "G-1";
+  const auto refused = [&](const std::string& metadata, const std::string& why) {
+    spec.metadata_json = metadata;
+    auto r = store->CreateRun(spec);
+    if (r.ok()) return ::testing::AssertionFailure() << metadata << " was accepted";
+    if (r.error().code != "invalid_argument" || r.error().message.find(why) == std::string::npos) {
+      return ::testing::AssertionFailure() << r.error().code << ": " << r.error().message;
+    }
+    return ::testing::AssertionSuccess();
+  };
+  EXPECT_TRUE(refused(R"({"op\u0000x": 1})", "metadata key contains a control character"));
+  EXPECT_TRUE(refused(R"({"rig": {"a\tb": 1}})", "metadata key contains a control character"));
+  EXPECT_TRUE(refused(R"({"list": [{"\u0085": 1}]})", "metadata key contains a control"));
+  EXPECT_TRUE(refused(R"({"": 1})", "metadata key is empty"));
+  EXPECT_TRUE(refused("{\"" + std::string(129, 'k') + "\": 1}", "longer than 128 bytes"));
+  EXPECT_TRUE(refused("[1, 2]", "not a JSON object"));
+  EXPECT_TRUE(refused("{nope", "not a JSON object"));
+  EXPECT_TRUE(refused(R"({"a":[[[[[[[[[1]]]]]]]]]})", "nested deeper than 8"));
+  EXPECT_TRUE(refused("{\"notes\": \"" + std::string(16 * 1024, 'x') + "\"}", "longer than"));
+  // Values may hold any text; keys at the limit and nesting at the limit pass.
+  spec.metadata_json = "{\"" + std::string(128, 'k') +
+                       R"(": "line 1\nline 2", "rig": {"firmware": "4.2/7", "a": [[[[[[1]]]]]]}})";
+  auto ok = store->CreateRun(spec);
+  ASSERT_TRUE(ok.ok()) << ok.error().message;
+  auto run = store->reader().GetRun(ok->id);
+  ASSERT_TRUE(run.ok());
+  EXPECT_EQ(run->metadata_json, spec.metadata_json);
+}
+
 TEST(Store, GyrosAreCreatedImplicitlyAndKeepTheirModel) {
   auto store = OpenStore(":memory:");
   auto g = store->GetOrCreateGyro("S1");

@@ -98,8 +98,10 @@ enum class Auth { kOpen, kRead, kAdmin, kRunToken };
 const char* AuthName(Auth a);  // "open" / "read" / "admin" / "run_token"
 
 struct Route {
-  std::string method;   // upper-case
-  std::string pattern;  // "/api/v1/runs/{id}": literal segments and {name} params
+  std::string method;  // upper-case
+  // "/api/v1/runs/{id}": literal segments and {name} params, matched segment by
+  // segment on the encoded path and then decoded (a param may hold "%2F").
+  std::string pattern;
   Auth auth = Auth::kOpen;
   std::string summary;  // OpenAPI summary
   Handler handler;

@@ -164,8 +164,10 @@ struct RunSpec {
   std::string gyro_model;   // optional; sets the model if the gyro has none
   std::string table_name;   // required; must exist ("not_found")
   TestPlan plan;
-  std::string limits_json = "{}";    // stored verbatim (caller validates JSON)
-  std::string metadata_json = "{}";  // stored verbatim
+  std::string limits_json = "{}";  // stored verbatim (caller validates JSON)
+  // A JSON object of at most 16 KiB, nested at most 8 deep, whose keys are
+  // 1..128 bytes of UTF-8 without control characters ("invalid_argument").
+  std::string metadata_json = "{}";
 };
 
 struct CreatedRun {
