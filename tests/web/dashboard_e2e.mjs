@@ -5,7 +5,7 @@
 // chromium driven by playwright-core. Checks: the runs list shows both runs (and filters); the
 // run page draws its plots with data (series-colour pixels on the canvases, not just axes); the
 // live plot advances as samples arrive, pushed over the event stream without polling; the
-// report link opens the HTML report; the gyro and reports pages render; the page makes no
+// report link opens the HTML report; the gyro and reports pages render (a serial with '/' too); the page makes no
 // request off its own origin and logs no console error. Screenshots: tests/artifacts/web/.
 //
 //   (cd web && npm ci && npm run build) && node tests/web/dashboard_e2e.mjs
@@ -151,9 +151,9 @@ async function main() {
     reportId = rep.id;
     check(Number.isInteger(reportId), `POST /api/v1/reports: no id in ${JSON.stringify(rep).slice(0, 200)}`);
     run(['simulate', '--days', '3', '--rate-hz', '1', '--seed', '12', '--live', '--speed', String(LIVE_SPEED),
-      '--server', ingest, '--table', 'E2E-T2', '--gyro', 'E2E-200', '--token', tok2], { name: 'live simulate' });
+      '--server', ingest, '--table', 'E2E-T2', '--gyro', 'E2E/200', '--token', tok2], { name: 'live simulate' });
     live = await waitFor('the live run to have samples', async () => {
-      const r = await runOf('E2E-200');
+      const r = await runOf('E2E/200');
       return r && r.samples > 0 ? r : null;
     }, { timeoutMs: 20000 });
     log(`live run #${live.id} streaming at ${LIVE_SPEED}× real time`);
@@ -206,7 +206,7 @@ async function main() {
     check((await row.innerText()).includes('E2E-100'), `run #${complete.id}: row lacks the gyro serial`);
     check(await row.locator('.progress').count() === 1, 'no progress bar in the run row');
     const liveRow = await page.locator(`tr[data-run="${live.id}"]`).innerText();
-    check(liveRow.includes('E2E-200') && /warming up|fitting|evaluating|waiting/i.test(liveRow), `live run row: ${liveRow}`);
+    check(liveRow.includes('E2E/200') && /warming up|fitting|evaluating|waiting/i.test(liveRow), `live run row: ${liveRow}`);
     await shot('runs.png');
     await page.locator('input[name="gyro"]').fill('E2E-100');
     await waitFor('the gyro filter to leave only the runs of E2E-100', async () => {
@@ -308,6 +308,15 @@ async function main() {
     check(rows[0].includes(`#${complete.id}`) && rows[1].includes(`#${earlier.id}`), `campaign rows (newest first): ${JSON.stringify(rows)}`);
     check(rows.every((r) => /pass|marginal|fail/i.test(r)), `campaign rows lack verdicts: ${JSON.stringify(rows)}`);
     await shot('gyro.png');
+  });
+  await step("a serial with '/' has a working gyro page (percent-encoded in the route)", async () => {
+    await page.goto(`${base}#/gyros/${encodeURIComponent('E2E/200')}`);
+    await waitFor('the gyro page of E2E/200 to load its run', () => dbg(page, () => {
+      const g = window.__dashboard.gyro;
+      return g && g.serial === 'E2E/200' && g.runs === 1;
+    }));
+    const rows = await page.locator('#gyro-campaigns tbody tr').allInnerTexts();
+    check(rows.length === 1 && rows[0].includes(`#${live.id}`), `campaign rows of E2E/200: ${JSON.stringify(rows)}`);
   });
 
   await step('no console errors, uncaught exceptions or off-origin requests', async () => {
