@@ -96,7 +96,11 @@ class Server:
                 time.sleep(0.005)
         return None
 
-    def kill_and_restart(self):
+    def kill_and_restart(self, between_attempts=lambda: None):
+        """SIGKILL, then start again until it answers; `between_attempts` is
+        called after each failed start (the soak ends a disk-full episode
+        there, so a server that cannot start on a full disk gets its space
+        back)."""
         self.proc.send_signal(signal.SIGKILL)
         self.proc.wait()
         t0 = time.monotonic()
@@ -108,6 +112,7 @@ class Server:
             if self.proc.poll() is None:
                 self.proc.kill()
                 self.proc.wait()
+            between_attempts()
             time.sleep(0.5)
         self.restart_ms.append((time.monotonic() - t0) * 1000)
 
@@ -135,6 +140,28 @@ def http(server, method, path, body=None, timeout=30):
         return e.code, e.read()
     except OSError:
         return 0, b""
+
+
+def metric_sum(text, name):
+    """Sum of every series of a Prometheus metric in /metrics text."""
+    return sum(float(line.split()[-1]) for line in text.decode(errors="replace").splitlines()
+               if line.startswith(name + "{") or line.startswith(name + " "))
+
+
+def fill(directory, path):
+    """Takes every free byte of the file system of `directory` with `path`."""
+    vfs = os.statvfs(directory)
+    with open(path, "wb", buffering=0) as f:
+        try:
+            os.posix_fallocate(f.fileno(), 0, vfs.f_bavail * vfs.f_frsize)
+        except OSError:
+            pass
+        try:  # a file system may keep a few blocks back: write until full
+            while True:
+                f.write(b"\0" * (1 << 20))
+                f.flush()
+        except OSError:
+            pass
 
 
 def parse_rows(text):
@@ -243,7 +270,7 @@ def main():
 
         reads = {"ok": [], "unavailable": 0, "unreachable": 0, "other": 0}
         reports = {"ok": 0, "unavailable": 0, "unreachable": 0, "other": 0}
-        episode = {"readyz_503": 0, "readyz_checks": 0}
+        episode = {"readyz_503": 0, "readyz_checks": 0, "storage_errors": 0.0}
         lock = threading.Lock()
 
         def reader(seed):
@@ -287,40 +314,42 @@ def main():
         t_start = time.monotonic()
         next_kill = t_start + a.kill_every
         disk_full_at = t_start + duration / 2 if mounted else None
+        filler = os.path.join(disk, "filler")
+        full_until = None  # while the disk is full: when it ends
+
+        def end_episode():
+            nonlocal full_until
+            if full_until is not None and time.monotonic() >= full_until:
+                os.remove(filler)
+                full_until = None
+
+        next_probe = 0.0
         kills = 0
         while time.monotonic() - t_start < duration:
             now = time.monotonic()
             if disk_full_at is not None and now >= disk_full_at:
                 disk_full_at = None
-                filler = os.path.join(disk, "filler")
-                vfs = os.statvfs(disk)
-                with open(filler, "wb") as f:
-                    try:
-                        os.posix_fallocate(f.fileno(), 0, vfs.f_bavail * vfs.f_frsize)
-                    except OSError:
-                        pass
-                    # tmpfs may keep a few pages back: write until it is full.
-                    try:
-                        while True:
-                            f.write(b"\0" * (1 << 20))
-                            f.flush()
-                    except OSError:
-                        pass
+                fill(disk, filler)
+                full_until = now + a.disk_full_s
                 print(f"  disk full at {now - t_start:.0f} s for {a.disk_full_s:.0f} s")
-                t_full = time.monotonic()
-                while time.monotonic() - t_full < a.disk_full_s:
-                    st, _ = http(server, "GET", "/readyz", timeout=5)
-                    episode["readyz_checks"] += 1
-                    episode["readyz_503"] += st == 503
-                    time.sleep(1)
-                os.remove(filler)
-                continue
-            if now >= next_kill:
-                server.kill_and_restart()
+            elif full_until is not None and now >= full_until:
+                end_episode()
+            elif full_until is not None and now >= next_probe:
+                # The state the server shows while the disk is full.
+                next_probe = now + 1
+                st, _ = http(server, "GET", "/readyz", timeout=5)
+                _, m = http(server, "GET", "/metrics", timeout=5)
+                episode["readyz_checks"] += 1
+                episode["readyz_503"] += st == 503
+                episode["storage_errors"] = max(episode["storage_errors"], metric_sum(
+                    m, "servodrift_storage_errors_total"))
+            elif now >= next_kill:
+                # Kills go on during the episode: a restart on a full disk.
+                server.kill_and_restart(end_episode)
                 kills += 1
                 next_kill += a.kill_every
-                continue
-            time.sleep(0.05)
+            else:
+                time.sleep(0.05)
 
         stop.set()
         for t in threads:
@@ -363,9 +392,6 @@ def main():
             altered += sum(1 for key, v in src.items()
                            if key in got and (abs(got[key][0] - v[0]) > 5e-10 or
                                               abs(got[key][1] - v[1]) > 5e-10))
-        st, metrics = http(server, "GET", "/metrics")
-        storage_errors = sum(float(line.split()[-1]) for line in metrics.decode().splitlines()
-                             if line.startswith("servodrift_storage_errors_total"))
         server.stop()
         check = subprocess.run([binary, "check", "--db", server.db, "--full"],
                                capture_output=True, text=True)
@@ -379,7 +405,7 @@ def main():
             "failed_starts": server.failed_starts,
             "disk_full_episode": mounted, "disk_full_s": a.disk_full_s if mounted else 0,
             "readyz_503_during_episode": f"{episode['readyz_503']}/{episode['readyz_checks']}",
-            "storage_errors_total": storage_errors,
+            "storage_errors_during_episode": episode["storage_errors"],
             "drain_s": round(drain_s, 1), "feed_exit_codes": feed_rc,
             "lost": lost, "doubled": doubled, "altered": altered, "extra": extra,
             "reports": reports,
@@ -405,7 +431,7 @@ def main():
         if mounted:
             print(f"  disk full {a.disk_full_s:.0f} s: /readyz 503 in "
                   f"{result['readyz_503_during_episode']} checks, storage errors counted "
-                  f"{storage_errors:.0f} (since the last restart)")
+                  f"{episode['storage_errors']:.0f} (most seen by one server process)")
         d = result["dashboard_reads"]
         print(f"  dashboard reads ok {d['ok']} (p50 {d['p50_ms'] or 0:.0f} ms, p99 "
               f"{d['p99_ms'] or 0:.0f} ms), 503 {d['unavailable_503']}, unreachable "
