@@ -480,27 +480,12 @@ core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
 
   // Coverage from the typical spacing of the newest blocks.
   if (r.samples >= 2 && r.first_t && r.last_t && *r.last_t > *r.first_t) {
-    SD_TRY_STMT(bl, *db_,
-                "SELECT block_start_us, block_end_us, count FROM sample_blocks "
-                "WHERE run_id = ?1 ORDER BY block_start_us DESC LIMIT 16");
-    bl->Bind(1, r.id);
-    std::vector<double> spacing;
-    for (;;) {
-      auto row = bl->Step();
-      if (!row.ok()) return row.error();
-      if (!*row) break;
-      const std::int64_t n = bl->ColumnInt64(2);
-      if (n >= 2) {
-        spacing.push_back(static_cast<double>(bl->ColumnInt64(1) - bl->ColumnInt64(0)) / 1e6 /
-                          static_cast<double>(n - 1));
-      }
-    }
-    if (!spacing.empty()) {
-      std::nth_element(spacing.begin(), spacing.begin() + spacing.size() / 2, spacing.end());
-      const double dt = spacing[spacing.size() / 2];
+    auto dt = TypicalInterval(r.id);
+    if (!dt.ok()) return dt.error();
+    if (*dt > 0) {
       const double span = *r.last_t - *r.first_t;
-      r.coverage = std::clamp(static_cast<double>(r.samples) * dt / (span + dt), 0.0, 1.0);
-      r.sample_interval_s = dt;
+      r.coverage = std::clamp(static_cast<double>(r.samples) * *dt / (span + *dt), 0.0, 1.0);
+      r.sample_interval_s = *dt;
     }
   }
   {
@@ -513,6 +498,28 @@ core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
     if (*row) r.latest_fit = ReadFitRow(*ft);
   }
   return r;
+}
+
+// The median mean spacing of the newest 16 blocks holding ≥ 2 samples.
+core::Result<double> StoreReader::TypicalInterval(std::int64_t run_id) {
+  SD_TRY_STMT(bl, *db_,
+              "SELECT block_start_us, block_end_us, count FROM sample_blocks "
+              "WHERE run_id = ?1 ORDER BY block_start_us DESC LIMIT 16");
+  bl->Bind(1, run_id);
+  std::vector<double> spacing;
+  for (;;) {
+    auto row = bl->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    const std::int64_t n = bl->ColumnInt64(2);
+    if (n >= 2) {
+      spacing.push_back(static_cast<double>(bl->ColumnInt64(1) - bl->ColumnInt64(0)) / 1e6 /
+                        static_cast<double>(n - 1));
+    }
+  }
+  if (spacing.empty()) return 0.0;
+  std::nth_element(spacing.begin(), spacing.begin() + spacing.size() / 2, spacing.end());
+  return spacing[spacing.size() / 2];
 }
 
 core::Result<RunInfo> StoreReader::GetRun(std::int64_t run_id) {
@@ -709,6 +716,75 @@ core::Result<std::int64_t> StoreReader::CountSamples(std::int64_t run_id, const 
                        [&](const Rec& r) { return r.t_us >= from && r.t_us <= to; });
   }
   return n;
+}
+
+core::Result<RunGaps> StoreReader::ListGaps(std::int64_t run_id, std::size_t max_gaps) {
+  // One snapshot for the run row, the summaries and the decoded blocks.
+  std::optional<Transaction> snapshot;
+  if (!db_->InTransaction()) {
+    auto tx = db_->Begin(/*immediate=*/false);
+    if (!tx.ok()) return tx.error();
+    snapshot.emplace(std::move(tx).value());
+  }
+  auto run = GetRun(run_id);
+  if (!run.ok()) return run.error();
+  RunGaps g;
+  g.run_id = run_id;
+  g.samples = run->samples;
+  g.first_t = run->first_t;
+  g.last_t = run->last_t;
+  g.complete_through_t = run->last_t;
+  g.interval_s = run->sample_interval_s;
+  g.threshold_s = 1.5 * g.interval_s;
+  if (g.threshold_s > 0) {
+    const double threshold_us = g.threshold_s * 1e6;
+    SD_TRY_STMT(st, *db_,
+                "SELECT block_start_us, block_end_us, count FROM sample_blocks "
+                "WHERE run_id = ?1 ORDER BY block_start_us");
+    SD_TRY_STMT(blob, *db_,
+                "SELECT count, data FROM sample_blocks WHERE run_id = ?1 AND block_start_us = ?2");
+    st->Bind(1, run_id);
+    std::vector<Rec> recs;
+    std::optional<std::int64_t> prev_us;  // the newest key walked so far
+    // False once a gap beyond max_gaps was met (the walk stops there).
+    const auto add = [&](std::int64_t from_us, std::int64_t to_us) {
+      if (g.gaps.size() >= max_gaps) {
+        g.truncated = true;
+        g.complete_through_t = UsToSeconds(from_us);
+        return false;
+      }
+      g.gaps.push_back(Gap{UsToSeconds(from_us), UsToSeconds(to_us)});
+      return true;
+    };
+    for (bool go = true; go;) {
+      auto row = st->Step();
+      if (!row.ok()) return row.error();
+      if (!*row) break;
+      const std::int64_t start = st->ColumnInt64(0), end = st->ColumnInt64(1);
+      const std::int64_t n = st->ColumnInt64(2);
+      if (prev_us && static_cast<double>(start - *prev_us) > threshold_us && !add(*prev_us, start))
+        break;
+      prev_us = end;
+      // n unique integer keys over [start, end]: no spacing exceeds
+      // (end − start) − (n − 2) µs.
+      if (n < 2 || static_cast<double>((end - start) - (n - 2)) <= threshold_us) continue;
+      blob->Reset();
+      blob->Bind(1, run_id).Bind(2, start);
+      auto b = blob->Step();
+      if (!b.ok()) return b.error();
+      if (!*b) return core::Error{"corrupt_block", "a block vanished within one snapshot"};
+      SD_TRY(Decode(blob->ColumnBlob(1), blob->ColumnInt64(0), recs));
+      for (std::size_t i = 1; i < recs.size(); ++i) {
+        if (static_cast<double>(recs[i].t_us - recs[i - 1].t_us) > threshold_us &&
+            !add(recs[i - 1].t_us, recs[i].t_us)) {
+          go = false;
+          break;
+        }
+      }
+    }
+  }
+  if (snapshot) SD_TRY(snapshot->Commit());
+  return g;
 }
 
 // --- campaigns ------------------------------------------------------------------------

@@ -10,6 +10,9 @@
 //    max_points = 2000 (target ≤ 30 ms median).
 //  * ReadSamples: full-resolution scan of the same 2.6 M samples (the CSV
 //    export path; target ≥ 1 M samples/s).
+//  * ListGaps: the holes of the same run (none): a walk of the summaries
+//    that decodes every block, since at a steady rate no summary rules an
+//    internal gap out.
 // items_per_second are samples/s.
 #include <benchmark/benchmark.h>
 #include <stdlib.h>
@@ -245,6 +248,18 @@ void BM_ReadSamples(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * kThreeDays10Hz);
 }
 BENCHMARK(BM_ReadSamples)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_ListGaps(benchmark::State& state) {
+  QueryFixture& q = Queries();
+  auto reader = Check(StoreReader::Open(q.path));
+  for (auto _ : state) {
+    auto g = Check(reader->ListGaps(q.run));
+    if (g.samples != kThreeDays10Hz || !g.gaps.empty()) state.SkipWithError("wrong gaps");
+    benchmark::DoNotOptimize(g);
+  }
+  state.SetItemsProcessed(state.iterations() * kThreeDays10Hz);
+}
+BENCHMARK(BM_ListGaps)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // What a scheduled or manual fit loads: the whole series in memory. Against
 // BM_ReadSamples (the same decode without keeping the samples) it shows the

@@ -674,6 +674,194 @@ TEST(Samples, CoverageReflectsGaps) {
   EXPECT_NEAR(info->coverage, 2000.0 / 3000.0, 0.01);
 }
 
+// --- gaps ---------------------------------------------------------------------------
+
+// The gaps of a sorted key list by brute force: consecutive keys more than
+// threshold_s apart.
+std::vector<std::pair<std::int64_t, std::int64_t>> GapsOf(const std::vector<std::int64_t>& keys,
+                                                          double threshold_s) {
+  std::vector<std::pair<std::int64_t, std::int64_t>> out;
+  for (std::size_t i = 1; i < keys.size(); ++i) {
+    if (static_cast<double>(keys[i] - keys[i - 1]) > threshold_s * 1e6) {
+      out.emplace_back(keys[i - 1], keys[i]);
+    }
+  }
+  return out;
+}
+
+std::vector<std::pair<std::int64_t, std::int64_t>> KeysOf(const RunGaps& g) {
+  std::vector<std::pair<std::int64_t, std::int64_t>> out;
+  for (const Gap& x : g.gaps) out.emplace_back(TimeKeyUs(x.from_s), TimeKeyUs(x.to_s));
+  return out;
+}
+
+TEST(Gaps, BetweenAndInsideBlocksAreFoundAndFilledHolesVanish) {
+  Fixture f = Make(":memory:", 16);
+  // Block 1 holds samples 0..15 (full); samples 16..19 are missing, so the
+  // next block starts at 20: a hole between blocks. 28 and 40..42 are
+  // missing inside later blocks.
+  std::vector<Sample> kept;
+  for (std::int64_t i = 0; i < 400; ++i) {
+    if ((i >= 16 && i < 20) || i == 28 || (i >= 40 && i <= 42)) continue;
+    kept.push_back(At(i));
+  }
+  InsertOk(*f.store, f.run, kept);
+  auto g = f.store->reader().ListGaps(f.run);
+  ASSERT_TRUE(g.ok()) << g.error().message;
+  EXPECT_EQ(g->samples, static_cast<std::int64_t>(kept.size()));
+  EXPECT_NEAR(g->interval_s, kDt, 1e-9);
+  EXPECT_NEAR(g->threshold_s, 1.5 * kDt, 1e-9);
+  ASSERT_EQ(g->gaps.size(), 3u);
+  EXPECT_EQ(TimeKeyUs(g->gaps[0].from_s), TimeKeyUs(At(15).t_s));
+  EXPECT_EQ(TimeKeyUs(g->gaps[0].to_s), TimeKeyUs(At(20).t_s));
+  EXPECT_EQ(TimeKeyUs(g->gaps[1].from_s), TimeKeyUs(At(27).t_s));
+  EXPECT_EQ(TimeKeyUs(g->gaps[1].to_s), TimeKeyUs(At(29).t_s));
+  EXPECT_EQ(TimeKeyUs(g->gaps[2].from_s), TimeKeyUs(At(39).t_s));
+  EXPECT_EQ(TimeKeyUs(g->gaps[2].to_s), TimeKeyUs(At(43).t_s));
+  EXPECT_FALSE(g->truncated);
+  EXPECT_EQ(g->complete_through_t, g->last_t);
+  EXPECT_EQ(g->first_t, At(0).t_s);
+  EXPECT_EQ(g->last_t, At(399).t_s);
+
+  // Filling the holes (out of order) leaves none.
+  std::vector<Sample> missing = Range(16, 20);
+  missing.push_back(At(28));
+  for (const Sample& s : Range(40, 43)) missing.push_back(s);
+  InsertOk(*f.store, f.run, missing);
+  g = f.store->reader().ListGaps(f.run);
+  ASSERT_TRUE(g.ok());
+  EXPECT_TRUE(g->gaps.empty());
+  EXPECT_EQ(g->samples, 400);
+}
+
+TEST(Gaps, RandomHolesRatesJitterAndBlockSizesMatchABruteForceModel) {
+  for (const double rate_hz : {1.0, 10.0, 100.0}) {
+    for (const double jitter : {0.0, 0.2}) {  // ± fraction of the interval
+      for (const int max_block : {16, 64, 1024}) {
+        for (std::uint32_t seed = 1; seed <= 3; ++seed) {
+          SCOPED_TRACE(::testing::Message() << rate_hz << " Hz, jitter " << jitter << ", blocks "
+                                            << max_block << ", seed " << seed);
+          std::mt19937 rng(seed);
+          const double dt = 1 / rate_hz;
+          constexpr std::int64_t kN = 25600;
+          // Holes of 1..100 samples in the first 30 % of the run (the typical
+          // interval comes from the newest 16 blocks, so they hold none).
+          std::vector<bool> hole(kN, false);
+          std::vector<std::pair<std::int64_t, std::int64_t>> punched;  // index before, after
+          std::int64_t i = 50;
+          while (true) {
+            i += std::uniform_int_distribution<std::int64_t>(10, 200)(rng);
+            const std::int64_t len = std::uniform_int_distribution<std::int64_t>(1, 100)(rng);
+            if (i + len >= kN * 3 / 10) break;
+            for (std::int64_t k = i; k < i + len; ++k) hole[static_cast<std::size_t>(k)] = true;
+            punched.emplace_back(i - 1, i + len);
+            i += len;
+          }
+          ASSERT_GE(punched.size(), 20u);
+          std::uniform_real_distribution<double> wobble(-jitter, jitter);
+          std::vector<std::int64_t> keys;
+          std::vector<std::int64_t> key_of(kN);
+          std::vector<Sample> kept;
+          for (std::int64_t k = 0; k < kN; ++k) {
+            const double t = kT0 + (static_cast<double>(k) + wobble(rng)) * dt;
+            key_of[static_cast<std::size_t>(k)] = TimeKeyUs(t);
+            if (hole[static_cast<std::size_t>(k)]) continue;
+            kept.push_back(Sample{t, 0.001 * static_cast<double>(k % 97), 0});
+            keys.push_back(TimeKeyUs(t));
+          }
+          Fixture f = Make(":memory:", max_block);
+          // In random-sized batches, some out of order, so blocks split and merge.
+          std::vector<std::vector<Sample>> batches;
+          for (std::size_t at = 0; at < kept.size();) {
+            const std::size_t n = std::uniform_int_distribution<std::size_t>(1, 700)(rng);
+            batches.emplace_back(
+                kept.begin() + static_cast<std::ptrdiff_t>(at),
+                kept.begin() + static_cast<std::ptrdiff_t>(std::min(kept.size(), at + n)));
+            at += n;
+          }
+          std::shuffle(batches.begin(),
+                       batches.begin() + static_cast<std::ptrdiff_t>(batches.size() / 3), rng);
+          for (const auto& b : batches) InsertOk(*f.store, f.run, b);
+          auto g = f.store->reader().ListGaps(f.run);
+          ASSERT_TRUE(g.ok()) << g.error().message;
+          EXPECT_EQ(g->samples, static_cast<std::int64_t>(kept.size()));
+          EXPECT_NEAR(g->interval_s, dt, 0.05 * dt);
+          // Exact on the stored keys with the threshold it used...
+          EXPECT_EQ(KeysOf(*g), GapsOf(keys, g->threshold_s));
+          // ...and those are exactly the punched holes: none missed, none false.
+          std::vector<std::pair<std::int64_t, std::int64_t>> expected;
+          for (auto [before, after] : punched) {
+            expected.emplace_back(key_of[static_cast<std::size_t>(before)],
+                                  key_of[static_cast<std::size_t>(after)]);
+          }
+          EXPECT_EQ(KeysOf(*g), expected);
+          EXPECT_FALSE(g->truncated);
+        }
+      }
+    }
+  }
+}
+
+TEST(Gaps, TruncatedListingSaysWhereItStopped) {
+  Fixture f = Make(":memory:", 64);
+  std::vector<Sample> kept;
+  for (std::int64_t i = 0; i < 2000; ++i) {
+    if (i % 100 == 50) continue;  // holes after samples 49, 149, ..., 1949
+    kept.push_back(At(i));
+  }
+  InsertOk(*f.store, f.run, kept);
+  auto all = f.store->reader().ListGaps(f.run);
+  ASSERT_TRUE(all.ok());
+  EXPECT_EQ(all->gaps.size(), 20u);
+  EXPECT_FALSE(all->truncated);
+  auto g = f.store->reader().ListGaps(f.run, 3);
+  ASSERT_TRUE(g.ok());
+  ASSERT_EQ(g->gaps.size(), 3u);
+  EXPECT_TRUE(g->truncated);
+  EXPECT_EQ(TimeKeyUs(g->gaps[2].from_s), TimeKeyUs(At(249).t_s));
+  ASSERT_TRUE(g->complete_through_t);
+  EXPECT_EQ(TimeKeyUs(*g->complete_through_t), TimeKeyUs(At(349).t_s));
+  auto none = f.store->reader().ListGaps(f.run, 0);
+  ASSERT_TRUE(none.ok());
+  EXPECT_TRUE(none->gaps.empty());
+  EXPECT_TRUE(none->truncated);
+  EXPECT_EQ(TimeKeyUs(*none->complete_through_t), TimeKeyUs(At(49).t_s));
+}
+
+TEST(Gaps, EmptyAndTinyRunsAndUnknownRuns) {
+  Fixture f = Make(":memory:");
+  auto g = f.store->reader().ListGaps(f.run);
+  ASSERT_TRUE(g.ok());
+  EXPECT_EQ(g->samples, 0);
+  EXPECT_FALSE(g->first_t);
+  EXPECT_FALSE(g->complete_through_t);
+  EXPECT_EQ(g->threshold_s, 0);
+  EXPECT_TRUE(g->gaps.empty());
+  InsertOk(*f.store, f.run, Range(0, 1));
+  g = f.store->reader().ListGaps(f.run);
+  ASSERT_TRUE(g.ok());
+  EXPECT_EQ(g->samples, 1);
+  EXPECT_TRUE(g->gaps.empty());
+  EXPECT_EQ(f.store->reader().ListGaps(f.run + 100).error().code, "not_found");
+}
+
+TEST(Gaps, AReaderOnItsOwnConnectionSeesThem) {
+  TempDir dir("servodrift_gaps_");
+  Fixture f = Make(dir.file("lab.db"), 32);
+  std::vector<Sample> kept = Range(0, 100);
+  for (const Sample& s : Range(150, 300)) kept.push_back(s);
+  InsertOk(*f.store, f.run, kept);
+  auto reader = StoreReader::Open(dir.file("lab.db"));
+  ASSERT_TRUE(reader.ok());
+  auto g = (*reader)->ListGaps(f.run);
+  ASSERT_TRUE(g.ok()) << g.error().message;
+  ASSERT_EQ(g->gaps.size(), 1u);
+  EXPECT_EQ(TimeKeyUs(g->gaps[0].from_s), TimeKeyUs(At(99).t_s));
+  EXPECT_EQ(TimeKeyUs(g->gaps[0].to_s), TimeKeyUs(At(150).t_s));
+  // Twice on one connection: the snapshot transaction was closed.
+  EXPECT_TRUE((*reader)->ListGaps(f.run).ok());
+}
+
 // --- decimation ---------------------------------------------------------------------
 
 TEST(Decimated, KeepsSpikesAndStaysWithinMaxPoints) {

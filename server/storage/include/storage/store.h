@@ -108,6 +108,32 @@ struct DecimatedSeries {
   bool decimated = false;
 };
 
+// A hole in a run (StoreReader::ListGaps): two consecutive stored samples
+// further apart than the threshold. Both ends are held; the hole is the open
+// interval (from_s, to_s). Unix seconds (stored keys / 1e6).
+struct Gap {
+  double from_s = 0;  // the last held t before the hole
+  double to_s = 0;    // the first held t after it
+};
+
+// Output of StoreReader::ListGaps.
+struct RunGaps {
+  std::int64_t run_id = 0;
+  std::int64_t samples = 0;       // committed samples
+  std::optional<double> first_t;  // oldest stored t
+  std::optional<double> last_t;   // newest stored t
+  // RunInfo::sample_interval_s (seconds; 0 with fewer than 2 samples) and the
+  // threshold used: 1.5 × interval_s (0 when interval_s is 0: no gaps).
+  double interval_s = 0;
+  double threshold_s = 0;
+  std::vector<Gap> gaps;  // in time order, at most max_gaps
+  // More gaps follow than max_gaps. The listing is then complete only up to
+  // complete_through_t: the `from` of the first gap left out (a held t).
+  bool truncated = false;
+  // last_t when not truncated; nullopt when the run has no samples.
+  std::optional<double> complete_through_t;
+};
+
 // ---------------------------------------------------------------------------
 // Entities
 
@@ -392,6 +418,17 @@ class StoreReader {
   // "not_found" for an unknown run.
   core::Result<std::int64_t> CountSamples(std::int64_t run_id, const TimeRange& range);
 
+  // The run's holes, exact on the stored keys: every pair of consecutive
+  // stored samples more than RunGaps::threshold_s apart (on integer µs keys),
+  // in time order, at most `max_gaps` of them (then `truncated`). Read in one
+  // snapshot. Walks the block summaries; gaps between blocks come from them,
+  // and a block is decoded (keys only are looked at) unless its summary rules
+  // an internal gap out: with n unique integer keys over a span of S µs the
+  // widest possible spacing is S − (n − 2) µs, so only blocks where that is ≤
+  // the threshold are skipped — at a steady rate nearly every block is
+  // decoded (the whole run's data is read). "not_found" for an unknown run.
+  core::Result<RunGaps> ListGaps(std::int64_t run_id, std::size_t max_gaps = 1000);
+
   // --- campaigns
   // "not_found" if the model has no profile.
   core::Result<AcceptanceProfile> GetProfile(std::string_view model);
@@ -425,6 +462,9 @@ class StoreReader {
   friend class Store;
   struct Block;  // decoded block summary (store.cc)
   core::Result<RunInfo> ReadRunRow(Statement& st);
+  // RunInfo::sample_interval_s of a run with ≥ 2 samples (0 if no block
+  // holds two).
+  core::Result<double> TypicalInterval(std::int64_t run_id);
   core::Result<bool> RunExists(std::int64_t run_id);
 
   std::unique_ptr<Database> owned_;  // set by Open()
