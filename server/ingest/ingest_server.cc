@@ -96,6 +96,7 @@ struct Batch {
 struct HelloOutcome {
   std::optional<std::int64_t> run;
   std::optional<double> last_t;
+  std::optional<HelloGaps> gaps;  // asked for by the hello ("gaps": true)
   bool created = false;
   std::optional<std::string> refused;  // reason sent to the client
   std::optional<core::Error> failed;   // storage or internal error (logged; client told to retry)
@@ -425,6 +426,16 @@ class Connection : public std::enable_shared_from_this<Connection> {
     auto last = reader.LastSampleTime(run_id);
     if (!last) return void(out.failed = last.error());
     out.last_t = *last;
+    if (h.gaps) {
+      auto g = reader.ListGaps(run_id, kMaxHelloGaps);
+      if (!g) return void(out.failed = g.error());
+      HelloGaps hg;
+      hg.first_t = g->first_t;
+      for (const Gap& x : g->gaps) hg.gaps.emplace_back(x.from_s, x.to_s);
+      hg.complete = !g->truncated;
+      if (g->truncated) hg.through_t = g->complete_through_t;
+      out.gaps = std::move(hg);
+    }
     out.run = run_id;
   }
 
@@ -444,7 +455,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
     run_id_ = *outcome.run;
     spdlog::info("ingest {}: streaming into run {}{}", peer_, run_id_,
                  outcome.created ? " (created)" : "");
-    Send(FormatHelloOk(run_id_, outcome.last_t));
+    Send(FormatHelloOk(run_id_, outcome.last_t, outcome.gaps ? &*outcome.gaps : nullptr));
     phase_ = Phase::kData;
     std::string rest = std::move(carry_);
     carry_.clear();

@@ -69,10 +69,14 @@ core::Result<Hello> ParseHello(std::string_view line) {
       return BadHello("'run' must be a positive integer");
     }
     h.run = run->get<std::int64_t>();
-    return h;
+  } else {
+    if (auto err = StringField(j, "table", h.table)) return BadHello(*err + " (or 'run')");
+    if (auto err = StringField(j, "gyro", h.gyro)) return BadHello(*err);
   }
-  if (auto err = StringField(j, "table", h.table)) return BadHello(*err + " (or 'run')");
-  if (auto err = StringField(j, "gyro", h.gyro)) return BadHello(*err);
+  if (auto g = j.find("gaps"); g != j.end()) {
+    if (!g->is_boolean()) return BadHello("'gaps' must be a boolean");
+    h.gaps = g->get<bool>();
+  }
   return h;
 }
 
@@ -85,6 +89,7 @@ std::string FormatHello(const Hello& hello) {
     j["gyro"] = hello.gyro;
   }
   j["token"] = hello.token;
+  if (hello.gaps) j["gaps"] = true;
   // Replace, not throw, on invalid UTF-8 (e.g. a token from a command line).
   return j.dump(-1, ' ', false, json::error_handler_t::replace);
 }
@@ -104,8 +109,17 @@ ParsedLine ParseSampleLine(std::string_view line, Sample& out) {
   return {LineKind::kSample, {}};
 }
 
-std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t) {
-  return json{{"ok", true}, {"run", run}, {"last_t", Num(last_t)}}.dump();
+std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t, const HelloGaps* gaps) {
+  json j{{"ok", true}, {"run", run}, {"last_t", Num(last_t)}};
+  if (gaps != nullptr) {
+    j["first_t"] = Num(gaps->first_t);
+    json list = json::array();
+    for (auto [a, b] : gaps->gaps) list.push_back(json::array({Num(a), Num(b)}));
+    j["gaps"] = std::move(list);
+    j["gaps_complete"] = gaps->complete;
+    if (!gaps->complete && gaps->through_t) j["gaps_through"] = Num(gaps->through_t);
+  }
+  return j.dump();
 }
 
 std::string FormatHelloRefused(std::string_view error, std::optional<std::int64_t> retry_ms) {
@@ -154,6 +168,28 @@ core::Result<ServerMessage> ParseServerMessage(std::string_view line) {
       if (!run || !last) return bad("hello answer without run/last_t");
       m.run = *run;
       m.t = *last;
+      if (auto g = j.find("gaps"); g != j.end()) {
+        HelloGaps hg;
+        if (!g->is_array()) return bad("'gaps' must be an array");
+        for (const json& pair : *g) {
+          if (!pair.is_array() || pair.size() != 2 || !pair[0].is_number() ||
+              !pair[1].is_number() || pair[0].get<double>() >= pair[1].get<double>()) {
+            return bad("'gaps' must hold [from, to] pairs of increasing numbers");
+          }
+          hg.gaps.emplace_back(pair[0].get<double>(), pair[1].get<double>());
+        }
+        auto first = j.contains("first_t") ? number_or_null(j["first_t"]) : std::nullopt;
+        const auto complete = j.find("gaps_complete");
+        if (!first || complete == j.end() || !complete->is_boolean()) {
+          return bad("'gaps' without first_t/gaps_complete");
+        }
+        hg.first_t = *first;
+        hg.complete = complete->get<bool>();
+        if (auto c = j.find("gaps_through"); c != j.end() && c->is_number()) {
+          hg.through_t = c->get<double>();
+        }
+        m.hello_gaps = std::move(hg);
+      }
       return m;
     }
     m.kind = ServerMessage::Kind::kHelloRefused;

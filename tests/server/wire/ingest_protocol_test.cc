@@ -146,6 +146,26 @@ TEST(FormatHello, RoundTripsThroughParseHello) {
   EXPECT_EQ(t->token, by_table.token);
 }
 
+TEST(FormatHello, AsksForGapsOnlyWhenSet) {
+  Hello h;
+  h.run = 4;
+  h.token = "t";
+  EXPECT_FALSE(Contains(FormatHello(h), "gaps"));
+  EXPECT_FALSE(ParseHello(FormatHello(h))->gaps);
+  h.gaps = true;
+  EXPECT_TRUE(Contains(FormatHello(h), "\"gaps\":true"));
+  EXPECT_TRUE(ParseHello(FormatHello(h))->gaps);
+  Hello by_table;
+  by_table.table = "T";
+  by_table.gyro = "G";
+  by_table.token = "t";
+  by_table.gaps = true;
+  EXPECT_TRUE(ParseHello(FormatHello(by_table))->gaps);
+  auto bad = ParseHello(R"({"run":1,"token":"t","gaps":"yes"})");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().code, "bad_hello");
+}
+
 // --- ParseSampleLine ----------------------------------------------------------
 
 TEST(ParseSampleLine, GoodLine) {
@@ -245,6 +265,51 @@ TEST(ServerMessage, HelloOkRoundTrip) {
   EXPECT_EQ(fresh.run, 3);
   EXPECT_FALSE(fresh.t.has_value());
   EXPECT_TRUE(Contains(FormatHelloOk(3, std::nullopt), "\"last_t\":null"));
+}
+
+TEST(ServerMessage, HelloOkWithGapsRoundTrip) {
+  // Without gaps: the old answer, parsed without hello_gaps.
+  EXPECT_FALSE(Contains(FormatHelloOk(1, kT), "gaps"));
+  EXPECT_FALSE(Parsed(FormatHelloOk(1, kT)).hello_gaps.has_value());
+
+  HelloGaps g;
+  g.first_t = kT - 1000;
+  g.gaps = {{kT - 900.000001, kT - 800.5}, {std::nextafter(kT - 10, 0.0), kT - 9}};
+  auto m = Parsed(FormatHelloOk(7, kT, &g));
+  EXPECT_EQ(m.kind, ServerMessage::Kind::kHelloOk);
+  EXPECT_EQ(m.run, 7);
+  EXPECT_EQ(m.t, kT);
+  ASSERT_TRUE(m.hello_gaps.has_value());
+  EXPECT_EQ(m.hello_gaps->first_t, g.first_t);
+  EXPECT_EQ(m.hello_gaps->gaps, g.gaps) << "times must round-trip exactly";
+  EXPECT_TRUE(m.hello_gaps->complete);
+  EXPECT_FALSE(m.hello_gaps->through_t);
+  EXPECT_TRUE(Contains(FormatHelloOk(7, kT, &g), "\"gaps_complete\":true"));
+
+  g.complete = false;
+  g.through_t = kT - 5;
+  m = Parsed(FormatHelloOk(7, kT, &g));
+  ASSERT_TRUE(m.hello_gaps.has_value());
+  EXPECT_FALSE(m.hello_gaps->complete);
+  EXPECT_EQ(m.hello_gaps->through_t, kT - 5);
+
+  // An empty run: no first_t, no gaps.
+  HelloGaps empty;
+  m = Parsed(FormatHelloOk(8, std::nullopt, &empty));
+  ASSERT_TRUE(m.hello_gaps.has_value());
+  EXPECT_FALSE(m.hello_gaps->first_t);
+  EXPECT_TRUE(m.hello_gaps->gaps.empty());
+
+  for (const char* line : {
+           R"({"ok":true,"run":1,"last_t":5,"first_t":1,"gaps":{},"gaps_complete":true})",
+           R"({"ok":true,"run":1,"last_t":5,"first_t":1,"gaps":[[3,2]],"gaps_complete":true})",
+           R"({"ok":true,"run":1,"last_t":5,"first_t":1,"gaps":[[1]],"gaps_complete":true})",
+           R"({"ok":true,"run":1,"last_t":5,"first_t":1,"gaps":[["1",2]],"gaps_complete":true})",
+           R"({"ok":true,"run":1,"last_t":5,"first_t":1,"gaps":[]})",
+           R"({"ok":true,"run":1,"last_t":5,"gaps":[],"gaps_complete":true})",
+       }) {
+    EXPECT_FALSE(ParseServerMessage(line).ok()) << line;
+  }
 }
 
 TEST(ServerMessage, HelloRefusedRoundTrip) {

@@ -9,10 +9,31 @@
 //                      {"table": NAME, "gyro": SERIAL, "token": "..."}
 //                                         the table's token; opens or resumes
 //                                         that table's active run of the gyro
+//                    either may add "gaps": true to learn the run's holes in
+//                    the answer (servers that predate it ignore the key)
 //                    then one sample per line `t,theta_x,theta_y` (Unix
 //                    seconds UTC, degrees). A header line
 //                    `t,theta_x,theta_y` and blank lines are skipped.
 //   server → client  {"ok":true,"run":ID,"last_t":T|null}   hello accepted
+//                    {"ok":true,"run":ID,"last_t":T|null,"first_t":F|null,
+//                     "gaps":[[A,B],...],"gaps_complete":true|false
+//                     [,"gaps_through":C]}
+//                      hello accepted, answering "gaps": true: F and T the
+//                      oldest and newest stored t; each [A, B] a hole, A the
+//                      last held t before it and B the first held t after it
+//                      (both held; nothing in the open interval (A, B) is),
+//                      in time order: consecutive stored samples more than
+//                      1.5 × the run's typical interval apart (storage
+//                      StoreReader::ListGaps). At most kMaxHelloGaps holes:
+//                      beyond them gaps_complete is false and gaps_through C
+//                      says how far the listing is exact — the client must
+//                      treat every t > C as not held (a client that gets
+//                      false without C: every t after the last listed B).
+//                      So the samples held are those in [F, T] (or [F, C])
+//                      outside every (A, B) — in the threshold's sense: a
+//                      hole narrower than the threshold is not listed.
+//                      Finding them reads the whole run on the server's
+//                      writer; clients ask on their first hello only.
 //                    {"ok":false,"error":"..."}              hello refused;
 //                                                            then close
 //                    {"ok":false,"error":"...","retry_ms":N}  refused for
@@ -45,6 +66,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "core/result.h"
@@ -66,6 +88,19 @@ struct Hello {
   std::string table;                // set (with gyro) when run is not
   std::string gyro;
   std::string token;
+  bool gaps = false;  // "gaps": true — ask for the run's holes in the answer
+};
+
+// Most holes a hello answer lists (about 40 bytes each).
+inline constexpr std::size_t kMaxHelloGaps = 256;
+
+// The holes of a hello answer to "gaps": true (Unix seconds; see the top
+// comment).
+struct HelloGaps {
+  std::optional<double> first_t;
+  std::vector<std::pair<double, double>> gaps;  // held ends (A, B) of each hole
+  bool complete = true;
+  std::optional<double> through_t;  // when not complete: the listing is exact up to it
 };
 
 // Parses a hello line. Exactly one of `run` (a positive integer) or
@@ -98,7 +133,10 @@ ParsedLine ParseSampleLine(std::string_view line, Sample& out);
 // ---------------------------------------------------------------------------
 // Server messages (TCP)
 
-std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t);
+// Without `gaps`, the answer of servers that predate "gaps" (and to hellos
+// that do not ask).
+std::string FormatHelloOk(std::int64_t run, std::optional<double> last_t,
+                          const HelloGaps* gaps = nullptr);
 std::string FormatHelloRefused(std::string_view error,
                                std::optional<std::int64_t> retry_ms = std::nullopt);
 std::string FormatBusy(std::string_view reason, std::int64_t retry_ms);
@@ -116,6 +154,9 @@ struct ServerMessage {
   std::string error;        // kHelloRefused, kLineError; kBusy: the reason
   // kBusy; kHelloRefused when the refusal is temporary (else nullopt).
   std::optional<std::int64_t> retry_ms;
+  // kHelloOk answering "gaps": true (nullopt from servers that do not send
+  // them). A malformed "gaps" is a bad message.
+  std::optional<HelloGaps> hello_gaps;
 };
 
 // Parses one line sent by the server. Error "bad_message" for anything else.
