@@ -465,6 +465,17 @@ class Feeder {
   Clock::time_point held_due_ = start_;
   std::optional<double> skip_through_;
   bool skipping_ = true;
+  // What the server held at the first accepted hello, when it listed its
+  // holes (µs keys): [first_us, end_us] outside the open intervals `holes`
+  // (sorted). Unset: a server without "gaps" (skip_through_ applies).
+  struct Held {
+    std::int64_t first_us = 0, end_us = 0;
+    std::int64_t last_us = 0;  // the server's last_t
+    std::vector<std::pair<std::int64_t, std::int64_t>> holes;
+  };
+  std::optional<Held> held_keys_;
+  void LearnHeld(const ServerMessage& reply);
+  bool IsHeld(std::int64_t key) const;
   bool paced_origin_set_ = false;
   Clock::time_point pace_origin_;
   double pace_t0_ = 0;
@@ -485,7 +496,11 @@ void Feeder::TryConnect() {
   std::string why;
   if (fd) {
     sock_ = Socket(*fd);
-    out_ = FormatHello(o_.hello) + "\n";
+    // Only the first hello asks for the holes: finding them reads the whole
+    // run on the server; later hellos resend the window instead.
+    Hello hello = o_.hello;
+    hello.gaps = first_hello_;
+    out_ = FormatHello(hello) + "\n";
     out_off_ = 0;
     in_.clear();
     ServerMessage reply;
@@ -525,7 +540,11 @@ void Feeder::TryConnect() {
       s_.run = reply.run;
       if (first_hello_) {
         first_hello_ = false;
-        skip_through_ = reply.t;
+        if (reply.hello_gaps) {
+          LearnHeld(reply);
+        } else {
+          skip_through_ = reply.t;
+        }
       } else {
         ++s_.reconnects;
         observer_->OnNotice("reconnected (run " + std::to_string(reply.run) + "), resending " +
@@ -548,6 +567,43 @@ void Feeder::TryConnect() {
   }
   last_failure_ = why;
   ScheduleRetry(milliseconds(0));
+}
+
+namespace {
+std::int64_t KeyUs(double t_s) { return std::llround(t_s * 1e6); }
+}  // namespace
+
+void Feeder::LearnHeld(const ServerMessage& reply) {
+  const HelloGaps& g = *reply.hello_gaps;
+  s_.gaps_known = true;
+  if (!g.first_t || !reply.t) return;  // the run holds nothing
+  Held h;
+  h.first_us = KeyUs(*g.first_t);
+  h.last_us = h.end_us = KeyUs(*reply.t);
+  for (auto [a, b] : g.gaps) h.holes.emplace_back(KeyUs(a), KeyUs(b));
+  std::sort(h.holes.begin(), h.holes.end());
+  if (!g.complete) {
+    // Exact only up to gaps_through (or the last listed hole's end).
+    std::int64_t through = h.first_us;
+    if (g.through_t) {
+      through = KeyUs(*g.through_t);
+    } else if (!h.holes.empty()) {
+      through = h.holes.back().second;
+    }
+    h.end_us = std::min(h.end_us, through);
+  }
+  held_keys_ = std::move(h);
+}
+
+bool Feeder::IsHeld(std::int64_t key) const {
+  const Held& h = *held_keys_;
+  if (key < h.first_us || key > h.end_us) return false;
+  // The last hole starting before `key`: held unless key lies inside it.
+  auto it = std::upper_bound(h.holes.begin(), h.holes.end(), key,
+                             [](std::int64_t k, const auto& hole) { return k <= hole.first; });
+  if (it == h.holes.begin()) return true;
+  --it;
+  return !(key > it->first && key < it->second);
 }
 
 bool Feeder::TemporaryRefusal(const ServerMessage& reply) {
@@ -736,7 +792,16 @@ void Feeder::Fill() {
         observer_->OnReject(source_.name(), item.line, item.error, true);
         continue;
       }
-      if (skipping_) {
+      if (held_keys_) {
+        // Anywhere in the source: what the server holds is skipped, the rest
+        // sent (the server dedupes, so sending too much is harmless).
+        const std::int64_t key = KeyUs(item.t_s);
+        if (IsHeld(key)) {
+          ++s_.skipped;
+          continue;
+        }
+        if (key >= held_keys_->first_us && key <= held_keys_->last_us) ++s_.filled;
+      } else if (skipping_) {
         if (skip_through_ && item.t_s <= *skip_through_) {
           ++s_.skipped;
           continue;
@@ -1110,7 +1175,12 @@ std::string FormatFeedSummary(const FeedSummary& s) {
   std::string out = "servodrift feed: sent " + std::to_string(s.sent) + ", acked " +
                     std::to_string(s.acked) + ", rejected " + std::to_string(s.rejected_server) +
                     " by the server and " + std::to_string(s.rejected_local) + " locally";
-  if (s.skipped > 0) out += ", skipped " + std::to_string(s.skipped) + " (t <= server's last_t)";
+  if (s.filled > 0 || s.gaps_known) {
+    out += ", skipped " + std::to_string(s.skipped) + " held by the server, " +
+           std::to_string(s.filled) + " sent to fill its holes";
+  } else if (s.skipped > 0) {
+    out += ", skipped " + std::to_string(s.skipped) + " (t <= server's last_t)";
+  }
   if (s.unsettled > 0) out += ", " + std::to_string(s.unsettled) + " NOT acknowledged";
   if (s.reconnects > 0) out += ", " + std::to_string(s.reconnects) + " reconnects";
   if (s.run > 0) out += ", run " + std::to_string(s.run);

@@ -50,6 +50,9 @@ class FakeServer {
     std::optional<double> last_t;  // answered to every hello
     std::string refuse;            // non-empty: refuse every hello with this reason
     std::set<double> reject_t;     // samples with this t get an error line
+    // Answered (with last_t) to hellos that ask for "gaps"; unset: answers
+    // like a server that predates them.
+    std::optional<HelloGaps> gaps;
     // First connection only: after this many sample lines, close without
     // acking anything received after ack_limit sample lines (0: never).
     int drop_after = 0;
@@ -103,6 +106,10 @@ class FakeServer {
   std::string last_hello() const {
     std::lock_guard<std::mutex> lock(mu_);
     return last_hello_;
+  }
+  std::vector<std::string> all_hellos() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return all_hellos_;
   }
   int keepalives() const {
     std::lock_guard<std::mutex> lock(mu_);
@@ -168,6 +175,7 @@ class FakeServer {
             std::lock_guard<std::mutex> lock(mu_);
             ++hellos_;
             last_hello_ = line;
+            all_hellos_.push_back(line);
           }
           if (!hello) {
             Send(fd, FormatHelloRefused(hello.error().message));
@@ -177,7 +185,8 @@ class FakeServer {
             Send(fd, FormatHelloRefused(knobs_.refuse));
             return;
           }
-          Send(fd, FormatHelloOk(7, knobs_.last_t));
+          Send(fd, FormatHelloOk(7, knobs_.last_t,
+                                 hello->gaps && knobs_.gaps ? &*knobs_.gaps : nullptr));
           acked = ackable = line_no;
           continue;
         }
@@ -233,6 +242,7 @@ class FakeServer {
   int hellos_ = 0;
   int keepalives_ = 0;
   std::string last_hello_;
+  std::vector<std::string> all_hellos_;
 };
 
 // Records what the client reports.
@@ -321,7 +331,9 @@ TEST_F(FeedTest, StreamsAFileAndEveryLineIsAcked) {
   EXPECT_EQ(s.run, 7);
   EXPECT_EQ(FeedExitCode(s), kFeedExitOk);
   EXPECT_EQ(server.stored(), Rows(1, 5000));  // sent as they are, in order
-  EXPECT_EQ(server.last_hello(), R"({"run":7,"token":"secret"})");
+  // The first hello asks for the run's holes (a server without them ignores
+  // the key and answers as before).
+  EXPECT_EQ(server.last_hello(), R"({"gaps":true,"run":7,"token":"secret"})");
 }
 
 TEST_F(FeedTest, HelloByTable) {
@@ -476,6 +488,75 @@ TEST_F(FeedTest, StartUpSkipsWhatTheServerHas) {
   EXPECT_EQ(s.skipped, 3);
   EXPECT_EQ(s.sent, 7);
   EXPECT_EQ(server.stored(), Rows(4, 10));
+}
+
+// Row i's t as the server stores it.
+double RowT(int i) { return 1767225600 + i + 0.5; }
+
+TEST_F(FeedTest, StartUpSkipsOnlyWhatTheServerHoldsAndFillsItsHoles) {
+  FakeServer::Knobs k;
+  k.last_t = RowT(20);  // holds rows 1..20 but 6..8 and 13
+  HelloGaps g;
+  g.first_t = RowT(1);
+  g.gaps = {{RowT(5), RowT(9)}, {RowT(12), RowT(14)}};
+  k.gaps = g;
+  k.ack_limit = 3;  // the first connection drops after 5 samples: a reconnect
+  k.drop_after = 5;
+  FakeServer server(k);
+  // Rows 1..25, then row 7 again and row 2 again (out of order).
+  const FeedSummary s =
+      FeedFile(Options(server.port()), Csv(1, 25) + Row(7) + "\n" + Row(2) + "\n");
+  EXPECT_FALSE(s.error) << s.error->message;
+  EXPECT_EQ(FeedExitCode(s), kFeedExitOk);
+  EXPECT_TRUE(s.gaps_known);
+  EXPECT_EQ(s.skipped, 16 + 1);  // row 2 again is held too
+  EXPECT_EQ(s.filled, 4 + 1);    // 6, 7, 8, 13, and 7 again
+  EXPECT_EQ(s.sent, 4 + 1 + 5);
+  EXPECT_EQ(s.reconnects, 1);
+  std::set<std::string> unique;
+  for (const std::string& line : server.stored()) unique.insert(line);
+  std::set<std::string> expected{Row(6), Row(7), Row(8), Row(13)};
+  for (int i = 21; i <= 25; ++i) expected.insert(Row(i));
+  EXPECT_EQ(unique, expected);
+  // Only the first hello asks; the reconnect resends the window instead.
+  const std::vector<std::string> hellos = server.all_hellos();
+  ASSERT_GE(hellos.size(), 2u);
+  EXPECT_NE(hellos[0].find("\"gaps\":true"), std::string::npos) << hellos[0];
+  for (std::size_t i = 1; i < hellos.size(); ++i) {
+    EXPECT_EQ(hellos[i].find("gaps"), std::string::npos) << hellos[i];
+  }
+  EXPECT_NE(FormatFeedSummary(s).find("skipped 17 held by the server, 5 sent to fill its holes"),
+            std::string::npos)
+      << FormatFeedSummary(s);
+}
+
+TEST_F(FeedTest, IncompleteGapListingIsTrustedOnlyUpToGapsThrough) {
+  FakeServer::Knobs k;
+  k.last_t = RowT(20);
+  HelloGaps g;
+  g.first_t = RowT(1);
+  g.gaps = {{RowT(5), RowT(9)}};
+  g.complete = false;
+  g.through_t = RowT(12);  // the next hole starts after row 12
+  k.gaps = g;
+  FakeServer server(k);
+  const FeedSummary s = FeedFile(Options(server.port()), Csv(1, 25));
+  EXPECT_EQ(FeedExitCode(s), kFeedExitOk);
+  EXPECT_EQ(s.skipped, 12 - 3);
+  EXPECT_EQ(s.filled, 3 + 8);  // 6..8 and 13..20
+  std::vector<std::string> expected = Rows(6, 8);
+  for (const std::string& r : Rows(13, 25)) expected.push_back(r);
+  EXPECT_EQ(server.stored(), expected);
+
+  // Without gaps_through: trusted up to the last listed hole's end (row 9).
+  g.through_t.reset();
+  k.gaps = g;
+  FakeServer old_style(k);
+  const FeedSummary s2 = FeedFile(Options(old_style.port()), Csv(1, 25));
+  EXPECT_EQ(s2.skipped, 9 - 3);
+  std::vector<std::string> expected2 = Rows(6, 8);
+  for (const std::string& r : Rows(10, 25)) expected2.push_back(r);
+  EXPECT_EQ(old_style.stored(), expected2);
 }
 
 TEST_F(FeedTest, RefusedHelloFailsAtOnceWithoutRetry) {

@@ -16,11 +16,19 @@
 //    at 1 (the hello) on every connection; each window entry remembers its
 //    number on the current connection. Keepalive blank lines are counted as
 //    lines too (the server numbers every line it reads).
-//  - Resume: on the first accepted hello of the process, source lines are
-//    skipped while t ≤ the server's last_t, up to the first line with a newer
-//    t; from then on nothing is skipped. This assumes the source is in time
-//    order: in an unsorted source, older lines within that leading run are
-//    skipped too (only at start-up — later reconnects resend the window).
+//  - Resume: the first hello of the process asks for the run's holes
+//    ("gaps": true). When the answer lists them, a source line — anywhere in
+//    the source, in any order — is skipped only if its key llround(t × 1e6)
+//    µs lies in [first_t, last_t] (or [first_t, gaps_through] when the
+//    listing is incomplete) and not strictly inside a listed hole; every
+//    other line is sent, so a re-run on the same file fills the holes a
+//    storage outage left (the server dedupes, so over-sending is safe).
+//    Lines sent with a key in [first_t, last_t] are counted as fills. A
+//    server that does not list holes gets today's rule: lines are skipped
+//    while t ≤ its last_t, up to the first line with a newer t; from then
+//    on nothing is skipped (in an unsorted source, older lines within that
+//    leading run are skipped too). Either way only at start-up: later
+//    reconnects within the process resend the unsettled window.
 //  - A refused hello ends the feed at once (no retry: a wrong token does not
 //    become right) — unless the refusal is temporary (it carries retry_ms:
 //    the connection cap, storage failing, a shutdown; or, from servers that
@@ -205,7 +213,9 @@ struct FeedSummary {
   std::int64_t acked = 0;   // samples the server settled as stored
   std::int64_t rejected_server = 0;
   std::int64_t rejected_local = 0;     // bad lines of the source
-  std::int64_t skipped = 0;            // start-up skip: t ≤ the server's last_t
+  std::int64_t skipped = 0;            // start-up skip: held by the server (or t ≤ its last_t)
+  std::int64_t filled = 0;             // sent with t in [first_t, last_t]: into a hole
+  bool gaps_known = false;             // the first hello's answer listed the run's holes
   std::int64_t unsettled = 0;          // sent but not settled when the feed ended
   std::int64_t connections = 0;        // accepted hellos
   std::int64_t reconnects = 0;         // accepted hellos after the first
