@@ -339,6 +339,9 @@ struct Api::Impl {
     Add("GET", "/api/v1/runs/{id}/samples", Auth::kRead,
         "Samples of a time range, min/max decimated, or the full range as streamed CSV",
         SD_BIND(GetSamples), {"from", "to", "max_points", "format"});
+    Add("GET", "/api/v1/runs/{id}/gaps", Auth::kRead,
+        "Holes of a run: consecutive stored samples more than 1.5 typical intervals apart",
+        SD_BIND(GetGaps), {"max_gaps"});
     Add("POST", "/api/v1/runs/{id}/fits", Auth::kAdmin,
         "Fit the drift model on a window (worker pool); returns the fit JSON", SD_BIND(PostFit), {},
         {"application/json"}, 201);
@@ -770,6 +773,52 @@ struct Api::Impl {
                                                          {"rejected", listed},
                                                          {"rejected_total", rejects.size()}}));
         });
+  }
+
+  // GET /api/v1/runs/{id}/gaps[?max_gaps=N] (default 1000, at most 100000):
+  // {"run", "first_t", "last_t", "samples", "interval_s", "threshold_s",
+  //  "gaps": [{"from", "to", "missing_s", "missing_samples_est"}],
+  //  "truncated", "complete_through"}. from/to are held samples (Unix
+  // seconds), the hole is the open interval between them; missing_s = to −
+  // from; missing_samples_est = round(missing_s / interval_s) − 1 (≥ 0).
+  // The held ranges are the complement: [first_t, gaps[0].from], [gaps[0].to,
+  // gaps[1].from], …, [gaps[-1].to, last_t] — not sent. truncated: more gaps
+  // follow; the list is exact up to complete_through (= last_t otherwise).
+  void GetGaps(Request& req, const PathParams& p, Reply reply) {
+    auto id = Id(p, "id");
+    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    auto max_gaps = QueryInt(req, "max_gaps");
+    if (!max_gaps) return reply(Response::FromError(max_gaps.error()));
+    std::int64_t cap = 1000;
+    if (*max_gaps) {
+      if (**max_gaps < 0 || **max_gaps > 100000) {
+        return reply(BadRequest("bad_param", "max_gaps: expected 0..100000"));
+      }
+      cap = **max_gaps;
+    }
+    const std::int64_t run_id = *id;
+    auto g = readers.With(
+        [&](StoreReader& r) { return r.ListGaps(run_id, static_cast<std::size_t>(cap)); });
+    if (!g) return reply(Response::FromError(g.error()));
+    json gaps = json::array();
+    for (const Gap& x : g->gaps) {
+      const double missing = x.to_s - x.from_s;
+      const double est =
+          g->interval_s > 0 ? std::max(0.0, std::round(missing / g->interval_s) - 1) : 0.0;
+      gaps.push_back({{"from", Num(x.from_s)},
+                      {"to", Num(x.to_s)},
+                      {"missing_s", Num(missing)},
+                      {"missing_samples_est", static_cast<std::int64_t>(est)}});
+    }
+    reply(Response::Json(200, {{"run", run_id},
+                               {"first_t", Num(g->first_t)},
+                               {"last_t", Num(g->last_t)},
+                               {"samples", g->samples},
+                               {"interval_s", Num(g->interval_s)},
+                               {"threshold_s", Num(g->threshold_s)},
+                               {"gaps", std::move(gaps)},
+                               {"truncated", g->truncated},
+                               {"complete_through", Num(g->complete_through_t)}}));
   }
 
   void GetSamples(Request& req, const PathParams& p, Reply reply) {

@@ -372,6 +372,53 @@ TEST_F(ApiTest, AcceptanceProfilesPerGyroModel) {
       400);
 }
 
+TEST_F(ApiTest, GapsOfARunListHolesWithEstimates) {
+  auto [id, token] = MakeRun();
+  const std::string run_url = "/api/v1/runs/" + std::to_string(id);
+  // 1 Hz over 20 blocks (the typical interval is the median of the newest
+  // 16); samples 100..109 (10 s) and 300 (1 s) missing.
+  std::string body = "t,theta_x,theta_y\n";
+  for (int i = 0; i < 20000; ++i) {
+    if ((i >= 100 && i < 110) || i == 300) continue;
+    body += CsvLine(t0_ + i, 0.001 * i, 0);
+  }
+  ASSERT_EQ(Call("POST", run_url + "/samples", body, token).status, 200);
+
+  Response r = Call("GET", run_url + "/gaps", "", "");
+  ASSERT_EQ(r.status, 200) << r.body;
+  json j = Body(r);
+  EXPECT_EQ(j["run"], id);
+  EXPECT_EQ(j["samples"], 20000 - 11);
+  EXPECT_DOUBLE_EQ(j["first_t"].get<double>(), t0_);
+  EXPECT_DOUBLE_EQ(j["last_t"].get<double>(), t0_ + 19999);
+  EXPECT_NEAR(j["interval_s"].get<double>(), 1.0, 1e-9);
+  EXPECT_NEAR(j["threshold_s"].get<double>(), 1.5, 1e-9);
+  EXPECT_FALSE(j["truncated"].get<bool>());
+  ASSERT_EQ(j["gaps"].size(), 2u);
+  EXPECT_DOUBLE_EQ(j["gaps"][0]["from"].get<double>(), t0_ + 99);
+  EXPECT_DOUBLE_EQ(j["gaps"][0]["to"].get<double>(), t0_ + 110);
+  EXPECT_DOUBLE_EQ(j["gaps"][0]["missing_s"].get<double>(), 11);
+  EXPECT_EQ(j["gaps"][0]["missing_samples_est"], 10);
+  EXPECT_DOUBLE_EQ(j["gaps"][1]["from"].get<double>(), t0_ + 299);
+  EXPECT_EQ(j["gaps"][1]["missing_samples_est"], 1);
+
+  r = Call("GET", run_url + "/gaps?max_gaps=1", "", "");
+  ASSERT_EQ(r.status, 200) << r.body;
+  j = Body(r);
+  EXPECT_EQ(j["gaps"].size(), 1u);
+  EXPECT_TRUE(j["truncated"].get<bool>());
+  EXPECT_DOUBLE_EQ(j["complete_through"].get<double>(), t0_ + 299);
+
+  EXPECT_EQ(Call("GET", run_url + "/gaps?max_gaps=-1", "", "").status, 400);
+  EXPECT_EQ(Call("GET", run_url + "/gaps?max_gaps=x", "", "").status, 400);
+  EXPECT_EQ(Call("GET", "/api/v1/runs/999/gaps", "", "").status, 404);
+  bool read_auth = false;
+  for (const Route& route : api_->router().routes()) {
+    if (route.pattern == "/api/v1/runs/{id}/gaps") read_auth = route.auth == Auth::kRead;
+  }
+  EXPECT_TRUE(read_auth);
+}
+
 TEST_F(ApiTest, OpenApiDescribesEveryRoute) {
   Response r = Call("GET", "/api/v1/openapi.json", "", "");
   ASSERT_EQ(r.status, 200);
