@@ -72,6 +72,9 @@ servodrift_test_links(server_app_storage_failure_test servodrift_api servodrift_
                       SQLite::SQLite3)
 servodrift_test_links(server_app_storage_failure_service_test servodrift_storage
                       servodrift_wire)
+# Holes filled end to end: a stored run, the TCP listener and the feed.
+servodrift_test_links(server_app_feed_fill_test servodrift_client servodrift_ingest
+                      servodrift_storage servodrift_wire servodrift_metrics)
 
 # Checks of the source tree itself (Python 3 standard library): no SQL outside
 # server/storage/, and the arrow check's own self-test (the arrow check of the
