@@ -233,9 +233,11 @@ done
 # the demo).
 if step "web: npm ci + build" servodrift_build_web; then
   step "web: SSE client unit test" script_test node --test tests/web/sse_test.mjs || true
+  step "web: holes unit test" script_test node --test tests/web/gaps_test.mjs || true
   step "browser e2e (tests/web)" script_test node tests/web/dashboard_e2e.mjs || true
 else
   record "web: SSE client unit test" SKIP 0
+  record "web: holes unit test" SKIP 0
   record "browser e2e (tests/web)" SKIP 0
 fi
 for deploy_test in tests/deploy/*_test.sh; do

@@ -5,7 +5,7 @@
 // chromium driven by playwright-core. Checks: the runs list shows both runs (and filters); the
 // run page draws its plots with data (series-colour pixels on the canvases, not just axes); the
 // live plot advances as samples arrive, pushed over the event stream without polling; the
-// report link opens the HTML report; the gyro and reports pages render; the page makes no
+// report link opens the HTML report; the gyro and reports pages render; a run with a hole lists it; the page makes no
 // request off its own origin and logs no console error. Screenshots: tests/artifacts/web/.
 //
 //   (cd web && npm ci && npm run build) && node tests/web/dashboard_e2e.mjs
@@ -308,6 +308,24 @@ async function main() {
     check(rows[0].includes(`#${complete.id}`) && rows[1].includes(`#${earlier.id}`), `campaign rows (newest first): ${JSON.stringify(rows)}`);
     check(rows.every((r) => /pass|marginal|fail/i.test(r)), `campaign rows lack verdicts: ${JSON.stringify(rows)}`);
     await shot('gyro.png');
+  });
+
+  await step('a run with a hole: shaded on the plots and listed with its missing time', async () => {
+    const created = await api('api/v1/runs', { method: 'POST', body: { gyro: 'E2E-300', table: 'E2E-T1' }, token: adminToken });
+    const t0 = 1767225600 + 20 * 86400;
+    let csv = 't,theta_x,theta_y\n';
+    for (let i = 0; i < 20000; i += 1) if (i < 1000 || i >= 1200) csv += `${t0 + i},${(i % 100) * 1e-3},0\n`; // 1 Hz, 200 s missing
+    const res = await fetch(new URL(`api/v1/runs/${created.id}/samples`, base), {
+      method: 'POST', headers: { 'Content-Type': 'text/csv', Authorization: `Bearer ${created.ingest_token}` }, body: csv,
+    });
+    check(res.status === 200, `POST samples with a hole: HTTP ${res.status}`);
+    const g = await api(`api/v1/runs/${created.id}/gaps`);
+    check(g.gaps.length === 1 && g.gaps[0].from === t0 + 999 && g.gaps[0].to === t0 + 1200, `gaps: ${JSON.stringify(g).slice(0, 300)}`);
+    await page.goto(`${base}#/runs/${created.id}`);
+    await waitFor('the run page to list the hole', () => page.locator('#run-gaps[data-gaps="1"]').count().then((n) => n === 1));
+    const text = await page.locator('#run-gaps').innerText();
+    check(/1 hole/.test(text) && text.includes('3 min 21 s'), `holes summary: ${text.slice(0, 300)}`);
+    await shot('run-hole.png');
   });
 
   await step('no console errors, uncaught exceptions or off-origin requests', async () => {

@@ -3,6 +3,7 @@
 // publishes its point counts in window.__dashboard.plots[name] and data-points on its element.
 
 import { dbg } from './state.js';
+import { gapBands } from './gaps.js';
 
 const uPlot = window.uPlot;
 
@@ -286,4 +287,21 @@ function fmtTick(v) {
   if (v === null || v === undefined) return '';
   if (v >= 1e-2 && v < 1e5) return String(+v.toPrecision(3));
   return v.toExponential(0);
+}
+
+/** A uPlot drawClear hook shading a run's holes (getGaps() → [{from, to}], Unix s) across the
+ *  plot area, under the series. Every visible hole is at least a pixel wide. */
+export function gapBandsHook(getGaps, color = 'rgba(217, 72, 15, 0.16)') {
+  return (u) => {
+    const gaps = getGaps();
+    if (!gaps || !gaps.length) return;
+    const { min, max } = u.scales.x;
+    const bands = gapBands(gaps, min, max, (v) => u.valToPos(v, 'x', true), 1);
+    if (!bands.length) return;
+    const { ctx, bbox } = u;
+    ctx.save();
+    ctx.fillStyle = color;
+    for (const [x0, w] of bands) ctx.fillRect(x0, bbox.top, w, bbox.height);
+    ctx.restore();
+  };
 }

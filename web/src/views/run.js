@@ -3,6 +3,9 @@
 // selected fit: data and nominal curve over days 2–3, day-3 residuals, Allan deviation and the
 // Table-1 statistics with coefficients and standard errors.
 //
+// Holes (GET api/v1/runs/ID/gaps) are shaded on the θx/θy plots and summed up under them;
+// fetched with the run and again when its sample count changed (at most every GAPS_REFRESH_MS).
+//
 // Live data: the full range is loaded decimated once, then pushed samples are appended. The
 // browser keeps at most LIVE_MAX points: past that the decimated full range is fetched again
 // (and pushed points newer than it kept). Zooming (drag on a plot) shows that range at full
@@ -14,7 +17,8 @@ import {
   kvTable, dataTable,
 } from '../dom.js';
 import { LiveStream } from '../sse.js';
-import { Plot, COLORS, timeOptions, joinSeries, phaseOptions, allanPlot } from '../plots.js';
+import { Plot, COLORS, timeOptions, joinSeries, phaseOptions, allanPlot, gapBandsHook } from '../plots.js';
+import { summarizeGaps } from '../gaps.js';
 import { dbg } from '../state.js';
 
 const FULL_POINTS = 4000; // decimated points for the full range (each is a min or a max)
@@ -23,6 +27,10 @@ const LIVE_MAX = 30000; // most points kept in the browser before re-fetching th
 const ZOOM_POINTS = 3000;
 const SERIES_POINTS = 2000;
 const SIDEREAL_RAD_S = 7.2921150e-5;
+const GAPS_REFRESH_MS = 30000;
+const GAPS_LISTED = 20; // holes listed in the table (the longest first)
+// Durations under 10 s with 3 significant digits (fmtDuration rounds 0.15 s to one decimal).
+const fmtSpan = (s) => (Number.isFinite(s) && Math.abs(s) < 10 ? `${fmtNum(s, 3)} s` : fmtDuration(s));
 
 export function renderRun(root, { id }, ctx) {
   const controller = new AbortController();
@@ -37,6 +45,10 @@ export function renderRun(root, { id }, ctx) {
   let zoom = null; // {min, max} while zoomed
   let drawPending = false;
   let refetching = false;
+  let gaps = null; // the last gaps answer
+  let gapsSamples = -1; // the run's sample count when it was fetched
+  let gapsFetchedAt = 0;
+  let gapsLoading = false;
   const buf = { t: [], x: [], y: [] };
   const live = {
     state: 'idle', detail: '', events: 0, pushedPoints: 0, refetches: 0, lastT: null, points: 0,
@@ -51,6 +63,7 @@ export function renderRun(root, { id }, ctx) {
     resetZoom: h('button', { type: 'button', hidden: true, onclick: () => resetZoom() }, 'Reset zoom'),
     plotX: h('div', { id: 'plot-live-x' }),
     plotY: h('div', { id: 'plot-live-y' }),
+    gaps: h('div', { id: 'run-gaps', class: 'run-gaps' }),
     phase: h('div', { id: 'plot-phase' }),
     phaseNote: h('p', { class: 'muted small' }),
     fitSelect: h('select', { id: 'fit-select', onchange: (e) => { chosenFit = Number(e.target.value) || null; loadFit(chosenFit); } }),
@@ -75,7 +88,7 @@ export function renderRun(root, { id }, ctx) {
       h('div', { class: 'card-head' }, h('h2', {}, 'Angles (live)'),
         h('div', { class: 'live-bar' }, el.liveState, el.liveInfo, el.resetZoom)),
       h('p', { class: 'muted small' }, 'Inner axis θx and outer axis θy, whole run, UTC. Drag to zoom (full detail), double-click to return to the live view.'),
-      el.plotX, el.plotY),
+      el.plotX, el.plotY, el.gaps),
     h('div', { class: 'grid-2' },
       h('section', { class: 'card' }, h('h2', {}, 'Phase portrait θx–θy'), el.phaseNote, el.phase),
       h('section', { class: 'card' }, h('h2', {}, 'Allan deviation'),
@@ -102,6 +115,7 @@ export function renderRun(root, { id }, ctx) {
 
   // ---- live plots ---------------------------------------------------------------------
   const liveHooks = {
+    drawClear: [gapBandsHook(() => (gaps ? gaps.gaps : null))],
     setSelect: [(u) => {
       if (u.select.width > 4) {
         const min = u.posToVal(u.select.left, 'x');
@@ -249,10 +263,55 @@ export function renderRun(root, { id }, ctx) {
     stream.start();
   }
 
+  // ---- holes ----------------------------------------------------------------------------
+  async function loadGaps(force = false) {
+    if (gapsLoading || !run) return;
+    const samples = Number(run.samples || 0);
+    if (!force && (samples === gapsSamples || Date.now() - gapsFetchedAt < GAPS_REFRESH_MS)) return;
+    gapsLoading = true;
+    try {
+      const g = await api(`api/v1/runs/${id}/gaps`, { signal });
+      gaps = g;
+      gapsSamples = samples;
+      gapsFetchedAt = Date.now();
+      dbg.gaps = g;
+      drawGaps();
+      for (const p of [px, py]) p.u.redraw(false);
+    } catch (err) {
+      if (!isAbort(err)) ctx.error(err);
+    } finally {
+      gapsLoading = false;
+    }
+  }
+
+  function drawGaps() {
+    const sum = summarizeGaps(gaps);
+    el.gaps.dataset.gaps = String(sum.count);
+    if (!gaps || !sum.count) {
+      clear(el.gaps).append(h('p', { class: 'muted small' }, gaps && gaps.samples > 1
+        ? `No holes: no two consecutive samples more than ${fmtSpan(gaps.threshold_s)} apart.`
+        : ''));
+      return;
+    }
+    const longest = gaps.gaps.slice().sort((a, b) => b.missing_s - a.missing_s).slice(0, GAPS_LISTED);
+    clear(el.gaps).append(
+      h('p', { class: 'small' },
+        h('strong', {}, `${sum.count.toLocaleString('en')}${sum.truncated ? '+' : ''} hole${sum.count === 1 ? '' : 's'}`),
+        ` (shaded), ${fmtSpan(sum.totalMissingS)} missing in total, the longest ${fmtSpan(sum.longestS)}`,
+        h('span', { class: 'muted' }, ` · a hole: consecutive samples more than ${fmtSpan(gaps.threshold_s)} apart (1.5 × the ${fmtSpan(gaps.interval_s)} interval)`),
+        sum.truncated ? h('span', { class: 'muted' }, ` · listed up to ${fmtTime(gaps.complete_through)} UTC`) : null),
+      dataTable(['from (UTC)', 'to (UTC)', 'missing', '≈ samples'], longest.map((g) => [
+        fmtTime(g.from), fmtTime(g.to), fmtSpan(g.missing_s), Number(g.missing_samples_est).toLocaleString('en'),
+      ]), 'data small'),
+      ...(sum.count > GAPS_LISTED ? [h('p', { class: 'muted small' }, `The ${GAPS_LISTED} longest are listed.`)] : []),
+    );
+  }
+
   // ---- header ---------------------------------------------------------------------------
   function onRun(r) {
     run = r;
     drawHeader();
+    loadGaps();
     const f = r.latest_fit;
     const key = f ? `${f.id}:${f.created_at}:${f.stale}` : null;
     if (key !== latestFitKey) {
