@@ -1,6 +1,7 @@
 // The ingest wire formats (see wire/ingest_protocol.h).
 #include "wire/ingest_protocol.h"
 
+#include <cmath>
 #include <nlohmann/json.hpp>
 #include <utility>
 
@@ -173,7 +174,9 @@ core::Result<ServerMessage> ParseServerMessage(std::string_view line) {
         if (!g->is_array()) return bad("'gaps' must be an array");
         for (const json& pair : *g) {
           if (!pair.is_array() || pair.size() != 2 || !pair[0].is_number() ||
-              !pair[1].is_number() || pair[0].get<double>() >= pair[1].get<double>()) {
+              !pair[1].is_number() || !std::isfinite(pair[0].get<double>()) ||
+              !std::isfinite(pair[1].get<double>()) ||
+              pair[0].get<double>() >= pair[1].get<double>()) {
             return bad("'gaps' must hold [from, to] pairs of increasing numbers");
           }
           hg.gaps.emplace_back(pair[0].get<double>(), pair[1].get<double>());
@@ -185,7 +188,8 @@ core::Result<ServerMessage> ParseServerMessage(std::string_view line) {
         }
         hg.first_t = *first;
         hg.complete = complete->get<bool>();
-        if (auto c = j.find("gaps_through"); c != j.end() && c->is_number()) {
+        if (auto c = j.find("gaps_through");
+            c != j.end() && c->is_number() && std::isfinite(c->get<double>())) {
           hg.through_t = c->get<double>();
         }
         m.hello_gaps = std::move(hg);

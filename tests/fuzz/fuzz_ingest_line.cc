@@ -9,9 +9,11 @@
 //     ParseCsvBody on the same line under a `t,theta_x,theta_y` header
 //     (same samples, same error text);
 //   - a parsed server message, formatted again with its Format* function,
-//     parses back to the same fields.
+//     parses back to the same fields (a hello answer's gaps included).
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -42,7 +44,8 @@ void CheckHello(std::string_view line) {
   const auto again = server::ParseHello(formatted);
   FUZZ_CHECK(again.ok());
   FUZZ_CHECK(again->run == hello->run && again->table == hello->table &&
-             again->gyro == hello->gyro && again->token == hello->token);
+             again->gyro == hello->gyro && again->token == hello->token &&
+             again->gaps == hello->gaps);
 }
 
 void CheckSampleLine(std::string_view line) {
@@ -71,9 +74,19 @@ void CheckSampleLine(std::string_view line) {
   }
 }
 
+bool SameGaps(const std::optional<server::HelloGaps>& a,
+              const std::optional<server::HelloGaps>& b) {
+  if (a.has_value() != b.has_value()) return false;
+  if (!a) return true;
+  // gaps_through is sent only with gaps_complete false.
+  return a->first_t == b->first_t && a->gaps == b->gaps && a->complete == b->complete &&
+         (a->complete || a->through_t == b->through_t);
+}
+
 bool SameMessage(const ServerMessage& a, const ServerMessage& b) {
   return a.kind == b.kind && a.run == b.run && a.t == b.t && a.count == b.count &&
-         a.lines == b.lines && a.line == b.line && a.error == b.error;
+         a.lines == b.lines && a.line == b.line && a.error == b.error &&
+         SameGaps(a.hello_gaps, b.hello_gaps);
 }
 
 void CheckServerMessage(std::string_view line) {
@@ -86,7 +99,7 @@ void CheckServerMessage(std::string_view line) {
   std::string formatted;
   switch (m->kind) {
     case ServerMessage::Kind::kHelloOk:
-      formatted = server::FormatHelloOk(m->run, m->t);
+      formatted = server::FormatHelloOk(m->run, m->t, m->hello_gaps ? &*m->hello_gaps : nullptr);
       break;
     case ServerMessage::Kind::kHelloRefused:
       formatted = server::FormatHelloRefused(m->error);
@@ -96,6 +109,9 @@ void CheckServerMessage(std::string_view line) {
       break;
     case ServerMessage::Kind::kAck:
       formatted = server::FormatAck(m->t, m->count, m->lines);
+      break;
+    case ServerMessage::Kind::kBusy:
+      formatted = server::FormatBusy(m->error, m->retry_ms.value_or(0));
       break;
   }
   FUZZ_CHECK(formatted.find('\n') == std::string::npos);
