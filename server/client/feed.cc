@@ -1175,7 +1175,7 @@ std::string FormatFeedSummary(const FeedSummary& s) {
   std::string out = "servodrift feed: sent " + std::to_string(s.sent) + ", acked " +
                     std::to_string(s.acked) + ", rejected " + std::to_string(s.rejected_server) +
                     " by the server and " + std::to_string(s.rejected_local) + " locally";
-  if (s.filled > 0 || s.gaps_known) {
+  if (s.gaps_known && (s.skipped > 0 || s.filled > 0)) {
     out += ", skipped " + std::to_string(s.skipped) + " held by the server, " +
            std::to_string(s.filled) + " sent to fill its holes";
   } else if (s.skipped > 0) {

@@ -272,7 +272,10 @@ core::Result<std::pair<std::string, std::uint16_t>> ParseServerAddress(std::stri
 // line: ERROR`) and notices on stderr. quiet: only rejects and notices.
 std::unique_ptr<FeedObserver> MakeStderrObserver(bool quiet);
 
-// The one-line final summary printed to stderr (without newline).
+// The one-line final summary printed to stderr (without newline). When the
+// server listed its holes and lines were skipped or filled: "skipped N held
+// by the server, M sent to fill its holes"; otherwise, with lines skipped,
+// "skipped N (t <= server's last_t)".
 std::string FormatFeedSummary(const FeedSummary& s);
 
 }  // namespace servodrift::server
