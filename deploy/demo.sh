@@ -336,7 +336,8 @@ prepare_run "$LIVE_SERIAL" "$((200 + SESSION))"
 # 3-day record to its run at SPEED x real time, in the background, in its own
 # process group (stop_streams signals it: the feeder drains and exits 0). A
 # resumed run gets the same record again (same seed and start); the feeder
-# skips what the server already holds (t <= the hello's last_t).
+# skips what the server already holds (it asks for the run's holes in the
+# hello and sends only what is missing; holes are filled at once, unpaced).
 stream() {
   local serial=$1 speed=$2
   # shellcheck disable=SC2086 # SIM_OPTS_OF holds separate options

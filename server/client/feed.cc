@@ -792,6 +792,7 @@ void Feeder::Fill() {
         observer_->OnReject(source_.name(), item.line, item.error, true);
         continue;
       }
+      bool catch_up = false;  // older than the server's last_t: not paced
       if (held_keys_) {
         // Anywhere in the source: what the server holds is skipped, the rest
         // sent (the server dedupes, so sending too much is harmless).
@@ -801,6 +802,7 @@ void Feeder::Fill() {
           continue;
         }
         if (key >= held_keys_->first_us && key <= held_keys_->last_us) ++s_.filled;
+        catch_up = key <= held_keys_->last_us;
       } else if (skipping_) {
         if (skip_through_ && item.t_s <= *skip_through_) {
           ++s_.skipped;
@@ -808,7 +810,7 @@ void Feeder::Fill() {
         }
         skipping_ = false;
       }
-      if (o_.speed > 0) {
+      if (o_.speed > 0 && !catch_up) {
         if (!paced_origin_set_) {
           paced_origin_set_ = true;
           pace_origin_ = Clock::now();

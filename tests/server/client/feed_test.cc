@@ -653,6 +653,35 @@ TEST_F(FeedTest, KeepaliveWhenIdle) {
   EXPECT_EQ(FeedExitCode(s), kFeedExitOk);
 }
 
+// Paced (simulate --live) resume into a run with an old hole: the hole is
+// filled at once, pacing starts after the server's last_t.
+TEST_F(FeedTest, PacedResumeFillsHolesAtOnceAndPacesOnlyNewData) {
+  constexpr double kStart = 1767225600.0;
+  const auto t = [&](int i) { return kStart + 0.5 * i; };
+  FakeServer::Knobs k;
+  k.last_t = t(180);
+  HelloGaps g;
+  g.first_t = t(0);
+  g.gaps = {{t(20), t(200 - 40)}};  // rows 21..159 missing: 70 s of data
+  k.gaps = g;
+  FakeServer server(k);
+  core::Series series;
+  for (int i = 0; i <= 200; ++i) series.push_back(t(i), 0.1 * i, 2.0);
+  SeriesLineSource source(series);
+  FeedOptions o = Options(server.port());
+  o.speed = 10;  // rows 181..200 (9.5 s of data after the first new one) → ≥ 0.95 s
+  const auto t0 = std::chrono::steady_clock::now();
+  const FeedSummary s = RunFeed(o, source);
+  const double elapsed =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(FeedExitCode(s), kFeedExitOk);
+  EXPECT_EQ(s.filled, 139);
+  EXPECT_EQ(s.sent, 139 + 20);
+  EXPECT_GE(elapsed, 0.95 - 0.02);
+  // Pacing the fill too would take ≥ 7 s more (70 s of data at 10×).
+  EXPECT_LT(elapsed, 4.0);
+}
+
 TEST_F(FeedTest, PacedSourceIsNotFasterThanDataTimeOverSpeed) {
   FakeServer server({});
   core::Series series;

@@ -188,7 +188,8 @@ struct FeedOptions {
   // Pacing: > 0 sends sample i no earlier than wall = start + (t_i − t_0)/speed,
   // start and t_0 taken at the first sample sent, and at most ~10 ms later
   // (the samples due are sent together, every 10 ms at most); 0 sends as fast
-  // as possible.
+  // as possible. Lines sent at start-up to fill the server's holes (t ≤ its
+  // last_t, see Resume above) are not paced: they go out at once.
   double speed = 0;
 
   std::chrono::milliseconds connect_timeout{60000};  // no accepted hello this long: give up
