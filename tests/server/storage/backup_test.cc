@@ -67,8 +67,9 @@ TEST_F(BackupTest, BackupWhileIngestingThenRestoreAndResume) {
   }
   StartServer();
   ASSERT_EQ(live.Wait(120s), 0) << live.err();
-  // What was acknowledged after the backup is gone with the restore (and
-  // `feed` only resumes after last_t), so the source is sent again over HTTP:
+  // What was acknowledged after the backup is gone with the restore (and a
+  // running `feed` resends only its unacknowledged window after a
+  // reconnect), so the source is sent again over HTTP:
   // what is already stored counts as duplicates, the gap is filled.
   auto again = Fetch(http_port_, "POST", "/api/v1/runs/" + std::to_string(run) + "/samples", token,
                      source, "text/csv", 120s);
