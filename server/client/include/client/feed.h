@@ -16,11 +16,19 @@
 //    at 1 (the hello) on every connection; each window entry remembers its
 //    number on the current connection. Keepalive blank lines are counted as
 //    lines too (the server numbers every line it reads).
-//  - Resume: on the first accepted hello of the process, source lines are
-//    skipped while t ≤ the server's last_t, up to the first line with a newer
-//    t; from then on nothing is skipped. This assumes the source is in time
-//    order: in an unsorted source, older lines within that leading run are
-//    skipped too (only at start-up — later reconnects resend the window).
+//  - Resume: the first hello of the process asks for the run's holes
+//    ("gaps": true). When the answer lists them, a source line — anywhere in
+//    the source, in any order — is skipped only if its key llround(t × 1e6)
+//    µs lies in [first_t, last_t] (or [first_t, gaps_through] when the
+//    listing is incomplete) and not strictly inside a listed hole; every
+//    other line is sent, so a re-run on the same file fills the holes a
+//    storage outage left (the server dedupes, so over-sending is safe).
+//    Lines sent with a key in [first_t, last_t] are counted as fills. A
+//    server that does not list holes gets today's rule: lines are skipped
+//    while t ≤ its last_t, up to the first line with a newer t; from then
+//    on nothing is skipped (in an unsorted source, older lines within that
+//    leading run are skipped too). Either way only at start-up: later
+//    reconnects within the process resend the unsettled window.
 //  - A refused hello ends the feed at once (no retry: a wrong token does not
 //    become right) — unless the refusal is temporary (it carries retry_ms:
 //    the connection cap, storage failing, a shutdown; or, from servers that
@@ -180,7 +188,8 @@ struct FeedOptions {
   // Pacing: > 0 sends sample i no earlier than wall = start + (t_i − t_0)/speed,
   // start and t_0 taken at the first sample sent, and at most ~10 ms later
   // (the samples due are sent together, every 10 ms at most); 0 sends as fast
-  // as possible.
+  // as possible. Lines sent at start-up to fill the server's holes (t ≤ its
+  // last_t, see Resume above) are not paced: they go out at once.
   double speed = 0;
 
   std::chrono::milliseconds connect_timeout{60000};  // no accepted hello this long: give up
@@ -205,7 +214,9 @@ struct FeedSummary {
   std::int64_t acked = 0;   // samples the server settled as stored
   std::int64_t rejected_server = 0;
   std::int64_t rejected_local = 0;     // bad lines of the source
-  std::int64_t skipped = 0;            // start-up skip: t ≤ the server's last_t
+  std::int64_t skipped = 0;            // start-up skip: held by the server (or t ≤ its last_t)
+  std::int64_t filled = 0;             // sent with t in [first_t, last_t]: into a hole
+  bool gaps_known = false;             // the first hello's answer listed the run's holes
   std::int64_t unsettled = 0;          // sent but not settled when the feed ended
   std::int64_t connections = 0;        // accepted hellos
   std::int64_t reconnects = 0;         // accepted hellos after the first
@@ -262,7 +273,10 @@ core::Result<std::pair<std::string, std::uint16_t>> ParseServerAddress(std::stri
 // line: ERROR`) and notices on stderr. quiet: only rejects and notices.
 std::unique_ptr<FeedObserver> MakeStderrObserver(bool quiet);
 
-// The one-line final summary printed to stderr (without newline).
+// The one-line final summary printed to stderr (without newline). When the
+// server listed its holes and lines were skipped or filled: "skipped N held
+// by the server, M sent to fill its holes"; otherwise, with lines skipped,
+// "skipped N (t <= server's last_t)".
 std::string FormatFeedSummary(const FeedSummary& s);
 
 }  // namespace servodrift::server
