@@ -11,6 +11,7 @@
 #include <spdlog/spdlog.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <chrono>
@@ -29,6 +30,7 @@
 #include <vector>
 
 #include "app/serve.h"
+#include "campaigns/window_fit.h"
 #include "client/feed.h"
 #include "core/campaign.h"
 #include "core/kinematics.h"
@@ -530,9 +532,31 @@ struct FitArgs {
   CLI::Option* opt_trend_outer = nullptr;
   CLI::Option* opt_a0 = nullptr;
   CLI::Option* opt_b0 = nullptr;
+  std::string angle_unit = "deg";
+  std::string columns;
+  double min_coverage = 0.9;
   bool compact = false;
   bool verbose = false;
 };
+
+// A window below this coverage is named by a low_coverage warning even when
+// --min-coverage lets it be fitted: the service's default minimum (a plan's
+// min_coverage, storage/store.h).
+constexpr double kLowCoverage = 0.9;
+
+constexpr const char* kFitFooter =
+    "Input: a header line names the columns (t,theta_x,theta_y, any order, extra columns "
+    "ignored; other names with --columns); the delimiter is ',' or, when the header holds no "
+    "comma, ';' or tab. t is Unix seconds UTC or ISO-8601 (2026-03-01T12:00:00.125Z, "
+    "+02:00 offsets; no zone = UTC). Rows may come in any order: they are sorted by t; a row "
+    "identical to another at the same t (to 1 µs) is kept once and counted; different angles "
+    "at the same t are an error naming both lines. t of 1e11 or more is an error "
+    "(timestamp_unit) naming milliseconds, microseconds or nanoseconds. A degree record whose "
+    "angles look like radians (all |angle| ≤ π and noise below 0.1″) gets an angle_unit "
+    "warning. A fit or evaluation window covered below --min-coverage gives the result "
+    "insufficient_data with its gaps (exit 0); coverage below 0.9 gives a low_coverage "
+    "warning.\nExit codes: 0 result (pass, marginal, fail or insufficient_data); 1 usage "
+    "error; 2 bad input, unfittable window or I/O error.";
 
 CLI::App* AddFit(CLI::App& app, FitArgs& a, bool compare) {
   CLI::App* s =
@@ -551,8 +575,24 @@ CLI::App* AddFit(CLI::App& app, FitArgs& a, bool compare) {
     a.method = "both";
     a.format = "table";
   }
-  s->add_option("file", a.file, "CSV with header t,theta_x,theta_y (t Unix s, angles °); - = stdin")
+  s->footer(kFitFooter);
+  s->add_option("file", a.file,
+                "CSV with header t,theta_x,theta_y (t Unix s or ISO-8601, angles per "
+                "--angle-unit); - = stdin")
       ->required();
+  const char* kInput = "Input";
+  s->add_option("--angle-unit", a.angle_unit, "unit of the angle columns: deg | rad | arcsec")
+      ->check(CLI::IsMember({"deg", "rad", "arcsec"}))
+      ->group(kInput);
+  s->add_option("--columns", a.columns,
+                "column names to read, e.g. t=time,theta_x=inner,theta_y=outer (default: t, "
+                "theta_x, theta_y)")
+      ->group(kInput);
+  s->add_option("--min-coverage", a.min_coverage,
+                "minimum coverage (samples / expected) of the fit and the evaluation window, "
+                "0 … 1; below it the result is insufficient_data")
+      ->check(CLI::Range(0.0, 1.0))
+      ->group(kInput);
   if (!compare) {
     s->add_option("--method", a.method,
                   "refined: joint nonlinear fit with shared ωd, σ (default); paper: FFT + "
@@ -598,6 +638,89 @@ CLI::App* AddFit(CLI::App& app, FitArgs& a, bool compare) {
   return s;
 }
 
+json WarningsToJson(const std::vector<InputWarning>& warnings) {
+  json w = json::array();
+  for (const InputWarning& x : warnings) w.push_back({{"code", x.code}, {"message", x.message}});
+  return w;
+}
+
+// "Warnings:" and one line per warning; empty when there is none.
+std::string WarningsToTable(const std::vector<InputWarning>& warnings) {
+  if (warnings.empty()) return "";
+  std::string out = "\nWarnings:\n";
+  for (const InputWarning& w : warnings) out += "  " + w.code + ": " + w.message + "\n";
+  return out;
+}
+
+// What was read: rows, duplicates dropped, rows out of order, the delimiter
+// and the angle unit the file was read in.
+json InputToJson(const RecordRead& r) {
+  const char* delimiter = r.delimiter == ';' ? ";" : r.delimiter == '\t' ? "tab" : ",";
+  return {{"rows", r.rows},
+          {"samples", r.series.size()},
+          {"duplicates", r.duplicates},
+          {"out_of_order", r.out_of_order},
+          {"delimiter", delimiter},
+          {"angle_unit", AngleUnitName(r.angle_unit)}};
+}
+
+std::string Fixed(double v, int decimals) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
+  return buf;
+}
+
+// A low_coverage warning for each window covered below `threshold`.
+void AddCoverageWarnings(const CoverageCheck& c, double threshold,
+                         std::vector<InputWarning>& warnings) {
+  for (const auto& [name, w] : {std::pair{"fit", &c.fit}, std::pair{"evaluation", &c.eval}}) {
+    if (w->coverage >= threshold) continue;
+    std::string m = std::string(name) + " window coverage " + Fixed(w->coverage, 3) + " < " +
+                    Fixed(threshold, 2) + " (" + std::to_string(w->samples) + " samples, " +
+                    std::to_string(w->gaps.size()) + " gap(s), longest " +
+                    Fixed(w->longest_gap_s, 1) + " s)";
+    warnings.push_back(InputWarning{"low_coverage", m});
+  }
+}
+
+// The result of a record whose windows are covered below --min-coverage:
+// the service's insufficient_data object (campaigns/window_fit.h) with the
+// verdict, warnings, input and options; or its table. Exit 0: a result.
+int PrintInsufficient(const FitArgs& a, const CoverageCheck& c,
+                      const std::vector<InputWarning>& warnings, const json& input) {
+  std::string text;
+  if (a.format == "json") {
+    json j = InsufficientDataJson(c);
+    j["method"] = a.method;
+    j["verdict"] = {{"result", "insufficient_data"}, {"min_coverage", c.min_coverage}};
+    j["warnings"] = WarningsToJson(warnings);
+    j["input"] = input;
+    j["options"] = {{"warmup_h", a.options.plan.warmup_h},
+                    {"fit_h", a.options.plan.fit_h},
+                    {"eval_h", a.options.plan.eval_h},
+                    {"min_coverage", a.min_coverage}};
+    text = j.dump(a.compact ? -1 : 2) + "\n";
+  } else {
+    text = "Result: INSUFFICIENT_DATA (a window is covered below --min-coverage " +
+           Fixed(c.min_coverage, 2) + "; not fitted)\n";
+    for (const auto& [name, w] : {std::pair{"fit", &c.fit}, std::pair{"evaluation", &c.eval}}) {
+      text += "  " + std::string(name) + " window [" + Fixed(w->from_s, 3) + ", " +
+              Fixed(w->to_s, 3) + ") Unix s: coverage " + Fixed(w->coverage, 3) + ", " +
+              std::to_string(w->samples) + " samples\n";
+      for (const core::Gap& g : w->gaps) {
+        text += "    gap from " + Fixed(g.from_s, 3) + " to " + Fixed(g.to_s, 3) + " (" +
+                Fixed(g.to_s - g.from_s, 1) + " s)\n";
+      }
+    }
+    text += WarningsToTable(warnings);
+  }
+  if (auto err = WriteText("-", text)) {
+    std::fprintf(stderr, "servodrift: %s\n", err->c_str());
+    return kExitData;
+  }
+  return kExitOk;
+}
+
 // Reports an error the way the format asks: a JSON object on stdout, or a
 // message on stderr.
 int Fail(const FitArgs& a, const core::Error& e) {
@@ -618,10 +741,34 @@ int RunFit(FitArgs a) {
   if (a.opt_a0->count() > 0) a.options.limits.a0_abs_deg_per_h = a.limit_a0;
   if (a.opt_b0->count() > 0) a.options.limits.b0_abs_deg_per_h = a.limit_b0;
 
+  RecordReadOptions read_options;
+  if (auto unit = ParseAngleUnit(a.angle_unit)) read_options.angle_unit = *unit;
+  if (!a.columns.empty()) {
+    core::Result<CsvColumnNames> names = ParseColumnMap(a.columns);
+    if (!names) {
+      std::fprintf(stderr, "servodrift: --columns: %s\n", names.error().message.c_str());
+      return kExitUsage;
+    }
+    read_options.columns = *names;
+  }
   const auto t0 = std::chrono::steady_clock::now();
-  core::Result<core::Series> record = ReadSamplesCsv(a.file);
-  if (!record) return Fail(a, record.error());
-  spdlog::info("read {} samples from {} in {:.3f} s", record->size(), a.file, SecondsSince(t0));
+  core::Result<RecordRead> read = ReadRecordCsv(a.file, read_options);
+  if (!read) return Fail(a, read.error());
+  const core::Series& record = read->series;
+  spdlog::info("read {} samples ({} rows, {} duplicates) from {} in {:.3f} s", record.size(),
+               read->rows, read->duplicates, a.file, SecondsSince(t0));
+
+  // Coverage of the plan's windows, decided as the service decides it.
+  const double start = record.t_s.front();
+  WindowSpec window;
+  window.fit_from = start + a.options.plan.warmup_h * core::kSecondsPerHour;
+  window.fit_to = window.fit_from + a.options.plan.fit_h * core::kSecondsPerHour;
+  window.eval_to = window.fit_to + a.options.plan.eval_h * core::kSecondsPerHour;
+  const CoverageCheck coverage = CheckCoverage(record, window, a.min_coverage);
+  std::vector<InputWarning> warnings = read->warnings;
+  AddCoverageWarnings(coverage, std::max(kLowCoverage, a.min_coverage), warnings);
+  const json input = InputToJson(*read);
+  if (!coverage.sufficient) return PrintInsufficient(a, coverage, warnings, input);
 
   std::vector<core::Method> methods;
   if (a.method == "both") {
@@ -643,7 +790,7 @@ int RunFit(FitArgs a) {
     run.options = a.options;
     run.options.fit.method = m;
     const auto t1 = std::chrono::steady_clock::now();
-    core::Result<core::CampaignResult> r = core::RunCampaign(*record, run.options);
+    core::Result<core::CampaignResult> r = core::RunCampaign(record, run.options);
     spdlog::info("{} campaign in {:.3f} s", core::MethodName(m), SecondsSince(t1));
     if (r) {
       run.result = std::move(r).value();
@@ -660,18 +807,25 @@ int RunFit(FitArgs a) {
   std::string text;
   if (a.format == "json") {
     json j;
+    const auto fit_json = [&](const Run& run) {
+      json f = CampaignToJson(*run.result, run.options);
+      f["options"]["min_coverage"] = a.min_coverage;
+      f["warnings"] = WarningsToJson(warnings);
+      f["input"] = input;
+      return f;
+    };
     if (runs.size() == 1) {
-      j = CampaignToJson(*runs[0].result, runs[0].options);
+      j = fit_json(runs[0]);
     } else {
       for (const Run& run : runs) {
         const char* name = core::MethodName(run.options.fit.method);
-        j[name] = run.result ? CampaignToJson(*run.result, run.options) : ErrorToJson(*run.error);
+        j[name] = run.result ? fit_json(run) : ErrorToJson(*run.error);
         any_error = any_error || run.error.has_value();
       }
     }
     text = j.dump(a.compact ? -1 : 2) + "\n";
   } else if (runs.size() == 1) {
-    text = CampaignToTable(*runs[0].result, runs[0].options);
+    text = CampaignToTable(*runs[0].result, runs[0].options) + WarningsToTable(warnings);
   } else {
     std::vector<TableColumn> cols;
     for (const Run& run : runs) {
@@ -679,7 +833,7 @@ int RunFit(FitArgs a) {
                                  run.result ? &*run.result : nullptr, run.error});
       any_error = any_error || run.error.has_value();
     }
-    text = ComparisonTable(cols, a.options);
+    text = ComparisonTable(cols, a.options) + WarningsToTable(warnings);
   }
   if (auto err = WriteText("-", text)) {
     std::fprintf(stderr, "servodrift: %s\n", err->c_str());
