@@ -234,9 +234,10 @@ std::optional<std::string> ParseCsvSample(std::string_view line, const CsvColumn
                     : index == cols.theta_x ? &out.theta_x_deg
                                             : &out.theta_y_deg;
       const std::string_view field = Trim(line.substr(pos, end - pos));
+      const std::string_view iso = Unquote(field);
       // An ISO date-time has '-' after its four year digits; a number never.
-      if (cols.iso_time && index == cols.t && field.size() >= 10 && field[4] == '-') {
-        const std::optional<double> t = ParseIsoTime(Unquote(field));
+      if (cols.iso_time && index == cols.t && iso.size() >= 10 && iso[4] == '-') {
+        const std::optional<double> t = ParseIsoTime(iso);
         if (!t) {
           return "bad ISO-8601 time in column t: " + Quote(field) +
                  " (expected YYYY-MM-DDThh:mm:ss[.fff][Z|+hh:mm])";
