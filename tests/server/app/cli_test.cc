@@ -206,8 +206,13 @@ TEST_F(CliTest, MissingColumnAndMissingFile) {
 
 TEST_F(CliTest, UnfittableWindowExitsTwo) {
   // One day: the evaluation window (day 3) is empty, the fit window too.
+  // Below the minimum coverage that is a result (insufficient_data, exit 0);
+  // with none required, the fit is tried and fails.
   ASSERT_EQ(Run("simulate --days 1 --out " + Path("short.csv")).exit_code, 0);
-  const Output o = Run("fit " + Path("short.csv"));
+  const Output uncovered = Run("fit " + Path("short.csv"));
+  EXPECT_EQ(uncovered.exit_code, 0) << uncovered.out << uncovered.err;
+  EXPECT_EQ(json::parse(uncovered.out)["verdict"]["result"], "insufficient_data");
+  const Output o = Run("fit " + Path("short.csv") + " --min-coverage 0");
   EXPECT_EQ(o.exit_code, 2) << o.out;
   const json j = json::parse(o.out);
   ASSERT_TRUE(j.contains("error")) << o.out;
