@@ -609,20 +609,19 @@ class RecordParser {
     if (auto err = CheckTimestampUnit()) return *err;
 
     // Row order by (t to 1 µs, file order): the service's sample key, first
-    // occurrence first.
-    std::vector<std::int64_t> key(t_.size());
-    for (std::size_t i = 0; i < t_.size(); ++i) key[i] = std::llround(t_[i] * 1e6);
-    std::vector<std::size_t> order(t_.size());
-    for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+    // occurrence first. A file in order (the common case) is not sorted.
+    const auto key_of = [this](std::size_t i) { return std::llround(t_[i] * 1e6); };
     bool sorted = true;
     for (std::size_t i = 1; i < t_.size(); ++i) {
-      if (t_[i] < t_[i - 1]) {
-        ++out.out_of_order;
-        sorted = false;
-      }
-      if (key[i] < key[i - 1]) sorted = false;
+      if (t_[i] < t_[i - 1]) ++out.out_of_order;
     }
+    for (std::size_t i = 1; i < t_.size() && sorted; ++i) sorted = key_of(i) >= key_of(i - 1);
+    std::vector<std::size_t> order;
     if (!sorted) {
+      std::vector<std::int64_t> key(t_.size());
+      for (std::size_t i = 0; i < t_.size(); ++i) key[i] = key_of(i);
+      order.resize(t_.size());
+      for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
       std::stable_sort(order.begin(), order.end(),
                        [&key](std::size_t a, std::size_t b) { return key[a] < key[b]; });
     }
@@ -631,9 +630,11 @@ class RecordParser {
     if (options_.angle_unit == AngleUnit::kArcsec) scale = 1.0 / 3600.0;
     out.series.reserve(t_.size());
     std::size_t kept = 0;  // row index of the last sample kept
-    for (std::size_t n = 0; n < order.size(); ++n) {
-      const std::size_t i = order[n];
-      if (n > 0 && key[i] == key[kept]) {
+    std::int64_t kept_key = 0;
+    for (std::size_t n = 0; n < t_.size(); ++n) {
+      const std::size_t i = sorted ? n : order[n];
+      const std::int64_t k = key_of(i);
+      if (n > 0 && k == kept_key) {
         if (x_[i] == x_[kept] && y_[i] == y_[kept]) {
           ++out.duplicates;
           continue;
@@ -647,6 +648,7 @@ class RecordParser {
                                      Shortest(y_[kept]) + " (remove one of the two rows)")};
       }
       kept = i;
+      kept_key = k;
       out.series.push_back(t_[i], x_[i] * scale, y_[i] * scale);
     }
     if (options_.angle_unit == AngleUnit::kDeg) {
