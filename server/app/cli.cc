@@ -1,9 +1,10 @@
 // The `servodrift` command line (see app/cli.h): simulate, fit, compare,
 // serve, feed.
 //
-// Exit codes: 0 success; 1 usage error (CLI11's message on stderr); 2 bad
-// input data, an unfittable window or an I/O failure (for JSON output an
-// {"error": {...}} object on stdout, otherwise a message on stderr). feed and
+// Exit codes: 0 success (for fit: a verdict or insufficient_data); 1 usage
+// error (CLI11's message on stderr); 2 bad input data, an unfittable window
+// or an I/O failure (for JSON output an {"error": {...}} object on stdout,
+// otherwise a message on stderr). feed and
 // simulate --live: see kFeedExit* in client/feed.h (3: lines rejected).
 #include "app/cli.h"
 
@@ -552,9 +553,10 @@ constexpr const char* kFitFooter =
     "identical to another at the same t (to 1 µs) is kept once and counted; different angles "
     "at the same t are an error naming both lines. t of 1e11 or more is an error "
     "(timestamp_unit) naming milliseconds, microseconds or nanoseconds. A degree record whose "
-    "angles look like radians (all |angle| ≤ π and noise below 0.1″) gets an angle_unit "
-    "warning. A fit or evaluation window covered below --min-coverage gives the result "
-    "insufficient_data with its gaps (exit 0); coverage below 0.9 gives a low_coverage "
+    "angles look like radians (all |angle| ≤ π, each axis spanning ≤ 0.35, the quieter "
+    "axis's noise below 0.1″) gets an angle_unit warning. A fit or evaluation window covered "
+    "below --min-coverage gives the result insufficient_data with its gaps (exit 0); coverage "
+    "below 0.9 gives a low_coverage "
     "warning.\nExit codes: 0 result (pass, marginal, fail or insufficient_data); 1 usage "
     "error; 2 bad input, unfittable window or I/O error.";
 
