@@ -58,6 +58,25 @@ const std::string& RefusedResponse() {
   }();
   return kResponse;
 }
+// A connection in the reserve must send its request head within this time
+// (or read_timeout, if shorter): the reserve is for quick probes and admin
+// calls, and a slow client must not hold a reserved slot for long.
+constexpr auto kReservedHeadTimeout = std::chrono::milliseconds(2000);
+// Send buffer of a connection carrying a long-lived stream: what a client
+// that stopped reading can make the kernel hold for it, bytes.
+constexpr int kStreamSendBufferBytes = 64 * 1024;
+
+// The client's IP address as text, or "" when unknown.
+std::string RemoteAddress(const tcp::socket& socket) {
+  boost::system::error_code ec;
+  const tcp::endpoint peer = socket.remote_endpoint(ec);
+  if (ec) return {};
+  auto a = peer.address();
+  if (a.is_v6() && a.to_v6().is_v4_mapped()) {
+    a = net::ip::make_address_v4(net::ip::v4_mapped, a.to_v6());
+  }
+  return a.to_string();
+}
 
 }  // namespace
 
@@ -69,18 +88,22 @@ struct ServerState {
   RequestHandler handler;
   ServerLimits limits;
   Metrics* metrics = nullptr;
-  std::shared_ptr<TlsContext> tls;  // null: plain HTTP
+  std::shared_ptr<TlsContext> tls;                       // null: plain HTTP
+  std::function<bool(const Request&)> reserved_request;  // see HttpServerOptions
   std::atomic<bool> stopping{false};
   mutable std::mutex mu;
   std::condition_variable all_closed;
   std::unordered_map<Session*, std::weak_ptr<Session>> sessions;  // guarded by mu
+  std::unordered_map<std::string, std::size_t> per_address;       // guarded by mu
+  std::size_t streams = 0;                                        // guarded by mu
 };
 
 namespace {
 
-Request ToRequest(http::request<http::string_body>&& in) {
+Request ToRequest(http::request<http::string_body>&& in, const std::string& remote) {
   Request r =
       MakeRequest(std::string(in.method_string()), std::string(in.target()), std::move(in.body()));
+  r.remote = remote;
   for (const auto& field : in) {
     std::string name(field.name_string());
     for (char& c : name) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
@@ -94,14 +117,22 @@ Request ToRequest(http::request<http::string_body>&& in) {
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
-  Session(tcp::socket&& socket, ServerState& state)
+  // `reserved`: accepted beyond max_connections, serves one reserved request
+  // (HttpServerOptions::reserved_request) and nothing else.
+  Session(tcp::socket&& socket, ServerState& state, std::string remote, bool reserved)
       : stream_(std::move(socket), state.tls.get()),
         timer_(stream_.get_executor()),
-        state_(state) {}
+        state_(state),
+        remote_(std::move(remote)),
+        reserved_(reserved) {}
 
   ~Session() {
     std::lock_guard lock(state_.mu);
     state_.sessions.erase(this);
+    if (holds_stream_) --state_.streams;
+    if (auto it = state_.per_address.find(remote_); it != state_.per_address.end()) {
+      if (--it->second == 0) state_.per_address.erase(it);
+    }
     if (state_.metrics != nullptr) state_.metrics->live_connections.Add(-1);
     if (state_.sessions.empty()) state_.all_closed.notify_all();
   }
@@ -111,6 +142,7 @@ class Session : public std::enable_shared_from_this<Session> {
     {
       std::lock_guard lock(state_.mu);
       state_.sessions.emplace(this, weak_from_this());
+      ++state_.per_address[remote_];
       if (state_.metrics != nullptr) state_.metrics->live_connections.Add(1);
     }
     net::dispatch(stream_.get_executor(),
@@ -133,7 +165,7 @@ class Session : public std::enable_shared_from_this<Session> {
   void DoHandshake() {
     if (!stream_.is_tls()) return DoRead();
     if (state_.stopping.load()) return Close();
-    stream_.expires_after(state_.limits.read_timeout);
+    stream_.expires_after(HeadTimeout());
     stream_.tls()->async_handshake(
         net::ssl::stream_base::server, [self = shared_from_this()](beast::error_code ec) {
           if (ec) {
@@ -145,6 +177,14 @@ class Session : public std::enable_shared_from_this<Session> {
         });
   }
 
+  // The deadline of the TLS handshake and of a request: the read timeout, or
+  // for a reserved connection the shorter kReservedHeadTimeout.
+  std::chrono::milliseconds HeadTimeout() const {
+    return reserved_ ? std::min<std::chrono::milliseconds>(state_.limits.read_timeout,
+                                                           kReservedHeadTimeout)
+                     : state_.limits.read_timeout;
+  }
+
   void DoRead() {
     busy_ = false;
     if (state_.stopping.load()) return Close();
@@ -152,7 +192,7 @@ class Session : public std::enable_shared_from_this<Session> {
     parser_->header_limit(static_cast<std::uint32_t>(
         std::min<std::size_t>(state_.limits.header_limit_bytes, UINT32_MAX)));
     parser_->body_limit(state_.limits.body_limit_bytes);
-    stream_.expires_after(state_.limits.read_timeout);
+    stream_.expires_after(HeadTimeout());
     http::async_read_header(stream_, buffer_, *parser_,
                             beast::bind_front_handler(&Session::OnHeader, shared_from_this()));
   }
@@ -231,7 +271,17 @@ class Session : public std::enable_shared_from_this<Session> {
     http::request<http::string_body> msg = parser_->release();
     version_ = msg.version();
     keep_alive_ = msg.keep_alive();
-    Request req = ToRequest(std::move(msg));
+    Request req = ToRequest(std::move(msg), remote_);
+    if (reserved_) {
+      // One request on a reserved connection, and only a reserved one.
+      keep_alive_ = false;
+      if (!state_.reserved_request || !state_.reserved_request(req)) {
+        if (state_.metrics != nullptr) state_.metrics->connections_refused.Inc();
+        Response r = Response::Error(503, "too_many_connections", "connection limit reached");
+        r.headers.emplace_back("Retry-After", "1");
+        return Write(std::move(r));
+      }
+    }
     // The reply may come from any thread; it hops back onto this strand.
     auto replied = std::make_shared<std::atomic<bool>>(false);
     Reply reply = [self = shared_from_this(), replied](Response r) {
@@ -282,6 +332,27 @@ class Session : public std::enable_shared_from_this<Session> {
                         });
       return;
     }
+    if (r.stream_poll.count() > 0 && !holds_stream_) {
+      // A long-lived stream: its own cap, a small send buffer and a write
+      // deadline (WriteChunk), so that a client that stops reading is dropped.
+      bool admitted = false;
+      {
+        std::lock_guard lock(state_.mu);
+        if (state_.streams < state_.limits.max_streams) {
+          ++state_.streams;
+          holds_stream_ = admitted = true;
+        }
+      }
+      if (!admitted) {
+        Response busy = Response::Error(
+            503, "too_many_streams",
+            "event stream limit of " + std::to_string(state_.limits.max_streams) + " reached");
+        busy.headers.emplace_back("Retry-After", "5");
+        return Write(std::move(busy));
+      }
+      beast::error_code bec;
+      stream_.socket().set_option(net::socket_base::send_buffer_size(kStreamSendBufferBytes), bec);
+    }
     auto res = std::make_shared<http::response<http::empty_body>>(status, version_);
     SetFields(*res, r, keep_alive);
     res->chunked(true);
@@ -326,8 +397,10 @@ class Session : public std::enable_shared_from_this<Session> {
       });
       return;
     }
-    stream_.expires_after(state_.limits.read_timeout);
+    stream_.expires_after(poll.count() > 0 ? state_.limits.stream_write_timeout
+                                           : state_.limits.read_timeout);
     if (!chunk) {
+      ReleaseStream();
       net::async_write(stream_, http::make_chunk_last(),
                        [self = shared_from_this(), close](beast::error_code ec, std::size_t) {
                          self->OnWrite(close, ec);
@@ -341,6 +414,14 @@ class Session : public std::enable_shared_from_this<Session> {
                        if (ec) return self->Close();
                        self->WriteChunk(producer, poll, close);
                      });
+  }
+
+  // The stream's slot back to the server (its body ended).
+  void ReleaseStream() {
+    if (!holds_stream_) return;
+    std::lock_guard lock(state_.mu);
+    holds_stream_ = false;
+    --state_.streams;
   }
 
   void OnWrite(bool close, beast::error_code ec) {
@@ -372,6 +453,9 @@ class Session : public std::enable_shared_from_this<Session> {
   bool keep_alive_ = true;
   bool busy_ = false;             // a request is being handled or answered
   bool tls_established_ = false;  // handshake done, no TLS shutdown begun
+  std::string remote_;            // client IP address ("" unknown)
+  const bool reserved_;           // beyond max_connections: reserved requests only
+  bool holds_stream_ = false;     // counted in state_.streams
 };
 
 struct HttpServer::Impl {
@@ -399,12 +483,30 @@ struct HttpServer::Impl {
     if (ec == net::error::operation_aborted || !acceptor.is_open()) return;
     if (!ec) {
       if (state.stopping.load()) return;  // socket closes here
-      std::size_t live;
+      // Admission. Up to max_connections anything is served. Beyond, up to
+      // max_connections + reserved_connections, a connection is accepted
+      // into the reserve: it must send its request head within
+      // kReservedHeadTimeout, and only a reserved request (health probes,
+      // admin calls: HttpServerOptions::reserved_request) is answered; any
+      // other gets the 503. Deciding on the request rather than the address
+      // keeps probes and operators working while slow or streaming clients
+      // hold the general cap, and the short head deadline bounds how long an
+      // attacker can squat the reserve itself. The per-address cap comes
+      // first: one address cannot take the whole table.
+      std::string remote = RemoteAddress(socket);
+      std::size_t live, from_address = 0;
       {
         std::lock_guard lock(state.mu);
         live = state.sessions.size();
+        if (auto it = state.per_address.find(remote); it != state.per_address.end()) {
+          from_address = it->second;
+        }
       }
-      if (live >= state.limits.max_connections) {
+      const ServerLimits& l = state.limits;
+      const bool address_full =
+          l.max_connections_per_address > 0 && from_address >= l.max_connections_per_address;
+      const bool reserved = live >= l.max_connections;
+      if (address_full || live >= l.max_connections + l.reserved_connections) {
         if (state.metrics != nullptr) state.metrics->connections_refused.Inc();
         beast::error_code wec;
         socket.non_blocking(true, wec);
@@ -413,7 +515,7 @@ struct HttpServer::Impl {
         socket.shutdown(tcp::socket::shutdown_both, wec);
         socket.close(wec);
       } else {
-        std::make_shared<Session>(std::move(socket), state)->Start();
+        std::make_shared<Session>(std::move(socket), state, std::move(remote), reserved)->Start();
       }
     } else {
       // EMFILE and friends: keep accepting; the error is transient or logged.
@@ -430,6 +532,7 @@ HttpServer::HttpServer(HttpServerOptions options, RequestHandler handler, Metric
   impl_->state.limits = impl_->options.limits;
   impl_->state.metrics = metrics;
   impl_->state.tls = impl_->options.tls;
+  impl_->state.reserved_request = impl_->options.reserved_request;
 }
 
 HttpServer::~HttpServer() { Shutdown(std::chrono::milliseconds(0)); }

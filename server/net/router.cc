@@ -15,6 +15,7 @@
 #include <unordered_map>
 
 #include "metrics/metrics.h"
+#include "net/auth_limiter.h"
 
 namespace servodrift::server {
 
@@ -169,6 +170,7 @@ int HttpStatusForError(const core::Error& e) {
       {"run_not_active", 409},
       {"payload_too_large", 413},
       {"header_too_large", 431},
+      {"too_many_requests", 429},
       // Fits on data that cannot be fitted: understood but unprocessable.
       {"empty_input", 422},
       {"empty_window", 422},
@@ -221,6 +223,35 @@ bool TokenEquals(std::string_view presented, std::string_view secret) {
   SHA256(reinterpret_cast<const unsigned char*>(presented.data()), presented.size(), a);
   SHA256(reinterpret_cast<const unsigned char*>(secret.data()), secret.size(), b);
   return CRYPTO_memcmp(a, b, sizeof a) == 0;
+}
+
+std::optional<std::string> WeakTokenReason(std::string_view token) {
+  bool hex = true, b64 = true;
+  bool seen[256] = {};
+  int distinct = 0;
+  for (const char ch : token) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c <= 0x20 || c >= 0x7f) {
+      return std::string("it holds a space, a control or a non-ASCII character");
+    }
+    if (!seen[c]) {
+      seen[c] = true;
+      ++distinct;
+    }
+    const bool is_hex = std::isdigit(c) || (c >= 'a' && c <= 'f') || (c >= 'A' && c <= 'F');
+    hex = hex && is_hex;
+    b64 = b64 && (std::isalnum(c) || c == '+' || c == '/' || c == '=' || c == '_' || c == '-');
+  }
+  const std::size_t need = hex ? 32 : b64 ? 22 : 20;
+  if (token.size() < need) {
+    return "it has " + std::to_string(token.size()) + " characters; at least 128 bits need " +
+           std::to_string(need) +
+           (hex   ? " hex digits"
+            : b64 ? " base64 characters"
+                  : " printable characters");
+  }
+  if (distinct < 8) return std::string("it has fewer than 8 distinct characters");
+  return std::nullopt;
 }
 
 Router::Router(RouterOptions options) : options_(std::move(options)) {}
@@ -305,7 +336,20 @@ void Router::Dispatch(Request req, Reply reply) const {
     return;
   }
   const Route& route = routes_[*idx];
+  AuthFailureLimiter* limiter = options_.auth_limiter.get();
+  const bool presented = route.auth != Auth::kOpen && !req.BearerToken().empty();
+  if (limiter != nullptr && presented) {
+    if (auto wait = limiter->Blocked(req.remote)) {
+      Response r =
+          Response::Error(429, "too_many_requests",
+                          "too many failed authentications from this address; retry later");
+      r.headers.emplace_back("Retry-After", std::to_string(RetryAfterSeconds(*wait)));
+      counted(std::move(r));
+      return;
+    }
+  }
   if (!Authorized(route, req, params)) {
+    if (limiter != nullptr && presented) limiter->Failure(req.remote);
     Response r =
         Response::Error(401, "unauthorized",
                         req.BearerToken().empty() ? "this route needs Authorization: Bearer <token>"

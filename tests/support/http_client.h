@@ -18,8 +18,16 @@ namespace servodrift::test_support {
 
 class HttpClient {
  public:
-  explicit HttpClient(std::uint16_t port) {
+  // `from`: the local IPv4 address to connect from ("127.0.0.2": another
+  // client address on loopback); null: the kernel's choice.
+  explicit HttpClient(std::uint16_t port, const char* from = nullptr) {
     fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    if (from != nullptr) {
+      sockaddr_in local{};
+      local.sin_family = AF_INET;
+      ::inet_pton(AF_INET, from, &local.sin_addr);
+      ::bind(fd_, reinterpret_cast<sockaddr*>(&local), sizeof local);
+    }
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_port = htons(port);

@@ -225,6 +225,7 @@ TEST_F(HttpServerTest, SlowClientIsCutOffWithoutStallingOthers) {
 TEST_F(HttpServerTest, ConnectionCapRefusesBeyondMax) {
   ServerLimits l;
   l.max_connections = 2;
+  l.reserved_connections = 0;  // the reserve: http_admission_test.cc
   Start(l);
   Client a(port_), b(port_);
   for (Client* c : {&a, &b}) {

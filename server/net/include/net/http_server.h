@@ -7,8 +7,20 @@
 // others), a fresh parser per request with the header and body limits (413
 // "payload_too_large" / 431 "header_too_large", then close), keep-alive, one
 // request at a time (a pipelined request waits until the previous answer is
-// written, so at most one pending response per connection). Beyond
-// max_connections a new connection gets a 503 and is closed.
+// written, so at most one pending response per connection).
+//
+// Admission (limits in net/listen.h): a connection from an address that
+// already holds max_connections_per_address gets a 503 and is closed. Up to
+// max_connections connections are served normally; the next
+// reserved_connections are accepted into a reserve: they must send their
+// request head within 2 s (or read_timeout, if shorter), and only a request
+// `reserved_request` accepts (health probes, admin calls) is answered, with
+// Connection: close; anything else gets the 503. Beyond both a new
+// connection gets a 503 at once and is closed. A response with a `stream`
+// and stream_poll > 0 (Server-Sent Events) takes one of max_streams slots
+// (none free: 503 "too_many_streams") and a 64 KiB send buffer; each of
+// its chunks must be written within stream_write_timeout, else the
+// connection is dropped (a client that stopped reading).
 //
 // TLS (options.tls set): every connection is TLS, nothing else is spoken.
 // The handshake runs under read_timeout like a read (a client that connects
@@ -47,6 +59,9 @@ struct HttpServerOptions {
   int io_threads = 1;  // ≥ 1
   // Server TLS context (MakeServerTlsContext); null: plain HTTP.
   std::shared_ptr<TlsContext> tls;
+  // Whether a request on a reserved connection is served (see above);
+  // called on an I/O thread, must be quick. Null: none is.
+  std::function<bool(const Request&)> reserved_request;
 };
 
 class HttpServer {

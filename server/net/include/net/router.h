@@ -24,6 +24,7 @@
 namespace servodrift::server {
 
 struct Metrics;
+class AuthFailureLimiter;
 
 // A parsed HTTP request. Header names are lower-case.
 struct Request {
@@ -33,6 +34,9 @@ struct Request {
   std::map<std::string, std::string> query;    // percent-decoded; last value wins
   std::map<std::string, std::string> headers;  // lower-case names
   std::string body;
+  // The client's IP address as text (no port), set by the HTTP server; ""
+  // for in-process callers. Keys the failed-authentication limit.
+  std::string remote;
 
   // The header's value, or "" when absent. `name` lower-case.
   std::string_view Header(const std::string& name) const;
@@ -115,12 +119,26 @@ struct Route {
 // the length of the secret does not leak either). Empty never matches.
 bool TokenEquals(std::string_view presented, std::string_view secret);
 
+// Why `token` is too weak to be a service secret, or nullopt when it is
+// strong enough. The rule: at least 128 bits by a simple estimate, length ×
+// bits per character, where the character set is the smallest class holding
+// every character: hex digits (4 bits: ≥ 32 characters), base64 / base64url
+// letters [A-Za-z0-9+/=_-] (6 bits: ≥ 22), any printable ASCII without space
+// (6.5 bits: ≥ 20); and at least 8 distinct characters (no "aaaa…").
+// Anything else (spaces, control or non-ASCII bytes) is refused.
+std::optional<std::string> WeakTokenReason(std::string_view token);
+
 struct RouterOptions {
   std::string admin_token;  // must be non-empty for admin routes to be usable
   std::string read_token;   // empty: kRead routes are open
   // kRunToken: true when `token` is the ingest token of run `id`.
   std::function<bool(const std::string& id, std::string_view token)> run_token_check;
   Metrics* metrics = nullptr;  // HTTP requests by route and status, optional
+  // Failed bearer tokens per client address (Request::remote), optional: a
+  // request that presents a token to a non-open route from a blocked
+  // address is answered 429 "too_many_requests" with Retry-After, before
+  // the token is compared; a wrong token counts one failure.
+  std::shared_ptr<AuthFailureLimiter> auth_limiter;
 };
 
 // Route table. Add() all routes before the first Dispatch(); after that the
@@ -135,7 +153,8 @@ class Router {
   // Matches the request, checks auth, calls the handler. Unmatched path: 404
   // "not_found"; path matched but not the method: 405 "method_not_allowed"
   // with an Allow header; bad or missing token: 401 "unauthorized" (with
-  // WWW-Authenticate: Bearer). A handler exception: 500 "internal" and an
+  // WWW-Authenticate: Bearer); too many failed tokens from the address: 429
+  // (see RouterOptions::auth_limiter). A handler exception: 500 "internal" and an
   // error log line. Thread-safe.
   void Dispatch(Request req, Reply reply) const;
 
