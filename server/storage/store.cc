@@ -1365,6 +1365,19 @@ core::Result<CreatedTable> Store::CreateTable(std::string_view name, double lati
   return CreatedTable{db_.LastInsertRowId(), std::string(name), std::move(token).value()};
 }
 
+core::Result<std::string> Store::RotateTableToken(std::string_view name) {
+  auto token = GenerateToken();
+  if (!token.ok()) return token.error();
+  SD_TRY_STMT(st, db_, "UPDATE servo_tables SET token_hash = ?1 WHERE name = ?2");
+  const std::string hash = HashToken(*token);
+  st->BindBlob(1, std::as_bytes(std::span(hash))).Bind(2, name);
+  SD_TRY(st->Run());
+  if (db_.Changes() == 0) {
+    return core::Error{"not_found", "no servo table named '" + std::string(name) + "'"};
+  }
+  return std::move(token).value();
+}
+
 core::Result<GyroInfo> Store::GetOrCreateGyro(std::string_view serial, std::string_view model) {
   if (auto bad = ValidateName("gyro serial", serial)) return core::Error{"invalid_argument", *bad};
   if (!model.empty()) {

@@ -480,6 +480,10 @@ class Store {
   // Error "already_exists" for a taken name; "invalid_argument" for an empty
   // name or a latitude outside [-90, 90].
   core::Result<CreatedTable> CreateTable(std::string_view name, double latitude_deg);
+  // Replaces the table's ingest token by a fresh one (GenerateToken) and
+  // returns it; the old token no longer matches from the commit on. Error
+  // "not_found" for an unknown table.
+  core::Result<std::string> RotateTableToken(std::string_view name);
   // Returns the gyro with `serial`, creating it if unknown. A non-empty
   // `model` is recorded when the gyro has none yet.
   core::Result<GyroInfo> GetOrCreateGyro(std::string_view serial, std::string_view model = {});
