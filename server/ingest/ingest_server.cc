@@ -25,6 +25,7 @@
 #include <cstdint>
 #include <deque>
 #include <future>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <span>
@@ -36,6 +37,7 @@
 #include <vector>
 
 #include "metrics/metrics.h"
+#include "net/auth_limiter.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "tls/tls.h"
@@ -99,6 +101,7 @@ struct HelloOutcome {
   bool created = false;
   std::optional<std::string> refused;  // reason sent to the client
   std::optional<core::Error> failed;   // storage or internal error (logged; client told to retry)
+  bool bad_token = false;              // refused for its token (or an unknown run/table)
 };
 
 }  // namespace
@@ -116,6 +119,10 @@ struct IngestState {
   std::condition_variable changed;                                      // sessions or jobs
   std::unordered_map<Connection*, std::weak_ptr<Connection>> sessions;  // guarded by mu
   std::size_t jobs_in_flight = 0;                                       // guarded by mu
+  std::unordered_map<std::string, std::size_t> per_address;             // guarded by mu
+  // Connections without their hello line yet, by accept order.
+  std::map<std::uint64_t, std::weak_ptr<Connection>> awaiting_hello;  // guarded by mu
+  std::uint64_t accepted = 0;                                         // guarded by mu
 
   // Submits a job whose Done is counted in jobs_in_flight (so that the server
   // is not destroyed under a pending completion).
@@ -144,8 +151,9 @@ struct IngestState {
 
 class Connection : public std::enable_shared_from_this<Connection> {
  public:
-  Connection(tcp::socket&& socket, IngestState& state)
-      : stream_(std::move(socket), state.options.tls.get()),
+  Connection(tcp::socket&& socket, IngestState& state, std::string address)
+      : address_(std::move(address)),
+        stream_(std::move(socket), state.options.tls.get()),
         strand_(stream_.get_executor()),
         read_timer_(strand_),
         write_timer_(strand_),
@@ -160,6 +168,10 @@ class Connection : public std::enable_shared_from_this<Connection> {
   ~Connection() {
     std::lock_guard lock(state_.mu);
     state_.sessions.erase(this);
+    if (awaiting_) state_.awaiting_hello.erase(seq_);
+    if (auto it = state_.per_address.find(address_); it != state_.per_address.end()) {
+      if (--it->second == 0) state_.per_address.erase(it);
+    }
     if (state_.metrics != nullptr) state_.metrics->ingest_connections.Add(-1);
     state_.changed.notify_all();
   }
@@ -169,11 +181,15 @@ class Connection : public std::enable_shared_from_this<Connection> {
     {
       std::lock_guard lock(state_.mu);
       state_.sessions.emplace(this, weak_from_this());
+      ++state_.per_address[address_];
+      seq_ = ++state_.accepted;
+      state_.awaiting_hello.emplace(seq_, weak_from_this());
+      awaiting_ = true;
       if (state_.metrics != nullptr) state_.metrics->ingest_connections.Add(1);
     }
     net::dispatch(strand_, [self = shared_from_this()] {
       // The whole-hello deadline (the TLS handshake included).
-      self->ArmReadTimer(self->state_.options.limits.read_timeout);
+      self->ArmReadTimer(self->HelloTimeout());
       // Accepted while Shutdown was taking its list of connections.
       if (self->state_.stopping.load()) self->StopReading();
       if (self->stream_.is_tls() && !self->stop_reading_) return self->StartHandshake();
@@ -188,6 +204,17 @@ class Connection : public std::enable_shared_from_this<Connection> {
       self->Pump();
     });
   }
+
+  // Made room for a newer connection while still waiting for the hello.
+  // Any thread.
+  void Evict() {
+    net::post(strand_, [self = shared_from_this()] {
+      if (self->phase_ != Phase::kHello || self->closing_ || self->closed_) return;
+      self->RefuseHello("too many connections", kHelloRetryMs);
+    });
+  }
+
+  const std::string& address() const { return address_; }
 
   // Drain period over: drop the connection. Any thread.
   void Abort() {
@@ -320,6 +347,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
     partial_.clear();
     processed_lines_ = submitted_lines_ = 1;
     DisarmReadTimer();
+    LeaveAwaitingHello();
     HandleHello(StripCr(line));
   }
 
@@ -370,9 +398,26 @@ class Connection : public std::enable_shared_from_this<Connection> {
 
   // ------------------------------------------------------------ hello ---
 
+  // The hello deadline: hello_timeout, or read_timeout if shorter.
+  std::chrono::milliseconds HelloTimeout() const {
+    return std::min(state_.options.hello_timeout, state_.options.limits.read_timeout);
+  }
+
+  // The hello line arrived: no longer counted against max_pending_hellos.
+  void LeaveAwaitingHello() {
+    std::lock_guard lock(state_.mu);
+    if (awaiting_) state_.awaiting_hello.erase(seq_);
+    awaiting_ = false;
+  }
+
   void HandleHello(std::string_view line) {
     core::Result<Hello> hello = ParseHello(line);
     if (!hello) return RefuseHello(hello.error().message);
+    if (AuthFailureLimiter* limiter = state_.options.auth_limiter.get()) {
+      if (auto wait = limiter->Blocked(address_)) {
+        return RefuseHello("too many failed authentications from this address", wait->count());
+      }
+    }
     phase_ = Phase::kHelloPending;
     auto outcome = std::make_shared<HelloOutcome>();
     IngestWriter::Apply apply = [h = std::move(hello).value(), outcome](Store& store) {
@@ -405,7 +450,10 @@ class Connection : public std::enable_shared_from_this<Connection> {
       auto ok = reader.CheckRunToken(*h.run, h.token);
       if (!ok) return void(out.failed = ok.error());
       // One message for a wrong token and an unknown run: ids cannot be probed.
-      if (!*ok) return void(out.refused = "unknown run or wrong token");
+      if (!*ok) {
+        out.bad_token = true;
+        return void(out.refused = "unknown run or wrong token");
+      }
       auto run = reader.GetRun(*h.run);
       if (!run) return void(out.failed = run.error());
       if (run->status != RunStatus::kActive) {
@@ -417,7 +465,10 @@ class Connection : public std::enable_shared_from_this<Connection> {
     } else {
       auto ok = reader.CheckTableToken(h.table, h.token);
       if (!ok) return void(out.failed = ok.error());
-      if (!*ok) return void(out.refused = "unknown table or wrong token");
+      if (!*ok) {
+        out.bad_token = true;
+        return void(out.refused = "unknown table or wrong token");
+      }
       auto id = store.OpenOrResumeRun(h.table, h.gyro, &out.created);
       if (!id) return void(out.failed = id.error());
       run_id = *id;
@@ -439,6 +490,9 @@ class Connection : public std::enable_shared_from_this<Connection> {
       if (IsStorageFailure(e))
         return RefuseHello("storage unavailable: " + e.message, kHelloRetryMs);
       return RefuseHello(e.message);
+    }
+    if (outcome.bad_token && state_.options.auth_limiter) {
+      state_.options.auth_limiter->Failure(address_);
     }
     if (outcome.refused || !outcome.run) return RefuseHello(outcome.refused.value_or("refused"));
     run_id_ = *outcome.run;
@@ -746,8 +800,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
       return HardClose();
     }
     if (phase_ == Phase::kHello) {
-      spdlog::info("ingest {}: no hello within {} ms; closing", peer_,
-                   state_.options.limits.read_timeout.count());
+      spdlog::info("ingest {}: no hello within {} ms; closing", peer_, HelloTimeout().count());
       return RefuseHello("timeout waiting for the hello");
     }
     if (phase_ == Phase::kData && reading_) {
@@ -757,6 +810,9 @@ class Connection : public std::enable_shared_from_this<Connection> {
     }
   }
 
+  const std::string address_;  // client IP address ("" unknown)
+  std::uint64_t seq_ = 0;      // accept order (key in awaiting_hello)
+  bool awaiting_ = false;      // in state_.awaiting_hello (guarded by state_.mu)
   MaybeTlsStream<tcp::socket> stream_;
   net::any_io_executor strand_;
   net::steady_timer read_timer_;                  // hello deadline, idle timeout, linger
@@ -822,12 +878,48 @@ struct IngestServer::Impl {
     if (ec == net::error::operation_aborted || !acceptor.is_open()) return;
     if (!ec) {
       if (state.stopping.load()) return;  // socket closes here
-      std::size_t live;
+      // Admission (see ingest/ingest_server.h): the per-address cap, then
+      // the total and the awaiting-hello caps, which a newcomer may meet by
+      // displacing the oldest connection still waiting for its hello.
+      std::string remote;
+      {
+        error_code rec;
+        const tcp::endpoint peer = socket.remote_endpoint(rec);
+        if (!rec) {
+          auto a = peer.address();
+          if (a.is_v6() && a.to_v6().is_v4_mapped()) {
+            a = net::ip::make_address_v4(net::ip::v4_mapped, a.to_v6());
+          }
+          remote = a.to_string();
+        }
+      }
+      const IngestServerOptions& o = state.options;
+      bool refuse = false;
+      std::shared_ptr<Connection> evict;
       {
         std::lock_guard lock(state.mu);
-        live = state.sessions.size();
+        auto it = state.per_address.find(remote);
+        const std::size_t from_address = it == state.per_address.end() ? 0 : it->second;
+        if (o.limits.max_connections_per_address > 0 &&
+            from_address >= o.limits.max_connections_per_address) {
+          refuse = true;
+        } else if (state.sessions.size() >= o.limits.max_connections ||
+                   state.awaiting_hello.size() >= o.max_pending_hellos) {
+          // The oldest still waiting for its hello (and not already gone).
+          for (auto& [seq, weak] : state.awaiting_hello) {
+            if ((evict = weak.lock())) {
+              state.awaiting_hello.erase(seq);
+              break;
+            }
+          }
+          refuse = !evict;
+        }
       }
-      if (live >= state.options.limits.max_connections) {
+      if (evict) {
+        if (state.metrics != nullptr) state.metrics->ingest_connections_refused.Inc();
+        evict->Evict();
+      }
+      if (refuse) {
         if (state.metrics != nullptr) state.metrics->ingest_connections_refused.Inc();
         error_code wec;
         socket.non_blocking(true, wec);
@@ -836,7 +928,7 @@ struct IngestServer::Impl {
         socket.shutdown(tcp::socket::shutdown_send, wec);
         socket.close(wec);
       } else {
-        std::make_shared<Connection>(std::move(socket), state)->Start();
+        std::make_shared<Connection>(std::move(socket), state, std::move(remote))->Start();
       }
     } else {
       spdlog::warn("ingest: accept failed: {}", ec.message());

@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "metrics/metrics.h"
+#include "net/auth_limiter.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/temp_dir.h"
@@ -44,8 +45,16 @@ constexpr double kT0 = 1.7e9;  // a valid sample time (2023-11)
 // A blocking loopback client reading server lines with a deadline.
 class Client {
  public:
-  explicit Client(std::uint16_t port) {
+  // `from`: the local IPv4 address to connect from (another client address
+  // on loopback); null: the kernel's choice.
+  explicit Client(std::uint16_t port, const char* from = nullptr) {
     fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    if (from != nullptr) {
+      sockaddr_in local{};
+      local.sin_family = AF_INET;
+      ::inet_pton(AF_INET, from, &local.sin_addr);
+      ::bind(fd_, reinterpret_cast<sockaddr*>(&local), sizeof local);
+    }
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_port = htons(port);
@@ -689,6 +698,164 @@ TEST_F(IngestServerTest, GracefulShutdownWhileStreamingLosesNoAckedData) {
 // The real binary: `servodrift serve` logs both bound ports, takes a TCP
 // stream and stops gracefully on SIGTERM.
 
+// Polls `cond` every 5 ms until it holds or `timeout` passes.
+template <typename F>
+bool Eventually(F cond, std::chrono::milliseconds timeout = 5000ms) {
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  while (!cond()) {
+    if (std::chrono::steady_clock::now() > end) return false;
+    std::this_thread::sleep_for(5ms);
+  }
+  return true;
+}
+
+// Clients that connect and never say hello fill both the connection cap and
+// the awaiting-hello cap; an authenticated feed still gets in (the oldest
+// silent one makes room) and streams.
+TEST_F(IngestServerTest, NeverHelloClientsDoNotKeepAnAuthenticatedFeedOut) {
+  IngestServerOptions o;
+  o.limits.max_connections = 6;
+  o.limits.max_connections_per_address = 0;
+  o.max_pending_hellos = 3;
+  o.hello_timeout = 60s;  // the squatters would stay for the whole test
+  StartServer(o);
+  std::vector<std::unique_ptr<Client>> squatters;
+  for (int i = 0; i < 6; ++i) {
+    squatters.push_back(std::make_unique<Client>(port_));
+    ASSERT_TRUE(squatters.back()->connected());
+  }
+  // Never more than max_pending_hellos of them stay: the others were refused
+  // to make room for the newer ones.
+  ASSERT_TRUE(Eventually([&] { return server_->live_connections() == 3; }));
+  EXPECT_GE(metrics_.ingest_connections_refused.value(), 3u);
+  auto feed = Open(run_, run_token_);
+  ASSERT_TRUE(feed->Send(Line(kT0, 1, 1)));
+  Transcript tr = ReadUntilLines(*feed, 2);
+  ASSERT_TRUE(tr.last_ack);
+  EXPECT_EQ(tr.last_ack->count, 1);
+  // The streaming feed is never displaced: more silent clients only push
+  // out silent ones.
+  for (int i = 0; i < 4; ++i) squatters.push_back(std::make_unique<Client>(port_));
+  ASSERT_TRUE(Eventually([&] { return server_->live_connections() == 4; }));
+  ASSERT_TRUE(feed->Send(Line(kT0 + 1, 1, 1)));
+  tr = ReadUntilLines(*feed, 3);
+  ASSERT_TRUE(tr.last_ack);
+  EXPECT_EQ(tr.last_ack->count, 2);
+}
+
+TEST_F(IngestServerTest, SilentClientIsClosedAfterTheShortHelloDeadline) {
+  IngestServerOptions o;
+  o.hello_timeout = 300ms;  // read_timeout stays 30 s
+  StartServer(o);
+  Client c(port_);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto m = c.ReadMessage(5000ms);
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloRefused);
+  EXPECT_TRUE(c.ClosedWithin(3000ms));
+  const auto took = std::chrono::steady_clock::now() - t0;
+  EXPECT_GE(took, 290ms);
+  EXPECT_LT(took, 5000ms);
+}
+
+TEST_F(IngestServerTest, PerAddressConnectionLimit) {
+  IngestServerOptions o;
+  o.limits.max_connections_per_address = 2;
+  StartServer(o);
+  auto a = Open(run_, run_token_);
+  auto b = Open(run2_, run2_token_);
+  Client third(port_, "127.0.0.1");
+  auto m = third.ReadMessage();
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloRefused);
+  EXPECT_EQ(m->error, "too many connections");
+  EXPECT_TRUE(third.ClosedWithin(3000ms));
+  // Another address is not affected.
+  Client other(port_, "127.0.0.2");
+  ASSERT_TRUE(other.connected());
+  Hello h;
+  h.table = "T1";
+  h.gyro = "G9";
+  h.token = table_token_;
+  ASSERT_TRUE(other.Send(FormatHello(h) + "\n"));
+  auto ok = other.ReadMessage();
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->kind, ServerMessage::Kind::kHelloOk);
+}
+
+// Wrong hello tokens count against the address: after the limit the hello is
+// refused before its token is checked, even a correct one; another address
+// is served.
+TEST_F(IngestServerTest, WrongHelloTokensAreRateLimitedPerAddress) {
+  IngestServerOptions o;
+  AuthLimiterOptions lo;
+  lo.max_failures = 3;
+  lo.window = 600s;
+  o.auth_limiter = std::make_shared<AuthFailureLimiter>(lo);
+  StartServer(o);
+  for (int i = 0; i < 3; ++i) {
+    Client c(port_);
+    ASSERT_TRUE(c.Send(HelloRun(run_, "wrong-token-" + std::to_string(i))));
+    auto m = c.ReadMessage();
+    ASSERT_TRUE(m);
+    EXPECT_EQ(m->error, "unknown run or wrong token");
+  }
+  {
+    Client c(port_);
+    ASSERT_TRUE(c.Send(HelloRun(run_, run_token_)));
+    auto m = c.ReadMessage();
+    ASSERT_TRUE(m);
+    EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloRefused);
+    EXPECT_EQ(m->error, "too many failed authentications from this address");
+    ASSERT_TRUE(m->retry_ms);
+    EXPECT_GT(*m->retry_ms, 0);
+  }
+  Client other(port_, "127.0.0.2");
+  ASSERT_TRUE(other.Send(HelloRun(run_, run_token_)));
+  auto m = other.ReadMessage();
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloOk);
+}
+
+// A rotated table token: the old one is refused for new hellos at once, the
+// new one is accepted, and a stream opened before the rotation goes on.
+TEST_F(IngestServerTest, RotatedTableTokenRefusesTheOldOne) {
+  StartServer();
+  Hello h;
+  h.table = "T1";
+  h.gyro = "G7";
+  h.token = table_token_;
+  Client before(port_);
+  ASSERT_TRUE(before.Send(FormatHello(h) + "\n"));
+  auto ok = before.ReadMessage();
+  ASSERT_TRUE(ok && ok->kind == ServerMessage::Kind::kHelloOk);
+  std::promise<core::Result<std::string>> rotated;
+  ASSERT_TRUE(writer_->TrySubmit([&](Store& s) { rotated.set_value(s.RotateTableToken("T1")); },
+                                 [](const Status&) {}, 0));
+  auto fresh = rotated.get_future().get();
+  ASSERT_TRUE(fresh.ok()) << fresh.error().message;
+  EXPECT_NE(*fresh, table_token_);
+  {
+    Client c(port_);
+    ASSERT_TRUE(c.Send(FormatHello(h) + "\n"));
+    auto m = c.ReadMessage();
+    ASSERT_TRUE(m);
+    EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloRefused);
+    EXPECT_EQ(m->error, "unknown table or wrong token");
+  }
+  h.token = *fresh;
+  Client c(port_);
+  ASSERT_TRUE(c.Send(FormatHello(h) + "\n"));
+  auto m = c.ReadMessage();
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloOk);
+  // The stream from before the rotation still stores.
+  ASSERT_TRUE(before.Send(Line(kT0, 1, 1)));
+  Transcript tr = ReadUntilLines(before, 2);
+  ASSERT_TRUE(tr.last_ack);
+  EXPECT_EQ(tr.last_ack->count, 1);
+}
+
 TEST(ServeBinaryTest, ListeningLineNamesTheIngestPortAndTcpIngestWorks) {
   test_support::TempDir dir("servodrift_serve_test_");
   const std::string db = dir.file("serve.db");
@@ -712,7 +879,8 @@ TEST(ServeBinaryTest, ListeningLineNamesTheIngestPortAndTcpIngestWorks) {
   if (pid == 0) {
     const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
     ::dup2(fd, 2);
-    ::setenv("SERVODRIFT_ADMIN_TOKEN", "admin-secret", 1);
+    ::setenv("SERVODRIFT_ADMIN_TOKEN",
+             "a8f3c1e5b7d9f0a2c4e6b8d0f1a3c5e7b9d1f3a5c7e9b0d2f4a6c8e0b1d3f5a7", 1);
     ::execl(SERVODRIFT_BINARY, SERVODRIFT_BINARY, "serve", "--http-listen", "127.0.0.1:0",
             "--ingest-listen", "127.0.0.1:0", "--db", db.c_str(), static_cast<char*>(nullptr));
     ::_exit(127);

@@ -36,8 +36,20 @@
 //    failed COMMIT: one error line for every line of the failed batch (a
 //    sample line gets the storage error; a bad line its own error), no ack,
 //    and the connection is closed. Nothing uncommitted is ever acked.
-//  * Beyond limits.max_connections a new connection gets
-//    {"ok":false,"error":"too many connections"} and is closed.
+//  * Admission: a connection from an address that already holds
+//    limits.max_connections_per_address gets {"ok":false,"error":"too many
+//    connections","retry_ms":…} and is closed. Connections that have not
+//    sent their hello line yet are capped on their own (max_pending_hellos)
+//    and have hello_timeout (or read_timeout, if shorter) to send it. When
+//    a new connection finds max_connections or max_pending_hellos reached
+//    and some connections are still waiting for their hello, the oldest of
+//    those is refused (with retry_ms) to make room; with none waiting, the
+//    new connection gets the refusal. So clients that connect and never
+//    send a hello cannot keep an authenticated feed out: they are dropped
+//    for newcomers, and streams that said hello are never displaced.
+//  * Failed hellos (a wrong token, an unknown run or table) count against
+//    the address in `auth_limiter`; a hello from a blocked address is
+//    refused with retry_ms before its token is checked.
 //
 // Closing is graceful: after the last message the server shuts down its
 // sending side and discards input for up to a second (so that unread client
@@ -63,6 +75,7 @@
 
 namespace servodrift::server {
 
+class AuthFailureLimiter;
 class IngestWriter;
 struct Metrics;
 class TlsContext;
@@ -80,6 +93,12 @@ struct IngestServerOptions {
   std::function<void(std::int64_t run_id)> on_committed;
   // Server TLS context (MakeServerTlsContext); null: plain TCP.
   std::shared_ptr<TlsContext> tls;
+  // Connections that have not sent their hello line, at most (see above).
+  std::size_t max_pending_hellos = 64;
+  std::chrono::milliseconds hello_timeout{5'000};  // from the connect
+  // Failed-hello rate limit per client address (net/auth_limiter.h),
+  // optional and shareable with the HTTP router.
+  std::shared_ptr<AuthFailureLimiter> auth_limiter;
 };
 
 class IngestServer {
