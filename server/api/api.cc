@@ -260,7 +260,7 @@ struct Api::Impl {
                              [this](const std::string& id, std::string_view token) {
                                return CheckRunToken(id, token);
                              },
-                             metrics}),
+                             metrics, options.auth_limiter}),
         pool(static_cast<std::size_t>(std::max(1, options.fit_threads))) {
     AddRoutes();
   }
@@ -322,6 +322,9 @@ struct Api::Impl {
     Add("POST", "/api/v1/tables", Auth::kAdmin, "Create a servo table (returns its ingest token)",
         SD_BIND(CreateTable), {}, {"application/json"}, 201);
     Add("GET", "/api/v1/tables", Auth::kRead, "List servo tables", SD_BIND(ListTables));
+    Add("POST", "/api/v1/tables/{name}/token", Auth::kAdmin,
+        "Rotate a table's ingest token (returns the new one; the old one stops working)",
+        SD_BIND(RotateTableToken));
     Add("POST", "/api/v1/runs", Auth::kAdmin, "Create a run (returns its ingest token)",
         SD_BIND(CreateRun), {}, {"application/json"}, 201);
     Add("GET", "/api/v1/runs", Auth::kRead, "List runs with stage and latest verdict",
@@ -429,6 +432,22 @@ struct Api::Impl {
           if (!t) return r(Response::FromError(t.error()));
           r(Response::Json(201,
                            {{"id", t->id}, {"name", t->name}, {"ingest_token", t->ingest_token}}));
+        });
+  }
+
+  // POST /api/v1/tables/{name}/token: a new ingest token for the table. The
+  // old one is refused by every hello checked after the commit (hellos are
+  // serialised with writes on the writer); streams that already said hello
+  // go on until they close, since a token is checked only at the hello.
+  void RotateTableToken(Request&, const PathParams& p, Reply reply) {
+    auto it = p.find("name");
+    if (it == p.end()) return reply(Response::Error(404, "not_found", "no such table"));
+    std::string name = it->second;
+    SubmitWrite<std::string>(
+        reply, 0, [name](Store& s) { return s.RotateTableToken(name); },
+        [name](core::Result<std::string> t, const Reply& r) {
+          if (!t) return r(Response::FromError(t.error()));
+          r(Response::Json(200, {{"table", name}, {"token", *t}}));
         });
   }
 

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <future>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
@@ -389,6 +390,35 @@ TEST_F(ApiTest, OpenApiDescribesEveryRoute) {
   EXPECT_TRUE(routed.count({"PUT", "/api/v1/profiles/{model}"}));
   EXPECT_TRUE(routed.count({"GET", "/api/v1/runs/{id}"}));
   EXPECT_TRUE(routed.count({"POST", "/api/v1/reports"}));
+}
+
+// POST /api/v1/tables/{name}/token: admin only, a new token each time, the
+// old one refused by the store from then on; 404 for an unknown table.
+TEST_F(ApiTest, RotateTableTokenReturnsANewTokenAndTheOldOneStopsWorking) {
+  Response t = Call("POST", "/api/v1/tables", R"({"name": "TR", "latitude_deg": 45.5})");
+  ASSERT_EQ(t.status, 201) << t.body;
+  const std::string old_token = Body(t)["ingest_token"].get<std::string>();
+  EXPECT_EQ(Call("POST", "/api/v1/tables/TR/token", "", "").status, 401);
+  EXPECT_EQ(Call("POST", "/api/v1/tables/TR/token", "", old_token).status, 401);
+  Response r = Call("POST", "/api/v1/tables/TR/token");
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json b = Body(r);
+  EXPECT_EQ(b["table"], "TR");
+  const std::string fresh = b["token"].get<std::string>();
+  EXPECT_EQ(fresh.size(), 64u);
+  EXPECT_NE(fresh, old_token);
+  std::promise<std::pair<bool, bool>> checked;
+  ASSERT_TRUE(writer_->TrySubmit(
+      [&](Store& s) {
+        auto o = s.reader().CheckTableToken("TR", old_token);
+        auto n = s.reader().CheckTableToken("TR", fresh);
+        checked.set_value({o.ok() && *o, n.ok() && *n});
+      },
+      [](const Status&) {}));
+  const auto [old_ok, new_ok] = checked.get_future().get();
+  EXPECT_FALSE(old_ok);
+  EXPECT_TRUE(new_ok);
+  EXPECT_EQ(Call("POST", "/api/v1/tables/nope/token").status, 404);
 }
 
 }  // namespace

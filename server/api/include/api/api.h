@@ -41,6 +41,9 @@ struct ApiOptions {
   // /api/, /healthz, /readyz and /metrics is answered from these files.
   // Without it, GET / says how to install the dashboard.
   const StaticFiles* web = nullptr;
+  // Failed bearer tokens per client address (net/auth_limiter.h), optional;
+  // handed to the router (RouterOptions::auth_limiter).
+  std::shared_ptr<AuthFailureLimiter> auth_limiter;
 };
 
 class Api {
