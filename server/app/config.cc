@@ -1,11 +1,14 @@
 // Settings of `servodrift serve` (see app/config.h).
 #include "app/config.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
 #include <utility>
+
+#include "net/router.h"  // WeakTokenReason
 
 namespace servodrift::server {
 namespace {
@@ -55,6 +58,39 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     if (key == "header_limit_bytes") c.limits.header_limit_bytes = *n;
     if (key == "body_limit_bytes") c.limits.body_limit_bytes = *n;
     if (key == "max_connections") c.limits.max_connections = *n;
+  } else if (key == "reserved_connections" || key == "max_connections_per_address" ||
+             key == "max_event_streams" || key == "auth_failure_limit") {
+    auto n = ParseNumber<std::size_t>(value);
+    if (!n || *n > 1'000'000) {
+      return std::string(key) + ": expected an integer 0..1000000, got '" + v + "'";
+    }
+    if (key == "reserved_connections") c.limits.reserved_connections = *n;
+    if (key == "max_connections_per_address") c.limits.max_connections_per_address = *n;
+    if (key == "max_event_streams") c.limits.max_streams = *n;
+    if (key == "auth_failure_limit") c.auth_failure_limit = static_cast<int>(*n);
+  } else if (key == "ingest_max_pending_hellos") {
+    auto n = ParseNumber<std::size_t>(value);
+    if (!n || *n == 0) return std::string(key) + ": expected a positive integer, got '" + v + "'";
+    c.ingest_max_pending_hellos = *n;
+  } else if (key == "stream_write_timeout_s" || key == "ingest_hello_timeout_s" ||
+             key == "auth_failure_window_s") {
+    auto s = ParseNumber<double>(value);
+    if (!s || !(*s > 0) || *s > 86400) {
+      return std::string(key) + ": expected seconds in (0, 86400], got '" + v + "'";
+    }
+    const auto ms =
+        std::chrono::milliseconds(std::max<std::int64_t>(1, static_cast<std::int64_t>(*s * 1000)));
+    if (key == "stream_write_timeout_s") c.limits.stream_write_timeout = ms;
+    if (key == "ingest_hello_timeout_s") c.ingest_hello_timeout = ms;
+    if (key == "auth_failure_window_s") c.auth_failure_window = ms;
+  } else if (key == "allow_weak_tokens") {
+    if (v == "true" || v == "1" || v == "yes") {
+      c.allow_weak_tokens = true;
+    } else if (v == "false" || v == "0" || v == "no" || v.empty()) {
+      c.allow_weak_tokens = false;
+    } else {
+      return "allow_weak_tokens: expected true or false, got '" + v + "'";
+    }
   } else if (key == "read_timeout_s") {
     auto s = ParseNumber<double>(value);
     if (!s || !(*s > 0) || *s > 86400) {
@@ -168,6 +204,29 @@ core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::stri
   return ParseText(text, name, std::move(into), nullptr);
 }
 
+std::optional<core::Error> CheckTokens(const ServeConfig& c) {
+  if (!c.admin_token.empty() && c.admin_token == c.read_token) {
+    return core::Error{"config_value",
+                       "read_token equals admin_token: the read token must differ from the "
+                       "admin token (anyone who may read could administer)"};
+  }
+  if (c.allow_weak_tokens) return std::nullopt;
+  for (const auto& [name, token] :
+       {std::pair<const char*, const std::string&>{"admin_token", c.admin_token},
+        std::pair<const char*, const std::string&>{"read_token", c.read_token}}) {
+    if (token.empty()) continue;
+    if (auto why = WeakTokenReason(token)) {
+      return core::Error{
+          "config_value",
+          std::string(name) + " is too weak: " + *why +
+              " (a token needs at least 128 bits: 32 hex digits, 22 base64 characters or 20 "
+              "other printable characters, at least 8 of them distinct; e.g. `openssl rand "
+              "-hex 32`; allow_weak_tokens = true or --allow-weak-tokens accepts it)"};
+    }
+  }
+  return std::nullopt;
+}
+
 core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLookup& env) {
   ServeConfig c;
   TlsOrigins tls_from;
@@ -195,6 +254,7 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
       {"SERVODRIFT_TLS_CERT", "tls_cert"},
       {"SERVODRIFT_TLS_KEY", "tls_key"},
       {"SERVODRIFT_STARTUP_CHECK", "startup_check"},
+      {"SERVODRIFT_ALLOW_WEAK_TOKENS", "allow_weak_tokens"},
   };
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {
@@ -229,6 +289,8 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   if (flags.worker_threads) {
     if (auto e = flag("--workers", "workers", std::to_string(*flags.worker_threads))) return *e;
   }
+  if (flags.allow_weak_tokens) c.allow_weak_tokens = true;
+  if (auto e = CheckTokens(c)) return *e;
   return c;
 }
 

@@ -27,6 +27,7 @@
 #include "campaigns/scheduler.h"
 #include "ingest/ingest_server.h"
 #include "metrics/metrics.h"
+#include "net/auth_limiter.h"
 #include "net/http_server.h"
 #include "net/static_files.h"
 #include "reports/nightly.h"
@@ -258,7 +259,15 @@ int RunServe(const ConfigOverrides& flags) {
     writer.Stop();
     return kExitRuntime;
   }
+  // One failed-authentication limit for both listeners: a guesser is slowed
+  // down whichever port it tries.
+  AuthLimiterOptions limiter_options;
+  limiter_options.max_failures = config.auth_failure_limit;
+  limiter_options.window = config.auth_failure_window;
+  auto auth_limiter = std::make_shared<AuthFailureLimiter>(limiter_options);
+
   ApiOptions api_options;
+  api_options.auth_limiter = auth_limiter;
   api_options.web = web ? &*web : nullptr;
   api_options.admin_token = config.admin_token;
   api_options.read_token = config.read_token;
@@ -279,6 +288,12 @@ int RunServe(const ConfigOverrides& flags) {
   http_options.limits = config.limits;
   http_options.io_threads = config.worker_threads;
   http_options.tls = tls;
+  // What the reserved connections serve when the general cap is held (see
+  // net/http_server.h): health probes and requests with the admin token.
+  http_options.reserved_request = [admin = config.admin_token](const Request& req) {
+    if (req.path == "/healthz" || req.path == "/readyz") return true;
+    return TokenEquals(req.BearerToken(), admin);
+  };
   HttpServer http(
       http_options, [&api](Request req, Reply reply) { api.Handle(std::move(req), reply); },
       &metrics);
@@ -299,6 +314,9 @@ int RunServe(const ConfigOverrides& flags) {
   ingest_options.io_threads = config.worker_threads;
   ingest_options.on_committed = [&scheduler](std::int64_t run) { scheduler.Poke(run); };
   ingest_options.tls = tls;
+  ingest_options.hello_timeout = config.ingest_hello_timeout;
+  ingest_options.max_pending_hellos = config.ingest_max_pending_hellos;
+  ingest_options.auth_limiter = auth_limiter;
   IngestServer ingest_server(ingest_options, &writer, &metrics);
   auto ingest_bound = ingest_server.Start();
   if (!ingest_bound) {
@@ -337,6 +355,7 @@ int RunServe(const ConfigOverrides& flags) {
 struct ServeCommand::Args {
   std::string config_file, http_listen, ingest_listen, db, log_format, web_root;
   int workers = 0;
+  bool allow_weak_tokens = false;
 };
 
 ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
@@ -358,6 +377,8 @@ ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
       ->check(CLI::Range(1, 256));
   cmd_->add_option("--log-format", args_->log_format, "Log format")
       ->check(CLI::IsMember({"text", "json"}));
+  cmd_->add_flag("--allow-weak-tokens", args_->allow_weak_tokens,
+                 "Accept admin/read tokens under 128 bits (default: refused at start)");
 }
 
 bool ServeCommand::parsed() const { return cmd_->parsed(); }
@@ -374,6 +395,7 @@ int ServeCommand::Run() const {
   set(f.log_format, args_->log_format);
   set(f.web_root, args_->web_root);
   if (args_->workers > 0) f.worker_threads = args_->workers;
+  f.allow_weak_tokens = args_->allow_weak_tokens;
   return RunServe(f);
 }
 

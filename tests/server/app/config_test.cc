@@ -123,8 +123,8 @@ TEST_F(ConfigTest, FileThenEnvThenFlags) {
       "ingest_listen=0.0.0.0:9001\n"
       "db = \"/data/file.db\"\n"
       "workers = 3\n"
-      "admin_token = from-file\n"
-      "read_token = read-file\n"
+      "admin_token = from-file-0123456789abcdef\n"
+      "read_token = read-file-0123456789abcdef\n"
       "body_limit_bytes = 1024\n"
       "read_timeout_s = 2.5\n"
       "\n");
@@ -137,7 +137,7 @@ TEST_F(ConfigTest, FileThenEnvThenFlags) {
   EXPECT_EQ(c->ingest_listen, "0.0.0.0:9001");
   EXPECT_EQ(c->db_path, "/data/file.db");
   EXPECT_EQ(c->worker_threads, 3);
-  EXPECT_EQ(c->admin_token, "from-file");
+  EXPECT_EQ(c->admin_token, "from-file-0123456789abcdef");
   EXPECT_EQ(c->limits.body_limit_bytes, 1024u);
   EXPECT_EQ(c->limits.read_timeout, std::chrono::milliseconds(2500));
 
@@ -145,15 +145,15 @@ TEST_F(ConfigTest, FileThenEnvThenFlags) {
   const auto env = MapEnv({{"SERVODRIFT_HTTP_LISTEN", "127.0.0.1:0"},
                            {"SERVODRIFT_DB", "/env.db"},
                            {"SERVODRIFT_WORKERS", "5"},
-                           {"SERVODRIFT_ADMIN_TOKEN", "from-env"},
+                           {"SERVODRIFT_ADMIN_TOKEN", "from-env-0123456789abcdef"},
                            {"SERVODRIFT_LOG_FORMAT", "json"}});
   c = LoadConfig(flags, env);
   ASSERT_TRUE(c.ok()) << c.error().message;
   EXPECT_EQ(c->http_listen, "127.0.0.1:0");
   EXPECT_EQ(c->db_path, "/env.db");
   EXPECT_EQ(c->worker_threads, 5);
-  EXPECT_EQ(c->admin_token, "from-env");
-  EXPECT_EQ(c->read_token, "read-file");  // not overridden
+  EXPECT_EQ(c->admin_token, "from-env-0123456789abcdef");
+  EXPECT_EQ(c->read_token, "read-file-0123456789abcdef");  // not overridden
   EXPECT_EQ(c->log_format, "json");
 
   // Flags beat both.
@@ -299,6 +299,78 @@ TEST_F(ConfigTest, TlsCertWithoutKeyIsAnErrorNamingWhereItWasSet) {
 
 namespace servodrift::server {
 namespace {
+
+constexpr char kStrong[] = "4b7e1d9a2c5f8e0b3d6a9c1f4e7b0d2a5c8f1e3b6d9a0c2f5e8b1d4a7c0e3f6b";
+
+TEST(TokenRules, WeakAdminOrReadTokenIsRefusedUnlessAllowed) {
+  auto c = LoadConfig({}, MapEnv({{"SERVODRIFT_ADMIN_TOKEN", "a"}}));
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.error().code, "config_value");
+  EXPECT_NE(c.error().message.find("admin_token is too weak"), std::string::npos)
+      << c.error().message;
+  EXPECT_NE(c.error().message.find("128 bits"), std::string::npos);
+  c = LoadConfig({}, MapEnv({{"SERVODRIFT_ADMIN_TOKEN", kStrong},
+                             {"SERVODRIFT_READ_TOKEN", "test-read-token"}}));
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.error().message.find("read_token is too weak"), std::string::npos)
+      << c.error().message;
+  // The explicit option accepts it, from the environment or the flag.
+  c = LoadConfig(
+      {}, MapEnv({{"SERVODRIFT_ADMIN_TOKEN", "a"}, {"SERVODRIFT_ALLOW_WEAK_TOKENS", "true"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_TRUE(c->allow_weak_tokens);
+  ConfigOverrides flags;
+  flags.allow_weak_tokens = true;
+  c = LoadConfig(flags, MapEnv({{"SERVODRIFT_ADMIN_TOKEN", "a"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_TRUE(LoadConfig({}, MapEnv({{"SERVODRIFT_ADMIN_TOKEN", kStrong}})).ok());
+}
+
+TEST(TokenRules, ReadTokenEqualToTheAdminTokenIsRefusedEvenWhenWeakOnesAreAllowed) {
+  for (const char* allow : {"false", "true"}) {
+    auto c = LoadConfig({}, MapEnv({{"SERVODRIFT_ADMIN_TOKEN", kStrong},
+                                    {"SERVODRIFT_READ_TOKEN", kStrong},
+                                    {"SERVODRIFT_ALLOW_WEAK_TOKENS", allow}}));
+    ASSERT_FALSE(c.ok()) << allow;
+    EXPECT_NE(c.error().message.find("read_token equals admin_token"), std::string::npos)
+        << c.error().message;
+  }
+}
+
+TEST(AbuseLimits, DefaultsAndKeys) {
+  auto c = ParseConfigText("", "x.conf", ServeConfig{});
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c->limits.reserved_connections, 16u);
+  EXPECT_EQ(c->limits.max_connections_per_address, 128u);
+  EXPECT_EQ(c->limits.max_streams, 32u);
+  EXPECT_EQ(c->limits.stream_write_timeout, std::chrono::seconds(10));
+  EXPECT_EQ(c->ingest_hello_timeout, std::chrono::seconds(5));
+  EXPECT_EQ(c->ingest_max_pending_hellos, 64u);
+  EXPECT_EQ(c->auth_failure_limit, 10);
+  EXPECT_EQ(c->auth_failure_window, std::chrono::seconds(60));
+  EXPECT_FALSE(c->allow_weak_tokens);
+  c = ParseConfigText(
+      "reserved_connections = 4\nmax_connections_per_address = 0\nmax_event_streams = 2\n"
+      "stream_write_timeout_s = 0.5\ningest_hello_timeout_s = 2\n"
+      "ingest_max_pending_hellos = 8\nauth_failure_limit = 3\nauth_failure_window_s = 30\n"
+      "allow_weak_tokens = true\n",
+      "x.conf", ServeConfig{});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->limits.reserved_connections, 4u);
+  EXPECT_EQ(c->limits.max_connections_per_address, 0u);
+  EXPECT_EQ(c->limits.max_streams, 2u);
+  EXPECT_EQ(c->limits.stream_write_timeout, std::chrono::milliseconds(500));
+  EXPECT_EQ(c->ingest_hello_timeout, std::chrono::seconds(2));
+  EXPECT_EQ(c->ingest_max_pending_hellos, 8u);
+  EXPECT_EQ(c->auth_failure_limit, 3);
+  EXPECT_EQ(c->auth_failure_window, std::chrono::seconds(30));
+  EXPECT_TRUE(c->allow_weak_tokens);
+  auto bad = ParseConfigText("ingest_max_pending_hellos = 0\n", "x.conf", ServeConfig{});
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.error().message.find("x.conf:1:"), std::string::npos);
+  bad = ParseConfigText("allow_weak_tokens = maybe\n", "x.conf", ServeConfig{});
+  ASSERT_FALSE(bad.ok());
+}
 
 // The example shipped for the systemd deployment is a valid config file.
 TEST(DeployConfig, ExampleConfigLoads) {

@@ -12,6 +12,29 @@
 //   workers                      worker threads (HTTP I/O and fit pool), ≥ 1
 //   log_format                   text | json
 //   header_limit_bytes, body_limit_bytes, read_timeout_s, max_connections
+//   reserved_connections         HTTP connections beyond max_connections for
+//                                /healthz, /readyz and admin requests
+//                                (default 16; 0: none)
+//   max_connections_per_address  connections from one IP address, HTTP and
+//                                ingest each (default 128; 0: no limit)
+//   max_event_streams            Server-Sent Events streams open at once
+//                                (default 32)
+//   stream_write_timeout_s       an event-stream chunk not written within
+//                                this (client not reading) drops it (10)
+//   ingest_hello_timeout_s       TCP ingest: seconds from the connect to the
+//                                hello line (default 5; read_timeout_s if
+//                                shorter)
+//   ingest_max_pending_hellos    TCP ingest: connections without a hello
+//                                yet, at most (default 64; the oldest is
+//                                dropped for a newcomer)
+//   auth_failure_limit, auth_failure_window_s
+//                                failed authentications (HTTP bearer
+//                                tokens, ingest hellos) per client address:
+//                                a burst of auth_failure_limit, regained
+//                                over the window (default 10 per 60 s);
+//                                beyond: 429 / a refused hello. 0: off
+//   allow_weak_tokens            true: accept admin/read tokens under 128
+//                                bits (default false; see CheckTokens)
 //   ingest_idle_timeout_s        TCP ingest: seconds without input before a
 //                                connection is closed (blank lines count)
 //   report_time                  HH:MM local time of the nightly report
@@ -35,7 +58,8 @@
 // SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
 // SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
 // SERVODRIFT_REPORTS_DIR, SERVODRIFT_WEB_ROOT, SERVODRIFT_TLS_CERT,
-// SERVODRIFT_TLS_KEY.
+// SERVODRIFT_TLS_KEY, SERVODRIFT_STARTUP_CHECK, SERVODRIFT_ALLOW_WEAK_TOKENS.
+// Flag: --allow-weak-tokens.
 #pragma once
 
 #include <chrono>
@@ -81,6 +105,11 @@ struct ServeConfig {
   // startup_check_timeout is reported incomplete and the server starts.
   std::string startup_check = "quick";
   std::chrono::milliseconds startup_check_timeout{60'000};
+  std::chrono::milliseconds ingest_hello_timeout{5'000};
+  std::size_t ingest_max_pending_hellos = 64;
+  int auth_failure_limit = 10;  // failures per address before 429; 0: no limit
+  std::chrono::milliseconds auth_failure_window{60'000};  // to regain auth_failure_limit
+  bool allow_weak_tokens = false;
 };
 
 // Values given on the command line; unset fields leave lower sources alone.
@@ -92,6 +121,7 @@ struct ConfigOverrides {
   std::optional<int> worker_threads;
   std::optional<std::string> log_format;
   std::optional<std::string> web_root;
+  bool allow_weak_tokens = false;  // --allow-weak-tokens
 };
 
 // Reads an environment variable; nullopt when unset. Tests inject a map.
@@ -113,6 +143,12 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
 
 // Parses config-file text (`name` is used in error messages only) on top of
 // `into`. Errors as LoadConfig ("config_parse").
+// The admin and read tokens, once every source is applied: read_token equal
+// to a non-empty admin_token is always refused; unless allow_weak_tokens, a
+// set token that net/router.h WeakTokenReason finds under 128 bits is
+// refused. Error "config_value" naming the setting and the rule.
+std::optional<core::Error> CheckTokens(const ServeConfig& c);
+
 core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::string& name,
                                           ServeConfig into);
 
