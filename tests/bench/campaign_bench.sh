@@ -60,7 +60,7 @@ cut_before() { awk -F, -v end="$1" 'NR == 1 || $1 < end' "$CSV" >"$2"; }
 cut_before "$(awk -v t="$T0" 'BEGIN { printf "%.6f", t + 72 * 3600 - 3600 }')" "$TMP/base.csv"
 cut_before "$(awk -v t="$T0" 'BEGIN { printf "%.6f", t + 72 * 3600 - 10 }')" "$TMP/fits.csv"
 
-export SERVODRIFT_ADMIN_TOKEN=bench-admin-$RANDOM$RANDOM
+export SERVODRIFT_ADMIN_TOKEN=$(openssl rand -hex 32)
 "$BIN" serve --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --db "$TMP/lab.db" \
   >"$TMP/server.log" 2>&1 &
 SERVER_PID=$!

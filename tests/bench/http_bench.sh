@@ -92,7 +92,7 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-ADMIN_TOKEN=bench-admin-$RANDOM$RANDOM
+ADMIN_TOKEN=$(openssl rand -hex 32)
 export SERVODRIFT_ADMIN_TOKEN=$ADMIN_TOKEN
 unset SERVODRIFT_READ_TOKEN
 

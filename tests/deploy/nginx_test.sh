@@ -56,7 +56,7 @@ print(" ".join(str(s.getsockname()[1]) for s in socks))' "$1"
 }
 
 # --- servodrift --------------------------------------------------------------------
-ADMIN=nginx-test-admin-$RANDOM$RANDOM
+ADMIN=$(openssl rand -hex 32)
 SERVODRIFT_ADMIN_TOKEN=$ADMIN env -u SERVODRIFT_READ_TOKEN "$BIN" serve \
   --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --db "$TMP/servodrift.db" \
   >"$TMP/server.log" 2>&1 &

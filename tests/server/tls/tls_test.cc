@@ -426,6 +426,7 @@ TEST_F(HttpsTest, ClientThatNeverHandshakesIsCutOffByTheReadTimeout) {
 TEST_F(HttpsTest, ConnectionBeyondTheCapIsClosedWithoutAPlainAnswer) {
   ServerLimits limits;
   limits.max_connections = 1;
+  limits.reserved_connections = 0;
   ASSERT_NO_FATAL_FAILURE(Start(limits));
   RawClient holder(port_);  // in its handshake (read timeout 30 s)
   ASSERT_TRUE(holder.connected());
