@@ -210,6 +210,8 @@ class Connection : public std::enable_shared_from_this<Connection> {
   void Evict() {
     net::post(strand_, [self = shared_from_this()] {
       if (self->phase_ != Phase::kHello || self->closing_ || self->closed_) return;
+      // Mid-handshake nothing can be said over TLS: the connection just closes.
+      if (self->handshaking_) return self->HardClose();
       self->RefuseHello("too many connections", kHelloRetryMs);
     });
   }
