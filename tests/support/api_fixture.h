@@ -16,7 +16,8 @@
 
 namespace servodrift::test_support {
 
-inline constexpr char kAdminToken[] = "3c8e1f0a7b2d4c6e9a5f1b3d7e0c2a4f6b8d0e2c4a6f8b1d3e5c7a9f0b2d4e6a";
+inline constexpr char kAdminToken[] =
+    "3c8e1f0a7b2d4c6e9a5f1b3d7e0c2a4f6b8d0e2c4a6f8b1d3e5c7a9f0b2d4e6a";
 
 class ApiFixture : public ::testing::Test {
  protected:

@@ -29,7 +29,8 @@ namespace servodrift::test_support {
 using namespace std::chrono_literals;
 using nlohmann::json;
 
-inline constexpr const char* kAdminToken = "9f2c4e7a1b3d5f60718293a4b5c6d7e8f90a1b2c3d4e5f6071829304a5b6c7d8";
+inline constexpr const char* kAdminToken =
+    "9f2c4e7a1b3d5f60718293a4b5c6d7e8f90a1b2c3d4e5f6071829304a5b6c7d8";
 
 // A port that was free a moment ago (bind to 0, read it, close). A restarted
 // server must come back on the same ports so that `feed` can reconnect.
