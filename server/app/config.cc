@@ -1,6 +1,9 @@
 // Settings of `servodrift serve` (see app/config.h).
 #include "app/config.h"
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+
 #include <algorithm>
 #include <charconv>
 #include <cstdlib>
@@ -28,6 +31,21 @@ std::optional<T> ParseNumber(std::string_view s) {
   auto [p, ec] = std::from_chars(s.data(), end, v);
   if (ec != std::errc() || p != end) return std::nullopt;
   return v;
+}
+
+// A numeric IPv4 or IPv6 address in the text form the HTTP server compares
+// with (inet_ntop), or nullopt.
+std::optional<std::string> CanonicalIp(std::string_view s) {
+  const std::string text(s);
+  unsigned char buf[sizeof(in6_addr)];
+  char out[INET6_ADDRSTRLEN];
+  for (const int family : {AF_INET, AF_INET6}) {
+    if (::inet_pton(family, text.c_str(), buf) == 1 &&
+        ::inet_ntop(family, buf, out, sizeof out) != nullptr) {
+      return std::string(out);
+    }
+  }
+  return std::nullopt;
 }
 
 // Applies one setting. Returns an error message (without location) or
@@ -83,6 +101,21 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     if (key == "stream_write_timeout_s") c.limits.stream_write_timeout = ms;
     if (key == "ingest_hello_timeout_s") c.ingest_hello_timeout = ms;
     if (key == "auth_failure_window_s") c.auth_failure_window = ms;
+  } else if (key == "trusted_proxies") {
+    std::vector<std::string> list;
+    std::string_view rest = value;
+    while (!rest.empty()) {
+      const std::size_t comma = rest.find(',');
+      const std::string_view item = Trim(rest.substr(0, comma));
+      if (!item.empty()) {
+        auto ip = CanonicalIp(item);
+        if (!ip) return "trusted_proxies: '" + std::string(item) + "' is not an IP address";
+        list.push_back(std::move(*ip));
+      }
+      if (comma == std::string_view::npos) break;
+      rest.remove_prefix(comma + 1);
+    }
+    c.trusted_proxies = std::move(list);
   } else if (key == "allow_weak_tokens") {
     if (v == "true" || v == "1" || v == "yes") {
       c.allow_weak_tokens = true;

@@ -294,6 +294,7 @@ int RunServe(const ConfigOverrides& flags) {
     if (req.path == "/healthz" || req.path == "/readyz") return true;
     return TokenEquals(req.BearerToken(), admin);
   };
+  http_options.trusted_proxies = config.trusted_proxies;
   HttpServer http(
       http_options, [&api](Request req, Reply reply) { api.Handle(std::move(req), reply); },
       &metrics);

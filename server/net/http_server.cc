@@ -90,6 +90,7 @@ struct ServerState {
   Metrics* metrics = nullptr;
   std::shared_ptr<TlsContext> tls;                       // null: plain HTTP
   std::function<bool(const Request&)> reserved_request;  // see HttpServerOptions
+  std::vector<std::string> trusted_proxies;              // see HttpServerOptions
   std::atomic<bool> stopping{false};
   mutable std::mutex mu;
   std::condition_variable all_closed;
@@ -272,6 +273,12 @@ class Session : public std::enable_shared_from_this<Session> {
     version_ = msg.version();
     keep_alive_ = msg.keep_alive();
     Request req = ToRequest(std::move(msg), remote_);
+    if (std::find(state_.trusted_proxies.begin(), state_.trusted_proxies.end(), remote_) !=
+        state_.trusted_proxies.end()) {
+      beast::error_code aec;
+      const auto client = net::ip::make_address(req.Header("x-real-ip"), aec);
+      if (!aec) req.remote = client.to_string();
+    }
     if (reserved_) {
       // One request on a reserved connection, and only a reserved one.
       keep_alive_ = false;
@@ -533,6 +540,7 @@ HttpServer::HttpServer(HttpServerOptions options, RequestHandler handler, Metric
   impl_->state.metrics = metrics;
   impl_->state.tls = impl_->options.tls;
   impl_->state.reserved_request = impl_->options.reserved_request;
+  impl_->state.trusted_proxies = impl_->options.trusted_proxies;
 }
 
 HttpServer::~HttpServer() { Shutdown(std::chrono::milliseconds(0)); }

@@ -370,6 +370,12 @@ TEST(AbuseLimits, DefaultsAndKeys) {
   EXPECT_NE(bad.error().message.find("x.conf:1:"), std::string::npos);
   bad = ParseConfigText("allow_weak_tokens = maybe\n", "x.conf", ServeConfig{});
   ASSERT_FALSE(bad.ok());
+  c = ParseConfigText("trusted_proxies = 127.0.0.1, ::1\n", "x.conf", ServeConfig{});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->trusted_proxies, (std::vector<std::string>{"127.0.0.1", "::1"}));
+  bad = ParseConfigText("trusted_proxies = localhost\n", "x.conf", ServeConfig{});
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.error().message.find("not an IP address"), std::string::npos);
 }
 
 // The example shipped for the systemd deployment is a valid config file.

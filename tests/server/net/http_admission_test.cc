@@ -66,6 +66,7 @@ class HttpAdmissionTest : public ::testing::Test {
     HttpServerOptions o;
     o.limits = limits;
     o.io_threads = 2;
+    o.trusted_proxies = trusted_proxies_;
     o.reserved_request = [](const Request& req) {
       return req.path == "/healthz" || req.path == "/readyz" ||
              TokenEquals(req.BearerToken(), kAdmin);
@@ -96,7 +97,12 @@ class HttpAdmissionTest : public ::testing::Test {
   std::unique_ptr<HttpServer> server_;
   std::uint16_t port_ = 0;
   std::size_t chunk_bytes_ = 8;
+  std::vector<std::string> trusted_proxies_;
 };
+
+std::string WithRealIp(std::string request, const std::string& ip) {
+  return request.insert(request.find("\r\n") + 2, "X-Real-IP: " + ip + "\r\n");
+}
 
 // The general cap held by event streams and by slow clients that never send
 // a request: /healthz, /readyz and an admin request are still answered, from
@@ -256,6 +262,27 @@ TEST_F(HttpAdmissionTest, WrongTokensGet429WithRetryAfterAfterTheThreshold) {
   auto ok = other.Read(5000ms);
   ASSERT_TRUE(ok);
   EXPECT_EQ(ok->status, 200);
+}
+
+// Behind a trusted reverse proxy the failed-token limit keys on X-Real-IP;
+// from any other peer the header is ignored.
+TEST_F(HttpAdmissionTest, TrustedProxyNamesTheClientForTheTokenLimit) {
+  trusted_proxies_ = {"127.0.0.1"};
+  Start(ServerLimits{}, std::make_shared<AuthFailureLimiter>(AuthLimiterOptions{
+                            .max_failures = 3, .window = 60s, .max_addresses = 100}));
+  const auto post = [&](Client& c, const std::string& token, const std::string& ip) {
+    EXPECT_TRUE(c.Send(WithRealIp(HttpRequest("POST", "/admin", token, "{}"), ip)));
+    auto r = c.Read(5000ms);
+    return r ? r->status : 0;
+  };
+  Client proxy(port_, "127.0.0.1");
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(post(proxy, "wrong", "192.0.2.1"), 401);
+  EXPECT_EQ(post(proxy, "wrong", "192.0.2.1"), 429);
+  EXPECT_EQ(post(proxy, kAdmin, "192.0.2.1"), 429);
+  EXPECT_EQ(post(proxy, kAdmin, "192.0.2.2"), 200);  // another client behind the proxy
+  Client direct(port_, "127.0.0.2");                 // not trusted: the header is ignored
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(post(direct, "wrong", "192.0.2.3"), 401);
+  EXPECT_EQ(post(direct, kAdmin, "192.0.2.4"), 429);
 }
 
 }  // namespace

@@ -33,6 +33,10 @@
 //                                a burst of auth_failure_limit, regained
 //                                over the window (default 10 per 60 s);
 //                                beyond: 429 / a refused hello. 0: off
+//   trusted_proxies              comma-separated peer IP addresses (a local
+//                                reverse proxy) whose X-Real-IP header names
+//                                the client for the failed-authentication
+//                                limit (default none)
 //   allow_weak_tokens            true: accept admin/read tokens under 128
 //                                bits (default false; see CheckTokens)
 //   ingest_idle_timeout_s        TCP ingest: seconds without input before a
@@ -69,6 +73,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "core/result.h"
 #include "net/listen.h"  // ListenAddress, ServerLimits
@@ -110,6 +115,7 @@ struct ServeConfig {
   int auth_failure_limit = 10;  // failures per address before 429; 0: no limit
   std::chrono::milliseconds auth_failure_window{60'000};  // to regain auth_failure_limit
   bool allow_weak_tokens = false;
+  std::vector<std::string> trusted_proxies;  // IP addresses, as text
 };
 
 // Values given on the command line; unset fields leave lower sources alone.

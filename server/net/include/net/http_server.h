@@ -39,6 +39,8 @@
 #include <cstddef>
 #include <functional>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "core/result.h"
 #include "net/listen.h"
@@ -62,6 +64,11 @@ struct HttpServerOptions {
   // Whether a request on a reserved connection is served (see above);
   // called on an I/O thread, must be quick. Null: none is.
   std::function<bool(const Request&)> reserved_request;
+  // Peers (IP addresses as text, e.g. "127.0.0.1" for a local reverse
+  // proxy) whose X-Real-IP header names the client: Request::remote is that
+  // header's address when it parses as one. Connection limits still count
+  // the peer's own address. Empty: the peer is the client.
+  std::vector<std::string> trusted_proxies;
 };
 
 class HttpServer {
