@@ -2,6 +2,7 @@
 #include "core/campaign.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "core/units.h"
 
@@ -16,6 +17,41 @@ std::optional<AllanResult> AllanOf(const std::vector<double>& t_s, const std::ve
   Result<AllanResult> a = OverlappingAllan(BinUniform(t_s, rate, tau0_s), tau0_s);
   if (!a) return std::nullopt;
   return std::move(a).value();
+}
+
+// Mean square of a residual series from its statistics (arcsec²).
+double MeanSquare(const ResidualStats& s) {
+  if (s.n == 0) return 0;
+  const double n = static_cast<double>(s.n);
+  return s.std_arcsec * s.std_arcsec * (n - 1) / n + s.mean_arcsec * s.mean_arcsec;
+}
+
+// The exact-kinematics prediction (core/METHOD.md §5.4), started from the
+// drift coefficients and the paper-form curve at the fit-window start. It
+// decides the verdict when it converged and describes the fit window at
+// least as well as the paper-form curve (core/METHOD.md §5.3).
+void RunExact(const Series& fit_samples, const Series& eval_samples, const ExactFitOptions& opt,
+              CampaignResult& r) {
+  if (!opt.enabled) return;
+  ExactState start;
+  start.t0_unix_s = r.model.t0_unix_s;
+  const AnglePair at0 = EvaluateModel(r.model, start.t0_unix_s);
+  start.theta_x0_deg = at0.theta_x_deg;
+  start.theta_y0_deg = at0.theta_y_deg;
+  start.drift = {r.drift.a0_deg_per_h.value, r.drift.a1_per_h.value, r.drift.a2_per_h.value,
+                 r.drift.b0_deg_per_h.value, r.drift.b1_per_h.value, r.drift.b2_per_h.value};
+  Result<ExactFit> fit = FitExact(fit_samples, start, opt);
+  if (!fit) {
+    r.exact_error = fit.error();
+    return;
+  }
+  r.exact = std::move(fit).value();
+  r.exact_evaluation = EvaluateExact(r.exact->state, eval_samples, r.exact->step_s);
+  const double paper_ms =
+      r.model.diagnostics.rms_inner_arcsec * r.model.diagnostics.rms_inner_arcsec +
+      r.model.diagnostics.rms_outer_arcsec * r.model.diagnostics.rms_outer_arcsec;
+  const double exact_ms = MeanSquare(r.exact->fit_inner) + MeanSquare(r.exact->fit_outer);
+  r.verdict_from_exact = r.exact->converged && std::isfinite(exact_ms) && exact_ms <= paper_ms;
 }
 
 }  // namespace
@@ -47,7 +83,9 @@ Result<CampaignResult> RunCampaign(const Series& record, const CampaignOptions& 
   if (r.eval_window.samples == 0) {
     return Error{"empty_window", "the evaluation window holds no sample"};
   }
-  r.evaluation = Evaluate(r.model, Slice(record, r.eval_window));
+  const Series eval_samples = Slice(record, r.eval_window);
+  r.evaluation = Evaluate(r.model, eval_samples);
+  RunExact(fit_samples, eval_samples, options.exact, r);
 
   // Random drift over the fit and evaluation windows (days 2–3).
   WindowInfo both = DescribeWindow(record, fit_from, eval_to, nominal);
@@ -59,7 +97,8 @@ Result<CampaignResult> RunCampaign(const Series& record, const CampaignOptions& 
   r.allan_residual_inner = AllanOf(residual_rates.t_s, residual_rates.x_deg_per_h, tau0);
   r.allan_residual_outer = AllanOf(residual_rates.t_s, residual_rates.y_deg_per_h, tau0);
 
-  r.acceptance = Judge(options.limits, r.evaluation, r.model, &r.drift);
+  r.acceptance = Judge(options.limits, r.verdict_from_exact ? r.exact_evaluation : r.evaluation,
+                       r.model, &r.drift);
   return r;
 }
 

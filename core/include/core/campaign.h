@@ -8,6 +8,7 @@
 #include "core/acceptance.h"
 #include "core/allan.h"
 #include "core/evaluation.h"
+#include "core/exact_fit.h"
 #include "core/identification.h"
 #include "core/result.h"
 #include "core/series.h"
@@ -25,6 +26,7 @@ struct Plan {
 struct CampaignOptions {
   Plan plan;
   FitOptions fit;
+  ExactFitOptions exact;
   Limits limits;
 };
 
@@ -44,6 +46,16 @@ struct CampaignResult {
   // random drift as the paper defines it, independent of the drift model.
   std::optional<AllanResult> allan_residual_inner;
   std::optional<AllanResult> allan_residual_outer;
+  // Exact-kinematics prediction (core/METHOD.md §5.4): the output-error fit
+  // on the fit window and its residuals over the evaluation window. `exact`
+  // is absent when disabled or when the fit failed (exact_error says why).
+  std::optional<ExactFit> exact;
+  std::optional<Error> exact_error;
+  Evaluation exact_evaluation;
+  // True when the residual-std checks judged the exact prediction's
+  // residuals rather than the paper-form curve's (rule of core/METHOD.md
+  // §5.3).
+  bool verdict_from_exact = false;
   Acceptance acceptance;
 };
 
