@@ -156,6 +156,40 @@ json AllanToJson(const core::AllanResult& a) {
   return o;
 }
 
+// The exact-kinematics prediction (core/METHOD.md §5.4): the fitted initial
+// angles and drift model (values only: their standard errors under the
+// record's noise model are those of the `drift` block, §3–§4), the
+// per-sample residual statistics of the fit window and of the evaluation
+// window against the integrated trajectory, and the solver's state. null
+// when disabled; {"error": …} when the fit failed.
+json ExactToJson(const core::CampaignResult& r) {
+  if (r.exact_error)
+    return {{"error", {{"code", r.exact_error->code}, {"message", r.exact_error->message}}}};
+  if (!r.exact) return nullptr;
+  const core::ExactFit& e = *r.exact;
+  const core::DriftCoefficients& d = e.state.drift;
+  return {
+      {"t0_unix_s", Num(e.state.t0_unix_s)},
+      {"theta_x0_deg", Num(e.state.theta_x0_deg)},
+      {"theta_y0_deg", Num(e.state.theta_y0_deg)},
+      {"a0_deg_per_h", Num(d.a0_deg_per_h)},
+      {"a1_per_h", Num(d.a1_per_h)},
+      {"a2_per_h", Num(d.a2_per_h)},
+      {"b0_deg_per_h", Num(d.b0_deg_per_h)},
+      {"b1_per_h", Num(d.b1_per_h)},
+      {"b2_per_h", Num(d.b2_per_h)},
+      {"iterations", e.iterations},
+      {"converged", e.converged},
+      {"bins", e.bins},
+      {"bin_s", Num(e.bin_s)},
+      {"step_s", Num(e.step_s)},
+      {"bin_rms_arcsec", Num(e.bin_rms_arcsec)},
+      {"fit_residuals", {{"inner", StatsToJson(e.fit_inner)}, {"outer", StatsToJson(e.fit_outer)}}},
+      {"residuals",
+       {{"inner", StatsToJson(r.exact_evaluation.inner)},
+        {"outer", StatsToJson(r.exact_evaluation.outer)}}}};
+}
+
 json DiagnosticsToJson(const core::FitDiagnostics& d) {
   return {{"samples", d.samples},
           {"condition_number", Num(d.condition_number)},
@@ -409,6 +443,48 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   Rows(p, cols, "b0", "°/h", [](R r) { return Pm(r.drift.b0_deg_per_h, "%.4e"); });
   Rows(p, cols, "b1", "1/h", [](R r) { return Pm(r.drift.b1_per_h, "%.4e"); });
   Rows(p, cols, "b2", "1/h", [](R r) { return Pm(r.drift.b2_per_h, "%.4e"); });
+  p.Heading(
+      "Exact-kinematics prediction (output-error fit of a0…b2, θx0, θy0; core/METHOD.md §5.4)");
+  using ExactGetter = std::function<std::string(const core::CampaignResult&)>;
+  const auto exact_rows = [&](const std::string& name, const std::string& unit,
+                              const ExactGetter& f) {
+    Rows(p, cols, name, unit, [&](R r) {
+      if (r.exact_error) return "error " + r.exact_error->code;
+      if (!r.exact) return std::string("—");
+      return f(r);
+    });
+  };
+  exact_rows("eval residual mean inner / outer", "″", [](R r) {
+    return Fixed(r.exact_evaluation.inner.mean_arcsec, 3) + " / " +
+           Fixed(r.exact_evaluation.outer.mean_arcsec, 3);
+  });
+  exact_rows("eval residual std inner / outer", "″", [](R r) {
+    return Fixed(r.exact_evaluation.inner.std_arcsec, 3) + " / " +
+           Fixed(r.exact_evaluation.outer.std_arcsec, 3);
+  });
+  exact_rows("fit residual std inner / outer", "″", [](R r) {
+    return Fixed(r.exact->fit_inner.std_arcsec, 3) + " / " +
+           Fixed(r.exact->fit_outer.std_arcsec, 3);
+  });
+  exact_rows("θx0 / θy0 at fit start", "°", [](R r) {
+    return Fixed(r.exact->state.theta_x0_deg, 6) + " / " + Fixed(r.exact->state.theta_y0_deg, 6);
+  });
+  exact_rows("a0 / b0", "°/h", [](R r) {
+    return Printf("%.4e / %.4e", r.exact->state.drift.a0_deg_per_h,
+                  r.exact->state.drift.b0_deg_per_h);
+  });
+  exact_rows("a1 / a2", "1/h", [](R r) {
+    return Printf("%.4e / %.4e", r.exact->state.drift.a1_per_h, r.exact->state.drift.a2_per_h);
+  });
+  exact_rows("b1 / b2", "1/h", [](R r) {
+    return Printf("%.4e / %.4e", r.exact->state.drift.b1_per_h, r.exact->state.drift.b2_per_h);
+  });
+  exact_rows("iterations (converged)", "", [](R r) {
+    return std::to_string(r.exact->iterations) + (r.exact->converged ? " (yes)" : " (no)");
+  });
+  Rows(p, cols, "verdict residuals from", "", [](R r) {
+    return std::string(r.verdict_from_exact ? "exact prediction" : "paper-form curve");
+  });
   p.Heading("Random drift (Allan deviation of the drift rate minus the drift model)");
   // value ± SE, or "n/a" for a term that is not identifiable (the JSON and
   // the HTML report give the reason).
@@ -508,8 +584,13 @@ nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::Campaig
                 {"outer", allan(r.allan_outer)},
                 {"residual_inner", allan(r.allan_residual_inner)},
                 {"residual_outer", allan(r.allan_residual_outer)}};
+  j["exact"] = ExactToJson(r);
   j["diagnostics"] = DiagnosticsToJson(r.model.diagnostics);
   j["verdict"] = VerdictToJson(r.acceptance, opt.limits);
+  // Whose day-3 residuals the residual-std checks judged (core/METHOD.md
+  // §5.3): "exact" (the exact-kinematics prediction) or "model" (the
+  // paper-form curve, as `residuals`).
+  j["verdict"]["residuals_from"] = r.verdict_from_exact ? "exact" : "model";
   j["options"] = {{"warmup_h", Num(opt.plan.warmup_h)},
                   {"fit_h", Num(opt.plan.fit_h)},
                   {"eval_h", Num(opt.plan.eval_h)},

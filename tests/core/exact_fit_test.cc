@@ -152,7 +152,7 @@ TEST(ExactFit, GoodGyroPassesAtItsNoiseFloorOnLargeCones) {
       const CampaignResult r = RunOrDie(SimulateServo(Sampling(seed, kNoiseX, kNoiseY), g).value());
       ASSERT_TRUE(r.exact.has_value());
       EXPECT_TRUE(r.exact->converged);
-      std::printf("  %3.0f,%3.0f  %llu    %.3f / %.3f             %.3f / %.3f           %s%s\n",
+      std::printf("  %4.1f,%4.1f  %llu    %.3f / %.3f             %.3f / %.3f           %s%s\n",
                   c.x0, c.y0, static_cast<unsigned long long>(seed),
                   r.exact_evaluation.inner.std_arcsec, r.exact_evaluation.outer.std_arcsec,
                   r.evaluation.inner.std_arcsec, r.evaluation.outer.std_arcsec,
