@@ -28,8 +28,9 @@ double MeanSquare(const ResidualStats& s) {
 
 // The exact-kinematics prediction (core/METHOD.md §5.4), started from the
 // drift coefficients and the paper-form curve at the fit-window start. It
-// decides the verdict when it converged and describes the fit window at
-// least as well as the paper-form curve (core/METHOD.md §5.3).
+// decides the verdict of the refined method when it converged and describes
+// the fit window at least as well as the paper-form curve (core/METHOD.md
+// §5.3).
 void RunExact(const Series& fit_samples, const Series& eval_samples, const ExactFitOptions& opt,
               CampaignResult& r) {
   if (!opt.enabled) return;
@@ -51,7 +52,9 @@ void RunExact(const Series& fit_samples, const Series& eval_samples, const Exact
       r.model.diagnostics.rms_inner_arcsec * r.model.diagnostics.rms_inner_arcsec +
       r.model.diagnostics.rms_outer_arcsec * r.model.diagnostics.rms_outer_arcsec;
   const double exact_ms = MeanSquare(r.exact->fit_inner) + MeanSquare(r.exact->fit_outer);
-  r.verdict_from_exact = r.exact->converged && std::isfinite(exact_ms) && exact_ms <= paper_ms;
+  // The `paper` method reproduces the paper's procedure, verdict included.
+  r.verdict_from_exact = r.model.method == Method::kRefined && r.exact->converged &&
+                         std::isfinite(exact_ms) && exact_ms <= paper_ms;
 }
 
 }  // namespace

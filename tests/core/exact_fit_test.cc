@@ -46,8 +46,10 @@ SamplingOptions Sampling(std::uint64_t seed, double noise_x, double noise_y) {
   return s;
 }
 
-CampaignResult RunOrDie(const Series& s) {
-  Result<CampaignResult> r = RunCampaign(s, CampaignOptions{});
+CampaignResult RunOrDie(const Series& s, Method method = Method::kRefined) {
+  CampaignOptions opt;
+  opt.fit.method = method;
+  Result<CampaignResult> r = RunCampaign(s, opt);
   EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().message);
   return r.ok() ? std::move(r).value() : CampaignResult{};
 }
@@ -109,6 +111,20 @@ TEST(ExactFit, NoiseFreeLargeConesPredictDayThree) {
   }
 }
 
+TEST(ExactFit, CoarseIntegrationStepIsCaughtByTheTolerance) {
+  // Control for the tolerance above: an RK4 step of 2 h (ωh ≈ 0.53; the fit absorbs part of the
+  // error) leaves a prediction error above the tolerance on a 10° cone.
+  CampaignOptions opt;
+  opt.exact.step_s = 7200;
+  const Result<CampaignResult> r =
+      RunCampaign(SimulateServo(Sampling(1, 0, 0), GoodGyro(0, 10)).value(), opt);
+  ASSERT_TRUE(r.ok() && r->exact.has_value());
+  std::printf("step 7200 s: exact day-3 rms %.3g″ / %.3g″\n", Rms(r->exact_evaluation.inner),
+              Rms(r->exact_evaluation.outer));
+  EXPECT_GT(std::max(Rms(r->exact_evaluation.inner), Rms(r->exact_evaluation.outer)),
+            kNoiseFreeRmsArcsec);
+}
+
 TEST(ExactFit, PaperFormCurveMissesTheLargeConeMotion) {
   // The reason for the exact prediction: noise-free, the paper-form curve's
   // day-3 residual on an 8° cone is arcseconds, far above the exact one.
@@ -116,6 +132,20 @@ TEST(ExactFit, PaperFormCurveMissesTheLargeConeMotion) {
   ASSERT_TRUE(r.exact.has_value());
   EXPECT_GT(std::max(r.evaluation.inner.std_arcsec, r.evaluation.outer.std_arcsec), 1.0);
   EXPECT_LT(Rms(r.exact_evaluation.outer), kNoiseFreeRmsArcsec);
+}
+
+TEST(ExactFit, PaperMethodKeepsItsOwnVerdict) {
+  // The `paper` method reproduces the paper's procedure, verdict included;
+  // its exact block is still computed.
+  const Series rec = SimulateServo(Sampling(1, 2.0, 7.5), GoodGyro(5, 8)).value();
+  const CampaignResult paper = RunOrDie(rec, Method::kPaper);
+  ASSERT_TRUE(paper.exact.has_value());
+  EXPECT_TRUE(paper.exact->converged);
+  EXPECT_FALSE(paper.verdict_from_exact);
+  EXPECT_EQ(paper.acceptance.checks[0].value, paper.evaluation.inner.std_arcsec);
+  const CampaignResult refined = RunOrDie(rec);
+  EXPECT_TRUE(refined.verdict_from_exact);
+  EXPECT_EQ(refined.acceptance.checks[0].value, refined.exact_evaluation.inner.std_arcsec);
 }
 
 TEST(ExactFit, ModelFormRecordsKeepThePaperFormVerdict) {
@@ -175,6 +205,19 @@ TEST(ExactFit, GoodGyroPassesAtItsNoiseFloorOnLargeCones) {
       EXPECT_NEAR(d.b2_per_h, g.drift.b2_per_h, kCoefficientSigmas * se.b2_per_h.se);
     }
   }
+}
+
+TEST(ExactFit, RampingDriftLeavesTheVerdictToThePaperFormCurve) {
+  // A ramp of a0 is outside the constant drift model: the exact prediction
+  // fits the fit window worse than the paper-form curve (whose trend α1
+  // absorbs it) and must not decide; its day-3 residual shows why.
+  ServoOptions g = GoodGyro(0, 2);
+  g.a0_ramp_deg_per_h_per_day = 0.002;
+  const CampaignResult r = RunOrDie(SimulateServo(Sampling(1, 2.0, 7.5), g).value());
+  ASSERT_TRUE(r.exact.has_value());
+  EXPECT_FALSE(r.verdict_from_exact);
+  EXPECT_GT(r.exact_evaluation.inner.std_arcsec, 2 * r.evaluation.inner.std_arcsec);
+  EXPECT_EQ(r.acceptance.verdict, Verdict::kPass);
 }
 
 TEST(ExactFit, RejectsBadOptionsAndShortWindows) {
