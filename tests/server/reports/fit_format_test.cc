@@ -267,6 +267,37 @@ TEST_F(FitReportTest, AllanAbsentIsNull) {
   EXPECT_TRUE(j["allan"]["outer"].is_object());
 }
 
+// The exact-kinematics block (core/METHOD.md §5.4) and whose residuals the
+// verdict judged; on this model-form record the paper-form curve decides.
+TEST_F(FitReportTest, ExactBlockAndResidualsFrom) {
+  const json j = CampaignToJson(*result_, *options_);
+  ASSERT_TRUE(j.contains("exact") && j["exact"].is_object()) << j.dump();
+  const json& e = j["exact"];
+  ExpectNumbers(e,
+                {"t0_unix_s", "theta_x0_deg", "theta_y0_deg", "a0_deg_per_h", "a1_per_h",
+                 "a2_per_h", "b0_deg_per_h", "b1_per_h", "b2_per_h", "iterations", "bins", "bin_s",
+                 "step_s", "bin_rms_arcsec"},
+                "exact");
+  EXPECT_TRUE(e["converged"].is_boolean());
+  for (const char* block : {"fit_residuals", "residuals"}) {
+    for (const char* axis : {"inner", "outer"}) {
+      ExpectNumbers(e[block][axis], {"mean_arcsec", "std_arcsec", "max_abs_arcsec", "n"},
+                    std::string("exact.") + block + "." + axis);
+    }
+  }
+  EXPECT_EQ(j["verdict"]["residuals_from"], result_->verdict_from_exact ? "exact" : "model");
+  EXPECT_EQ(j["verdict"]["residuals_from"], "model");
+
+  core::CampaignResult r = *result_;
+  r.exact.reset();
+  r.exact_error = core::Error{"degenerate", "exact fit: singular normal matrix"};
+  const json failed = CampaignToJson(r, *options_);
+  EXPECT_EQ(failed["exact"]["error"]["code"], "degenerate");
+  EXPECT_NE(CampaignToTable(r, *options_).find("error degenerate"), std::string::npos);
+  r.verdict_from_exact = true;
+  EXPECT_EQ(CampaignToJson(r, *options_)["verdict"]["residuals_from"], "exact");
+}
+
 TEST(FitReport, ErrorJsonShape) {
   const json j = ErrorToJson({"window_too_short", "fit window spans 2.0 h, needs 6 h"});
   ASSERT_TRUE(j.is_object());
@@ -278,11 +309,36 @@ TEST(FitReport, ErrorJsonShape) {
 
 TEST_F(FitReportTest, TableHasTable1RowsParametersAndVerdict) {
   const std::string t = CampaignToTable(*result_, *options_);
-  for (const char* s :
-       {"inner axis", "outer axis", "mean (″)", "std (″)",  "α0", "α1",      "α2",
-        "φ1",         "β0",         "β1",       "β2",       "φ2", "ωd",      "ωd/ωe",
-        "ppm",        "a0",         "a1",       "a2",       "b0", "b1",      "b2",
-        "°/h",        "1/h",        "rad/s",    "coverage", "±",  "Verdict", "=> refined: PASS"}) {
+  for (const char* s : {"inner axis",
+                        "outer axis",
+                        "mean (″)",
+                        "std (″)",
+                        "α0",
+                        "α1",
+                        "α2",
+                        "φ1",
+                        "β0",
+                        "β1",
+                        "β2",
+                        "φ2",
+                        "ωd",
+                        "ωd/ωe",
+                        "ppm",
+                        "a0",
+                        "a1",
+                        "a2",
+                        "b0",
+                        "b1",
+                        "b2",
+                        "°/h",
+                        "1/h",
+                        "rad/s",
+                        "coverage",
+                        "±",
+                        "Verdict",
+                        "=> refined: PASS",
+                        "Exact-kinematics prediction",
+                        "verdict residuals from"}) {
     EXPECT_NE(t.find(s), std::string::npos) << "missing '" << s << "' in\n" << t;
   }
   EXPECT_EQ(t.find("nan"), std::string::npos) << t;
