@@ -96,7 +96,9 @@ Result<CampaignResult> RunCampaign(const Series& record, const CampaignOptions& 
   const double tau0 = std::max(nominal, 1.0);
   r.allan_inner = AllanOf(rates.t_s, rates.x_deg_per_h, tau0);
   r.allan_outer = AllanOf(rates.t_s, rates.y_deg_per_h, tau0);
-  const DriftRateSeries residual_rates = ResidualRates(r.evaluation);
+  // From the residuals that decide the verdict (core/METHOD.md §5.3).
+  const DriftRateSeries residual_rates =
+      ResidualRates(r.verdict_from_exact ? r.exact_evaluation : r.evaluation);
   r.allan_residual_inner = AllanOf(residual_rates.t_s, residual_rates.x_deg_per_h, tau0);
   r.allan_residual_outer = AllanOf(residual_rates.t_s, residual_rates.y_deg_per_h, tau0);
 

@@ -579,7 +579,8 @@ nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::Campaig
     return a ? AllanToJson(*a) : json(nullptr);
   };
   // inner/outer: exact-kinematics drift rate minus the drift model over
-  // days 2–3; residual_*: the rate implied by the day-3 residuals.
+  // days 2–3; residual_*: the rate implied by the day-3 residuals that
+  // the verdict judged (verdict.residuals_from).
   j["allan"] = {{"inner", allan(r.allan_inner)},
                 {"outer", allan(r.allan_outer)},
                 {"residual_inner", allan(r.allan_residual_inner)},

@@ -44,6 +44,7 @@ struct CampaignResult {
   std::optional<AllanResult> allan_outer;
   // The same from the evaluation window's residuals (ResidualRates): the
   // random drift as the paper defines it, independent of the drift model.
+  // The residuals are those the verdict judges (verdict_from_exact).
   std::optional<AllanResult> allan_residual_inner;
   std::optional<AllanResult> allan_residual_outer;
   // Exact-kinematics prediction (core/METHOD.md §5.4): the output-error fit
