@@ -275,6 +275,62 @@ std::optional<std::string> ParseCsvSample(std::string_view line, const CsvColumn
 
 namespace {
 
+// Calls on_line(line) for every non-blank line of `text` (whole lines; the
+// last may lack its '\n'), counting physical lines in `line_no` (1-based, of
+// the last line seen). Stops at, and returns, the first error.
+template <class OnLine>
+std::optional<core::Error> ForEachLine(std::string_view text, std::size_t& line_no,
+                                       OnLine&& on_line) {
+  const char* const data = text.data();
+  const std::size_t size = text.size();
+  std::size_t pos = 0;
+  while (pos < size) {
+    const void* hit = std::memchr(data + pos, '\n', size - pos);
+    const std::size_t end =
+        hit == nullptr ? size : static_cast<std::size_t>(static_cast<const char*>(hit) - data);
+    const std::string_view line(data + pos, end - pos);
+    pos = end + 1;
+    ++line_no;
+    if (line.empty() || IsBlank(line)) continue;
+    if (auto err = on_line(line)) return err;
+  }
+  return std::nullopt;
+}
+
+// Opens `path` ('-': stdin) and parses it: a regular non-empty file mapped
+// whole (pre-faulted: one system call instead of a page fault per 4 KiB, and
+// no copy) and given to parse_text(std::string_view); anything unmappable
+// (pipes) given to parse_stream(std::FILE*, const std::string& path).
+template <class T, class ParseText, class ParseStream>
+core::Result<T> ParseInput(const std::string& path, ParseText&& parse_text,
+                           ParseStream&& parse_stream) {
+  const bool is_stdin = path == "-";
+  std::FILE* f = is_stdin ? stdin : std::fopen(path.c_str(), "rb");
+  if (f == nullptr) {
+    return core::Error{"io", "cannot open '" + path + "': " + std::strerror(errno)};
+  }
+  struct Closer {
+    std::FILE* f;
+    bool owned;
+    ~Closer() {
+      if (owned) std::fclose(f);
+    }
+  } closer{f, !is_stdin};
+  if (is_stdin) std::clearerr(f);  // stdin may have been read to EOF before
+  struct stat st {};
+  if (::fstat(fileno(f), &st) == 0 && S_ISREG(st.st_mode) && st.st_size > 0) {
+    const auto size = static_cast<std::size_t>(st.st_size);
+    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fileno(f), 0);
+    if (map != MAP_FAILED) {
+      ::madvise(map, size, MADV_SEQUENTIAL);
+      core::Result<T> parsed = parse_text(std::string_view(static_cast<const char*>(map), size));
+      ::munmap(map, size);
+      return parsed;
+    }
+  }
+  return parse_stream(f, path);
+}
+
 // Incremental document parser: Feed() takes text made of whole lines (the
 // final line of the input may lack its '\n'), so a stream can be parsed in
 // blocks without holding the whole document.
@@ -282,20 +338,7 @@ class DocumentParser {
  public:
   // Returns the first error, or nullopt; after an error the parser is done.
   std::optional<core::Error> Feed(std::string_view text) {
-    const char* const data = text.data();
-    const std::size_t size = text.size();
-    std::size_t pos = 0;
-    while (pos < size) {
-      const void* hit = std::memchr(data + pos, '\n', size - pos);
-      const std::size_t end =
-          hit == nullptr ? size : static_cast<std::size_t>(static_cast<const char*>(hit) - data);
-      const std::string_view line(data + pos, end - pos);
-      pos = end + 1;
-      ++line_no_;
-      if (line.empty() || IsBlank(line)) continue;
-      if (auto err = Line(line)) return err;
-    }
-    return std::nullopt;
+    return ForEachLine(text, line_no_, [this](std::string_view line) { return Line(line); });
   }
 
   void Reserve(std::size_t rows) { series_.reserve(rows); }
@@ -359,63 +402,40 @@ core::Result<core::Series> ParseSamplesCsv(std::string_view text) {
 }
 
 core::Result<core::Series> ReadSamplesCsv(const std::string& path) {
-  const bool is_stdin = path == "-";
-  std::FILE* f = is_stdin ? stdin : std::fopen(path.c_str(), "rb");
-  if (f == nullptr) {
-    return core::Error{"io", "cannot open '" + path + "': " + std::strerror(errno)};
-  }
-  struct Closer {
-    std::FILE* f;
-    bool owned;
-    ~Closer() {
-      if (owned) std::fclose(f);
-    }
-  } closer{f, !is_stdin};
-  if (is_stdin) std::clearerr(f);  // stdin may have been read to EOF before
-
-  // A regular file is mapped (pre-faulted: one system call instead of a page
-  // fault per 4 KiB, and no copy).
-  struct stat st {};
-  if (::fstat(fileno(f), &st) == 0 && S_ISREG(st.st_mode) && st.st_size > 0) {
-    const auto size = static_cast<std::size_t>(st.st_size);
-    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fileno(f), 0);
-    if (map != MAP_FAILED) {
-      ::madvise(map, size, MADV_SEQUENTIAL);
-      auto parsed = ParseSamplesCsv(std::string_view(static_cast<const char*>(map), size));
-      ::munmap(map, size);
-      return parsed;
-    }
-  }
-  // Pipes (and anything unmappable): parse block by block, carrying the
-  // incomplete last line over to the next block.
-  std::size_t capacity = std::size_t{4} << 20;
-  std::unique_ptr<char[]> buf = std::make_unique_for_overwrite<char[]>(capacity);
-  DocumentParser parser;
-  std::size_t used = 0;  // bytes in buf not yet parsed (a partial line)
-  while (true) {
-    if (used == capacity) {  // one line longer than the buffer
-      auto bigger = std::make_unique_for_overwrite<char[]>(capacity * 2);
-      std::memcpy(bigger.get(), buf.get(), used);
-      buf = std::move(bigger);
-      capacity *= 2;
-    }
-    const std::size_t n = std::fread(buf.get() + used, 1, capacity - used, f);
-    if (n == 0) break;
-    const std::string_view block(buf.get(), used + n);
-    const std::size_t last_nl = block.rfind('\n');
-    if (last_nl == std::string_view::npos) {
-      used += n;
-      continue;
-    }
-    if (auto err = parser.Feed(block.substr(0, last_nl + 1))) return *err;
-    used = block.size() - (last_nl + 1);
-    std::memmove(buf.get(), buf.get() + last_nl + 1, used);
-  }
-  if (std::ferror(f)) {
-    return core::Error{"io", "cannot read '" + path + "': " + std::strerror(errno)};
-  }
-  if (auto err = parser.Feed(std::string_view(buf.get(), used))) return *err;
-  return std::move(parser).Finish();
+  return ParseInput<core::Series>(
+      path, ParseSamplesCsv,
+      [](std::FILE* f, const std::string& name) -> core::Result<core::Series> {
+        // Pipes (and anything unmappable): parse block by block, carrying the
+        // incomplete last line over to the next block.
+        std::size_t capacity = std::size_t{4} << 20;
+        std::unique_ptr<char[]> buf = std::make_unique_for_overwrite<char[]>(capacity);
+        DocumentParser parser;
+        std::size_t used = 0;  // bytes in buf not yet parsed (a partial line)
+        while (true) {
+          if (used == capacity) {  // one line longer than the buffer
+            auto bigger = std::make_unique_for_overwrite<char[]>(capacity * 2);
+            std::memcpy(bigger.get(), buf.get(), used);
+            buf = std::move(bigger);
+            capacity *= 2;
+          }
+          const std::size_t n = std::fread(buf.get() + used, 1, capacity - used, f);
+          if (n == 0) break;
+          const std::string_view block(buf.get(), used + n);
+          const std::size_t last_nl = block.rfind('\n');
+          if (last_nl == std::string_view::npos) {
+            used += n;
+            continue;
+          }
+          if (auto err = parser.Feed(block.substr(0, last_nl + 1))) return *err;
+          used = block.size() - (last_nl + 1);
+          std::memmove(buf.get(), buf.get() + last_nl + 1, used);
+        }
+        if (std::ferror(f)) {
+          return core::Error{"io", "cannot read '" + name + "': " + std::strerror(errno)};
+        }
+        if (auto err = parser.Feed(std::string_view(buf.get(), used))) return *err;
+        return std::move(parser).Finish();
+      });
 }
 
 namespace {
@@ -571,20 +591,7 @@ class RecordParser {
   explicit RecordParser(const RecordReadOptions& o) : options_(o) {}
 
   std::optional<core::Error> Feed(std::string_view text) {
-    const char* const data = text.data();
-    const std::size_t size = text.size();
-    std::size_t pos = 0;
-    while (pos < size) {
-      const void* hit = std::memchr(data + pos, '\n', size - pos);
-      const std::size_t end =
-          hit == nullptr ? size : static_cast<std::size_t>(static_cast<const char*>(hit) - data);
-      const std::string_view line(data + pos, end - pos);
-      pos = end + 1;
-      ++line_no_;
-      if (line.empty() || IsBlank(line)) continue;
-      if (auto err = Line(line)) return err;
-    }
-    return std::nullopt;
+    return ForEachLine(text, line_no_, [this](std::string_view line) { return Line(line); });
   }
 
   void Reserve(std::size_t rows) {
@@ -727,39 +734,19 @@ core::Result<RecordRead> ParseRecordCsv(std::string_view text, const RecordReadO
 }
 
 core::Result<RecordRead> ReadRecordCsv(const std::string& path, const RecordReadOptions& options) {
-  const bool is_stdin = path == "-";
-  std::FILE* f = is_stdin ? stdin : std::fopen(path.c_str(), "rb");
-  if (f == nullptr) {
-    return core::Error{"io", "cannot open '" + path + "': " + std::strerror(errno)};
-  }
-  struct Closer {
-    std::FILE* f;
-    bool owned;
-    ~Closer() {
-      if (owned) std::fclose(f);
-    }
-  } closer{f, !is_stdin};
-  if (is_stdin) std::clearerr(f);
-  struct stat st {};
-  if (::fstat(fileno(f), &st) == 0 && S_ISREG(st.st_mode) && st.st_size > 0) {
-    const auto size = static_cast<std::size_t>(st.st_size);
-    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fileno(f), 0);
-    if (map != MAP_FAILED) {
-      ::madvise(map, size, MADV_SEQUENTIAL);
-      auto parsed = ParseRecordCsv(std::string_view(static_cast<const char*>(map), size), options);
-      ::munmap(map, size);
-      return parsed;
-    }
-  }
-  // Pipes: the whole text (rows may come in any order, so all are kept).
-  std::string text;
-  char buf[1 << 16];
-  std::size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, f)) > 0) text.append(buf, n);
-  if (std::ferror(f)) {
-    return core::Error{"io", "cannot read '" + path + "': " + std::strerror(errno)};
-  }
-  return ParseRecordCsv(text, options);
+  return ParseInput<RecordRead>(
+      path, [&options](std::string_view text) { return ParseRecordCsv(text, options); },
+      [&options](std::FILE* f, const std::string& name) -> core::Result<RecordRead> {
+        // Pipes: the whole text (rows may come in any order, so all are kept).
+        std::string text;
+        char buf[1 << 16];
+        std::size_t n;
+        while ((n = std::fread(buf, 1, sizeof buf, f)) > 0) text.append(buf, n);
+        if (std::ferror(f)) {
+          return core::Error{"io", "cannot read '" + name + "': " + std::strerror(errno)};
+        }
+        return ParseRecordCsv(text, options);
+      });
 }
 
 namespace {
