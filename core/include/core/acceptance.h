@@ -38,6 +38,9 @@ struct Check {
 struct Acceptance {
   Verdict verdict = Verdict::kPass;
   std::vector<Check> checks;
+  // Why the verdict is what it is beyond the checks (a cause named by the
+  // robustness stages, core/METHOD.md §6.5); empty for a clean record.
+  std::vector<std::string> reasons;
 };
 
 // Judges residual stds (CI from ResidualStats) and, where limits are set, the

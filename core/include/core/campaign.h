@@ -10,7 +10,9 @@
 #include "core/evaluation.h"
 #include "core/identification.h"
 #include "core/result.h"
+#include "core/robust.h"
 #include "core/series.h"
+#include "core/warnings.h"
 #include "core/window.h"
 
 namespace servodrift::core {
@@ -20,12 +22,34 @@ struct Plan {
   double warmup_h = 24;
   double fit_h = 24;
   double eval_h = 24;
+  // warmup_h = "auto": when a warm-up transient is found in the fit window
+  // (core/METHOD.md §6.3), the fit window starts at its estimated settling
+  // time instead, if that is within warmup_max_h of the record start.
+  bool warmup_auto = false;
+  double warmup_max_h = 36;
 };
 
 struct CampaignOptions {
   Plan plan;
   FitOptions fit;
   Limits limits;
+  RobustOptions robust;
+};
+
+// What the robustness stages found and did (core/METHOD.md §6).
+struct Robustness {
+  GlitchScan glitches;                  // over the fit and evaluation windows
+  std::size_t glitches_fit = 0;         // of them, in the fit window
+  std::size_t glitches_eval = 0;        // in the evaluation window
+  std::vector<LevelShift> shifts_fit;   // modelled (removed from later samples)
+  std::vector<LevelShift> shifts_eval;  // reported, not removed
+  Transient transient_inner, transient_outer;
+  Harmonics harmonics_inner, harmonics_outer;  // in the fit residuals
+  // Day-3 statistics over every sample, glitches included; Evaluation's
+  // inner/outer exclude them and are the verdict's statistic.
+  ResidualStats raw_inner, raw_outer;
+  // The warm-up actually used (differs from the plan under warmup_auto).
+  double warmup_used_h = 0;
 };
 
 struct CampaignResult {
@@ -45,6 +69,8 @@ struct CampaignResult {
   std::optional<AllanResult> allan_residual_inner;
   std::optional<AllanResult> allan_residual_outer;
   Acceptance acceptance;
+  Robustness robust;
+  std::vector<Warning> warnings;
 };
 
 // Errors: those of ValidateSeries and FitModel, plus "empty_window" when the
