@@ -236,7 +236,8 @@ std::vector<LevelShift> DetectLevelShifts(const std::vector<double>& t_s,
     sr[k] += r[i];
     sn[k] += 1;
   }
-  // Prefix sums; D_j = mean(bins j … j+w−1) − mean(bins j−w … j−1).
+  // Prefix sums; D_j = (mean(bins j … j+w−1) − mean(bins j−w … j−1)) /
+  // √(1/n1 + 1/n2), n1, n2 the samples of the two blocks.
   std::vector<double> pr(k_max + 1, 0), pn(k_max + 1, 0);
   for (std::size_t k = 0; k < k_max; ++k) {
     pr[k + 1] = pr[k] + sr[k];
@@ -249,7 +250,8 @@ std::vector<LevelShift> DetectLevelShifts(const std::vector<double>& t_s,
   for (std::size_t j = uw; j + uw <= k_max; ++j) {
     const double n1 = pn[j] - pn[j - uw], n2 = pn[j + uw] - pn[j];
     if (n1 < 1 || n2 < 1) continue;
-    d[j] = (pr[j + uw] - pr[j]) / n2 - (pr[j] - pr[j - uw]) / n1;
+    // Standardised by √(1/n1 + 1/n2): blocks thinned by gaps weigh less.
+    d[j] = ((pr[j + uw] - pr[j]) / n2 - (pr[j] - pr[j - uw]) / n1) / std::sqrt(1 / n1 + 1 / n2);
     valid[j] = 1;
     dv.push_back(d[j]);
   }

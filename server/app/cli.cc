@@ -561,6 +561,12 @@ CLI::App* AddFit(CLI::App& app, FitArgs& a, bool compare) {
   }
   s->add_option("--warmup-h", a.options.plan.warmup_h, "warm-up discarded, hours")
       ->check(CLI::NonNegativeNumber);
+  s->add_flag("--warmup-auto", a.options.plan.warmup_auto,
+              "warm-up \"auto\": when a transient is still present after --warmup-h, start the "
+              "fit window once it has settled (core/METHOD.md §6.3)");
+  s->add_option("--warmup-max-h", a.options.plan.warmup_max_h,
+                "latest fit-window start under --warmup-auto, hours")
+      ->check(CLI::PositiveNumber);
   s->add_option("--fit-h", a.options.plan.fit_h, "fit window length, hours")
       ->check(CLI::PositiveNumber);
   s->add_option("--eval-h", a.options.plan.eval_h, "evaluation window length, hours")

@@ -180,6 +180,70 @@ json LimitsToJson(const core::Limits& l) {
   return o;
 }
 
+json WarningsToJson(const std::vector<core::Warning>& ws) {
+  json out = json::array();
+  for (const core::Warning& w : ws) {
+    json o = {{"code", w.code}, {"message", w.message}};
+    if (w.from_s) o["from"] = Num(*w.from_s);
+    if (w.to_s) o["to"] = Num(*w.to_s);
+    if (w.value) o["value"] = Num(*w.value);
+    out.push_back(std::move(o));
+  }
+  return out;
+}
+
+json RobustnessToJson(const core::Robustness& rb) {
+  // The list of glitches stops at kMaxListed; the counts are exact.
+  constexpr std::size_t kMaxListed = 100;
+  json glitches = json::array();
+  for (std::size_t i = 0; i < rb.glitches.glitches.size() && i < kMaxListed; ++i) {
+    const core::Glitch& g = rb.glitches.glitches[i];
+    glitches.push_back(
+        {{"t", Num(g.t_s)}, {"axis", core::AxisName(g.axis)}, {"size_arcsec", Num(g.size_arcsec)}});
+  }
+  json shifts = json::array();
+  const auto add_shifts = [&](const std::vector<core::LevelShift>& v, const char* window,
+                              bool modelled) {
+    for (const core::LevelShift& ls : v) {
+      shifts.push_back({{"window", window},
+                        {"axis", core::AxisName(ls.axis)},
+                        {"t", Num(ls.t_s)},
+                        {"size_arcsec", Num(ls.size_arcsec)},
+                        {"z", Num(ls.z)},
+                        {"modelled", modelled}});
+    }
+  };
+  add_shifts(rb.shifts_fit, "fit", true);
+  add_shifts(rb.shifts_eval, "eval", false);
+  const auto transient = [](const core::Transient& t) {
+    return json{{"detected", t.detected},
+                {"chi2", Num(t.chi2)},
+                {"tau_h", Num(t.tau_h)},
+                {"amplitude_arcsec", Num(t.amplitude_arcsec)},
+                {"settled_at", Num(t.settled_unix_s)}};
+  };
+  const auto harmonics = [](const core::Harmonics& h) {
+    return json{{"chi2", Num(h.chi2)}, {"rms_arcsec", Num(h.rms_arcsec)}};
+  };
+  return {{"glitches",
+           {{"count", rb.glitches.glitches.size()},
+            {"fit", rb.glitches_fit},
+            {"eval", rb.glitches_eval},
+            {"tested", rb.glitches.tested},
+            {"threshold_sigma", Num(rb.glitches.threshold_sigma)},
+            {"scale_inner_arcsec", Num(rb.glitches.scale_inner_arcsec)},
+            {"scale_outer_arcsec", Num(rb.glitches.scale_outer_arcsec)},
+            {"list", std::move(glitches)}}},
+          {"level_shifts", std::move(shifts)},
+          {"transient",
+           {{"inner", transient(rb.transient_inner)}, {"outer", transient(rb.transient_outer)}}},
+          {"harmonics",
+           {{"inner", harmonics(rb.harmonics_inner)}, {"outer", harmonics(rb.harmonics_outer)}}},
+          {"raw_residuals",
+           {{"inner", StatsToJson(rb.raw_inner)}, {"outer", StatsToJson(rb.raw_outer)}}},
+          {"warmup_used_h", Num(rb.warmup_used_h)}};
+}
+
 json VerdictToJson(const core::Acceptance& a, const core::Limits& l) {
   json checks = json::array();
   for (const core::Check& c : a.checks) {
@@ -192,7 +256,8 @@ json VerdictToJson(const core::Acceptance& a, const core::Limits& l) {
   }
   return {{"result", core::VerdictName(a.verdict)},
           {"limits", LimitsToJson(l)},
-          {"checks", std::move(checks)}};
+          {"checks", std::move(checks)},
+          {"reasons", a.reasons}};
 }
 
 // --------------------------------------------------------------- table ---
@@ -366,6 +431,17 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
       }
       t.Row(row);
     }
+    // The statistics with the excluded glitches (and modelled shifts) left
+    // in, when they differ (core/METHOD.md §6.1).
+    if (single && first->robust.raw_inner.n != first->evaluation.inner.n) {
+      for (int axis = 0; axis < 2; ++axis) {
+        const core::ResidualStats& s =
+            axis == 0 ? first->robust.raw_inner : first->robust.raw_outer;
+        t.Row({axis == 0 ? "inner, raw" : "outer, raw", "", Fixed(s.mean_arcsec, 3),
+               Fixed(s.std_arcsec, 3), "(glitches included)", Fixed(s.max_abs_arcsec, 3),
+               std::to_string(s.n)});
+      }
+    }
   }
   out += t.Render();
   out += "\n";
@@ -483,6 +559,16 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
     std::string verdict = core::VerdictName(c.result->acceptance.verdict);
     for (char& ch : verdict) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
     out += "  => " + c.label + ": " + verdict + "\n";
+    for (const std::string& why : c.result->acceptance.reasons)
+      out += "     because: " + why + "\n";
+  }
+  // Warnings: what the record holds that the fit and verdict handled.
+  for (const TableColumn& c : cols) {
+    if (c.result == nullptr || c.result->warnings.empty()) continue;
+    out += "\nWarnings" + (single ? std::string() : " (" + c.label + ")") + ":\n";
+    for (const core::Warning& w : c.result->warnings) {
+      out += "  ! " + w.code + ": " + w.message + "\n";
+    }
   }
   return out;
 }
@@ -510,7 +596,10 @@ nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::Campaig
                 {"residual_outer", allan(r.allan_residual_outer)}};
   j["diagnostics"] = DiagnosticsToJson(r.model.diagnostics);
   j["verdict"] = VerdictToJson(r.acceptance, opt.limits);
-  j["options"] = {{"warmup_h", Num(opt.plan.warmup_h)},
+  j["warnings"] = WarningsToJson(r.warnings);
+  j["robustness"] = RobustnessToJson(r.robust);
+  j["options"] = {{"warmup_h", opt.plan.warmup_auto ? json("auto") : json(Num(opt.plan.warmup_h))},
+                  {"warmup_max_h", Num(opt.plan.warmup_max_h)},
                   {"fit_h", Num(opt.plan.fit_h)},
                   {"eval_h", Num(opt.plan.eval_h)},
                   {"method", core::MethodName(opt.fit.method)},

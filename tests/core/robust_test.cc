@@ -44,14 +44,28 @@ ServoOptions DefaultServo() {
   return o;
 }
 
-Series Simulate(Gen g, std::uint64_t seed, double rate_hz = 1.0) {
+// Sampling imperfections of a clean record.
+struct Imperfections {
+  double gap_fraction = 0;  // in bursts of 30 min
+  double jitter_s = 0;
+  double arw_deg_per_sqrt_h = 0;  // servo generator only
+};
+
+Series Simulate(Gen g, std::uint64_t seed, double rate_hz = 1.0, const Imperfections& im = {}) {
   SamplingOptions s;
   s.days = 3;
   s.rate_hz = rate_hz;
   s.seed = seed;
   s.noise_x_arcsec = kNoiseInnerArcsec;
   s.noise_y_arcsec = kNoiseOuterArcsec;
-  if (g == Gen::kServo) return SimulateServo(s, DefaultServo()).value();
+  s.gap_fraction = im.gap_fraction;
+  s.gap_mean_s = 1800;
+  s.jitter_s = im.jitter_s;
+  if (g == Gen::kServo) {
+    ServoOptions o = DefaultServo();
+    o.arw_deg_per_sqrt_h = im.arw_deg_per_sqrt_h;
+    return SimulateServo(s, o).value();
+  }
   ModelFormOptions m;
   m.t0_unix_s = s.start_unix_s + kSecondsPerDay;
   m.omega_d_rad_s = kEarthRateRadPerS * (1 + 2e-4);
@@ -147,6 +161,33 @@ TEST(Robust, CleanRecordsRaiseNoWarnings) {
     }
   }
   std::cout << "false alarms: " << with_warning << " of " << runs << " clean records\n";
+}
+
+// Clean records with 10 % gaps in 30-min bursts and timestamp jitter, and
+// with angle random walk: no warning either.
+TEST(Robust, ImperfectCleanRecordsRaiseNoWarnings) {
+  int runs = 0, with_warning = 0;
+  for (Gen g : {Gen::kServo, Gen::kModel}) {
+    for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+      Imperfections im;
+      im.gap_fraction = 0.10;
+      im.jitter_s = 0.05;
+      const CampaignResult r = RunOf(Simulate(g, seed, 1.0, im));
+      ++runs;
+      with_warning += r.warnings.empty() ? 0 : 1;
+      EXPECT_TRUE(r.warnings.empty()) << GenName(g) << " gaps seed " << seed << ": " << Describe(r);
+    }
+  }
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    Imperfections im;
+    im.arw_deg_per_sqrt_h = 0.3 / kArcsecPerDeg;  // 0.3″/√h
+    const CampaignResult r = RunOf(Simulate(Gen::kServo, seed, 1.0, im));
+    ++runs;
+    with_warning += r.warnings.empty() ? 0 : 1;
+    EXPECT_TRUE(r.warnings.empty()) << "ARW seed " << seed << ": " << Describe(r);
+  }
+  std::cout << "false alarms: " << with_warning << " of " << runs
+            << " clean records with gaps, jitter or angle random walk\n";
 }
 
 // One and ten glitches in day 3: every one found, the clean std at the
