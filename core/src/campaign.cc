@@ -81,9 +81,9 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   r.robust.glitches = DetectGlitches(record, both.begin, both.end, nominal, ro);
   Series work;
   {
-    const Series all = Slice(record, both);
+    Series all = Slice(record, both);
     if (r.robust.glitches.glitches.empty()) {
-      work = all;
+      work = std::move(all);
     } else {
       std::vector<char> drop(all.size(), 0);
       for (const Glitch& g : r.robust.glitches.glitches) {
@@ -181,23 +181,27 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   }
   // Warm-up transient left in the fit window: residuals of days 2–3, the
   // evaluation window's level shifts taken out (core/METHOD.md §6.3).
-  for (Axis axis : {Axis::kInner, Axis::kOuter}) {
-    const bool in = axis == Axis::kInner;
+  {
     std::vector<double> t = fit_samples.t_s;
-    std::vector<double> e = in ? rx : ry;
     t.insert(t.end(), r.evaluation.t_s.begin(), r.evaluation.t_s.end());
-    const std::vector<double>& ev = in ? r.evaluation.inner_arcsec : r.evaluation.outer_arcsec;
-    const std::size_t n_fit = e.size();
-    e.insert(e.end(), ev.begin(), ev.end());
-    for (const LevelShift& ls : r.robust.shifts_eval) {
-      if (ls.axis != axis) continue;
-      for (std::size_t i = n_fit; i < e.size(); ++i) {
-        if (t[i] >= ls.t_s) e[i] -= ls.size_arcsec;
+    const std::size_t n_fit = fit_samples.size();
+    std::vector<double> e(t.size());
+    for (Axis axis : {Axis::kInner, Axis::kOuter}) {
+      const bool in = axis == Axis::kInner;
+      const std::vector<double>& ef = in ? rx : ry;
+      const std::vector<double>& ev = in ? r.evaluation.inner_arcsec : r.evaluation.outer_arcsec;
+      std::copy(ef.begin(), ef.end(), e.begin());
+      std::copy(ev.begin(), ev.end(), e.begin() + static_cast<std::ptrdiff_t>(n_fit));
+      for (const LevelShift& ls : r.robust.shifts_eval) {
+        if (ls.axis != axis) continue;
+        for (std::size_t i = n_fit; i < e.size(); ++i) {
+          if (t[i] >= ls.t_s) e[i] -= ls.size_arcsec;
+        }
       }
+      (in ? r.robust.transient_inner : r.robust.transient_outer) =
+          DetectTransient(t, e, fit_from, fit_to, r.model.omega_d_rad_s.value,
+                          in ? r.model.noise.inner : r.model.noise.outer, ro);
     }
-    (in ? r.robust.transient_inner : r.robust.transient_outer) =
-        DetectTransient(t, e, fit_from, fit_to, r.model.omega_d_rad_s.value,
-                        in ? r.model.noise.inner : r.model.noise.outer, ro);
   }
 
   // Random drift over the fit and evaluation windows (days 2–3).

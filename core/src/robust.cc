@@ -17,7 +17,7 @@ namespace {
 // 1.4826 · MAD estimates σ of a normal sample (Rousseeuw & Croux 1993).
 constexpr double kMadToSigma = 1.482602218505602;
 // At most this many values enter a MAD (a strided subsample beyond).
-constexpr std::size_t kMadMaxValues = 200000;
+constexpr std::size_t kMadMaxValues = 50000;
 // Floor of the glitch threshold, σ (core/METHOD.md §6.1).
 constexpr double kGlitchMinSigma = 5;
 // Bin widths of the generalised-least-squares tests (core/METHOD.md §6.3–6.4).
@@ -174,31 +174,41 @@ GlitchScan DetectGlitches(const Series& s, std::size_t begin, std::size_t end,
     }
     return true;
   };
-  std::vector<std::size_t> idx;
-  idx.reserve(end - begin);
+  // Testable samples (not next to a gap), counted first for the threshold.
+  std::vector<char> ok(end - begin, 0);
   for (std::size_t i = begin + 2; i + 2 < end; ++i) {
-    if (testable(i)) idx.push_back(i);
+    if (testable(i)) {
+      ok[i - begin] = 1;
+      ++scan.tested;
+    }
   }
-  scan.tested = idx.size();
-  if (idx.empty()) return scan;
+  if (scan.tested == 0) return scan;
   // Bonferroni: P(|Z| > k) = α / m over m = 2 axes × tested samples.
   scan.threshold_sigma =
       std::max(kGlitchMinSigma,
-               TwoSidedNormalQuantile(opt.false_alarm / (2.0 * static_cast<double>(idx.size()))));
+               TwoSidedNormalQuantile(opt.false_alarm / (2.0 * static_cast<double>(scan.tested))));
+  const std::size_t stride = std::max<std::size_t>(1, scan.tested / kMadMaxValues);
+  std::vector<double> sample;
+  sample.reserve(scan.tested / stride + 1);
   for (Axis axis : {Axis::kInner, Axis::kOuter}) {
     const std::vector<double>& x = axis == Axis::kInner ? s.theta_x_deg : s.theta_y_deg;
-    std::vector<double> e1s(idx.size());
-    double e2 = 0;
-    for (std::size_t k = 0; k < idx.size(); ++k) departures(x, idx[k], &e1s[k], &e2);
-    const double scale = RobustScale(e1s);
+    double e1 = 0, e2 = 0;
+    // Scale from a strided subsample of e1.
+    sample.clear();
+    std::size_t seen = 0;
+    for (std::size_t i = begin + 2; i + 2 < end; ++i) {
+      if (!ok[i - begin] || seen++ % stride != 0) continue;
+      departures(x, i, &e1, &e2);
+      sample.push_back(e1);
+    }
+    const double scale = RobustScale(sample);
     (axis == Axis::kInner ? scan.scale_inner_arcsec : scan.scale_outer_arcsec) = scale;
     const double limit = scan.threshold_sigma * std::max(scale, 1e-9);
-    for (std::size_t k = 0; k < idx.size(); ++k) {
-      if (std::abs(e1s[k]) <= limit) continue;
-      double e1 = 0;
-      departures(x, idx[k], &e1, &e2);
-      if (std::abs(e2) <= limit || (e1 > 0) != (e2 > 0)) continue;
-      scan.glitches.push_back({idx[k], s.t_s[idx[k]], axis, 0.5 * (e1 + e2)});
+    for (std::size_t i = begin + 2; i + 2 < end; ++i) {
+      if (!ok[i - begin]) continue;
+      departures(x, i, &e1, &e2);
+      if (std::abs(e1) <= limit || std::abs(e2) <= limit || (e1 > 0) != (e2 > 0)) continue;
+      scan.glitches.push_back({i, s.t_s[i], axis, 0.5 * (e1 + e2)});
     }
   }
   std::sort(scan.glitches.begin(), scan.glitches.end(), [](const Glitch& a, const Glitch& b) {

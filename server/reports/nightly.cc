@@ -175,10 +175,11 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
                                 : nlohmann::json::object();
   out.campaigns = summary.value("campaigns", std::int64_t{0});
   spdlog::info(
-      "nightly report {}: {} campaigns ({} pass, {} marginal, {} fail, {} not evaluated) "
-      "evaluated in [{:.3f}, {:.3f})",
+      "nightly report {}: {} campaigns ({} pass, {} marginal, {} fail, {} not evaluated; "
+      "{} with warnings) evaluated in [{:.3f}, {:.3f})",
       out.report_id, out.campaigns, summary.value("pass", 0), summary.value("marginal", 0),
-      summary.value("fail", 0), summary.value("not_evaluated", 0), out.since, out.until);
+      summary.value("fail", 0), summary.value("not_evaluated", 0),
+      summary.value("with_warnings", 0), out.since, out.until);
 
   if (!options_.reports_dir.empty()) {
     const fs::path dir(options_.reports_dir);

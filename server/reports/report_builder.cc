@@ -208,9 +208,15 @@ json CampaignJson(const ReportCampaign& c, int figure_points) {
   o["model"] = At(fit, "model");
   o["drift"] = At(fit, "drift");
   o["diagnostics"] = At(fit, "diagnostics");
+  const json& reasons = At(fit, "verdict.reasons");
   o["verdict"] = {{"result", VerdictOf(fit)},
                   {"limits", At(fit, "verdict.limits")},
-                  {"checks", At(fit, "verdict.checks")}};
+                  {"checks", At(fit, "verdict.checks")},
+                  {"reasons", reasons.is_array() ? reasons : json::array()}};
+  // What the record holds that the fit and verdict handled (core/METHOD.md
+  // §6); a fit stored before warnings existed has none.
+  const json& warnings = At(fit, "warnings");
+  o["warnings"] = warnings.is_array() ? warnings : json::array();
   o["method"] = StrAt(fit, "method", c.fit.method);
   o["options"] = At(fit, "options");
   o["software"] = At(fit, "software");
@@ -280,14 +286,17 @@ json BuildReport(const ReportMeta& meta, std::span<const ReportCampaign> campaig
   json list = json::array();
   std::map<std::string, int> counts = {{"pass", 0}, {"marginal", 0}, {"fail", 0}, {"unknown", 0}};
   std::set<std::string> serials;
+  int with_warnings = 0;
   for (std::size_t i : order) {
     json c = CampaignJson(campaigns[i], meta.figure_points);
     ++counts[c["verdict"]["result"].get<std::string>()];
+    with_warnings += c["warnings"].empty() ? 0 : 1;
     serials.insert(campaigns[i].run.gyro_serial);
     list.push_back(std::move(c));
   }
   json summary = {{"campaigns", campaigns.size()}, {"gyros", serials.size()}};
   for (const auto& [k, v] : counts) summary[k] = v;
+  summary["with_warnings"] = with_warnings;
   return {{"format", "servodrift-report/1"},
           {"meta",
            {{"kind", meta.kind},
@@ -688,6 +697,9 @@ td.n { text-align: right; font-variant-numeric: tabular-nums; white-space: nowra
 .v-pass { color: #0a6b20; font-weight: bold; }
 .v-marginal { color: #9a6400; font-weight: bold; }
 .v-fail { color: #b00020; font-weight: bold; }
+.warn { color: #9a6400; font-weight: bold; }
+.warnings { border: 2px solid #9a6400; background: #fff8e6; padding: 0 1em; margin: 1em 0; }
+.reason { color: #9a6400; }
 .v-unknown { color: #555; font-weight: bold; }
 .warn { color: #b00020; }
 .cols { display: flex; gap: 4mm; flex-wrap: wrap; }
@@ -1015,6 +1027,31 @@ void Table1(Html& h, const json& c) {
   h.Raw("</tbody></table>");
 }
 
+// A visible box of the campaign's warnings (code and message each).
+void Warnings(Html& h, const json& c) {
+  const json& ws = At(c, "warnings");
+  if (!ws.is_array() || ws.empty()) return;
+  h.Raw("<div class=\"warnings\">");
+  h.El("h3", "Warnings (" + std::to_string(ws.size()) + ")");
+  h.Raw("<ul>");
+  for (const json& w : ws) h.El("li", StrAt(w, "code") + ": " + StrAt(w, "message"));
+  h.Raw("</ul></div>");
+}
+
+// The warning codes of a campaign, comma-separated; "—" when none.
+std::string WarningCodes(const json& c) {
+  const json& ws = At(c, "warnings");
+  if (!ws.is_array() || ws.empty()) return "—";
+  std::set<std::string> codes;
+  std::string out;
+  for (const json& w : ws) {
+    const std::string code = StrAt(w, "code");
+    if (!codes.insert(code).second) continue;
+    out += (out.empty() ? "" : ", ") + code;
+  }
+  return out;
+}
+
 void Verdict(Html& h, const json& c) {
   const std::string v = StrAt(c, "verdict.result", "unknown");
   h.Raw("<h3>Verdict: ");
@@ -1032,6 +1069,11 @@ void Verdict(Html& h, const json& c) {
     }
   }
   h.Raw("</tbody></table>");
+  const json& reasons = At(c, "verdict.reasons");
+  if (reasons.is_array()) {
+    for (const json& why : reasons) h.El("p", "Because: " + Str(why), "reason");
+  }
+  Warnings(h, c);
 }
 
 // The IEEE Std 952 noise terms fitted to each axis's Allan variance: value ±
@@ -1201,11 +1243,14 @@ std::string RenderReportHtml(const json& report) {
                 " marginal, " + Str(At(s, "fail")) + " fail" +
                 (NumAt(s, "unknown").value_or(0) > 0 ? ", " + Str(At(s, "unknown")) + " unknown"
                                                      : std::string()) +
+                (NumAt(s, "with_warnings").value_or(0) > 0
+                     ? "; " + Str(At(s, "with_warnings")) + " with warnings"
+                     : std::string()) +
                 ".");
   if (campaigns.is_array() && !campaigns.empty()) {
     h.Raw("<table><thead>");
     h.Row({"Gyro", "Model", "Table", "Run", "Fit", "Method", "Evaluation end", "Inner std (″)",
-           "Outer std (″)", "Δ std vs previous (″)", "Verdict"},
+           "Outer std (″)", "Δ std vs previous (″)", "Verdict", "Warnings"},
           true);
     h.Raw("</thead><tbody>");
     for (const json& c : campaigns) {
@@ -1213,8 +1258,10 @@ std::string RenderReportHtml(const json& report) {
       h.Row({StrAt(c, "serial"), StrAt(c, "gyro_model"), Str(At(c, "table.name")),
              "#" + Str(At(c, "run.id")), "#" + Str(At(c, "fit.id")), Str(At(c, "method")),
              UtcTime(At(c, "windows.eval.to")), FmtFixed(At(c, "residuals.inner.std_arcsec"), 3),
-             FmtFixed(At(c, "residuals.outer.std_arcsec"), 3), DeltaStd(c), v},
-            false, {"", "", "", "", "", "", "", "n", "n", "n", VerdictClass(v)});
+             FmtFixed(At(c, "residuals.outer.std_arcsec"), 3), DeltaStd(c), v, WarningCodes(c)},
+            false,
+            {"", "", "", "", "", "", "", "n", "n", "n", VerdictClass(v),
+             WarningCodes(c) == "—" ? "" : "warn"});
     }
     h.Raw("</tbody></table>");
   } else {

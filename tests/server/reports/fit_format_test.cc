@@ -302,3 +302,44 @@ TEST_F(FitReportTest, ComparisonTableHasBothColumnsAndErrors) {
 
 }  // namespace
 }  // namespace servodrift::server
+
+namespace servodrift::server {
+namespace {
+
+// A clean campaign has an empty `warnings` list; one glitch in day 3 gives
+// an `outliers` entry in the JSON and in the table, with the raw std beside
+// the clean one.
+TEST_F(FitReportTest, WarningsInJsonAndTable) {
+  const json clean = CampaignToJson(*result_, *options_);
+  ASSERT_TRUE(clean["warnings"].is_array());
+  EXPECT_TRUE(clean["warnings"].empty());
+  EXPECT_TRUE(clean["verdict"]["reasons"].empty());
+  EXPECT_EQ(clean["robustness"]["glitches"]["count"], 0);
+  EXPECT_EQ(CampaignToTable(*result_, *options_).find("Warnings:"), std::string::npos);
+
+  core::SamplingOptions sampling;
+  sampling.days = 3;
+  sampling.noise_x_arcsec = 2.01;
+  sampling.noise_y_arcsec = 7.45;
+  sampling.seed = 42;
+  core::ModelFormOptions model;
+  model.t0_unix_s = sampling.start_unix_s + 86400.0;
+  core::Series record = core::SimulateModelForm(sampling, model).value();
+  record.theta_x_deg[2 * 86400 + 777] += 0.3;
+  const core::CampaignResult r = core::RunCampaign(record, *options_).value();
+  const json j = CampaignToJson(r, *options_);
+  ASSERT_EQ(j["warnings"].size(), 1u);
+  EXPECT_EQ(j["warnings"][0]["code"], "outliers");
+  EXPECT_EQ(j["warnings"][0]["value"], 1.0);
+  EXPECT_DOUBLE_EQ(j["warnings"][0]["from"].get<double>(), record.t_s[2 * 86400 + 777]);
+  EXPECT_EQ(j["robustness"]["glitches"]["list"][0]["axis"], "inner");
+  EXPECT_GT(j["robustness"]["raw_residuals"]["inner"]["std_arcsec"].get<double>(),
+            1.5 * j["residuals"]["inner"]["std_arcsec"].get<double>());
+  const std::string table = CampaignToTable(r, *options_);
+  EXPECT_NE(table.find("Warnings:"), std::string::npos);
+  EXPECT_NE(table.find("! outliers: 1 isolated glitch"), std::string::npos);
+  EXPECT_NE(table.find("inner, raw"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace servodrift::server

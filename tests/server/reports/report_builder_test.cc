@@ -530,3 +530,36 @@ TEST(RenderReportHtmlTest, EmptyReportStillRenders) {
 
 }  // namespace
 }  // namespace servodrift::server
+
+namespace servodrift::server {
+namespace {
+
+// A campaign with warnings is visibly marked: the warnings box on its page,
+// the codes in the summary table, the count in the summary.
+TEST_F(ReportTest, WarningsAreShownAndCounted) {
+  ReportCampaign clean = Campaign("SN-A", 10, 20);
+  ReportCampaign warned = Campaign("SN-B", 11, 21);
+  json fit = json::parse(*fit_json_);
+  fit["warnings"] = json::array(
+      {{{"code", "outliers"}, {"message", "3 isolated glitch(es) excluded"}, {"value", 3}},
+       {{"code", "level_shift"}, {"message", "evaluation window, outer axis: level shift"}}});
+  fit["verdict"]["reasons"] = json::array({"evaluation window, outer axis: level shift"});
+  warned.fit.result_json = fit.dump();
+  std::vector<ReportCampaign> in = {clean, warned};
+  const json r = BuildReport(Meta(), in);
+  EXPECT_EQ(r["summary"]["with_warnings"], 1);
+  EXPECT_TRUE(r["campaigns"][0]["warnings"].empty());
+  ASSERT_EQ(r["campaigns"][1]["warnings"].size(), 2u);
+  EXPECT_EQ(r["campaigns"][1]["verdict"]["reasons"].size(), 1u);
+  const std::string html = RenderReportHtml(r);
+  EXPECT_NE(html.find("class=\"warnings\""), std::string::npos);
+  EXPECT_NE(html.find("Warnings (2)"), std::string::npos);
+  EXPECT_NE(html.find("outliers, level_shift"), std::string::npos);
+  EXPECT_NE(html.find("1 with warnings"), std::string::npos);
+  EXPECT_NE(html.find("Because: evaluation window"), std::string::npos);
+  // Only the warned campaign has a box.
+  EXPECT_EQ(html.find("class=\"warnings\""), html.rfind("class=\"warnings\""));
+}
+
+}  // namespace
+}  // namespace servodrift::server
