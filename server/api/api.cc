@@ -117,7 +117,9 @@ json FitSummary(const FitRecord& f) {
           {"alpha1_deg_per_h", At(r, {"model", "inner", "alpha1_deg_per_h"})},
           {"beta1_deg_per_h", At(r, {"model", "outer", "beta1_deg_per_h"})},
           {"a0_deg_per_h", At(r, {"drift", "a0_deg_per_h"})},
-          {"b0_deg_per_h", At(r, {"drift", "b0_deg_per_h"})}};
+          {"b0_deg_per_h", At(r, {"drift", "b0_deg_per_h"})},
+          {"warnings", r.contains("warnings") && r["warnings"].is_array() ? r["warnings"].size()
+                                                                          : std::size_t{0}}};
 }
 
 // A run as the API shows it. `schedule` is RunScheduleJson (null when not

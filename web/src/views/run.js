@@ -56,6 +56,7 @@ export function renderRun(root, { id }, ctx) {
     fitSelect: h('select', { id: 'fit-select', onchange: (e) => { chosenFit = Number(e.target.value) || null; loadFit(chosenFit); } }),
     fitStatus: h('div', { class: 'fit-status' }),
     fitBody: h('div', { class: 'fit-body', hidden: true }),
+    warnings: h('div', { class: 'warnings-box', id: 'fit-warnings', hidden: true }),
     nomX: h('div', { id: 'plot-nominal-x' }),
     nomY: h('div', { id: 'plot-nominal-y' }),
     resid: h('div', { id: 'plot-residuals' }),
@@ -84,6 +85,7 @@ export function renderRun(root, { id }, ctx) {
     h('section', { class: 'card' },
       h('div', { class: 'card-head' }, h('h2', {}, 'Fit'), h('label', {}, 'Fit ', el.fitSelect)),
       el.fitStatus,
+      el.warnings,
       el.fitBody),
   );
   el.fitBody.append(
@@ -331,7 +333,7 @@ export function renderRun(root, { id }, ctx) {
       const target = chosenFit && fits.some((f) => f.id === chosenFit) ? chosenFit : latest;
       for (const f of fits) {
         el.fitSelect.append(h('option', { value: f.id, selected: f.id === target },
-          `#${f.id} · ${f.window_key || ''} · ${f.trigger} · ${f.status}${f.verdict ? ` · ${f.verdict}` : ''}${f.stale ? ' · stale' : ''}${f.current === false ? ' · superseded' : ''}`));
+          `#${f.id} · ${f.window_key || ''} · ${f.trigger} · ${f.status}${f.verdict ? ` · ${f.verdict}` : ''}${f.warnings ? ` · ${f.warnings} warning${f.warnings > 1 ? 's' : ''}` : ''}${f.stale ? ' · stale' : ''}${f.current === false ? ' · superseded' : ''}`));
       }
       if (target !== shownFit) await loadFit(target);
     } catch (err) {
@@ -344,6 +346,22 @@ export function renderRun(root, { id }, ctx) {
     if (node) el.fitStatus.append(node);
   }
 
+  // What the record holds that the fit and verdict handled (glitches, level shifts, an unsettled
+  // warm-up, structure left in the residuals; core/METHOD.md §6), and why the verdict is worse
+  // than its checks. Hidden for a clean record.
+  function showWarnings(fit) {
+    const ws = (fit && Array.isArray(fit.warnings)) ? fit.warnings : [];
+    const reasons = (fit && fit.verdict && Array.isArray(fit.verdict.reasons)) ? fit.verdict.reasons : [];
+    clear(el.warnings);
+    el.warnings.hidden = ws.length === 0 && reasons.length === 0;
+    if (el.warnings.hidden) return;
+    el.warnings.append(h('h3', {}, `Warnings (${ws.length})`),
+      h('ul', {}, ...ws.map((w) => h('li', { 'data-code': w.code },
+        h('strong', {}, String(w.code).replace(/_/g, ' ')), ': ', String(w.message || ''),
+        Number.isFinite(w.from) ? ` (at ${fmtTime(w.from)} UTC)` : ''))),
+      ...reasons.map((r) => h('p', { class: 'reason' }, `Verdict: ${r}`)));
+  }
+
   const fitPlots = {};
   let fitSeq = 0;
   async function loadFit(fid) {
@@ -352,6 +370,7 @@ export function renderRun(root, { id }, ctx) {
     try {
       const fit = await api(`api/v1/fits/${fid}`, { signal });
       if (mine !== fitSeq) return;
+      showWarnings(fit.status === 'ok' ? fit : null);
       if (fit.status !== 'ok') {
         nominal = null;
         scheduleDraw();
@@ -367,7 +386,8 @@ export function renderRun(root, { id }, ctx) {
         `fit #${fit.id} · ${fit.method} (${fit.model && fit.model.coordinates ? `${fit.model.coordinates} coordinates` : ''}) · ${fit.trigger} · window ${fit.window_key || '—'} · computed ${fmtTime(fit.created_at)} UTC${fit.stale ? ' · stale: new samples arrived in its window' : ''} · limits: ${fit.limits_source || '—'}`));
       el.fitBody.hidden = false;
       drawFit(fit, series);
-      dbg.fit = { id: fid, status: fit.status, verdict: fit.verdict && fit.verdict.result };
+      dbg.fit = { id: fid, status: fit.status, verdict: fit.verdict && fit.verdict.result,
+        warnings: (fit.warnings || []).map((w) => w.code) };
     } catch (err) {
       if (!isAbort(err)) ctx.error(err);
     }
