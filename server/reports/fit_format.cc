@@ -385,6 +385,14 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   out += "servodrift " SERVODRIFT_VERSION " — servo drift test report (method: " + labels + ")\n";
   out += Printf("Plan: warm-up %.4g h, fit %.4g h, evaluation %.4g h, from the first sample\n",
                 opt.plan.warmup_h, opt.plan.fit_h, opt.plan.eval_h);
+  if (opt.plan.warmup_auto) {
+    out += Printf("  warm-up \"auto\" (at most %.4g h)", opt.plan.warmup_max_h);
+    for (const TableColumn& c : cols) {
+      if (c.result != nullptr)
+        out += Printf("; %s used %.4g h", c.label.c_str(), c.result->robust.warmup_used_h);
+    }
+    out += "\n";
+  }
   for (const TableColumn& c : cols) {
     if (c.error) {
       out += "  " + c.label + ": error " + c.error->code + ": " + c.error->message + "\n";
