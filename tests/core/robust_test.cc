@@ -417,3 +417,27 @@ TEST(Robust, HarmonicStructureIsModelInadequate) {
 
 }  // namespace
 }  // namespace servodrift::core
+
+namespace servodrift::core {
+namespace {
+
+// The same rules at 10 Hz: the thresholds follow the number of tests, the
+// level-shift blocks are in seconds.
+TEST(Robust, TenHertzGlitchesAndShift) {
+  Series s = Simulate(Gen::kServo, 12, 10.0);
+  const double t0 = s.t_s.front();
+  InjectGlitches(&s, t0 + 2 * kSecondsPerDay, t0 + 3 * kSecondsPerDay, 10, 12);
+  const double t_step = t0 + 1.5 * kSecondsPerDay + 123.4;
+  InjectShift(&s, Axis::kOuter, t_step, -30);
+  const CampaignResult r = RunOf(s);
+  std::cout << "10 Hz: " << Describe(r) << "\n";
+  EXPECT_EQ(r.robust.glitches.glitches.size(), 10u);
+  ASSERT_EQ(r.robust.shifts_fit.size(), 1u);
+  EXPECT_NEAR(r.robust.shifts_fit[0].t_s, t_step, kShiftTimeTolS);
+  EXPECT_NEAR(r.robust.shifts_fit[0].size_arcsec, -30, kShiftSizeTolArcsec);
+  EXPECT_NEAR(r.evaluation.outer.std_arcsec / kNoiseOuterArcsec, 1, kCleanStdRelTol);
+  EXPECT_EQ(r.acceptance.verdict, Verdict::kPass);
+}
+
+}  // namespace
+}  // namespace servodrift::core
