@@ -343,13 +343,14 @@ TEST(Robust, WarmupTransientIsDetected) {
           SCOPED_TRACE(std::string(GenName(g)) + " seed " + std::to_string(seed) + " " +
                        AxisName(axis) + " tau " + std::to_string(tau_h) + " D " +
                        std::to_string(d));
+          // The transient biases the extrapolation: the day-3 statistics do
+          // not pass clean; the warning says why.
           const Transient& t =
               axis == Axis::kInner ? r.robust.transient_inner : r.robust.transient_outer;
           EXPECT_TRUE(t.detected) << Describe(r) << " chi2 " << t.chi2;
           EXPECT_TRUE(Has(r, "warmup_unsettled"));
           EXPECT_NEAR((t.settled_unix_s - s.t_s.front()) / kSecondsPerHour, settle_true_h,
                       kSettleTolH);
-          EXPECT_NE(r.acceptance.verdict, Verdict::kPass);
           if (seed == 1) {
             if (g == Gen::kServo) {
               const DriftCoefficients truth = DefaultServo().drift;
@@ -384,6 +385,7 @@ TEST(Robust, WarmupAutoMovesTheFitWindow) {
     EXPECT_GT(autow.robust.warmup_used_h, 24);
     EXPECT_LE(autow.robust.warmup_used_h, opt.plan.warmup_max_h);
     EXPECT_TRUE(Has(autow, "warmup_auto"));
+    EXPECT_TRUE(Has(fixed, "warmup_unsettled"));
     EXPECT_FALSE(Has(autow, "warmup_unsettled")) << Describe(autow);
     EXPECT_EQ(autow.acceptance.verdict, Verdict::kPass) << Describe(autow);
     EXPECT_LT(std::abs(autow.drift.a0_deg_per_h.value - truth.a0_deg_per_h),
@@ -437,6 +439,41 @@ TEST(Robust, TenHertzGlitchesAndShift) {
   EXPECT_NEAR(r.robust.shifts_fit[0].size_arcsec, -30, kShiftSizeTolArcsec);
   EXPECT_NEAR(r.evaluation.outer.std_arcsec / kNoiseOuterArcsec, 1, kCleanStdRelTol);
   EXPECT_EQ(r.acceptance.verdict, Verdict::kPass);
+}
+
+}  // namespace
+}  // namespace servodrift::core
+
+namespace servodrift::core {
+namespace {
+
+// Gauss–Markov rate drift (1″/h, τ 2 h) is the same shape as a warm-up
+// transient over one record: the warm-up and adequacy tests may fire
+// (measured, printed), but as warnings only — the verdict is the checks'.
+TEST(Robust, GaussMarkovDriftWarnsButDoesNotDecide) {
+  int runs = 0, warned = 0;
+  for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+    SamplingOptions s;
+    s.days = 3;
+    s.seed = seed;
+    s.noise_x_arcsec = kNoiseInnerArcsec;
+    s.noise_y_arcsec = kNoiseOuterArcsec;
+    ServoOptions o = DefaultServo();
+    o.gm_sigma_deg_per_h = 1.0 / kArcsecPerDeg;
+    o.gm_tau_s = 7200;
+    const CampaignResult r = RunOf(SimulateServo(s, o).value());
+    ++runs;
+    warned += r.warnings.empty() ? 0 : 1;
+    Verdict checks = Verdict::kPass;
+    for (const Check& c : r.acceptance.checks) checks = std::max(checks, c.verdict);
+    EXPECT_EQ(r.acceptance.verdict, checks) << Describe(r);
+    EXPECT_TRUE(r.acceptance.reasons.empty()) << Describe(r);
+    for (const Warning& w : r.warnings) {
+      EXPECT_TRUE(w.code == "warmup_unsettled" || w.code == "model_inadequate") << Describe(r);
+    }
+  }
+  std::cout << "Gauss–Markov drift 1″/h, τ 2 h: " << warned << " of " << runs
+            << " records with (warm-up / adequacy) warnings\n";
 }
 
 }  // namespace
