@@ -603,6 +603,12 @@ CLI::App* AddFit(CLI::App& app, FitArgs& a, bool compare) {
   }
   s->add_option("--warmup-h", a.options.plan.warmup_h, "warm-up discarded, hours")
       ->check(CLI::NonNegativeNumber);
+  s->add_flag("--warmup-auto", a.options.plan.warmup_auto,
+              "warm-up \"auto\": when a transient is still present after --warmup-h, start the "
+              "fit window once it has settled (core/METHOD.md §6.3)");
+  s->add_option("--warmup-max-h", a.options.plan.warmup_max_h,
+                "latest fit-window start under --warmup-auto, hours")
+      ->check(CLI::PositiveNumber);
   s->add_option("--fit-h", a.options.plan.fit_h, "fit window length, hours")
       ->check(CLI::PositiveNumber);
   s->add_option("--eval-h", a.options.plan.eval_h, "evaluation window length, hours")
@@ -640,12 +646,6 @@ CLI::App* AddFit(CLI::App& app, FitArgs& a, bool compare) {
   return s;
 }
 
-json WarningsToJson(const std::vector<InputWarning>& warnings) {
-  json w = json::array();
-  for (const InputWarning& x : warnings) w.push_back({{"code", x.code}, {"message", x.message}});
-  return w;
-}
-
 // "Warnings:" and one line per warning; empty when there is none.
 std::string WarningsToTable(const std::vector<InputWarning>& warnings) {
   if (warnings.empty()) return "";
@@ -681,7 +681,7 @@ void AddCoverageWarnings(const CoverageCheck& c, double threshold,
                     Fixed(threshold, 2) + " (" + std::to_string(w->samples) + " samples, " +
                     std::to_string(w->gaps.size()) + " gap(s), longest " +
                     Fixed(w->longest_gap_s, 1) + " s)";
-    warnings.push_back(InputWarning{"low_coverage", m});
+    warnings.push_back(MakeInputWarning("low_coverage", m));
   }
 }
 
@@ -796,6 +796,8 @@ int RunFit(FitArgs a) {
     spdlog::info("{} campaign in {:.3f} s", core::MethodName(m), SecondsSince(t1));
     if (r) {
       run.result = std::move(r).value();
+      // The input's warnings first, then the fit's: one list.
+      run.result->warnings.insert(run.result->warnings.begin(), warnings.begin(), warnings.end());
     } else {
       run.error = r.error();
     }
@@ -812,7 +814,6 @@ int RunFit(FitArgs a) {
     const auto fit_json = [&](const Run& run) {
       json f = CampaignToJson(*run.result, run.options);
       f["options"]["min_coverage"] = a.min_coverage;
-      f["warnings"] = WarningsToJson(warnings);
       f["input"] = input;
       return f;
     };
@@ -827,7 +828,7 @@ int RunFit(FitArgs a) {
     }
     text = j.dump(a.compact ? -1 : 2) + "\n";
   } else if (runs.size() == 1) {
-    text = CampaignToTable(*runs[0].result, runs[0].options) + WarningsToTable(warnings);
+    text = CampaignToTable(*runs[0].result, runs[0].options);
   } else {
     std::vector<TableColumn> cols;
     for (const Run& run : runs) {
@@ -835,7 +836,7 @@ int RunFit(FitArgs a) {
                                  run.result ? &*run.result : nullptr, run.error});
       any_error = any_error || run.error.has_value();
     }
-    text = ComparisonTable(cols, a.options) + WarningsToTable(warnings);
+    text = ComparisonTable(cols, a.options);
   }
   if (auto err = WriteText("-", text)) {
     std::fprintf(stderr, "servodrift: %s\n", err->c_str());

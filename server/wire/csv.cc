@@ -667,7 +667,7 @@ class RecordParser {
                       "10° in radians) and the noise read as degrees is %.3g″ / %.3g″, below "
                       "any servo-table encoder; if the file is in radians, pass --angle-unit rad",
                       r->max_abs, r->range_x, r->range_y, r->noise_x_arcsec, r->noise_y_arcsec);
-        out.warnings.push_back(InputWarning{"angle_unit", buf});
+        out.warnings.push_back(MakeInputWarning("angle_unit", buf));
       }
     }
     return out;

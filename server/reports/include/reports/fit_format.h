@@ -22,6 +22,9 @@ nlohmann::json WindowToJson(const core::WindowInfo& w);
 // {"error": {"code": ..., "message": ...}}
 nlohmann::json ErrorToJson(const core::Error& e);
 
+// Warnings as the contract's list: {code, message, from?, to?, value?}.
+nlohmann::json WarningsToJson(const std::vector<core::Warning>& warnings);
+
 // The paper's Table-1 layout (residual mean/std per axis, arcsec) followed by
 // the fitted model and drift coefficients with standard errors and the
 // verdict.

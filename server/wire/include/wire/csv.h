@@ -7,10 +7,12 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "core/result.h"
 #include "core/series.h"
+#include "core/warnings.h"
 #include "wire/sample.h"
 
 namespace servodrift::server {
@@ -86,11 +88,17 @@ struct RecordReadOptions {
   AngleUnit angle_unit = AngleUnit::kDeg;  // unit of the file's angle columns
 };
 
-// A warning about the input: code (e.g. "angle_unit") and a sentence.
-struct InputWarning {
-  std::string code;
-  std::string message;
-};
+// A warning about the input (e.g. code "angle_unit"): the fit's own warning
+// type, so that the input's and the fit's warnings form one list.
+using InputWarning = core::Warning;
+
+// A warning without times or value.
+inline InputWarning MakeInputWarning(std::string code, std::string message) {
+  InputWarning w;
+  w.code = std::move(code);
+  w.message = std::move(message);
+  return w;
+}
 
 struct RecordRead {
   core::Series series;           // sorted by t, each t (to 1 µs) once; angles in degrees
