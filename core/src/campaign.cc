@@ -203,20 +203,20 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   const Series eval_samples = Slice(work, work_eval);
   r.evaluation = Evaluate(r.model, eval_samples);
   RunExact(fit_samples, eval_samples, options.exact, r);
-  // The residuals that decide the verdict (core/METHOD.md §5.3); the raw
-  // statistics beside them are of the same prediction on the raw samples.
-  const Evaluation& deciding = r.verdict_from_exact ? r.exact_evaluation : r.evaluation;
+  // Raw statistics: the paper-form curve's on every recorded sample, beside
+  // `evaluation` (the same curve without glitches and fit-window shifts).
   if (altered) {
-    const Series raw_samples = Slice(record, r.eval_window);
-    const Evaluation raw = r.verdict_from_exact
-                               ? EvaluateExact(r.exact->state, raw_samples, r.exact->step_s)
-                               : Evaluate(r.model, raw_samples);
+    const Evaluation raw = Evaluate(r.model, Slice(record, r.eval_window));
     r.robust.raw_inner = raw.inner;
     r.robust.raw_outer = raw.outer;
   } else {
-    r.robust.raw_inner = deciding.inner;
-    r.robust.raw_outer = deciding.outer;
+    r.robust.raw_inner = r.evaluation.inner;
+    r.robust.raw_outer = r.evaluation.outer;
   }
+  // Level shifts in the evaluation window: on the residuals that decide the
+  // verdict (core/METHOD.md §5.3), so a large cone's paper-form misfit is
+  // not taken for a step.
+  const Evaluation& deciding = r.verdict_from_exact ? r.exact_evaluation : r.evaluation;
   for (Axis axis : {Axis::kInner, Axis::kOuter}) {
     for (const LevelShift& ls : DetectLevelShifts(
              deciding.t_s, axis == Axis::kInner ? deciding.inner_arcsec : deciding.outer_arcsec,

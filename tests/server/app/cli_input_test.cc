@@ -177,7 +177,7 @@ TEST_F(CliInputTest, RadiansReadAsDegreesAreWarnedAndReadWithAngleUnit) {
   EXPECT_LT(wrong["residuals"]["inner"]["std_arcsec"].get<double>(), 0.1);
   const Output table = Run("fit " + Path("rad.csv") + " --format table");
   EXPECT_EQ(table.exit_code, 0);
-  EXPECT_NE(table.out.find("Warnings:\n  angle_unit: the angles look like radians"),
+  EXPECT_NE(table.out.find("Warnings:\n  ! angle_unit: the angles look like radians"),
             std::string::npos)
       << table.out;
 
