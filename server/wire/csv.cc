@@ -618,11 +618,16 @@ class RecordParser {
     // Row order by (t to 1 µs, file order): the service's sample key, first
     // occurrence first. A file in order (the common case) is not sorted.
     const auto key_of = [this](std::size_t i) { return std::llround(t_[i] * 1e6); };
-    bool sorted = true;
+    bool sorted = true;    // keys never decrease
+    bool distinct = true;  // and never repeat
     for (std::size_t i = 1; i < t_.size(); ++i) {
       if (t_[i] < t_[i - 1]) ++out.out_of_order;
     }
-    for (std::size_t i = 1; i < t_.size() && sorted; ++i) sorted = key_of(i) >= key_of(i - 1);
+    for (std::size_t i = 1; i < t_.size() && sorted; ++i) {
+      const std::int64_t a = key_of(i - 1), b = key_of(i);
+      sorted = b >= a;
+      distinct = distinct && b != a;
+    }
     std::vector<std::size_t> order;
     if (!sorted) {
       std::vector<std::int64_t> key(t_.size());
@@ -635,6 +640,17 @@ class RecordParser {
     double scale = 1;
     if (options_.angle_unit == AngleUnit::kRad) scale = 180.0 / 3.14159265358979323846;
     if (options_.angle_unit == AngleUnit::kArcsec) scale = 1.0 / 3600.0;
+    if (sorted && distinct) {
+      // The common case: the columns become the series as they are.
+      if (scale != 1) {
+        for (double& v : x_) v *= scale;
+        for (double& v : y_) v *= scale;
+      }
+      out.series.t_s = std::move(t_);
+      out.series.theta_x_deg = std::move(x_);
+      out.series.theta_y_deg = std::move(y_);
+      return WithUnitWarning(std::move(out));
+    }
     out.series.reserve(t_.size());
     std::size_t kept = 0;  // row index of the last sample kept
     std::int64_t kept_key = 0;
@@ -658,6 +674,13 @@ class RecordParser {
       kept_key = k;
       out.series.push_back(t_[i], x_[i] * scale, y_[i] * scale);
     }
+    return WithUnitWarning(std::move(out));
+  }
+
+ private:
+  // `out` with the angle_unit warning added when a record read as degrees
+  // looks like radians (LooksLikeRadians).
+  RecordRead WithUnitWarning(RecordRead out) const {
     if (options_.angle_unit == AngleUnit::kDeg) {
       if (std::optional<RadianSigns> r = LooksLikeRadians(out.series)) {
         char buf[480];
@@ -673,7 +696,6 @@ class RecordParser {
     return out;
   }
 
- private:
   // t of at least 1e11 s (year 5138) is not Unix seconds: milliseconds,
   // microseconds or nanoseconds by its magnitude (2026 is 1.77e9 s).
   std::optional<core::Error> CheckTimestampUnit() const {
