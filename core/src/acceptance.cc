@@ -1,4 +1,4 @@
-// Acceptance against a gyro model's limits (DOMAIN.md §4, §7).
+// Acceptance against a gyro model's limits (core/METHOD.md §5.3).
 #include "core/acceptance.h"
 
 #include <algorithm>

@@ -1,4 +1,4 @@
-// The test procedure of DOMAIN.md §4 on one record, with the robustness
+// The test procedure of core/METHOD.md §1 on one record, with the robustness
 // stages of core/METHOD.md §6.
 #include "core/campaign.h"
 

@@ -1,4 +1,4 @@
-// Evaluation of a fitted model over the evaluation window (DOMAIN.md §4).
+// Evaluation of a fitted model over the evaluation window (core/METHOD.md §5).
 #include "core/evaluation.h"
 
 #include <algorithm>

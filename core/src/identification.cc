@@ -1,5 +1,5 @@
 // Identification of the servo drift model. Equations: core/identification.h,
-// DOMAIN.md §2–§5, the paper's eqs. 16–18.
+// core/METHOD.md §2–§3, the paper's eqs. 16–18.
 //
 // Internal units: time u in hours from t0, angles in degrees, ω in rad/h,
 // σ in 1/h. They keep the normal equations well scaled (u ≤ 48, ω ≈ 0.26)
@@ -446,7 +446,7 @@ struct Start {
 };
 
 Start SearchStart(const Data& bins) {
-  // Candidates: the sidereal rate (ω ≈ ωe for any real gyro, DOMAIN §2) and
+  // Candidates: the sidereal rate (ω ≈ ωe for any real gyro, core/METHOD.md §1) and
   // the three lowest local minima of the scan.
   const Scan scan = ScanFrequencies(bins);
   std::vector<std::pair<double, double>> minima;  // (cost, ω)

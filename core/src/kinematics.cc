@@ -1,5 +1,5 @@
 // Servo-turntable kinematics and gravity projection (core/kinematics.h,
-// DOMAIN.md §2).
+// core/METHOD.md §1).
 #include "core/kinematics.h"
 
 #include <cmath>

@@ -1,7 +1,7 @@
 // Benchmarks of the identification (issue #2 §5): a refined fit of a 24 h
 // window must take ≤ 10 ms at 1 Hz and ≤ 100 ms at 10 Hz on one core.
 //
-// Data: the paper's model form (DOMAIN.md §4 parameters, ωd = sidereal rate)
+// Data: the paper's model form (the paper's Table 1 parameters, ωd = sidereal rate)
 // with 2″ / 7.45″ white encoder noise, generated once outside the timing
 // loop. Items are samples of the window.
 #include <benchmark/benchmark.h>

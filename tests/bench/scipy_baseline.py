@@ -4,14 +4,14 @@
 The same computations as the C++ benchmarks, written the way a careful
 NumPy/SciPy user would, to put servodrift's figures in context:
 
-(a) refined fit of a 24 h window (DOMAIN.md §5): variable projection, one ωd
+(a) refined fit of a 24 h window (core/METHOD.md §2): variable projection, one ωd
     and one σ shared by both axes. scipy.optimize.least_squares ("lm", i.e.
     MINPACK, finite-difference Jacobian) on the 2 nonlinear parameters
     (ωd/ωe, σ·1 day), started at the sidereal rate with σ = 0; inside the
     residual function the 4 linear parameters per axis (offset, trend, the
     sin and cos amplitudes of e^{σt}·(sin, cos) ωd t) are solved by
     numpy.linalg.lstsq, both axes at once (two right-hand sides; unweighted).
-    Data: the paper's model form (α, β of DOMAIN.md §4, φ1 = φ2 = 0.3,
+    Data: the paper's model form (α, β of the paper's Table 1, φ1 = φ2 = 0.3,
     ωd = ωe, 2″ / 7.45″ white noise), as in tests/bench/fit_bench.cc,
     generated outside the timing, at 1 Hz and 10 Hz.
 (b) `servodrift fit FILE` equivalent: read a 3-day CSV (header
@@ -42,7 +42,7 @@ EARTH_RATE = 7.2921150e-5  # rad/s
 DAY = 86400.0
 ARCSEC_PER_DEG = 3600.0
 
-# DOMAIN.md §4, the paper's fitted values.
+# The paper's fitted values.
 PAPER = dict(alpha0=-0.4109, alpha1=-0.0082, alpha2=1.9897, phi1=0.3,
              beta0=-1.9288, beta1=-0.0066, beta2=1.8576, phi2=0.3)
 

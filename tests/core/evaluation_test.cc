@@ -1,5 +1,5 @@
 // Tests of core/evaluation.h: residuals against the nominal curve and their
-// statistics (DOMAIN.md §4).
+// statistics (core/METHOD.md §5).
 #include "core/evaluation.h"
 
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// Simulate → identify round trips against known truth (DOMAIN.md §5).
+// Simulate → identify round trips against known truth (core/METHOD.md §2).
 #include "core/identification.h"
 
 #include <gtest/gtest.h>
@@ -20,7 +20,7 @@ constexpr double kResidualMeanTolArcsec = 1.0;
 constexpr double kOmegaRelTol = 3e-5;
 constexpr int kSeeds = 10;
 
-// The paper's gyro in the model form (DOMAIN §4), noise as its Table 1.
+// The paper's gyro in the model form ([WH07] Table 1), noise as its Table 1.
 constexpr double kPaperNoiseInnerArcsec = 2.01;
 constexpr double kPaperNoiseOuterArcsec = 7.45;
 
@@ -80,7 +80,7 @@ TEST(RefinedFit, PaperConeReachesNoiseFloorOnEverySeed) {
 }
 
 TEST(PaperMethod, ReproducesItsOneCycleFailure) {
-  // DOMAIN §5: one day holds one cycle; the FFT frequency is percent-level
+  // core/METHOD.md §2: one day holds one cycle; the FFT frequency is percent-level
   // off and the day-3 residual is tens of times the noise floor.
   const SamplingOptions s = PaperSampling(1);
   const Series rec = SimulateModelForm(s, PaperModel(s)).value();

@@ -1,4 +1,4 @@
-// Kinematics against hand-computed values (DOMAIN.md §2).
+// Kinematics against hand-computed values (core/METHOD.md §1).
 #include "core/kinematics.h"
 
 #include <gtest/gtest.h>

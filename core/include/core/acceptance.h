@@ -1,4 +1,4 @@
-// Acceptance against a gyro model's limits (DOMAIN.md §4, §7).
+// Acceptance against a gyro model's limits (core/METHOD.md §5.3).
 //
 // Verdict per check: pass when the estimate's whole confidence interval is
 // inside the limit, fail when it is wholly outside, marginal when the limit

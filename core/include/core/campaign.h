@@ -1,4 +1,4 @@
-// The whole test procedure on one record (DOMAIN.md §4): discard the
+// The whole test procedure on one record (core/METHOD.md §1): discard the
 // warm-up, fit on the fit window, evaluate the nominal curve over the
 // evaluation window, drift coefficients, Allan deviation, acceptance.
 #pragma once
@@ -61,7 +61,7 @@ struct CampaignResult {
   DriftFit drift;
   Evaluation evaluation;
   // Overlapping Allan deviation of each axis's random drift over the fit and
-  // evaluation windows: the exact-kinematics drift rate (DOMAIN §5) minus
+  // evaluation windows: the exact-kinematics drift rate (core/METHOD.md §3) minus
   // the fitted deterministic model a0 + a1 θx + a2 θy (resp. b…), binned to
   // τ0 = max(nominal interval, 1 s). Absent when the record is too short.
   std::optional<AllanResult> allan_inner;

@@ -1,4 +1,4 @@
-// Evaluation of a fitted model over the evaluation window (DOMAIN.md §4):
+// Evaluation of a fitted model over the evaluation window (core/METHOD.md §5):
 // measured − nominal curve = the integral of the gyro's random drift.
 #pragma once
 
@@ -39,7 +39,7 @@ struct Evaluation {
 // Residuals of `window` against the fit's nominal curve, in arcseconds.
 Evaluation Evaluate(const ModelFit& fit, const Series& window);
 
-// The random-drift rate implied by the residuals (DOMAIN §4: the residual is
+// The random-drift rate implied by the residuals (core/METHOD.md §1: the residual is
 // the integral of the random drift): finite differences of the residual
 // series, converted from arcsec to °/h, at the midpoints of consecutive
 // samples.

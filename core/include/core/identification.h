@@ -1,5 +1,5 @@
 // Identification of the servo-test drift model on a fit window
-// (DOMAIN.md §3, §5; the paper's eqs. 16–18).
+// (core/METHOD.md §2; the paper's eqs. 16–18).
 //
 // Model, t in seconds from the start of the fit window (t0):
 //   θx(t) = α0 + α1 t + α2 e^{σt} sin(ωd t + φ1)
@@ -12,7 +12,7 @@
 //    then per axis linear least squares on the six regressors
 //    1, t, sin ωd t, cos ωd t, t sin ωd t, t cos ωd t, from which α2, φ, ζω
 //    are derived (e^{σt} ≈ 1 + σt). Kept for reproduction and comparison;
-//    it cannot resolve ωd from one day (DOMAIN §5).
+//    it cannot resolve ωd from one day (core/METHOD.md §2).
 //  - kRefined (default): joint nonlinear least squares with one ωd and one σ
 //    shared by both axes, e^{σt} kept exact, solved by variable projection
 //    (4 linear parameters per axis, 2 nonlinear) with Levenberg–Marquardt,
@@ -21,7 +21,7 @@
 //    (Coordinates) in the starting search (on bin means of the fit window);
 //    the one with the smaller residual there is polished on every sample.
 //    On exact-kinematics data the cone coordinates remove the tan/cos
-//    non-linearity (DOMAIN §5), which on raw angles leaves a ~0.5″ third
+//    non-linearity (core/METHOD.md §2), which on raw angles leaves a ~0.5″ third
 //    harmonic that biases ωd by ~4e-5 over one cycle.
 //
 // Standard errors: the covariance of the least-squares estimate under a
@@ -120,7 +120,7 @@ struct AnglePair {
 };
 AnglePair EvaluateModel(const ModelFit& fit, double t_unix_s);
 
-// Drift coefficients a0…b2 from the exact kinematics (DOMAIN §5), in the
+// Drift coefficients a0…b2 from the exact kinematics (core/METHOD.md §3), in the
 // integrated form that avoids differentiating noisy angles:
 //   θx(t) − θx(0) − ωe∫sin θy dt          = c + a0 t + a1∫θx dt + a2∫θy dt
 //   ∫cos θx dθy + ωe∫sin θx cos θy dt     = c + b0 t + b1∫θx dt + b2∫θy dt
@@ -141,7 +141,7 @@ struct DriftFit {
 // "unsorted"), and "degenerate" when the regressors are collinear.
 Result<DriftFit> FitDriftCoefficients(const Series& window);
 
-// Drift-rate series by the exact kinematics (DOMAIN §5), °/h, at the
+// Drift-rate series by the exact kinematics (core/METHOD.md §3), °/h, at the
 // midpoints of consecutive samples (finite differences):
 //   ωdx = dθx/dt − ωe sin θy,   ωdy = cos θx·dθy/dt + ωe sin θx cos θy
 // When `model` is given, its deterministic part a0 + a1 θx + a2 θy

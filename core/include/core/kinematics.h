@@ -1,4 +1,4 @@
-// Servo-turntable kinematics and gravity projection (DOMAIN.md §2; the
+// Servo-turntable kinematics and gravity projection (core/METHOD.md §1; the
 // paper's eqs. 1, 4, 6, 7, 9–14 with their typos corrected).
 //
 // Frames: table OXYZ (X inner axis, Y outer axis pointing east, Z along the
@@ -41,7 +41,7 @@ AngleRates ExactAngleRates(double theta_x_rad, double theta_y_rad, double drift_
                            double drift_y_rad_s);
 
 // Inverse of ExactAngleRates: drift rates from angles and their derivatives
-// (DOMAIN §5): ωdx = dθx/dt − ωe sin θy, ωdy = cos θx·dθy/dt + ωe sin θx cos θy.
+// (core/METHOD.md §3): ωdx = dθx/dt − ωe sin θy, ωdy = cos θx·dθy/dt + ωe sin θx cos θy.
 AngleRates DriftRatesFromAngles(double theta_x_rad, double theta_y_rad, double dtheta_x_rad_s,
                                 double dtheta_y_rad_s);
 

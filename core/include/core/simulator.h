@@ -1,4 +1,4 @@
-// Seedable simulators of a servo drift test (DOMAIN.md §2).
+// Seedable simulators of a servo drift test (core/METHOD.md §1).
 //
 // Two generators share one sampling and measurement stage:
 //  - SimulateServo integrates the exact nonlinear kinematics with the drift

@@ -1,11 +1,11 @@
-// Physical constants and unit conversions (DOMAIN.md §2).
+// Physical constants and unit conversions (core/METHOD.md §1).
 #pragma once
 
 #include <numbers>
 
 namespace servodrift::core {
 
-// Earth rotation rate, rad/s (DOMAIN.md §2).
+// Earth rotation rate, rad/s (core/METHOD.md §1).
 inline constexpr double kEarthRateRadPerS = 7.2921150e-5;
 // One sidereal day, s (2π / ωe).
 inline constexpr double kSiderealDayS = 2.0 * std::numbers::pi / kEarthRateRadPerS;

@@ -1,4 +1,4 @@
-// Window selection and coverage (DOMAIN.md §5: real records have gaps and
+// Window selection and coverage (core/METHOD.md §2: real records have gaps and
 // jitter; a fit window must report its coverage).
 #pragma once
 
