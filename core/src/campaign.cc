@@ -305,30 +305,28 @@ void Conclude(const CampaignOptions& options, double start, CampaignResult* r) {
                      100 * ro.max_outlier_share));
     }
   }
-  for (const LevelShift& ls : rb.shifts_fit) {
+  // A level shift's warning; `where` and `what` say which window and what was
+  // done with it.
+  const auto shift_warning = [&](const LevelShift& ls, const char* where, const char* what) {
     Warning w;
     w.code = "level_shift";
-    w.message = std::string("fit window, ") + AxisName(ls.axis) +
-                Format(
-                    " axis: level shift of %.2f″ at %.3f h (z = %.0f), modelled: removed from "
-                    "the later samples before the fit",
-                    ls.size_arcsec, Hours(ls.t_s, start), ls.z);
+    w.message = std::string(where) + AxisName(ls.axis) +
+                Format(" axis: level shift of %.2f″ at %.3f h (z = %.0f)", ls.size_arcsec,
+                       Hours(ls.t_s, start), ls.z) +
+                what;
     w.from_s = ls.t_s;
     w.value = ls.size_arcsec;
-    r->warnings.push_back(std::move(w));
+    return w;
+  };
+  for (const LevelShift& ls : rb.shifts_fit) {
+    r->warnings.push_back(shift_warning(
+        ls, "fit window, ", ", modelled: removed from the later samples before the fit"));
   }
   for (const LevelShift& ls : rb.shifts_eval) {
-    Warning w;
-    w.code = "level_shift";
-    w.message = std::string("evaluation window, ") + AxisName(ls.axis) +
-                Format(
-                    " axis: level shift of %.2f″ at %.3f h (z = %.0f); the day-3 residual "
-                    "statistics include it",
-                    ls.size_arcsec, Hours(ls.t_s, start), ls.z);
-    w.from_s = ls.t_s;
-    w.value = ls.size_arcsec;
-    r->warnings.push_back(w);
+    Warning w =
+        shift_warning(ls, "evaluation window, ", "; the day-3 residual statistics include it");
     degrade(Verdict::kMarginal, w.message);
+    r->warnings.push_back(std::move(w));
   }
   for (Axis axis : {Axis::kInner, Axis::kOuter}) {
     const Transient& t = axis == Axis::kInner ? rb.transient_inner : rb.transient_outer;
