@@ -11,6 +11,7 @@
 extern char** environ;
 
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <optional>
@@ -26,6 +27,28 @@ inline std::string ReadWholeFile(const std::string& path) {
   std::stringstream ss;
   ss << in.rdbuf();
   return ss.str();
+}
+
+// What RunShell captured.
+struct ShellOutput {
+  int exit_code = -1;  // -1: not run, or killed by a signal
+  std::string out;     // stdout
+  std::string err;     // stderr
+};
+
+// Runs `command` through /bin/sh, capturing stdout through a pipe and stderr
+// through `err_file` (overwritten).
+inline ShellOutput RunShell(const std::string& command, const std::string& err_file) {
+  ShellOutput o;
+  std::FILE* p = popen((command + " 2>'" + err_file + "'").c_str(), "r");
+  if (p == nullptr) return o;
+  char buf[65536];
+  std::size_t n;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) o.out.append(buf, n);
+  const int status = pclose(p);
+  o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  o.err = ReadWholeFile(err_file);
+  return o;
 }
 
 class Process {

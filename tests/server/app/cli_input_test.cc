@@ -19,6 +19,8 @@
 #include <string>
 #include <vector>
 
+#include "support/process.h"
+
 namespace {
 
 using nlohmann::json;
@@ -26,17 +28,10 @@ namespace fs = std::filesystem;
 
 constexpr double kPi = 3.14159265358979323846;
 
-struct Output {
-  int exit_code = -1;
-  std::string out;
-  std::string err;
-};
+using Output = servodrift::test_support::ShellOutput;
 
 std::string ReadFile(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  return servodrift::test_support::ReadWholeFile(p.string());
 }
 
 struct Row {
@@ -104,19 +99,8 @@ class CliInputTest : public ::testing::Test {
   static std::string Path(const std::string& name) { return (*dir_ / name).string(); }
 
   static Output Run(const std::string& args) {
-    const std::string err_file = Path("stderr.txt");
-    const std::string cmd =
-        std::string("'") + SERVODRIFT_BINARY + "' " + args + " 2>'" + err_file + "'";
-    Output o;
-    std::FILE* p = popen(cmd.c_str(), "r");
-    if (p == nullptr) return o;
-    char buf[65536];
-    std::size_t n;
-    while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) o.out.append(buf, n);
-    const int status = pclose(p);
-    o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    o.err = ReadFile(err_file);
-    return o;
+    return servodrift::test_support::RunShell(std::string("'") + SERVODRIFT_BINARY + "' " + args,
+                                              Path("stderr.txt"));
   }
 
   // Writes `header` and one line per row made by `line`.

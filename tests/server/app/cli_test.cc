@@ -13,22 +13,17 @@
 #include <sstream>
 #include <string>
 
+#include "support/process.h"
+
 namespace {
 
 using nlohmann::json;
 namespace fs = std::filesystem;
 
-struct Output {
-  int exit_code = -1;
-  std::string out;  // stdout
-  std::string err;  // stderr
-};
+using Output = servodrift::test_support::ShellOutput;
 
 std::string ReadFile(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  return servodrift::test_support::ReadWholeFile(p.string());
 }
 
 class CliTest : public ::testing::Test {
@@ -53,19 +48,9 @@ class CliTest : public ::testing::Test {
 
   // Runs `servodrift <args>` through the shell; stdout and stderr captured.
   static Output Run(const std::string& args, const std::string& stdin_from = "") {
-    const std::string err_file = Path("stderr.txt");
-    std::string cmd = std::string("'") + SERVODRIFT_BINARY + "' " + args + " 2>'" + err_file + "'";
+    std::string cmd = std::string("'") + SERVODRIFT_BINARY + "' " + args;
     if (!stdin_from.empty()) cmd = "cat '" + stdin_from + "' | " + cmd;
-    Output o;
-    std::FILE* p = popen(cmd.c_str(), "r");
-    if (p == nullptr) return o;
-    char buf[65536];
-    std::size_t n;
-    while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) o.out.append(buf, n);
-    const int status = pclose(p);
-    o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    o.err = ReadFile(err_file);
-    return o;
+    return servodrift::test_support::RunShell(cmd, Path("stderr.txt"));
   }
 
   static void Write(const std::string& name, const std::string& text) {
