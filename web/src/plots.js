@@ -1,9 +1,13 @@
 // uPlot wrappers: time-series plots (UTC axis), the θx–θy phase portrait (uPlot mode 2) and
 // the log-log Allan deviation with confidence bands. Each Plot resizes with its container and
 // publishes its point counts in window.__dashboard.plots[name] and data-points on its element.
+// The pure parts (point counts, axis ranges, ticks, the Allan columns) are in plot_data.js.
 
 import { dbg } from './state.js';
 import { gapBands } from './gaps.js';
+import { countPoints, paddedTimeRange, utcTicks, numTicks, equalRange, allanColumns } from './plot_data.js';
+
+export { paddedTimeRange, numTicks };
 
 const uPlot = window.uPlot;
 
@@ -19,21 +23,6 @@ export const COLORS = {
 };
 
 const utc = (ts) => uPlot.tzDate(new Date(ts * 1000), 'Etc/UTC');
-
-function countPoints(data, mode) {
-  const counts = [];
-  if (mode === 2) {
-    for (let i = 1; i < data.length; i += 1) counts.push(data[i] && data[i][0] ? data[i][0].length : 0);
-    return counts;
-  }
-  for (let i = 1; i < data.length; i += 1) {
-    let n = 0;
-    const s = data[i] || [];
-    for (let j = 0; j < s.length; j += 1) if (s[j] !== null && s[j] !== undefined) n += 1;
-    counts.push(n);
-  }
-  return counts;
-}
 
 /** One uPlot in `container` (an element that is emptied). opts are uPlot options without width;
  *  height defaults to 240 (or `aspect`× the width for square plots). */
@@ -86,52 +75,9 @@ export class Plot {
   }
 }
 
-/** x range for a few sparse points: the data's span with 5 % padding, ±1 day around a single
- *  point. Computed from the data (uPlot widens a single time point by 86 400 000 s), so the plot
- *  using it should not zoom. */
-export function paddedTimeRange(u) {
-  const t = (u.data[0] || []).filter((v) => Number.isFinite(v));
-  if (t.length === 0) return [0, 86400];
-  const min = t[0];
-  const max = t[t.length - 1];
-  const pad = max > min ? (max - min) * 0.05 : 86400;
-  return [min - pad, max + pad];
-}
-
 const line = (label, color, extra = {}) => ({
   label, stroke: color, width: 1.25, points: { show: false }, ...extra,
 });
-
-// Time-axis tick labels in UTC, 24 h: 'HH:mm' with the date under the first tick of each day;
-// dates alone when ticks are a day or more apart.
-function utcTicks(u, splits, axisIdx, space, incr) {
-  let prevDay = null;
-  return splits.map((v) => {
-    if (v === null || v === undefined) return '';
-    const iso = new Date(v * 1000).toISOString();
-    const day = iso.slice(5, 10);
-    if (incr >= 86400 * 28) return iso.slice(0, 7);
-    if (incr >= 86400) return day;
-    const time = incr < 60 ? iso.slice(11, 19) : iso.slice(11, 16);
-    const label = day !== prevDay ? `${time}\n${day}` : time;
-    prevDay = day;
-    return label;
-  });
-}
-
-// Value-axis tick labels with as many decimals as the tick step needs; scientific for tiny or
-// huge magnitudes (drift coefficients are ~1e-5 /h).
-export function numTicks(u, splits, axisIdx, space, incr) {
-  const vals = splits.filter((v) => v !== null && v !== undefined);
-  const mag = vals.reduce((m, v) => Math.max(m, Math.abs(v)), 0);
-  const step = incr > 0 ? incr : mag || 1;
-  if (mag > 0 && (mag < 1e-3 || mag >= 1e6)) {
-    const d = Math.max(0, Math.min(6, Math.floor(Math.log10(mag)) - Math.floor(Math.log10(step))));
-    return splits.map((v) => (v === null || v === undefined ? '' : v === 0 ? '0' : v.toExponential(d)));
-  }
-  const dec = Math.max(0, Math.min(8, -Math.floor(Math.log10(step) + 1e-9)));
-  return splits.map((v) => (v === null || v === undefined ? '' : v.toFixed(dec)));
-}
 
 /** Options for a time plot: series [{label, color, width?, dash?, spanGaps?}], y axis label. */
 export function timeOptions({ title, yLabel, series, height = 240, syncKey, hooks, cursor = {}, xRange }) {
@@ -165,24 +111,6 @@ export function joinSeries(tables) {
     return [[], ...tables.flatMap((tb) => (tb ? tb.slice(1).map(() => []) : [[]]))];
   }
   return uPlot.join(tables.map((tb) => (tb && tb[0] ? tb : [[], []])));
-}
-
-function equalRange(data) {
-  // Same span on both axes (the portrait is square), centred on the data.
-  let xmin = Infinity; let xmax = -Infinity; let ymin = Infinity; let ymax = -Infinity;
-  for (let i = 1; i < data.length; i += 1) {
-    const [xs, ys] = data[i] || [[], []];
-    for (let j = 0; j < xs.length; j += 1) {
-      const x = xs[j]; const y = ys[j];
-      if (x === null || y === null || !Number.isFinite(x) || !Number.isFinite(y)) continue;
-      if (x < xmin) xmin = x; if (x > xmax) xmax = x;
-      if (y < ymin) ymin = y; if (y > ymax) ymax = y;
-    }
-  }
-  if (!Number.isFinite(xmin)) return { x: [-1, 1], y: [-1, 1] };
-  const span = Math.max(xmax - xmin, ymax - ymin, 1e-6) * 1.08;
-  const cx = (xmin + xmax) / 2; const cy = (ymin + ymax) / 2;
-  return { x: [cx - span / 2, cx + span / 2], y: [cy - span / 2, cy + span / 2] };
 }
 
 // Path through the points in their order (uPlot's linear path assumes x sorted and merges
@@ -234,22 +162,13 @@ export function phaseOptions() {
  *  curves: [{label, color, points: [{tau_s, adev_deg_per_h, ci_low, ci_high}], band?: bool,
  *  confidence?: number, dash?}] → {opts, data}. */
 export function allanPlot(curves) {
-  const taus = [...new Set(curves.flatMap((c) => c.points.map((p) => p.tau_s)))]
-    .filter((t) => Number.isFinite(t) && t > 0).sort((a, b) => a - b);
-  const index = new Map(taus.map((t, i) => [t, i]));
-  const col = () => taus.map(() => null);
+  const { taus, columns } = allanColumns(curves);
   const series = [{ label: 'τ (s)', value: (u, v) => (v === null || v === undefined ? '—' : `${v} s`) }];
   const data = [taus];
   const bands = [];
   const hidden = [];
-  const pos = (v) => (Number.isFinite(v) && v > 0 ? v : null);
-  for (const c of curves) {
-    const adev = col(); const lo = col(); const hi = col();
-    for (const p of c.points) {
-      const i = index.get(p.tau_s);
-      if (i === undefined) continue;
-      adev[i] = pos(p.adev_deg_per_h); lo[i] = pos(p.ci_low); hi[i] = pos(p.ci_high);
-    }
+  curves.forEach((c, k) => {
+    const { adev, lo, hi } = columns[k];
     const fmt = (u, v) => (v === null || v === undefined ? '—' : v.toExponential(3));
     series.push({ label: c.label, stroke: c.color, width: 1.75, dash: c.dash, value: fmt, points: { show: true, size: 4, fill: c.color } });
     data.push(adev);
@@ -262,7 +181,7 @@ export function allanPlot(curves) {
       hidden.push(base, base + 1);
       bands.push({ series: [base + 1, base], fill: `${c.color}33` });
     }
-  }
+  });
   const opts = {
     height: 300,
     hooks: {
