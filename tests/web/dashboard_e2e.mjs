@@ -30,7 +30,7 @@ const { log, waitFor, run, runOk, cleanup, watchdog, makeTmp, api, startServer, 
 
 const COLORS = { x: '#1f6fb4', y: '#d9480f', nominal: '#1b1b1b' }; // web/src/plots.js
 const MIN_SERIES_PIXELS = 150; // series-colour pixels a plot with data draws (axes draw none)
-const LIVE_POINT_BOUND = 30000; // web/src/views/run.js: points kept in the browser
+const LIVE_POINT_BOUND = 30000; // web/src/views/run/live_plots.js LIVE_MAX: points kept in the browser
 const LIVE_SPEED = 600; // × real time for the live run (1 Hz data: 600 samples/s)
 
 // ---- bookkeeping ----------------------------------------------------------------------------
