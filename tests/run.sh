@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # servodrift: every test.
 #
-#   tests/run.sh            deps, then release build + ctest, the browser test
+#   tests/run.sh            deps, then release build + ctest, the dashboard's
+#                           ESLint and unit tests, the browser test
 #                           and deploy tests, asan-ubsan build + ctest,
 #                           fuzzing, the arrows between the rooms of server/
 #                           (tests/check_arrows.py), clang-format check,
 #                           benchmark smoke run
-#   tests/run.sh --quick    release build + ctest, the browser test and the
-#                           nginx and install tests (not the demo test), 5 s
-#                           fuzzing, format and smoke
+#   tests/run.sh --quick    release build + ctest, the dashboard's ESLint,
+#                           unit and browser tests, the nginx and install
+#                           tests (not the demo test), 5 s fuzzing, format
+#                           and smoke
 #   tests/run.sh --bench    also run the full benchmarks (tests/bench/run.sh)
 #   tests/run.sh --no-bench-smoke   skip the benchmark smoke run
 #
@@ -188,6 +190,13 @@ arrows_check() {
   python3 tests/check_arrows.py --self-test && python3 tests/check_arrows.py
 }
 
+# web_lint: ESLint (web/eslint.config.js; installed by npm ci from web/package-lock.json, so it
+# runs offline) over the dashboard, its build script and the node tests of tests/web and
+# tests/bench.
+web_lint() {
+  (cd web && npm run --silent lint) && echo "eslint: no problems"
+}
+
 bench_smoke() {
   local bin=build/release/tests/bench/servodrift_bench
   if [[ ! -x "$bin" ]]; then
@@ -232,10 +241,12 @@ done
 # tests/artifacts/web/) and the scripts of tests/deploy (nginx proxy, install,
 # the demo).
 if step "web: npm ci + build" servodrift_build_web; then
+  step "web: eslint" web_lint || true
   step "web: SSE client unit test" script_test node --test tests/web/sse_test.mjs || true
   step "web: holes unit test" script_test node --test tests/web/gaps_test.mjs || true
   step "browser e2e (tests/web)" script_test node tests/web/dashboard_e2e.mjs || true
 else
+  record "web: eslint" SKIP 0
   record "web: SSE client unit test" SKIP 0
   record "web: holes unit test" SKIP 0
   record "browser e2e (tests/web)" SKIP 0
