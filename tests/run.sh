@@ -2,7 +2,7 @@
 # servodrift: every test.
 #
 #   tests/run.sh            deps, then release build + ctest, the dashboard's
-#                           ESLint and unit tests, the browser test
+#                           ESLint and node unit tests, the browser test
 #                           and deploy tests, asan-ubsan build + ctest,
 #                           fuzzing, the arrows between the rooms of server/
 #                           (tests/check_arrows.py), clang-format check,
@@ -244,11 +244,15 @@ if step "web: npm ci + build" servodrift_build_web; then
   step "web: eslint" web_lint || true
   step "web: SSE client unit test" script_test node --test tests/web/sse_test.mjs || true
   step "web: holes unit test" script_test node --test tests/web/gaps_test.mjs || true
+  step "web: plot data unit test" script_test node --test tests/web/plot_data_test.mjs || true
+  step "web: run view data unit test" script_test node --test tests/web/run_prepare_test.mjs || true
   step "browser e2e (tests/web)" script_test node tests/web/dashboard_e2e.mjs || true
 else
   record "web: eslint" SKIP 0
   record "web: SSE client unit test" SKIP 0
   record "web: holes unit test" SKIP 0
+  record "web: plot data unit test" SKIP 0
+  record "web: run view data unit test" SKIP 0
   record "browser e2e (tests/web)" SKIP 0
 fi
 for deploy_test in tests/deploy/*_test.sh; do
