@@ -217,20 +217,14 @@ SERVODRIFT_ADMIN_TOKEN=$ADMIN_TOKEN setsid env -u SERVODRIFT_READ_TOKEN "$BIN" s
 SERVER_PID=$!
 echo "$SERVER_PID" >"$DIR/server.pid"
 T_START=$(now)
-listening=
-for ((i = 0; i < 300; i++)); do
-  listening=$(tail -c "+$log_offset" "$LOG" | grep -o 'listening http=[^ ]* ingest=[^ ]*' || true)
-  [[ -n $listening ]] && break
-  kill -0 "$SERVER_PID" 2>/dev/null || break
-  sleep 0.1
-done
-if [[ -z $listening ]]; then
-  tail -c "+$log_offset" "$LOG" >&2
+# The listening line of this session (the log is appended to): the helper
+# tests/lib.sh uses too; the demo depends on deploy/ only.
+# shellcheck source=deploy/lib/wait-listening.sh
+source deploy/lib/wait-listening.sh
+servodrift_wait_listening "$SERVER_PID" "$LOG" "$log_offset" 30 ||
   die "the server did not start (log above, in $LOG)"
-fi
-HTTP=${listening#*http=}
-HTTP=${HTTP%% *}
-INGEST=${listening##*ingest=}
+HTTP=$SERVE_HTTP
+INGEST=$SERVE_INGEST
 BASE=http://$HTTP
 for ((i = 0; i < 300; i++)); do
   curl -fsS -o /dev/null "$BASE/readyz" 2>/dev/null && break

@@ -39,13 +39,15 @@ CSV=$DATA/servo-3d-1hz.csv
 RESULTS=$DATA/campaign.json
 if ((QUICK)); then RUNS=10 BASE_S=10 FITS_S=30; else RUNS=50 BASE_S=30 FITS_S=60; fi
 
-die() { echo "campaign_bench: $*" >&2; exit 1; }
+# shellcheck source=tests/lib.sh
+source tests/lib.sh
 [[ -x $BIN && -x $LOAD_BIN ]] || die "build $BIN and $LOAD_BIN first"
+SERVODRIFT_BIN=$BIN # for serve_start
 
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-campaign-bench.XXXXXX")
 SERVER_PID=
 cleanup() {
-  [[ -n $SERVER_PID ]] && { kill "$SERVER_PID" 2>/dev/null || true; wait "$SERVER_PID" 2>/dev/null || true; }
+  stop_pids "$SERVER_PID"
   rm -rf "$TMP"
 }
 trap cleanup EXIT
@@ -61,20 +63,10 @@ cut_before "$(awk -v t="$T0" 'BEGIN { printf "%.6f", t + 72 * 3600 - 3600 }')" "
 cut_before "$(awk -v t="$T0" 'BEGIN { printf "%.6f", t + 72 * 3600 - 10 }')" "$TMP/fits.csv"
 
 export SERVODRIFT_ADMIN_TOKEN=$(openssl rand -hex 32)
-"$BIN" serve --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --db "$TMP/lab.db" \
-  >"$TMP/server.log" 2>&1 &
-SERVER_PID=$!
-for ((i = 0; i < 200; i++)); do
-  line=$(grep -o 'listening http=[^ ]* ingest=[^ ]*' "$TMP/server.log" || true)
-  [[ -n $line ]] && break
-  sleep 0.05
-done
-[[ -n $line ]] || { cat "$TMP/server.log" >&2; die "no listening line"; }
-HTTP=${line#*http=}
-HTTP=${HTTP%% *}
-INGEST=${line##*ingest=}
+serve_start "$TMP/server.log" --db "$TMP/lab.db" || die "no listening line"
+HTTP=$SERVE_HTTP
+INGEST=$SERVE_INGEST
 
-json_get() { $PY -c 'import json, sys; print(json.load(sys.stdin)[sys.argv[1]])' "$1"; }
 post() {
   curl -sS --fail-with-body -H "Authorization: Bearer $SERVODRIFT_ADMIN_TOKEN" \
     -H 'Content-Type: application/json' -d "$2" "http://$HTTP$1"

@@ -69,7 +69,8 @@ fi
 heading() {
   if [[ -t 1 ]]; then printf '\n\033[1m=== %s ===\033[0m\n' "$*"; else printf '\n=== %s ===\n' "$*"; fi
 }
-die() { echo "http_bench: $*" >&2; exit 1; }
+# shellcheck source=tests/lib.sh
+source tests/lib.sh
 loadavg() { cut -d' ' -f1-3 /proc/loadavg; }
 
 for tool in curl wrk nginx; do
@@ -78,6 +79,7 @@ for tool in curl wrk nginx; do
 done
 NGINX=$(command -v nginx || echo /usr/sbin/nginx)
 [[ -x $BIN ]] || die "$BIN not built"
+SERVODRIFT_BIN=$BIN # for serve_start
 
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-http-bench.XXXXXX")
 PIDS=()
@@ -99,32 +101,17 @@ unset SERVODRIFT_READ_TOKEN
 # start_server NAME: starts `servodrift serve` on $TMP/NAME.db; sets SERVER_PID,
 # HTTP_ADDR, INGEST_ADDR from its listening line.
 start_server() {
-  local log=$TMP/$1.log line i
-  "$BIN" serve --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --db "$TMP/$1.db" \
-    >"$log" 2>&1 &
-  SERVER_PID=$!
+  local ok=0
+  serve_start "$TMP/$1.log" --db "$TMP/$1.db" && ok=1
   PIDS+=("$SERVER_PID")
-  for ((i = 0; i < 200; i++)); do
-    line=$(grep -o 'listening http=[^ ]* ingest=[^ ]*' "$log" || true)
-    [[ -n $line ]] && break
-    kill -0 "$SERVER_PID" 2>/dev/null || { cat "$log" >&2; die "servodrift serve exited"; }
-    sleep 0.05
-  done
-  [[ -n $line ]] || { cat "$log" >&2; die "no listening line from servodrift serve"; }
-  HTTP_ADDR=${line#*http=}
-  HTTP_ADDR=${HTTP_ADDR%% *}
-  INGEST_ADDR=${line##*ingest=}
+  ((ok)) || die "no listening line from servodrift serve"
+  HTTP_ADDR=$SERVE_HTTP
+  INGEST_ADDR=$SERVE_INGEST
   echo "servodrift serve (pid $SERVER_PID): http=$HTTP_ADDR ingest=$INGEST_ADDR db=$TMP/$1.db"
 }
 
 # stop_server: SIGTERM (graceful drain) and wait.
-stop_server() {
-  kill -TERM "$SERVER_PID" 2>/dev/null || true
-  wait "$SERVER_PID" 2>/dev/null || true
-}
-
-# json_get KEY: field KEY of the JSON object on stdin.
-json_get() { $PY -c 'import json, sys; print(json.load(sys.stdin)[sys.argv[1]])' "$1"; }
+stop_server() { stop_pids "$SERVER_PID"; }
 
 # admin_post PATH BODY: prints the response; fails unless 201.
 admin_post() {
@@ -209,10 +196,7 @@ curl -sS --fail -o "$NGROOT/html/run.json" "$BASE"
 chmod 644 "$NGROOT/html/run.json"
 "$NGINX" -c "$NGROOT/nginx.conf" -p "$NGROOT" >"$NGROOT/logs/stdout.log" 2>&1 &
 PIDS+=("$!")
-for ((i = 0; i < 100; i++)); do
-  curl -s -o /dev/null "http://127.0.0.1:$NGPORT/run.json" && break
-  sleep 0.05
-done
+wait_until 5 curl -s -o /dev/null "http://127.0.0.1:$NGPORT/run.json" || true
 cmp -s "$NGROOT/html/run.json" <(curl -sS "http://127.0.0.1:$NGPORT/run.json") ||
   { cat "$NGROOT/logs/error.log" >&2; die "nginx did not start"; }
 echo "nginx $("$NGINX" -v 2>&1 | sed 's/.*nginx\///') on 127.0.0.1:$NGPORT, $NCPU workers"

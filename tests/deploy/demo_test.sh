@@ -40,8 +40,8 @@ TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-demo-test.XXXXXX")
 DEMO_PID=
 SERVER_PID=
 HOLDER_PID=
-# shellcheck source=tests/deploy/lib.sh
-source tests/deploy/lib.sh
+# shellcheck source=tests/lib.sh
+source tests/lib.sh
 cleanup() {
   stop_pids "$DEMO_PID" "$SERVER_PID" "$HOLDER_PID"
   rm -rf "$TMP"
@@ -59,7 +59,7 @@ s = socket.socket(); s.bind(("127.0.0.1", 0)); s.listen(8)
 print(s.getsockname()[1], flush=True)
 time.sleep(120)' >"$TMP/holder.port" &
 HOLDER_PID=$!
-for ((i = 0; i < 100; i++)); do [[ -s $TMP/holder.port ]] && break; sleep 0.05; done
+wait_until 5 test -s "$TMP/holder.port" || die "the port holder did not start"
 busy=$(<"$TMP/holder.port")
 rc=0
 deploy/demo.sh --no-build --exit-after-report --port "$busy" --ingest-port 0 --dir "$TMP/busy" \
@@ -94,21 +94,11 @@ run_demo() { # run_demo SESSION: runs the demo to completion; its output in demo
 
 # start_server: a fresh server on the database the demo left (reads are open).
 start_server() {
-  "$BIN" serve --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --db "$DEMO_DIR/servodrift.db" \
-    >"$TMP/check-server.log" 2>&1 &
-  SERVER_PID=$!
-  local line=
-  for ((i = 0; i < 200; i++)); do
-    line=$(grep -o 'listening http=[^ ]*' "$TMP/check-server.log" || true)
-    [[ -n $line ]] && break
-    sleep 0.05
-  done
-  [[ -n $line ]] || { cat "$TMP/check-server.log"; echo "demo_test: check server did not start" >&2; exit 1; }
-  BASE=http://${line#*http=}
+  serve_start "$TMP/check-server.log" --db "$DEMO_DIR/servodrift.db" || die "check server did not start"
+  BASE=http://$SERVE_HTTP
 }
 stop_server() {
-  kill -TERM "$SERVER_PID" && wait "$SERVER_PID"
-  SERVER_PID=
+  serve_stop || die "the check server exited $? on SIGTERM"
 }
 
 # state_check SESSION: the stored runs and reports, as the demo should have left them.

@@ -26,8 +26,8 @@ export SERVODRIFT_BIN=$BIN
 
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-install-test.XXXXXX")
 SERVER_PID=
-# shellcheck source=tests/deploy/lib.sh
-source tests/deploy/lib.sh
+# shellcheck source=tests/lib.sh
+source tests/lib.sh
 cleanup() {
   stop_pids "$SERVER_PID"
   rm -rf "$TMP"
@@ -147,7 +147,7 @@ IBIN=$P/bin/servodrift
 # the config's web_root names the live path; the staged copy is elsewhere
 WEB_ARGS=(--web-root "$P/share/servodrift/web")
 mkdir -p "$TMP/state" "$TMP/reports"
-(
+installed_serve() { # run by serve_spawn in a subshell: admin.env's token, in the state dir
   set -a
   # shellcheck disable=SC1090
   source "$ENVF"
@@ -155,21 +155,12 @@ mkdir -p "$TMP/state" "$TMP/reports"
   cd "$TMP/state"
   exec env -u SERVODRIFT_READ_TOKEN SERVODRIFT_REPORTS_DIR="$TMP/reports" "$IBIN" serve --config "$CONF" \
     --db "$TMP/state/servodrift.db" --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 "${WEB_ARGS[@]}"
-) >"$TMP/server.log" 2>&1 &
-SERVER_PID=$!
-line=
-for ((i = 0; i < 200; i++)); do
-  line=$(grep -o 'listening http=[^ ]*' "$TMP/server.log" || true)
-  [[ -n $line ]] && break
-  kill -0 "$SERVER_PID" 2>/dev/null || break
-  sleep 0.05
-done
-check "the installed binary starts with the installed config" test -n "$line"
-if [[ -z $line ]]; then
-  cat "$TMP/server.log"
-else
-  BASE=http://${line#*http=}
-  BASE=${BASE%\"*}
+}
+started=0
+serve_spawn "$TMP/server.log" installed_serve && started=1
+check "the installed binary starts with the installed config" test "$started" = 1
+if ((started)); then
+  BASE=http://$SERVE_HTTP
   check "logs in JSON (log_format = json from the config)" grep -q '^{.*"listening http=' "$TMP/server.log"
   check "GET /healthz: 200" test "$(curl -sS -o /dev/null -w '%{http_code}' "$BASE/healthz")" = 200
   TOKEN=$(sed -n 's/^SERVODRIFT_ADMIN_TOKEN=//p' "$ENVF")
@@ -183,10 +174,8 @@ else
   code=$(curl -sS -o "$TMP/index.html" -w '%{http_code} %{content_type}' "$BASE/")
   check "GET /: 200 text/html ($code)" bash -c "[[ '$code' == '200 text/html'* ]]"
   check "GET /: the installed index.html" cmp -s "$TMP/index.html" "$P/share/servodrift/web/index.html"
-  kill -TERM "$SERVER_PID"
   rc=0
-  wait "$SERVER_PID" || rc=$?
-  SERVER_PID=
+  serve_stop || rc=$?
   check "SIGTERM: the server exits 0 ($rc)" test "$rc" -eq 0
 fi
 
@@ -248,15 +237,13 @@ fi
 set -a
 . /etc/servodrift/admin.env
 set +a
-as_service /usr/local/bin/servodrift serve --config "$conf" --http-listen 127.0.0.1:0 \
-  --ingest-listen 127.0.0.1:0 --db "$TMP/live-state/servodrift.db" "${web[@]}" >/dev/null 2>"$TMP/live-serve.log" &
-pid=$!
-for ((i = 0; i < 200; i++)); do
-  grep -q 'listening http=' "$TMP/live-serve.log" && break
-  kill -0 "$pid" 2>/dev/null || break
-  sleep 0.05
-done
-addr=$(grep -o 'listening http=[^ "]*' "$TMP/live-serve.log" | cut -d= -f2)
+# shellcheck source=tests/lib.sh
+source tests/lib.sh
+addr=
+serve_spawn "$TMP/live-serve.log" as_service /usr/local/bin/servodrift serve --config "$conf" \
+  --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --db "$TMP/live-state/servodrift.db" "${web[@]}" &&
+  addr=$SERVE_HTTP
+pid=$SERVER_PID
 ok "as user servodrift the installed binary starts (${addr:-$(head -c 300 "$TMP/live-serve.log")})" test -n "$addr"
 ok "... and serves /healthz" test "$(curl -sS -o /dev/null -w '%{http_code}' "http://$addr/healthz")" = 200
 ok "... its database belongs to servodrift" test "$(stat -c %U "$TMP/live-state/servodrift.db")" = servodrift

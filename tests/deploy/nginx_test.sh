@@ -27,6 +27,7 @@ cd "$(dirname "$0")/../.."
 BIN=${SERVODRIFT_BIN:-build/release/servodrift}
 [[ -x $BIN ]] || { echo "nginx_test: no binary at $BIN" >&2; exit 1; }
 BIN=$(realpath "$BIN")
+SERVODRIFT_BIN=$BIN # for serve_start
 NGINX=${NGINX:-$(command -v nginx || echo /usr/sbin/nginx)}
 for tool in "$NGINX" openssl curl python3; do
   command -v "$tool" >/dev/null || { echo "nginx_test: needs $tool" >&2; exit 1; }
@@ -37,8 +38,8 @@ TMP=$(mktemp -d "${TMPDIR:-/tmp}/servodrift-nginx-test.XXXXXX")
 SERVER_PID=
 NGINX_PID=
 SSE_PID=
-# shellcheck source=tests/deploy/lib.sh
-source tests/deploy/lib.sh
+# shellcheck source=tests/lib.sh
+source tests/lib.sh
 cleanup() {
   stop_pids "$SSE_PID" "$NGINX_PID" "$SERVER_PID"
   rm -rf "$TMP"
@@ -46,7 +47,6 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-die() { echo "nginx_test: $*" >&2; exit 1; }
 free_ports() { # free_ports N: N distinct ports free on 127.0.0.1 just now
   python3 -c '
 import socket, sys
@@ -57,21 +57,10 @@ print(" ".join(str(s.getsockname()[1]) for s in socks))' "$1"
 
 # --- servodrift --------------------------------------------------------------------
 ADMIN=$(openssl rand -hex 32)
-SERVODRIFT_ADMIN_TOKEN=$ADMIN env -u SERVODRIFT_READ_TOKEN "$BIN" serve \
-  --http-listen 127.0.0.1:0 --ingest-listen 127.0.0.1:0 --db "$TMP/servodrift.db" \
-  >"$TMP/server.log" 2>&1 &
-SERVER_PID=$!
-line=
-for ((i = 0; i < 200; i++)); do
-  line=$(grep -o 'listening http=[^ ]* ingest=[^ ]*' "$TMP/server.log" || true)
-  [[ -n $line ]] && break
-  kill -0 "$SERVER_PID" 2>/dev/null || break
-  sleep 0.05
-done
-[[ -n $line ]] || { cat "$TMP/server.log" >&2; die "servodrift did not start"; }
-SD_HTTP=${line#*http=}
-SD_HTTP=${SD_HTTP%% *}
-SD_INGEST=${line##*ingest=}
+SERVODRIFT_ADMIN_TOKEN=$ADMIN serve_start "$TMP/server.log" --db "$TMP/servodrift.db" ||
+  die "servodrift did not start"
+SD_HTTP=$SERVE_HTTP
+SD_INGEST=$SERVE_INGEST
 DIRECT=http://$SD_HTTP
 
 # --- certificate and nginx config ----------------------------------------------------
@@ -153,11 +142,10 @@ admin() { # admin METHOD PATH JSON: through the proxy with the admin token
   "${CURL[@]}" -X "$1" -H "Authorization: Bearer $ADMIN" -H 'Content-Type: application/json' \
     --data-binary "$3" "$PROXY$2"
 }
-jfield() { python3 -c 'import json, sys; print(json.load(sys.stdin)[sys.argv[1]])' "$1"; }
 admin POST /api/v1/tables '{"name": "T-nginx", "latitude_deg": 45}' >/dev/null
 run=$(admin POST /api/v1/runs '{"gyro": "G-nginx", "table": "T-nginx"}')
-RUN_ID=$(jfield id <<<"$run")
-RUN_TOKEN=$(jfield ingest_token <<<"$run")
+RUN_ID=$(json_get id <<<"$run")
+RUN_TOKEN=$(json_get ingest_token <<<"$run")
 runs=$("${CURL[@]}" "$PROXY/api/v1/runs")
 check "GET /api/v1/runs through the proxy lists run $RUN_ID" \
   python3 -c 'import json, sys; sys.exit(0 if any(r["id"] == int(sys.argv[2]) for r in json.loads(sys.argv[1])["runs"]) else 1)' \
@@ -198,7 +186,7 @@ big_mib=$(awk -v s="$(stat -c %s "$TMP/big.csv")" 'BEGIN { printf "%.1f", s / 10
 out=$(post_csv "$TMP/big.csv")
 check "POST a $big_mib MiB batch (100000 samples): 200, accepted 100000" \
   bash -c "[[ '$out' == *'\"accepted\":100000'*' 200' ]]"
-samples=$("${CURL[@]}" "$PROXY/api/v1/runs/$RUN_ID" | jfield samples)
+samples=$("${CURL[@]}" "$PROXY/api/v1/runs/$RUN_ID" | json_get samples)
 check "the run holds 100003 samples ($samples)" test "$samples" = 100003
 
 # 17 MiB: refused by nginx from Content-Length, before servodrift sees it.
@@ -210,17 +198,14 @@ check "POST 17 MiB through the proxy: 413 ($code)" test "$code" = 413
 check "the 413 is nginx's (Server: nginx, its HTML page)" \
   bash -c "grep -qi '^server: nginx' '$TMP/huge.hdr' && grep -q '413 Request Entity Too Large' '$TMP/huge.out'"
 check "nginx logged the refused body" grep -q 'client intended to send too large body' "$TMP/logs/error.log"
-samples=$("${CURL[@]}" "$PROXY/api/v1/runs/$RUN_ID" | jfield samples)
+samples=$("${CURL[@]}" "$PROXY/api/v1/runs/$RUN_ID" | json_get samples)
 check "servodrift got nothing of it (still $samples samples)" test "$samples" = 100003
 
 # --- Server-Sent Events --------------------------------------------------------------
 "${CURL[@]/--max-time/--connect-timeout}" -N -D "$TMP/sse.hdr" --max-time 60 \
   "$PROXY/api/v1/runs/$RUN_ID/live" >"$TMP/sse.out" 2>"$TMP/sse.err" &
 SSE_PID=$!
-for ((i = 0; i < 100; i++)); do
-  grep -q '^HTTP/[0-9.]* 200' "$TMP/sse.hdr" 2>/dev/null && break
-  sleep 0.05
-done
+wait_until 5 grep -qs '^HTTP/[0-9.]* 200' "$TMP/sse.hdr" || true
 check "SSE through the proxy: 200, text/event-stream" \
   bash -c "grep -q '^HTTP/[0-9.]* 200' '$TMP/sse.hdr' && grep -qi '^content-type: text/event-stream' '$TMP/sse.hdr'"
 TS=$((T0 + 200000))
@@ -228,11 +213,9 @@ before=$(wc -c <"$TMP/sse.out")
 printf 't,theta_x,theta_y\n%d.000000,0.3,2.3\n' "$TS" >"$TMP/one.csv"
 t_post=$(date +%s.%N)
 post_csv "$TMP/one.csv" >/dev/null
+sse_has_sample() { tail -c "+$((before + 1))" "$TMP/sse.out" | grep -q "^data:.*$TS"; }
 got=
-for ((i = 0; i < 100; i++)); do # 5 s
-  if tail -c "+$((before + 1))" "$TMP/sse.out" | grep -q "^data:.*$TS"; then got=1; break; fi
-  sleep 0.05
-done
+wait_until 5 sse_has_sample && got=1
 lag=$(awk -v a="$t_post" -v b="$(date +%s.%N)" 'BEGIN { printf "%.2f", b - a }')
 check "SSE through the proxy: an event with the posted sample (t=$TS) within 5 s (${got:+after $lag s})" \
   test -n "$got"
