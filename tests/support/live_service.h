@@ -23,6 +23,7 @@
 #include "support/http_client.h"
 #include "support/process.h"
 #include "support/temp_dir.h"
+#include "support/wait_for.h"
 
 namespace servodrift::test_support {
 
@@ -189,10 +190,7 @@ class LiveServiceTest : public ::testing::Test {
   }
 
   void WaitUntilStored(std::int64_t run, std::int64_t at_least, std::chrono::seconds timeout) {
-    const auto end = std::chrono::steady_clock::now() + timeout;
-    while (StoredSamples(run) < at_least && std::chrono::steady_clock::now() < end) {
-      std::this_thread::sleep_for(20ms);
-    }
+    WaitFor([&] { return StoredSamples(run) >= at_least; }, timeout, 20ms);
   }
 
   TempDir dir_{"servodrift_live_service_"};

@@ -20,6 +20,8 @@ extern char** environ;
 #include <thread>
 #include <vector>
 
+#include "support/wait_for.h"
+
 namespace servodrift::test_support {
 
 inline std::string ReadWholeFile(const std::string& path) {
@@ -123,22 +125,24 @@ class Process {
   std::optional<std::string> WaitForErrLine(const std::string& needle,
                                             std::chrono::milliseconds timeout,
                                             std::size_t from = 0) {
-    const auto end = std::chrono::steady_clock::now() + timeout;
-    while (std::chrono::steady_clock::now() < end) {
-      const std::string text = err();
-      const std::size_t at = text.size() > from ? text.find(needle, from) : std::string::npos;
-      if (at != std::string::npos) {
-        const std::size_t b = text.rfind('\n', at);
-        const std::size_t e = text.find('\n', at);
-        if (e != std::string::npos) {
-          const std::size_t start = b == std::string::npos ? 0 : b + 1;
-          return text.substr(start, e - start);
-        }
-      }
-      if (Wait(std::chrono::milliseconds(0))) return std::nullopt;
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    return std::nullopt;
+    std::optional<std::string> line;
+    WaitFor(
+        [&] {
+          const std::string text = err();
+          const std::size_t at = text.size() > from ? text.find(needle, from) : std::string::npos;
+          if (at != std::string::npos) {
+            const std::size_t b = text.rfind('\n', at);
+            const std::size_t e = text.find('\n', at);
+            if (e != std::string::npos) {
+              const std::size_t start = b == std::string::npos ? 0 : b + 1;
+              line = text.substr(start, e - start);
+              return true;
+            }
+          }
+          return Wait(std::chrono::milliseconds(0)).has_value();  // exited: no line
+        },
+        timeout, std::chrono::milliseconds(20));
+    return line;
   }
 
  private:

@@ -19,6 +19,7 @@
 
 #include "support/html_check.h"
 #include "support/live_service.h"
+#include "support/wait_for.h"
 
 namespace servodrift::test_support {
 namespace {
@@ -35,12 +36,14 @@ class CampaignServiceTest : public LiveServiceTest {
   // Polls the run until `pred(run JSON)` holds; returns the last JSON.
   template <typename Pred>
   json WaitForRun(std::int64_t run, Pred pred, std::chrono::seconds timeout) {
-    const auto end = std::chrono::steady_clock::now() + timeout;
     json j;
-    while (std::chrono::steady_clock::now() < end) {
-      j = Get("/api/v1/runs/" + std::to_string(run));
-      if (j.is_object() && pred(j)) return j;
-      std::this_thread::sleep_for(10ms);
+    if (test_support::WaitFor(
+            [&] {
+              j = Get("/api/v1/runs/" + std::to_string(run));
+              return j.is_object() && pred(j);
+            },
+            timeout, 10ms)) {
+      return j;
     }
     ADD_FAILURE() << "run " << run << " did not reach the expected state: " << j.dump();
     return j;

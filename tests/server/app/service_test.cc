@@ -62,7 +62,8 @@ TEST_F(ServiceTest, FeedSurvivesKill9OfServerAndFeeder) {
   EXPECT_LT(before_kill, 259'200) << "the stream ended before the kill: test too weak";
   server_->Signal(SIGKILL);
   ASSERT_EQ(server_->Wait(10s), 128 + SIGKILL);
-  std::this_thread::sleep_for(300ms);  // the feeder retries meanwhile
+  // The feeder notices and retries while the server is down.
+  EXPECT_TRUE(feed->WaitForErrLine("connection lost", 10s)) << feed->err();
   StartServer();
   EXPECT_GE(StoredSamples(run), before_kill) << "acknowledged samples lost in the crash";
 

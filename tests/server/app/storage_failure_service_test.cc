@@ -17,6 +17,7 @@
 
 #include "storage/store.h"
 #include "support/live_service.h"
+#include "support/wait_for.h"
 
 namespace servodrift::test_support {
 namespace {
@@ -112,16 +113,15 @@ TEST_F(DiskFullServiceTest, EpisodeLeavesNoHoleAndFeedFinishesCleanly) {
   Process feed(FeedArgs(run, token, Path("source.csv")), Path("feed.out"), Path("feed.err"));
   // The server notices and says why.
   std::string readyz;
-  const auto end = std::chrono::steady_clock::now() + kDegradedNoticed;
-  while (std::chrono::steady_clock::now() < end) {
-    auto r = Fetch(http_port_, "GET", "/readyz");
-    if (r && r->status == 503) {
-      readyz = r->body;
-      break;
-    }
-    std::this_thread::sleep_for(50ms);
-  }
-  ASSERT_FALSE(readyz.empty()) << "readyz never reported the full disk";
+  ASSERT_TRUE(test_support::WaitFor(
+      [&] {
+        auto r = Fetch(http_port_, "GET", "/readyz");
+        if (!r || r->status != 503) return false;
+        readyz = r->body;
+        return true;
+      },
+      kDegradedNoticed, 50ms))
+      << "readyz never reported the full disk";
   EXPECT_NE(readyz.find("full"), std::string::npos) << readyz;
   auto metrics = Fetch(http_port_, "GET", "/metrics");
   ASSERT_TRUE(metrics && metrics->status == 200);
@@ -133,7 +133,7 @@ TEST_F(DiskFullServiceTest, EpisodeLeavesNoHoleAndFeedFinishesCleanly) {
                      R"({"name":"T2","latitude_deg":10})");
   ASSERT_TRUE(table);
   EXPECT_EQ(table->status, 503) << table->body;
-  std::this_thread::sleep_for(1s);
+  std::this_thread::sleep_for(1s);  // a second into the episode: the point of the check
   EXPECT_TRUE(feed.running()) << "feed gave up during the episode:\n" << feed.err();
   FreeDisk();
   const auto code = feed.Wait(kFeedAfterEpisode);

@@ -35,6 +35,7 @@
 #include "storage/writer_lock.h"
 #include "support/fault_vfs.h"
 #include "support/temp_dir.h"
+#include "support/wait_for.h"
 #include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
@@ -66,16 +67,7 @@ core::Series SeriesOf(int n) {
   return series;
 }
 
-// Polls `cond` until it holds or `timeout` passes.
-template <typename F>
-bool WaitFor(F cond, std::chrono::milliseconds timeout) {
-  const auto end = std::chrono::steady_clock::now() + timeout;
-  while (!cond()) {
-    if (std::chrono::steady_clock::now() >= end) return false;
-    std::this_thread::sleep_for(10ms);
-  }
-  return true;
-}
+using test_support::WaitFor;
 
 // ---------------------------------------------------------------------------
 // One writer per database
@@ -303,7 +295,7 @@ TEST_F(StorageFailureTest, TcpBatchIsRetriedNotRejected) {
   EXPECT_NE(busy->error.find("storage unavailable"), std::string::npos) << busy->error;
   ASSERT_TRUE(busy->retry_ms);
   EXPECT_GT(*busy->retry_ms, 0);
-  std::this_thread::sleep_for(kEpisode);
+  std::this_thread::sleep_for(kEpisode);  // the episode's length: the point of the test
   vfs_.SetDiskFull(false);
   std::int64_t acked_lines = 0;
   int busy_count = 1;
@@ -330,7 +322,7 @@ TEST_F(StorageFailureTest, FeedRidesOutADiskFullEpisode) {
   // The episode lasts kEpisode from the first failure the writer meets.
   std::thread clear([&] {
     WaitFor([&] { return metrics_.StorageErrors("full") > 0; }, 60s);
-    std::this_thread::sleep_for(kEpisode);
+    std::this_thread::sleep_for(kEpisode);  // the episode's length: the point of the test
     vfs_.SetDiskFull(false);
   });
   const FeedSummary s = RunFeed(o, source);
@@ -364,7 +356,7 @@ TEST_F(StorageFailureTest, HelloThatNeedsAWriteIsRefusedForNowAndRetried) {
   const std::uint64_t refused_before = metrics_.ingest_hello_refused.value();
   std::thread clear([&] {
     WaitFor([&] { return metrics_.ingest_hello_refused.value() > refused_before; }, 60s);
-    std::this_thread::sleep_for(kEpisode);
+    std::this_thread::sleep_for(kEpisode);  // the episode's length: the point of the test
     vfs_.SetDiskFull(false);
   });
   const FeedSummary s = RunFeed(o, source, &notices);

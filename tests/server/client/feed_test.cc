@@ -31,6 +31,7 @@
 #include <vector>
 
 #include "support/temp_dir.h"
+#include "support/wait_for.h"
 #include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
@@ -612,6 +613,8 @@ TEST_F(FeedTest, FollowPicksUpAppendedLinesAndStopsCleanly) {
   // A line written in two pieces: only the whole line may be sent.
   const std::string row4 = Row(4);
   AppendFile(path, row4.substr(0, 8));
+  // Nothing to wait for: the point is that the half line is not sent in the
+  // time the feeder has to (wrongly) send it.
   std::this_thread::sleep_for(milliseconds(500));
   EXPECT_EQ(server.stored().size(), 3u);
   AppendFile(path, row4.substr(8) + "\n" + Row(5) + "\n");
@@ -639,13 +642,12 @@ TEST_F(FeedTest, KeepaliveWhenIdle) {
   FeedSummary s;
   std::thread feeder([&] { s = RunFeed(o, **source); });
   EXPECT_TRUE(server.WaitStored(2));
-  std::this_thread::sleep_for(milliseconds(600));
+  ASSERT_TRUE(test_support::WaitFor([&] { return server.keepalives() >= 2; }));
   // Lines after keepalives are numbered right (a wrong number would leave
   // them unsettled).
   AppendFile(path, Row(3) + "\n");
   EXPECT_TRUE(server.WaitStored(3));
-  std::this_thread::sleep_for(milliseconds(200));
-  stop = true;
+  stop = true;  // the feeder drains: waits for the ack of line 3
   feeder.join();
   EXPECT_GE(server.keepalives(), 2);
   EXPECT_EQ(s.acked, 3);
@@ -859,8 +861,7 @@ TEST_F(FeedTest, CliStopsOnSigtermAfterSettling) {
   ASSERT_EQ(posix_spawn(&pid, SERVODRIFT_BINARY, &actions, nullptr, argv.data(), environ), 0);
   posix_spawn_file_actions_destroy(&actions);
   EXPECT_TRUE(server.WaitStored(4));
-  std::this_thread::sleep_for(milliseconds(300));
-  ASSERT_EQ(::kill(pid, SIGTERM), 0);
+  ASSERT_EQ(::kill(pid, SIGTERM), 0);  // a drain: the feeder waits for the acks
   int status = 0;
   ASSERT_EQ(::waitpid(pid, &status, 0), pid);
   ASSERT_TRUE(WIFEXITED(status));

@@ -19,6 +19,7 @@
 #include "net/http_server.h"
 #include "net/router.h"
 #include "support/http_client.h"
+#include "support/wait_for.h"
 
 namespace servodrift::server {
 namespace {
@@ -29,15 +30,7 @@ using test_support::HttpRequest;
 
 constexpr char kAdmin[] = "7d1c9e3a5b0f2d4c6e8a1b3d5f7e9c0a2b4d6f8e0c1a3b5d7f9e2c4a6b8d0f1e";
 
-template <typename F>
-bool WaitFor(F cond, std::chrono::milliseconds timeout = 5000ms) {
-  const auto end = std::chrono::steady_clock::now() + timeout;
-  while (!cond()) {
-    if (std::chrono::steady_clock::now() > end) return false;
-    std::this_thread::sleep_for(5ms);
-  }
-  return true;
-}
+using test_support::WaitFor;
 
 class HttpAdmissionTest : public ::testing::Test {
  protected:

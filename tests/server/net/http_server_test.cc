@@ -19,6 +19,7 @@
 
 #include "metrics/metrics.h"
 #include "support/http_client.h"
+#include "support/wait_for.h"
 
 namespace servodrift::server {
 namespace {
@@ -54,7 +55,9 @@ class HttpServerTest : public ::testing::Test {
   void Handle(Request req, Reply reply) {
     if (req.path == "/throw") throw std::runtime_error("handler bug");
     if (req.path == "/slow") {
-      // Replies later from another thread, as a fit or a commit would.
+      slow_started_ = true;
+      // Replies later from another thread, as a fit or a commit would; late
+      // on purpose, so that the request is in flight during a shutdown.
       workers_.emplace_back([reply] {
         std::this_thread::sleep_for(300ms);
         reply(Response::Text(200, "slow done"));
@@ -78,6 +81,7 @@ class HttpServerTest : public ::testing::Test {
   std::unique_ptr<HttpServer> server_;
   std::uint16_t port_ = 0;
   std::vector<std::thread> workers_;
+  std::atomic<bool> slow_started_{false};
 };
 
 TEST_F(HttpServerTest, KeepAliveServesManyRequestsOnOneConnection) {
@@ -244,7 +248,7 @@ TEST_F(HttpServerTest, ConnectionCapRefusesBeyondMax) {
   ASSERT_TRUE(b.Send(Get("/bye", true)));
   ASSERT_TRUE(b.Read());
   ASSERT_TRUE(b.ClosedWithin(2000ms));
-  std::this_thread::sleep_for(50ms);
+  ASSERT_TRUE(test_support::WaitFor([&] { return server_->live_connections() < 2; }));  // b is gone
   Client fourth(port_);
   ASSERT_TRUE(fourth.Send(Get("/new")));
   auto ok = fourth.Read();
@@ -286,7 +290,7 @@ TEST_F(HttpServerTest, GracefulShutdownFinishesInFlightRequests) {
   ASSERT_TRUE(idle.Read());
   Client busy(port_);
   ASSERT_TRUE(busy.Send(Get("/slow")));
-  std::this_thread::sleep_for(50ms);  // the request is in the handler
+  ASSERT_TRUE(test_support::WaitFor([&] { return slow_started_.load(); }));  // in the handler
   const auto t0 = std::chrono::steady_clock::now();
   std::thread stopper([this] { server_->Shutdown(5000ms); });
   auto r = busy.Read(3000ms);

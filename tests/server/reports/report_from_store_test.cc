@@ -36,6 +36,7 @@
 #include "storage/store.h"
 #include "support/html_check.h"
 #include "support/temp_dir.h"
+#include "support/wait_for.h"
 
 namespace servodrift::server {
 namespace {
@@ -387,6 +388,8 @@ TEST_F(ReportingTest, ReportRangesAuthAndErrors) {
   // Only SN-A's second campaign after it was re-run: the earlier current
   // results are outside [since, until), the replaced one is not current.
   const double mark = NowUnixSeconds();
+  // The wall clock must move past `mark` before the re-run is saved; there is
+  // nothing else to wait for.
   std::this_thread::sleep_for(std::chrono::milliseconds(20));
   const std::int64_t rerun = SaveCampaign(f.a2, t0_ + 86400);
   r = Call("POST", "/api/v1/reports", json{{"since", mark}}.dump());
@@ -680,7 +683,8 @@ TEST_F(ReportingTest, NightlyRunNowStoresChainsAndWritesFiles) {
   EXPECT_EQ(ReadFile(dir / (base + ".html")), rec->html);
   EXPECT_EQ(json::parse(rec->json)["summary"]["fail"], 1);
 
-  // The next one starts where the last ended: only a window re-run since.
+  // The next one starts where the last ended: only a window re-run since
+  // (saved once the wall clock has moved past the first report's end).
   std::this_thread::sleep_for(std::chrono::milliseconds(20));
   const std::int64_t rerun = SaveCampaign(f.b, t0_);
   clock = NowUnixSeconds() + 1;
@@ -716,15 +720,17 @@ TEST_F(ReportingTest, NightlyTimerFiresAtTheLocalTimeAndStopsPromptly) {
   o.now = [offset] { return NowUnixSeconds() + offset; };
   NightlyReporter nightly(o, writer_.get());
   nightly.Start();
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
   std::vector<ReportRecord> reports;
-  while (std::chrono::steady_clock::now() < deadline) {
-    auto l = Reader()->ListReports();
-    ASSERT_TRUE(l.ok());
-    reports = *l;
-    if (!reports.empty()) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
+  bool listed = true;
+  test_support::WaitFor(
+      [&] {
+        auto l = Reader()->ListReports();
+        listed = l.ok();
+        if (listed) reports = *l;
+        return !listed || !reports.empty();
+      },
+      std::chrono::seconds(30), std::chrono::milliseconds(20));
+  ASSERT_TRUE(listed);
   ASSERT_EQ(reports.size(), 1u);
   EXPECT_EQ(reports[0].kind, "nightly");
   EXPECT_GE(reports[0].until, static_cast<double>(target));

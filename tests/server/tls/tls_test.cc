@@ -40,6 +40,7 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "client/feed.h"
@@ -52,6 +53,7 @@
 #include "support/live_service.h"
 #include "support/process.h"
 #include "support/temp_dir.h"
+#include "support/wait_for.h"
 #include "wire/ingest_protocol.h"
 
 namespace servodrift::server {
@@ -217,14 +219,10 @@ HttpsReply Https(std::uint16_t port, TlsContext& client, const std::string& meth
 // A plain TCP client: sends raw bytes, reads until the server closes.
 using RawClient = test_support::HttpClient;
 
+// test_support::WaitFor with this file's limit.
 template <class Pred>
-bool WaitFor(Pred pred, std::chrono::milliseconds timeout = kWaitLimit) {
-  const auto end = std::chrono::steady_clock::now() + timeout;
-  while (!pred()) {
-    if (std::chrono::steady_clock::now() >= end) return false;
-    std::this_thread::sleep_for(5ms);
-  }
-  return true;
+bool WaitFor(Pred&& pred, std::chrono::milliseconds timeout = kWaitLimit) {
+  return test_support::WaitFor(std::forward<Pred>(pred), timeout);
 }
 
 // -------------------------------------------------------- the contexts ---
@@ -305,6 +303,8 @@ class HttpsTest : public TlsContextTest {
           if (req.path == "/slow") {
             slow_started_ = true;
             workers_.emplace_back([reply] {
+              // Late on purpose: the request is in flight while the test
+              // shuts the server down, which must still answer it.
               std::this_thread::sleep_for(300ms);
               reply(Response::Text(200, "slow done"));
             });
