@@ -26,6 +26,12 @@ using nlohmann::json;
 
 constexpr const char* kAdmin = test_support::kAdminToken;
 
+// Tolerances, named for what they bound.
+constexpr double kFitStdTolArcsec = 0.5;  // residual std of a fit of 2″ encoder noise, ″
+constexpr double kNominalFollowsXDeg = 30.0 / 3600;  // nominal curve vs the data, inner axis: 30″
+constexpr double kNominalFollowsYDeg = 60.0 / 3600;  // the same, outer axis (noisier): 60″
+constexpr double kIntervalTolS = 1e-9;               // sample interval and gap threshold, s
+
 std::string Fixed(double v, int decimals) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
@@ -279,7 +285,7 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   ASSERT_TRUE(fit.contains("id"));
   EXPECT_EQ(fit["method"], "refined");
   EXPECT_TRUE(fit["verdict"]["result"].is_string());
-  EXPECT_NEAR(fit["residuals"]["inner"]["std_arcsec"].get<double>(), 2.0, 0.5);
+  EXPECT_NEAR(fit["residuals"]["inner"]["std_arcsec"].get<double>(), 2.0, kFitStdTolArcsec);
   EXPECT_EQ(metrics_.fits_run.value(), 1u);
 
   const std::string fid = std::to_string(fit["id"].get<std::int64_t>());
@@ -306,9 +312,9 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   EXPECT_EQ(nominal["t"].front(), raw["t"].front());
   EXPECT_EQ(nominal["t"].back(), raw["t"].back());
   EXPECT_NEAR(nominal["theta_x"].front().get<double>(), raw["theta_x"].front().get<double>(),
-              30.0 / 3600);
+              kNominalFollowsXDeg);
   EXPECT_NEAR(nominal["theta_y"].back().get<double>(), raw["theta_y"].back().get<double>(),
-              60.0 / 3600);
+              kNominalFollowsYDeg);
   EXPECT_LE(sj["residual_series"]["t"].size(), 300u);
   EXPECT_GT(sj["residual_series"]["t"].size(), 100u);
   EXPECT_EQ(sj["residual_series"]["source_count"], Body(res)["source_count"]);
@@ -398,8 +404,8 @@ TEST_F(ApiTest, GapsOfARunListHolesWithEstimates) {
   EXPECT_EQ(j["samples"], 20000 - 11);
   EXPECT_DOUBLE_EQ(j["first_t"].get<double>(), t0_);
   EXPECT_DOUBLE_EQ(j["last_t"].get<double>(), t0_ + 19999);
-  EXPECT_NEAR(j["interval_s"].get<double>(), 1.0, 1e-9);
-  EXPECT_NEAR(j["threshold_s"].get<double>(), 1.5, 1e-9);
+  EXPECT_NEAR(j["interval_s"].get<double>(), 1.0, kIntervalTolS);
+  EXPECT_NEAR(j["threshold_s"].get<double>(), 1.5, kIntervalTolS);
   EXPECT_FALSE(j["truncated"].get<bool>());
   ASSERT_EQ(j["gaps"].size(), 2u);
   EXPECT_DOUBLE_EQ(j["gaps"][0]["from"].get<double>(), t0_ + 99);

@@ -27,6 +27,10 @@ using nlohmann::json;
 namespace fs = std::filesystem;
 
 constexpr double kPi = 3.14159265358979323846;
+// Tolerances, named for what they bound.
+constexpr double kUnitRoundTripArcsec = 0.01;  // residual std, record in rad/″ vs in degrees
+constexpr double kCoverageTol = 1e-4;          // a window's coverage (a fraction)
+constexpr double kGapDurationTolS = 1.0;       // a gap's length: one 1 Hz sample interval
 
 using Output = servodrift::test_support::ShellOutput;
 
@@ -169,16 +173,16 @@ TEST_F(CliInputTest, RadiansReadAsDegreesAreWarnedAndReadWithAngleUnit) {
   EXPECT_TRUE(right["warnings"].empty()) << right["warnings"];
   EXPECT_EQ(right["input"]["angle_unit"], "rad");
   EXPECT_NEAR(right["residuals"]["inner"]["std_arcsec"].get<double>(),
-              (*clean_)["residuals"]["inner"]["std_arcsec"].get<double>(), 0.01);
+              (*clean_)["residuals"]["inner"]["std_arcsec"].get<double>(), kUnitRoundTripArcsec);
   EXPECT_NEAR(right["residuals"]["outer"]["std_arcsec"].get<double>(),
-              (*clean_)["residuals"]["outer"]["std_arcsec"].get<double>(), 0.01);
+              (*clean_)["residuals"]["outer"]["std_arcsec"].get<double>(), kUnitRoundTripArcsec);
 
   WriteRows("arcsec.csv", "t,theta_x,theta_y", *rows_, [](const Row& r) {
     return r.t + "," + Num(std::stod(r.x) * 3600, 6) + "," + Num(std::stod(r.y) * 3600, 6);
   });
   const json arcsec = FitJson(Path("arcsec.csv") + " --angle-unit arcsec");
   EXPECT_NEAR(arcsec["residuals"]["outer"]["std_arcsec"].get<double>(),
-              (*clean_)["residuals"]["outer"]["std_arcsec"].get<double>(), 0.01);
+              (*clean_)["residuals"]["outer"]["std_arcsec"].get<double>(), kUnitRoundTripArcsec);
   EXPECT_EQ(Run("fit " + Path("clean.csv") + " --angle-unit grad").exit_code, 1);
 }
 
@@ -292,13 +296,13 @@ TEST_F(CliInputTest, SixtyHourRecordIsInsufficientDataWithItsGap) {
   EXPECT_EQ(j["min_coverage"], 0.9);
   EXPECT_FALSE(j.contains("model"));
   EXPECT_EQ(j["fit_window"]["coverage"], 1.0);
-  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 0.5, 1e-4);
+  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 0.5, kCoverageTol);
   ASSERT_EQ(j["eval_window"]["gaps"].size(), 1u);
   const json gap = j["eval_window"]["gaps"][0];
   const double start = 1767225600.0;                              // the simulator's default start
   EXPECT_EQ(gap["to"].get<double>(), start + 72 * 3600.0);        // the window's end
   EXPECT_EQ(gap["from"].get<double>(), start + 60 * 3600.0 - 1);  // the last sample
-  EXPECT_NEAR(gap["duration_s"].get<double>(), 12 * 3600.0, 1.0);
+  EXPECT_NEAR(gap["duration_s"].get<double>(), 12 * 3600.0, kGapDurationTolS);
   EXPECT_TRUE(HasWarning(j, "low_coverage")) << j["warnings"];
 
   const Output table = Run("fit " + Path("60h.csv") + " --format table");

@@ -22,6 +22,14 @@ namespace fs = std::filesystem;
 
 using Output = servodrift::test_support::ShellOutput;
 
+// Tolerances of the round trips (simulate with a known truth, fit, compare),
+// named for what they bound.
+constexpr double kNoiseStdRelTol = 0.03;     // residual std / simulated encoder noise − 1
+constexpr double kMeanResidualArcsec = 1.0;  // |mean residual|, ″
+constexpr double kOmegaRatioTol = 3e-5;      // identified ωd / true ωd − 1
+constexpr double kAmplitudeTolDeg = 1e-3;    // α2, β0 against the truth, °
+constexpr double kDriftTolDegPerH = 1e-4;    // a0 against the truth, °/h
+
 std::string ReadFile(const fs::path& p) {
   return servodrift::test_support::ReadWholeFile(p.string());
 }
@@ -116,17 +124,17 @@ TEST_F(CliTest, FitRoundTripRecoversPaperNoise) {
   ASSERT_EQ(o.exit_code, 0) << o.err << o.out;
   const json j = json::parse(o.out);
   EXPECT_EQ(j["method"], "refined");
-  EXPECT_NEAR(j["residuals"]["inner"]["std_arcsec"].get<double>(), 2.01, 0.03 * 2.01);
-  EXPECT_NEAR(j["residuals"]["outer"]["std_arcsec"].get<double>(), 7.45, 0.03 * 7.45);
-  EXPECT_LT(std::fabs(j["residuals"]["inner"]["mean_arcsec"].get<double>()), 1.0);
-  EXPECT_LT(std::fabs(j["residuals"]["outer"]["mean_arcsec"].get<double>()), 1.0);
-  EXPECT_NEAR(j["model"]["omega_d_over_sidereal"].get<double>(), 1.0, 3e-5);
+  EXPECT_NEAR(j["residuals"]["inner"]["std_arcsec"].get<double>(), 2.01, kNoiseStdRelTol * 2.01);
+  EXPECT_NEAR(j["residuals"]["outer"]["std_arcsec"].get<double>(), 7.45, kNoiseStdRelTol * 7.45);
+  EXPECT_LT(std::fabs(j["residuals"]["inner"]["mean_arcsec"].get<double>()), kMeanResidualArcsec);
+  EXPECT_LT(std::fabs(j["residuals"]["outer"]["mean_arcsec"].get<double>()), kMeanResidualArcsec);
+  EXPECT_NEAR(j["model"]["omega_d_over_sidereal"].get<double>(), 1.0, kOmegaRatioTol);
   const json truth = json::parse(ReadFile(Path("paper_truth.json")));
   // The truth's model t0 is the default fit-window start: α, β compare directly.
   EXPECT_NEAR(j["model"]["inner"]["alpha2_deg"].get<double>(),
-              truth["model"]["alpha2_deg"].get<double>(), 1e-3);
+              truth["model"]["alpha2_deg"].get<double>(), kAmplitudeTolDeg);
   EXPECT_NEAR(j["model"]["outer"]["beta0_deg"].get<double>(),
-              truth["model"]["beta0_deg"].get<double>(), 1e-3);
+              truth["model"]["beta0_deg"].get<double>(), kAmplitudeTolDeg);
   EXPECT_EQ(j["verdict"]["result"], "pass");
   EXPECT_EQ(j["software"]["name"], "servodrift");
   EXPECT_EQ(o.out.find("NaN"), std::string::npos);
@@ -216,13 +224,13 @@ TEST_F(CliTest, ServoGeneratorRoundTrip) {
   const Output o = Run("fit " + Path("servo.csv") + " --limit-trend-inner 0.01");
   ASSERT_EQ(o.exit_code, 0) << o.err;
   const json j = json::parse(o.out);
-  EXPECT_NEAR(j["residuals"]["inner"]["std_arcsec"].get<double>(), 2.01, 0.03 * 2.01);
-  EXPECT_NEAR(j["residuals"]["outer"]["std_arcsec"].get<double>(), 7.45, 0.03 * 7.45);
+  EXPECT_NEAR(j["residuals"]["inner"]["std_arcsec"].get<double>(), 2.01, kNoiseStdRelTol * 2.01);
+  EXPECT_NEAR(j["residuals"]["outer"]["std_arcsec"].get<double>(), 7.45, kNoiseStdRelTol * 7.45);
   EXPECT_NEAR(j["model"]["omega_d_rad_s"].get<double>() /
                   truth["oscillator"]["omega_d_rad_s"].get<double>(),
-              1.0, 3e-5);
+              1.0, kOmegaRatioTol);
   EXPECT_NEAR(j["drift"]["a0_deg_per_h"].get<double>(),
-              truth["servo"]["a0_deg_per_h"].get<double>(), 1e-4);
+              truth["servo"]["a0_deg_per_h"].get<double>(), kDriftTolDegPerH);
   EXPECT_DOUBLE_EQ(j["verdict"]["limits"]["trend_inner_abs_deg_per_h"].get<double>(), 0.01);
 }
 

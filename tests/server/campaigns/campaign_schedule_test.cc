@@ -14,6 +14,9 @@ namespace {
 constexpr double kT0 = 1.7e9;
 constexpr double kH = 3600.0;
 constexpr double kTol = 1e-6;
+constexpr double kDerivedTol = 1e-9;  // hours and fractions derived from times near kT0
+constexpr double kExactTol = 1e-12;   // exact ones: a plan's total hours, a complete fraction
+constexpr double kEtaTolS = 1e-6;     // a wall-clock ETA, s
 
 RunInfo MakeRun(double data_h, RunStatus status = RunStatus::kActive, bool rolling = false) {
   RunInfo r;
@@ -118,12 +121,12 @@ TEST(ComputeSchedule, StagesFollowDataTimeAndResults) {
   EXPECT_EQ(ComputeSchedule(none, {}).stage, "warming_up");
 
   const ScheduleStatus s = ComputeSchedule(MakeRun(3.5), {});
-  EXPECT_NEAR(s.data_time_h, 3.5, 1e-9);
-  EXPECT_NEAR(s.plan_total_h, 7, 1e-12);
-  EXPECT_NEAR(s.fraction, 0.5, 1e-9);
+  EXPECT_NEAR(s.data_time_h, 3.5, kDerivedTol);
+  EXPECT_NEAR(s.plan_total_h, 7, kExactTol);
+  EXPECT_NEAR(s.fraction, 0.5, kDerivedTol);
   ASSERT_TRUE(s.next_window);
   EXPECT_EQ(s.next_window->key, "campaign");
-  EXPECT_NEAR(ComputeSchedule(MakeRun(30), {}).fraction, 1.0, 1e-12);
+  EXPECT_NEAR(ComputeSchedule(MakeRun(30), {}).fraction, 1.0, kExactTol);
   EXPECT_FALSE(ComputeSchedule(MakeRun(30), {}).next_window);
   EXPECT_FALSE(ComputeSchedule(MakeRun(3, RunStatus::kFinished), {}).next_window);
 }
@@ -133,13 +136,13 @@ TEST(RunScheduleJson, ShowsProgressNextWindowAndEta) {
   const auto planned = PlanWindows(run);
   const nlohmann::json j = RunScheduleJson(run, {ResultFor(planned[0])}, 3600.0);
   EXPECT_EQ(j["stage"], "done");
-  EXPECT_NEAR(j["progress"]["data_time_h"].get<double>(), 14, 1e-9);
-  EXPECT_NEAR(j["progress"]["fraction"].get<double>(), 1.0, 1e-12);
+  EXPECT_NEAR(j["progress"]["data_time_h"].get<double>(), 14, kDerivedTol);
+  EXPECT_NEAR(j["progress"]["fraction"].get<double>(), 1.0, kExactTol);
   // day-3 completes at data hour 17: 3 h of data left at 3600 data s per wall s.
   EXPECT_EQ(j["next_window"]["key"], "day-3");
-  EXPECT_NEAR(j["next_window"]["completes_at_data_h"].get<double>(), 17, 1e-9);
+  EXPECT_NEAR(j["next_window"]["completes_at_data_h"].get<double>(), 17, kDerivedTol);
   EXPECT_NEAR(j["next_window"]["completes_at_data_t"].get<double>(), kT0 + 17 * kH, kTol);
-  EXPECT_NEAR(j["next_window"]["eta_wall_s"].get<double>(), 3.0, 1e-6);
+  EXPECT_NEAR(j["next_window"]["eta_wall_s"].get<double>(), 3.0, kEtaTolS);
   ASSERT_EQ(j["windows"].size(), 4u);
   EXPECT_EQ(j["windows"][0]["result"]["status"], "ok");
   EXPECT_TRUE(j["windows"][1]["result"].is_null());

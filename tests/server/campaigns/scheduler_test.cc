@@ -38,6 +38,11 @@ constexpr double kH = 3600.0;
 constexpr double kRateHz = 0.1;
 constexpr auto kIdleTimeout = std::chrono::seconds(120);
 constexpr char kAdmin[] = "admin-token";
+// Tolerances, named for what they bound.
+constexpr double kWindowEdgeTolS = 1e-6;  // a window's bounds, s
+constexpr double kFitStdTolArcsec = 0.5;  // residual std of a fit of 2″ encoder noise, ″
+constexpr double kCoverageTol = 0.01;     // a window's coverage (a fraction)
+constexpr double kGapEdgeTolS = 11;       // a gap's edge: one sample interval (kRateHz) and 1 s
 
 SchedulerOptions Fast() {
   SchedulerOptions o;
@@ -208,9 +213,9 @@ TEST_F(SchedulerTest, ScheduledFitRunsWhenTheWindowCompletesAndMatchesTheManualF
   EXPECT_EQ(r.window_key, "campaign");
   EXPECT_EQ(r.status, "ok");
   EXPECT_FALSE(r.stale);
-  EXPECT_NEAR(r.fit_from, t0_ + 1 * kH, 1e-6);
-  EXPECT_NEAR(r.fit_to, t0_ + 13 * kH, 1e-6);
-  EXPECT_NEAR(r.eval_to, t0_ + 19 * kH, 1e-6);
+  EXPECT_NEAR(r.fit_from, t0_ + 1 * kH, kWindowEdgeTolS);
+  EXPECT_NEAR(r.fit_to, t0_ + 13 * kH, kWindowEdgeTolS);
+  EXPECT_NEAR(r.eval_to, t0_ + 19 * kH, kWindowEdgeTolS);
   auto fit = Reader()->GetFit(r.fit_id);
   ASSERT_TRUE(fit.ok());
   EXPECT_EQ(fit->trigger, "schedule");
@@ -219,7 +224,7 @@ TEST_F(SchedulerTest, ScheduledFitRunsWhenTheWindowCompletesAndMatchesTheManualF
   const json stored = json::parse(fit->result_json);
   EXPECT_EQ(stored["limits_source"], "profile");
   EXPECT_EQ(stored["verdict"]["limits"]["residual_std_inner_arcsec"], 4.5);
-  EXPECT_NEAR(stored["residuals"]["inner"]["std_arcsec"].get<double>(), 2.0, 0.5);
+  EXPECT_NEAR(stored["residuals"]["inner"]["std_arcsec"].get<double>(), 2.0, kFitStdTolArcsec);
   EXPECT_EQ(metrics_.scheduled_fits_run.value(), 1u);
   info = Reader()->GetRun(run);
   EXPECT_EQ(RunScheduleJson(*info, results)["stage"], "done");
@@ -273,11 +278,11 @@ TEST_F(SchedulerTest, LowCoverageIsInsufficientDataAndLateSamplesReRunTheWindow)
   const std::int64_t first = results[0].fit_id;
   const json j = Stored(first);
   EXPECT_EQ(j["status"], "insufficient_data");
-  EXPECT_NEAR(j["fit_window"]["coverage"].get<double>(), 0.75, 0.01);
-  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 1.0, 0.01);
+  EXPECT_NEAR(j["fit_window"]["coverage"].get<double>(), 0.75, kCoverageTol);
+  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 1.0, kCoverageTol);
   ASSERT_EQ(j["fit_window"]["gaps"].size(), 1u);
-  EXPECT_NEAR(j["fit_window"]["gaps"][0]["from"].get<double>(), t0_ + 3 * kH, 11);
-  EXPECT_NEAR(j["fit_window"]["gaps"][0]["to"].get<double>(), t0_ + 6 * kH, 11);
+  EXPECT_NEAR(j["fit_window"]["gaps"][0]["from"].get<double>(), t0_ + 3 * kH, kGapEdgeTolS);
+  EXPECT_NEAR(j["fit_window"]["gaps"][0]["to"].get<double>(), t0_ + 6 * kH, kGapEdgeTolS);
   EXPECT_EQ(metrics_.scheduled_insufficient_data.value(), 1u);
   auto info = Reader()->GetRun(run);
   EXPECT_EQ(RunScheduleJson(*info, results)["stage"], "insufficient_data");
@@ -310,10 +315,11 @@ TEST_F(SchedulerTest, AFinishedRunIsEvaluatedWithWhatExists) {
   ASSERT_EQ(results.size(), 1u);
   EXPECT_EQ(results[0].status, "insufficient_data");
   const json j = Stored(results[0].fit_id);
-  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 2.0 / 6.0, 0.01);
+  EXPECT_NEAR(j["eval_window"]["coverage"].get<double>(), 2.0 / 6.0, kCoverageTol);
   const json& gaps = j["eval_window"]["gaps"];
   ASSERT_FALSE(gaps.empty());
-  EXPECT_NEAR(gaps.back()["to"].get<double>(), t0_ + 19 * kH, 1e-6);  // to the window's end
+  EXPECT_NEAR(gaps.back()["to"].get<double>(), t0_ + 19 * kH,
+              kWindowEdgeTolS);  // to the window's end
 }
 
 TEST_F(SchedulerTest, AFitErrorIsStoredAsFailedAndNotRetried) {
@@ -413,8 +419,8 @@ TEST_F(SchedulerTest, RollingPlansFitEveryCompleteDay) {
     EXPECT_EQ(Stored(r.fit_id)["limits_source"], "run");
   }
   EXPECT_EQ(keys, (std::vector<std::string>{"campaign", "day-1", "day-2"}));
-  EXPECT_NEAR(results[2].fit_from, t0_ + 13 * kH, 1e-6);
-  EXPECT_NEAR(results[2].eval_to, t0_ + 37 * kH, 1e-6);
+  EXPECT_NEAR(results[2].fit_from, t0_ + 13 * kH, kWindowEdgeTolS);
+  EXPECT_NEAR(results[2].eval_to, t0_ + 37 * kH, kWindowEdgeTolS);
   // day-1 and campaign share the fit window (1–13 h): the same model.
   EXPECT_EQ(Stored(results[0].fit_id)["model"], Stored(results[1].fit_id)["model"]);
   auto info = Reader()->GetRun(run);

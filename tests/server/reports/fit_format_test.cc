@@ -17,6 +17,13 @@ namespace {
 
 using nlohmann::json;
 
+// Tolerances of the paper record's fit (simulated with the paper's values),
+// named for what they bound.
+constexpr double kCoverageTol = 1e-3;      // a complete window's coverage
+constexpr double kOmegaRatioTol = 3e-5;    // identified ωd / sidereal rate − 1
+constexpr double kAmplitudeTolDeg = 1e-3;  // α2, β2 against the paper's values, °
+constexpr double kNoiseStdRelTol = 0.03;   // residual std / simulated encoder noise − 1
+
 // One simulated 3-day campaign shared by the tests (it takes ~0.1 s).
 class FitReportTest : public ::testing::Test {
  protected:
@@ -97,7 +104,7 @@ TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
                   std::string("windows.") + w);
     EXPECT_TRUE(j["windows"][w]["gaps"].is_array());
     EXPECT_GT(j["windows"][w]["samples"].get<double>(), 80000);
-    EXPECT_NEAR(j["windows"][w]["coverage"].get<double>(), 1.0, 1e-3);
+    EXPECT_NEAR(j["windows"][w]["coverage"].get<double>(), 1.0, kCoverageTol);
   }
   EXPECT_DOUBLE_EQ(j["windows"]["eval"]["from"].get<double>(),
                    j["windows"]["fit"]["to"].get<double>());
@@ -107,7 +114,7 @@ TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
        {"omega_d_rad_s", "zeta", "sigma_per_s", "omega_rad_s", "omega_d_over_sidereal"}) {
     ExpectEstimate(m, k, "model");
   }
-  EXPECT_NEAR(m["omega_d_over_sidereal"].get<double>(), 1.0, 3e-5);
+  EXPECT_NEAR(m["omega_d_over_sidereal"].get<double>(), 1.0, kOmegaRatioTol);
   for (const char* k : {"alpha0_deg", "alpha1_deg_per_h", "alpha2_deg", "phi_rad"}) {
     ExpectEstimate(m["inner"], k, "model.inner");
   }
@@ -117,8 +124,8 @@ TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
   ExpectNumbers(m["inner"], {"sigma_per_s"}, "model.inner");
   ExpectNumbers(m["outer"], {"sigma_per_s"}, "model.outer");
   // The paper's amplitudes come back (t0 = the fit-window start).
-  EXPECT_NEAR(m["inner"]["alpha2_deg"].get<double>(), 1.9897, 1e-3);
-  EXPECT_NEAR(m["outer"]["beta2_deg"].get<double>(), 1.8576, 1e-3);
+  EXPECT_NEAR(m["inner"]["alpha2_deg"].get<double>(), 1.9897, kAmplitudeTolDeg);
+  EXPECT_NEAR(m["outer"]["beta2_deg"].get<double>(), 1.8576, kAmplitudeTolDeg);
 
   for (const char* k :
        {"a0_deg_per_h", "a1_per_h", "a2_per_h", "b0_deg_per_h", "b1_per_h", "b2_per_h"}) {
@@ -131,8 +138,8 @@ TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
                    "std_ci_high_arcsec"},
                   std::string("residuals.") + axis);
   }
-  EXPECT_NEAR(j["residuals"]["inner"]["std_arcsec"].get<double>(), 2.01, 0.03 * 2.01);
-  EXPECT_NEAR(j["residuals"]["outer"]["std_arcsec"].get<double>(), 7.45, 0.03 * 7.45);
+  EXPECT_NEAR(j["residuals"]["inner"]["std_arcsec"].get<double>(), 2.01, kNoiseStdRelTol * 2.01);
+  EXPECT_NEAR(j["residuals"]["outer"]["std_arcsec"].get<double>(), 7.45, kNoiseStdRelTol * 7.45);
 
   // The identified noise models (core/noise_model.h): of the curve fit, of
   // the drift fit's equations and of each axis's residuals. The white term
@@ -145,8 +152,9 @@ TEST_F(FitReportTest, ContractKeysPresentAndFinite) {
     ExpectNumbers(j["residuals"][axis]["noise"], kNoiseKeys,
                   std::string("residuals.noise.") + axis);
   }
-  EXPECT_NEAR(j["residuals"]["inner"]["noise"]["white_arcsec"].get<double>(), 2.01, 0.03 * 2.01);
-  EXPECT_NEAR(m["noise"]["outer"]["white_arcsec"].get<double>(), 7.45, 0.03 * 7.45);
+  EXPECT_NEAR(j["residuals"]["inner"]["noise"]["white_arcsec"].get<double>(), 2.01,
+              kNoiseStdRelTol * 2.01);
+  EXPECT_NEAR(m["noise"]["outer"]["white_arcsec"].get<double>(), 7.45, kNoiseStdRelTol * 7.45);
 
   for (const char* axis : {"inner", "outer"}) {
     const json& a = j["allan"][axis];

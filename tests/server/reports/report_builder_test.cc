@@ -28,6 +28,9 @@ namespace {
 using nlohmann::json;
 
 constexpr double kExactTol = 1e-12;
+constexpr double kTimeTolS = 1e-6;    // figure times (Unix s), to 1 µs
+constexpr double kStatTol = 1e-9;     // a coverage or z score computed from stored values
+constexpr double kAspectTolPx = 1.0;  // width vs height of an equal-aspect SVG panel, px
 constexpr int kFigurePoints = 2000;
 
 // One simulated 3-day, 1 Hz campaign shared by the tests (~0.1 s), and the
@@ -180,10 +183,10 @@ TEST_F(ReportTest, FigureSeriesCoversDaysTwoAndThreeWithinTheCap) {
   ASSERT_EQ(nx.size(), 500u);
   ASSERT_EQ(ny.size(), 500u);
   EXPECT_EQ(nt.front(), rt.front());
-  EXPECT_NEAR(nt.back(), rt.back(), 1e-6);
+  EXPECT_NEAR(nt.back(), rt.back(), kTimeTolS);
   const double step = (nt.back() - nt.front()) / 499.0;
   for (std::size_t i = 0; i < nt.size(); i += 97) {
-    EXPECT_NEAR(nt[i] - nt.front(), step * static_cast<double>(i), 1e-6) << i;
+    EXPECT_NEAR(nt[i] - nt.front(), step * static_cast<double>(i), kTimeTolS) << i;
     const core::AnglePair p = core::EvaluateModel(result_->model, nt[i]);
     EXPECT_NEAR(nx[i], p.theta_x_deg, kExactTol);
     EXPECT_NEAR(ny[i], p.theta_y_deg, kExactTol);
@@ -238,7 +241,7 @@ TEST_F(ReportTest, ReportIsDeterministicAndSortedBySerial) {
   EXPECT_EQ(c["verdict"]["limits"]["residual_std_inner_arcsec"], 8.64);
   EXPECT_NEAR(c["residuals"]["inner"]["std_arcsec"].get<double>(),
               result_->evaluation.inner.std_arcsec, kExactTol);
-  EXPECT_NEAR(c["windows"]["eval"]["coverage"].get<double>(), 1.0, 1e-9);
+  EXPECT_NEAR(c["windows"]["eval"]["coverage"].get<double>(), 1.0, kStatTol);
   EXPECT_NEAR(c["drift"]["a0_deg_per_h"].get<double>(), result_->drift.a0_deg_per_h.value,
               kExactTol);
   EXPECT_TRUE(c["model"]["inner"].contains("alpha0_deg_se"));
@@ -297,7 +300,7 @@ TEST(BuildReportTest, HistoryDeltasAgainstPreviousAndMean) {
   EXPECT_NEAR(p["residual_std_inner_arcsec"]["previous"].get<double>(), 2.5, kExactTol);
   EXPECT_TRUE(p["residual_std_inner_arcsec"]["z"].is_null()) << "no SE for a residual std";
   EXPECT_NEAR(p["a0_deg_per_h"]["delta"].get<double>(), -0.001, kExactTol);
-  EXPECT_NEAR(p["a0_deg_per_h"]["z"].get<double>(), -2.0, 1e-9);  // −0.001 / √(3² + 4²)e-4
+  EXPECT_NEAR(p["a0_deg_per_h"]["z"].get<double>(), -2.0, kStatTol);  // −0.001 / √(3² + 4²)e-4
   EXPECT_TRUE(p["b0_deg_per_h"]["delta"].is_null()) << "absent in both fits";
 
   const json& m = ch["vs_mean"]["values"];
@@ -351,11 +354,11 @@ TEST(SvgTest, NiceTicksAreRoundAndInRange) {
   const std::vector<double> t = svg::NiceTicks(-0.37, 1.42);
   ASSERT_GE(t.size(), 4u);
   const double step = t[1] - t[0];
-  EXPECT_NEAR(step, 0.2, 1e-12);
+  EXPECT_NEAR(step, 0.2, kExactTol);
   for (double v : t) {
     EXPECT_GE(v, -0.37);
     EXPECT_LE(v, 1.42);
-    EXPECT_NEAR(std::remainder(v, step), 0.0, 1e-12) << v;
+    EXPECT_NEAR(std::remainder(v, step), 0.0, kExactTol) << v;
   }
   EXPECT_NE(std::find(t.begin(), t.end(), 0.0), t.end());
   EXPECT_EQ(svg::NiceTicks(3, 3), (std::vector<double>{3}));
@@ -406,7 +409,7 @@ TEST(SvgTest, EqualAspectDrawsACircleRound) {
   const std::string s = svg::Render(std::span<const svg::Panel>(&p, 1), "circle", 720, 250);
   const Box b = FirstPolylineBox(s);
   EXPECT_GT(b.x1 - b.x0, 100);
-  EXPECT_NEAR(b.x1 - b.x0, b.y1 - b.y0, 1.0);
+  EXPECT_NEAR(b.x1 - b.x0, b.y1 - b.y0, kAspectTolPx);
 }
 
 TEST(SvgTest, LogAxesUseDecadesAndSkipNonPositive) {

@@ -31,6 +31,12 @@ constexpr double kT0 = 1.7e9;   // 2023-11-14, a valid Unix time
 constexpr double kNow = 1.8e9;  // "now" passed to InsertSamples
 constexpr double kDt = 0.1;     // 10 Hz
 constexpr double kEps = 1e-12;  // exact storage of doubles is expected
+// Tolerances, named for what they bound.
+constexpr double kTimeKeyTolS = 1e-6;          // a t read back: times are stored as µs keys
+constexpr double kCoverageTol = 1e-6;          // coverage of a run without gaps
+constexpr double kGappedCoverageTol = 0.01;    // coverage of a run with a gap
+constexpr double kIntervalTolS = 1e-9;         // the sample interval and gap threshold, s
+constexpr double kJitteredIntervalRel = 0.05;  // the interval of jittered samples, relative
 
 using servodrift::test_support::TempDir;
 
@@ -427,12 +433,12 @@ TEST(Samples, InOrderBatchesAcrossBlocksReadBackExactly) {
     EXPECT_TRUE(r.conflicts.empty());
     EXPECT_TRUE(r.invalid.empty());
     ASSERT_TRUE(r.newest_t_s);
-    EXPECT_NEAR(*r.newest_t_s, all[i + 499].t_s, 1e-6);
+    EXPECT_NEAR(*r.newest_t_s, all[i + 499].t_s, kTimeKeyTolS);
   }
   const auto back = ReadAll(f.store->reader(), f.run);
   ASSERT_EQ(back.size(), all.size());
   for (std::size_t i = 0; i < all.size(); ++i) {
-    EXPECT_NEAR(back[i].t_s, all[i].t_s, 1e-6);
+    EXPECT_NEAR(back[i].t_s, all[i].t_s, kTimeKeyTolS);
     EXPECT_EQ(back[i].theta_x_deg, all[i].theta_x_deg);
     EXPECT_EQ(back[i].theta_y_deg, all[i].theta_y_deg);
   }
@@ -440,10 +446,10 @@ TEST(Samples, InOrderBatchesAcrossBlocksReadBackExactly) {
   ExpectBlocksConsistent(*f.store, f.run);
   auto info = f.store->reader().GetRun(f.run);
   EXPECT_EQ(info->samples, 5000);
-  EXPECT_NEAR(*info->first_t, all.front().t_s, 1e-6);
-  EXPECT_NEAR(*info->last_t, all.back().t_s, 1e-6);
-  EXPECT_NEAR(info->coverage, 1.0, 1e-6);
-  EXPECT_NEAR(**f.store->reader().LastSampleTime(f.run), all.back().t_s, 1e-6);
+  EXPECT_NEAR(*info->first_t, all.front().t_s, kTimeKeyTolS);
+  EXPECT_NEAR(*info->last_t, all.back().t_s, kTimeKeyTolS);
+  EXPECT_NEAR(info->coverage, 1.0, kCoverageTol);
+  EXPECT_NEAR(**f.store->reader().LastSampleTime(f.run), all.back().t_s, kTimeKeyTolS);
 }
 
 TEST(Samples, DuplicatesAreCountedAndStoredOnce) {
@@ -488,7 +494,7 @@ TEST(Samples, ConflictsAreRejectedAndNeverOverwrite) {
   EXPECT_EQ(r.conflicts[1].index, 2u);
   EXPECT_EQ(r.conflicts[2].index, 4u);
   EXPECT_EQ(r.conflicts[3].index, 5u);
-  EXPECT_NEAR(r.conflicts[0].t_s, batch[5].t_s, 1e-6);
+  EXPECT_NEAR(r.conflicts[0].t_s, batch[5].t_s, kTimeKeyTolS);
   EXPECT_NE(r.conflicts[0].reason.find("conflict"), std::string::npos);
 
   const auto back = ReadAll(f.store->reader(), f.run);
@@ -685,8 +691,8 @@ TEST(Samples, ReadSamplesHonoursRangesAndEarlyStop) {
   ASSERT_TRUE(n.ok());
   EXPECT_EQ(*n, 100);
   ASSERT_EQ(got.size(), 100u);
-  EXPECT_NEAR(got.front().t_s, At(100).t_s, 1e-6);
-  EXPECT_NEAR(got.back().t_s, At(199).t_s, 1e-6);
+  EXPECT_NEAR(got.front().t_s, At(100).t_s, kTimeKeyTolS);
+  EXPECT_NEAR(got.back().t_s, At(199).t_s, kTimeKeyTolS);
 
   int calls = 0;
   auto stopped = r.ReadSamples(f.run, {}, [&](std::span<const Sample>) { return ++calls < 2; });
@@ -707,7 +713,7 @@ TEST(Samples, CoverageReflectsGaps) {
   InsertOk(*f.store, f.run, Range(0, 1000));
   InsertOk(*f.store, f.run, Range(2000, 3000));  // a gap as long as the data
   auto info = f.store->reader().GetRun(f.run);
-  EXPECT_NEAR(info->coverage, 2000.0 / 3000.0, 0.01);
+  EXPECT_NEAR(info->coverage, 2000.0 / 3000.0, kGappedCoverageTol);
 }
 
 // --- gaps ---------------------------------------------------------------------------
@@ -745,8 +751,8 @@ TEST(Gaps, BetweenAndInsideBlocksAreFoundAndFilledHolesVanish) {
   auto g = f.store->reader().ListGaps(f.run);
   ASSERT_TRUE(g.ok()) << g.error().message;
   EXPECT_EQ(g->samples, static_cast<std::int64_t>(kept.size()));
-  EXPECT_NEAR(g->interval_s, kDt, 1e-9);
-  EXPECT_NEAR(g->threshold_s, 1.5 * kDt, 1e-9);
+  EXPECT_NEAR(g->interval_s, kDt, kIntervalTolS);
+  EXPECT_NEAR(g->threshold_s, 1.5 * kDt, kIntervalTolS);
   ASSERT_EQ(g->gaps.size(), 3u);
   EXPECT_EQ(TimeKeyUs(g->gaps[0].from_s), TimeKeyUs(At(15).t_s));
   EXPECT_EQ(TimeKeyUs(g->gaps[0].to_s), TimeKeyUs(At(20).t_s));
@@ -821,7 +827,7 @@ TEST(Gaps, RandomHolesRatesJitterAndBlockSizesMatchABruteForceModel) {
           auto g = f.store->reader().ListGaps(f.run);
           ASSERT_TRUE(g.ok()) << g.error().message;
           EXPECT_EQ(g->samples, static_cast<std::int64_t>(kept.size()));
-          EXPECT_NEAR(g->interval_s, dt, 0.05 * dt);
+          EXPECT_NEAR(g->interval_s, dt, kJitteredIntervalRel * dt);
           // Exact on the stored keys with the threshold it used...
           EXPECT_EQ(KeysOf(*g), GapsOf(keys, g->threshold_s));
           // ...and those are exactly the punched holes: none missed, none false.
@@ -921,8 +927,8 @@ TEST(Decimated, KeepsSpikesAndStaysWithinMaxPoints) {
     EXPECT_EQ(*std::max_element(x.begin(), x.end()), 80) << max_points;
     EXPECT_EQ(*std::min_element(y.begin(), y.end()), -70) << max_points;
     EXPECT_TRUE(std::is_sorted(d->points.t_s.begin(), d->points.t_s.end()));
-    EXPECT_NEAR(d->points.t_s.front(), all.front().t_s, 1e-6);
-    EXPECT_NEAR(d->points.t_s.back(), all.back().t_s, 1e-6);
+    EXPECT_NEAR(d->points.t_s.front(), all.front().t_s, kTimeKeyTolS);
+    EXPECT_NEAR(d->points.t_s.back(), all.back().t_s, kTimeKeyTolS);
   }
   // A sub-range whose buckets are smaller than a block (decoded path), with
   // the x spike inside and partial blocks at both ends.

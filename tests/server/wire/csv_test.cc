@@ -15,6 +15,15 @@
 namespace servodrift::server {
 namespace {
 
+// Tolerances of the CSV round trip (6 decimals for t, 9 for angles), named
+// for what they bound: half a unit of the last written digit, plus the
+// double's own spacing (2.4e-7 s near 1.8e9 s; ~1e-15 near 3°).
+constexpr double kTimeRoundTripS = 0.5e-6 + 2.5e-7;
+constexpr double kAngleRoundTripDeg = 0.5e-9 + 1e-15;
+// The same, looser: one unit of the last written digit.
+constexpr double kTimeDigitS = 1e-6;
+constexpr double kAngleDigitDeg = 1e-9;
+
 core::Error ErrorOf(std::string_view text) {
   auto r = ParseSamplesCsv(text);
   EXPECT_FALSE(r.ok()) << "expected an error for:\n" << text;
@@ -181,11 +190,9 @@ TEST(CsvFormat, RoundTripExactAtMicrosecondAndNanodegree) {
   ASSERT_TRUE(r.ok()) << r.error().message;
   ASSERT_EQ(r->size(), s.size());
   for (std::size_t i = 0; i < s.size(); ++i) {
-    // Half a unit of the last written digit, plus the double's own spacing
-    // (2.4e-7 s near 1.8e9 s).
-    ASSERT_NEAR(r->t_s[i], s.t_s[i], 0.5e-6 + 2.5e-7) << i;
-    ASSERT_NEAR(r->theta_x_deg[i], s.theta_x_deg[i], 0.5e-9 + 1e-15) << i;
-    ASSERT_NEAR(r->theta_y_deg[i], s.theta_y_deg[i], 0.5e-9 + 1e-15) << i;
+    ASSERT_NEAR(r->t_s[i], s.t_s[i], kTimeRoundTripS) << i;
+    ASSERT_NEAR(r->theta_x_deg[i], s.theta_x_deg[i], kAngleRoundTripDeg) << i;
+    ASSERT_NEAR(r->theta_y_deg[i], s.theta_y_deg[i], kAngleRoundTripDeg) << i;
   }
   // Values already on the µs / 1e-9° grid survive exactly: Format∘Parse is
   // the identity on its own output.
@@ -335,9 +342,9 @@ TEST(CsvScale, ThreeDaysAtTenHertzRoundTrips) {
   ASSERT_TRUE(r.ok()) << r.error().message;
   ASSERT_EQ(r->size(), n);
   for (std::size_t i = 0; i < n; i += 99991) {
-    EXPECT_NEAR(r->t_s[i], s.t_s[i], 1e-6);
-    EXPECT_NEAR(r->theta_x_deg[i], s.theta_x_deg[i], 1e-9);
-    EXPECT_NEAR(r->theta_y_deg[i], s.theta_y_deg[i], 1e-9);
+    EXPECT_NEAR(r->t_s[i], s.t_s[i], kTimeDigitS);
+    EXPECT_NEAR(r->theta_x_deg[i], s.theta_x_deg[i], kAngleDigitDeg);
+    EXPECT_NEAR(r->theta_y_deg[i], s.theta_y_deg[i], kAngleDigitDeg);
   }
 }
 

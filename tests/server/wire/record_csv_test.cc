@@ -17,6 +17,9 @@ namespace servodrift::server {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+// Tolerances, named for what they bound.
+constexpr double kRadToDegTol = 1e-7;     // an angle written in rad (9 decimals), read back in °
+constexpr double kNoiseTolArcsec = 0.01;  // the heuristic's white-noise estimate, ″
 
 core::Error RecordErrorOf(std::string_view text, const RecordReadOptions& o = {}) {
   auto r = ParseRecordCsv(text, o);
@@ -258,7 +261,7 @@ TEST(RecordCsv, RadianRecordReadAsDegreesIsWarned) {
   o.angle_unit = AngleUnit::kRad;
   const RecordRead right = RecordOf(FormatSamplesCsv(rad), o);
   EXPECT_TRUE(right.warnings.empty());
-  EXPECT_NEAR(right.series.theta_y_deg[0], deg.theta_y_deg[0], 1e-7);
+  EXPECT_NEAR(right.series.theta_y_deg[0], deg.theta_y_deg[0], kRadToDegTol);
 }
 
 TEST(RadianHeuristic, EachSignIsNeeded) {
@@ -266,7 +269,7 @@ TEST(RadianHeuristic, EachSignIsNeeded) {
   const auto signs = LooksLikeRadians(Scaled(deg, kPi / 180));
   ASSERT_TRUE(signs.has_value());
   // The paper's 2.01″ inner noise as radians read as degrees: ~0.035″.
-  EXPECT_NEAR(signs->noise_x_arcsec, 2.01 * kPi / 180, 0.01);
+  EXPECT_NEAR(signs->noise_x_arcsec, 2.01 * kPi / 180, kNoiseTolArcsec);
   EXPECT_LT(signs->range_y, 0.35);
   // Degrees: the noise is arcseconds.
   EXPECT_FALSE(LooksLikeRadians(deg).has_value());
