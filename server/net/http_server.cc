@@ -1,7 +1,8 @@
 // Beast HTTP/1.1 server (see net/http_server.h). Structure after Beast's
-// advanced_server example: a listener owning the acceptor, a session per
-// connection kept alive by its pending operation (shared_from_this), a strand
-// per connection. Unlike the example it drains on shutdown.
+// advanced_server example: the listener (net/listener.h) owns the acceptor
+// and hands each connection to a session kept alive by its pending operation
+// (shared_from_this), a strand per connection. Unlike the example it drains
+// on shutdown.
 #include "net/http_server.h"
 
 #include <spdlog/spdlog.h>
@@ -9,8 +10,6 @@
 #include <algorithm>
 #include <atomic>
 #include <boost/asio/dispatch.hpp>
-#include <boost/asio/executor_work_guard.hpp>
-#include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
@@ -20,19 +19,16 @@
 #include <boost/beast/http.hpp>
 #include <cctype>
 #include <climits>
-#include <condition_variable>
 #include <cstdint>
 #include <exception>
-#include <future>
 #include <mutex>
 #include <optional>
 #include <string>
-#include <thread>
-#include <unordered_map>
 #include <utility>
 #include <vector>
 
 #include "metrics/metrics.h"
+#include "net/listener.h"
 #include "tls/tls.h"
 
 namespace servodrift::server {
@@ -66,24 +62,11 @@ constexpr auto kReservedHeadTimeout = std::chrono::milliseconds(2000);
 // that stopped reading can make the kernel hold for it, bytes.
 constexpr int kStreamSendBufferBytes = 64 * 1024;
 
-// The client's IP address as text, or "" when unknown.
-std::string RemoteAddress(const tcp::socket& socket) {
-  boost::system::error_code ec;
-  const tcp::endpoint peer = socket.remote_endpoint(ec);
-  if (ec) return {};
-  auto a = peer.address();
-  if (a.is_v6() && a.to_v6().is_v4_mapped()) {
-    a = net::ip::make_address_v4(net::ip::v4_mapped, a.to_v6());
-  }
-  return a.to_string();
-}
-
 }  // namespace
 
-class Session;
-
-// Everything a session needs from the server. Declared before the
-// io_context in Impl so that it outlives the handlers the context destroys.
+// Everything a session needs from the server. Declared before the listener
+// (and its io_context) in Impl so that it outlives the handlers the context
+// destroys.
 struct ServerState {
   RequestHandler handler;
   ServerLimits limits;
@@ -93,10 +76,7 @@ struct ServerState {
   std::vector<std::string> trusted_proxies;              // see HttpServerOptions
   std::atomic<bool> stopping{false};
   mutable std::mutex mu;
-  std::condition_variable all_closed;
-  std::unordered_map<Session*, std::weak_ptr<Session>> sessions;  // guarded by mu
-  std::unordered_map<std::string, std::size_t> per_address;       // guarded by mu
-  std::size_t streams = 0;                                        // guarded by mu
+  std::size_t streams = 0;  // guarded by mu
 };
 
 namespace {
@@ -116,46 +96,46 @@ Request ToRequest(http::request<http::string_body>&& in, const std::string& remo
 
 }  // namespace
 
-class Session : public std::enable_shared_from_this<Session> {
+// One HTTP connection, registered with the server's Listener (which counts
+// it against its address until it is destroyed).
+class Session : public Listener::Connection, public std::enable_shared_from_this<Session> {
  public:
   // `reserved`: accepted beyond max_connections, serves one reserved request
-  // (HttpServerOptions::reserved_request) and nothing else.
-  Session(tcp::socket&& socket, ServerState& state, std::string remote, bool reserved)
+  // (HttpServerOptions::reserved_request) and nothing else. Register it with
+  // the listener before Start.
+  Session(tcp::socket&& socket, ServerState& state, bool reserved)
       : stream_(std::move(socket), state.tls.get()),
         timer_(stream_.get_executor()),
         state_(state),
-        remote_(std::move(remote)),
         reserved_(reserved) {}
 
-  ~Session() {
+  ~Session() override {
+    if (!holds_stream_) return;
     std::lock_guard lock(state_.mu);
-    state_.sessions.erase(this);
-    if (holds_stream_) --state_.streams;
-    if (auto it = state_.per_address.find(remote_); it != state_.per_address.end()) {
-      if (--it->second == 0) state_.per_address.erase(it);
-    }
-    if (state_.metrics != nullptr) state_.metrics->live_connections.Add(-1);
-    if (state_.sessions.empty()) state_.all_closed.notify_all();
+    --state_.streams;
   }
 
-  // Registers the session and starts reading on its strand.
+  // Starts the session on its strand.
   void Start() {
-    {
-      std::lock_guard lock(state_.mu);
-      state_.sessions.emplace(this, weak_from_this());
-      ++state_.per_address[remote_];
-      if (state_.metrics != nullptr) state_.metrics->live_connections.Add(1);
-    }
+    remote_ = remote();
     net::dispatch(stream_.get_executor(),
                   beast::bind_front_handler(&Session::DoHandshake, shared_from_this()));
   }
 
   // Shutdown: an idle connection (waiting for a request) is closed; a busy
   // one closes after its answer. Called on any thread.
-  void NotifyShutdown() {
+  void NotifyShutdown() override {
     net::post(stream_.get_executor(), [self = shared_from_this()] {
       if (!self->busy_) self->stream_.cancel();
       self->timer_.cancel();  // a waiting stream ends its body (WriteChunk sees stopping)
+    });
+  }
+
+  // The drain period is over: the connection is dropped. Any thread.
+  void Abort() override {
+    net::post(stream_.get_executor(), [self = shared_from_this()] {
+      beast::error_code ec;
+      self->stream_.socket().close(ec);
     });
   }
 
@@ -460,7 +440,7 @@ class Session : public std::enable_shared_from_this<Session> {
   bool keep_alive_ = true;
   bool busy_ = false;             // a request is being handled or answered
   bool tls_established_ = false;  // handshake done, no TLS shutdown begun
-  std::string remote_;            // client IP address ("" unknown)
+  std::string remote_;            // client IP address ("" unknown), as registered
   const bool reserved_;           // beyond max_connections: reserved requests only
   bool holds_stream_ = false;     // counted in state_.streams
 };
@@ -468,152 +448,64 @@ class Session : public std::enable_shared_from_this<Session> {
 struct HttpServer::Impl {
   HttpServerOptions options;
   ServerState state;
-  std::mutex stop_mu;  // serialises Shutdown
-  bool started = false;
-  bool stopped = false;
   // Destroyed before `state` (reverse declaration order): sessions whose
-  // handlers die with the context still find the state alive.
-  net::io_context ioc;
-  std::optional<net::executor_work_guard<net::io_context::executor_type>> work;
-  tcp::acceptor acceptor{net::make_strand(ioc)};
-  std::vector<std::thread> threads;
+  // handlers die with the listener's context still find the state alive.
+  std::optional<Listener> listener;
 
-  explicit Impl(int threads_hint) : ioc(std::max(1, threads_hint)) {}
-
-  void DoAccept() {
-    acceptor.async_accept(net::make_strand(ioc), [this](beast::error_code ec, tcp::socket s) {
-      OnAccept(ec, std::move(s));
-    });
-  }
-
-  void OnAccept(beast::error_code ec, tcp::socket socket) {
-    if (ec == net::error::operation_aborted || !acceptor.is_open()) return;
-    if (!ec) {
-      if (state.stopping.load()) return;  // socket closes here
-      // Admission. Up to max_connections anything is served. Beyond, up to
-      // max_connections + reserved_connections, a connection is accepted
-      // into the reserve: it must send its request head within
-      // kReservedHeadTimeout, and only a reserved request (health probes,
-      // admin calls: HttpServerOptions::reserved_request) is answered; any
-      // other gets the 503. Deciding on the request rather than the address
-      // keeps probes and operators working while slow or streaming clients
-      // hold the general cap, and the short head deadline bounds how long an
-      // attacker can squat the reserve itself. The per-address cap comes
-      // first: one address cannot take the whole table.
-      std::string remote = RemoteAddress(socket);
-      std::size_t live, from_address = 0;
-      {
-        std::lock_guard lock(state.mu);
-        live = state.sessions.size();
-        if (auto it = state.per_address.find(remote); it != state.per_address.end()) {
-          from_address = it->second;
-        }
-      }
-      const ServerLimits& l = state.limits;
-      const bool address_full =
-          l.max_connections_per_address > 0 && from_address >= l.max_connections_per_address;
-      const bool reserved = live >= l.max_connections;
-      if (address_full || live >= l.max_connections + l.reserved_connections) {
-        if (state.metrics != nullptr) state.metrics->connections_refused.Inc();
-        beast::error_code wec;
-        socket.non_blocking(true, wec);
-        // Over TLS the plain 503 would be noise: the connection just closes.
-        if (!state.tls) socket.write_some(net::buffer(RefusedResponse()), wec);
-        socket.shutdown(tcp::socket::shutdown_both, wec);
-        socket.close(wec);
-      } else {
-        std::make_shared<Session>(std::move(socket), state, std::move(remote), reserved)->Start();
-      }
-    } else {
-      // EMFILE and friends: keep accepting; the error is transient or logged.
-      spdlog::warn("http: accept failed: {}", ec.message());
-    }
-    DoAccept();
+  // Admission beyond the listener's per-address cap. Up to max_connections
+  // anything is served. Beyond, up to max_connections +
+  // reserved_connections, a connection is accepted into the reserve: it must
+  // send its request head within kReservedHeadTimeout, and only a reserved
+  // request (health probes, admin calls: HttpServerOptions::reserved_request)
+  // is answered; any other gets the 503. Deciding on the request rather than
+  // the address keeps probes and operators working while slow or streaming
+  // clients hold the general cap, and the short head deadline bounds how
+  // long an attacker can squat the reserve itself.
+  void OnAccept(tcp::socket socket, std::string remote) {
+    const ServerLimits& l = state.limits;
+    const std::size_t live = listener->live();
+    if (live >= l.max_connections + l.reserved_connections) return listener->Refuse(socket);
+    auto session = std::make_shared<Session>(std::move(socket), state, live >= l.max_connections);
+    listener->Register(session, std::move(remote));
+    session->Start();
   }
 };
 
 HttpServer::HttpServer(HttpServerOptions options, RequestHandler handler, Metrics* metrics)
-    : impl_(std::make_unique<Impl>(options.io_threads)) {
-  impl_->options = std::move(options);
-  impl_->state.handler = std::move(handler);
-  impl_->state.limits = impl_->options.limits;
-  impl_->state.metrics = metrics;
-  impl_->state.tls = impl_->options.tls;
-  impl_->state.reserved_request = impl_->options.reserved_request;
-  impl_->state.trusted_proxies = impl_->options.trusted_proxies;
+    : impl_(std::make_unique<Impl>()) {
+  Impl& m = *impl_;
+  m.options = std::move(options);
+  m.state.handler = std::move(handler);
+  m.state.limits = m.options.limits;
+  m.state.metrics = metrics;
+  m.state.tls = m.options.tls;
+  m.state.reserved_request = m.options.reserved_request;
+  m.state.trusted_proxies = m.options.trusted_proxies;
+  ListenerOptions lo;
+  lo.listen = m.options.listen;
+  lo.io_threads = m.options.io_threads;
+  lo.max_connections_per_address = m.options.limits.max_connections_per_address;
+  lo.refusal = RefusedResponse();
+  lo.tls = m.options.tls != nullptr;
+  if (metrics != nullptr) {
+    lo.connections = &metrics->live_connections;
+    lo.refused = &metrics->connections_refused;
+  }
+  lo.name = "http";
+  m.listener.emplace(std::move(lo), [&m](tcp::socket socket, std::string remote) {
+    m.OnAccept(std::move(socket), std::move(remote));
+  });
 }
 
 HttpServer::~HttpServer() { Shutdown(std::chrono::milliseconds(0)); }
 
-core::Result<ListenAddress> HttpServer::Start() {
-  Impl& m = *impl_;
-  beast::error_code ec;
-  const auto address = net::ip::make_address(
-      m.options.listen.host == "localhost" ? "127.0.0.1" : m.options.listen.host, ec);
-  const auto fail = [&](const char* what) {
-    return core::Error{
-        "listen_failed",
-        std::string(what) + " " + FormatListenAddress(m.options.listen) + ": " + ec.message()};
-  };
-  if (ec) return fail("bad address");
-  const tcp::endpoint endpoint(address, m.options.listen.port);
-  m.acceptor.open(endpoint.protocol(), ec);
-  if (ec) return fail("cannot open");
-  m.acceptor.set_option(net::socket_base::reuse_address(true), ec);
-  m.acceptor.bind(endpoint, ec);
-  if (ec) return fail("cannot bind");
-  m.acceptor.listen(net::socket_base::max_listen_connections, ec);
-  if (ec) return fail("cannot listen on");
-  const tcp::endpoint bound = m.acceptor.local_endpoint(ec);
-  if (ec) return fail("cannot read address of");
-  m.work.emplace(m.ioc.get_executor());
-  net::dispatch(m.acceptor.get_executor(), [&m] { m.DoAccept(); });
-  const int n = std::max(1, m.options.io_threads);
-  for (int i = 0; i < n; ++i) m.threads.emplace_back([&m] { m.ioc.run(); });
-  m.started = true;
-  return ListenAddress{bound.address().to_string(), bound.port()};
-}
+core::Result<ListenAddress> HttpServer::Start() { return impl_->listener->Start(); }
 
 void HttpServer::Shutdown(std::chrono::milliseconds drain) {
-  Impl& m = *impl_;
-  std::lock_guard stop_lock(m.stop_mu);
-  if (m.stopped) return;
-  m.stopped = true;
-  m.state.stopping.store(true);
-  if (m.started) {
-    // Stop accepting (on the acceptor's strand), then wake idle sessions.
-    std::promise<void> closed;
-    net::post(m.acceptor.get_executor(), [&m, &closed] {
-      beast::error_code ec;
-      m.acceptor.close(ec);
-      closed.set_value();
-    });
-    closed.get_future().wait();
-    std::vector<std::shared_ptr<Session>> live;
-    {
-      std::lock_guard lock(m.state.mu);
-      for (auto& [ptr, weak] : m.state.sessions) {
-        if (auto s = weak.lock()) live.push_back(std::move(s));
-      }
-    }
-    for (auto& s : live) s->NotifyShutdown();
-    live.clear();  // the sessions' own operations keep them alive
-    std::unique_lock lock(m.state.mu);
-    m.state.all_closed.wait_for(lock, drain, [&m] { return m.state.sessions.empty(); });
-    if (!m.state.sessions.empty()) {
-      spdlog::warn("http: {} connection(s) still open after the drain period; dropping",
-                   m.state.sessions.size());
-    }
-  }
-  m.work.reset();
-  m.ioc.stop();
-  for (std::thread& t : m.threads) t.join();
-  m.threads.clear();
+  impl_->state.stopping.store(true);
+  impl_->listener->Shutdown(drain);
 }
 
-std::size_t HttpServer::live_connections() const {
-  std::lock_guard lock(impl_->state.mu);
-  return impl_->state.sessions.size();
-}
+std::size_t HttpServer::live_connections() const { return impl_->listener->live(); }
 
 }  // namespace servodrift::server

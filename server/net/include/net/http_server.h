@@ -2,6 +2,9 @@
 // the style of Beast's advanced_server), kept out of this header so that only
 // http_server.cc compiles Beast.
 //
+// Accepting, the I/O threads, the connection register and the drain are the
+// listener's (net/listener.h, shared with the ingest listener).
+//
 // Per connection: a session on its own strand, `expires_after(read_timeout)`
 // before every read and write (a slow client is cut off without stalling
 // others), a fresh parser per request with the header and body limits (413
