@@ -1,9 +1,11 @@
 // The TCP line-protocol ingest listener of `servodrift serve`. The wire
-// protocol is wire/ingest_protocol.h; this is the I/O.
+// protocol is wire/ingest_protocol.h; the protocol of a connection, without a
+// socket, is IngestSession (ingest/ingest_session.h); this is the I/O.
 //
-// Boost.Asio, in the style of server/net/http_server.cc: an acceptor, a
-// connection per socket on its own strand kept alive by its pending
-// operations, I/O threads, and a graceful drain.
+// Boost.Asio, as the HTTP server: the accept loop, the I/O threads, the
+// connection register and the graceful drain are net/listener.h's; a
+// connection per socket on its own strand, kept alive by its pending
+// operations, feeds its session.
 //
 // Per connection:
 //  * Hello (line 1) within limits.read_timeout of the connect, at most
