@@ -58,6 +58,7 @@ servodrift_test_links(server_campaigns_scheduler_test servodrift_api servodrift_
 servodrift_test_links(server_net_http_server_test servodrift_metrics)
 servodrift_test_links(server_net_router_test servodrift_metrics)
 servodrift_test_links(server_net_http_admission_test servodrift_metrics)
+servodrift_test_links(server_net_listener_test servodrift_metrics Boost::headers Threads::Threads)
 servodrift_test_links(server_ingest_ingest_server_test servodrift_wire servodrift_storage
                       servodrift_metrics servodrift_net)
 servodrift_test_links(server_api_api_test servodrift_storage servodrift_metrics)
