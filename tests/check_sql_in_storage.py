@@ -21,8 +21,6 @@ import sys
 
 # Files outside storage that still run SQL of their own, and why.
 KNOWN = {
-    # MakeReport's queries on the reader connection (fits, reports, json_extract).
-    "server/reports/report_from_store.cc",
     # The scheduler's hand-written SAVEPOINT around saving a window result.
     "server/campaigns/scheduler.cc",
 }

@@ -8,7 +8,6 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <future>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -18,6 +17,7 @@
 #include "reports/report_from_store.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
+#include "storage/store_access.h"
 
 namespace servodrift::server {
 namespace {
@@ -25,7 +25,7 @@ namespace {
 namespace fs = std::filesystem;
 
 constexpr auto kRetryInterval = std::chrono::milliseconds(100);
-constexpr int kMaxSubmitAttempts = 600;  // 100 ms apart: a minute of full queue
+constexpr auto kMaxSubmitWait = std::chrono::minutes(1);  // of full writer queue
 // Longest single sleep of the timer, so that a step of the wall clock is
 // noticed within a minute.
 constexpr double kMaxSleepS = 60;
@@ -132,42 +132,30 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
     req.figure_points = options_.figure_points;
     return MakeReport(r, req);
   };
-  std::optional<core::Result<ReportSpec>> built;
-  const std::string& path = writer_->db_path();
-  if (path.empty() || path == ":memory:") {
-    writer_->WithStore([&](Store& s) { built.emplace(build(s.reader())); });
-  } else {
-    auto reader = StoreReader::Open(path);
-    if (!reader) return reader.error();
-    built.emplace(build(**reader));
-  }
-  if (!*built) return built->error();
-  auto spec = std::make_shared<const ReportSpec>(std::move(*built).value());
+  std::unique_ptr<StoreReader> reader;  // opened for this report, closed after it
+  auto built = ReadStore(*writer_, reader, build);
+  if (!built) return built.error();
+  auto spec = std::make_shared<const ReportSpec>(std::move(built).value());
 
-  // Save through the writer, retrying while its queue is full.
-  auto saved = std::make_shared<std::optional<core::Result<std::int64_t>>>();
-  auto committed = std::make_shared<std::promise<Status>>();
-  std::future<Status> commit = committed->get_future();
-  for (int attempt = 0;; ++attempt) {
-    if (writer_->TrySubmit([spec, saved](Store& s) { saved->emplace(s.SaveReport(*spec)); },
-                           [committed](const Status& c) { committed->set_value(c); })) {
-      break;
-    }
-    if (attempt + 1 >= kMaxSubmitAttempts) {
-      return core::Error{"queue_full", "the writer refused the nightly report"};
-    }
+  // Save through the writer, retrying while its queue is full, until Stop().
+  WriteWait wait;
+  wait.max_wait = kMaxSubmitWait;
+  wait.retry = kRetryInterval;
+  wait.pause = [this](std::chrono::milliseconds d) {
     std::unique_lock lock(mu_);
-    if (cv_.wait_for(lock, kRetryInterval, [this] { return stopping_; })) {
+    return cv_.wait_for(lock, d, [this] { return stopping_; });
+  };
+  auto saved = WriteAndWait<std::int64_t>(
+      *writer_, [spec](Store& s) { return s.SaveReport(*spec); }, wait);
+  if (!saved) {
+    if (saved.error().code == "stopped") {
       return core::Error{"stopped", "stopping: the nightly report was not saved"};
     }
+    return saved.error();
   }
-  const Status c = commit.get();
-  if (!c) return c.error();
-  if (!*saved) return core::Error{"internal", "the save did not run"};
-  if (!**saved) return (*saved)->error();
 
   NightlyResult out;
-  out.report_id = ***saved;
+  out.report_id = *saved;
   out.since = spec->since;
   out.until = spec->until;
   nlohmann::json summary = nlohmann::json::parse(spec->json, nullptr, false);

@@ -30,24 +30,6 @@ void PutLe64(unsigned char* out, std::uint64_t v) {
   for (int i = 0; i < 8; ++i) out[i] = static_cast<unsigned char>(v >> (8 * i));
 }
 
-// Ids of the rows an SQL query (one int64 column) returns, with `bind`
-// applied first. The cached statement is released before returning, so the
-// caller may run other queries on the ids.
-template <typename Bind>
-core::Result<std::vector<std::int64_t>> Ids(Database& db, std::string_view sql, Bind bind) {
-  auto st = db.Cached(sql);
-  if (!st) return st.error();
-  bind(**st);
-  std::vector<std::int64_t> out;
-  for (;;) {
-    auto row = (*st)->Step();
-    if (!row) return row.error();
-    if (!*row) break;
-    out.push_back((*st)->ColumnInt64(0));
-  }
-  return out;
-}
-
 // Loads runs once per report.
 class RunCache {
  public:
@@ -67,30 +49,13 @@ class RunCache {
   std::map<std::int64_t, RunInfo> runs_;
 };
 
-// The earlier campaigns of the run's gyro (see reporting.h).
-core::Result<std::vector<FitRecord>> History(StoreReader& reader, const RunInfo& run) {
-  auto ids = Ids(reader.db(),
-                 "SELECT f.id FROM fits f JOIN runs r ON r.id = f.run_id "
-                 "WHERE r.gyro_id = ?1 AND f.run_id < ?2 AND f.window_key = 'campaign' "
-                 "AND f.current = 1 AND f.status = 'ok' ORDER BY f.eval_to, f.run_id, f.id",
-                 [&](Statement& st) { st.Bind(1, run.gyro_id).Bind(2, run.id); });
-  if (!ids) return ids.error();
-  std::vector<FitRecord> out;
-  for (std::int64_t id : *ids) {
-    auto f = reader.GetFit(id);
-    if (!f) return f.error();
-    out.push_back(std::move(f).value());
-  }
-  return out;
-}
-
 core::Result<ReportCampaign> Campaign(StoreReader& reader, const RunInfo& run, FitRecord fit) {
   ReportCampaign c;
   c.run = run;
   auto hash = SamplesSha256(reader, run.id, TimeRange{fit.fit_from, fit.eval_to});
   if (!hash) return hash.error();
   c.samples_sha256 = std::move(hash).value();
-  auto history = History(reader, run);
+  auto history = reader.ListEarlierCampaigns(run.gyro_id, run.id);
   if (!history) return history.error();
   c.history = std::move(history).value();
   // The figures are stored apart (series_json); the builder reads them from
@@ -130,22 +95,17 @@ core::Result<Collected> CollectRange(StoreReader& reader, const ReportRequest& r
   Collected out;
   out.since = req.since;
   out.until = req.until;
-  auto ids = Ids(reader.db(),
-                 "SELECT id FROM fits WHERE window_key = 'campaign' AND current = 1 "
-                 "AND created_at >= ?1 AND created_at < ?2 ORDER BY id",
-                 [&](Statement& st) { st.Bind(1, req.since).Bind(2, req.until); });
-  if (!ids) return ids.error();
+  auto fits = reader.ListCampaignResultsCreated(req.since, req.until);
+  if (!fits) return fits.error();
   RunCache runs(reader);
-  for (std::int64_t id : *ids) {
-    auto fit = reader.GetFit(id);
-    if (!fit) return fit.error();
-    auto run = runs.Get(fit->run_id);
+  for (FitRecord& fit : fits.value()) {
+    auto run = runs.Get(fit.run_id);
     if (!run) return run.error();
-    if (fit->status != "ok") {
-      out.skipped.emplace_back((*run)->gyro_serial, (*run)->id, fit->id, NotEvaluated(**run, *fit));
+    if (fit.status != "ok") {
+      out.skipped.emplace_back((*run)->gyro_serial, (*run)->id, fit.id, NotEvaluated(**run, fit));
       continue;
     }
-    auto c = Campaign(reader, **run, std::move(fit).value());
+    auto c = Campaign(reader, **run, std::move(fit));
     if (!c) return c.error();
     out.campaigns.push_back(std::move(c).value());
   }
@@ -276,36 +236,18 @@ core::Result<ReportSpec> MakeReport(StoreReader& reader, const ReportRequest& re
 }
 
 core::Result<std::optional<double>> LastNightlyUntil(StoreReader& reader) {
-  auto st = reader.db().Cached(
-      "SELECT until FROM reports WHERE kind = 'nightly' ORDER BY id DESC LIMIT 1");
-  if (!st) return st.error();
-  auto row = (*st)->Step();
-  if (!row) return row.error();
-  if (!*row) return std::optional<double>();
-  return std::optional<double>((*st)->ColumnDouble(0));
+  return reader.LastNightlyReportUntil();
 }
 
 core::Result<std::vector<ReportListItem>> ListReportSummaries(StoreReader& reader, int limit) {
-  auto st = reader.db().Cached(
-      "SELECT id, since, until, created_at, kind, run_id, "
-      "CASE WHEN json_valid(json) THEN json_extract(json, '$.summary') END "
-      "FROM reports ORDER BY id DESC LIMIT ?1");
-  if (!st) return st.error();
-  (*st)->Bind(1, std::clamp(limit, 1, 1000));
+  auto rows = reader.ListReportSummaries(limit);
+  if (!rows) return rows.error();
   std::vector<ReportListItem> out;
-  for (;;) {
-    auto row = (*st)->Step();
-    if (!row) return row.error();
-    if (!*row) break;
-    Statement& s = **st;
+  out.reserve(rows->size());
+  for (ReportSummaryRow& row : rows.value()) {
     ReportListItem item;
-    item.record.id = s.ColumnInt64(0);
-    item.record.since = s.ColumnDouble(1);
-    item.record.until = s.ColumnDouble(2);
-    item.record.created_at = s.ColumnDouble(3);
-    item.record.kind = s.ColumnText(4);
-    if (!s.ColumnIsNull(5)) item.record.run_id = s.ColumnInt64(5);
-    item.summary = s.ColumnIsNull(6) ? json(nullptr) : ParseOrNull(std::string(s.ColumnText(6)));
+    item.record = std::move(row.record);
+    item.summary = row.summary_json ? ParseOrNull(*row.summary_json) : json(nullptr);
     out.push_back(std::move(item));
   }
   return out;

@@ -119,50 +119,60 @@ std::int64_t BoundKey(double t_s) {
 
 core::Error NotFound(std::string what) { return core::Error{"not_found", std::move(what)}; }
 
+}  // namespace
+
 // --- write scope ----------------------------------------------------------------
 
-// Joins the caller's transaction through a savepoint, or opens its own
-// BEGIN IMMEDIATE transaction; undone on destruction unless Commit()ed.
-class WriteScope {
- public:
-  static core::Result<WriteScope> Open(Database& db) {
-    WriteScope scope(&db);
-    if (db.InTransaction()) {
-      if (auto s = db.Exec("SAVEPOINT servodrift_write"); !s.ok()) return s.error();
-      scope.savepoint_ = true;
-    } else {
-      auto tx = db.Begin();
-      if (!tx.ok()) return tx.error();
-      scope.tx_.emplace(std::move(tx).value());
-    }
-    return scope;
+core::Result<WriteScope> WriteScope::Open(Database& db, std::function<void()> on_undo) {
+  WriteScope scope(&db);
+  scope.on_undo_ = std::move(on_undo);
+  if (db.InTransaction()) {
+    if (auto s = db.Exec("SAVEPOINT servodrift_write"); !s.ok()) return s.error();
+    scope.savepoint_ = true;
+  } else {
+    auto tx = db.Begin();
+    if (!tx.ok()) return tx.error();
+    scope.tx_.emplace(std::move(tx).value());
   }
-  WriteScope(WriteScope&& o) noexcept
-      : db_(std::exchange(o.db_, nullptr)), savepoint_(o.savepoint_), tx_(std::move(o.tx_)) {
-    o.tx_.reset();
-  }
-  WriteScope& operator=(WriteScope&&) = delete;
-  ~WriteScope() {
-    if (db_ == nullptr) return;
-    if (savepoint_) {
-      if (db_->InTransaction()) {
-        (void)db_->Exec("ROLLBACK TO servodrift_write; RELEASE servodrift_write");
-      }
-    }
-    // tx_ rolls back in its own destructor.
-  }
-  Status Commit() {
-    Database* db = std::exchange(db_, nullptr);
-    if (savepoint_) return db->Exec("RELEASE servodrift_write");
-    return tx_->Commit();
-  }
+  return scope;
+}
 
- private:
-  explicit WriteScope(Database* db) : db_(db) {}
-  Database* db_;
-  bool savepoint_ = false;
-  std::optional<Transaction> tx_;
-};
+WriteScope::WriteScope(WriteScope&& o) noexcept
+    : db_(std::exchange(o.db_, nullptr)),
+      savepoint_(o.savepoint_),
+      tx_(std::move(o.tx_)),
+      on_undo_(std::move(o.on_undo_)) {
+  o.tx_.reset();
+}
+
+WriteScope::~WriteScope() {
+  if (db_ == nullptr) return;
+  if (savepoint_ && db_->InTransaction()) {
+    (void)db_->Exec("ROLLBACK TO servodrift_write; RELEASE servodrift_write");
+  }
+  tx_.reset();  // rolls back its own transaction
+  if (on_undo_) on_undo_();
+}
+
+Status WriteScope::Commit() {
+  Database* db = std::exchange(db_, nullptr);
+  if (db == nullptr) return core::Error{"invalid_argument", "the write scope is closed"};
+  if (!savepoint_) {
+    Status s = tx_->Commit();  // a failed COMMIT is rolled back
+    if (!s.ok() && on_undo_) on_undo_();
+    return s;
+  }
+  Status s = db->Exec("RELEASE servodrift_write");
+  if (!s.ok()) {
+    if (db->InTransaction()) {
+      (void)db->Exec("ROLLBACK TO servodrift_write; RELEASE servodrift_write");
+    }
+    if (on_undo_) on_undo_();
+  }
+  return s;
+}
+
+namespace {
 
 #define SD_TRY_STMT(var, db, sql)            \
   auto var##_r = (db).Cached(sql);           \
@@ -857,7 +867,12 @@ core::Result<std::vector<AcceptanceProfile>> StoreReader::ListProfiles() {
 
 core::Result<EffectiveLimits> StoreReader::EffectiveLimitsOf(const RunInfo& run) {
   const auto own = nlohmann::json::parse(run.limits_json, nullptr, /*allow_exceptions=*/false);
-  if (own.is_object() && !own.empty()) return EffectiveLimits{run.limits_json, "run"};
+  // Only null and {} name no limit. Anything else — limits, or text that is
+  // not a JSON object (corrupt) — is the run's own, passed on for the caller's
+  // parse to accept or reject: a corrupt row never falls back to defaults.
+  if (!own.is_null() && !(own.is_object() && own.empty())) {
+    return EffectiveLimits{run.limits_json, "run"};
+  }
   if (!run.gyro_model.empty()) {
     auto profile = GetProfile(run.gyro_model);
     if (profile.ok()) return EffectiveLimits{profile->limits_json, "profile"};
@@ -1117,6 +1132,41 @@ core::Result<std::string> StoreReader::GetFitSeries(std::int64_t fit_id) {
   return std::string(st->ColumnText(0));
 }
 
+namespace {
+// The rows of a fit query (kFitColumns …) with `bind` applied.
+template <typename Bind>
+core::Result<std::vector<FitRecord>> FitRows(Database& db, const std::string& sql, Bind bind) {
+  SD_TRY_STMT(st, db, sql);
+  bind(*st);
+  std::vector<FitRecord> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.push_back(ReadFitRow(*st));
+  }
+  return out;
+}
+}  // namespace
+
+core::Result<std::vector<FitRecord>> StoreReader::ListCampaignResultsCreated(double since,
+                                                                             double until) {
+  static const std::string kSql = std::string(kFitColumns) +
+                                  "WHERE window_key = 'campaign' AND current = 1 "
+                                  "AND created_at >= ?1 AND created_at < ?2 ORDER BY id";
+  return FitRows(*db_, kSql, [&](Statement& st) { st.Bind(1, since).Bind(2, until); });
+}
+
+core::Result<std::vector<FitRecord>> StoreReader::ListEarlierCampaigns(std::int64_t gyro_id,
+                                                                       std::int64_t before_run_id) {
+  static const std::string kSql =
+      std::string(kFitColumns) +
+      "WHERE run_id IN (SELECT id FROM runs WHERE gyro_id = ?1) AND run_id < ?2 "
+      "AND window_key = 'campaign' AND current = 1 AND status = 'ok' "
+      "ORDER BY eval_to, run_id, id";
+  return FitRows(*db_, kSql, [&](Statement& st) { st.Bind(1, gyro_id).Bind(2, before_run_id); });
+}
+
 core::Result<JobRecord> StoreReader::GetJob(std::int64_t job_id) {
   SD_TRY_STMT(st, *db_,
               "SELECT id, run_id, kind, window_from, window_to, payload_json, state, attempts, "
@@ -1161,6 +1211,39 @@ core::Result<std::vector<ReportRecord>> StoreReader::ListReports(int limit) {
     out.push_back(std::move(r));
   }
   return out;
+}
+
+core::Result<std::vector<ReportSummaryRow>> StoreReader::ListReportSummaries(int limit) {
+  SD_TRY_STMT(st, *db_,
+              "SELECT id, since, until, created_at, kind, run_id, "
+              "CASE WHEN json_valid(json) THEN json_extract(json, '$.summary') END "
+              "FROM reports ORDER BY id DESC LIMIT ?1");
+  st->Bind(1, std::clamp(limit, 1, 1000));
+  std::vector<ReportSummaryRow> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    ReportSummaryRow r;
+    r.record.id = st->ColumnInt64(0);
+    r.record.since = st->ColumnDouble(1);
+    r.record.until = st->ColumnDouble(2);
+    r.record.created_at = st->ColumnDouble(3);
+    r.record.kind = st->ColumnText(4);
+    if (!st->ColumnIsNull(5)) r.record.run_id = st->ColumnInt64(5);
+    if (!st->ColumnIsNull(6)) r.summary_json = std::string(st->ColumnText(6));
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
+core::Result<std::optional<double>> StoreReader::LastNightlyReportUntil() {
+  SD_TRY_STMT(st, *db_,
+              "SELECT until FROM reports WHERE kind = 'nightly' ORDER BY id DESC LIMIT 1");
+  auto row = st->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return std::optional<double>();
+  return std::optional<double>(st->ColumnDouble(0));
 }
 
 core::Result<ReportRecord> StoreReader::GetReport(std::int64_t report_id) {
@@ -1506,6 +1589,13 @@ core::Result<GyroInfo> Store::GetOrCreateGyro(std::string_view serial, std::stri
   st->Bind(1, serial).Bind(2, model);
   SD_TRY(st->Run());
   return reader_->GetGyro(serial);
+}
+
+core::Result<WriteScope> Store::BeginWrite() {
+  DropTailsIfStale();
+  // A rollback to the savepoint does not fire the connection's rollback hook:
+  // the in-memory tails may hold what was undone, so they are reloaded.
+  return WriteScope::Open(db_, [this] { tails_stale_ = true; });
 }
 
 core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {

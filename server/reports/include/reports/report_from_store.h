@@ -63,11 +63,12 @@ core::Result<std::string> SamplesSha256(StoreReader& reader, std::int64_t run_id
                                         const TimeRange& range);
 
 // `until` of the newest "nightly" report (by id), nullopt when there is none:
-// where the next nightly report starts.
+// where the next nightly report starts (StoreReader::LastNightlyReportUntil).
 core::Result<std::optional<double>> LastNightlyUntil(StoreReader& reader);
 
 // A report in a list: the record without bodies and its JSON "summary"
-// (extracted by SQLite, so the body is not parsed here; null if absent).
+// (extracted by SQLite in StoreReader::ListReportSummaries, so the body is not
+// parsed here; null if absent).
 struct ReportListItem {
   ReportRecord record;  // json and html empty
   nlohmann::json summary;

@@ -352,6 +352,46 @@ struct ReportSpec {
   std::optional<std::int64_t> run_id;
 };
 
+// A report in a list (StoreReader::ListReportSummaries): the record without
+// bodies and the text of its JSON's "summary" member, extracted by SQLite
+// (nullopt when the body is not valid JSON or has no summary).
+struct ReportSummaryRow {
+  ReportRecord record;  // json and html empty
+  std::optional<std::string> summary_json;
+};
+
+// ---------------------------------------------------------------------------
+// Write scope
+
+// An all-or-nothing group of writes on the writer connection (Store::BeginWrite):
+// joins the caller's open transaction (an IngestWriter group) through a
+// savepoint, or opens its own BEGIN IMMEDIATE transaction. Undone on
+// destruction unless Commit() succeeded: the savepoint is rolled back and
+// released, its own transaction rolled back. The RAII owner of a write, as
+// Transaction is of a transaction; callers never write SAVEPOINT by hand.
+// Writer thread only, like the Store.
+class WriteScope {
+ public:
+  // `on_undo` (optional) runs after the scope's writes were undone.
+  static core::Result<WriteScope> Open(Database& db, std::function<void()> on_undo = {});
+  WriteScope(WriteScope&& other) noexcept;
+  WriteScope& operator=(WriteScope&&) = delete;
+  WriteScope(const WriteScope&) = delete;
+  WriteScope& operator=(const WriteScope&) = delete;
+  ~WriteScope();
+  // Keeps the writes: releases the savepoint (they then commit with the
+  // caller's transaction) or commits the scope's own transaction. On error
+  // the writes are undone. Once only.
+  Status Commit();
+
+ private:
+  explicit WriteScope(Database* db) : db_(db) {}
+  Database* db_;
+  bool savepoint_ = false;
+  std::optional<Transaction> tx_;
+  std::function<void()> on_undo_;
+};
+
 // ---------------------------------------------------------------------------
 // Reader
 
@@ -435,8 +475,10 @@ class StoreReader {
   // "not_found" if the model has no profile.
   core::Result<AcceptanceProfile> GetProfile(std::string_view model);
   core::Result<std::vector<AcceptanceProfile>> ListProfiles();  // by model
-  // The run's own limits_json if it names any limit (a non-empty object), else
-  // its gyro model's profile, else "{}" (core::Limits defaults).
+  // The run's own limits_json unless it is null or {} (then its gyro model's
+  // profile, else "{}": core::Limits defaults). Text that is not a JSON object
+  // (a corrupt row) is returned as the run's own, never replaced by a
+  // profile or the defaults: the caller's parse rejects it.
   core::Result<EffectiveLimits> EffectiveLimitsOf(const RunInfo& run);
   // Current results of the run's scheduled windows, by fit_from then key.
   core::Result<std::vector<WindowResult>> ListWindowResults(std::int64_t run_id);
@@ -451,9 +493,21 @@ class StoreReader {
   core::Result<FitRecord> GetFit(std::int64_t fit_id);                 // "not_found"
   // The fit's figure series JSON (FitSpec::series_json); "not_found".
   core::Result<std::string> GetFitSeries(std::int64_t fit_id);
+  // Current "campaign" window results created in [since, until), by id (the
+  // report of a range, reports/report_from_store.h).
+  core::Result<std::vector<FitRecord>> ListCampaignResultsCreated(double since, double until);
+  // Current "campaign" results with status "ok" of gyro `gyro_id`'s runs
+  // with id < before_run_id, by (eval_to, run id, id): a campaign's history.
+  core::Result<std::vector<FitRecord>> ListEarlierCampaigns(std::int64_t gyro_id,
+                                                            std::int64_t before_run_id);
   core::Result<JobRecord> GetJob(std::int64_t job_id);                   // "not_found"
   core::Result<std::vector<ReportRecord>> ListReports(int limit = 100);  // newest first
   core::Result<ReportRecord> GetReport(std::int64_t report_id);          // "not_found"
+  // Reports newest first (by id) with their summaries; limit clamped to
+  // [1, 1000].
+  core::Result<std::vector<ReportSummaryRow>> ListReportSummaries(int limit);
+  // `until` of the newest "nightly" report (by id); nullopt when there is none.
+  core::Result<std::optional<double>> LastNightlyReportUntil();
 
   // Highest applied migration (see migrations.h).
   core::Result<int> SchemaVersion();
@@ -517,6 +571,12 @@ class Store {
   // destructor, or failed commit) also drops the in-memory tail blocks, which
   // are reloaded from the database on next use.
   core::Result<Transaction> Begin();
+
+  // Opens a WriteScope on the writer connection: the writes made until its
+  // Commit() are kept together or not at all (inside a writer job: a
+  // savepoint of the group transaction). Undoing it also forgets the
+  // in-memory tail blocks (reloaded on next use). sqlite_* errors.
+  core::Result<WriteScope> BeginWrite();
 
   // --- tables and gyros
   // Error "already_exists" for a taken name; "invalid_argument" for an empty
