@@ -6,9 +6,10 @@ SQL (SELECT, INSERT INTO, UPDATE … SET, DELETE FROM, SAVEPOINT, RELEASE,
 ROLLBACK, BEGIN, COMMIT, CREATE TABLE/INDEX, PRAGMA, json_extract). Comments
 are not scanned: prose may name a statement.
 
-KNOWN lists the files that still hold SQL (issue 11 §3 moves it into the
-store); the check fails on SQL in any other file, and on a KNOWN entry that no
-longer has any, so the list only shrinks. Exit 0 when clean, 1 otherwise.
+KNOWN lists the files that still hold SQL until it moves behind Store /
+StoreReader methods (server/ARCHITECTURE.md); the check fails on SQL in any
+other file, and on a KNOWN entry that no longer has any, so the list only
+shrinks. It is empty: every statement is in server/storage/. Exit 0 when clean, 1 otherwise.
 Python 3 standard library only.
 
 Usage: tests/check_sql_in_storage.py [--source-dir DIR] [--list]
@@ -20,10 +21,7 @@ import re
 import sys
 
 # Files outside storage that still run SQL of their own, and why.
-KNOWN = {
-    # The scheduler's hand-written SAVEPOINT around saving a window result.
-    "server/campaigns/scheduler.cc",
-}
+KNOWN = set()
 
 SQL_RE = re.compile(
     r"\b(SELECT\s|INSERT\s+INTO|UPDATE\s+\w+\s+SET|DELETE\s+FROM|SAVEPOINT|RELEASE\s|ROLLBACK|"

@@ -22,6 +22,7 @@
 
 #include "campaigns/campaign_schedule.h"
 #include "campaigns/scheduler.h"
+#include "campaigns/stored_window_fit.h"
 #include "campaigns/window_fit.h"
 #include "core/campaign.h"
 #include "metrics/metrics.h"
@@ -32,6 +33,7 @@
 #include "storage/ingest_writer.h"
 #include "storage/migrations.h"
 #include "storage/store.h"
+#include "storage/store_access.h"
 #include "wire/csv.h"
 #include "wire/ingest_protocol.h"
 #include "wire/json_util.h"
@@ -184,25 +186,20 @@ std::string MediaType(std::string_view content_type) {
 class Readers {
  public:
   explicit Readers(IngestWriter* writer)
-      : writer_(writer), memory_(writer->db_path() == ":memory:" || writer->db_path().empty()) {}
+      : writer_(writer), memory_(ReadsShareWriterConnection(*writer)) {}
 
-  // Runs fn(StoreReader&) and returns its value. Throws std::runtime_error if
-  // no reader connection can be opened (an internal error → 500).
+  // Runs fn(StoreReader&) on a pooled reader (ReadStore) and returns its
+  // value. Throws std::runtime_error if no reader connection can be opened
+  // (an internal error → 500).
   template <typename F>
   auto With(F&& fn) -> decltype(fn(std::declval<StoreReader&>())) {
-    using R = decltype(fn(std::declval<StoreReader&>()));
-    if (memory_) {
-      std::optional<R> out;
-      writer_->WithStore([&](Store& s) { out.emplace(fn(s.reader())); });
-      return std::move(*out);
-    }
-    std::unique_ptr<StoreReader> r = Acquire();
+    std::unique_ptr<StoreReader> r = memory_ ? nullptr : Acquire();
     struct Release {
       Readers* self;
       std::unique_ptr<StoreReader>* r;
       ~Release() { self->Put(std::move(*r)); }
     } release{this, &r};
-    return fn(*r);
+    return ReadStore(*writer_, r, std::forward<F>(fn));
   }
 
  private:
@@ -282,14 +279,13 @@ struct Api::Impl {
   template <typename T, typename Op, typename Then>
   void SubmitWrite(const Reply& reply, std::size_t samples, Op op, Then then) {
     if (writer->degraded()) return reply(Response::StorageUnavailable(writer->health().kind));
-    auto result = std::make_shared<std::optional<core::Result<T>>>();
-    const bool queued = writer->TrySubmit(
-        [result, op = std::move(op)](Store& s) mutable { result->emplace(op(s)); },
-        [result, reply, then = std::move(then)](const Status& commit) mutable {
+    const bool queued = server::SubmitWrite<T>(
+        *writer, std::move(op),
+        [reply, then = std::move(then)](core::Result<T> result) mutable {
           try {
-            if (!commit) return reply(Response::FromError(commit.error()));
-            if (!*result) return reply(Response::Error(500, "internal", "write did not run"));
-            then(std::move(**result), reply);
+            // op's result after COMMIT, or the commit's error; every `then`
+            // answers an error with Response::FromError.
+            then(std::move(result), reply);
           } catch (const std::exception& e) {
             spdlog::error("api: completion failed: {}", e.what());
             reply(Response::Error(500, "internal", "internal error"));
@@ -972,53 +968,46 @@ struct Api::Impl {
   void RunFit(std::int64_t run_id, core::Method method, std::optional<double> fit_from,
               std::optional<double> fit_to, std::optional<double> eval_from,
               std::optional<double> eval_to, const Reply& reply) {
-    struct RunAndLimits {
-      RunInfo run;
-      EffectiveLimits limits;
+    // The window fit of a stored run, as the scheduler does it
+    // (campaigns/stored_window_fit.h); the request's bounds, completed from
+    // the run's plan, give the window. The limits: the run's own, else its
+    // gyro model's profile, else the defaults; stored limits that do not
+    // parse fail the fit (corrupt_limits), as a scheduled fit of the window.
+    const auto window_of = [&](const RunInfo& run) -> core::Result<WindowSpec> {
+      if (!run.first_t) return core::Error{"empty_window", "the run has no samples yet"};
+      const TestPlan& plan = run.plan;
+      const double from = fit_from.value_or(*run.first_t + plan.warmup_h * kSecondsPerHour);
+      const double to = fit_to.value_or(from + plan.fit_h * kSecondsPerHour);
+      if (eval_from && std::abs(*eval_from - to) > kWindowTolS) {
+        return core::Error{"bad_window",
+                           "eval.from must equal fit.to (the evaluation window follows the "
+                           "fit window)"};
+      }
+      const double until = eval_to.value_or(to + plan.eval_h * kSecondsPerHour);
+      if (!(to > from) || !(until > to)) {
+        return core::Error{"bad_window", "windows must satisfy fit.from < fit.to < eval.to"};
+      }
+      return WindowSpec{from, to, until};
     };
-    auto loaded = readers.With([&](StoreReader& r) -> core::Result<RunAndLimits> {
-      auto info = r.GetRun(run_id);
-      if (!info) return info.error();
-      auto limits = r.EffectiveLimitsOf(*info);
-      if (!limits) return limits.error();
-      return RunAndLimits{std::move(info).value(), std::move(limits).value()};
-    });
+    auto loaded =
+        readers.With([&](StoreReader& r) { return LoadStoredWindow(r, run_id, window_of); });
     if (!loaded) return reply(Response::FromError(loaded.error()));
-    const RunInfo* run = &loaded->run;
-    if (!run->first_t) {
-      return reply(Response::Error(422, "empty_window", "the run has no samples yet"));
-    }
-    const TestPlan& plan = run->plan;
-    const double from = fit_from.value_or(*run->first_t + plan.warmup_h * kSecondsPerHour);
-    const double to = fit_to.value_or(from + plan.fit_h * kSecondsPerHour);
-    if (eval_from && std::abs(*eval_from - to) > kWindowTolS) {
-      return reply(BadRequest("bad_window",
-                              "eval.from must equal fit.to (the evaluation window follows the "
-                              "fit window)"));
-    }
-    const double until = eval_to.value_or(to + plan.eval_h * kSecondsPerHour);
-    if (!(to > from) || !(until > to)) {
-      return reply(BadRequest("bad_window", "windows must satisfy fit.from < fit.to < eval.to"));
-    }
-    auto series = readers.With([&](StoreReader& r) {
-      return r.LoadSeries(run_id, TimeRange{from, until});
-    });
-    if (!series) return reply(Response::FromError(series.error()));
-    if (series->empty() || !(series->t_s.front() < to)) {
+    const WindowSpec& w = loaded->window;
+    if (loaded->series.empty() || !(loaded->series.t_s.front() < w.fit_to)) {
       return reply(Response::Error(422, "empty_window", "no samples in the fit window"));
     }
-    // The limits: the run's own, else its gyro model's profile, else the
-    // defaults (issue 4 §1) — the same as a scheduled fit of the window.
-    auto limits = ParseLimits(ParseOrEmpty(loaded->limits.limits_json));
-    if (!limits) return reply(Response::FromError(limits.error()));
-    core::Result<FitOutcome> outcome = RunWindowFit(*series, WindowSpec{from, to, until}, *limits,
-                                                    method, options.stored_residual_points);
-    if (!outcome) {
+    StoredWindowFitOptions fit_options;
+    fit_options.method = method;
+    fit_options.residual_points = options.stored_residual_points;
+    StoredWindowFit fit = FitStoredWindow(*loaded, fit_options);
+    if (fit.status != "ok") {
       metrics->fits_failed.Inc();
-      return reply(Response::FromError(outcome.error()));
+      return reply(Response::FromError(*fit.error));
     }
-    json j = std::move(outcome.value().result);
-    const json& stored = outcome->stored;
+    FitOutcome& outcome = *fit.outcome;
+    const double from = w.fit_from, to = w.fit_to, until = w.eval_to;
+    json j = std::move(outcome.result);
+    const json& stored = outcome.stored;
     FitSpec spec;
     spec.run_id = run_id;
     spec.method = core::MethodName(method);
@@ -1028,7 +1017,7 @@ struct Api::Impl {
     spec.eval_from = to;
     spec.eval_to = until;
     spec.result_json = stored.dump(-1, ' ', false, json::error_handler_t::replace);
-    spec.series_json = outcome->series.dump(-1, ' ', false, json::error_handler_t::replace);
+    spec.series_json = outcome.series.dump(-1, ' ', false, json::error_handler_t::replace);
     Metrics* m = metrics;
     SubmitWrite<std::int64_t>(
         reply, 0, [spec = std::move(spec)](Store& s) { return s.SaveFit(spec); },

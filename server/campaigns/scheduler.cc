@@ -11,7 +11,6 @@
 #include <condition_variable>
 #include <cstring>
 #include <deque>
-#include <future>
 #include <limits>
 #include <map>
 #include <mutex>
@@ -23,11 +22,13 @@
 #include <vector>
 
 #include "campaigns/campaign_schedule.h"
+#include "campaigns/stored_window_fit.h"
 #include "campaigns/window_fit.h"
 #include "metrics/metrics.h"
 #include "reports/fit_format.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
+#include "storage/store_access.h"
 
 namespace servodrift::server {
 namespace {
@@ -67,7 +68,6 @@ struct Scheduler::Impl {
   IngestWriter* writer;
   Metrics own_metrics;
   Metrics* metrics;
-  bool memory;
 
   mutable std::mutex mu;  // guards everything below up to the threads
   std::condition_variable plan_cv;
@@ -93,10 +93,7 @@ struct Scheduler::Impl {
   std::vector<std::thread> workers;
 
   Impl(SchedulerOptions o, IngestWriter* w, Metrics* m)
-      : options(std::move(o)),
-        writer(w),
-        metrics(m != nullptr ? m : &own_metrics),
-        memory(w->db_path() == ":memory:" || w->db_path().empty()) {
+      : options(std::move(o)), writer(w), metrics(m != nullptr ? m : &own_metrics) {
     options.worker_threads = std::max(1, options.worker_threads);
     options.max_attempts = std::max(1, options.max_attempts);
   }
@@ -109,45 +106,27 @@ struct Scheduler::Impl {
   // --- store access ----------------------------------------------------------
 
   // Runs fn(StoreReader&) on `own` (opened on first use) or, for ":memory:",
-  // on the writer's connection between group commits.
+  // on the writer's connection between group commits (ReadStore).
   template <typename F>
   auto Read(std::unique_ptr<StoreReader>& own, F&& fn)
       -> decltype(fn(std::declval<StoreReader&>())) {
-    using R = decltype(fn(std::declval<StoreReader&>()));
-    if (memory) {
-      // (Not std::optional<R>: GCC 12 warns falsely, -Wfree-nonheap-object.)
-      R out = core::Error{"internal", "read did not run"};
-      writer->WithStore([&](Store& s) { out = fn(s.reader()); });
-      return out;
-    }
-    if (!own) {
-      auto opened = StoreReader::Open(writer->db_path());
-      if (!opened) return R(opened.error());
-      own = std::move(opened).value();
-    }
-    return fn(*own);
+    return ReadStore(*writer, own, std::forward<F>(fn));
   }
 
-  // Runs op(Store&) as a writer job and waits for its COMMIT. Errors: op's,
-  // the commit's, or "writer_unavailable" when the writer refuses jobs for
-  // kMaxSubmitWait or the scheduler is stopping.
+  // Runs op(Store&) as a writer job and waits for its COMMIT (WriteAndWait).
+  // Errors: op's, the commit's, "queue_full" when the writer refuses jobs
+  // for kMaxSubmitWait, "stopped" when the scheduler is stopping meanwhile.
   template <typename T, typename Op>
   core::Result<T> Write(Op op) {
-    auto result = std::make_shared<std::optional<core::Result<T>>>();
-    auto commit = std::make_shared<std::promise<Status>>();
-    std::future<Status> committed = commit->get_future();
-    const auto deadline = Clock::now() + kMaxSubmitWait;
-    while (!writer->TrySubmit([result, op](Store& s) mutable { result->emplace(op(s)); },
-                              [commit](const Status& c) { commit->set_value(c); })) {
-      if (Stopping() || Clock::now() > deadline) {
-        return core::Error{"writer_unavailable", "the ingest writer does not take jobs"};
-      }
-      std::this_thread::sleep_for(kSubmitRetry);
-    }
-    Status c = committed.get();
-    if (!c) return c.error();
-    if (!*result) return core::Error{"internal", "write did not run"};
-    return std::move(**result);
+    WriteWait wait;
+    wait.max_wait = kMaxSubmitWait;
+    wait.retry = kSubmitRetry;
+    wait.pause = [this](std::chrono::milliseconds d) {
+      if (Stopping()) return true;
+      std::this_thread::sleep_for(d);
+      return false;
+    };
+    return WriteAndWait<T>(*writer, std::move(op), wait);
   }
 
   // --- data rate -------------------------------------------------------------
@@ -264,31 +243,22 @@ struct Scheduler::Impl {
 
   // --- workers ---------------------------------------------------------------
 
-  // Stores a window result and completes its job in one savepoint of one
-  // writer job: either both happen or neither.
+  // Stores a window result and completes its job in one write scope
+  // (Store::BeginWrite) of one writer job: either both happen or neither.
   void Save(const JobRecord& job, WindowResultSpec spec) {
     const bool ok = spec.status != "failed";
     const std::string status = spec.status;
-    auto saved = Write<SavedWindowResult>([spec = std::move(spec), job_id = job.id,
-                                           ok](Store& s) -> core::Result<SavedWindowResult> {
-      if (auto sp = s.db().Exec("SAVEPOINT scheduler_save"); !sp) return sp.error();
-      auto undo = [&s] { (void)s.db().Exec("ROLLBACK TO scheduler_save; RELEASE scheduler_save"); };
-      auto r = s.SaveWindowResult(spec);
-      if (!r) {
-        undo();
-        return r.error();
-      }
-      const json summary = {{"fit_id", r->fit_id}, {"status", spec.status}};
-      if (auto c = s.CompleteJob(job_id, ok, summary.dump()); !c) {
-        undo();
-        return c.error();
-      }
-      if (auto rel = s.db().Exec("RELEASE scheduler_save"); !rel) {
-        undo();
-        return rel.error();
-      }
-      return r;
-    });
+    auto saved = Write<SavedWindowResult>(
+        [spec = std::move(spec), job_id = job.id, ok](Store& s) -> core::Result<SavedWindowResult> {
+          auto scope = s.BeginWrite();  // undone on every early return
+          if (!scope) return scope.error();
+          auto r = s.SaveWindowResult(spec);
+          if (!r) return r.error();
+          const json summary = {{"fit_id", r->fit_id}, {"status", spec.status}};
+          if (auto c = s.CompleteJob(job_id, ok, summary.dump()); !c) return c.error();
+          if (auto c = scope.value().Commit(); !c) return c.error();
+          return r;
+        });
     if (!saved) {
       spdlog::error("scheduler: cannot store the result of job {} (run {}): {}", job.id, job.run_id,
                     saved.error().message);
@@ -350,19 +320,11 @@ struct Scheduler::Impl {
                                                         " times without storing a result"});
     }
 
-    struct Loaded {
-      RunInfo run;
-      EffectiveLimits limits;
-      core::Series series;
-    };
-    auto loaded = Read(reader, [&](StoreReader& r) -> core::Result<Loaded> {
-      auto run = r.GetRun(job.run_id);
-      if (!run) return run.error();
-      auto limits = r.EffectiveLimitsOf(*run);
-      if (!limits) return limits.error();
-      auto series = r.LoadSeries(job.run_id, TimeRange{w.fit_from, w.eval_to});
-      if (!series) return series.error();
-      return Loaded{std::move(run).value(), std::move(limits).value(), std::move(series).value()};
+    // The window fit of a stored run, as the manual fit route does it
+    // (campaigns/stored_window_fit.h); the job fixes the window.
+    auto loaded = Read(reader, [&](StoreReader& r) {
+      return LoadStoredWindow(r, job.run_id,
+                              [&w](const RunInfo&) -> core::Result<WindowSpec> { return w; });
     });
     if (!loaded) {
       if (loaded.error().code == "not_found") {  // the run is gone
@@ -377,10 +339,14 @@ struct Scheduler::Impl {
       std::this_thread::sleep_for(options.tick);
       return;
     }
-    const core::Series& series = loaded->series;
-    spec.loaded_samples = static_cast<std::int64_t>(series.size());
-    const CoverageCheck coverage = CheckCoverage(series, w, loaded->run.plan.min_coverage);
-    if (!coverage.sufficient) {
+    spec.loaded_samples = static_cast<std::int64_t>(loaded->series.size());
+    StoredWindowFitOptions fit_options;
+    fit_options.method = method;
+    fit_options.residual_points = options.stored_residual_points;
+    fit_options.min_coverage = loaded->run.plan.min_coverage;
+    StoredWindowFit fit = FitStoredWindow(*loaded, fit_options);
+    const CoverageCheck& coverage = *fit.coverage;  // min_coverage was given
+    if (fit.status == "insufficient_data") {
       spec.status = "insufficient_data";
       json j = InsufficientDataJson(coverage);
       j["window_key"] = spec.window_key;
@@ -389,15 +355,12 @@ struct Scheduler::Impl {
     }
     const json windows = {{"fit_window", WindowToJson(coverage.fit)},
                           {"eval_window", WindowToJson(coverage.eval)}};
-    auto limits = ParseLimits(json::parse(loaded->limits.limits_json, nullptr, false));
-    if (!limits) return fail(limits.error(), windows);
-    auto outcome = RunWindowFit(series, w, *limits, method, options.stored_residual_points);
-    if (!outcome) return fail(outcome.error(), windows);
-    spec.fit.series_json = Dump(outcome->series);
-    json stored = std::move(outcome.value().stored);
+    if (fit.status != "ok") return fail(*fit.error, windows);
+    spec.fit.series_json = Dump(fit.outcome->series);
+    json stored = std::move(fit.outcome->stored);
     stored["status"] = "ok";
     stored["window_key"] = spec.window_key;
-    stored["limits_source"] = loaded->limits.source;
+    stored["limits_source"] = fit.limits_source;
     spec.status = "ok";
     spec.fit.result_json = Dump(stored);
     Save(job, std::move(spec));

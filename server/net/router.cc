@@ -180,6 +180,7 @@ int HttpStatusForError(const core::Error& e) {
       {"non_finite", 422},
       {"unsorted", 422},
       {"bad_plan", 422},
+      {"corrupt_limits", 422},  // a run's stored limits do not parse
       // Back-pressure and availability.
       {"busy", 503},
       {"queue_full", 503},

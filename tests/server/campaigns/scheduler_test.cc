@@ -336,6 +336,85 @@ TEST_F(SchedulerTest, AFitErrorIsStoredAsFailedAndNotRetried) {
   EXPECT_EQ(Count("SELECT COUNT(*) FROM jobs WHERE state = 'failed'"), 1);
 }
 
+// Corrupt stored limits (a run's limits_json, a gyro model's profile) fail
+// the window fit the same way on both paths that use it — the scheduler and
+// the manual fit route (campaigns/stored_window_fit.h) — never silently
+// judged against the defaults.
+TEST_F(SchedulerTest, CorruptStoredLimitsFailTheScheduledAndTheManualFitAlike) {
+  Open();
+  ApiOptions ao;
+  ao.admin_token = kAdmin;
+  Api api(ao, writer_.get(), &metrics_);
+  // The scheduled result of the run's campaign window and the manual fit of
+  // the same window: both must fail with one error.
+  const auto both = [&](std::int64_t run) {
+    const auto results = Results(run);
+    EXPECT_EQ(results.size(), 1u);
+    if (results.size() != 1u) return std::pair<json, Response>{};
+    const WindowResult& r = results[0];
+    EXPECT_EQ(r.status, "failed");
+    const json scheduled = Stored(r.fit_id);
+    Request req = MakeRequest("POST", "/api/v1/runs/" + std::to_string(run) + "/fits",
+                              json{{"fit", {{"from", r.fit_from}, {"to", r.fit_to}}},
+                                   {"eval", {{"from", r.fit_to}, {"to", r.eval_to}}}}
+                                  .dump());
+    req.headers["authorization"] = std::string("Bearer ") + kAdmin;
+    return std::pair<json, Response>{scheduled, api.Call(std::move(req))};
+  };
+
+  // 1. The run's own limits_json is not JSON (Store::CreateRun stores it
+  //    verbatim; POST /api/v1/runs would have refused it).
+  const std::string bad_run_limits = R"({"residual_std_inner_arcsec": 4.5,)";
+  const std::int64_t run = MakeRun(ShortPlan(), bad_run_limits);
+  const core::Series series = Simulate(20);
+  Insert(run, series, 0, 20);
+  WaitIdle();
+  auto [scheduled, manual] = both(run);
+  EXPECT_EQ(scheduled["status"], "failed");
+  EXPECT_EQ(scheduled["error"]["code"], "corrupt_limits");
+  const std::string message = scheduled["error"]["message"].get<std::string>();
+  EXPECT_NE(message.find("run " + std::to_string(run) + ":"), std::string::npos) << message;
+  EXPECT_NE(message.find("limits_json"), std::string::npos) << message;
+  EXPECT_NE(message.find(bad_run_limits), std::string::npos) << message;
+  EXPECT_TRUE(scheduled.contains("fit_window"));  // coverage was fine: the limits failed it
+  EXPECT_FALSE(scheduled.contains("verdict"));
+  ASSERT_EQ(manual.status, 422) << manual.body.substr(0, 400);
+  const json mj = json::parse(manual.body);
+  EXPECT_EQ(mj["error"]["code"], "corrupt_limits");
+  EXPECT_EQ(mj["error"]["message"], message);
+  EXPECT_EQ(metrics_.scheduled_fits_failed.value(), 1u);
+  EXPECT_EQ(metrics_.fits_failed.value(), 1u);
+
+  // 2. The run names no limits, its gyro model's profile row is corrupt.
+  ASSERT_TRUE(Apply<Status>([](Store& s) {
+                return s.SetProfile("FOG-X", R"({"residual_std_inner_arcsec": 4.5})");
+              }).ok());
+  {
+    auto db = Database::Open(path_);
+    ASSERT_TRUE(db.ok()) << db.error().message;
+    ASSERT_TRUE(db.value()
+                    .Exec("UPDATE acceptance_profiles SET limits_json = "
+                          "'{\"residual_std_inner_arcsec\": \"4.5\"}' WHERE model = 'FOG-X'")
+                    .ok());
+  }
+  const std::int64_t run2 = MakeRun(ShortPlan());  // limits "{}": the profile applies
+  Insert(run2, series, 0, 20);
+  WaitIdle();
+  auto [scheduled2, manual2] = both(run2);
+  EXPECT_EQ(scheduled2["error"]["code"], "corrupt_limits");
+  const std::string message2 = scheduled2["error"]["message"].get<std::string>();
+  EXPECT_NE(message2.find("run " + std::to_string(run2) + ":"), std::string::npos) << message2;
+  EXPECT_NE(message2.find("profile of its gyro model 'FOG-X'"), std::string::npos) << message2;
+  EXPECT_NE(message2.find("must be a number"), std::string::npos) << message2;
+  ASSERT_EQ(manual2.status, 422) << manual2.body.substr(0, 400);
+  EXPECT_EQ(json::parse(manual2.body)["error"]["message"], message2);
+  api.Stop();
+
+  // Nothing was judged against the defaults: no verdict stored anywhere.
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits WHERE status = 'ok'"), 0);
+  EXPECT_EQ(Count("SELECT COUNT(*) FROM fits WHERE trigger = 'manual'"), 0);
+}
+
 TEST_F(SchedulerTest, AJobInterruptedByACrashIsReRunAfterRestart) {
   Open();
   const std::int64_t run = MakeRun(ShortPlan());
