@@ -640,6 +640,50 @@ TEST(Samples, CallerTransactionsGroupBatchesAndRollbackDropsThemAll) {
   ExpectBlocksConsistent(*f.store, f.run);
 }
 
+// Store::BeginWrite inside a caller's transaction (an IngestWriter group) is
+// a savepoint: undone alone — the in-memory tail with it, though a ROLLBACK TO
+// fires no rollback hook — or kept with the transaction.
+TEST(Samples, AWriteScopeInsideATransactionIsUndoneAloneOrKept) {
+  Fixture f = Make(":memory:", 64);
+  auto tx = f.store->Begin();
+  ASSERT_TRUE(tx.ok());
+  InsertOk(*f.store, f.run, Range(0, 100));
+  {
+    auto scope = f.store->BeginWrite();
+    ASSERT_TRUE(scope.ok()) << scope.error().message;
+    InsertOk(*f.store, f.run, Range(100, 130));  // into the cached tail block
+    ASSERT_TRUE(f.store->SaveReport(0, 1, "{}", "").ok());
+    EXPECT_EQ(f.store->reader().GetRun(f.run)->samples, 130);
+    // Destroyed without Commit(): only the scope's writes are undone.
+  }
+  EXPECT_EQ(f.store->reader().GetRun(f.run)->samples, 100);
+  EXPECT_TRUE(f.store->reader().ListReports()->empty());
+  // The tail was reloaded: appending again neither loses nor duplicates.
+  EXPECT_EQ(InsertOk(*f.store, f.run, Range(100, 150)).accepted, 50);
+  {
+    auto scope = f.store->BeginWrite();
+    ASSERT_TRUE(scope.ok());
+    InsertOk(*f.store, f.run, Range(150, 200));
+    ASSERT_TRUE(scope.value().Commit().ok());
+    EXPECT_FALSE(scope.value().Commit().ok());  // once only
+  }
+  ASSERT_TRUE(tx.value().Commit().ok());
+  EXPECT_EQ(DigestOf(ReadAll(f.store->reader(), f.run)), DigestOf(Range(0, 200)));
+  ExpectBlocksConsistent(*f.store, f.run);
+
+  // Without a caller's transaction the scope is its own.
+  {
+    auto scope = f.store->BeginWrite();
+    ASSERT_TRUE(scope.ok());
+    EXPECT_TRUE(f.store->db().InTransaction());
+    InsertOk(*f.store, f.run, Range(200, 220));
+  }
+  EXPECT_FALSE(f.store->db().InTransaction());
+  EXPECT_EQ(f.store->reader().GetRun(f.run)->samples, 200);
+  EXPECT_EQ(InsertOk(*f.store, f.run, Range(200, 220)).accepted, 20);
+  ExpectBlocksConsistent(*f.store, f.run);
+}
+
 TEST(Samples, PersistAcrossReopenIncludingThePartialTailBlock) {
   TempDir dir("servodrift_store_");
   const std::string path = dir.file("p.db");
@@ -1175,6 +1219,26 @@ TEST(Campaigns, ProfilesAndEffectiveLimitsPrecedence) {
   eff = r.EffectiveLimitsOf(*r.GetRun(own->id));
   EXPECT_EQ(eff->source, "run");
   EXPECT_EQ(eff->limits_json, R"({"residual_std_outer_arcsec":3})");
+
+  // null names no limit; a row that is not a JSON object (corrupt) is the
+  // run's own, passed on verbatim — never replaced by the profile.
+  for (const std::string text : {"null", ""}) {
+    spec.limits_json = text;  // CreateRun stores "" as "{}"
+    auto none = f.store->CreateRun(spec);
+    ASSERT_TRUE(none.ok());
+    eff = r.EffectiveLimitsOf(*r.GetRun(none->id));
+    EXPECT_EQ(eff->source, "profile") << text;  // G-001 is a FOG-X
+  }
+  for (const std::string text : {R"({"residual_std_outer_arcsec":)", "[1]", "7", "not json"}) {
+    spec.limits_json = text;
+    spec.gyro_serial = "G-002";
+    spec.gyro_model = "FOG-X";  // has a profile
+    auto corrupt = f.store->CreateRun(spec);
+    ASSERT_TRUE(corrupt.ok());
+    eff = r.EffectiveLimitsOf(*r.GetRun(corrupt->id));
+    EXPECT_EQ(eff->source, "run") << text;
+    EXPECT_EQ(eff->limits_json, text);
+  }
 }
 
 TEST(Campaigns, CountSamplesIsExactAcrossBlockEdges) {
