@@ -15,10 +15,12 @@
 //    StoreReader::ListRunsToSchedule. Planning a run reads it and its window
 //    results and queues a job for each complete window without a fresh
 //    current result (Store::EnqueueWindowJob, through the writer).
-//  * `worker_threads` workers: claim a job (through the writer), load the
-//    window on their own StoreReader (or under IngestWriter::WithStore for
-//    ":memory:"), check coverage, run RunWindowFit, and store the result and
-//    complete the job in one writer job.
+//  * `worker_threads` workers: claim a job (through the writer), fit the
+//    window as the manual fit route does (campaigns/stored_window_fit.h:
+//    loaded on their own StoreReader, or under IngestWriter::WithStore for
+//    ":memory:" — storage/store_access.h ReadStore; coverage checked; the
+//    stored limits parsed, corrupt ones a "failed" result), and store the
+//    result and complete the job in one write scope of one writer job.
 // Both run at nice `worker_nice` (setpriority on the thread's TID; Linux
 // threads have their own nice value): a fit is CPU-bound and seconds long, and
 // at nice 10 it gets ~10 % of a core that the writer / I/O threads (nice 0)

@@ -1,6 +1,7 @@
 // One fit + evaluation over a stored window, shared by the manual fit route
-// (POST /api/v1/runs/{id}/fits) and the campaign scheduler, so
-// both give identical numbers for the same window and samples.
+// (POST /api/v1/runs/{id}/fits) and the campaign scheduler through
+// campaigns/stored_window_fit.h, so both give identical numbers for the same
+// window and samples.
 //
 // A window is [fit_from, fit_to) ∪ [fit_to, eval_to) in data time (sample
 // timestamps, Unix seconds). The caller loads the samples of the closed range
