@@ -49,12 +49,11 @@ core::Result<core::Limits> ParseStoredLimits(const RunInfo& run, const Effective
       j.is_discarded() ? core::Result<core::Limits>(core::Error{"invalid_argument", "not JSON"})
                        : ParseLimits(j);
   if (parsed) return parsed;
-  const std::string where =
-      limits.source == "profile"
-          ? "the acceptance profile of its gyro model '" + run.gyro_model + "'"
-          : "its stored limits_json";
-  return core::Error{"corrupt_limits", "run " + std::to_string(run.id) + ": the limits of " +
-                                           where + " are unusable (" + parsed.error().message +
+  const std::string what = limits.source == "profile"
+                               ? "the acceptance profile of its gyro model '" + run.gyro_model + "'"
+                               : "its stored limits_json";
+  return core::Error{"corrupt_limits", "run " + std::to_string(run.id) + ": " + what +
+                                           " is unusable (" + parsed.error().message +
                                            "): " + Quote(limits.limits_json)};
 }
 
