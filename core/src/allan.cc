@@ -543,6 +543,7 @@ Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, 
     }
   }
   const double mean = valid > 0 ? sum / static_cast<double>(valid) : 0.0;
+  const bool gap_free = valid == n;
 
   // σ²(τ) = Σ_k (x_{k+2m} − 2x_{k+m} + x_k)² / (2 τ² M), τ = mτ0, with the
   // phase x_k = τ0 Σ_{i<k} y_i (IEEE Std 952 Annex C, overlapping form), over
@@ -581,26 +582,45 @@ Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, 
       level *= 2;
     }
     double a = 0, b = 0;
-    std::size_t bad = 0;
-    for (std::size_t i = 0; i < m; ++i) {
-      a += value(i);
-      b += value(i + m);
-      bad += missing(i) + missing(i + m);
-    }
     double acc = 0;
     std::size_t clusters = 0;
-    for (std::size_t k = 0;; ++k) {
-      if (bad == 0) {
+    if (gap_free) {
+      // The same sums in the same order, without the missing-sample
+      // bookkeeping: every value is y − ȳ and every cluster counts.
+      const double* y = rate_deg_per_h.data();
+      for (std::size_t i = 0; i < m; ++i) {
+        a += y[i] - mean;
+        b += y[i + m] - mean;
+      }
+      for (std::size_t k = 0;; ++k) {
         const double d = b - a;
         acc += d * d;
-        ++clusters;
+        if (k + 2 * m == n) break;
+        const double mid = y[k + m] - mean;
+        a += mid - (y[k] - mean);
+        b += (y[k + 2 * m] - mean) - mid;
       }
-      if (k + 2 * m == n) break;
-      const double mid = value(k + m);
-      a += mid - value(k);
-      b += value(k + 2 * m) - mid;
-      bad += missing(k + 2 * m);
-      bad -= missing(k);
+      clusters = n - 2 * m + 1;
+    } else {
+      std::size_t bad = 0;
+      for (std::size_t i = 0; i < m; ++i) {
+        a += value(i);
+        b += value(i + m);
+        bad += missing(i) + missing(i + m);
+      }
+      for (std::size_t k = 0;; ++k) {
+        if (bad == 0) {
+          const double d = b - a;
+          acc += d * d;
+          ++clusters;
+        }
+        if (k + 2 * m == n) break;
+        const double mid = value(k + m);
+        a += mid - value(k);
+        b += value(k + 2 * m) - mid;
+        bad += missing(k + 2 * m);
+        bad -= missing(k);
+      }
     }
     if (clusters < kMinClusters) continue;
     const double md = static_cast<double>(m);
@@ -784,6 +804,42 @@ std::vector<double> BinUniform(const std::vector<double>& t_s, const std::vector
   const double bins_d = std::floor(span / tau0_s + kBinBoundaryTol) + 1.0;
   if (!(bins_d >= 1.0) || bins_d > kMaxBins) return {};
   const auto bins = static_cast<std::size_t>(bins_d);
+  // Ascending times fill the bins in order: one pass, each bin summed in
+  // sample order and written once (no per-bin sum and count arrays, whose
+  // pages cost more than the arithmetic on a long record). A time out of
+  // order falls through to the general pass below, with the same result.
+  {
+    std::vector<double> out;
+    out.reserve(bins);
+    double sum = 0;
+    std::size_t count = 0;
+    const auto close_until = [&](std::size_t k) {
+      while (out.size() < k) {
+        out.push_back(count > 0 ? sum / static_cast<double>(count)
+                                : std::numeric_limits<double>::quiet_NaN());
+        sum = 0;
+        count = 0;
+      }
+    };
+    bool in_order = true;
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!std::isfinite(t_s[i]) || !std::isfinite(rate[i])) continue;
+      const double pos = std::floor((t_s[i] - t0) / tau0_s + kBinBoundaryTol);
+      if (pos < 0.0 || pos >= bins_d) continue;
+      const auto k = static_cast<std::size_t>(pos);
+      if (k < out.size()) {
+        in_order = false;
+        break;
+      }
+      close_until(k);
+      sum += rate[i];
+      ++count;
+    }
+    if (in_order) {
+      close_until(bins);
+      return out;
+    }
+  }
   std::vector<double> sum(bins, 0.0);
   std::vector<std::size_t> count(bins, 0);
   for (std::size_t i = 0; i < n; ++i) {

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include "core/units.h"
 
@@ -220,37 +221,56 @@ Normal Accumulate(const Trajectory& tr, const std::vector<Bin>& bins, bool with_
 
 }  // namespace
 
-ExactTrajectory IntegrateExact(const ExactState& state, const std::vector<double>& t_s,
-                               double step_s) {
-  ExactTrajectory out;
-  out.theta_x_deg.resize(t_s.size());
-  out.theta_y_deg.resize(t_s.size());
-  if (t_s.empty()) return out;
+namespace {
+
+// Calls put(i, θx, θy) (deg) with the exact trajectory from `state` at each
+// t_s[i], NaN angles when the trajectory is not finite.
+template <typename Put>
+void TraceExact(const ExactState& state, const std::vector<double>& t_s, double step_s, Put put) {
+  if (t_s.empty()) return;
   const Trajectory tr(ToParams(state), step_s, StepsFor(t_s.back() - state.t0_unix_s, step_s),
                       false);
   const double nan = std::numeric_limits<double>::quiet_NaN();
   for (std::size_t i = 0; i < t_s.size(); ++i) {
     if (!tr.finite()) {
-      out.theta_x_deg[i] = out.theta_y_deg[i] = nan;
+      put(i, nan, nan);
       continue;
     }
     const Eigen::Vector2d y = tr.At<2>(t_s[i] - state.t0_unix_s);
-    out.theta_x_deg[i] = y[0] * kDegPerRad;
-    out.theta_y_deg[i] = y[1] * kDegPerRad;
+    put(i, y[0] * kDegPerRad, y[1] * kDegPerRad);
   }
+}
+
+// Residuals of `window` against the exact trajectory (arcsec), written
+// straight into rx and ry: no trajectory arrays in between.
+void ExactResiduals(const ExactState& state, const Series& window, double step_s,
+                    std::vector<double>* rx, std::vector<double>* ry) {
+  rx->resize(window.size());
+  ry->resize(window.size());
+  TraceExact(state, window.t_s, step_s, [&](std::size_t i, double x_deg, double y_deg) {
+    (*rx)[i] = (window.theta_x_deg[i] - x_deg) * kArcsecPerDeg;
+    (*ry)[i] = (window.theta_y_deg[i] - y_deg) * kArcsecPerDeg;
+  });
+}
+
+}  // namespace
+
+ExactTrajectory IntegrateExact(const ExactState& state, const std::vector<double>& t_s,
+                               double step_s) {
+  ExactTrajectory out;
+  out.theta_x_deg.resize(t_s.size());
+  out.theta_y_deg.resize(t_s.size());
+  TraceExact(state, t_s, step_s, [&](std::size_t i, double x_deg, double y_deg) {
+    out.theta_x_deg[i] = x_deg;
+    out.theta_y_deg[i] = y_deg;
+  });
   return out;
 }
 
 Evaluation EvaluateExact(const ExactState& state, const Series& window, double step_s) {
   Evaluation out;
-  const ExactTrajectory tr = IntegrateExact(state, window.t_s, step_s);
   out.t_s = window.t_s;
-  out.inner_arcsec.resize(window.size());
-  out.outer_arcsec.resize(window.size());
-  for (std::size_t i = 0; i < window.size(); ++i) {
-    out.inner_arcsec[i] = (window.theta_x_deg[i] - tr.theta_x_deg[i]) * kArcsecPerDeg;
-    out.outer_arcsec[i] = (window.theta_y_deg[i] - tr.theta_y_deg[i]) * kArcsecPerDeg;
-  }
+  ExactResiduals(state, window, step_s, &out.inner_arcsec, &out.outer_arcsec);
   out.inner = ComputeResidualStats(out.t_s, out.inner_arcsec);
   out.outer = ComputeResidualStats(out.t_s, out.outer_arcsec);
   return out;
@@ -320,9 +340,11 @@ Result<ExactFit> FitExact(const Series& window, const ExactState& start,
   fit.state = FromParams(p, t0);
   fit.bin_rms_arcsec = std::sqrt(ne.cost / ne.weight);
 
-  const Evaluation in_fit = EvaluateExact(fit.state, window, options.step_s);
-  fit.fit_inner = in_fit.inner;
-  fit.fit_outer = in_fit.outer;
+  // Only the statistics of the fit window's residuals are kept.
+  std::vector<double> rx, ry;
+  ExactResiduals(fit.state, window, options.step_s, &rx, &ry);
+  fit.fit_inner = ComputeResidualStats(window.t_s, rx);
+  fit.fit_outer = ComputeResidualStats(window.t_s, ry);
   return fit;
 }
 

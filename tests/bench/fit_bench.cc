@@ -67,10 +67,11 @@ void BM_FitRefined24h_1Hz(benchmark::State& state) { FitBench(state, Method::kRe
 void BM_FitRefined24h_10Hz(benchmark::State& state) { FitBench(state, Method::kRefined, 10.0); }
 void BM_FitPaper24h_1Hz(benchmark::State& state) { FitBench(state, Method::kPaper, 1.0); }
 
-// The whole procedure of `servodrift fit` minus the CSV: 3 days at 10 Hz,
-// warm-up day, fit day (refined), evaluation day, drift, Allan, verdict.
-void BM_Campaign3d_10Hz(benchmark::State& state) {
-  const Series& record = PaperRecord(3.0, 10.0);
+// The whole procedure of `servodrift fit` minus the CSV: 3 days at
+// `rate_hz`, warm-up day, fit day (refined), evaluation day, drift, Allan,
+// verdict.
+void CampaignBench(benchmark::State& state, double rate_hz) {
+  const Series& record = PaperRecord(3.0, rate_hz);
   servodrift::core::CampaignOptions options;
   for (auto _ : state) {
     auto result = servodrift::core::RunCampaign(record, options);
@@ -84,9 +85,13 @@ void BM_Campaign3d_10Hz(benchmark::State& state) {
                           static_cast<int64_t>(record.size()));
 }
 
+void BM_Campaign3d_10Hz(benchmark::State& state) { CampaignBench(state, 10.0); }
+void BM_Campaign3d_1Hz(benchmark::State& state) { CampaignBench(state, 1.0); }
+
 BENCHMARK(BM_FitRefined24h_1Hz)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FitRefined24h_10Hz)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FitPaper24h_1Hz)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Campaign3d_10Hz)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Campaign3d_1Hz)->Unit(benchmark::kMillisecond);
 
 }  // namespace

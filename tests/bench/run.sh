@@ -182,8 +182,9 @@ rows = [
     ("paper fit, 24 h @ 1 Hz", cpp("BM_FitPaper24h_1Hz"), None, None, False),
     ("CSV parse, 3 d @ 10 Hz (2.6 M rows)", cpp("BM_ParseSamplesCsv3d_10Hz"), sp("numpy_csv_load@" + csv10), None, False),
     ("campaign, no I/O, 3 d @ 10 Hz", cpp("BM_Campaign3d_10Hz"), None, None, False),
+    ("campaign, no I/O, 3 d @ 1 Hz", cpp("BM_Campaign3d_1Hz"), None, None, False),
     ("servodrift fit FILE, 3 d @ 10 Hz", cli("FIT10"), sp("scipy_fit_file@" + csv10), 1.5, True),
-    ("servodrift fit FILE, 3 d @ 1 Hz", cli("FIT1"), sp("scipy_fit_file@" + csv1), None, False),
+    ("servodrift fit FILE, 3 d @ 1 Hz", cli("FIT1"), sp("scipy_fit_file@" + csv1), 0.150, False),
 ]
 
 def fmt(s):

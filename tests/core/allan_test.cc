@@ -561,6 +561,20 @@ TEST(BinUniform, AveragesIntoBinsAndMarksEmptyOnes) {
   EXPECT_DOUBLE_EQ(b[3], 9.0);
 }
 
+TEST(BinUniform, OutOfOrderTimesGiveTheSortedBins) {
+  // The one-pass path needs ascending times; a sample behind an already
+  // closed bin falls back to the general pass, with the same bins.
+  constexpr double kT0 = 1767225600.0;
+  const std::vector<double> t = {kT0, kT0 + 1.2, kT0 + 0.4, kT0 + 1.0, kT0 + 3.5};
+  const std::vector<double> rate = {1, 7, 3, 5, 9};
+  const std::vector<double> b = BinUniform(t, rate, 1.0);
+  ASSERT_EQ(b.size(), 4u);
+  EXPECT_DOUBLE_EQ(b[0], 2.0);
+  EXPECT_DOUBLE_EQ(b[1], 6.0);
+  EXPECT_TRUE(std::isnan(b[2]));
+  EXPECT_DOUBLE_EQ(b[3], 9.0);
+}
+
 TEST(BinUniform, SamplesOnBinBoundariesAtTenHertz) {
   // Unix-second timestamps at exactly 0.1 s steps carry ~1e-7 s of rounding;
   // each sample must still land in its own bin.
