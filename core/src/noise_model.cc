@@ -427,10 +427,11 @@ SampleVarianceLaw SampleVarianceOf(const BinnedAxis& a, const NoiseParams& np) {
   }
   // Σz of the bin means: random walk + binned Gauss–Markov integral, both
   // started at the window start (the level there drops out of s²).
+  // Both matrices are filled column by column (Eigen's storage order).
   Eigen::MatrixXd sz = Eigen::MatrixXd::Zero(kk, kk);
   if (np.rw_q > 0) {
-    for (Eigen::Index k = 0; k < kk; ++k) {
-      for (Eigen::Index l = 0; l < kk; ++l) {
+    for (Eigen::Index l = 0; l < kk; ++l) {
+      for (Eigen::Index k = 0; k < kk; ++k) {
         sz(k, l) = np.rw_q * (double(std::min(k, l)) + 0.5) * b;
       }
     }
@@ -442,8 +443,8 @@ SampleVarianceLaw SampleVarianceOf(const BinnedAxis& a, const NoiseParams& np) {
     power(0) = 1;
     for (Eigen::Index d = 1; d < kk; ++d) power(d) = power(d - 1) * rho;
     Eigen::MatrixXd c(kk, kk);
-    for (Eigen::Index k = 0; k < kk; ++k) {
-      for (Eigen::Index l = 0; l < kk; ++l) {
+    for (Eigen::Index l = 0; l < kk; ++l) {
+      for (Eigen::Index k = 0; k < kk; ++k) {
         double v = power(std::abs(k - l));
         if (k > 0) v += c(k - 1, l);
         if (l > 0) v += c(k, l - 1);
