@@ -13,6 +13,9 @@
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
+#if __has_include(<malloc.h>)
+#include <malloc.h>
+#endif
 #include <atomic>
 #include <cerrno>
 #include <chrono>
@@ -734,7 +737,23 @@ int Fail(const FitArgs& a, const core::Error& e) {
   return kExitData;
 }
 
+// `fit` and `compare` are one-shot processes whose stages allocate and free
+// arrays the size of the record over and over. By default glibc hands a
+// large freed block back to the kernel (an mmap above the adaptive
+// threshold, or a trim of the heap's top), so the next stage's array faults
+// its pages in again and zero-fills them: on a 3-day 1 Hz record those page
+// faults cost more than the arithmetic. Freed blocks stay in the heap here
+// (32 MiB is glibc's largest mmap threshold: 3 days at 10 Hz is 21 MB per
+// column). Results are unchanged; only the memory is reused.
+void KeepFreedMemoryInHeap() {
+#if defined(M_MMAP_THRESHOLD) && defined(M_TRIM_THRESHOLD)
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
+#endif
+}
+
 int RunFit(FitArgs a) {
+  KeepFreedMemoryInHeap();
   SetUpLogging(a.verbose);
   if (a.opt_trend_inner->count() > 0)
     a.options.limits.trend_inner_abs_deg_per_h = a.limit_trend_inner;
