@@ -16,11 +16,15 @@
 #if __has_include(<malloc.h>)
 #include <malloc.h>
 #endif
+#include <sys/mman.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <csignal>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -741,19 +745,37 @@ int Fail(const FitArgs& a, const core::Error& e) {
 // arrays the size of the record over and over. By default glibc hands a
 // large freed block back to the kernel (an mmap above the adaptive
 // threshold, or a trim of the heap's top), so the next stage's array faults
-// its pages in again and zero-fills them: on a 3-day 1 Hz record those page
-// faults cost more than the arithmetic. Freed blocks stay in the heap here
-// (32 MiB is glibc's largest mmap threshold: 3 days at 10 Hz is 21 MB per
-// column). Results are unchanged; only the memory is reused.
-void KeepFreedMemoryInHeap() {
-#if defined(M_MMAP_THRESHOLD) && defined(M_TRIM_THRESHOLD)
+// its pages in again and zero-fills them; and every first touch of a 4 KiB
+// page is a fault: on a 3-day 1 Hz record the page faults cost more than
+// the arithmetic. Here freed blocks stay in the heap (32 MiB is glibc's
+// largest mmap threshold; 3 days at 10 Hz is 21 MB per column), and the
+// heap is grown once by kHeapReserve of address space (touched only as
+// used) that may be backed by transparent huge pages (MADV_HUGEPAGE: one
+// fault per 2 MiB). Results are unchanged; only memory is reused and mapped
+// in larger pages. Any step that is unavailable is skipped.
+constexpr std::size_t kHeapReserve = std::size_t{256} << 20;
+
+void PrepareHeapForRecord() {
+#if defined(M_MMAP_THRESHOLD) && defined(M_TRIM_THRESHOLD) && defined(M_TOP_PAD)
   mallopt(M_MMAP_THRESHOLD, 32 << 20);
-  mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, static_cast<int>(2 * kHeapReserve));
+  mallopt(M_TOP_PAD, static_cast<int>(kHeapReserve));
+#if defined(MADV_HUGEPAGE)
+  // Grow the heap now (a block larger than its free top, freed again), then
+  // mark the new range.
+  const auto before = reinterpret_cast<std::uintptr_t>(sbrk(0));
+  void* volatile grow = std::malloc(std::size_t{1} << 20);  // volatile: not elided
+  std::free(grow);
+  const auto after = reinterpret_cast<std::uintptr_t>(sbrk(0));
+  constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
+  const std::uintptr_t from = (before + kHuge - 1) & ~(kHuge - 1), to = after & ~(kHuge - 1);
+  if (to > from) madvise(reinterpret_cast<void*>(from), to - from, MADV_HUGEPAGE);
+#endif
 #endif
 }
 
 int RunFit(FitArgs a) {
-  KeepFreedMemoryInHeap();
+  PrepareHeapForRecord();
   SetUpLogging(a.verbose);
   if (a.opt_trend_inner->count() > 0)
     a.options.limits.trend_inner_abs_deg_per_h = a.limit_trend_inner;
