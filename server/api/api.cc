@@ -20,6 +20,7 @@
 #include <utility>
 #include <vector>
 
+#include "api/gyro_history.h"
 #include "campaigns/campaign_schedule.h"
 #include "campaigns/scheduler.h"
 #include "campaigns/window_fit.h"
@@ -365,6 +366,9 @@ struct Api::Impl {
         {}, {"application/json"});
     Add("GET", "/api/v1/gyros/{serial}", Auth::kRead,
         "A gyro's runs and their fits' key numbers over time", SD_BIND(GetGyro));
+    Add("GET", "/api/v1/gyros/{serial}/history", Auth::kRead,
+        "A gyro's history per coefficient: campaign points, run-to-run repeatability, aging trend",
+        SD_BIND(GetGyroHistory), {"alpha", "slope_limit", "jump_limit"});
     // Acceptance reports (issue 4 §3).
     Add("POST", "/api/v1/reports", Auth::kAdmin,
         "Make and store a report of the campaigns evaluated in [since, until) (worker pool)",
@@ -1203,6 +1207,16 @@ struct Api::Impl {
       }
       return json{{"serial", gyro->serial}, {"model", gyro->model}, {"runs", runs}};
     });
+    if (!out) return reply(Response::FromError(out.error()));
+    reply(Response::Json(200, *out));
+  }
+
+  // The history statistics (api/gyro_history.h, core/METHOD.md §8).
+  void GetGyroHistory(Request& req, const PathParams& p, Reply reply) {
+    auto query = ParseGyroHistoryQuery(req.query);
+    if (!query) return reply(Response::FromError(query.error()));
+    auto out = readers.With(
+        [&](StoreReader& r) { return GyroHistoryJson(r, p.at("serial"), query.value()); });
     if (!out) return reply(Response::FromError(out.error()));
     reply(Response::Json(200, *out));
   }

@@ -1,0 +1,320 @@
+// GET /api/v1/gyros/{serial}/history (api/gyro_history.h; the route in
+// server/ARCHITECTURE.md "Where to add"; the statistics in core/METHOD.md §8).
+#include "api/gyro_history.h"
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "storage/store.h"
+#include "wire/json_util.h"
+
+namespace servodrift::server {
+namespace {
+
+using nlohmann::json;
+
+// z_{0.975}: the residual std's stored 95 % interval is ± this many SEs.
+constexpr double kZ975 = 1.959963984540054;
+constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
+constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
+
+// Where a coefficient lives in the fit JSON (README "JSON contract").
+struct Coefficient {
+  const char* key;
+  const char* unit;
+  std::vector<const char*> value;  // path of object keys
+  std::vector<const char*> se;     // empty: from the std's 95 % interval
+};
+
+// The value at a path of object keys, or null when any step is missing.
+const json& AtPath(const json& j, const std::vector<const char*>& path) {
+  static const json kNull;
+  const json* p = &j;
+  for (const char* k : path) {
+    if (!p->is_object()) return kNull;
+    auto it = p->find(k);
+    if (it == p->end()) return kNull;
+    p = &*it;
+  }
+  return *p;
+}
+
+const std::vector<Coefficient>& Coefficients() {
+  static const std::vector<Coefficient> kAll = {
+      {"a0_deg_per_h", "deg/h", {"drift", "a0_deg_per_h"}, {"drift", "a0_deg_per_h_se"}},
+      {"a1_per_h", "1/h", {"drift", "a1_per_h"}, {"drift", "a1_per_h_se"}},
+      {"a2_per_h", "1/h", {"drift", "a2_per_h"}, {"drift", "a2_per_h_se"}},
+      {"b0_deg_per_h", "deg/h", {"drift", "b0_deg_per_h"}, {"drift", "b0_deg_per_h_se"}},
+      {"b1_per_h", "1/h", {"drift", "b1_per_h"}, {"drift", "b1_per_h_se"}},
+      {"b2_per_h", "1/h", {"drift", "b2_per_h"}, {"drift", "b2_per_h_se"}},
+      {"omega_d_rad_s", "rad/s", {"model", "omega_d_rad_s"}, {"model", "omega_d_rad_s_se"}},
+      {"residual_std_inner_arcsec", "arcsec", {"residuals", "inner", "std_arcsec"}, {}},
+      {"residual_std_outer_arcsec", "arcsec", {"residuals", "outer", "std_arcsec"}, {}},
+  };
+  return kAll;
+}
+
+std::optional<double> Number(const json& j) {
+  if (!j.is_number()) return std::nullopt;
+  const double v = j.get<double>();
+  return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
+}
+
+// Value and SE of one coefficient in a fit's JSON; nullopt when missing.
+// A residual std has no `_se`: its SE is taken from its stored 95 %
+// chi-square interval, (high − low)/(2 z_0.975) (core/METHOD.md §5.2).
+std::optional<std::pair<double, double>> Extract(const json& fit, const Coefficient& c) {
+  const auto v = Number(AtPath(fit, c.value));
+  if (!v) return std::nullopt;
+  std::optional<double> se;
+  if (!c.se.empty()) {
+    se = Number(AtPath(fit, c.se));
+  } else {
+    const json& axis = AtPath(fit, {c.value[0], c.value[1]});
+    const auto lo = Number(AtPath(axis, {"std_ci_low_arcsec"}));
+    const auto hi = Number(AtPath(axis, {"std_ci_high_arcsec"}));
+    if (lo && hi) se = (*hi - *lo) / (2 * kZ975);
+  }
+  if (!se) return std::nullopt;
+  return std::pair{*v, *se};
+}
+
+bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
+
+json ErrorJson(const core::Error& e) {
+  return {{"error", {{"code", e.code}, {"message", e.message}}}};
+}
+
+json RepeatabilityJson(const core::Repeatability& r) {
+  json j = {{"campaigns", r.campaigns},
+            {"tau", Num(r.tau)},
+            {"tau2", Num(r.tau2)},
+            {"tau2_se", Num(r.tau2_se)},
+            {"tau2_ci_low", Num(r.tau2_ci_low)},
+            {"tau2_ci_high", Num(r.tau2_ci_high)},
+            {"tau_ci_low", Num(std::sqrt(r.tau2_ci_low))},
+            {"tau_ci_high", Num(std::sqrt(r.tau2_ci_high))},
+            {"mean", Num(r.mean)},
+            {"mean_se", Num(r.mean_se)},
+            {"mean_ci_low", Num(r.mean_ci_low)},
+            {"mean_ci_high", Num(r.mean_ci_high)},
+            {"cochran_q", {{"q", Num(r.q)}, {"df", r.q_df}, {"p", Num(r.q_p)}, {"i2", Num(r.i2)}}},
+            {"f_test", nullptr},
+            {"test", r.f_test ? "anova_f" : "cochran_q"},
+            {"p", Num(r.p)},
+            {"alpha", r.alpha},
+            {"significant", r.run_to_run_significant},
+            {"reading", r.reading}};
+  if (r.f_test) {
+    const auto& f = *r.f_test;
+    j["f_test"] = {{"f", Num(f.f)},
+                   {"df_between", f.df_between},
+                   {"df_within", f.df_within},
+                   {"p", Num(f.p)},
+                   {"groups", f.groups},
+                   {"estimates", f.samples},
+                   {"ms_between", Num(f.ms_between)},
+                   {"ms_within", Num(f.ms_within)},
+                   {"tau2", Num(f.tau2)}};
+  }
+  return j;
+}
+
+json AgingJson(const core::AgingTrend& a, const core::AgingLimits& limits,
+               const std::vector<std::int64_t>& run_ids_by_time) {
+  json over = json::array();
+  for (int i : a.jumps_over_limit) {
+    over.push_back({{"from_run", run_ids_by_time[static_cast<std::size_t>(i - 1)]},
+                    {"to_run", run_ids_by_time[static_cast<std::size_t>(i)]}});
+  }
+  const auto idx = static_cast<std::size_t>(a.max_jump_index);
+  return {
+      {"campaigns", a.campaigns},
+      {"t_ref", Num(a.t_ref_s)},
+      {"at_ref", Num(a.at_ref)},
+      {"slope_per_30d", Num(a.slope)},
+      {"slope_per_30d_se", Num(a.slope_se)},
+      {"slope_ci_low", Num(a.slope_ci_low)},
+      {"slope_ci_high", Num(a.slope_ci_high)},
+      {"t", Num(a.t)},
+      {"df", a.df},
+      {"p", Num(a.p)},
+      {"tau2_residual", Num(a.tau2)},
+      {"max_abs_jump", Num(a.max_abs_jump)},
+      {"max_jump",
+       idx > 0 ? json{{"from_run", run_ids_by_time[idx - 1]}, {"to_run", run_ids_by_time[idx]}}
+               : json(nullptr)},
+      {"limits",
+       {{"slope_per_30d", Num(limits.max_abs_slope_per_30d)}, {"jump", Num(limits.max_abs_jump)}}},
+      {"slope_exceeds", a.slope_exceeds},
+      {"jump_exceeds", a.jump_exceeds},
+      {"jumps_over_limit", std::move(over)}};
+}
+
+// One finished campaign: its final fit's JSON and the in-run fits' JSON.
+struct CampaignFits {
+  std::int64_t run_id = 0;
+  const FitRecord* final_fit = nullptr;
+  json final_json;
+  std::vector<json> in_run;
+};
+
+std::optional<double> ParseNumber(const std::string& s) {
+  double v = 0;
+  auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || p != s.data() + s.size() || !std::isfinite(v)) return std::nullopt;
+  return v;
+}
+
+core::Error BadParam(const std::string& message) { return core::Error{"bad_param", message}; }
+
+}  // namespace
+
+const std::vector<std::string>& GyroHistoryKeys() {
+  static const std::vector<std::string> kKeys = [] {
+    std::vector<std::string> k;
+    for (const Coefficient& c : Coefficients()) k.emplace_back(c.key);
+    return k;
+  }();
+  return kKeys;
+}
+
+core::Result<GyroHistoryOptions> ParseGyroHistoryQuery(
+    const std::map<std::string, std::string>& query) {
+  GyroHistoryOptions o;
+  if (auto it = query.find("alpha"); it != query.end() && !it->second.empty()) {
+    auto v = ParseNumber(it->second);
+    if (!v || !(*v > 0 && *v < 1)) return BadParam("alpha: expected a number in (0, 1)");
+    o.alpha = *v;
+  }
+  for (const char* name : {"slope_limit", "jump_limit"}) {
+    auto it = query.find(name);
+    if (it == query.end() || it->second.empty()) continue;
+    const std::string& text = it->second;
+    std::size_t pos = 0;
+    while (pos <= text.size()) {
+      std::size_t end = text.find(',', pos);
+      if (end == std::string::npos) end = text.size();
+      const std::string item = text.substr(pos, end - pos);
+      const std::size_t colon = item.find(':');
+      const std::string key = item.substr(0, colon);
+      const auto& keys = GyroHistoryKeys();
+      if (colon == std::string::npos || std::find(keys.begin(), keys.end(), key) == keys.end()) {
+        return BadParam(std::string(name) + ": expected KEY:VALUE[,KEY:VALUE...] with KEY a " +
+                        "coefficient of the history (a0_deg_per_h, ...), got '" + item + "'");
+      }
+      auto v = ParseNumber(item.substr(colon + 1));
+      if (!v || *v < 0) {
+        return BadParam(std::string(name) + ": " + key + ": expected a number >= 0");
+      }
+      core::AgingLimits& l = o.limits[key];
+      (std::string_view(name) == "slope_limit" ? l.max_abs_slope_per_30d : l.max_abs_jump) = *v;
+      pos = end + 1;
+    }
+  }
+  return o;
+}
+
+core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
+                                   const GyroHistoryOptions& options) {
+  auto gyro = reader.GetGyro(serial);
+  if (!gyro) return gyro.error();
+
+  // Finished runs, oldest first by their final fit's window.
+  std::vector<std::vector<FitRecord>> fits_of_run;
+  std::vector<CampaignFits> campaigns;
+  json skipped = json::array();
+  RunFilter filter;
+  filter.gyro_serial = std::string(serial);
+  filter.status = RunStatus::kFinished;
+  filter.limit = 1000;
+  std::vector<std::int64_t> run_ids;
+  for (int page = 0; page < kMaxRunPages; ++page) {
+    auto pg = reader.ListRuns(filter);
+    if (!pg) return pg.error();
+    for (const RunInfo& run : pg->runs) run_ids.push_back(run.id);
+    if (!pg->next_cursor) break;
+    filter.cursor = pg->next_cursor;
+  }
+  fits_of_run.reserve(run_ids.size());
+  for (std::int64_t id : run_ids) {
+    auto fits = reader.ListFits(id);
+    if (!fits) return fits.error();
+    fits_of_run.push_back(std::move(fits).value());
+    const std::vector<FitRecord>& fits_ref = fits_of_run.back();
+    CampaignFits c;
+    c.run_id = id;
+    const FitRecord* manual = nullptr;
+    for (const FitRecord& f : fits_ref) {  // oldest first: the last match is the newest
+      if (!Usable(f)) continue;
+      if (f.window_key == kCampaignKey) c.final_fit = &f;
+      if (!f.window_key) manual = &f;
+    }
+    if (c.final_fit == nullptr) c.final_fit = manual;
+    if (c.final_fit == nullptr) {
+      skipped.push_back(id);
+      continue;
+    }
+    c.final_json = ParseOr(c.final_fit->result_json, json::object());
+    for (const FitRecord& f : fits_ref) {
+      if (Usable(f) && f.window_key && f.window_key->starts_with("day-")) {
+        c.in_run.push_back(ParseOr(f.result_json, json::object()));
+      }
+    }
+    campaigns.push_back(std::move(c));
+  }
+  std::stable_sort(campaigns.begin(), campaigns.end(),
+                   [](const CampaignFits& a, const CampaignFits& b) {
+                     return a.final_fit->fit_from < b.final_fit->fit_from;
+                   });
+
+  json coefficients = json::object();
+  for (const Coefficient& coef : Coefficients()) {
+    std::vector<core::CampaignEstimate> est;
+    std::vector<std::int64_t> ids;
+    json points = json::array();
+    for (const CampaignFits& c : campaigns) {
+      const auto vs = Extract(c.final_json, coef);
+      if (!vs || !(vs->second > 0)) continue;
+      core::CampaignEstimate e;
+      e.time_s = c.final_fit->fit_from;
+      e.value = vs->first;
+      e.se = vs->second;
+      for (const json& d : c.in_run) {
+        if (const auto dv = Extract(d, coef)) e.in_run.push_back(dv->first);
+      }
+      points.push_back({{"run_id", c.run_id},
+                        {"fit_id", c.final_fit->id},
+                        {"t", Num(e.time_s)},
+                        {"value", Num(e.value)},
+                        {"se", Num(e.se)},
+                        {"in_run", e.in_run}});
+      est.push_back(std::move(e));
+      ids.push_back(c.run_id);
+    }
+    const auto lim_it = options.limits.find(coef.key);
+    const core::AgingLimits limits =
+        lim_it == options.limits.end() ? core::AgingLimits{} : lim_it->second;
+    auto rep = core::EstimateRepeatability(est, options.alpha);
+    auto aging = core::EstimateAging(est, limits, options.alpha);
+    coefficients[coef.key] = {
+        {"unit", coef.unit},
+        {"points", std::move(points)},
+        {"repeatability", rep ? RepeatabilityJson(*rep) : ErrorJson(rep.error())},
+        {"aging", aging ? AgingJson(*aging, limits, ids) : ErrorJson(aging.error())}};
+  }
+  return json{{"serial", gyro->serial},
+              {"model", gyro->model},
+              {"campaigns", campaigns.size()},
+              {"skipped_runs", std::move(skipped)},
+              {"alpha", options.alpha},
+              {"aging_period_days", core::kAgingPeriodS / 86400.0},
+              {"coefficients", std::move(coefficients)}};
+}
+
+}  // namespace servodrift::server

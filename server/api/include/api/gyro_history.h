@@ -1,0 +1,45 @@
+// GET /api/v1/gyros/{serial}/history: per coefficient of the stored fits,
+// the gyro's campaign points, their run-to-run repeatability and aging trend
+// (core/history.h, core/METHOD.md §8). A function of a StoreReader, so tests
+// and benchmarks call it without the HTTP layer.
+#pragma once
+
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/history.h"
+#include "core/result.h"
+
+namespace servodrift::server {
+
+class StoreReader;
+
+struct GyroHistoryOptions {
+  double alpha = 0.05;  // level of the tests; intervals at 1 − α
+  // Aging alarm limits by coefficient key ("a0_deg_per_h", …), in its unit.
+  std::map<std::string, core::AgingLimits> limits;
+};
+
+// The coefficient keys, in the order the answer lists them: the drift
+// coefficients, ωd and the day-3 residual std per axis.
+const std::vector<std::string>& GyroHistoryKeys();
+
+// Options from the query parameters `alpha`, `slope_limit` and
+// `jump_limit` (each `KEY:VALUE[,KEY:VALUE…]`, VALUE in the coefficient's
+// unit, per 30 days for slopes). Error "bad_param" naming the parameter.
+core::Result<GyroHistoryOptions> ParseGyroHistoryQuery(
+    const std::map<std::string, std::string>& query);
+
+// The history of `serial`: every finished run's final fit (the newest
+// current, not stale, "ok" result of its "campaign" window, else its newest
+// such manual fit; runs without one are listed under "skipped_runs") and its
+// current "ok" rolling day-k fits as in-run estimates. Error "not_found"
+// for an unknown serial, storage errors as returned by the reader.
+// Not thread-safe on `reader` (one thread at a time, as StoreReader).
+core::Result<nlohmann::json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
+                                             const GyroHistoryOptions& options);
+
+}  // namespace servodrift::server
