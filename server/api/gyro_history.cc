@@ -23,61 +23,81 @@ constexpr double kZ975 = 1.959963984540054;
 constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
 constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
 
-// Where a coefficient lives in the fit JSON (README "JSON contract").
+// Where a coefficient lives in the fit JSON (README "JSON contract"), as
+// SQLite JSON paths.
 struct Coefficient {
   const char* key;
   const char* unit;
-  std::vector<const char*> value;  // path of object keys
-  std::vector<const char*> se;     // empty: from the std's 95 % interval
+  const char* value;
+  // Its `_se`; for a residual std, which has none, the bounds of its stored
+  // 95 % chi-square interval instead (core/METHOD.md §5.2).
+  const char* se = nullptr;
+  const char* ci_low = nullptr;
+  const char* ci_high = nullptr;
 };
-
-// The value at a path of object keys, or null when any step is missing.
-const json& AtPath(const json& j, const std::vector<const char*>& path) {
-  static const json kNull;
-  const json* p = &j;
-  for (const char* k : path) {
-    if (!p->is_object()) return kNull;
-    auto it = p->find(k);
-    if (it == p->end()) return kNull;
-    p = &*it;
-  }
-  return *p;
-}
 
 const std::vector<Coefficient>& Coefficients() {
   static const std::vector<Coefficient> kAll = {
-      {"a0_deg_per_h", "deg/h", {"drift", "a0_deg_per_h"}, {"drift", "a0_deg_per_h_se"}},
-      {"a1_per_h", "1/h", {"drift", "a1_per_h"}, {"drift", "a1_per_h_se"}},
-      {"a2_per_h", "1/h", {"drift", "a2_per_h"}, {"drift", "a2_per_h_se"}},
-      {"b0_deg_per_h", "deg/h", {"drift", "b0_deg_per_h"}, {"drift", "b0_deg_per_h_se"}},
-      {"b1_per_h", "1/h", {"drift", "b1_per_h"}, {"drift", "b1_per_h_se"}},
-      {"b2_per_h", "1/h", {"drift", "b2_per_h"}, {"drift", "b2_per_h_se"}},
-      {"omega_d_rad_s", "rad/s", {"model", "omega_d_rad_s"}, {"model", "omega_d_rad_s_se"}},
-      {"residual_std_inner_arcsec", "arcsec", {"residuals", "inner", "std_arcsec"}, {}},
-      {"residual_std_outer_arcsec", "arcsec", {"residuals", "outer", "std_arcsec"}, {}},
+      {"a0_deg_per_h", "deg/h", "$.drift.a0_deg_per_h", "$.drift.a0_deg_per_h_se"},
+      {"a1_per_h", "1/h", "$.drift.a1_per_h", "$.drift.a1_per_h_se"},
+      {"a2_per_h", "1/h", "$.drift.a2_per_h", "$.drift.a2_per_h_se"},
+      {"b0_deg_per_h", "deg/h", "$.drift.b0_deg_per_h", "$.drift.b0_deg_per_h_se"},
+      {"b1_per_h", "1/h", "$.drift.b1_per_h", "$.drift.b1_per_h_se"},
+      {"b2_per_h", "1/h", "$.drift.b2_per_h", "$.drift.b2_per_h_se"},
+      {"omega_d_rad_s", "rad/s", "$.model.omega_d_rad_s", "$.model.omega_d_rad_s_se"},
+      {"residual_std_inner_arcsec", "arcsec", "$.residuals.inner.std_arcsec", nullptr,
+       "$.residuals.inner.std_ci_low_arcsec", "$.residuals.inner.std_ci_high_arcsec"},
+      {"residual_std_outer_arcsec", "arcsec", "$.residuals.outer.std_arcsec", nullptr,
+       "$.residuals.outer.std_ci_low_arcsec", "$.residuals.outer.std_ci_high_arcsec"},
   };
   return kAll;
 }
 
-std::optional<double> Number(const json& j) {
-  if (!j.is_number()) return std::nullopt;
-  const double v = j.get<double>();
+// The JSON paths ListGyroFitValues extracts, and where each coefficient's
+// values start in its answer: value, then se (or ci_low, ci_high).
+struct Paths {
+  std::vector<std::string> paths;
+  std::vector<std::size_t> first;  // by coefficient
+};
+
+const Paths& ExtractPaths() {
+  static const Paths kPaths = [] {
+    Paths p;
+    for (const Coefficient& c : Coefficients()) {
+      p.first.push_back(p.paths.size());
+      p.paths.emplace_back(c.value);
+      if (c.se != nullptr) {
+        p.paths.emplace_back(c.se);
+      } else {
+        p.paths.emplace_back(c.ci_low);
+        p.paths.emplace_back(c.ci_high);
+      }
+    }
+    return p;
+  }();
+  return kPaths;
+}
+
+std::optional<double> Number(const json& values, std::size_t i) {
+  if (!values.is_array() || i >= values.size() || !values[i].is_number()) return std::nullopt;
+  const double v = values[i].get<double>();
   return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
 }
 
-// Value and SE of one coefficient in a fit's JSON; nullopt when missing.
-// A residual std has no `_se`: its SE is taken from its stored 95 %
-// chi-square interval, (high − low)/(2 z_0.975) (core/METHOD.md §5.2).
-std::optional<std::pair<double, double>> Extract(const json& fit, const Coefficient& c) {
-  const auto v = Number(AtPath(fit, c.value));
+// Value and SE of coefficient `c` (index `ci`) from a fit's extracted
+// values; nullopt when missing. A residual std's SE is taken from its 95 %
+// interval, (high − low)/(2 z_0.975).
+std::optional<std::pair<double, double>> Extract(const json& values, const Coefficient& c,
+                                                 std::size_t ci) {
+  const std::size_t at = ExtractPaths().first[ci];
+  const auto v = Number(values, at);
   if (!v) return std::nullopt;
   std::optional<double> se;
-  if (!c.se.empty()) {
-    se = Number(AtPath(fit, c.se));
+  if (c.se != nullptr) {
+    se = Number(values, at + 1);
   } else {
-    const json& axis = AtPath(fit, {c.value[0], c.value[1]});
-    const auto lo = Number(AtPath(axis, {"std_ci_low_arcsec"}));
-    const auto hi = Number(AtPath(axis, {"std_ci_high_arcsec"}));
+    const auto lo = Number(values, at + 1);
+    const auto hi = Number(values, at + 2);
     if (lo && hi) se = (*hi - *lo) / (2 * kZ975);
   }
   if (!se) return std::nullopt;
@@ -156,12 +176,13 @@ json AgingJson(const core::AgingTrend& a, const core::AgingLimits& limits,
       {"jumps_over_limit", std::move(over)}};
 }
 
-// One finished campaign: its final fit's JSON and the in-run fits' JSON.
+// One finished campaign: its final fit and the extracted values of it and of
+// its in-run fits.
 struct CampaignFits {
   std::int64_t run_id = 0;
   const FitRecord* final_fit = nullptr;
-  json final_json;
-  std::vector<json> in_run;
+  json final_json;           // the array of ExtractPaths() values
+  std::vector<json> in_run;  // the same for each rolling day-k fit
 };
 
 std::optional<double> ParseNumber(const std::string& s) {
@@ -225,15 +246,13 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
   auto gyro = reader.GetGyro(serial);
   if (!gyro) return gyro.error();
 
-  // Finished runs, oldest first by their final fit's window.
-  std::vector<std::vector<FitRecord>> fits_of_run;
-  std::vector<CampaignFits> campaigns;
-  json skipped = json::array();
+  // Finished runs (newest first from ListRuns), and the numbers of every
+  // fit of them, extracted in SQLite (StoreReader::ListGyroFitValues).
+  std::vector<std::int64_t> run_ids;
   RunFilter filter;
   filter.gyro_serial = std::string(serial);
   filter.status = RunStatus::kFinished;
   filter.limit = 1000;
-  std::vector<std::int64_t> run_ids;
   for (int page = 0; page < kMaxRunPages; ++page) {
     auto pg = reader.ListRuns(filter);
     if (!pg) return pg.error();
@@ -241,16 +260,22 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
     if (!pg->next_cursor) break;
     filter.cursor = pg->next_cursor;
   }
-  fits_of_run.reserve(run_ids.size());
+  std::sort(run_ids.begin(), run_ids.end());
+  auto fits = reader.ListGyroFitValues(serial, RunStatus::kFinished, ExtractPaths().paths);
+  if (!fits) return fits.error();
+
+  std::vector<CampaignFits> campaigns;
+  json skipped = json::array();
+  std::size_t next = 0;  // fits are by run id, then fit id (oldest first)
   for (std::int64_t id : run_ids) {
-    auto fits = reader.ListFits(id);
-    if (!fits) return fits.error();
-    fits_of_run.push_back(std::move(fits).value());
-    const std::vector<FitRecord>& fits_ref = fits_of_run.back();
+    while (next < fits->size() && (*fits)[next].run_id < id) ++next;
+    const std::size_t begin = next;
+    while (next < fits->size() && (*fits)[next].run_id == id) ++next;
     CampaignFits c;
     c.run_id = id;
     const FitRecord* manual = nullptr;
-    for (const FitRecord& f : fits_ref) {  // oldest first: the last match is the newest
+    for (std::size_t i = begin; i < next; ++i) {  // the last match is the newest
+      const FitRecord& f = (*fits)[i];
       if (!Usable(f)) continue;
       if (f.window_key == kCampaignKey) c.final_fit = &f;
       if (!f.window_key) manual = &f;
@@ -260,10 +285,11 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
       skipped.push_back(id);
       continue;
     }
-    c.final_json = ParseOr(c.final_fit->result_json, json::object());
-    for (const FitRecord& f : fits_ref) {
+    c.final_json = ParseOr(c.final_fit->result_json, json());
+    for (std::size_t i = begin; i < next; ++i) {
+      const FitRecord& f = (*fits)[i];
       if (Usable(f) && f.window_key && f.window_key->starts_with("day-")) {
-        c.in_run.push_back(ParseOr(f.result_json, json::object()));
+        c.in_run.push_back(ParseOr(f.result_json, json()));
       }
     }
     campaigns.push_back(std::move(c));
@@ -274,19 +300,20 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
                    });
 
   json coefficients = json::object();
-  for (const Coefficient& coef : Coefficients()) {
+  for (std::size_t ci = 0; ci < Coefficients().size(); ++ci) {
+    const Coefficient& coef = Coefficients()[ci];
     std::vector<core::CampaignEstimate> est;
     std::vector<std::int64_t> ids;
     json points = json::array();
     for (const CampaignFits& c : campaigns) {
-      const auto vs = Extract(c.final_json, coef);
+      const auto vs = Extract(c.final_json, coef, ci);
       if (!vs || !(vs->second > 0)) continue;
       core::CampaignEstimate e;
       e.time_s = c.final_fit->fit_from;
       e.value = vs->first;
       e.se = vs->second;
       for (const json& d : c.in_run) {
-        if (const auto dv = Extract(d, coef)) e.in_run.push_back(dv->first);
+        if (const auto dv = Extract(d, coef, ci)) e.in_run.push_back(dv->first);
       }
       points.push_back({{"run_id", c.run_id},
                         {"fit_id", c.final_fit->id},

@@ -1098,6 +1098,37 @@ core::Result<std::vector<FitRecord>> StoreReader::ListFits(std::int64_t run_id) 
   return out;
 }
 
+core::Result<std::vector<FitRecord>> StoreReader::ListGyroFitValues(
+    std::string_view serial, RunStatus status, const std::vector<std::string>& json_paths) {
+  if (json_paths.size() < 2 || json_paths.size() > 64) {
+    return core::Error{"invalid_argument", "ListGyroFitValues: 2 to 64 JSON paths"};
+  }
+  // json_extract with several paths parses the text once and answers a JSON
+  // array; json_valid guards the statement against a malformed result.
+  std::string extract = "CASE WHEN json_valid(f.result_json) THEN json_extract(f.result_json";
+  for (std::size_t i = 0; i < json_paths.size(); ++i) extract += ", ?" + std::to_string(i + 3);
+  extract += ") END";
+  const std::string sql =
+      "SELECT f.id, f.run_id, f.method, f.trigger, f.fit_from, f.fit_to, f.eval_from, f.eval_to, " +
+      extract +
+      ", f.created_at, f.stale, f.window_key, f.status, f.current FROM fits f "
+      "JOIN runs r ON r.id = f.run_id JOIN gyros g ON g.id = r.gyro_id "
+      "WHERE g.serial = ?1 AND r.status = ?2 ORDER BY f.run_id, f.id";
+  SD_TRY_STMT(st, *db_, sql);
+  st->Bind(1, serial).Bind(2, RunStatusName(status));
+  for (std::size_t i = 0; i < json_paths.size(); ++i) {
+    st->Bind(static_cast<int>(i + 3), std::string_view(json_paths[i]));
+  }
+  std::vector<FitRecord> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.push_back(ReadFitRow(*st));
+  }
+  return out;
+}
+
 core::Result<FitRecord> StoreReader::GetFit(std::int64_t fit_id) {
   static const std::string kFitByIdSql = std::string(kFitColumns) + "WHERE id = ?1";
   SD_TRY_STMT(st, *db_, kFitByIdSql);

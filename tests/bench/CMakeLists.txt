@@ -1,7 +1,9 @@
 find_package(benchmark REQUIRED)
 file(GLOB SERVODRIFT_BENCH_SOURCES CONFIGURE_DEPENDS *_bench.cc)
 add_executable(servodrift_bench ${SERVODRIFT_BENCH_SOURCES})
+# api and reports for history_bench.cc (the gyro history on a stored fleet).
 target_link_libraries(servodrift_bench PRIVATE servodrift_wire servodrift_storage
+                                               servodrift_reports servodrift_api
                                                benchmark::benchmark_main)
 target_include_directories(servodrift_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 

@@ -449,6 +449,15 @@ class StoreReader {
   // --- fits, jobs, reports
   core::Result<std::vector<FitRecord>> ListFits(std::int64_t run_id);  // oldest first
   core::Result<FitRecord> GetFit(std::int64_t fit_id);                 // "not_found"
+  // Every fit of the runs of gyro `serial` whose status is `status`, by run
+  // id then fit id, each with result_json replaced by the JSON array of the
+  // values at `json_paths` (SQLite paths, "$.drift.a0_deg_per_h"; null where
+  // missing; the whole array null when the stored result is not valid
+  // JSON), so a caller reading a few numbers of many fits does not load and
+  // parse whole results (GET /api/v1/gyros/{serial}/history). At least two
+  // paths ("invalid_argument" otherwise). An unknown serial gives no fits.
+  core::Result<std::vector<FitRecord>> ListGyroFitValues(
+      std::string_view serial, RunStatus status, const std::vector<std::string>& json_paths);
   // The fit's figure series JSON (FitSpec::series_json); "not_found".
   core::Result<std::string> GetFitSeries(std::int64_t fit_id);
   core::Result<JobRecord> GetJob(std::int64_t job_id);                   // "not_found"
