@@ -1,5 +1,5 @@
 # api: the JSON HTTP API, a RequestHandler on the router (no socket): runs,
-# samples, live stream, fits, reports, tables, profiles.
+# samples, live stream, fits, reports, tables, profiles, gyro history.
 servodrift_room(api api.cc gyro_history.cc)
 target_link_libraries(servodrift_api
   PUBLIC servodrift_core servodrift_net
