@@ -241,5 +241,20 @@ TEST_F(GyroHistoryTest, FinalFitChoiceAndInRunEstimates) {
   EXPECT_EQ(ca["aging"]["error"]["code"], "too_few_campaigns");
 }
 
+TEST_F(GyroHistoryTest, GyroWithoutFinishedCampaigns) {
+  // Only an active run: no points, and each statistic says why it is absent.
+  SaveFit(MakeRun("ESG-H3", true), "campaign", kT0, FitJson(0.1, 0.1, 2));
+  Response res = Call("GET", "/api/v1/gyros/ESG-H3/history", "", "");
+  ASSERT_EQ(res.status, 200) << res.body;
+  const json h = Body(res);
+  EXPECT_EQ(h["campaigns"], 0);
+  for (const std::string& key : GyroHistoryKeys()) {
+    const json& c = h["coefficients"][key];
+    EXPECT_TRUE(c["points"].empty()) << key;
+    EXPECT_EQ(c["repeatability"]["error"]["code"], "too_few_campaigns") << key;
+    EXPECT_EQ(c["aging"]["error"]["code"], "too_few_campaigns") << key;
+  }
+}
+
 }  // namespace
 }  // namespace servodrift::server

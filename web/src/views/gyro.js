@@ -1,5 +1,7 @@
 // #/gyros/SERIAL — every campaign of one gyro over time: residual std and drift coefficients
-// per evaluated window (plots), and a table of the campaigns with their verdicts.
+// per evaluated window (plots), a table of the campaigns with their verdicts, and the
+// history statistics per coefficient (GET …/history: run-to-run repeatability and aging,
+// core/METHOD.md §8).
 
 import { api, isAbort, ApiError } from '../api.js';
 import { h, clear, fmtTime, fmtNum, fmtSe, fmtPct, verdictBadge, stageBadge } from '../dom.js';
@@ -23,8 +25,11 @@ export function renderGyro(root, { serial }, ctx) {
       h('section', { class: 'card' }, h('h2', {}, 'Residual std (″)'), stdPlot),
       h('section', { class: 'card' }, h('h2', {}, 'Constant drift a0, b0 (°/h)'), biasPlot),
       h('section', { class: 'card' }, h('h2', {}, 'a1, a2, b1, b2 (1/h)'), coefPlot)),
-    h('section', { class: 'card' }, h('h2', {}, 'Campaigns'), h('div', { id: 'gyro-campaigns' })));
+    h('section', { class: 'card' }, h('h2', {}, 'Campaigns'), h('div', { id: 'gyro-campaigns' })),
+    h('section', { class: 'card' }, h('h2', {}, 'Repeatability and aging (finished campaigns)'),
+      h('div', { id: 'gyro-history' }, h('p', { class: 'muted' }, 'Loading…'))));
   const campaigns = root.querySelector('#gyro-campaigns');
+  renderHistory(root.querySelector('#gyro-history'), serial, signal);
 
   (async () => {
     try {
@@ -117,4 +122,40 @@ export function renderGyro(root, { serial }, ctx) {
     for (const p of plots) p.destroy();
     dbg.gyro = null;
   };
+}
+
+// A block of the history answer is an object, or {"error": {code, message}}.
+const failed = (b) => !b || b.error;
+
+// One row per coefficient: points, random-effects mean, run-to-run τ with its interval,
+// the homogeneity test and its reading, the aging slope per 30 days and the alarms.
+async function renderHistory(el, serial, signal) {
+  let hist;
+  try {
+    hist = await api(`api/v1/gyros/${encodeURIComponent(serial)}/history`, { signal });
+  } catch (err) {
+    if (isAbort(err)) return;
+    clear(el).append(h('p', { class: 'muted' }, err instanceof ApiError && err.status === 404 ? 'No history.' : `History unavailable: ${err.message}`));
+    return;
+  }
+  const rows = Object.entries(hist.coefficients || {}).map(([key, c]) => {
+    const r = c.repeatability;
+    const a = c.aging;
+    const alarms = [];
+    if (!failed(a) && a.slope_exceeds) alarms.push('slope over limit');
+    if (!failed(a) && a.jump_exceeds) alarms.push(`${a.jumps_over_limit.length} jump${a.jumps_over_limit.length === 1 ? '' : 's'} over limit`);
+    return [
+      key, c.unit, String((c.points || []).length),
+      failed(r) ? '—' : fmtSe(r.mean, r.mean_se),
+      failed(r) ? '—' : `${fmtNum(r.tau, 3)} (${fmtNum(r.tau_ci_low, 2)} – ${fmtNum(r.tau_ci_high, 2)})`,
+      failed(r) ? (r && r.error ? r.error.code.replace(/_/g, ' ') : '—') : `${r.test === 'anova_f' ? 'F' : 'Q'} p = ${fmtNum(r.p, 2)}: ${r.reading}`,
+      failed(a) ? (a && a.error ? a.error.code.replace(/_/g, ' ') : '—') : `${fmtSe(a.slope_per_30d, a.slope_per_30d_se)} (p = ${fmtNum(a.p, 2)})`,
+      alarms.length ? alarms.join(', ') : '—',
+    ];
+  });
+  clear(el).append(
+    h('p', {}, `${hist.campaigns} finished campaign${hist.campaigns === 1 ? '' : 's'}; tests at α = ${hist.alpha}; slopes per ${hist.aging_period_days} days.`),
+    h('div', { class: 'table-wrap' }, h('table', { class: 'data', id: 'gyro-history-table' },
+      h('thead', {}, h('tr', {}, ['Coefficient', 'Unit', 'Points', 'Mean', 'Run-to-run τ (95 %)', 'Test', 'Slope / 30 d', 'Alarms'].map((c) => h('th', { scope: 'col' }, c)))),
+      h('tbody', {}, rows.map((cells) => h('tr', {}, cells.map((c) => h('td', {}, c))))))));
 }
