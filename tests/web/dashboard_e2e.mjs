@@ -308,6 +308,10 @@ async function main() {
     check(rows.length === 2, `gyro campaigns table: ${rows.length} rows, expected 2`);
     check(rows[0].includes(`#${complete.id}`) && rows[1].includes(`#${earlier.id}`), `campaign rows (newest first): ${JSON.stringify(rows)}`);
     check(rows.every((r) => /pass|marginal|fail/i.test(r)), `campaign rows lack verdicts: ${JSON.stringify(rows)}`);
+    // the history card: one row per coefficient of GET …/history
+    await page.locator('#gyro-history-table tbody tr').first().waitFor({ timeout: 10000 });
+    const hist = await page.locator('#gyro-history-table tbody tr').allInnerTexts();
+    check(hist.length === 9 && hist[0].startsWith('a0_deg_per_h'), `gyro history table: ${JSON.stringify(hist)}`);
     await shot('gyro.png');
   });
   await step("a serial with '/' has a working gyro page (percent-encoded in the route)", async () => {
