@@ -10,6 +10,8 @@
 #include <filesystem>
 #include <memory>
 
+#include "storage/sqlite.h"
+
 namespace servodrift::server {
 namespace {
 
@@ -18,16 +20,17 @@ struct DbCloser {
 };
 using DbPtr = std::unique_ptr<sqlite3, DbCloser>;
 
-core::Error SqliteError(sqlite3* db, int rc, const std::string& what) {
-  return {"sqlite_" + std::to_string(rc & 0xff),
-          what + ": " + (db != nullptr ? sqlite3_errmsg(db) : sqlite3_errstr(rc))};
+// The one SQLite error mapping (storage/sqlite.h SqliteError: "sqlite_cantopen",
+// "sqlite_busy", ...), with the connection's message when there is one.
+core::Error BackupError(sqlite3* db, int rc, const std::string& what) {
+  return SqliteError(rc, what + ": " + (db != nullptr ? sqlite3_errmsg(db) : sqlite3_errstr(rc)));
 }
 
 core::Result<DbPtr> Open(const std::string& path, int flags) {
   sqlite3* raw = nullptr;
   const int rc = sqlite3_open_v2(path.c_str(), &raw, flags, nullptr);
   DbPtr db(raw);
-  if (rc != SQLITE_OK) return SqliteError(raw, rc, "cannot open " + path);
+  if (rc != SQLITE_OK) return BackupError(raw, rc, "cannot open " + path);
   sqlite3_busy_timeout(raw, 10'000);
   return db;
 }
@@ -56,7 +59,7 @@ core::Result<BackupStats> BackupDatabase(const std::string& source_path,
     if (!dst) return dst.error();
     sqlite3_backup* b = sqlite3_backup_init(dst->get(), "main", src->get(), "main");
     if (b == nullptr) {
-      return SqliteError(dst->get(), sqlite3_errcode(dst->get()), "backup of " + source_path);
+      return BackupError(dst->get(), sqlite3_errcode(dst->get()), "backup of " + source_path);
     }
     int rc = SQLITE_OK;
     // One step copies every page in one read transaction (one snapshot);
@@ -70,7 +73,7 @@ core::Result<BackupStats> BackupDatabase(const std::string& source_path,
     sqlite3_backup_finish(b);
     if (rc != SQLITE_DONE) {
       std::filesystem::remove(tmp, ec);
-      return SqliteError(nullptr, rc, "backup of " + source_path);
+      return BackupError(nullptr, rc, "backup of " + source_path);
     }
     // The copy keeps the source's journal mode (WAL); make it one file.
     sqlite3_exec(dst->get(), "PRAGMA journal_mode=DELETE", nullptr, nullptr, nullptr);

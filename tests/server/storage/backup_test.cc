@@ -2,6 +2,8 @@
 // (issue 5 §4): the copy is a consistent, checked snapshot; restored in place
 // of the database, the server resumes from it and the stream completes, so
 // the stored record equals the source exactly.
+#include "storage/backup.h"
+
 #include <gtest/gtest.h>
 #include <signal.h>
 
@@ -10,8 +12,10 @@
 #include <memory>
 #include <string>
 
+#include "storage/sqlite.h"
 #include "storage/store.h"
 #include "support/live_service.h"
+#include "support/temp_dir.h"
 
 namespace servodrift::test_support {
 namespace {
@@ -80,6 +84,30 @@ TEST_F(BackupTest, BackupWhileIngestingThenRestoreAndResume) {
   Process missing({SERVODRIFT_BINARY, "backup", "--db", Path("nope.db"), Path("x.db")},
                   Path("missing.out"), Path("missing.err"));
   EXPECT_EQ(missing.Wait(30s), 2);
+}
+
+// A failing backup names SQLite's result code the way every other SQLite
+// failure does (storage/sqlite.h SqliteError), not by its number.
+TEST(BackupErrors, MissingSourceIsNamedCantopen) {
+  TempDir dir("backup-errors-");
+  auto r = server::BackupDatabase(dir.file("nope.db"), dir.file("copy.db"));
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.error().code, "sqlite_cantopen") << r.error().message;
+  EXPECT_NE(r.error().message.find("nope.db"), std::string::npos) << r.error().message;
+  EXPECT_TRUE(server::IsStorageFailure(r.error()));
+  EXPECT_FALSE(std::filesystem::exists(dir.file("copy.db")));
+}
+
+TEST(BackupErrors, UnwritableDestinationIsNamedCantopen) {
+  TempDir dir("backup-errors-");
+  {
+    auto db = server::Database::Open(dir.file("src.db"));
+    ASSERT_TRUE(db.ok()) << db.error().message;
+    ASSERT_TRUE(db.value().Exec("CREATE TABLE t(x); INSERT INTO t VALUES (1);").ok());
+  }
+  auto r = server::BackupDatabase(dir.file("src.db"), dir.file("no/such/dir/copy.db"));
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.error().code, "sqlite_cantopen") << r.error().message;
 }
 
 }  // namespace

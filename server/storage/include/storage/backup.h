@@ -26,7 +26,8 @@ struct BackupStats {
   double seconds = 0;
 };
 
-// Errors: "sqlite_*" (cannot open the source, or the copy failed),
+// Errors: "sqlite_<name>" by storage/sqlite.h SqliteError ("sqlite_cantopen":
+// cannot open the source or DEST.tmp; "sqlite_busy", ...: the copy failed),
 // "backup_check_failed" (quick_check of the copy did not answer "ok"), "io"
 // (cannot write or rename DEST).
 core::Result<BackupStats> BackupDatabase(const std::string& source_path,
