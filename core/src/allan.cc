@@ -523,13 +523,15 @@ std::optional<int> Lag1NoiseId(const std::vector<double>& rate, std::size_t m) {
 
 Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, double tau0_s) {
   if (!(tau0_s > 0.0) || !std::isfinite(tau0_s)) {
-    return Error{"bad_interval", "Allan deviation: sample interval tau0 must be > 0 s, got " +
-                                     std::to_string(tau0_s)};
+    return Error{
+        ErrorCode::kBadInterval,
+        "Allan deviation: sample interval tau0 must be > 0 s, got " + std::to_string(tau0_s)};
   }
   const std::size_t n = rate_deg_per_h.size();
   if (n < kMinSamples) {
-    return Error{"too_short", "Allan deviation needs at least " + std::to_string(kMinSamples) +
-                                  " rate samples, got " + std::to_string(n)};
+    return Error{ErrorCode::kTooShort, "Allan deviation needs at least " +
+                                           std::to_string(kMinSamples) + " rate samples, got " +
+                                           std::to_string(n)};
   }
 
   // Mean of the valid samples. Removing it changes no difference B − A below
@@ -614,9 +616,9 @@ Result<AllanResult> OverlappingAllan(const std::vector<double>& rate_deg_per_h, 
     out.points.push_back(p);
   }
   if (out.points.empty()) {
-    return Error{"too_short", "Allan deviation: no averaging time has " +
-                                  std::to_string(kMinClusters) +
-                                  " gap-free clusters (record too short or too gapped)"};
+    return Error{ErrorCode::kTooShort, "Allan deviation: no averaging time has " +
+                                           std::to_string(kMinClusters) +
+                                           " gap-free clusters (record too short or too gapped)"};
   }
   std::vector<AllanPoint>& pts = out.points;
   const std::size_t np = pts.size();

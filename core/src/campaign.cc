@@ -196,7 +196,7 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   // 5. Evaluation: the verdict's statistic without glitches (and with the
   //    fit window's shifts removed); the raw one beside it.
   if (r.eval_window.samples == 0) {
-    return Error{"empty_window", "the evaluation window holds no sample"};
+    return Error{ErrorCode::kEmptyWindow, "the evaluation window holds no sample"};
   }
   const bool altered = !r.robust.glitches.glitches.empty() || !r.robust.shifts_fit.empty();
   const WindowInfo work_eval = DescribeWindow(work, fit_to, eval_to, work_nominal);
@@ -364,10 +364,10 @@ void Conclude(const CampaignOptions& options, double start, CampaignResult* r) {
 
 Result<CampaignResult> RunCampaign(const Series& record, const CampaignOptions& options) {
   if (Result<bool> v = ValidateSeries(record); !v) return v.error();
-  if (record.empty()) return Error{"empty_input", "the record holds no samples"};
+  if (record.empty()) return Error{ErrorCode::kEmptyInput, "the record holds no samples"};
   const Plan& plan = options.plan;
   if (!(plan.warmup_h >= 0) || !(plan.fit_h > 0) || !(plan.eval_h > 0)) {
-    return Error{"bad_plan", "warm-up must be ≥ 0 h and fit and evaluation windows > 0 h"};
+    return Error{ErrorCode::kBadPlan, "warm-up must be ≥ 0 h and fit and evaluation windows > 0 h"};
   }
   const double start = record.t_s.front();
   Result<CampaignResult> r = RunOnce(record, options, plan.warmup_h);
@@ -395,7 +395,7 @@ Result<CampaignResult> RunCampaign(const Series& record, const CampaignOptions& 
       Result<CampaignResult> again = RunOnce(record, options, h);
       if (!again) {
         auto_note = "warm-up \"auto\": a fit window from " + Format("%.3g h", h) + " failed (" +
-                    again.error().code + "); the fit window starts at " +
+                    std::string(again.error().name()) + "); the fit window starts at " +
                     Format("%.3g h", rb.warmup_used_h);
         break;
       }

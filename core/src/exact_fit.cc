@@ -260,12 +260,12 @@ Result<ExactFit> FitExact(const Series& window, const ExactState& start,
                           const ExactFitOptions& options) {
   if (!(options.bin_s > 0) || !(options.step_s > 0) || !std::isfinite(options.bin_s) ||
       !std::isfinite(options.step_s)) {
-    return Error{"bad_option", "exact fit: bin and step must be > 0"};
+    return Error{ErrorCode::kBadOption, "exact fit: bin and step must be > 0"};
   }
   const double t0 = start.t0_unix_s;
   const std::vector<Bin> bins = BinMeans(window, t0, options.bin_s);
   if (bins.size() < kMinBins) {
-    return Error{"window_too_short", "exact fit: fewer than 9 non-empty bins"};
+    return Error{ErrorCode::kWindowTooShort, "exact fit: fewer than 9 non-empty bins"};
   }
   const std::size_t steps = StepsFor(bins.back().t, options.step_s);
 
@@ -275,7 +275,8 @@ Result<ExactFit> FitExact(const Series& window, const ExactState& start,
   // a step is accepted when it lowers the cost, λ then shrinks, else grows.
   ParamVec p = ToParams(start);
   Trajectory tr(p, options.step_s, steps, true);
-  if (!tr.finite()) return Error{"degenerate", "exact fit: non-finite trajectory at the start"};
+  if (!tr.finite())
+    return Error{ErrorCode::kDegenerate, "exact fit: non-finite trajectory at the start"};
   Normal ne = Accumulate(tr, bins, true);
   double lambda = kLambda0;
   ExactFit fit;
@@ -290,9 +291,9 @@ Result<ExactFit> FitExact(const Series& window, const ExactState& start,
     a.diagonal().array() += lambda;
     const Eigen::LDLT<ParamMat> ldlt(a);
     if (ldlt.info() != Eigen::Success)
-      return Error{"degenerate", "exact fit: singular normal matrix"};
+      return Error{ErrorCode::kDegenerate, "exact fit: singular normal matrix"};
     const ParamVec step = ldlt.solve(ne.g.cwiseQuotient(d)).cwiseQuotient(d);
-    if (!step.allFinite()) return Error{"degenerate", "exact fit: non-finite step"};
+    if (!step.allFinite()) return Error{ErrorCode::kDegenerate, "exact fit: non-finite step"};
     // rms change of the fitted curve over the bins: √(δᵀHδ / Σn), arcsec.
     const double moved = std::sqrt(std::max(0.0, step.dot(ne.h * step)) / ne.weight);
     const ParamVec trial = p + step;

@@ -27,7 +27,7 @@ const char* CoordinatesName(Coordinates c) { return c == Coordinates::kAngles ? 
 Result<Method> ParseMethod(const std::string& name) {
   if (name == "refined") return Method::kRefined;
   if (name == "paper") return Method::kPaper;
-  return Error{"bad_method", "unknown method '" + name + "' (expected refined or paper)"};
+  return Error{ErrorCode::kBadMethod, "unknown method '" + name + "' (expected refined or paper)"};
 }
 
 namespace {
@@ -95,14 +95,15 @@ Result<Data> Prepare(const Series& s, double t0_unix_s) {
   const std::size_t n = s.size();
   const double span_s = n > 0 ? s.t_s.back() - s.t_s.front() : 0;
   if (n < kMinSamples || span_s < kMinSpanS) {
-    return Error{"window_too_short", "fit window holds " + std::to_string(n) + " samples over " +
-                                         std::to_string(span_s / kSecondsPerHour) +
-                                         " h; at least 20 samples over 6 h are needed"};
+    return Error{ErrorCode::kWindowTooShort, "fit window holds " + std::to_string(n) +
+                                                 " samples over " +
+                                                 std::to_string(span_s / kSecondsPerHour) +
+                                                 " h; at least 20 samples over 6 h are needed"};
   }
   if (span_s / double(n - 1) > kMaxMeanIntervalS) {
-    return Error{"window_too_sparse", "fit window averages one sample per " +
-                                          std::to_string(span_s / double(n - 1)) +
-                                          " s; at least one per 600 s is needed"};
+    return Error{ErrorCode::kWindowTooSparse, "fit window averages one sample per " +
+                                                  std::to_string(span_s / double(n - 1)) +
+                                                  " s; at least one per 600 s is needed"};
   }
   Data d;
   d.u.resize(n);
@@ -497,7 +498,7 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
     }
   }
   if (!std::isfinite(start_cost)) {
-    return Error{"no_convergence", "no starting frequency led to a finite fit"};
+    return Error{ErrorCode::kNoConvergence, "no starting frequency led to a finite fit"};
   }
   const Data cone = coords == Coordinates::kCone ? ToCone(raw) : Data{};
   const Data& d = coords == Coordinates::kAngles ? raw : cone;
@@ -508,8 +509,8 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
   Solution s = LevenbergMarquardt(d, start.solution.p, opt.max_iterations);
   const Params& p = s.p;
   if (!s.converged || !p.Pack().allFinite() || !(p.omega > 0)) {
-    return Error{"no_convergence", "the nonlinear fit did not converge in " +
-                                       std::to_string(s.iterations) + " iterations"};
+    return Error{ErrorCode::kNoConvergence, "the nonlinear fit did not converge in " +
+                                                std::to_string(s.iterations) + " iterations"};
   }
   // Residuals and Jacobian rows at the optimum, binned per axis for the
   // noise model and the covariance (core/METHOD.md §4).
@@ -548,7 +549,7 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
                 internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega);
   }
   const Eigen::MatrixXd cov = Sandwich(h, score_cov);
-  if (!cov.allFinite()) return Error{"degenerate", "the model's Jacobian is singular"};
+  if (!cov.allFinite()) return Error{ErrorCode::kDegenerate, "the model's Jacobian is singular"};
 
   ModelFit f;
   f.method = Method::kRefined;
@@ -798,7 +799,7 @@ Result<ModelFit> FitModel(const Series& window, double t0_unix_s, const FitOptio
   Result<ModelFit> f = options.method == Method::kPaper ? FitPaper(*d, t0_unix_s)
                                                         : FitRefined(*d, t0_unix_s, options);
   if (f && !AllFinite(*f)) {
-    return Error{"degenerate",
+    return Error{ErrorCode::kDegenerate,
                  "the fit produced non-finite values (no oscillation in the window?)"};
   }
   return f;
@@ -875,7 +876,7 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
   }
   const Eigen::LDLT<Eigen::Matrix4d> ldlt(ata);
   if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 1e-14 * ata.trace())) {
-    return Error{"degenerate", "drift regressors are collinear (no cone motion?)"};
+    return Error{ErrorCode::kDegenerate, "drift regressors are collinear (no cone motion?)"};
   }
   Eigen::Matrix<double, 4, 2> coef = ldlt.solve(aty);
   // The residuals' noise per equation (core/METHOD.md §3, §4): the x

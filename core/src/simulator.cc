@@ -40,7 +40,7 @@ std::mt19937_64 Stream(std::uint64_t seed, StreamId id) {
   return std::mt19937_64(SplitMix64(SplitMix64(seed) ^ SplitMix64(id)));
 }
 
-Error BadOption(const std::string& message) { return Error{"bad_option", message}; }
+Error BadOption(const std::string& message) { return Error{ErrorCode::kBadOption, message}; }
 
 bool Finite(double v) { return std::isfinite(v); }
 

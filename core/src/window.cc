@@ -12,17 +12,19 @@ namespace servodrift::core {
 Result<bool> ValidateSeries(const Series& s) {
   const std::size_t n = s.t_s.size();
   if (s.theta_x_deg.size() != n || s.theta_y_deg.size() != n) {
-    return Error{"length_mismatch", "series columns differ in length: t " + std::to_string(n) +
-                                        ", theta_x " + std::to_string(s.theta_x_deg.size()) +
-                                        ", theta_y " + std::to_string(s.theta_y_deg.size())};
+    return Error{ErrorCode::kLengthMismatch,
+                 "series columns differ in length: t " + std::to_string(n) + ", theta_x " +
+                     std::to_string(s.theta_x_deg.size()) + ", theta_y " +
+                     std::to_string(s.theta_y_deg.size())};
   }
   for (std::size_t i = 0; i < n; ++i) {
     if (!std::isfinite(s.t_s[i]) || !std::isfinite(s.theta_x_deg[i]) ||
         !std::isfinite(s.theta_y_deg[i])) {
-      return Error{"non_finite", "non-finite value at sample " + std::to_string(i)};
+      return Error{ErrorCode::kNonFinite, "non-finite value at sample " + std::to_string(i)};
     }
     if (i > 0 && !(s.t_s[i] > s.t_s[i - 1])) {
-      return Error{"unsorted", "time not strictly increasing at sample " + std::to_string(i)};
+      return Error{ErrorCode::kUnsorted,
+                   "time not strictly increasing at sample " + std::to_string(i)};
     }
   }
   return true;

@@ -48,20 +48,24 @@ constexpr double kWindowTolS = 1e-6;  // eval.from must meet fit.to within 1 µs
 
 json ParseOrEmpty(const std::string& text) { return ParseOr(text, json::object()); }
 
-Response BadRequest(const std::string& code, const std::string& message) {
-  return Response::Error(400, code, message);
+// A 400 answer: `code` is one HttpStatusForError maps to 400.
+Response BadRequest(core::ErrorCode code, const std::string& message) {
+  return Response::Error(code, message);
 }
 
 Response QueueFull() {
-  Response r = Response::Error(503, "queue_full", "the ingest queue is full; retry shortly");
+  Response r =
+      Response::Error(core::ErrorCode::kQueueFull, "the ingest queue is full; retry shortly");
   r.headers.emplace_back("Retry-After", "1");
   return r;
 }
 
 core::Result<json> ParseJsonObject(const std::string& body) {
   json j = json::parse(body, nullptr, false);
-  if (j.is_discarded()) return core::Error{"bad_json", "request body is not valid JSON"};
-  if (!j.is_object()) return core::Error{"bad_json", "request body must be a JSON object"};
+  if (j.is_discarded())
+    return core::Error{core::ErrorCode::kBadJson, "request body is not valid JSON"};
+  if (!j.is_object())
+    return core::Error{core::ErrorCode::kBadJson, "request body must be a JSON object"};
   return j;
 }
 
@@ -84,7 +88,7 @@ core::Result<std::optional<double>> QueryDouble(const Request& req, const char* 
   auto v = req.Query(name);
   if (!v || v->empty()) return std::optional<double>();
   auto d = ParseDouble(*v);
-  if (!d) return core::Error{"bad_param", std::string(name) + ": expected a number"};
+  if (!d) return core::Error{core::ErrorCode::kBadParam, std::string(name) + ": expected a number"};
   return std::optional<double>(*d);
 }
 
@@ -92,7 +96,8 @@ core::Result<std::optional<std::int64_t>> QueryInt(const Request& req, const cha
   auto v = req.Query(name);
   if (!v || v->empty()) return std::optional<std::int64_t>();
   auto d = ParseInt(*v);
-  if (!d) return core::Error{"bad_param", std::string(name) + ": expected an integer"};
+  if (!d)
+    return core::Error{core::ErrorCode::kBadParam, std::string(name) + ": expected an integer"};
   return std::optional<std::int64_t>(*d);
 }
 
@@ -288,11 +293,12 @@ struct Api::Impl {
         [result, reply, then = std::move(then)](const Status& commit) mutable {
           try {
             if (!commit) return reply(Response::FromError(commit.error()));
-            if (!*result) return reply(Response::Error(500, "internal", "write did not run"));
+            if (!*result)
+              return reply(Response::Error(core::ErrorCode::kInternal, "write did not run"));
             then(std::move(**result), reply);
           } catch (const std::exception& e) {
             spdlog::error("api: completion failed: {}", e.what());
-            reply(Response::Error(500, "internal", "internal error"));
+            reply(Response::Error(core::ErrorCode::kInternal, "internal error"));
           }
         },
         samples);
@@ -395,16 +401,16 @@ struct Api::Impl {
     if (const StorageHealth h = writer->health(); h.degraded) {
       // The kind only: SQLite's message (logged) may quote SQL.
       Response r =
-          Response::Error(503, "not_ready",
+          Response::Error(core::ErrorCode::kNotReady,
                           "storage failing (" + h.kind + ") since " + UtcIso8601(h.since_s) +
                               "; writes are refused or retried, nothing is acked");
       r.headers.emplace_back("Retry-After", "5");
       return reply(std::move(r));
     }
     auto v = readers.With([](StoreReader& r) { return r.SchemaVersion(); });
-    if (!v) return reply(Response::Error(503, "not_ready", v.error().message));
+    if (!v) return reply(Response::Error(core::ErrorCode::kNotReady, v.error().message));
     if (*v != LatestSchemaVersion()) {
-      return reply(Response::Error(503, "not_ready",
+      return reply(Response::Error(core::ErrorCode::kNotReady,
                                    "schema version " + std::to_string(*v) + ", expected " +
                                        std::to_string(LatestSchemaVersion())));
     }
@@ -424,10 +430,11 @@ struct Api::Impl {
     if (!body) return reply(Response::FromError(body.error()));
     const json& b = *body;
     if (!b.contains("name") || !b["name"].is_string()) {
-      return reply(BadRequest("invalid_argument", "name: expected a string"));
+      return reply(BadRequest(core::ErrorCode::kInvalidArgument, "name: expected a string"));
     }
     if (!b.contains("latitude_deg") || !b["latitude_deg"].is_number()) {
-      return reply(BadRequest("invalid_argument", "latitude_deg: expected a number"));
+      return reply(
+          BadRequest(core::ErrorCode::kInvalidArgument, "latitude_deg: expected a number"));
     }
     std::string name = b["name"].get<std::string>();
     const double lat = b["latitude_deg"].get<double>();
@@ -446,7 +453,7 @@ struct Api::Impl {
   // go on until they close, since a token is checked only at the hello.
   void RotateTableToken(Request&, const PathParams& p, Reply reply) {
     auto it = p.find("name");
-    if (it == p.end()) return reply(Response::Error(404, "not_found", "no such table"));
+    if (it == p.end()) return reply(Response::Error(core::ErrorCode::kNotFound, "no such table"));
     std::string name = it->second;
     SubmitWrite<std::string>(
         reply, 0, [name](Store& s) { return s.RotateTableToken(name); },
@@ -475,42 +482,48 @@ struct Api::Impl {
     const json& b = *body;
     RunSpec spec;
     if (!b.contains("gyro") || !b["gyro"].is_string() || b["gyro"].get<std::string>().empty()) {
-      return reply(BadRequest("invalid_argument", "gyro: expected a serial number (string)"));
+      return reply(
+          BadRequest(core::ErrorCode::kInvalidArgument, "gyro: expected a serial number (string)"));
     }
     if (!b.contains("table") || !b["table"].is_string()) {
-      return reply(BadRequest("invalid_argument", "table: expected a table name (string)"));
+      return reply(
+          BadRequest(core::ErrorCode::kInvalidArgument, "table: expected a table name (string)"));
     }
     spec.gyro_serial = b["gyro"].get<std::string>();
     spec.table_name = b["table"].get<std::string>();
     if (b.contains("gyro_model")) {
       if (!b["gyro_model"].is_string()) {
-        return reply(BadRequest("invalid_argument", "gyro_model: expected a string"));
+        return reply(
+            BadRequest(core::ErrorCode::kInvalidArgument, "gyro_model: expected a string"));
       }
       spec.gyro_model = b["gyro_model"].get<std::string>();
     }
     if (b.contains("plan")) {
       const json& p = b["plan"];
-      if (!p.is_object()) return reply(BadRequest("invalid_argument", "plan: expected an object"));
+      if (!p.is_object())
+        return reply(BadRequest(core::ErrorCode::kInvalidArgument, "plan: expected an object"));
       for (auto [key, dst] : {std::pair<const char*, double*>{"warmup_h", &spec.plan.warmup_h},
                               {"fit_h", &spec.plan.fit_h},
                               {"eval_h", &spec.plan.eval_h}}) {
         if (!p.contains(key)) continue;
         if (!p[key].is_number() || !(p[key].get<double>() >= 0)) {
-          return reply(
-              BadRequest("invalid_argument", std::string("plan.") + key + ": expected hours ≥ 0"));
+          return reply(BadRequest(core::ErrorCode::kInvalidArgument,
+                                  std::string("plan.") + key + ": expected hours ≥ 0"));
         }
         *dst = p[key].get<double>();
       }
       if (p.contains("min_coverage")) {
         const json& c = p["min_coverage"];
         if (!c.is_number() || !(c.get<double>() >= 0 && c.get<double>() <= 1)) {
-          return reply(BadRequest("invalid_argument", "plan.min_coverage: expected 0 … 1"));
+          return reply(
+              BadRequest(core::ErrorCode::kInvalidArgument, "plan.min_coverage: expected 0 … 1"));
         }
         spec.plan.min_coverage = c.get<double>();
       }
       if (p.contains("rolling")) {
         if (!p["rolling"].is_boolean()) {
-          return reply(BadRequest("invalid_argument", "plan.rolling: expected true or false"));
+          return reply(BadRequest(core::ErrorCode::kInvalidArgument,
+                                  "plan.rolling: expected true or false"));
         }
         spec.plan.rolling = p["rolling"].get<bool>();
       }
@@ -518,7 +531,8 @@ struct Api::Impl {
         const std::string& k = it.key();
         if (k != "warmup_h" && k != "fit_h" && k != "eval_h" && k != "min_coverage" &&
             k != "rolling") {
-          return reply(BadRequest("invalid_argument", "plan: unknown key '" + k + "'"));
+          return reply(
+              BadRequest(core::ErrorCode::kInvalidArgument, "plan: unknown key '" + k + "'"));
         }
       }
     }
@@ -529,7 +543,7 @@ struct Api::Impl {
     }
     if (b.contains("metadata")) {
       if (!b["metadata"].is_object()) {
-        return reply(BadRequest("invalid_argument", "metadata: expected an object"));
+        return reply(BadRequest(core::ErrorCode::kInvalidArgument, "metadata: expected an object"));
       }
       spec.metadata_json = b["metadata"].dump();
     }
@@ -548,7 +562,8 @@ struct Api::Impl {
     if (auto s = req.Query("status"); s && !s->empty()) {
       f.status = ParseRunStatus(*s);
       if (!f.status) {
-        return reply(BadRequest("bad_param", "status: expected active, finished or aborted"));
+        return reply(
+            BadRequest(core::ErrorCode::kBadParam, "status: expected active, finished or aborted"));
       }
     }
     auto limit = QueryInt(req, "limit");
@@ -589,7 +604,7 @@ struct Api::Impl {
   // kRunCacheTtl (the schedule's ETA moves with wall time).
   void GetRun(Request&, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     auto body = RunBody(*id);
     if (!body) return reply(Response::FromError(body.error()));
     reply(Response::Text(200, std::move(body).value(), "application/json"));
@@ -639,7 +654,7 @@ struct Api::Impl {
   // commit happened), so an idle stream costs one atomic load per poll.
   void LiveRun(Request& req, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     auto after = QueryDouble(req, "after");
     if (!after) return reply(Response::FromError(after.error()));
     auto n = MaxPoints(req);
@@ -647,13 +662,15 @@ struct Api::Impl {
     std::optional<double> start = *after;
     if (const std::string_view last_id = req.Header("last-event-id"); !last_id.empty()) {
       start = ParseDouble(last_id);
-      if (!start) return reply(BadRequest("bad_param", "Last-Event-ID: expected a time"));
+      if (!start)
+        return reply(BadRequest(core::ErrorCode::kBadParam, "Last-Event-ID: expected a time"));
     }
     // Unix seconds a sample can have (the store keys t in microseconds, so a
     // wild value must not reach the key conversion).
     constexpr double kMaxAbsT = 1e11;
     if (start && std::fabs(*start) > kMaxAbsT) {
-      return reply(BadRequest("bad_param", "after / Last-Event-ID: not a plausible time"));
+      return reply(
+          BadRequest(core::ErrorCode::kBadParam, "after / Last-Event-ID: not a plausible time"));
     }
     const std::int64_t run_id = *id;
     auto run = readers.With([&](StoreReader& r) { return r.GetRun(run_id); });
@@ -722,7 +739,7 @@ struct Api::Impl {
 
   void FinishRun(Request& req, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     RunStatus status = RunStatus::kFinished;
     if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
       auto body = ParseJsonObject(req.body);
@@ -731,7 +748,8 @@ struct Api::Impl {
         const json& s = (*body)["status"];
         auto parsed = s.is_string() ? ParseRunStatus(s.get<std::string>()) : std::nullopt;
         if (!parsed || *parsed == RunStatus::kActive) {
-          return reply(BadRequest("invalid_argument", "status: expected finished or aborted"));
+          return reply(BadRequest(core::ErrorCode::kInvalidArgument,
+                                  "status: expected finished or aborted"));
         }
         status = *parsed;
       }
@@ -748,7 +766,7 @@ struct Api::Impl {
 
   void PostSamples(Request& req, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     const std::string media = MediaType(req.Header("content-type"));
     ParsedBody parsed;
     if (media.empty() || media == "text/csv" || media == "text/plain") {
@@ -757,7 +775,7 @@ struct Api::Impl {
                media == "application/jsonl") {
       parsed = ParseNdjsonBody(req.body);
     } else {
-      return reply(Response::Error(415, "unsupported_media_type",
+      return reply(Response::Error(core::ErrorCode::kUnsupportedMediaType,
                                    "expected text/csv or application/x-ndjson, got " + media));
     }
     req.body.clear();
@@ -807,13 +825,13 @@ struct Api::Impl {
   // follow; the list is exact up to complete_through (= last_t otherwise).
   void GetGaps(Request& req, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     auto max_gaps = QueryInt(req, "max_gaps");
     if (!max_gaps) return reply(Response::FromError(max_gaps.error()));
     std::int64_t cap = 1000;
     if (*max_gaps) {
       if (**max_gaps < 0 || **max_gaps > 100000) {
-        return reply(BadRequest("bad_param", "max_gaps: expected 0..100000"));
+        return reply(BadRequest(core::ErrorCode::kBadParam, "max_gaps: expected 0..100000"));
       }
       cap = **max_gaps;
     }
@@ -844,7 +862,7 @@ struct Api::Impl {
 
   void GetSamples(Request& req, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     auto from = QueryDouble(req, "from");
     auto to = QueryDouble(req, "to");
     auto max_points = QueryInt(req, "max_points");
@@ -859,10 +877,12 @@ struct Api::Impl {
     if (!run) return reply(Response::FromError(run.error()));
     const std::string format = req.Query("format").value_or("json");
     if (format == "csv") return reply(CsvStream(run_id, range));
-    if (format != "json") return reply(BadRequest("bad_param", "format: expected json or csv"));
+    if (format != "json")
+      return reply(BadRequest(core::ErrorCode::kBadParam, "format: expected json or csv"));
     int n = options.default_max_points;
     if (*max_points) {
-      if (**max_points < 2) return reply(BadRequest("bad_param", "max_points: expected ≥ 2"));
+      if (**max_points < 2)
+        return reply(BadRequest(core::ErrorCode::kBadParam, "max_points: expected ≥ 2"));
       n = static_cast<int>(std::min<std::int64_t>(**max_points, options.max_max_points));
     }
     auto d = readers.With([&](StoreReader& r) { return r.Decimated(run_id, range, n); });
@@ -915,7 +935,7 @@ struct Api::Impl {
 
   void PostFit(Request& req, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     json b = json::object();
     if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
       auto body = ParseJsonObject(req.body);
@@ -924,7 +944,8 @@ struct Api::Impl {
     }
     core::Method method = core::Method::kRefined;
     if (b.contains("method")) {
-      if (!b["method"].is_string()) return reply(BadRequest("bad_method", "method: a string"));
+      if (!b["method"].is_string())
+        return reply(BadRequest(core::ErrorCode::kBadMethod, "method: a string"));
       auto m = core::ParseMethod(b["method"].get<std::string>());
       if (!m) return reply(Response::FromError(m.error()));
       method = *m;
@@ -945,11 +966,12 @@ struct Api::Impl {
       return std::nullopt;
     };
     Window fit, eval;
-    if (auto e = window("fit", fit)) return reply(BadRequest("bad_window", *e));
-    if (auto e = window("eval", eval)) return reply(BadRequest("bad_window", *e));
+    if (auto e = window("fit", fit)) return reply(BadRequest(core::ErrorCode::kBadWindow, *e));
+    if (auto e = window("eval", eval)) return reply(BadRequest(core::ErrorCode::kBadWindow, *e));
     if (pending_fits.fetch_add(1) >= options.max_pending_fits || stopping.load()) {
       pending_fits.fetch_sub(1);
-      Response r = Response::Error(503, "busy", "too many fits in progress; retry later");
+      Response r =
+          Response::Error(core::ErrorCode::kBusy, "too many fits in progress; retry later");
       r.headers.emplace_back("Retry-After", "5");
       return reply(std::move(r));
     }
@@ -963,7 +985,7 @@ struct Api::Impl {
         RunFit(run_id, method, fit.from, fit.to, eval.from, eval.to, reply);
       } catch (const std::exception& e) {
         spdlog::error("api: fit of run {} failed: {}", run_id, e.what());
-        reply(Response::Error(500, "internal", "internal error"));
+        reply(Response::Error(core::ErrorCode::kInternal, "internal error"));
       }
     });
   }
@@ -986,26 +1008,27 @@ struct Api::Impl {
     if (!loaded) return reply(Response::FromError(loaded.error()));
     const RunInfo* run = &loaded->run;
     if (!run->first_t) {
-      return reply(Response::Error(422, "empty_window", "the run has no samples yet"));
+      return reply(Response::Error(core::ErrorCode::kEmptyWindow, "the run has no samples yet"));
     }
     const TestPlan& plan = run->plan;
     const double from = fit_from.value_or(*run->first_t + plan.warmup_h * kSecondsPerHour);
     const double to = fit_to.value_or(from + plan.fit_h * kSecondsPerHour);
     if (eval_from && std::abs(*eval_from - to) > kWindowTolS) {
-      return reply(BadRequest("bad_window",
+      return reply(BadRequest(core::ErrorCode::kBadWindow,
                               "eval.from must equal fit.to (the evaluation window follows the "
                               "fit window)"));
     }
     const double until = eval_to.value_or(to + plan.eval_h * kSecondsPerHour);
     if (!(to > from) || !(until > to)) {
-      return reply(BadRequest("bad_window", "windows must satisfy fit.from < fit.to < eval.to"));
+      return reply(BadRequest(core::ErrorCode::kBadWindow,
+                              "windows must satisfy fit.from < fit.to < eval.to"));
     }
     auto series = readers.With([&](StoreReader& r) {
       return r.LoadSeries(run_id, TimeRange{from, until});
     });
     if (!series) return reply(Response::FromError(series.error()));
     if (series->empty() || !(series->t_s.front() < to)) {
-      return reply(Response::Error(422, "empty_window", "no samples in the fit window"));
+      return reply(Response::Error(core::ErrorCode::kEmptyWindow, "no samples in the fit window"));
     }
     // The limits: the run's own, else its gyro model's profile, else the
     // defaults (issue 4 §1) — the same as a scheduled fit of the window.
@@ -1043,7 +1066,7 @@ struct Api::Impl {
 
   void ListFits(Request&, const PathParams& p, Reply reply) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     auto fits = readers.With([&](StoreReader& r) -> core::Result<std::vector<FitRecord>> {
       auto run = r.GetRun(*id);
       if (!run) return run.error();
@@ -1057,7 +1080,7 @@ struct Api::Impl {
 
   core::Result<FitRecord> LoadFit(const PathParams& p) {
     auto id = Id(p, "fid");
-    if (!id) return core::Error{"not_found", "no such fit"};
+    if (!id) return core::Error{core::ErrorCode::kNotFound, "no such fit"};
     return readers.With([&](StoreReader& r) { return r.GetFit(*id); });
   }
 
@@ -1078,7 +1101,8 @@ struct Api::Impl {
     auto max_points = QueryInt(req, "max_points");
     if (!max_points) return max_points.error();
     if (!*max_points) return options.default_max_points;
-    if (**max_points < 2) return core::Error{"bad_param", "max_points: expected ≥ 2"};
+    if (**max_points < 2)
+      return core::Error{core::ErrorCode::kBadParam, "max_points: expected ≥ 2"};
     return static_cast<int>(std::min<std::int64_t>(**max_points, options.max_max_points));
   }
 
@@ -1108,7 +1132,7 @@ struct Api::Impl {
 
   core::Result<json> LoadFitSeries(const PathParams& p) {
     auto id = Id(p, "fid");
-    if (!id) return core::Error{"not_found", "no such fit"};
+    if (!id) return core::Error{core::ErrorCode::kNotFound, "no such fit"};
     auto series = readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
     if (!series) return series.error();
     return ParseOrEmpty(*series);
@@ -1157,11 +1181,12 @@ struct Api::Impl {
   // Body: {"limits": {...}} with core::Limits' keys (ParseLimits).
   void PutProfile(Request& req, const PathParams& p, Reply reply) {
     const std::string model = p.at("model");
-    if (model.empty()) return reply(BadRequest("invalid_argument", "model: expected a name"));
+    if (model.empty())
+      return reply(BadRequest(core::ErrorCode::kInvalidArgument, "model: expected a name"));
     auto body = ParseJsonObject(req.body);
     if (!body) return reply(Response::FromError(body.error()));
     if (!body->contains("limits") || !(*body)["limits"].is_object()) {
-      return reply(BadRequest("invalid_argument", "limits: expected an object"));
+      return reply(BadRequest(core::ErrorCode::kInvalidArgument, "limits: expected an object"));
     }
     auto l = ParseLimits((*body)["limits"]);
     if (!l) return reply(Response::FromError(l.error()));
@@ -1215,8 +1240,8 @@ struct Api::Impl {
   void PostToPool(const Reply& reply, const char* what, F work) {
     if (pending_fits.fetch_add(1) >= options.max_pending_fits || stopping.load()) {
       pending_fits.fetch_sub(1);
-      Response r =
-          Response::Error(503, "busy", "too many fits and reports in progress; retry later");
+      Response r = Response::Error(core::ErrorCode::kBusy,
+                                   "too many fits and reports in progress; retry later");
       r.headers.emplace_back("Retry-After", "5");
       return reply(std::move(r));
     }
@@ -1229,7 +1254,7 @@ struct Api::Impl {
         work();
       } catch (const std::exception& e) {
         spdlog::error("api: {} failed: {}", what, e.what());
-        reply(Response::Error(500, "internal", "internal error"));
+        reply(Response::Error(core::ErrorCode::kInternal, "internal error"));
       }
     });
   }
@@ -1264,11 +1289,13 @@ struct Api::Impl {
     for (auto [key, dst] : {std::pair<const char*, double*>{"since", &since}, {"until", &until}}) {
       if (!b.contains(key) || b[key].is_null()) continue;
       if (!b[key].is_number() || !std::isfinite(b[key].get<double>())) {
-        return reply(BadRequest("bad_param", std::string(key) + ": expected Unix seconds"));
+        return reply(
+            BadRequest(core::ErrorCode::kBadParam, std::string(key) + ": expected Unix seconds"));
       }
       *dst = b[key].get<double>();
     }
-    if (since > until) return reply(BadRequest("bad_param", "since must not be after until"));
+    if (since > until)
+      return reply(BadRequest(core::ErrorCode::kBadParam, "since must not be after until"));
     PostToPool(reply, "report", [this, since, until, now, reply] {
       ReportRequest rq;
       rq.since = since;
@@ -1298,7 +1325,8 @@ struct Api::Impl {
     if (!limit) return reply(Response::FromError(limit.error()));
     constexpr std::int64_t kDefaultLimit = 50, kMaxLimit = 1000;
     const std::int64_t n = limit->value_or(kDefaultLimit);
-    if (n < 1 || n > kMaxLimit) return reply(BadRequest("bad_param", "limit: expected 1..1000"));
+    if (n < 1 || n > kMaxLimit)
+      return reply(BadRequest(core::ErrorCode::kBadParam, "limit: expected 1..1000"));
     auto items =
         readers.With([&](StoreReader& r) { return ListReportSummaries(r, static_cast<int>(n)); });
     if (!items) return reply(Response::FromError(items.error()));
@@ -1323,7 +1351,7 @@ struct Api::Impl {
     const bool html = text.ends_with(kHtml);
     if (html) text.remove_suffix(kHtml.size());
     auto id = ParseInt(text);
-    if (!id) return reply(Response::Error(404, "not_found", "no such report"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such report"));
     auto rec = readers.With([&](StoreReader& r) { return r.GetReport(*id); });
     if (!rec) return reply(Response::FromError(rec.error()));
     if (html) return reply(Response::Text(200, std::move(rec->html), "text/html; charset=utf-8"));
@@ -1333,7 +1361,7 @@ struct Api::Impl {
   // GET /api/v1/runs/{id}/report[.html]: the report JSON itself (kind "run").
   void GetRunReport(const PathParams& p, Reply reply, bool html) {
     auto id = Id(p, "id");
-    if (!id) return reply(Response::Error(404, "not_found", "no such run"));
+    if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
     const std::int64_t run_id = *id;
     PostToPool(reply, "run report", [this, run_id, html, reply] {
       ReportRequest rq;

@@ -41,6 +41,7 @@
 #include "storage/backup.h"
 #include "storage/db_check.h"
 #include "wire/csv.h"
+#include "wire/error_json.h"
 
 namespace servodrift::server {
 namespace {
@@ -165,10 +166,12 @@ void AddFeedOptions(CLI::App* cmd, FeedArgs& a, const char* group) {
 
 // Options from the parsed arguments, or a usage error message.
 core::Result<FeedOptions> ToFeedOptions(const FeedArgs& a) {
-  if (a.server.empty()) return core::Error{"usage", "--server HOST:PORT is required"};
-  if (a.token.empty()) return core::Error{"usage", "--token (or $SERVODRIFT_TOKEN) is required"};
+  if (a.server.empty())
+    return core::Error{core::ErrorCode::kUsage, "--server HOST:PORT is required"};
+  if (a.token.empty())
+    return core::Error{core::ErrorCode::kUsage, "--token (or $SERVODRIFT_TOKEN) is required"};
   if (a.run == 0 && a.table.empty()) {
-    return core::Error{"usage", "give --run ID or --table NAME --gyro SERIAL"};
+    return core::Error{core::ErrorCode::kUsage, "give --run ID or --table NAME --gyro SERIAL"};
   }
   auto address = ParseServerAddress(a.server);
   if (!address) return address.error();
@@ -216,7 +219,7 @@ int RunFeedCli(FeedOptions o, LineSource& source, bool quiet) {
   if (!quiet) {
     std::fprintf(stderr, "%s\n", FormatFeedSummary(s).c_str());
   } else if (s.error) {
-    std::fprintf(stderr, "servodrift feed: %s: %s\n", s.error->code.c_str(),
+    std::fprintf(stderr, "servodrift feed: %s: %s\n", s.error->name().data(),
                  s.error->message.c_str());
   }
   return FeedExitCode(s);
@@ -485,7 +488,7 @@ int RunSimulate(SimulateArgs a) {
                                        ? core::SimulateServo(a.sampling, a.servo)
                                        : core::SimulateModelForm(a.sampling, a.model);
   if (!sim) {
-    std::fprintf(stderr, "servodrift simulate: %s: %s\n", sim.error().code.c_str(),
+    std::fprintf(stderr, "servodrift simulate: %s: %s\n", sim.error().name().data(),
                  sim.error().message.c_str());
     return kExitData;
   }
@@ -727,10 +730,10 @@ int PrintInsufficient(const FitArgs& a, const CoverageCheck& c,
 // message on stderr.
 int Fail(const FitArgs& a, const core::Error& e) {
   if (a.format == "json") {
-    std::string text = ErrorToJson(e).dump(a.compact ? -1 : 2) + "\n";
+    std::string text = ErrorBody(e).dump(a.compact ? -1 : 2) + "\n";
     if (auto err = WriteText("-", text)) std::fprintf(stderr, "servodrift: %s\n", err->c_str());
   }
-  std::fprintf(stderr, "servodrift: error %s: %s\n", e.code.c_str(), e.message.c_str());
+  std::fprintf(stderr, "servodrift: error %s: %s\n", e.name().data(), e.message.c_str());
   return kExitData;
 }
 
@@ -822,7 +825,7 @@ int RunFit(FitArgs a) {
     } else {
       for (const Run& run : runs) {
         const char* name = core::MethodName(run.options.fit.method);
-        j[name] = run.result ? fit_json(run) : ErrorToJson(*run.error);
+        j[name] = run.result ? fit_json(run) : ErrorBody(*run.error);
         any_error = any_error || run.error.has_value();
       }
     }
@@ -845,7 +848,7 @@ int RunFit(FitArgs a) {
   for (const Run& run : runs) {
     if (run.error) {
       std::fprintf(stderr, "servodrift: %s: error %s: %s\n",
-                   core::MethodName(run.options.fit.method), run.error->code.c_str(),
+                   core::MethodName(run.options.fit.method), run.error->name().data(),
                    run.error->message.c_str());
     }
   }
@@ -922,8 +925,9 @@ int RunCheck(CheckArgs a) {
   }
   auto report = CheckDatabase(a.db, a.full ? CheckDepth::kFull : CheckDepth::kQuick);
   if (!report) {
-    const std::string& code = report.error().code;
-    const bool corrupt = code == "sqlite_corrupt" || code == "sqlite_notadb";
+    const core::ErrorCode code = report.error().code;
+    const bool corrupt =
+        code == core::ErrorCode::kSqliteCorrupt || code == core::ErrorCode::kSqliteNotadb;
     std::fprintf(stderr, "servodrift check: %s: %s: %s\n", a.db.c_str(),
                  corrupt ? "CORRUPT" : "cannot check", report.error().message.c_str());
     return kExitData;

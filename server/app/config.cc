@@ -195,17 +195,19 @@ core::Result<ServeConfig> ParseText(std::string_view text, const std::string& na
     const auto where = name + ":" + std::to_string(line_no) + ": ";
     const std::size_t eq = line.find('=');
     if (eq == std::string_view::npos) {
-      return core::Error{"config_parse", where + "expected 'key = value'"};
+      return core::Error{core::ErrorCode::kConfigParse, where + "expected 'key = value'"};
     }
     const std::string_view key = Trim(line.substr(0, eq));
     std::string_view value = Trim(line.substr(eq + 1));
-    if (key.empty()) return core::Error{"config_parse", where + "missing key before '='"};
+    if (key.empty())
+      return core::Error{core::ErrorCode::kConfigParse, where + "missing key before '='"};
     if (value.size() >= 2 && value.front() == '"' && value.back() == '"') {
       value = value.substr(1, value.size() - 2);
     } else if (!value.empty() && value.front() == '"') {
-      return core::Error{"config_parse", where + "unterminated quoted value"};
+      return core::Error{core::ErrorCode::kConfigParse, where + "unterminated quoted value"};
     }
-    if (auto err = Apply(into, key, value)) return core::Error{"config_parse", where + *err};
+    if (auto err = Apply(into, key, value))
+      return core::Error{core::ErrorCode::kConfigParse, where + *err};
     if (origins != nullptr) origins->Note(key, name + ":" + std::to_string(line_no), true);
   }
   return into;
@@ -239,7 +241,7 @@ core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::stri
 
 std::optional<core::Error> CheckTokens(const ServeConfig& c) {
   if (!c.admin_token.empty() && c.admin_token == c.read_token) {
-    return core::Error{"config_value",
+    return core::Error{core::ErrorCode::kConfigValue,
                        "read_token equals admin_token: the read token must differ from the "
                        "admin token (anyone who may read could administer)"};
   }
@@ -250,7 +252,7 @@ std::optional<core::Error> CheckTokens(const ServeConfig& c) {
     if (token.empty()) continue;
     if (auto why = WeakTokenReason(token)) {
       return core::Error{
-          "config_value",
+          core::ErrorCode::kConfigValue,
           std::string(name) + " is too weak: " + *why +
               " (a token needs at least 128 bits: 32 hex digits, 22 base64 characters or 20 "
               "other printable characters, at least 8 of them distinct; e.g. `openssl rand "
@@ -266,7 +268,8 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   if (flags.config_file) {
     std::ifstream in(*flags.config_file, std::ios::binary);
     if (!in)
-      return core::Error{"config_io", "cannot read config file '" + *flags.config_file + "'"};
+      return core::Error{core::ErrorCode::kConfigIo,
+                         "cannot read config file '" + *flags.config_file + "'"};
     std::stringstream ss;
     ss << in.rdbuf();
     auto parsed = ParseText(ss.str(), *flags.config_file, std::move(c), &tls_from);
@@ -292,7 +295,7 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {
       if (auto err = Apply(c, key, *v)) {
-        return core::Error{"config_value", std::string(var) + ": " + *err};
+        return core::Error{core::ErrorCode::kConfigValue, std::string(var) + ": " + *err};
       }
       tls_from.Note(key, var, false);
     }
@@ -304,14 +307,14 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
     const bool in_file = cert ? tls_from.cert_in_file : tls_from.key_in_file;
     const std::string what =
         cert ? "tls_cert is set but tls_key is not" : "tls_key is set but tls_cert is not";
-    return core::Error{in_file ? "config_parse" : "config_value",
+    return core::Error{in_file ? core::ErrorCode::kConfigParse : core::ErrorCode::kConfigValue,
                        where + ": " + what + " (TLS needs both, or neither)"};
   }
   const auto flag = [&](const char* name, const char* key,
                         const std::optional<std::string>& v) -> std::optional<core::Error> {
     if (!v) return std::nullopt;
     if (auto err = Apply(c, key, *v))
-      return core::Error{"config_value", std::string(name) + ": " + *err};
+      return core::Error{core::ErrorCode::kConfigValue, std::string(name) + ": " + *err};
     return std::nullopt;
   };
   if (auto e = flag("--http-listen", "http_listen", flags.http_listen)) return *e;

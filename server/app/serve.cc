@@ -215,8 +215,8 @@ int RunServe(const ConfigOverrides& flags) {
         config.startup_check == "full" ? CheckDepth::kFull : CheckDepth::kQuick;
     auto checked = CheckDatabase(config.db_path, depth, config.startup_check_timeout);
     const bool corrupt = checked ? !checked->problems.empty()
-                                 : checked.error().code == "sqlite_corrupt" ||
-                                       checked.error().code == "sqlite_notadb";
+                                 : checked.error().code == core::ErrorCode::kSqliteCorrupt ||
+                                       checked.error().code == core::ErrorCode::kSqliteNotadb;
     if (corrupt) {
       std::string what = !checked ? checked.error().message : checked->problems.front();
       if (checked && checked->problems.size() > 1) {

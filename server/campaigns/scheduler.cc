@@ -28,6 +28,7 @@
 #include "reports/fit_format.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
+#include "wire/error_json.h"
 
 namespace servodrift::server {
 namespace {
@@ -58,7 +59,7 @@ double WallSeconds() {
 
 std::string Dump(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
 
-json ErrorJson(const core::Error& e) { return {{"code", e.code}, {"message", e.message}}; }
+json ErrorJson(const core::Error& e) { return ErrorObject(e); }
 
 }  // namespace
 
@@ -116,7 +117,7 @@ struct Scheduler::Impl {
     using R = decltype(fn(std::declval<StoreReader&>()));
     if (memory) {
       // (Not std::optional<R>: GCC 12 warns falsely, -Wfree-nonheap-object.)
-      R out = core::Error{"internal", "read did not run"};
+      R out = core::Error{core::ErrorCode::kInternal, "read did not run"};
       writer->WithStore([&](Store& s) { out = fn(s.reader()); });
       return out;
     }
@@ -140,13 +141,14 @@ struct Scheduler::Impl {
     while (!writer->TrySubmit([result, op](Store& s) mutable { result->emplace(op(s)); },
                               [commit](const Status& c) { commit->set_value(c); })) {
       if (Stopping() || Clock::now() > deadline) {
-        return core::Error{"writer_unavailable", "the ingest writer does not take jobs"};
+        return core::Error{core::ErrorCode::kWriterUnavailable,
+                           "the ingest writer does not take jobs"};
       }
       std::this_thread::sleep_for(kSubmitRetry);
     }
     Status c = committed.get();
     if (!c) return c.error();
-    if (!*result) return core::Error{"internal", "write did not run"};
+    if (!*result) return core::Error{core::ErrorCode::kInternal, "write did not run"};
     return std::move(**result);
   }
 
@@ -190,7 +192,7 @@ struct Scheduler::Impl {
       return State{std::move(run).value(), std::move(results).value()};
     });
     if (!state) {
-      if (state.error().code != "not_found") {
+      if (state.error().code != core::ErrorCode::kNotFound) {
         spdlog::warn("scheduler: cannot read run {}: {}", run_id, state.error().message);
       }
       return 0;
@@ -342,12 +344,12 @@ struct Scheduler::Impl {
     };
     if (!std::isfinite(w.fit_to)) {
       spec.fit.fit_to = spec.fit.eval_from = w.fit_from;
-      return fail(core::Error{"bad_job", "job payload has no fit_to"});
+      return fail(core::Error{core::ErrorCode::kBadJob, "job payload has no fit_to"});
     }
     if (job.attempts > options.max_attempts) {
-      return fail(core::Error{"attempts_exhausted", "the window's job was claimed " +
-                                                        std::to_string(job.attempts) +
-                                                        " times without storing a result"});
+      return fail(core::Error{core::ErrorCode::kAttemptsExhausted,
+                              "the window's job was claimed " + std::to_string(job.attempts) +
+                                  " times without storing a result"});
     }
 
     struct Loaded {
@@ -365,7 +367,7 @@ struct Scheduler::Impl {
       return Loaded{std::move(run).value(), std::move(limits).value(), std::move(series).value()};
     });
     if (!loaded) {
-      if (loaded.error().code == "not_found") {  // the run is gone
+      if (loaded.error().code == core::ErrorCode::kNotFound) {  // the run is gone
         (void)Write<std::monostate>([id = job.id, e = loaded.error()](Store& s) {
           return s.CompleteJob(id, false, json{{"error", ErrorJson(e)}}.dump());
         });
@@ -460,7 +462,8 @@ Scheduler::~Scheduler() { Stop(); }
 Status Scheduler::Start() {
   {
     std::lock_guard lock(impl_->mu);
-    if (impl_->started) return core::Error{"already_started", "the scheduler is running"};
+    if (impl_->started)
+      return core::Error{core::ErrorCode::kAlreadyStarted, "the scheduler is running"};
   }
   auto requeued = impl_->Write<std::int64_t>([](Store& s) { return s.RequeueRunningJobs(); });
   if (!requeued) return requeued.error();

@@ -17,10 +17,12 @@ using nlohmann::json;
 core::Result<core::Limits> ParseLimits(const json& j) {
   core::Limits l;
   if (j.is_null()) return l;
-  if (!j.is_object()) return core::Error{"invalid_argument", "limits must be an object"};
+  if (!j.is_object())
+    return core::Error{core::ErrorCode::kInvalidArgument, "limits must be an object"};
   for (auto it = j.begin(); it != j.end(); ++it) {
     if (!it->is_number()) {
-      return core::Error{"invalid_argument", "limits." + it.key() + " must be a number"};
+      return core::Error{core::ErrorCode::kInvalidArgument,
+                         "limits." + it.key() + " must be a number"};
     }
     const double v = it->get<double>();
     const std::string& k = it.key();
@@ -37,7 +39,7 @@ core::Result<core::Limits> ParseLimits(const json& j) {
     } else if (k == "b0_abs_deg_per_h") {
       l.b0_abs_deg_per_h = v;
     } else {
-      return core::Error{"invalid_argument", "unknown limit '" + k + "'"};
+      return core::Error{core::ErrorCode::kInvalidArgument, "unknown limit '" + k + "'"};
     }
   }
   return l;
@@ -47,10 +49,11 @@ core::Result<FitOutcome> RunWindowFit(const core::Series& series, const WindowSp
                                       const core::Limits& limits, core::Method method,
                                       int residual_points) {
   if (!(window.fit_to > window.fit_from) || !(window.eval_to > window.fit_to)) {
-    return core::Error{"bad_window", "windows must satisfy fit.from < fit.to < eval.to"};
+    return core::Error{core::ErrorCode::kBadWindow,
+                       "windows must satisfy fit.from < fit.to < eval.to"};
   }
   if (series.empty() || !(series.t_s.front() < window.fit_to)) {
-    return core::Error{"empty_window", "no samples in the fit window"};
+    return core::Error{core::ErrorCode::kEmptyWindow, "no samples in the fit window"};
   }
   FitOutcome out;
   core::CampaignOptions& copt = out.options;

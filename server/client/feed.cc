@@ -83,7 +83,8 @@ core::Result<std::unique_ptr<FdLineSource>> FdLineSource::Open(const std::string
                                                                bool follow) {
   if (path == "-") return std::make_unique<FdLineSource>(STDIN_FILENO, false, "<stdin>", follow);
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return core::Error{"io", "cannot open '" + path + "': " + std::strerror(errno)};
+  if (fd < 0)
+    return core::Error{core::ErrorCode::kIo, "cannot open '" + path + "': " + std::strerror(errno)};
   return std::make_unique<FdLineSource>(fd, true, path, follow);
 }
 
@@ -185,7 +186,8 @@ core::Result<LineSource::Status> FdLineSource::TryNext(SourceItem& out) {
     if (!regular_) {
       pollfd p{fd_, POLLIN, 0};
       const int r = ::poll(&p, 1, 0);
-      if (r < 0 && errno != EINTR) return core::Error{"io", Errno(("poll " + name_).c_str())};
+      if (r < 0 && errno != EINTR)
+        return core::Error{core::ErrorCode::kIo, Errno(("poll " + name_).c_str())};
       if (r <= 0) {
         waiting_on_fd_ = true;
         return Status::kWait;
@@ -200,7 +202,8 @@ core::Result<LineSource::Status> FdLineSource::TryNext(SourceItem& out) {
         waiting_on_fd_ = !regular_;
         return Status::kWait;
       }
-      return core::Error{"io", "cannot read '" + name_ + "': " + std::strerror(errno)};
+      return core::Error{core::ErrorCode::kIo,
+                         "cannot read '" + name_ + "': " + std::strerror(errno)};
     }
     if (n == 0) {
       if (follow_ && regular_) return Status::kWait;  // like tail -f: poll for appends
@@ -268,7 +271,8 @@ core::Result<int> Connect(const std::string& host, std::uint16_t port, milliseco
   const std::string service = std::to_string(port);
   const int gai = ::getaddrinfo(host.c_str(), service.c_str(), &hints, &res);
   if (gai != 0) {
-    return core::Error{"unreachable", "cannot resolve '" + host + "': " + gai_strerror(gai)};
+    return core::Error{core::ErrorCode::kUnreachable,
+                       "cannot resolve '" + host + "': " + gai_strerror(gai)};
   }
   std::string last = "no address";
   const auto deadline = Clock::now() + timeout;
@@ -306,7 +310,7 @@ core::Result<int> Connect(const std::string& host, std::uint16_t port, milliseco
     return s.Release();
   }
   ::freeaddrinfo(res);
-  return core::Error{"unreachable", host + ":" + service + ": " + last};
+  return core::Error{core::ErrorCode::kUnreachable, host + ":" + service + ": " + last};
 }
 
 // ---- TLS over the non-blocking socket ----
@@ -400,10 +404,11 @@ class Feeder {
 
   bool Stopping() const { return stopping_; }
   bool Ended() const {
-    return s_.error && (s_.error->code == "hello_refused" || s_.error->code == "tls");
+    return s_.error && (s_.error->code == core::ErrorCode::kHelloRefused ||
+                        s_.error->code == core::ErrorCode::kTls);
   }
-  void Fail(std::string code, std::string message) {
-    if (!s_.error) s_.error = core::Error{std::move(code), std::move(message)};
+  void Fail(core::ErrorCode code, std::string message) {
+    if (!s_.error) s_.error = core::Error{code, std::move(message)};
   }
   void TryConnect();
   // A refused hello the server means as "not now" (retry_ms, or the words of
@@ -513,7 +518,7 @@ void Feeder::TryConnect() {
       if (reply.kind == ServerMessage::Kind::kHelloRefused) {
         CloseConnection();
         if (!TemporaryRefusal(reply)) {
-          Fail("hello_refused", "the server refused the hello: " + reply.error);
+          Fail(core::ErrorCode::kHelloRefused, "the server refused the hello: " + reply.error);
           return;
         }
         // Refused for now (connection cap, storage failing, shutting down):
@@ -634,13 +639,14 @@ bool Feeder::Handshake(std::string& why) {
   ssl_.reset(SSL_new(tls_->native().native_handle()));
   BIO* bio = ssl_ ? NewSocketBio(sock_.fd()) : nullptr;
   if (bio == nullptr) {
-    Fail("tls", "cannot set up TLS: " + DescribeTlsFailure(ssl_.get(), "out of memory"));
+    Fail(core::ErrorCode::kTls,
+         "cannot set up TLS: " + DescribeTlsFailure(ssl_.get(), "out of memory"));
     return false;
   }
   SSL_set_bio(ssl_.get(), bio, bio);
   SSL_set_mode(ssl_.get(), SSL_MODE_ENABLE_PARTIAL_WRITE | SSL_MODE_ACCEPT_MOVING_WRITE_BUFFER);
   if (auto e = SetTlsPeerName(ssl_.get(), o_.host)) {
-    Fail("tls", e->message);
+    Fail(core::ErrorCode::kTls, e->message);
     return false;
   }
   const std::string server = o_.host + ":" + std::to_string(o_.port);
@@ -654,7 +660,7 @@ bool Feeder::Handshake(std::string& why) {
     if (err != SSL_ERROR_WANT_READ && err != SSL_ERROR_WANT_WRITE) {
       const std::string reason = TlsIoFailure(ssl_.get(), err);
       if (err == SSL_ERROR_SSL) {
-        Fail("tls", "TLS handshake with " + server + " failed: " + reason);
+        Fail(core::ErrorCode::kTls, "TLS handshake with " + server + " failed: " + reason);
       } else {
         why = "TLS handshake: " + reason;
       }
@@ -988,7 +994,7 @@ FeedSummary Feeder::Run() {
     if (ctx) {
       tls_ = std::move(ctx).value();
     } else {
-      Fail("tls", ctx.error().message);
+      Fail(core::ErrorCode::kTls, ctx.error().message);
     }
   }
   while (!Ended()) {
@@ -1010,7 +1016,7 @@ FeedSummary Feeder::Run() {
         char secs[32];
         std::snprintf(secs, sizeof secs, "%g",
                       static_cast<double>(o_.connect_timeout.count()) / 1000);
-        Fail("unreachable",
+        Fail(core::ErrorCode::kUnreachable,
              std::string("no accepted hello for ") + secs + " s; last failure: " + last_failure_);
         break;
       }
@@ -1139,7 +1145,8 @@ FeedSummary RunFeed(const FeedOptions& options, LineSource& source, FeedObserver
 
 core::Result<std::pair<std::string, std::uint16_t>> ParseServerAddress(std::string_view text) {
   const auto bad = [&](const char* why) {
-    return core::Error{"bad_server", "bad server address '" + std::string(text) + "': " + why};
+    return core::Error{core::ErrorCode::kBadServer,
+                       "bad server address '" + std::string(text) + "': " + why};
   };
   std::string host;
   std::string_view port;
@@ -1191,7 +1198,7 @@ std::string FormatFeedSummary(const FeedSummary& s) {
     std::snprintf(buf, sizeof buf, " (%.0f samples/s)", static_cast<double>(s.acked) / s.elapsed_s);
     out += buf;
   }
-  if (s.error) out += "; error " + s.error->code + ": " + s.error->message;
+  if (s.error) out += "; error " + std::string(s.error->name()) + ": " + s.error->message;
   return out;
 }
 

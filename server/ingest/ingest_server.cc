@@ -582,7 +582,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
     if (!commit) {
       failure = commit.error();
     } else if (!job.result) {
-      failure = core::Error{"internal", "write did not run"};
+      failure = core::Error{core::ErrorCode::kInternal, "write did not run"};
     } else if (!*job.result) {
       failure = job.result->error();
     }
@@ -981,7 +981,7 @@ core::Result<ListenAddress> IngestServer::Start() {
   const auto address =
       net::ip::make_address(listen.host == "localhost" ? "127.0.0.1" : listen.host, ec);
   const auto fail = [&](const char* what) {
-    return core::Error{"listen_failed",
+    return core::Error{core::ErrorCode::kListenFailed,
                        std::string(what) + " " + FormatListenAddress(listen) + ": " + ec.message()};
   };
   if (ec) return fail("bad address");

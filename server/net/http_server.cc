@@ -50,8 +50,7 @@ constexpr auto kTlsShutdownTimeout = std::chrono::seconds(1);
 const std::string& RefusedResponse() {
   static const std::string kResponse = [] {
     const std::string body =
-        "{\"error\":{\"code\":\"too_many_connections\",\"message\":"
-        "\"connection limit reached\"}}";
+        Response::Error(core::ErrorCode::kTooManyConnections, "connection limit reached").body;
     return "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
            "Connection: close\r\nRetry-After: 1\r\nContent-Length: " +
            std::to_string(body.size()) + "\r\n\r\n" + body;
@@ -206,7 +205,7 @@ class Session : public std::enable_shared_from_this<Session> {
     if (!ec && !SupportedTransferCoding()) {
       // The body cannot be delimited: answer and close, never read it as the
       // next request (request smuggling).
-      return SendError(501, "not_implemented",
+      return SendError(core::ErrorCode::kNotImplemented,
                        "Transfer-Encoding '" +
                            std::string(parser_->get()[http::field::transfer_encoding]) +
                            "' is not supported (only chunked)");
@@ -253,18 +252,18 @@ class Session : public std::enable_shared_from_this<Session> {
       return Close();
     }
     if (ec == http::error::body_limit) {
-      return SendError(413, "payload_too_large",
+      return SendError(core::ErrorCode::kPayloadTooLarge,
                        "request body over the limit of " +
                            std::to_string(state_.limits.body_limit_bytes) + " bytes");
     }
     if (ec == http::error::header_limit) {
-      return SendError(431, "header_too_large",
+      return SendError(core::ErrorCode::kHeaderTooLarge,
                        "request header over the limit of " +
                            std::to_string(state_.limits.header_limit_bytes) + " bytes");
     }
     if (ec) {
       if (ec.category() == http::make_error_code(http::error::bad_target).category()) {
-        return SendError(400, "bad_request", "malformed HTTP request: " + ec.message());
+        return SendError(core::ErrorCode::kBadRequest, "malformed HTTP request: " + ec.message());
       }
       return Close();
     }
@@ -284,7 +283,8 @@ class Session : public std::enable_shared_from_this<Session> {
       keep_alive_ = false;
       if (!state_.reserved_request || !state_.reserved_request(req)) {
         if (state_.metrics != nullptr) state_.metrics->connections_refused.Inc();
-        Response r = Response::Error(503, "too_many_connections", "connection limit reached");
+        Response r =
+            Response::Error(core::ErrorCode::kTooManyConnections, "connection limit reached");
         r.headers.emplace_back("Retry-After", "1");
         return Write(std::move(r));
       }
@@ -301,18 +301,18 @@ class Session : public std::enable_shared_from_this<Session> {
       state_.handler(std::move(req), reply);
     } catch (const std::exception& e) {
       spdlog::error("http: unhandled exception in request handler: {}", e.what());
-      reply(Response::Error(500, "internal", "internal error"));
+      reply(Response::Error(core::ErrorCode::kInternal, "internal error"));
     } catch (...) {
       spdlog::error("http: unhandled non-standard exception in request handler");
-      reply(Response::Error(500, "internal", "internal error"));
+      reply(Response::Error(core::ErrorCode::kInternal, "internal error"));
     }
   }
 
-  void SendError(int status, const std::string& code, const std::string& message) {
+  void SendError(core::ErrorCode code, const std::string& message) {
     busy_ = true;
     keep_alive_ = false;
     version_ = 11;
-    Write(Response::Error(status, code, message));
+    Write(Response::Error(code, message));
   }
 
   template <class Message>
@@ -352,7 +352,7 @@ class Session : public std::enable_shared_from_this<Session> {
       }
       if (!admitted) {
         Response busy = Response::Error(
-            503, "too_many_streams",
+            core::ErrorCode::kTooManyStreams,
             "event stream limit of " + std::to_string(state_.limits.max_streams) + " reached");
         busy.headers.emplace_back("Retry-After", "5");
         return Write(std::move(busy));
@@ -552,7 +552,7 @@ core::Result<ListenAddress> HttpServer::Start() {
       m.options.listen.host == "localhost" ? "127.0.0.1" : m.options.listen.host, ec);
   const auto fail = [&](const char* what) {
     return core::Error{
-        "listen_failed",
+        core::ErrorCode::kListenFailed,
         std::string(what) + " " + FormatListenAddress(m.options.listen) + ": " + ec.message()};
   };
   if (ec) return fail("bad address");

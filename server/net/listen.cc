@@ -8,7 +8,8 @@ namespace servodrift::server {
 
 core::Result<ListenAddress> ParseListenAddress(std::string_view text) {
   const auto bad = [&](const std::string& why) {
-    return core::Error{"bad_listen", "bad listen address '" + std::string(text) + "': " + why};
+    return core::Error{core::ErrorCode::kBadListen,
+                       "bad listen address '" + std::string(text) + "': " + why};
   };
   ListenAddress a;
   std::string_view port;

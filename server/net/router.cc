@@ -12,10 +12,11 @@
 #include <exception>
 #include <future>
 #include <set>
-#include <unordered_map>
+#include <string_view>
 
 #include "metrics/metrics.h"
 #include "net/auth_limiter.h"
+#include "wire/error_json.h"
 
 namespace servodrift::server {
 
@@ -122,85 +123,157 @@ Response Response::Text(int status, std::string body, std::string content_type) 
   return r;
 }
 
-Response Response::Error(int status, const std::string& code, const std::string& message) {
-  return Json(status, json{{"error", {{"code", code}, {"message", message}}}});
+Response Response::Error(core::ErrorCode code, const std::string& message) {
+  return Json(HttpStatusForError(code), ErrorBody(core::Error{code, message}));
 }
 
 Response Response::FromError(const core::Error& e) {
   // A failure of the store (storage/sqlite.h IsStorageFailure, mapped to 503
   // below): nothing was stored, the request may succeed later.
-  if (e.code.starts_with("sqlite_") && HttpStatusForError(e) == 503) {
-    return StorageUnavailable(e.code.substr(7));
+  constexpr std::string_view kSqlite = "sqlite_";
+  if (e.name().starts_with(kSqlite) && HttpStatusForError(e.code) == 503) {
+    return StorageUnavailable(std::string(e.name().substr(kSqlite.size())));
   }
-  return Error(HttpStatusForError(e), e.code, e.message);
+  return Json(HttpStatusForError(e.code), ErrorBody(e));
 }
 
 Response Response::StorageUnavailable(const std::string& reason) {
-  Response r = Error(503, "storage_unavailable",
+  Response r = Error(core::ErrorCode::kStorageUnavailable,
                      "storage is failing (" + reason + "); nothing was stored, retry later");
   r.headers.emplace_back("Retry-After", "5");
   return r;
 }
 
-int HttpStatusForError(const core::Error& e) {
-  static const std::unordered_map<std::string, int> kStatus = {
-      // Request shape.
-      {"bad_request", 400},
-      {"bad_json", 400},
-      {"bad_csv", 400},
-      {"bad_header", 400},
-      {"bad_row", 400},
-      {"bad_method", 400},
-      {"bad_param", 400},
-      {"bad_window", 400},
-      {"rejected", 400},
-      {"invalid", 400},
-      {"invalid_argument", 400},
-      {"unsupported_media_type", 415},
-      // Auth.
-      {"unauthorized", 401},
-      {"forbidden", 403},
-      // Resources.
-      {"not_found", 404},
-      {"method_not_allowed", 405},
-      {"exists", 409},
-      {"already_exists", 409},
-      {"conflict", 409},
-      {"run_finished", 409},
-      {"run_not_active", 409},
-      {"payload_too_large", 413},
-      {"header_too_large", 431},
-      {"too_many_requests", 429},
-      // Fits on data that cannot be fitted: understood but unprocessable.
-      {"empty_input", 422},
-      {"empty_window", 422},
-      {"window_too_short", 422},
-      {"window_too_sparse", 422},
-      {"no_convergence", 422},
-      {"non_finite", 422},
-      {"unsorted", 422},
-      {"bad_plan", 422},
-      // Back-pressure and availability.
-      {"busy", 503},
-      {"queue_full", 503},
-      {"unavailable", 503},
-      {"shutting_down", 503},
-      {"storage_unavailable", 503},
-      // Failures of the store (storage/sqlite.h IsStorageFailure); other
-      // SQLite codes are bugs: 500.
-      {"sqlite_full", 503},
-      {"sqlite_ioerr", 503},
-      {"sqlite_busy", 503},
-      {"sqlite_locked", 503},
-      {"sqlite_nomem", 503},
-      {"sqlite_readonly", 503},
-      {"sqlite_cantopen", 503},
-      {"sqlite_protocol", 503},
-      {"sqlite_corrupt", 503},
-      {"sqlite_notadb", 503},
-  };
-  auto it = kStatus.find(e.code);
-  return it == kStatus.end() ? 500 : it->second;
+int HttpStatusForError(core::ErrorCode code) {
+  using enum core::ErrorCode;
+  // No default: a new code without a status is a -Wswitch warning.
+  switch (code) {
+    // Request shape.
+    case kBadRequest:
+    case kBadJson:
+    case kBadHeader:
+    case kBadRow:
+    case kBadMethod:
+    case kBadParam:
+    case kBadWindow:
+    case kInvalidArgument:
+      return 400;
+    case kUnsupportedMediaType:
+      return 415;
+    // Auth.
+    case kUnauthorized:
+      return 401;
+    // Resources.
+    case kNotFound:
+      return 404;
+    case kMethodNotAllowed:
+      return 405;
+    case kAlreadyExists:
+    case kRunNotActive:
+      return 409;
+    case kPayloadTooLarge:
+      return 413;
+    case kHeaderTooLarge:
+      return 431;
+    case kTooManyRequests:
+      return 429;
+    // Fits on data that cannot be fitted: understood but unprocessable.
+    case kEmptyInput:
+    case kEmptyWindow:
+    case kWindowTooShort:
+    case kWindowTooSparse:
+    case kNoConvergence:
+    case kNonFinite:
+    case kUnsorted:
+    case kBadPlan:
+      return 422;
+    case kNotImplemented:
+      return 501;
+    // Back-pressure and availability.
+    case kBusy:
+    case kQueueFull:
+    case kNotReady:
+    case kTooManyConnections:
+    case kTooManyStreams:
+    case kStorageUnavailable:
+      return 503;
+    // Failures of the store (storage/sqlite.h IsStorageFailure).
+    case kSqliteFull:
+    case kSqliteIoerr:
+    case kSqliteBusy:
+    case kSqliteLocked:
+    case kSqliteNomem:
+    case kSqliteReadonly:
+    case kSqliteCantopen:
+    case kSqliteProtocol:
+    case kSqliteCorrupt:
+    case kSqliteNotadb:
+      return 503;
+    // Other SQLite codes are bugs of the caller; the rest are internal
+    // failures, or codes of the CLI and of start-up that never reach HTTP.
+    case kSqliteOk:
+    case kSqliteError:
+    case kSqliteInternal:
+    case kSqlitePerm:
+    case kSqliteAbort:
+    case kSqliteInterrupt:
+    case kSqliteNotfound:
+    case kSqliteEmpty:
+    case kSqliteSchema:
+    case kSqliteToobig:
+    case kSqliteConstraint:
+    case kSqliteMismatch:
+    case kSqliteMisuse:
+    case kSqliteNolfs:
+    case kSqliteAuth:
+    case kSqliteFormat:
+    case kSqliteRange:
+    case kSqliteNotice:
+    case kSqliteWarning:
+    case kSqliteRow:
+    case kSqliteDone:
+    case kSqliteUnknown:
+    case kLengthMismatch:
+    case kBadOption:
+    case kDegenerate:
+    case kBadInterval:
+    case kTooShort:
+    case kConflictingDuplicate:
+    case kTimestampUnit:
+    case kBadHello:
+    case kBadMessage:
+    case kUsage:
+    case kIo:
+    case kCorruptBlock:
+    case kRandomFailed:
+    case kSchemaTooOld:
+    case kSchemaTooNew:
+    case kMigrationFailed:
+    case kDatabaseInUse:
+    case kBackupCheckFailed:
+    case kCryptoFailed:
+    case kIoError:
+    case kStopped:
+    case kBadStoredFit:
+    case kAlreadyStarted:
+    case kAttemptsExhausted:
+    case kBadJob:
+    case kWriterUnavailable:
+    case kListenFailed:
+    case kBadListen:
+    case kWebRoot:
+    case kTlsConfig:
+    case kInternal:
+    case kBadServer:
+    case kUnreachable:
+    case kHelloRefused:
+    case kTls:
+    case kConfigIo:
+    case kConfigParse:
+    case kConfigValue:
+      return 500;
+  }
+  return 500;
 }
 
 const char* AuthName(Auth a) {
@@ -333,13 +406,13 @@ void Router::Dispatch(Request req, Reply reply) const {
   };
   if (!idx) {
     if (allow.empty()) {
-      counted(Response::Error(404, "not_found", "no route for " + req.path));
+      counted(Response::Error(core::ErrorCode::kNotFound, "no route for " + req.path));
     } else {
       std::sort(allow.begin(), allow.end());
       std::string a;
       for (const std::string& m : allow) a += (a.empty() ? "" : ", ") + m;
       Response r =
-          Response::Error(405, "method_not_allowed",
+          Response::Error(core::ErrorCode::kMethodNotAllowed,
                           req.method + " is not allowed on " + req.path + " (allowed: " + a + ")");
       r.headers.emplace_back("Allow", a);
       counted(std::move(r));
@@ -352,7 +425,7 @@ void Router::Dispatch(Request req, Reply reply) const {
   if (limiter != nullptr && presented) {
     if (auto wait = limiter->Blocked(req.remote)) {
       Response r =
-          Response::Error(429, "too_many_requests",
+          Response::Error(core::ErrorCode::kTooManyRequests,
                           "too many failed authentications from this address; retry later");
       r.headers.emplace_back("Retry-After", std::to_string(RetryAfterSeconds(*wait)));
       counted(std::move(r));
@@ -362,7 +435,7 @@ void Router::Dispatch(Request req, Reply reply) const {
   if (!Authorized(route, req, params)) {
     if (limiter != nullptr && presented) limiter->Failure(req.remote);
     Response r =
-        Response::Error(401, "unauthorized",
+        Response::Error(core::ErrorCode::kUnauthorized,
                         req.BearerToken().empty() ? "this route needs Authorization: Bearer <token>"
                                                   : "the token is not valid for this route");
     r.headers.emplace_back("WWW-Authenticate", "Bearer");
@@ -379,10 +452,10 @@ void Router::Dispatch(Request req, Reply reply) const {
     route.handler(req, params, once);
   } catch (const std::exception& e) {
     spdlog::error("{} {}: unhandled exception: {}", req.method, req.path, e.what());
-    once(Response::Error(500, "internal", "internal error"));
+    once(Response::Error(core::ErrorCode::kInternal, "internal error"));
   } catch (...) {
     spdlog::error("{} {}: unhandled non-standard exception", req.method, req.path);
-    once(Response::Error(500, "internal", "internal error"));
+    once(Response::Error(core::ErrorCode::kInternal, "internal error"));
   }
 }
 

@@ -78,7 +78,7 @@ std::string StaticFiles::ContentType(const std::string& name) {
 
 core::Result<StaticFiles> StaticFiles::Load(const fs::path& root, std::size_t max_total_bytes) {
   const auto fail = [&](const std::string& why) {
-    return core::Error{"web_root", "web_root " + root.string() + ": " + why};
+    return core::Error{core::ErrorCode::kWebRoot, "web_root " + root.string() + ": " + why};
   };
   std::error_code ec;
   if (!fs::is_directory(root, ec)) return fail("not a directory");

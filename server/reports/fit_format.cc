@@ -10,6 +10,7 @@
 #include <functional>
 
 #include "core/units.h"
+#include "wire/error_json.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -163,8 +164,7 @@ json AllanToJson(const core::AllanResult& a) {
 // window against the integrated trajectory, and the solver's state. null
 // when disabled; {"error": …} when the fit failed.
 json ExactToJson(const core::CampaignResult& r) {
-  if (r.exact_error)
-    return {{"error", {{"code", r.exact_error->code}, {"message", r.exact_error->message}}}};
+  if (r.exact_error) return ErrorBody(*r.exact_error);
   if (!r.exact) return nullptr;
   const core::ExactFit& e = *r.exact;
   const core::DriftCoefficients& d = e.state.drift;
@@ -417,7 +417,7 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   }
   for (const TableColumn& c : cols) {
     if (c.error) {
-      out += "  " + c.label + ": error " + c.error->code + ": " + c.error->message + "\n";
+      out += "  " + c.label + ": error " + std::string(c.error->name()) + ": " + c.error->message + "\n";
     }
   }
   if (first == nullptr) return out;
@@ -521,7 +521,7 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   const auto exact_rows = [&](const std::string& name, const std::string& unit,
                               const ExactGetter& f) {
     Rows(p, cols, name, unit, [&](R r) {
-      if (r.exact_error) return "error " + r.exact_error->code;
+      if (r.exact_error) return "error " + std::string(r.exact_error->name());
       if (!r.exact) return std::string("—");
       return f(r);
     });
@@ -696,10 +696,6 @@ nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::Campaig
                   {"max_iterations", opt.fit.max_iterations}};
   j["software"] = {{"name", "servodrift"}, {"version", SERVODRIFT_VERSION}};
   return j;
-}
-
-nlohmann::json ErrorToJson(const core::Error& e) {
-  return {{"error", {{"code", e.code}, {"message", e.message}}}};
 }
 
 std::string CampaignToTable(const core::CampaignResult& r, const core::CampaignOptions& opt) {

@@ -38,13 +38,14 @@ core::Result<std::monostate> WriteAtomically(const fs::path& dir, const std::str
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
     out << text;
     out.close();
-    if (!out) return core::Error{"io_error", "cannot write " + tmp.string()};
+    if (!out) return core::Error{core::ErrorCode::kIoError, "cannot write " + tmp.string()};
   }
   std::error_code ec;
   fs::rename(tmp, dir / name, ec);
   if (ec) {
     fs::remove(tmp, ec);
-    return core::Error{"io_error", "cannot rename " + tmp.string() + ": " + ec.message()};
+    return core::Error{core::ErrorCode::kIoError,
+                       "cannot rename " + tmp.string() + ": " + ec.message()};
   }
   return std::monostate{};
 }
@@ -154,16 +155,16 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
       break;
     }
     if (attempt + 1 >= kMaxSubmitAttempts) {
-      return core::Error{"queue_full", "the writer refused the nightly report"};
+      return core::Error{core::ErrorCode::kQueueFull, "the writer refused the nightly report"};
     }
     std::unique_lock lock(mu_);
     if (cv_.wait_for(lock, kRetryInterval, [this] { return stopping_; })) {
-      return core::Error{"stopped", "stopping: the nightly report was not saved"};
+      return core::Error{core::ErrorCode::kStopped, "stopping: the nightly report was not saved"};
     }
   }
   const Status c = commit.get();
   if (!c) return c.error();
-  if (!*saved) return core::Error{"internal", "the save did not run"};
+  if (!*saved) return core::Error{core::ErrorCode::kInternal, "the save did not run"};
   if (!**saved) return (*saved)->error();
 
   NightlyResult out;
@@ -185,7 +186,9 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
     const fs::path dir(options_.reports_dir);
     std::error_code ec;
     fs::create_directories(dir, ec);
-    if (ec) return core::Error{"io_error", "cannot create " + dir.string() + ": " + ec.message()};
+    if (ec)
+      return core::Error{core::ErrorCode::kIoError,
+                         "cannot create " + dir.string() + ": " + ec.message()};
     const std::string base = "report-" + std::to_string(out.report_id);
     auto j = WriteAtomically(dir, base + ".json", spec->json);
     if (!j) return j.error();

@@ -162,10 +162,10 @@ core::Result<Collected> CollectRun(StoreReader& reader, std::int64_t run_id) {
   });
   const std::string name = "run " + std::to_string(run_id);
   if (it == results->end()) {
-    return core::Error{"not_found", name + " has no evaluated campaign yet"};
+    return core::Error{core::ErrorCode::kNotFound, name + " has no evaluated campaign yet"};
   }
   if (it->status != "ok") {
-    return core::Error{"not_found",
+    return core::Error{core::ErrorCode::kNotFound,
                        name + " has no evaluated campaign: its campaign window is " + it->status};
   }
   auto fit = reader.GetFit(it->fit_id);
@@ -216,7 +216,7 @@ core::Result<std::string> SamplesSha256(StoreReader& reader, std::int64_t run_id
   const std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(),
                                                                     &EVP_MD_CTX_free);
   if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1) {
-    return core::Error{"crypto_failed", "cannot initialise SHA-256"};
+    return core::Error{core::ErrorCode::kCryptoFailed, "cannot initialise SHA-256"};
   }
   bool ok = true;
   std::vector<unsigned char> buf;
@@ -236,7 +236,7 @@ core::Result<std::string> SamplesSha256(StoreReader& reader, std::int64_t run_id
   std::array<unsigned char, EVP_MAX_MD_SIZE> md{};
   unsigned int len = 0;
   if (!ok || EVP_DigestFinal_ex(ctx.get(), md.data(), &len) != 1) {
-    return core::Error{"crypto_failed", "SHA-256 failed"};
+    return core::Error{core::ErrorCode::kCryptoFailed, "SHA-256 failed"};
   }
   static constexpr char kHex[] = "0123456789abcdef";
   std::string hex;
@@ -250,12 +250,14 @@ core::Result<std::string> SamplesSha256(StoreReader& reader, std::int64_t run_id
 
 core::Result<ReportSpec> MakeReport(StoreReader& reader, const ReportRequest& req) {
   if (req.kind != "nightly" && req.kind != "on_demand" && req.kind != "run") {
-    return core::Error{"invalid_argument", "unknown report kind '" + req.kind + "'"};
+    return core::Error{core::ErrorCode::kInvalidArgument, "unknown report kind '" + req.kind + "'"};
   }
   if (req.kind == "run") {
-    if (!req.run_id) return core::Error{"invalid_argument", "a run report needs a run_id"};
+    if (!req.run_id)
+      return core::Error{core::ErrorCode::kInvalidArgument, "a run report needs a run_id"};
   } else if (!std::isfinite(req.since) || !std::isfinite(req.until) || req.since > req.until) {
-    return core::Error{"invalid_argument", "since and until must be finite with since <= until"};
+    return core::Error{core::ErrorCode::kInvalidArgument,
+                       "since and until must be finite with since <= until"};
   }
   // One snapshot for every read (unless the caller already holds one).
   Database& db = reader.db();

@@ -86,13 +86,14 @@ core::Result<BackupStats> BackupDatabase(const std::string& source_path,
     sqlite3_finalize(st);
     if (check != "ok") {
       std::filesystem::remove(tmp, ec);
-      return core::Error{"backup_check_failed", "quick_check of the copy: " + check};
+      return core::Error{core::ErrorCode::kBackupCheckFailed, "quick_check of the copy: " + check};
     }
   }
-  if (!FsyncPath(tmp)) return core::Error{"io", "cannot fsync " + tmp};
+  if (!FsyncPath(tmp)) return core::Error{core::ErrorCode::kIo, "cannot fsync " + tmp};
   std::filesystem::rename(tmp, dest_path, ec);
   if (ec)
-    return core::Error{"io", "cannot rename " + tmp + " to " + dest_path + ": " + ec.message()};
+    return core::Error{core::ErrorCode::kIo,
+                       "cannot rename " + tmp + " to " + dest_path + ": " + ec.message()};
   const std::filesystem::path parent = std::filesystem::path(dest_path).parent_path();
   FsyncPath(parent.empty() ? "." : parent.string());
   stats.bytes = static_cast<std::int64_t>(std::filesystem::file_size(dest_path, ec));

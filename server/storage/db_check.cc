@@ -58,7 +58,7 @@ core::Result<CheckReport> CheckDatabase(const std::string& path, CheckDepth dept
   for (;;) {
     auto row = st.Step();
     if (!row) {
-      if (row.error().code == "sqlite_interrupt") break;  // out of time
+      if (row.error().code == core::ErrorCode::kSqliteInterrupt) break;  // out of time
       return row.error();
     }
     if (!*row) {

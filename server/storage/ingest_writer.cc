@@ -121,9 +121,9 @@ Status IngestWriter::ApplyGroup(std::vector<Job>& batch) {
     // jobs after it must not then run in autocommit, one commit each.
     const auto lost = [&]() -> std::optional<core::Error> {
       if (store_->db().InTransaction()) return std::nullopt;
-      return tally.count > before
-                 ? tally.last
-                 : core::Error{"sqlite_busy", "the group transaction was rolled back; retry"};
+      return tally.count > before ? tally.last
+                                  : core::Error{core::ErrorCode::kSqliteBusy,
+                                                "the group transaction was rolled back; retry"};
     };
     if (!tx) {
       commit = tx.error();

@@ -68,16 +68,16 @@ core::Result<int> ApplyMigrations(Database& db) {
   auto current = CurrentSchemaVersion(db);
   if (!current.ok()) return current.error();
   if (*current > LatestSchemaVersion()) {
-    return core::Error{"schema_too_new", "database schema version " + std::to_string(*current) +
-                                             " is newer than this binary's " +
-                                             std::to_string(LatestSchemaVersion())};
+    return core::Error{core::ErrorCode::kSchemaTooNew,
+                       "database schema version " + std::to_string(*current) +
+                           " is newer than this binary's " + std::to_string(LatestSchemaVersion())};
   }
   int applied = 0;
   for (const Migration& m : EmbeddedMigrations()) {
     if (m.version <= *current) continue;
     auto fail = [&](const core::Error& e) {
-      return core::Error{"migration_failed",
-                         std::string(m.name) + ": " + e.code + ": " + e.message};
+      return core::Error{core::ErrorCode::kMigrationFailed,
+                         std::string(m.name) + ": " + std::string(e.name()) + ": " + e.message};
     };
     auto tx = db.Begin();
     if (!tx.ok()) return fail(tx.error());

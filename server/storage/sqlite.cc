@@ -8,72 +8,73 @@
 namespace servodrift::server {
 namespace {
 
-std::string_view PrimaryCodeName(int primary) {
+// The code of SQLite's primary result code (the one SQLite error mapping).
+core::ErrorCode PrimaryCode(int primary) {
   switch (primary) {
     case SQLITE_OK:
-      return "ok";
+      return core::ErrorCode::kSqliteOk;
     case SQLITE_ERROR:
-      return "error";
+      return core::ErrorCode::kSqliteError;
     case SQLITE_INTERNAL:
-      return "internal";
+      return core::ErrorCode::kSqliteInternal;
     case SQLITE_PERM:
-      return "perm";
+      return core::ErrorCode::kSqlitePerm;
     case SQLITE_ABORT:
-      return "abort";
+      return core::ErrorCode::kSqliteAbort;
     case SQLITE_BUSY:
-      return "busy";
+      return core::ErrorCode::kSqliteBusy;
     case SQLITE_LOCKED:
-      return "locked";
+      return core::ErrorCode::kSqliteLocked;
     case SQLITE_NOMEM:
-      return "nomem";
+      return core::ErrorCode::kSqliteNomem;
     case SQLITE_READONLY:
-      return "readonly";
+      return core::ErrorCode::kSqliteReadonly;
     case SQLITE_INTERRUPT:
-      return "interrupt";
+      return core::ErrorCode::kSqliteInterrupt;
     case SQLITE_IOERR:
-      return "ioerr";
+      return core::ErrorCode::kSqliteIoerr;
     case SQLITE_CORRUPT:
-      return "corrupt";
+      return core::ErrorCode::kSqliteCorrupt;
     case SQLITE_NOTFOUND:
-      return "notfound";
+      return core::ErrorCode::kSqliteNotfound;
     case SQLITE_FULL:
-      return "full";
+      return core::ErrorCode::kSqliteFull;
     case SQLITE_CANTOPEN:
-      return "cantopen";
+      return core::ErrorCode::kSqliteCantopen;
     case SQLITE_PROTOCOL:
-      return "protocol";
+      return core::ErrorCode::kSqliteProtocol;
     case SQLITE_EMPTY:
-      return "empty";
+      return core::ErrorCode::kSqliteEmpty;
     case SQLITE_SCHEMA:
-      return "schema";
+      return core::ErrorCode::kSqliteSchema;
     case SQLITE_TOOBIG:
-      return "toobig";
+      return core::ErrorCode::kSqliteToobig;
     case SQLITE_CONSTRAINT:
-      return "constraint";
+      return core::ErrorCode::kSqliteConstraint;
     case SQLITE_MISMATCH:
-      return "mismatch";
+      return core::ErrorCode::kSqliteMismatch;
     case SQLITE_MISUSE:
-      return "misuse";
+      return core::ErrorCode::kSqliteMisuse;
     case SQLITE_NOLFS:
-      return "nolfs";
+      return core::ErrorCode::kSqliteNolfs;
     case SQLITE_AUTH:
-      return "auth";
+      return core::ErrorCode::kSqliteAuth;
     case SQLITE_FORMAT:
-      return "format";
+      return core::ErrorCode::kSqliteFormat;
     case SQLITE_RANGE:
-      return "range";
+      return core::ErrorCode::kSqliteRange;
     case SQLITE_NOTADB:
-      return "notadb";
+      return core::ErrorCode::kSqliteNotadb;
     case SQLITE_NOTICE:
-      return "notice";
+      return core::ErrorCode::kSqliteNotice;
     case SQLITE_WARNING:
-      return "warning";
+      return core::ErrorCode::kSqliteWarning;
     case SQLITE_ROW:
-      return "row";
+      return core::ErrorCode::kSqliteRow;
     case SQLITE_DONE:
-      return "done";
+      return core::ErrorCode::kSqliteDone;
     default:
-      return "unknown";
+      return core::ErrorCode::kSqliteUnknown;
   }
 }
 
@@ -91,9 +92,7 @@ thread_local StorageFailureTally t_storage_failures;
 }  // namespace
 
 core::Error SqliteError(int result_code, std::string_view message) {
-  std::string code = "sqlite_";
-  code += PrimaryCodeName(result_code & 0xff);
-  core::Error e{std::move(code),
+  core::Error e{PrimaryCode(result_code & 0xff),
                 message.empty() ? std::string(sqlite3_errstr(result_code)) : std::string(message)};
   if (IsStorageFailure(e)) {
     ++t_storage_failures.count;
@@ -103,18 +102,27 @@ core::Error SqliteError(int result_code, std::string_view message) {
 }
 
 bool IsStorageFailure(const core::Error& e) {
-  static constexpr std::string_view kKinds[] = {
-      "sqlite_full",     "sqlite_ioerr",    "sqlite_busy",     "sqlite_locked",  "sqlite_nomem",
-      "sqlite_readonly", "sqlite_cantopen", "sqlite_protocol", "sqlite_corrupt", "sqlite_notadb"};
-  for (std::string_view k : kKinds) {
-    if (e.code == k) return true;
+  using enum core::ErrorCode;
+  switch (e.code) {
+    case kSqliteFull:
+    case kSqliteIoerr:
+    case kSqliteBusy:
+    case kSqliteLocked:
+    case kSqliteNomem:
+    case kSqliteReadonly:
+    case kSqliteCantopen:
+    case kSqliteProtocol:
+    case kSqliteCorrupt:
+    case kSqliteNotadb:
+      return true;
+    default:
+      return false;
   }
-  return false;
 }
 
 std::string_view StorageFailureKind(const core::Error& e) {
   if (!IsStorageFailure(e)) return {};
-  return std::string_view(e.code).substr(7);
+  return e.name().substr(std::string_view("sqlite_").size());
 }
 
 const StorageFailureTally& ThreadStorageFailures() { return t_storage_failures; }

@@ -86,9 +86,9 @@ core::Result<bool> Decode(std::span<const std::byte> blob, std::int64_t expected
   if (blob.size() % kRecBytes != 0 ||
       (expected_count >= 0 &&
        blob.size() / kRecBytes != static_cast<std::size_t>(expected_count))) {
-    return core::Error{"corrupt_block", "sample block of " + std::to_string(blob.size()) +
-                                            " bytes does not hold " +
-                                            std::to_string(expected_count) + " samples"};
+    return core::Error{core::ErrorCode::kCorruptBlock,
+                       "sample block of " + std::to_string(blob.size()) + " bytes does not hold " +
+                           std::to_string(expected_count) + " samples"};
   }
   const std::size_t n = blob.size() / kRecBytes;
   out.resize(n);
@@ -117,7 +117,9 @@ std::int64_t BoundKey(double t_s) {
   return TimeKeyUs(t_s);
 }
 
-core::Error NotFound(std::string what) { return core::Error{"not_found", std::move(what)}; }
+core::Error NotFound(std::string what) {
+  return core::Error{core::ErrorCode::kNotFound, std::move(what)};
+}
 
 // --- write scope ----------------------------------------------------------------
 
@@ -208,7 +210,7 @@ TestPlan ParsePlan(std::string_view text) {
 core::Result<std::string> GenerateToken() {
   unsigned char bytes[32];
   if (RAND_bytes(bytes, sizeof bytes) != 1) {
-    return core::Error{"random_failed", "RAND_bytes failed"};
+    return core::Error{core::ErrorCode::kRandomFailed, "RAND_bytes failed"};
   }
   static constexpr char kHex[] = "0123456789abcdef";
   std::string out;
@@ -423,9 +425,9 @@ core::Result<std::unique_ptr<StoreReader>> StoreReader::Open(const std::string& 
   auto version = CurrentSchemaVersion(*owned);
   if (!version.ok()) return version.error();
   if (*version < LatestSchemaVersion()) {
-    return core::Error{"schema_too_old", path + " is at schema version " +
-                                             std::to_string(*version) + ", expected " +
-                                             std::to_string(LatestSchemaVersion())};
+    return core::Error{core::ErrorCode::kSchemaTooOld,
+                       path + " is at schema version " + std::to_string(*version) + ", expected " +
+                           std::to_string(LatestSchemaVersion())};
   }
   auto reader = std::make_unique<StoreReader>(owned.get());
   reader->owned_ = std::move(owned);
@@ -813,7 +815,8 @@ core::Result<RunGaps> StoreReader::ListGaps(std::int64_t run_id, std::size_t max
       blob->Bind(1, run_id).Bind(2, start);
       auto b = blob->Step();
       if (!b.ok()) return b.error();
-      if (!*b) return core::Error{"corrupt_block", "a block vanished within one snapshot"};
+      if (!*b)
+        return core::Error{core::ErrorCode::kCorruptBlock, "a block vanished within one snapshot"};
       SD_TRY(Decode(blob->ColumnBlob(1), blob->ColumnInt64(0), recs));
       for (std::size_t i = 1; i < recs.size(); ++i) {
         if (static_cast<double>(recs[i].t_us - recs[i - 1].t_us) > threshold_us &&
@@ -861,7 +864,7 @@ core::Result<EffectiveLimits> StoreReader::EffectiveLimitsOf(const RunInfo& run)
   if (!run.gyro_model.empty()) {
     auto profile = GetProfile(run.gyro_model);
     if (profile.ok()) return EffectiveLimits{profile->limits_json, "profile"};
-    if (profile.error().code != "not_found") return profile.error();
+    if (profile.error().code != core::ErrorCode::kNotFound) return profile.error();
   }
   return EffectiveLimits{"{}", "default"};
 }
@@ -1017,7 +1020,8 @@ core::Result<DecimatedSeries> StoreReader::Decimated(std::int64_t run_id, const 
     blob->Bind(1, run_id).Bind(2, b.start_us);
     auto row = blob->Step();
     if (!row.ok()) return row.error();
-    if (!*row) return core::Error{"corrupt_block", "block vanished during the query"};
+    if (!*row)
+      return core::Error{core::ErrorCode::kCorruptBlock, "block vanished during the query"};
     auto d = Decode(blob->ColumnBlob(1), blob->ColumnInt64(0), recs);
     if (!d.ok()) return d.error();
     return OkStatus();
@@ -1318,8 +1322,9 @@ struct Store::Impl {
       if (!row.ok()) return row.error();
       if (!*row) return NotFound("no run " + std::to_string(run_id));
       if (status->ColumnText(0) != "active") {
-        return core::Error{"run_not_active", "run " + std::to_string(run_id) + " is " +
-                                                 std::string(status->ColumnText(0))};
+        return core::Error{
+            core::ErrorCode::kRunNotActive,
+            "run " + std::to_string(run_id) + " is " + std::string(status->ColumnText(0))};
       }
       auto t = std::make_unique<Tail>();
       SD_TRY_STMT(last, store.db_,
@@ -1461,9 +1466,10 @@ Status Store::Probe() {
 }
 
 core::Result<CreatedTable> Store::CreateTable(std::string_view name, double latitude_deg) {
-  if (auto bad = ValidateName("table name", name)) return core::Error{"invalid_argument", *bad};
+  if (auto bad = ValidateName("table name", name))
+    return core::Error{core::ErrorCode::kInvalidArgument, *bad};
   if (!(latitude_deg >= -90 && latitude_deg <= 90)) {
-    return core::Error{"invalid_argument", "latitude_deg must be within [-90, 90]"};
+    return core::Error{core::ErrorCode::kInvalidArgument, "latitude_deg must be within [-90, 90]"};
   }
   auto token = GenerateToken();
   if (!token.ok()) return token.error();
@@ -1477,7 +1483,8 @@ core::Result<CreatedTable> Store::CreateTable(std::string_view name, double lati
       .Bind(4, NowUnixSeconds());
   SD_TRY(st->Run());
   if (db_.Changes() == 0) {
-    return core::Error{"already_exists", "a servo table named '" + std::string(name) + "' exists"};
+    return core::Error{core::ErrorCode::kAlreadyExists,
+                       "a servo table named '" + std::string(name) + "' exists"};
   }
   return CreatedTable{db_.LastInsertRowId(), std::string(name), std::move(token).value()};
 }
@@ -1490,15 +1497,18 @@ core::Result<std::string> Store::RotateTableToken(std::string_view name) {
   st->BindBlob(1, std::as_bytes(std::span(hash))).Bind(2, name);
   SD_TRY(st->Run());
   if (db_.Changes() == 0) {
-    return core::Error{"not_found", "no servo table named '" + std::string(name) + "'"};
+    return core::Error{core::ErrorCode::kNotFound,
+                       "no servo table named '" + std::string(name) + "'"};
   }
   return std::move(token).value();
 }
 
 core::Result<GyroInfo> Store::GetOrCreateGyro(std::string_view serial, std::string_view model) {
-  if (auto bad = ValidateName("gyro serial", serial)) return core::Error{"invalid_argument", *bad};
+  if (auto bad = ValidateName("gyro serial", serial))
+    return core::Error{core::ErrorCode::kInvalidArgument, *bad};
   if (!model.empty()) {
-    if (auto bad = ValidateName("gyro model", model)) return core::Error{"invalid_argument", *bad};
+    if (auto bad = ValidateName("gyro model", model))
+      return core::Error{core::ErrorCode::kInvalidArgument, *bad};
   }
   SD_TRY_STMT(st, db_,
               "INSERT INTO gyros(serial, model) VALUES (?1, ?2) ON CONFLICT(serial) DO UPDATE "
@@ -1510,17 +1520,19 @@ core::Result<GyroInfo> Store::GetOrCreateGyro(std::string_view serial, std::stri
 
 core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
   if (auto bad = ValidateName("gyro serial", spec.gyro_serial)) {
-    return core::Error{"invalid_argument", *bad};
+    return core::Error{core::ErrorCode::kInvalidArgument, *bad};
   }
   const TestPlan& p = spec.plan;
   if (!(p.warmup_h >= 0 && p.fit_h >= 0 && p.eval_h >= 0) || !std::isfinite(p.warmup_h) ||
       !std::isfinite(p.fit_h) || !std::isfinite(p.eval_h)) {
-    return core::Error{"invalid_argument", "plan durations must be finite and >= 0"};
+    return core::Error{core::ErrorCode::kInvalidArgument, "plan durations must be finite and >= 0"};
   }
   if (!(p.min_coverage >= 0 && p.min_coverage <= 1)) {
-    return core::Error{"invalid_argument", "plan min_coverage must be within [0, 1]"};
+    return core::Error{core::ErrorCode::kInvalidArgument,
+                       "plan min_coverage must be within [0, 1]"};
   }
-  if (auto bad = ValidateMetadata(spec.metadata_json)) return core::Error{"invalid_argument", *bad};
+  if (auto bad = ValidateMetadata(spec.metadata_json))
+    return core::Error{core::ErrorCode::kInvalidArgument, *bad};
   DropTailsIfStale();
   auto scope = WriteScope::Open(db_);
   if (!scope.ok()) return scope.error();
@@ -1549,7 +1561,7 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
 
 Status Store::FinishRun(std::int64_t run_id, RunStatus status) {
   if (status == RunStatus::kActive) {
-    return core::Error{"invalid_argument", "FinishRun needs finished or aborted"};
+    return core::Error{core::ErrorCode::kInvalidArgument, "FinishRun needs finished or aborted"};
   }
   SD_TRY_STMT(st, db_,
               "UPDATE runs SET status = ?2, finished_at = ?3 WHERE id = ?1 AND status = 'active'");
@@ -1559,7 +1571,8 @@ Status Store::FinishRun(std::int64_t run_id, RunStatus status) {
     auto exists = reader_->RunExists(run_id);
     if (!exists.ok()) return exists.error();
     if (!*exists) return NotFound("no run " + std::to_string(run_id));
-    return core::Error{"run_not_active", "run " + std::to_string(run_id) + " is not active"};
+    return core::Error{core::ErrorCode::kRunNotActive,
+                       "run " + std::to_string(run_id) + " is not active"};
   }
   tails_.erase(run_id);
   return OkStatus();
@@ -1569,7 +1582,7 @@ core::Result<std::int64_t> Store::OpenOrResumeRun(std::string_view table_name,
                                                   std::string_view gyro_serial, bool* created) {
   if (created != nullptr) *created = false;
   auto id = reader_->ActiveRunForTable(table_name, gyro_serial);
-  if (id.ok() || id.error().code != "not_found") return id;
+  if (id.ok() || id.error().code != core::ErrorCode::kNotFound) return id;
   RunSpec spec;
   spec.table_name = table_name;
   spec.gyro_serial = gyro_serial;
@@ -1601,7 +1614,7 @@ core::Result<InsertResult> Store::InsertSamples(std::int64_t run_id,
 
 core::Result<std::int64_t> Store::SaveFit(const FitSpec& fit) {
   auto id = InsertFit(fit, /*stale=*/false, std::nullopt, "ok");
-  if (!id && id.error().code == "sqlite_constraint") {
+  if (!id && id.error().code == core::ErrorCode::kSqliteConstraint) {
     return NotFound("no run " + std::to_string(fit.run_id));
   }
   return id;
@@ -1647,7 +1660,8 @@ core::Result<std::int64_t> Store::EnqueueJob(std::int64_t run_id, std::string_vi
       .Bind(6, NowUnixSeconds());
   auto s = st->Run();
   if (!s.ok()) {
-    if (s.error().code == "sqlite_constraint") return NotFound("no run " + std::to_string(run_id));
+    if (s.error().code == core::ErrorCode::kSqliteConstraint)
+      return NotFound("no run " + std::to_string(run_id));
     return s.error();
   }
   return db_.LastInsertRowId();
@@ -1705,10 +1719,11 @@ core::Result<std::int64_t> Store::SaveReport(double since, double until, std::st
 
 core::Result<std::int64_t> Store::SaveReport(const ReportSpec& report) {
   if (report.kind != "nightly" && report.kind != "on_demand" && report.kind != "run") {
-    return core::Error{"invalid_argument", "unknown report kind '" + report.kind + "'"};
+    return core::Error{core::ErrorCode::kInvalidArgument,
+                       "unknown report kind '" + report.kind + "'"};
   }
   if (report.kind == "run" && !report.run_id) {
-    return core::Error{"invalid_argument", "a run report needs a run_id"};
+    return core::Error{core::ErrorCode::kInvalidArgument, "a run report needs a run_id"};
   }
   SD_TRY_STMT(st, db_,
               "INSERT INTO reports(since, until, json, html, created_at, kind, run_id) "
@@ -1722,7 +1737,7 @@ core::Result<std::int64_t> Store::SaveReport(const ReportSpec& report) {
       .Bind(7, report.run_id);
   auto s = st->Run();
   if (!s.ok()) {
-    if (s.error().code == "sqlite_constraint" && report.run_id) {
+    if (s.error().code == core::ErrorCode::kSqliteConstraint && report.run_id) {
       return NotFound("no run " + std::to_string(*report.run_id));
     }
     return s.error();
@@ -1733,9 +1748,11 @@ core::Result<std::int64_t> Store::SaveReport(const ReportSpec& report) {
 // --- campaigns ------------------------------------------------------------------------
 
 Status Store::SetProfile(std::string_view model, std::string_view limits_json) {
-  if (auto bad = ValidateName("gyro model", model)) return core::Error{"invalid_argument", *bad};
+  if (auto bad = ValidateName("gyro model", model))
+    return core::Error{core::ErrorCode::kInvalidArgument, *bad};
   const auto j = nlohmann::json::parse(limits_json, nullptr, /*allow_exceptions=*/false);
-  if (!j.is_object()) return core::Error{"invalid_argument", "limits must be a JSON object"};
+  if (!j.is_object())
+    return core::Error{core::ErrorCode::kInvalidArgument, "limits must be a JSON object"};
   SD_TRY_STMT(st, db_,
               "INSERT INTO acceptance_profiles(model, limits_json, updated_at) VALUES (?1, ?2, ?3) "
               "ON CONFLICT(model) DO UPDATE SET limits_json = excluded.limits_json, "
@@ -1745,9 +1762,11 @@ Status Store::SetProfile(std::string_view model, std::string_view limits_json) {
 }
 
 core::Result<SavedWindowResult> Store::SaveWindowResult(const WindowResultSpec& spec) {
-  if (spec.window_key.empty()) return core::Error{"invalid_argument", "window_key is empty"};
+  if (spec.window_key.empty())
+    return core::Error{core::ErrorCode::kInvalidArgument, "window_key is empty"};
   if (spec.status != "ok" && spec.status != "insufficient_data" && spec.status != "failed") {
-    return core::Error{"invalid_argument", "unknown result status '" + spec.status + "'"};
+    return core::Error{core::ErrorCode::kInvalidArgument,
+                       "unknown result status '" + spec.status + "'"};
   }
   const FitSpec& fit = spec.fit;
   DropTailsIfStale();
@@ -1787,7 +1806,8 @@ core::Result<std::optional<std::int64_t>> Store::EnqueueWindowJob(std::int64_t r
                                                                   std::string_view window_key,
                                                                   double fit_from, double eval_to,
                                                                   std::string_view payload_json) {
-  if (window_key.empty()) return core::Error{"invalid_argument", "window_key is empty"};
+  if (window_key.empty())
+    return core::Error{core::ErrorCode::kInvalidArgument, "window_key is empty"};
   auto exists = reader_->RunExists(run_id);
   if (!exists.ok()) return exists.error();
   if (!*exists) return NotFound("no run " + std::to_string(run_id));

@@ -40,18 +40,19 @@ core::Result<WriterLock> WriterLock::Acquire(const std::string& db_path,
   const std::string lock_path = LockPathOf(db_path);
   const int fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {
-    return core::Error{"io",
+    return core::Error{core::ErrorCode::kIo,
                        "cannot create the writer lock " + lock_path + ": " + std::strerror(errno)};
   }
   WriterLock lock(fd);
   if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
     const int err = errno;
     if (err != EWOULDBLOCK) {
-      return core::Error{"io", "cannot lock " + lock_path + ": " + std::strerror(err)};
+      return core::Error{core::ErrorCode::kIo,
+                         "cannot lock " + lock_path + ": " + std::strerror(err)};
     }
     std::string who = ReadHolder(fd);
     if (who.empty()) who = "another process";
-    return core::Error{"database_in_use",
+    return core::Error{core::ErrorCode::kDatabaseInUse,
                        "database " + db_path + " is already open for writing by " + who +
                            " (lock " + lock_path +
                            "); one writer per database: stop that process first (readers and "

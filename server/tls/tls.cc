@@ -31,7 +31,8 @@ std::string OpenSslReason(const std::string& fallback) {
 }
 
 core::Error ConfigError(const std::string& what) {
-  return core::Error{"tls_config", what + ": " + OpenSslReason("unknown OpenSSL error")};
+  return core::Error{core::ErrorCode::kTlsConfig,
+                     what + ": " + OpenSslReason("unknown OpenSSL error")};
 }
 
 // A file OpenSSL is about to read, checked first so that a missing or
@@ -39,8 +40,8 @@ core::Error ConfigError(const std::string& what) {
 std::optional<core::Error> CheckReadable(const std::string& path, const char* what) {
   std::FILE* f = std::fopen(path.c_str(), "rb");
   if (f == nullptr) {
-    return core::Error{"tls_config", std::string("cannot read the ") + what + " '" + path +
-                                         "': " + std::strerror(errno)};
+    return core::Error{core::ErrorCode::kTlsConfig, std::string("cannot read the ") + what + " '" +
+                                                        path + "': " + std::strerror(errno)};
   }
   std::fclose(f);
   return std::nullopt;

@@ -170,7 +170,8 @@ core::Result<CsvColumns> ParseCsvHeader(std::string_view line, const CsvColumnNa
   }
   cols.count = index;
   if (!duplicate.empty()) {
-    return core::Error{"bad_header", "duplicate column '" + duplicate + "' in header"};
+    return core::Error{core::ErrorCode::kBadHeader,
+                       "duplicate column '" + duplicate + "' in header"};
   }
   const bool default_names = names.t == kColT && names.theta_x == kColX && names.theta_y == kColY;
   std::string missing;
@@ -186,7 +187,7 @@ core::Result<CsvColumns> ParseCsvHeader(std::string_view line, const CsvColumnNa
     std::string m = "missing column " + missing + " (a header line naming " + wanted +
                     " is required; got " + Quote(Trim(line)) + ")";
     if (default_names) m += "; other column names: --columns t=NAME,theta_x=NAME,theta_y=NAME";
-    return core::Error{"bad_header", m};
+    return core::Error{core::ErrorCode::kBadHeader, m};
   }
   return cols;
 }
@@ -199,19 +200,22 @@ core::Result<CsvColumnNames> ParseColumnMap(std::string_view spec) {
     const std::string_view item = Trim(spec.substr(pos, comma - pos));
     const std::size_t eq = item.find('=');
     if (eq == std::string_view::npos) {
-      return core::Error{"usage", "column mapping " + Quote(item) +
-                                      ": expected KEY=NAME (keys t, theta_x, theta_y)"};
+      return core::Error{
+          core::ErrorCode::kUsage,
+          "column mapping " + Quote(item) + ": expected KEY=NAME (keys t, theta_x, theta_y)"};
     }
     const std::string_view key = Trim(item.substr(0, eq));
     const std::string_view name = Trim(item.substr(eq + 1));
-    if (name.empty()) return core::Error{"usage", "column mapping " + Quote(item) + ": empty name"};
+    if (name.empty())
+      return core::Error{core::ErrorCode::kUsage, "column mapping " + Quote(item) + ": empty name"};
     std::string* slot = key == kColT   ? &names.t
                         : key == kColX ? &names.theta_x
                         : key == kColY ? &names.theta_y
                                        : nullptr;
     if (slot == nullptr) {
-      return core::Error{"usage", "column mapping " + Quote(item) + ": unknown key " + Quote(key) +
-                                      " (keys t, theta_x, theta_y)"};
+      return core::Error{core::ErrorCode::kUsage, "column mapping " + Quote(item) +
+                                                      ": unknown key " + Quote(key) +
+                                                      " (keys t, theta_x, theta_y)"};
     }
     *slot = std::string(name);
     pos = comma + 1;
@@ -307,7 +311,7 @@ core::Result<T> ParseInput(const std::string& path, ParseText&& parse_text,
   const bool is_stdin = path == "-";
   std::FILE* f = is_stdin ? stdin : std::fopen(path.c_str(), "rb");
   if (f == nullptr) {
-    return core::Error{"io", "cannot open '" + path + "': " + std::strerror(errno)};
+    return core::Error{core::ErrorCode::kIo, "cannot open '" + path + "': " + std::strerror(errno)};
   }
   struct Closer {
     std::FILE* f;
@@ -345,10 +349,10 @@ class DocumentParser {
 
   core::Result<core::Series> Finish() && {
     if (!have_header_) {
-      return core::Error{"empty_input", "no header and no data: the input is empty"};
+      return core::Error{core::ErrorCode::kEmptyInput, "no header and no data: the input is empty"};
     }
     if (series_.empty()) {
-      return core::Error{"empty_input",
+      return core::Error{core::ErrorCode::kEmptyInput,
                          "line " + std::to_string(header_line_) + ": header but no data rows"};
     }
     return std::move(series_);
@@ -366,10 +370,10 @@ class DocumentParser {
       return std::nullopt;
     }
     if (auto err = ParseCsvSample(line, cols_, sample_)) {
-      return core::Error{"bad_row", LineError(line_no_, *err)};
+      return core::Error{core::ErrorCode::kBadRow, LineError(line_no_, *err)};
     }
     if (!series_.empty() && !(sample_.t_s > prev_t_)) {
-      return core::Error{"unsorted",
+      return core::Error{core::ErrorCode::kUnsorted,
                          LineError(line_no_, "t = " + Shortest(sample_.t_s) +
                                                  " is not after t = " + Shortest(prev_t_) +
                                                  " on line " + std::to_string(prev_line_) +
@@ -431,7 +435,8 @@ core::Result<core::Series> ReadSamplesCsv(const std::string& path) {
           std::memmove(buf.get(), buf.get() + last_nl + 1, used);
         }
         if (std::ferror(f)) {
-          return core::Error{"io", "cannot read '" + name + "': " + std::strerror(errno)};
+          return core::Error{core::ErrorCode::kIo,
+                             "cannot read '" + name + "': " + std::strerror(errno)};
         }
         if (auto err = parser.Feed(std::string_view(buf.get(), used))) return *err;
         return std::move(parser).Finish();
@@ -528,7 +533,8 @@ core::Result<AngleUnit> ParseAngleUnit(std::string_view name) {
   if (name == "deg") return AngleUnit::kDeg;
   if (name == "rad") return AngleUnit::kRad;
   if (name == "arcsec") return AngleUnit::kArcsec;
-  return core::Error{"usage", "angle unit " + Quote(name) + ": expected deg, rad or arcsec"};
+  return core::Error{core::ErrorCode::kUsage,
+                     "angle unit " + Quote(name) + ": expected deg, rad or arcsec"};
 }
 
 const char* AngleUnitName(AngleUnit u) {
@@ -603,10 +609,10 @@ class RecordParser {
 
   core::Result<RecordRead> Finish() && {
     if (!have_header_) {
-      return core::Error{"empty_input", "no header and no data: the input is empty"};
+      return core::Error{core::ErrorCode::kEmptyInput, "no header and no data: the input is empty"};
     }
     if (t_.empty()) {
-      return core::Error{"empty_input",
+      return core::Error{core::ErrorCode::kEmptyInput,
                          "line " + std::to_string(header_line_) + ": header but no data rows"};
     }
     RecordRead out;
@@ -663,7 +669,7 @@ class RecordParser {
           continue;
         }
         return core::Error{
-            "conflicting_duplicate",
+            core::ErrorCode::kConflictingDuplicate,
             LineError(lines_[i], "t = " + Shortest(t_[i]) + " with theta_x = " + Shortest(x_[i]) +
                                      ", theta_y = " + Shortest(y_[i]) + " conflicts with line " +
                                      std::to_string(lines_[kept]) + " at the same t (to 1 µs): " +
@@ -708,7 +714,7 @@ class RecordParser {
     const char* unit = a < 1e14 ? "milliseconds" : a < 1e17 ? "microseconds" : "nanoseconds";
     const char* factor = a < 1e14 ? "1000" : a < 1e17 ? "1e6" : "1e9";
     return core::Error{
-        "timestamp_unit",
+        core::ErrorCode::kTimestampUnit,
         LineError(lines_[i], "t = " + Shortest(t_[i]) + " is too large for Unix seconds: it " +
                                  "looks like " + unit + " since the epoch; write t in seconds " +
                                  "(divide by " + factor + ") or as ISO-8601 " +
@@ -727,7 +733,7 @@ class RecordParser {
       return std::nullopt;
     }
     if (auto err = ParseCsvSample(line, cols_, sample_)) {
-      return core::Error{"bad_row", LineError(line_no_, *err)};
+      return core::Error{core::ErrorCode::kBadRow, LineError(line_no_, *err)};
     }
     t_.push_back(sample_.t_s);
     x_.push_back(sample_.theta_x_deg);
@@ -765,7 +771,8 @@ core::Result<RecordRead> ReadRecordCsv(const std::string& path, const RecordRead
         std::size_t n;
         while ((n = std::fread(buf, 1, sizeof buf, f)) > 0) text.append(buf, n);
         if (std::ferror(f)) {
-          return core::Error{"io", "cannot read '" + name + "': " + std::strerror(errno)};
+          return core::Error{core::ErrorCode::kIo,
+                             "cannot read '" + name + "': " + std::strerror(errno)};
         }
         return ParseRecordCsv(text, options);
       });

@@ -24,7 +24,9 @@ bool IsBlank(std::string_view line) {
   return line.find_first_not_of(kSpace) == std::string_view::npos;
 }
 
-core::Error BadHello(std::string message) { return {"bad_hello", std::move(message)}; }
+core::Error BadHello(std::string message) {
+  return {core::ErrorCode::kBadHello, std::move(message)};
+}
 
 // A JSON value that must be a string, or the reason it is not.
 std::optional<std::string> StringField(const json& j, const char* key, std::string& out) {
@@ -145,7 +147,8 @@ std::string FormatAck(std::optional<double> newest_t, std::int64_t count, std::i
 
 core::Result<ServerMessage> ParseServerMessage(std::string_view line) {
   const auto bad = [&](const char* why) {
-    return core::Error{"bad_message", std::string(why) + ": " + std::string(line.substr(0, 200))};
+    return core::Error{core::ErrorCode::kBadMessage,
+                       std::string(why) + ": " + std::string(line.substr(0, 200))};
   };
   const json j = json::parse(line, nullptr, false);
   if (j.is_discarded() || !j.is_object()) return bad("not a JSON object");

@@ -49,7 +49,7 @@ TempDir& Dir() {
 
 template <typename T>
 T Check(servodrift::core::Result<T> r) {
-  if (!r.ok()) throw std::runtime_error(r.error().code + ": " + r.error().message);
+  if (!r.ok()) throw std::runtime_error(std::string(r.error().name()) + ": " + r.error().message);
   return std::move(r).value();
 }
 

@@ -266,10 +266,10 @@ TEST(OverlappingAllan, WhitePlusRandomWalkHasAFloorButNoBiasInstability) {
 }
 
 TEST(OverlappingAllan, Errors) {
-  EXPECT_EQ(OverlappingAllan(std::vector<double>(7, 1.0), 1.0).error().code, "too_short");
-  EXPECT_EQ(OverlappingAllan(std::vector<double>(64, 1.0), 0.0).error().code, "bad_interval");
-  EXPECT_EQ(OverlappingAllan(std::vector<double>(64, 1.0), -1.0).error().code, "bad_interval");
-  EXPECT_EQ(OverlappingAllan(std::vector<double>(64, kNaN), 1.0).error().code, "too_short");
+  EXPECT_EQ(OverlappingAllan(std::vector<double>(7, 1.0), 1.0).error().name(), "too_short");
+  EXPECT_EQ(OverlappingAllan(std::vector<double>(64, 1.0), 0.0).error().name(), "bad_interval");
+  EXPECT_EQ(OverlappingAllan(std::vector<double>(64, 1.0), -1.0).error().name(), "bad_interval");
+  EXPECT_EQ(OverlappingAllan(std::vector<double>(64, kNaN), 1.0).error().name(), "too_short");
 }
 
 TEST(OverlappingAllan, ConstantRateGivesZeroCurveAndNoNaN) {

@@ -226,10 +226,10 @@ TEST(ExactFit, RejectsBadOptionsAndShortWindows) {
   st.t0_unix_s = rec.t_s.front();
   ExactFitOptions bad;
   bad.step_s = 0;
-  EXPECT_EQ(FitExact(rec, st, bad).error().code, "bad_option");
+  EXPECT_EQ(FitExact(rec, st, bad).error().name(), "bad_option");
   Series few;
   for (int i = 0; i < 5; ++i) few.push_back(rec.t_s[i * 100], 0, 0);
-  EXPECT_EQ(FitExact(few, st).error().code, "window_too_short");
+  EXPECT_EQ(FitExact(few, st).error().name(), "window_too_short");
 }
 
 }  // namespace

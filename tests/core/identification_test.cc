@@ -236,16 +236,16 @@ TEST(StandardErrors, CoverRandomWalkDrift) {
 TEST(FitModel, RejectsBadWindowsWithClearErrors) {
   Series s;
   for (int i = 0; i < 10; ++i) s.push_back(1.7e9 + i, 0.1, 0.2);
-  EXPECT_EQ(FitModel(s, 1.7e9).error().code, "window_too_short");
+  EXPECT_EQ(FitModel(s, 1.7e9).error().name(), "window_too_short");
   Series sparse;
   for (int i = 0; i < 40; ++i) sparse.push_back(1.7e9 + 3600.0 * i, 0.1, 0.2);
-  EXPECT_EQ(FitModel(sparse, 1.7e9).error().code, "window_too_sparse");
+  EXPECT_EQ(FitModel(sparse, 1.7e9).error().name(), "window_too_sparse");
   Series nan = SimulateModelForm(PaperSampling(1), ModelFormOptions{}).value();
   nan.theta_x_deg[100] = std::nan("");
-  EXPECT_EQ(FitModel(nan, nan.t_s[0]).error().code, "non_finite");
+  EXPECT_EQ(FitModel(nan, nan.t_s[0]).error().name(), "non_finite");
   Series unsorted = SimulateModelForm(PaperSampling(1), ModelFormOptions{}).value();
   std::swap(unsorted.t_s[10], unsorted.t_s[11]);
-  EXPECT_EQ(FitModel(unsorted, unsorted.t_s[0]).error().code, "unsorted");
+  EXPECT_EQ(FitModel(unsorted, unsorted.t_s[0]).error().name(), "unsorted");
   // A flat record has no oscillation to fit: an error, never NaN.
   Series flat;
   for (int i = 0; i < 86400; i += 10) flat.push_back(1.7e9 + i, 0.5, -0.5);

@@ -89,7 +89,7 @@ std::vector<double> Increments(const std::vector<double>& v, std::size_t lag) {
 TEST(SimulateServo, RejectsBadOptions) {
   auto bad = [](const SamplingOptions& s, const ServoOptions& o = ServoOptions{}) {
     auto r = SimulateServo(s, o);
-    return !r.ok() && r.error().code == "bad_option";
+    return !r.ok() && r.error().name() == "bad_option";
   };
   SamplingOptions s = Sampling(1, 1);
   EXPECT_TRUE(bad([&] {
@@ -183,12 +183,12 @@ TEST(SimulateModelForm, RejectsBadOptions) {
   s.rate_hz = 101;
   auto r = SimulateModelForm(s, ModelFormOptions{});
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "bad_option");
+  EXPECT_EQ(r.error().name(), "bad_option");
   ModelFormOptions m;
   m.arw_deg_per_sqrt_h = -1;
   r = SimulateModelForm(Sampling(1, 1), m);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "bad_option");
+  EXPECT_EQ(r.error().name(), "bad_option");
 }
 
 TEST(SimulateServo, SampleCountAndTimes) {

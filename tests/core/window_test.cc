@@ -42,7 +42,7 @@ TEST(ValidateSeries, RejectsLengthMismatch) {
   s.theta_y_deg.pop_back();
   const auto r = ValidateSeries(s);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "length_mismatch");
+  EXPECT_EQ(r.error().name(), "length_mismatch");
 }
 
 TEST(ValidateSeries, RejectsNonFiniteNamingTheIndex) {
@@ -50,14 +50,14 @@ TEST(ValidateSeries, RejectsNonFiniteNamingTheIndex) {
   s.theta_x_deg[3] = std::numeric_limits<double>::quiet_NaN();
   auto r = ValidateSeries(s);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "non_finite");
+  EXPECT_EQ(r.error().name(), "non_finite");
   EXPECT_NE(r.error().message.find('3'), std::string::npos);
 
   s = Uniform(6);
   s.t_s[4] = std::numeric_limits<double>::infinity();
   r = ValidateSeries(s);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "non_finite");
+  EXPECT_EQ(r.error().name(), "non_finite");
 }
 
 TEST(ValidateSeries, RejectsRepeatedOrDecreasingTime) {
@@ -65,14 +65,14 @@ TEST(ValidateSeries, RejectsRepeatedOrDecreasingTime) {
   s.t_s[2] = s.t_s[1];  // repeated
   auto r = ValidateSeries(s);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "unsorted");
+  EXPECT_EQ(r.error().name(), "unsorted");
   EXPECT_NE(r.error().message.find('2'), std::string::npos);
 
   s = Uniform(6);
   std::swap(s.t_s[4], s.t_s[5]);
   r = ValidateSeries(s);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "unsorted");
+  EXPECT_EQ(r.error().name(), "unsorted");
 }
 
 TEST(NominalInterval, IsTheMedianInterval) {

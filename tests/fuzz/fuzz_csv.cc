@@ -51,7 +51,7 @@ void CheckSeries(const core::Series& s) {
   // Rounding t to 1 µs may merge neighbours: then the re-parse must say so.
   auto again = server::ParseSamplesCsv(text);
   if (!again.ok()) {
-    FUZZ_CHECK(again.error().code == "unsorted");
+    FUZZ_CHECK(again.error().name() == "unsorted");
     return;
   }
   FUZZ_CHECK(again->size() == s.size());

@@ -29,7 +29,7 @@ using server::ServerMessage;
 void CheckHello(std::string_view line) {
   const auto hello = server::ParseHello(line);
   if (!hello.ok()) {
-    FUZZ_CHECK(hello.error().code == "bad_hello" && !hello.error().message.empty());
+    FUZZ_CHECK(hello.error().name() == "bad_hello" && !hello.error().message.empty());
     return;
   }
   FUZZ_CHECK(line.size() <= server::kMaxHelloBytes);
@@ -92,7 +92,7 @@ bool SameMessage(const ServerMessage& a, const ServerMessage& b) {
 void CheckServerMessage(std::string_view line) {
   const auto m = server::ParseServerMessage(line);
   if (!m.ok()) {
-    FUZZ_CHECK(m.error().code == "bad_message");
+    FUZZ_CHECK(m.error().name() == "bad_message");
     return;
   }
   if (m->t) FUZZ_CHECK(std::isfinite(*m->t));

@@ -3,16 +3,23 @@
 #pragma once
 
 #include <string>
+#include <string_view>
 #include <utility>
 #include <variant>
 
+#include "core/error_code.h"
+
 namespace servodrift::core {
 
-// A failure with a stable machine-readable code ("window_too_short", ...) and a
-// human message.
+// A failure with a stable machine-readable code (core/error_code.h:
+// ErrorCode::kWindowTooShort, on the wire "window_too_short") and a human
+// message.
 struct Error {
-  std::string code;
+  ErrorCode code;
   std::string message;
+
+  // The code's wire string (ErrorCodeName), NUL-terminated.
+  std::string_view name() const { return ErrorCodeName(code); }
 };
 
 template <typename T>

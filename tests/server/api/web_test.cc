@@ -120,7 +120,7 @@ TEST_F(StaticFilesTest, NothingOutsideTheRootIsReachable) {
 TEST_F(StaticFilesTest, LoadErrorsNameTheDirectory) {
   auto missing = StaticFiles::Load(dir_.path() / "nope");
   ASSERT_FALSE(missing.ok());
-  EXPECT_EQ(missing.error().code, "web_root");
+  EXPECT_EQ(missing.error().name(), "web_root");
   EXPECT_NE(missing.error().message.find("nope"), std::string::npos);
   fs::remove(root_ / "index.html");
   auto no_index = StaticFiles::Load(root_);

@@ -84,7 +84,7 @@ TEST_F(ConfigTest, ReportTimeAndReportsDir) {
        {"24:00", "02:60", "2", "02:5", "02:000", ":30", "-1:00", "02-00", "x:yz", "123:00", ""}) {
     c = ParseConfigText(std::string("# nightly\nreport_time = ") + bad + "\n", "f.conf", {});
     ASSERT_FALSE(c.ok()) << bad;
-    EXPECT_EQ(c.error().code, "config_parse");
+    EXPECT_EQ(c.error().name(), "config_parse");
     EXPECT_NE(c.error().message.find("f.conf:2: report_time"), std::string::npos)
         << c.error().message;
   }
@@ -97,7 +97,7 @@ TEST_F(ConfigTest, ReportTimeAndReportsDir) {
   EXPECT_EQ(c->reports_dir, "/tmp/r");
   c = LoadConfig({}, MapEnv({{"SERVODRIFT_REPORT_TIME", "noon"}}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_value");
+  EXPECT_EQ(c.error().name(), "config_value");
   EXPECT_NE(c.error().message.find("SERVODRIFT_REPORT_TIME"), std::string::npos);
 }
 
@@ -176,7 +176,7 @@ TEST_F(ConfigTest, BadFileLineIsReported) {
   flags.config_file = path_.string();
   auto c = LoadConfig(flags, MapEnv({}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_parse");
+  EXPECT_EQ(c.error().name(), "config_parse");
   EXPECT_NE(c.error().message.find(path_.string() + ":4:"), std::string::npos) << c.error().message;
   EXPECT_NE(c.error().message.find("workers"), std::string::npos);
 
@@ -202,11 +202,11 @@ TEST_F(ConfigTest, MissingFileAndBadEnvAndFlags) {
   flags.config_file = "/nonexistent/servodrift.conf";
   auto c = LoadConfig(flags, MapEnv({}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_io");
+  EXPECT_EQ(c.error().name(), "config_io");
 
   c = LoadConfig({}, MapEnv({{"SERVODRIFT_WORKERS", "0"}}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_value");
+  EXPECT_EQ(c.error().name(), "config_value");
   EXPECT_NE(c.error().message.find("SERVODRIFT_WORKERS"), std::string::npos);
 
   ConfigOverrides bad;
@@ -268,7 +268,7 @@ TEST_F(ConfigTest, TlsCertWithoutKeyIsAnErrorNamingWhereItWasSet) {
   flags.config_file = path_.string();
   auto c = LoadConfig(flags, MapEnv({}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_parse");
+  EXPECT_EQ(c.error().name(), "config_parse");
   EXPECT_EQ(c.error().message, path_.string() +
                                    ":3: tls_cert is set but tls_key is not (TLS needs both, "
                                    "or neither)");
@@ -281,7 +281,7 @@ TEST_F(ConfigTest, TlsCertWithoutKeyIsAnErrorNamingWhereItWasSet) {
   // A key alone in the environment names the variable.
   c = LoadConfig({}, MapEnv({{"SERVODRIFT_TLS_KEY", "key.pem"}}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_value");
+  EXPECT_EQ(c.error().name(), "config_value");
   EXPECT_EQ(c.error().message,
             "SERVODRIFT_TLS_KEY: tls_key is set but tls_cert is not (TLS needs both, or neither)");
 
@@ -289,7 +289,7 @@ TEST_F(ConfigTest, TlsCertWithoutKeyIsAnErrorNamingWhereItWasSet) {
   Write("tls_cert = cert.pem\ntls_key = key.pem\n");
   c = LoadConfig(flags, MapEnv({{"SERVODRIFT_TLS_KEY", ""}}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_parse");
+  EXPECT_EQ(c.error().name(), "config_parse");
   EXPECT_NE(c.error().message.find(path_.string() + ":1: tls_cert is set"), std::string::npos)
       << c.error().message;
 }
@@ -305,7 +305,7 @@ constexpr char kStrong[] = "4b7e1d9a2c5f8e0b3d6a9c1f4e7b0d2a5c8f1e3b6d9a0c2f5e8b
 TEST(TokenRules, WeakAdminOrReadTokenIsRefusedUnlessAllowed) {
   auto c = LoadConfig({}, MapEnv({{"SERVODRIFT_ADMIN_TOKEN", "a"}}));
   ASSERT_FALSE(c.ok());
-  EXPECT_EQ(c.error().code, "config_value");
+  EXPECT_EQ(c.error().name(), "config_value");
   EXPECT_NE(c.error().message.find("admin_token is too weak"), std::string::npos)
       << c.error().message;
   EXPECT_NE(c.error().message.find("128 bits"), std::string::npos);

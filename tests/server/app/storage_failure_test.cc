@@ -89,7 +89,7 @@ TEST(WriterLockTest, SecondWriterIsRefusedNamingTheFileAndTheHolder) {
   ASSERT_TRUE(first.ok()) << first.error().message;
   auto second = Store::Open(db);
   ASSERT_FALSE(second.ok());
-  EXPECT_EQ(second.error().code, "database_in_use");
+  EXPECT_EQ(second.error().name(), "database_in_use");
   EXPECT_NE(second.error().message.find(db), std::string::npos) << second.error().message;
   EXPECT_NE(second.error().message.find("pid " + std::to_string(::getpid())), std::string::npos)
       << second.error().message;
@@ -114,7 +114,7 @@ TEST(WriterLockTest, OtherSpellingsOfThePathShareTheLock) {
        {dir.file("data/./lab.db"), dir.file("link/lab.db"), dir.file("data/../data/lab.db")}) {
     auto second = Store::Open(other);
     ASSERT_FALSE(second.ok()) << other;
-    EXPECT_EQ(second.error().code, "database_in_use") << other;
+    EXPECT_EQ(second.error().name(), "database_in_use") << other;
   }
   // In-memory databases take no lock.
   EXPECT_TRUE(Store::Open(":memory:").ok());
@@ -197,7 +197,7 @@ class StorageFailureTest : public ::testing::Test {
     if (!writer_->TrySubmit(
             [&, result](Store& s) { result->emplace(s.InsertSamples(run_, batch)); },
             [&](const Status& c) { done.set_value(c); }, batch.size())) {
-      return core::Error{"queue_full", "the writer refused the batch"};
+      return core::Error{core::ErrorCode::kQueueFull, "the writer refused the batch"};
     }
     const Status c = committed.get();
     if (!c) return c.error();
@@ -231,7 +231,7 @@ TEST_F(StorageFailureTest, WriterDegradesOnAFullDiskAndRecoversByItself) {
   // Enough samples to need new WAL frames.
   auto r = Insert(100, 5000);
   ASSERT_FALSE(r.ok());
-  EXPECT_TRUE(IsStorageFailure(r.error())) << r.error().code << ": " << r.error().message;
+  EXPECT_TRUE(IsStorageFailure(r.error())) << r.error().name() << ": " << r.error().message;
   EXPECT_TRUE(writer_->degraded());
   const StorageHealth h = writer_->health();
   EXPECT_EQ(h.kind, "full");
@@ -385,7 +385,7 @@ TEST_F(StorageFailureTest, HelloWithAnInvalidSerialIsRefusedWithTheReason) {
   const auto t0 = std::chrono::steady_clock::now();
   const FeedSummary s = RunFeed(o, source);
   ASSERT_TRUE(s.error);
-  EXPECT_EQ(s.error->code, "hello_refused");
+  EXPECT_EQ(s.error->name(), "hello_refused");
   EXPECT_NE(s.error->message.find("control character"), std::string::npos) << s.error->message;
   EXPECT_LT(std::chrono::steady_clock::now() - t0, 10s);  // not retried until the timeout
 }

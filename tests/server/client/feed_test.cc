@@ -568,7 +568,7 @@ TEST_F(FeedTest, RefusedHelloFailsAtOnceWithoutRetry) {
   const double elapsed =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   ASSERT_TRUE(s.error);
-  EXPECT_EQ(s.error->code, "hello_refused");
+  EXPECT_EQ(s.error->name(), "hello_refused");
   EXPECT_NE(s.error->message.find("bad token"), std::string::npos);
   EXPECT_EQ(FeedExitCode(s), kFeedExitFailed);
   EXPECT_EQ(server.hellos(), 1);
@@ -591,7 +591,7 @@ TEST_F(FeedTest, UnreachableServerHonoursConnectTimeout) {
   const double elapsed =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   ASSERT_TRUE(s.error);
-  EXPECT_EQ(s.error->code, "unreachable");
+  EXPECT_EQ(s.error->name(), "unreachable");
   EXPECT_EQ(FeedExitCode(s), kFeedExitFailed);
   EXPECT_GE(elapsed, 0.6);
   EXPECT_LT(elapsed, 10.0);
@@ -712,7 +712,7 @@ TEST_F(FeedTest, ParseServerAddress) {
   for (const char* bad : {"", "host", "host:", ":80", "host:0", "host:65536", "::1:80", "h:8x"}) {
     auto r = ParseServerAddress(bad);
     ASSERT_FALSE(r.ok()) << bad;
-    EXPECT_EQ(r.error().code, "bad_server");
+    EXPECT_EQ(r.error().name(), "bad_server");
   }
 }
 

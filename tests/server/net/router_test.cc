@@ -5,11 +5,13 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
 #include <utility>
 
+#include "core/error_code.h"
 #include "metrics/metrics.h"
 
 namespace servodrift::server {
@@ -210,26 +212,96 @@ TEST(TokenEquals, ConstantTimeComparisonSemantics) {
 }
 
 TEST(ErrorMapping, OneTableForAllCodes) {
-  EXPECT_EQ(HttpStatusForError({"not_found", ""}), 404);
-  EXPECT_EQ(HttpStatusForError({"already_exists", ""}), 409);
-  EXPECT_EQ(HttpStatusForError({"invalid_argument", ""}), 400);
-  EXPECT_EQ(HttpStatusForError({"window_too_short", ""}), 422);
-  EXPECT_EQ(HttpStatusForError({"queue_full", ""}), 503);
+  using enum core::ErrorCode;
+  EXPECT_EQ(HttpStatusForError(kNotFound), 404);
+  EXPECT_EQ(HttpStatusForError(kAlreadyExists), 409);
+  EXPECT_EQ(HttpStatusForError(kInvalidArgument), 400);
+  EXPECT_EQ(HttpStatusForError(kWindowTooShort), 422);
+  EXPECT_EQ(HttpStatusForError(kQueueFull), 503);
   // Failures of the store are temporary (503, Retry-After, the kind only);
   // other SQLite codes are bugs (500).
-  EXPECT_EQ(HttpStatusForError({"sqlite_ioerr", ""}), 503);
-  EXPECT_EQ(HttpStatusForError({"sqlite_full", ""}), 503);
-  EXPECT_EQ(HttpStatusForError({"sqlite_constraint", ""}), 500);
-  const Response full = Response::FromError({"sqlite_full", "database or disk is full"});
+  EXPECT_EQ(HttpStatusForError(kSqliteIoerr), 503);
+  EXPECT_EQ(HttpStatusForError(kSqliteFull), 503);
+  EXPECT_EQ(HttpStatusForError(kSqliteConstraint), 500);
+  const Response full = Response::FromError({kSqliteFull, "database or disk is full"});
   EXPECT_EQ(full.status, 503);
   EXPECT_EQ(json::parse(full.body)["error"]["code"], "storage_unavailable");
   EXPECT_EQ(full.body.find("database or disk"), std::string::npos) << full.body;
   EXPECT_TRUE(std::any_of(full.headers.begin(), full.headers.end(),
                           [](const auto& h) { return h.first == "Retry-After"; }));
-  EXPECT_EQ(HttpStatusForError({"something_new", ""}), 500);
-  const Response r = Response::FromError({"run_not_active", "finished"});
+  const Response r = Response::FromError({kRunNotActive, "finished"});
   EXPECT_EQ(r.status, 409);
+  EXPECT_EQ(json::parse(r.body)["error"]["code"], "run_not_active");
   EXPECT_EQ(json::parse(r.body)["error"]["message"], "finished");
+  const Response e = Response::Error(kNotImplemented, "no TRACE");
+  EXPECT_EQ(e.status, 501);
+  EXPECT_EQ(json::parse(e.body),
+            json::parse(R"({"error":{"code":"not_implemented","message":"no TRACE"}})"));
+}
+
+// Every code has a status, and the statuses clients saw before the codes
+// became one enumeration are unchanged: the ones below by name, every other
+// code 500.
+TEST(ErrorMapping, EveryCodeHasItsStatus) {
+  const std::map<std::string, int> kExpected = {
+      {"bad_request", 400},
+      {"bad_json", 400},
+      {"bad_header", 400},
+      {"bad_row", 400},
+      {"bad_method", 400},
+      {"bad_param", 400},
+      {"bad_window", 400},
+      {"invalid_argument", 400},
+      {"unsupported_media_type", 415},
+      {"unauthorized", 401},
+      {"not_found", 404},
+      {"method_not_allowed", 405},
+      {"already_exists", 409},
+      {"run_not_active", 409},
+      {"payload_too_large", 413},
+      {"header_too_large", 431},
+      {"too_many_requests", 429},
+      {"empty_input", 422},
+      {"empty_window", 422},
+      {"window_too_short", 422},
+      {"window_too_sparse", 422},
+      {"no_convergence", 422},
+      {"non_finite", 422},
+      {"unsorted", 422},
+      {"bad_plan", 422},
+      {"not_implemented", 501},
+      {"busy", 503},
+      {"queue_full", 503},
+      {"not_ready", 503},
+      {"too_many_connections", 503},
+      {"too_many_streams", 503},
+      {"storage_unavailable", 503},
+      {"sqlite_full", 503},
+      {"sqlite_ioerr", 503},
+      {"sqlite_busy", 503},
+      {"sqlite_locked", 503},
+      {"sqlite_nomem", 503},
+      {"sqlite_readonly", 503},
+      {"sqlite_cantopen", 503},
+      {"sqlite_protocol", 503},
+      {"sqlite_corrupt", 503},
+      {"sqlite_notadb", 503},
+  };
+  std::size_t named = 0;
+  for (const core::ErrorCode c : core::kAllErrorCodes) {
+    const std::string name(core::ErrorCodeName(c));
+    const int status = HttpStatusForError(c);
+    EXPECT_GE(status, 400) << name;
+    EXPECT_LE(status, 599) << name;
+    auto it = kExpected.find(name);
+    if (it != kExpected.end()) ++named;
+    EXPECT_EQ(status, it == kExpected.end() ? 500 : it->second) << name;
+    // The body names the code by its wire string, with the same status.
+    const Response r = Response::Error(c, "m");
+    EXPECT_EQ(r.status, status) << name;
+    EXPECT_EQ(json::parse(r.body)["error"]["code"], name);
+  }
+  EXPECT_EQ(named, kExpected.size()) << "a code of the table is not an enumerator";
 }
 
 TEST(MakeRequest, SplitsAndDecodesTarget) {

@@ -33,7 +33,7 @@ class FitReportTest : public ::testing::Test {
     ASSERT_TRUE(record.ok()) << record.error().message;
     options_ = new core::CampaignOptions();
     auto result = core::RunCampaign(*record, *options_);
-    ASSERT_TRUE(result.ok()) << result.error().code << ": " << result.error().message;
+    ASSERT_TRUE(result.ok()) << result.error().name() << ": " << result.error().message;
     result_ = new core::CampaignResult(std::move(result).value());
   }
   static void TearDownTestSuite() {
@@ -290,21 +290,12 @@ TEST_F(FitReportTest, ExactBlockAndResidualsFrom) {
 
   core::CampaignResult r = *result_;
   r.exact.reset();
-  r.exact_error = core::Error{"degenerate", "exact fit: singular normal matrix"};
+  r.exact_error = core::Error{core::ErrorCode::kDegenerate, "exact fit: singular normal matrix"};
   const json failed = CampaignToJson(r, *options_);
   EXPECT_EQ(failed["exact"]["error"]["code"], "degenerate");
   EXPECT_NE(CampaignToTable(r, *options_).find("error degenerate"), std::string::npos);
   r.verdict_from_exact = true;
   EXPECT_EQ(CampaignToJson(r, *options_)["verdict"]["residuals_from"], "exact");
-}
-
-TEST(FitReport, ErrorJsonShape) {
-  const json j = ErrorToJson({"window_too_short", "fit window spans 2.0 h, needs 6 h"});
-  ASSERT_TRUE(j.is_object());
-  ASSERT_EQ(j.size(), 1u);
-  EXPECT_EQ(j["error"]["code"], "window_too_short");
-  EXPECT_EQ(j["error"]["message"], "fit window spans 2.0 h, needs 6 h");
-  EXPECT_EQ(j["error"].size(), 2u);
 }
 
 TEST_F(FitReportTest, TableHasTable1RowsParametersAndVerdict) {
@@ -347,7 +338,8 @@ TEST_F(FitReportTest, TableHasTable1RowsParametersAndVerdict) {
 TEST_F(FitReportTest, ComparisonTableHasBothColumnsAndErrors) {
   core::CampaignOptions opt = *options_;
   const std::string t = ComparisonTable(
-      {TableColumn{"paper", nullptr, core::Error{"no_convergence", "did not converge"}},
+      {TableColumn{"paper", nullptr,
+                   core::Error{core::ErrorCode::kNoConvergence, "did not converge"}},
        TableColumn{"refined", result_, std::nullopt}},
       opt);
   EXPECT_NE(t.find("paper vs refined"), std::string::npos) << t;

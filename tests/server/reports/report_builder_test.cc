@@ -48,7 +48,7 @@ class ReportTest : public ::testing::Test {
     record_ = new core::Series(std::move(record).value());
     const core::CampaignOptions options;
     auto result = core::RunCampaign(*record_, options);
-    ASSERT_TRUE(result.ok()) << result.error().code << ": " << result.error().message;
+    ASSERT_TRUE(result.ok()) << result.error().name() << ": " << result.error().message;
     result_ = new core::CampaignResult(std::move(result).value());
 
     json stored = CampaignToJson(*result_, options);

@@ -485,7 +485,7 @@ TEST_F(ReportingTest, SamplesHashIsTheStoredRecordsAndFollowsLateSamples) {
   h = SamplesSha256(*Reader(), tiny, TimeRange{});
   ASSERT_TRUE(h.ok());
   EXPECT_EQ(*h, expect);
-  EXPECT_EQ(SamplesSha256(*Reader(), 999, TimeRange{}).error().code, "not_found");
+  EXPECT_EQ(SamplesSha256(*Reader(), 999, TimeRange{}).error().name(), "not_found");
 
   // Identical data, identical hash; a late sample inside the window changes it.
   const std::int64_t a = MakeRun("SN-A"), b = MakeRun("SN-B");
@@ -527,12 +527,12 @@ TEST_F(ReportingTest, SameInputsGiveTheSameReport) {
   EXPECT_NE(r1->json, r3->json);
 
   req.kind = "weekly";
-  EXPECT_EQ(MakeReport(*Reader(), req).error().code, "invalid_argument");
+  EXPECT_EQ(MakeReport(*Reader(), req).error().name(), "invalid_argument");
   req.kind = "on_demand";
   req.since = req.until + 1;
-  EXPECT_EQ(MakeReport(*Reader(), req).error().code, "invalid_argument");
+  EXPECT_EQ(MakeReport(*Reader(), req).error().name(), "invalid_argument");
   req.kind = "run";
-  EXPECT_EQ(MakeReport(*Reader(), req).error().code, "invalid_argument");
+  EXPECT_EQ(MakeReport(*Reader(), req).error().name(), "invalid_argument");
 }
 
 // ":memory:" has no reader connections: reports are read on the writer's

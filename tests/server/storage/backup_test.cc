@@ -92,7 +92,7 @@ TEST(BackupErrors, MissingSourceIsNamedCantopen) {
   TempDir dir("backup-errors-");
   auto r = server::BackupDatabase(dir.file("nope.db"), dir.file("copy.db"));
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "sqlite_cantopen") << r.error().message;
+  EXPECT_EQ(r.error().name(), "sqlite_cantopen") << r.error().message;
   EXPECT_NE(r.error().message.find("nope.db"), std::string::npos) << r.error().message;
   EXPECT_TRUE(server::IsStorageFailure(r.error()));
   EXPECT_FALSE(std::filesystem::exists(dir.file("copy.db")));
@@ -107,7 +107,7 @@ TEST(BackupErrors, UnwritableDestinationIsNamedCantopen) {
   }
   auto r = server::BackupDatabase(dir.file("src.db"), dir.file("no/such/dir/copy.db"));
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "sqlite_cantopen") << r.error().message;
+  EXPECT_EQ(r.error().name(), "sqlite_cantopen") << r.error().message;
 }
 
 }  // namespace

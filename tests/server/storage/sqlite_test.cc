@@ -23,7 +23,8 @@ using servodrift::test_support::TempDir;
 
 Database OpenOrDie(const std::string& path, const DatabaseOptions& options = {}) {
   auto db = Database::Open(path, options);
-  if (!db.ok()) throw std::runtime_error(db.error().code + ": " + db.error().message);
+  if (!db.ok())
+    throw std::runtime_error(std::string(db.error().name()) + ": " + db.error().message);
   return std::move(db).value();
 }
 
@@ -44,13 +45,13 @@ std::string PragmaText(Database& db, const std::string& pragma) {
 }
 
 TEST(SqliteError, MapsPrimaryAndExtendedCodesToNames) {
-  EXPECT_EQ(SqliteError(5).code, "sqlite_busy");
-  EXPECT_EQ(SqliteError(19).code, "sqlite_constraint");
-  EXPECT_EQ(SqliteError(2067).code, "sqlite_constraint");  // SQLITE_CONSTRAINT_UNIQUE
-  EXPECT_EQ(SqliteError(14, "x").code, "sqlite_cantopen");
+  EXPECT_EQ(SqliteError(5).name(), "sqlite_busy");
+  EXPECT_EQ(SqliteError(19).name(), "sqlite_constraint");
+  EXPECT_EQ(SqliteError(2067).name(), "sqlite_constraint");  // SQLITE_CONSTRAINT_UNIQUE
+  EXPECT_EQ(SqliteError(14, "x").name(), "sqlite_cantopen");
   EXPECT_EQ(SqliteError(14, "x").message, "x");
   EXPECT_FALSE(SqliteError(11).message.empty());  // SQLite's own text
-  EXPECT_EQ(SqliteError(11).code, "sqlite_corrupt");
+  EXPECT_EQ(SqliteError(11).name(), "sqlite_corrupt");
 }
 
 TEST(Database, BindsAndReadsEveryTypeByIndexAndName) {
@@ -112,7 +113,7 @@ TEST(Database, ErrorsCarrySqliteCodes) {
   ASSERT_TRUE(db.Exec("CREATE TABLE t(k INTEGER PRIMARY KEY, v TEXT NOT NULL UNIQUE)").ok());
   auto bad = db.Prepare("SELEC nonsense");
   ASSERT_FALSE(bad.ok());
-  EXPECT_EQ(bad.error().code, "sqlite_error");
+  EXPECT_EQ(bad.error().name(), "sqlite_error");
 
   auto ins = db.Prepare("INSERT INTO t(v) VALUES (?1)");
   ASSERT_TRUE(ins.ok());
@@ -122,7 +123,7 @@ TEST(Database, ErrorsCarrySqliteCodes) {
   ins.value().Bind(1, "a");
   auto dup = ins.value().Run();
   ASSERT_FALSE(dup.ok());
-  EXPECT_EQ(dup.error().code, "sqlite_constraint");
+  EXPECT_EQ(dup.error().name(), "sqlite_constraint");
   EXPECT_NE(dup.error().message.find("UNIQUE"), std::string::npos) << dup.error().message;
 
   // An unknown parameter name is reported by the next step, not silently ignored.
@@ -130,7 +131,7 @@ TEST(Database, ErrorsCarrySqliteCodes) {
   ins.value().Bind(":nope", 1);
   auto range = ins.value().Step();
   ASSERT_FALSE(range.ok());
-  EXPECT_EQ(range.error().code, "sqlite_range");
+  EXPECT_EQ(range.error().name(), "sqlite_range");
 }
 
 TEST(Database, CachedStatementsArePreparedOnceAndResetByTheHandle) {
@@ -162,7 +163,7 @@ TEST(Transaction, RollsBackOnEarlyReturnAndException) {
     if (!tx.ok()) return tx.error();
     if (auto s = db.Exec("INSERT INTO t VALUES (1)"); !s.ok()) return s.error();
     EXPECT_TRUE(db.InTransaction());
-    return core::Error{"early", "return before commit"};
+    return core::Error{core::ErrorCode::kInternal, "return before commit"};
   };
   EXPECT_FALSE(insert_then_return().ok());
   EXPECT_FALSE(db.InTransaction());
@@ -235,7 +236,7 @@ TEST(Database, FileOpensInWalWithRequestedSynchronousAndForeignKeys) {
   no_create.create = false;
   auto missing = Database::Open(dir.file("missing.db"), no_create);
   ASSERT_FALSE(missing.ok());
-  EXPECT_EQ(missing.error().code, "sqlite_cantopen");
+  EXPECT_EQ(missing.error().name(), "sqlite_cantopen");
 }
 
 TEST(Database, QueryOnlyConnectionRefusesWrites) {
@@ -248,7 +249,7 @@ TEST(Database, QueryOnlyConnectionRefusesWrites) {
   Database reader = OpenOrDie(dir.file("q.db"), ro);
   auto s = reader.Exec("INSERT INTO t VALUES (1)");
   ASSERT_FALSE(s.ok());
-  EXPECT_EQ(s.error().code, "sqlite_readonly");
+  EXPECT_EQ(s.error().name(), "sqlite_readonly");
 }
 
 TEST(Database, WalReaderSeesCommittedDataAndNeverBlocksTheWriter) {
@@ -338,7 +339,7 @@ TEST(Migrations, RefusesADatabaseFromTheFuture) {
   ASSERT_TRUE(st.value().Run().ok());
   auto r = ApplyMigrations(db);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "schema_too_new");
+  EXPECT_EQ(r.error().name(), "schema_too_new");
 }
 
 }  // namespace

@@ -38,7 +38,7 @@ std::unique_ptr<Store> OpenStore(const std::string& path, int max_block = 1024) 
   StoreOptions o;
   o.max_block_samples = max_block;
   auto s = Store::Open(path, o);
-  if (!s.ok()) throw std::runtime_error(s.error().code + ": " + s.error().message);
+  if (!s.ok()) throw std::runtime_error(std::string(s.error().name()) + ": " + s.error().message);
   return std::move(s).value();
 }
 
@@ -148,7 +148,7 @@ Fixture Make(const std::string& path, int max_block = 1024) {
 
 InsertResult InsertOk(Store& store, std::int64_t run, std::span<const Sample> s) {
   auto r = store.InsertSamples(run, s, kNow);
-  if (!r.ok()) throw std::runtime_error(r.error().code + ": " + r.error().message);
+  if (!r.ok()) throw std::runtime_error(std::string(r.error().name()) + ": " + r.error().message);
   return std::move(r).value();
 }
 
@@ -199,10 +199,10 @@ TEST(Store, TablesAreUniqueAndTokensChecked) {
   EXPECT_EQ(t->ingest_token.size(), 64u);
   auto dup = store->CreateTable("lab-A", 1);
   ASSERT_FALSE(dup.ok());
-  EXPECT_EQ(dup.error().code, "already_exists");
-  EXPECT_EQ(store->CreateTable("", 1).error().code, "invalid_argument");
-  EXPECT_EQ(store->CreateTable("x", 91).error().code, "invalid_argument");
-  EXPECT_EQ(store->CreateTable("x", NAN).error().code, "invalid_argument");
+  EXPECT_EQ(dup.error().name(), "already_exists");
+  EXPECT_EQ(store->CreateTable("", 1).error().name(), "invalid_argument");
+  EXPECT_EQ(store->CreateTable("x", 91).error().name(), "invalid_argument");
+  EXPECT_EQ(store->CreateTable("x", NAN).error().name(), "invalid_argument");
   ASSERT_TRUE(store->CreateTable("lab-0", -33.9).ok());
 
   auto list = store->reader().ListTables();
@@ -233,11 +233,11 @@ TEST(Store, NamesAndSerialsRefuseControlCharactersAndOverlongText) {
                                  "over\xc0\xafl"s, std::string(129, 'a'), ""s}) {
     auto t = store->CreateTable(bad, 10);
     ASSERT_FALSE(t.ok()) << bad.size();
-    EXPECT_EQ(t.error().code, "invalid_argument");
+    EXPECT_EQ(t.error().name(), "invalid_argument");
     EXPECT_NE(t.error().message.find("table name"), std::string::npos) << t.error().message;
     auto g = store->GetOrCreateGyro(bad);
     ASSERT_FALSE(g.ok());
-    EXPECT_EQ(g.error().code, "invalid_argument");
+    EXPECT_EQ(g.error().name(), "invalid_argument");
   }
   ASSERT_TRUE(store->CreateTable("T1", 10).ok());
   RunSpec spec;
@@ -264,8 +264,9 @@ TEST(Store, RunMetadataKeysAreNamesAndTheObjectIsBounded) {
     spec.metadata_json = metadata;
     auto r = store->CreateRun(spec);
     if (r.ok()) return ::testing::AssertionFailure() << metadata << " was accepted";
-    if (r.error().code != "invalid_argument" || r.error().message.find(why) == std::string::npos) {
-      return ::testing::AssertionFailure() << r.error().code << ": " << r.error().message;
+    if (r.error().name() != "invalid_argument" ||
+        r.error().message.find(why) == std::string::npos) {
+      return ::testing::AssertionFailure() << r.error().name() << ": " << r.error().message;
     }
     return ::testing::AssertionSuccess();
   };
@@ -299,8 +300,8 @@ TEST(Store, GyrosAreCreatedImplicitlyAndKeepTheirModel) {
   EXPECT_EQ(g2->model, "M1");
   auto g3 = store->GetOrCreateGyro("S1", "M2");  // known model stays
   EXPECT_EQ(g3->model, "M1");
-  EXPECT_EQ(store->GetOrCreateGyro("").error().code, "invalid_argument");
-  EXPECT_EQ(store->reader().GetGyro("S9").error().code, "not_found");
+  EXPECT_EQ(store->GetOrCreateGyro("").error().name(), "invalid_argument");
+  EXPECT_EQ(store->reader().GetGyro("S9").error().name(), "not_found");
 }
 
 TEST(Store, RunsAreCreatedListedFinishedAndAuthenticated) {
@@ -329,10 +330,10 @@ TEST(Store, RunsAreCreatedListedFinishedAndAuthenticated) {
   RunSpec bad;
   bad.gyro_serial = "G-002";
   bad.table_name = "missing";
-  EXPECT_EQ(s.CreateRun(bad).error().code, "not_found");
+  EXPECT_EQ(s.CreateRun(bad).error().name(), "not_found");
   bad.table_name = "T1";
   bad.plan.fit_h = -1;
-  EXPECT_EQ(s.CreateRun(bad).error().code, "invalid_argument");
+  EXPECT_EQ(s.CreateRun(bad).error().name(), "invalid_argument");
 
   // Five more runs: two gyros, custom plan and JSON.
   std::vector<std::int64_t> ids{f.run};
@@ -379,9 +380,9 @@ TEST(Store, RunsAreCreatedListedFinishedAndAuthenticated) {
   // Finish: status, finished_at, no more samples, not twice.
   ASSERT_TRUE(s.FinishRun(ids[1]).ok());
   ASSERT_TRUE(s.FinishRun(ids[2], RunStatus::kAborted).ok());
-  EXPECT_EQ(s.FinishRun(ids[1]).error().code, "run_not_active");
-  EXPECT_EQ(s.FinishRun(9999).error().code, "not_found");
-  EXPECT_EQ(s.FinishRun(ids[3], RunStatus::kActive).error().code, "invalid_argument");
+  EXPECT_EQ(s.FinishRun(ids[1]).error().name(), "run_not_active");
+  EXPECT_EQ(s.FinishRun(9999).error().name(), "not_found");
+  EXPECT_EQ(s.FinishRun(ids[3], RunStatus::kActive).error().name(), "invalid_argument");
   auto finished = r.GetRun(ids[1]);
   EXPECT_EQ(finished->status, RunStatus::kFinished);
   EXPECT_TRUE(finished->finished_at);
@@ -389,9 +390,9 @@ TEST(Store, RunsAreCreatedListedFinishedAndAuthenticated) {
   active.status = RunStatus::kActive;
   EXPECT_EQ(r.ListRuns(active)->runs.size(), 4u);
   const auto one = Range(0, 1);
-  EXPECT_EQ(s.InsertSamples(ids[1], one, kNow).error().code, "run_not_active");
-  EXPECT_EQ(s.InsertSamples(4242, one, kNow).error().code, "not_found");
-  EXPECT_EQ(r.GetRun(4242).error().code, "not_found");
+  EXPECT_EQ(s.InsertSamples(ids[1], one, kNow).error().name(), "run_not_active");
+  EXPECT_EQ(s.InsertSamples(4242, one, kNow).error().name(), "not_found");
+  EXPECT_EQ(r.GetRun(4242).error().name(), "not_found");
 }
 
 TEST(Store, ActiveRunForTableAndOpenOrResume) {
@@ -400,7 +401,7 @@ TEST(Store, ActiveRunForTableAndOpenOrResume) {
   auto id = r.ActiveRunForTable("T1", "G-001");
   ASSERT_TRUE(id.ok());
   EXPECT_EQ(*id, f.run);
-  EXPECT_EQ(r.ActiveRunForTable("T1", "G-999").error().code, "not_found");
+  EXPECT_EQ(r.ActiveRunForTable("T1", "G-999").error().name(), "not_found");
   bool created = true;
   auto resumed = f.store->OpenOrResumeRun("T1", "G-001", &created);
   ASSERT_TRUE(resumed.ok());
@@ -412,7 +413,7 @@ TEST(Store, ActiveRunForTableAndOpenOrResume) {
   EXPECT_NE(*fresh, f.run);
   EXPECT_TRUE(created);
   EXPECT_EQ(*r.ActiveRunForTable("T1", "G-001"), *fresh);
-  EXPECT_EQ(f.store->OpenOrResumeRun("T9", "G-001").error().code, "not_found");
+  EXPECT_EQ(f.store->OpenOrResumeRun("T9", "G-001").error().name(), "not_found");
 }
 
 // --- samples -----------------------------------------------------------------------
@@ -699,7 +700,7 @@ TEST(Samples, ReadSamplesHonoursRangesAndEarlyStop) {
   EXPECT_EQ(series->size(), 10u);
   EXPECT_TRUE(std::is_sorted(series->t_s.begin(), series->t_s.end()));
   EXPECT_EQ(r.LoadSeries(f.run, {kT0 - 100, kT0 - 1})->size(), 0u);
-  EXPECT_EQ(r.ReadSamples(999, {}, [](auto) { return true; }).error().code, "not_found");
+  EXPECT_EQ(r.ReadSamples(999, {}, [](auto) { return true; }).error().name(), "not_found");
 }
 
 TEST(Samples, CoverageReflectsGaps) {
@@ -878,7 +879,7 @@ TEST(Gaps, EmptyAndTinyRunsAndUnknownRuns) {
   ASSERT_TRUE(g.ok());
   EXPECT_EQ(g->samples, 1);
   EXPECT_TRUE(g->gaps.empty());
-  EXPECT_EQ(f.store->reader().ListGaps(f.run + 100).error().code, "not_found");
+  EXPECT_EQ(f.store->reader().ListGaps(f.run + 100).error().name(), "not_found");
 }
 
 TEST(Gaps, AReaderOnItsOwnConnectionSeesThem) {
@@ -941,7 +942,7 @@ TEST(Decimated, KeepsSpikesAndStaysWithinMaxPoints) {
   EXPECT_EQ(raw->points.theta_y_deg[3], all[13].theta_y_deg);
   // Empty range and unknown run.
   EXPECT_EQ(r.Decimated(f.run, {0, 1}, 100)->points.size(), 0u);
-  EXPECT_EQ(r.Decimated(77, {}, 100).error().code, "not_found");
+  EXPECT_EQ(r.Decimated(77, {}, 100).error().name(), "not_found");
 }
 
 TEST(Decimated, OrdersEachBucketsExtremesAsTheyOccur) {
@@ -973,7 +974,7 @@ TEST(Store, FitsAreSavedListedAndMarkedStaleByLateSamples) {
   auto later = f.store->SaveFit(spec);
   ASSERT_TRUE(later.ok());
   spec.run_id = 999;
-  EXPECT_EQ(f.store->SaveFit(spec).error().code, "not_found");
+  EXPECT_EQ(f.store->SaveFit(spec).error().name(), "not_found");
 
   StoreReader& r = f.store->reader();
   auto fit = r.GetFit(*id);
@@ -983,7 +984,7 @@ TEST(Store, FitsAreSavedListedAndMarkedStaleByLateSamples) {
   EXPECT_FALSE(fit->stale);
   EXPECT_EQ(r.ListFits(f.run)->size(), 2u);
   EXPECT_EQ(r.GetRun(f.run)->latest_fit->id, *later);
-  EXPECT_EQ(r.GetFit(12345).error().code, "not_found");
+  EXPECT_EQ(r.GetFit(12345).error().name(), "not_found");
 
   // A late sample inside the first fit's window makes it stale, not the other.
   InsertOk(*f.store, f.run, Range(120, 121));
@@ -999,7 +1000,7 @@ TEST(Store, JobsAreQueuedClaimedCompletedAndRequeued) {
   auto a = f.store->EnqueueJob(f.run, "fit", 1, 2, R"({"method":"refined"})");
   auto b = f.store->EnqueueJob(f.run, "fit", 3, 4);
   ASSERT_TRUE(a.ok() && b.ok());
-  EXPECT_EQ(f.store->EnqueueJob(999, "fit", 0, 1).error().code, "not_found");
+  EXPECT_EQ(f.store->EnqueueJob(999, "fit", 0, 1).error().name(), "not_found");
   auto claimed = f.store->ClaimJob();
   ASSERT_TRUE(claimed.ok() && claimed->has_value());
   EXPECT_EQ((*claimed)->id, *a);
@@ -1007,7 +1008,7 @@ TEST(Store, JobsAreQueuedClaimedCompletedAndRequeued) {
   EXPECT_EQ((*claimed)->attempts, 1);
   EXPECT_EQ((*claimed)->payload_json, R"({"method":"refined"})");
   ASSERT_TRUE(f.store->CompleteJob(*a, true, R"({"fit":1})").ok());
-  EXPECT_EQ(f.store->CompleteJob(*a, true).error().code, "not_found");
+  EXPECT_EQ(f.store->CompleteJob(*a, true).error().name(), "not_found");
   auto job = f.store->reader().GetJob(*a);
   EXPECT_EQ(job->state, JobState::kDone);
   EXPECT_EQ(job->result_json, R"({"fit":1})");
@@ -1039,7 +1040,7 @@ TEST(Store, ReportsAreSavedAndListedNewestFirst) {
   EXPECT_EQ(got->html, "<p>a</p>");
   EXPECT_EQ(got->json, R"({"a":1})");
   EXPECT_EQ(got->until, 2);
-  EXPECT_EQ(store->reader().GetReport(99).error().code, "not_found");
+  EXPECT_EQ(store->reader().GetReport(99).error().name(), "not_found");
 }
 
 // --- WAL: readers next to the writer ----------------------------------------------
@@ -1086,7 +1087,7 @@ TEST(Store, ReadersSeeCommittedDataWhileAWriterTransactionIsOpen) {
   EXPECT_EQ(ReadAll(r, f.run).size(), 1500u);
   EXPECT_EQ(r.ListFits(f.run)->size(), 1u);
   // A reader cannot write.
-  EXPECT_EQ(r.db().Exec("DELETE FROM sample_blocks").error().code, "sqlite_readonly");
+  EXPECT_EQ(r.db().Exec("DELETE FROM sample_blocks").error().name(), "sqlite_readonly");
 }
 
 TEST(Store, ReaderRefusesAnUnmigratedDatabase) {
@@ -1097,8 +1098,8 @@ TEST(Store, ReaderRefusesAnUnmigratedDatabase) {
   }
   auto r = StoreReader::Open(dir.file("empty.db"));
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "schema_too_old");
-  EXPECT_EQ(StoreReader::Open(dir.file("missing.db")).error().code, "sqlite_cantopen");
+  EXPECT_EQ(r.error().name(), "schema_too_old");
+  EXPECT_EQ(StoreReader::Open(dir.file("missing.db")).error().name(), "sqlite_cantopen");
 }
 
 // --- campaigns (issue 4) -----------------------------------------------------------
@@ -1137,13 +1138,13 @@ TEST(Campaigns, PlanJsonKeepsNewFieldsAndReadsOldPlans) {
   EXPECT_TRUE(f.store->reader().GetRun(run->id)->plan.rolling);
   EXPECT_EQ(f.store->reader().GetRun(run->id)->plan.min_coverage, 0.75);
   spec.plan.min_coverage = 1.5;
-  EXPECT_EQ(f.store->CreateRun(spec).error().code, "invalid_argument");
+  EXPECT_EQ(f.store->CreateRun(spec).error().name(), "invalid_argument");
 }
 
 TEST(Campaigns, ProfilesAndEffectiveLimitsPrecedence) {
   Fixture f = Make(":memory:");  // gyro model FOG-X, run limits "{}"
   StoreReader& r = f.store->reader();
-  EXPECT_EQ(r.GetProfile("FOG-X").error().code, "not_found");
+  EXPECT_EQ(r.GetProfile("FOG-X").error().name(), "not_found");
   auto run = r.GetRun(f.run);
   ASSERT_TRUE(run.ok());
   auto eff = r.EffectiveLimitsOf(*run);
@@ -1154,8 +1155,8 @@ TEST(Campaigns, ProfilesAndEffectiveLimitsPrecedence) {
   ASSERT_TRUE(f.store->SetProfile("FOG-X", R"({"residual_std_inner_arcsec": 5})").ok());
   ASSERT_TRUE(f.store->SetProfile("FOG-X", R"({"residual_std_inner_arcsec": 4})").ok());
   ASSERT_TRUE(f.store->SetProfile("AAA", R"({})").ok());
-  EXPECT_EQ(f.store->SetProfile("", "{}").error().code, "invalid_argument");
-  EXPECT_EQ(f.store->SetProfile("M", "[1]").error().code, "invalid_argument");
+  EXPECT_EQ(f.store->SetProfile("", "{}").error().name(), "invalid_argument");
+  EXPECT_EQ(f.store->SetProfile("M", "[1]").error().name(), "invalid_argument");
   auto list = r.ListProfiles();
   ASSERT_TRUE(list.ok());
   ASSERT_EQ(list->size(), 2u);
@@ -1192,7 +1193,7 @@ TEST(Campaigns, CountSamplesIsExactAcrossBlockEdges) {
     EXPECT_EQ(expected, b - a + 1);
   }
   EXPECT_EQ(*r.CountSamples(f.run, TimeRange{kT0 - 100, kT0 - 1}), 0);
-  EXPECT_EQ(r.CountSamples(999, {}).error().code, "not_found");
+  EXPECT_EQ(r.CountSamples(999, {}).error().name(), "not_found");
 }
 
 WindowResultSpec WindowSpecFor(std::int64_t run, const std::string& key, int from, int to) {
@@ -1246,11 +1247,11 @@ TEST(Campaigns, SaveWindowResultKeepsExactlyOneCurrentResult) {
   ASSERT_TRUE(f.store->SaveFit(WindowSpecFor(f.run, "", 0, 400).fit).ok());
   EXPECT_EQ(r.ListWindowResults(f.run)->size(), 2u);
 
-  EXPECT_EQ(f.store->SaveWindowResult(WindowSpecFor(999, "campaign", 0, 400)).error().code,
+  EXPECT_EQ(f.store->SaveWindowResult(WindowSpecFor(999, "campaign", 0, 400)).error().name(),
             "not_found");
   WindowResultSpec bad = WindowSpecFor(f.run, "campaign", 0, 400);
   bad.status = "maybe";
-  EXPECT_EQ(f.store->SaveWindowResult(bad).error().code, "invalid_argument");
+  EXPECT_EQ(f.store->SaveWindowResult(bad).error().name(), "invalid_argument");
 }
 
 TEST(Campaigns, SaveWindowResultStoresStaleWhenTheWindowChangedMidJob) {
@@ -1292,7 +1293,7 @@ TEST(Campaigns, WindowJobsAreQueuedOnlyWhenNeeded) {
   EXPECT_FALSE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
   // Released (transient failure) → claimable again, attempts keep counting.
   ASSERT_TRUE(f.store->ReleaseJob(**a).ok());
-  EXPECT_EQ(f.store->ReleaseJob(**a).error().code, "not_found");
+  EXPECT_EQ(f.store->ReleaseJob(**a).error().name(), "not_found");
   claimed = f.store->ClaimWindowJob();
   ASSERT_TRUE(claimed->has_value());
   EXPECT_EQ((*claimed)->attempts, 2);
@@ -1312,7 +1313,7 @@ TEST(Campaigns, WindowJobsAreQueuedOnlyWhenNeeded) {
   EXPECT_FALSE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
   ASSERT_TRUE(f.store->db().Exec("UPDATE fits SET stale = 1").ok());
   EXPECT_TRUE(f.store->EnqueueWindowJob(f.run, "campaign", from, to)->has_value());
-  EXPECT_EQ(f.store->EnqueueWindowJob(999, "campaign", from, to).error().code, "not_found");
+  EXPECT_EQ(f.store->EnqueueWindowJob(999, "campaign", from, to).error().name(), "not_found");
   EXPECT_EQ(*f.store->reader().CountJobs(JobState::kQueued), 2);  // "other" + this one
 }
 
@@ -1334,9 +1335,9 @@ TEST(Campaigns, ListRunsToScheduleAndReportKinds) {
   EXPECT_EQ(f.store->reader().GetReport(*id)->kind, "run");
   EXPECT_EQ(f.store->reader().GetReport(*id)->run_id, f.run);
   rep.run_id.reset();
-  EXPECT_EQ(f.store->SaveReport(rep).error().code, "invalid_argument");
+  EXPECT_EQ(f.store->SaveReport(rep).error().name(), "invalid_argument");
   rep.kind = "weekly";
-  EXPECT_EQ(f.store->SaveReport(rep).error().code, "invalid_argument");
+  EXPECT_EQ(f.store->SaveReport(rep).error().name(), "invalid_argument");
   auto plain = f.store->SaveReport(1, 2, "{}", "");
   ASSERT_TRUE(plain.ok());
   EXPECT_EQ(f.store->reader().ListReports()->front().kind, "on_demand");

@@ -248,7 +248,7 @@ TEST_F(TlsContextTest, BadCertificateOrKeyIsAnErrorNamingTheFile) {
   const std::string missing = dir_.file("missing.pem");
   auto ctx = MakeServerTlsContext(missing, certs_.key);
   ASSERT_FALSE(ctx.ok());
-  EXPECT_EQ(ctx.error().code, "tls_config");
+  EXPECT_EQ(ctx.error().name(), "tls_config");
   EXPECT_EQ(ctx.error().message,
             "cannot read the TLS certificate '" + missing + "': No such file or directory");
 
@@ -572,7 +572,7 @@ TEST_F(TlsIngestTest, FeedWithTheCaGetsEverySampleAckedAndStored) {
   ASSERT_NO_FATAL_FAILURE(StartServer());
   constexpr int kSamples = 500;
   const FeedSummary s = Feed(Options(certs_.cert), kSamples);
-  ASSERT_FALSE(s.error) << s.error->code << ": " << s.error->message;
+  ASSERT_FALSE(s.error) << s.error->name() << ": " << s.error->message;
   EXPECT_EQ(s.sent, kSamples);
   EXPECT_EQ(s.acked, kSamples);
   EXPECT_EQ(s.rejected(), 0);
@@ -585,7 +585,7 @@ TEST_F(TlsIngestTest, FeedWithTheCaGetsEverySampleAckedAndStored) {
 
   // By host name (DNS SAN and SNI): the resume skips what is stored already.
   const FeedSummary again = Feed(Options(certs_.cert, "localhost"), kSamples);
-  ASSERT_FALSE(again.error) << again.error->code << ": " << again.error->message;
+  ASSERT_FALSE(again.error) << again.error->name() << ": " << again.error->message;
   EXPECT_EQ(again.skipped, kSamples);
   EXPECT_EQ(StoredSamples(), kSamples);
 }
@@ -595,7 +595,7 @@ TEST_F(TlsIngestTest, WrongCaOrNameEndsTheFeedAtOnceWithATlsError) {
   const auto t0 = std::chrono::steady_clock::now();
   FeedSummary s = Feed(Options(certs_.other_cert), 10);
   ASSERT_TRUE(s.error);
-  EXPECT_EQ(s.error->code, "tls");
+  EXPECT_EQ(s.error->name(), "tls");
   EXPECT_NE(s.error->message.find("certificate verify failed"), std::string::npos)
       << s.error->message;
   EXPECT_EQ(FeedExitCode(s), kFeedExitFailed);
@@ -615,7 +615,7 @@ TEST_F(TlsIngestTest, WrongCaOrNameEndsTheFeedAtOnceWithATlsError) {
   port_ = bound->port;
   s = Feed(Options(certs_.elsewhere_cert), 10);
   ASSERT_TRUE(s.error);
-  EXPECT_EQ(s.error->code, "tls");
+  EXPECT_EQ(s.error->name(), "tls");
   EXPECT_NE(s.error->message.find("certificate verify failed: IP address mismatch"),
             std::string::npos)
       << s.error->message;
@@ -626,7 +626,7 @@ TEST_F(TlsIngestTest, UnusableCaFileIsATlsError) {
   ASSERT_NO_FATAL_FAILURE(StartServer());
   const FeedSummary s = Feed(Options(dir_.file("no-such-ca.pem")), 10);
   ASSERT_TRUE(s.error);
-  EXPECT_EQ(s.error->code, "tls");
+  EXPECT_EQ(s.error->name(), "tls");
   EXPECT_NE(s.error->message.find("cannot read the CA file"), std::string::npos)
       << s.error->message;
   EXPECT_EQ(s.sent, 0);

@@ -40,7 +40,7 @@ TEST(CsvHeader, QuotedNamesAndByteOrderMark) {
 TEST(CsvHeader, MissingColumnIsNamed) {
   auto h = ParseCsvHeader("t,theta_x,thetay");
   ASSERT_FALSE(h.ok());
-  EXPECT_EQ(h.error().code, "bad_header");
+  EXPECT_EQ(h.error().name(), "bad_header");
   EXPECT_NE(h.error().message.find("missing column theta_y"), std::string::npos)
       << h.error().message;
 }
@@ -54,7 +54,7 @@ TEST(CsvHeader, AllMissingColumnsAreNamed) {
 TEST(CsvHeader, DuplicateColumnIsAnError) {
   auto h = ParseCsvHeader("t,theta_x,theta_y,t");
   ASSERT_FALSE(h.ok());
-  EXPECT_EQ(h.error().code, "bad_header");
+  EXPECT_EQ(h.error().name(), "bad_header");
   EXPECT_NE(h.error().message.find("duplicate column 't'"), std::string::npos);
 }
 
@@ -114,32 +114,32 @@ TEST(CsvParse, ReorderedAndExtraColumns) {
 TEST(CsvParse, EmptyInput) {
   for (std::string_view text : {"", "\n", "\r\n  \n\t\n"}) {
     auto e = ErrorOf(text);
-    EXPECT_EQ(e.code, "empty_input");
+    EXPECT_EQ(e.name(), "empty_input");
   }
 }
 
 TEST(CsvParse, HeaderOnlyIsEmptyInput) {
   auto e = ErrorOf("t,theta_x,theta_y\r\n\r\n");
-  EXPECT_EQ(e.code, "empty_input");
+  EXPECT_EQ(e.name(), "empty_input");
   EXPECT_NE(e.message.find("no data rows"), std::string::npos) << e.message;
 }
 
 TEST(CsvParse, MissingHeader) {
   auto e = ErrorOf("1767225600,0.1,0.2\n1767225601,0.1,0.2\n");
-  EXPECT_EQ(e.code, "bad_header");
+  EXPECT_EQ(e.name(), "bad_header");
   EXPECT_EQ(e.message.rfind("line 1: missing column t, theta_x, theta_y", 0), 0u) << e.message;
 }
 
 TEST(CsvParse, HeaderErrorNamesItsPhysicalLine) {
   auto e = ErrorOf("\n\nt,theta_x\n1,2\n");
-  EXPECT_EQ(e.code, "bad_header");
+  EXPECT_EQ(e.name(), "bad_header");
   EXPECT_EQ(e.message.rfind("line 3: missing column theta_y", 0), 0u) << e.message;
 }
 
 TEST(CsvParse, BadRowNamesPhysicalLineCountingBlankLines) {
   // Lines: 1 header, 2 ok, 3 blank, 4 ok, 5 blank (CRLF), 6 bad.
   auto e = ErrorOf("t,theta_x,theta_y\r\n1,0,0\r\n\r\n2,0,0\r\n\r\n3,0.1.2,0\r\n4,0,0\r\n");
-  EXPECT_EQ(e.code, "bad_row");
+  EXPECT_EQ(e.name(), "bad_row");
   EXPECT_EQ(e.message, "line 6: bad number in column theta_x: '0.1.2'");
 }
 
@@ -156,9 +156,9 @@ TEST(CsvParse, BadRowReasons) {
 
 TEST(CsvParse, UnsortedNamesBothLines) {
   auto e = ErrorOf("t,theta_x,theta_y\n1,0,0\n2,0,0\n\n2,0,0\n");
-  EXPECT_EQ(e.code, "unsorted");
+  EXPECT_EQ(e.name(), "unsorted");
   EXPECT_EQ(e.message.rfind("line 5: t = 2 is not after t = 2 on line 3", 0), 0u) << e.message;
-  EXPECT_EQ(ErrorOf("t,theta_x,theta_y\n5,0,0\n4,0,0\n").code, "unsorted");
+  EXPECT_EQ(ErrorOf("t,theta_x,theta_y\n5,0,0\n4,0,0\n").name(), "unsorted");
 }
 
 TEST(CsvFormat, HeaderAndFixedPrecision) {
@@ -250,7 +250,7 @@ TEST(CsvRead, FileAndMissingFile) {
 
   auto missing = ReadSamplesCsv("/nonexistent/dir/x.csv");
   ASSERT_FALSE(missing.ok());
-  EXPECT_EQ(missing.error().code, "io");
+  EXPECT_EQ(missing.error().name(), "io");
   EXPECT_NE(missing.error().message.find("/nonexistent/dir/x.csv"), std::string::npos);
 }
 
@@ -258,7 +258,7 @@ TEST(CsvRead, FileAndMissingFile) {
 // block-by-block path, whose blocks split lines anywhere.
 core::Result<core::Series> ReadThroughStdin(const std::string& text) {
   int fds[2];
-  if (pipe(fds) != 0) return core::Error{"test", "pipe failed"};
+  if (pipe(fds) != 0) return core::Error{core::ErrorCode::kIo, "pipe failed"};
   const int saved = dup(0);
   dup2(fds[0], 0);
   close(fds[0]);
@@ -312,10 +312,10 @@ TEST(CsvRead, StdinErrorLineNumberAcrossBlocks) {
   text += "200000,0.1,oops\n";
   auto r = ReadThroughStdin(text);
   ASSERT_FALSE(r.ok());
-  EXPECT_EQ(r.error().code, "bad_row");
+  EXPECT_EQ(r.error().name(), "bad_row");
   // header + 200000 rows + 1 blank line, then the bad row.
   EXPECT_EQ(r.error().message, "line 200003: bad number in column theta_y: 'oops'");
-  EXPECT_EQ(ReadThroughStdin("").error().code, "empty_input");
+  EXPECT_EQ(ReadThroughStdin("").error().name(), "empty_input");
 }
 
 // 3 days at 10 Hz, the size `servodrift fit` must take in well under 1 s.

@@ -25,7 +25,7 @@ std::string HelloError(std::string_view line) {
   auto r = ParseHello(line);
   EXPECT_FALSE(r.ok()) << "expected a refusal for: " << line;
   if (r.ok()) return {};
-  EXPECT_EQ(r.error().code, "bad_hello");
+  EXPECT_EQ(r.error().name(), "bad_hello");
   return r.error().message;
 }
 
@@ -163,7 +163,7 @@ TEST(FormatHello, AsksForGapsOnlyWhenSet) {
   EXPECT_TRUE(ParseHello(FormatHello(by_table))->gaps);
   auto bad = ParseHello(R"({"run":1,"token":"t","gaps":"yes"})");
   ASSERT_FALSE(bad.ok());
-  EXPECT_EQ(bad.error().code, "bad_hello");
+  EXPECT_EQ(bad.error().name(), "bad_hello");
 }
 
 // --- ParseSampleLine ----------------------------------------------------------
@@ -370,7 +370,7 @@ TEST(ServerMessage, RejectsGarbage) {
     auto r = ParseServerMessage(line);
     EXPECT_FALSE(r.ok()) << line;
     if (!r.ok()) {
-      EXPECT_EQ(r.error().code, "bad_message") << line;
+      EXPECT_EQ(r.error().name(), "bad_message") << line;
     }
   }
 }

@@ -26,7 +26,7 @@ core::Error RecordErrorOf(std::string_view text, const RecordReadOptions& o = {}
 
 RecordRead RecordOf(std::string_view text, const RecordReadOptions& o = {}) {
   auto r = ParseRecordCsv(text, o);
-  EXPECT_TRUE(r.ok()) << r.error().code << ": " << r.error().message;
+  EXPECT_TRUE(r.ok()) << r.error().name() << ": " << r.error().message;
   return r.ok() ? std::move(r).value() : RecordRead{};
 }
 
@@ -105,7 +105,7 @@ TEST(RecordCsv, IsoRecordEqualsUnixSecondsRecord) {
 TEST(RecordCsv, BadIsoTimeNamesItsLine) {
   const core::Error e =
       RecordErrorOf("t,theta_x,theta_y\n2026-01-01T00:00:00Z,0.5,-0.5\n2026-01-01T25:00:00Z,1,2\n");
-  EXPECT_EQ(e.code, "bad_row");
+  EXPECT_EQ(e.name(), "bad_row");
   EXPECT_NE(e.message.find("line 3: bad ISO-8601 time in column t"), std::string::npos)
       << e.message;
   // The wire protocols' strict parser keeps reading t as a number only.
@@ -117,14 +117,14 @@ TEST(RecordCsv, BadIsoTimeNamesItsLine) {
 TEST(RecordCsv, MillisecondsAndMicrosecondsAreNamed) {
   const core::Error ms =
       RecordErrorOf("t,theta_x,theta_y\n1767225600000,0.5,-0.5\n1767225601000,0.5,-0.5\n");
-  EXPECT_EQ(ms.code, "timestamp_unit");
+  EXPECT_EQ(ms.name(), "timestamp_unit");
   EXPECT_NE(ms.message.find("milliseconds"), std::string::npos) << ms.message;
   EXPECT_NE(ms.message.find("divide by 1000"), std::string::npos) << ms.message;
   EXPECT_EQ(ms.message.rfind("line 3:", 0), 0u) << ms.message;  // the largest t
 
   const core::Error us =
       RecordErrorOf("t,theta_x,theta_y\n1767225600000000,0.5,-0.5\n1767225600100000,0.5,-0.5\n");
-  EXPECT_EQ(us.code, "timestamp_unit");
+  EXPECT_EQ(us.name(), "timestamp_unit");
   EXPECT_NE(us.message.find("microseconds"), std::string::npos) << us.message;
 
   const core::Error ns = RecordErrorOf("t,theta_x,theta_y\n1767225600000000000,0.5,-0.5\n");
@@ -175,7 +175,7 @@ TEST(RecordCsv, DuplicateKeyIsTheMicrosecond) {
 TEST(RecordCsv, ConflictingDuplicateNamesBothLines) {
   const core::Error e =
       RecordErrorOf("t,theta_x,theta_y\n10,0.5,-0.5\n12,0.7,-0.3\n\n11,0.6,-0.4\n12,0.7,-0.31\n");
-  EXPECT_EQ(e.code, "conflicting_duplicate");
+  EXPECT_EQ(e.name(), "conflicting_duplicate");
   EXPECT_EQ(e.message.rfind("line 6:", 0), 0u) << e.message;
   EXPECT_NE(e.message.find("line 3"), std::string::npos) << e.message;
   EXPECT_NE(e.message.find("-0.31"), std::string::npos) << e.message;
@@ -193,7 +193,7 @@ TEST(RecordCsv, SemicolonAndTabDelimitersFromTheHeader) {
   ExpectSameSeries(tab.series, comma.series);
   // A row with commas in a ';' file is a bad row naming its line.
   const core::Error e = RecordErrorOf("t;theta_x;theta_y\n10;0,5;-0,5\n");
-  EXPECT_EQ(e.code, "bad_row");
+  EXPECT_EQ(e.name(), "bad_row");
   EXPECT_EQ(e.message.rfind("line 2:", 0), 0u) << e.message;
 }
 
@@ -207,9 +207,9 @@ TEST(RecordCsv, ColumnMapping) {
   ASSERT_TRUE(partial.ok());
   EXPECT_EQ(partial->t, "t");
   EXPECT_EQ(partial->theta_y, "outer");
-  EXPECT_EQ(ParseColumnMap("x=inner").error().code, "usage");
-  EXPECT_EQ(ParseColumnMap("t").error().code, "usage");
-  EXPECT_EQ(ParseColumnMap("t=").error().code, "usage");
+  EXPECT_EQ(ParseColumnMap("x=inner").error().name(), "usage");
+  EXPECT_EQ(ParseColumnMap("t").error().name(), "usage");
+  EXPECT_EQ(ParseColumnMap("t=").error().name(), "usage");
 
   RecordReadOptions o;
   o.columns = *names;
@@ -217,7 +217,7 @@ TEST(RecordCsv, ColumnMapping) {
   ExpectSameSeries(r.series, RecordOf("t,theta_x,theta_y\n10,0.5,-0.5\n11,0.6,-0.4\n").series);
   // The default names are then missing: the header error names the mapped ones.
   const core::Error e = RecordErrorOf("t,theta_x,theta_y\n10,0.5,-0.5\n", o);
-  EXPECT_EQ(e.code, "bad_header");
+  EXPECT_EQ(e.name(), "bad_header");
   EXPECT_NE(e.message.find("missing column time, inner, outer"), std::string::npos) << e.message;
   // Without a mapping, a header of other names suggests --columns.
   const core::Error hint = RecordErrorOf("time,inner,outer\n10,0.5,-0.5\n");
@@ -238,7 +238,7 @@ TEST(RecordCsv, AngleUnitsScaleToDegrees) {
   EXPECT_DOUBLE_EQ(a.series.theta_x_deg[0], 1.0);
   EXPECT_DOUBLE_EQ(a.series.theta_y_deg[0], -2.0);
   EXPECT_EQ(ParseAngleUnit("rad").value(), AngleUnit::kRad);
-  EXPECT_EQ(ParseAngleUnit("grad").error().code, "usage");
+  EXPECT_EQ(ParseAngleUnit("grad").error().name(), "usage");
 }
 
 TEST(RecordCsv, RadianRecordReadAsDegreesIsWarned) {

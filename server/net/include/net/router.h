@@ -2,8 +2,9 @@
 // Response out through a Reply callback; no socket, no Beast (the HTTP
 // server converts), so handlers are unit-tested by calling Dispatch.
 //
-// Errors are JSON `{"error": {"code": "...", "message": "..."}}`; the one
-// mapping from an error code to an HTTP status is HttpStatusForError.
+// Errors are JSON `{"error": {"code": "...", "message": "..."}}` (built by
+// wire/error_json.h ErrorBody); the one mapping from an error code
+// (core/error_code.h) to an HTTP status is HttpStatusForError.
 // GET /api/v1/openapi.json is generated from the same table (OpenApi()).
 #pragma once
 
@@ -19,6 +20,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/error_code.h"
 #include "core/result.h"
 
 namespace servodrift::server {
@@ -67,11 +69,12 @@ struct Response {
 
   static Response Json(int status, const nlohmann::json& body);
   static Response Text(int status, std::string body, std::string content_type = "text/plain");
-  // {"error": {"code", "message"}} with the given status.
-  static Response Error(int status, const std::string& code, const std::string& message);
-  // The same with HttpStatusForError(e); a failure of the store (the
-  // sqlite_* codes HttpStatusForError maps to 503) is StorageUnavailable
-  // naming only its kind.
+  // {"error": {"code", "message"}} (wire/error_json.h ErrorBody) with the
+  // code's status, HttpStatusForError(code).
+  static Response Error(core::ErrorCode code, const std::string& message);
+  // The same for an error; a failure of the store (the sqlite_* codes
+  // HttpStatusForError maps to 503) is StorageUnavailable naming only its
+  // kind.
   static Response FromError(const core::Error& e);
   // 503 storage_unavailable with Retry-After naming the failure's kind
   // ("full", ...): nothing was stored, the same request may succeed later
@@ -79,9 +82,11 @@ struct Response {
   static Response StorageUnavailable(const std::string& reason);
 };
 
-// The HTTP status of an internal error code (core, storage, API). Unknown
-// codes are 500.
-int HttpStatusForError(const core::Error& e);
+// The HTTP status of an error code (core/error_code.h), the one mapping:
+// 4xx for the caller's mistakes, 422 for data that cannot be fitted, 503 for
+// back-pressure and failures of the store, 500 for the rest (internal
+// failures, and the CLI's and start-up's codes that never reach HTTP).
+int HttpStatusForError(core::ErrorCode code);
 
 // Called exactly once per request, from any thread.
 using Reply = std::function<void(Response)>;

@@ -19,9 +19,6 @@ nlohmann::json CampaignToJson(const core::CampaignResult& r, const core::Campaig
 // its gaps (at most 100 listed; gap_count and longest_gap_s exact).
 nlohmann::json WindowToJson(const core::WindowInfo& w);
 
-// {"error": {"code": ..., "message": ...}}
-nlohmann::json ErrorToJson(const core::Error& e);
-
 // Warnings as the contract's list: {code, message, from?, to?, value?}.
 nlohmann::json WarningsToJson(const std::vector<core::Warning>& warnings);
 

@@ -7,9 +7,10 @@
 // shared). Use one writer connection and separate reader connections; with WAL
 // readers never block the writer and the writer never blocks readers.
 //
-// Errors: every failing call returns core::Error{"sqlite_<name>", message},
-// where <name> is the lower-case primary result code ("sqlite_busy",
-// "sqlite_constraint", "sqlite_corrupt", ...), built by SqliteError().
+// Errors: every failing call returns a core::Error whose code is SQLite's
+// primary result code (core::ErrorCode::kSqliteBusy, on the wire
+// "sqlite_busy"; "sqlite_constraint", "sqlite_corrupt", ...), built by
+// SqliteError(), the one SQLite error mapping.
 #pragma once
 
 #include <concepts>
@@ -35,8 +36,8 @@ namespace servodrift::server {
 using Status = core::Result<std::monostate>;
 inline Status OkStatus() { return std::monostate{}; }
 
-// Maps an SQLite result code (primary or extended) to
-// core::Error{"sqlite_<primary name>", message}. An empty message is replaced
+// Maps an SQLite result code (primary or extended) to the error of its
+// primary code ("sqlite_<primary name>", core/error_code.h) with `message`. An empty message is replaced
 // by SQLite's own description of the code (sqlite3_errstr).
 core::Error SqliteError(int result_code, std::string_view message = {});
 
