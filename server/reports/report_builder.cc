@@ -16,6 +16,7 @@
 #include <utility>
 
 #include "core/identification.h"
+#include "reports/stored_fit.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -78,73 +79,66 @@ json CopySeries(const json& s, const char* ka, const char* kb, int cap) {
   return {{"t", NumArray(d.t)}, {ka, NumArray(d.a)}, {kb, NumArray(d.b)}};
 }
 
-// The quantities compared against a gyro's earlier campaigns.
+// The quantities compared against a gyro's earlier campaigns, read from the
+// typed stored fit (reports/stored_fit.h).
 struct Quantity {
   const char* name;
-  const char* path;  // in the fit JSON
-  bool has_se;       // path + "_se" holds its standard error
+  StoredFit::Estimate StoredFit::*field;
 };
 constexpr Quantity kQuantities[] = {
-    {"residual_mean_inner_arcsec", "residuals.inner.mean_arcsec", false},
-    {"residual_std_inner_arcsec", "residuals.inner.std_arcsec", false},
-    {"residual_mean_outer_arcsec", "residuals.outer.mean_arcsec", false},
-    {"residual_std_outer_arcsec", "residuals.outer.std_arcsec", false},
-    {"a0_deg_per_h", "drift.a0_deg_per_h", true},
-    {"a1_per_h", "drift.a1_per_h", true},
-    {"a2_per_h", "drift.a2_per_h", true},
-    {"b0_deg_per_h", "drift.b0_deg_per_h", true},
-    {"b1_per_h", "drift.b1_per_h", true},
-    {"b2_per_h", "drift.b2_per_h", true},
-    {"alpha1_deg_per_h", "model.inner.alpha1_deg_per_h", true},
-    {"beta1_deg_per_h", "model.outer.beta1_deg_per_h", true},
-    {"omega_d_over_sidereal", "model.omega_d_over_sidereal", true},
+    {"residual_mean_inner_arcsec", &StoredFit::residual_mean_inner_arcsec},
+    {"residual_std_inner_arcsec", &StoredFit::residual_std_inner_arcsec},
+    {"residual_mean_outer_arcsec", &StoredFit::residual_mean_outer_arcsec},
+    {"residual_std_outer_arcsec", &StoredFit::residual_std_outer_arcsec},
+    {"a0_deg_per_h", &StoredFit::a0_deg_per_h},
+    {"a1_per_h", &StoredFit::a1_per_h},
+    {"a2_per_h", &StoredFit::a2_per_h},
+    {"b0_deg_per_h", &StoredFit::b0_deg_per_h},
+    {"b1_per_h", &StoredFit::b1_per_h},
+    {"b2_per_h", &StoredFit::b2_per_h},
+    {"alpha1_deg_per_h", &StoredFit::alpha1_deg_per_h},
+    {"beta1_deg_per_h", &StoredFit::beta1_deg_per_h},
+    {"omega_d_over_sidereal", &StoredFit::omega_d_over_sidereal},
 };
 
-std::optional<double> SeOf(const json& fit, const Quantity& q) {
-  if (!q.has_se) return std::nullopt;
-  return NumAt(fit, std::string(q.path) + "_se");
-}
-
-json ParseFit(const std::string& text) {
-  json j = json::parse(text, nullptr, /*allow_exceptions=*/false);
-  return j.is_discarded() ? json() : j;
-}
-
-std::string VerdictOf(const json& fit) {
-  const std::string v = StrAt(fit, "verdict.result");
+std::string VerdictOf(const StoredFit& fit) {
+  const std::string v = fit.verdict.value_or("");
   return v == "pass" || v == "marginal" || v == "fail" ? v : "unknown";
 }
 
-json WindowJson(const json& w, double from_fallback, double to_fallback) {
-  return {{"from", Num(NumAt(w, "from").value_or(from_fallback))},
-          {"to", Num(NumAt(w, "to").value_or(to_fallback))},
-          {"samples", Num(NumAt(w, "samples"))},
-          {"coverage", Num(NumAt(w, "coverage"))},
-          {"nominal_interval_s", Num(NumAt(w, "nominal_interval_s"))},
-          {"gap_count", Num(NumAt(w, "gap_count"))},
-          {"longest_gap_s", Num(NumAt(w, "longest_gap_s"))}};
+json WindowJson(const std::optional<StoredFit::Window>& stored, double from_fallback,
+                double to_fallback) {
+  const StoredFit::Window w = stored.value_or(StoredFit::Window{});
+  return {{"from", Num(w.from.value_or(from_fallback))},
+          {"to", Num(w.to.value_or(to_fallback))},
+          {"samples", Num(w.samples)},
+          {"coverage", Num(w.coverage)},
+          {"nominal_interval_s", Num(w.nominal_interval_s)},
+          {"gap_count", Num(w.gap_count)},
+          {"longest_gap_s", Num(w.longest_gap_s)}};
 }
 
-json HistoryEntry(const FitRecord& f, const json& fit) {
+json HistoryEntry(const FitRecord& f, const StoredFit& fit) {
   json o = {{"fit_id", f.id},     {"run_id", f.run_id},        {"eval_to", Num(f.eval_to)},
             {"method", f.method}, {"verdict", VerdictOf(fit)}, {"stale", f.stale}};
-  for (const Quantity& q : kQuantities) o[q.name] = Num(NumAt(fit, q.path));
+  for (const Quantity& q : kQuantities) o[q.name] = Num((fit.*q.field).value);
+  if (fit.error) o["error"] = fit.error->message;
   return o;
 }
 
 // The "change" object (see report.h); null without history.
-json Change(const json& fit, const std::vector<FitRecord>& history,
-            const std::vector<json>& history_fits) {
+json Change(const StoredFit& fit, const std::vector<FitRecord>& history,
+            const std::vector<StoredFit>& history_fits) {
   if (history.empty()) return nullptr;
   const FitRecord& prev = history.back();
-  const json& prev_fit = history_fits.back();
+  const StoredFit& prev_fit = history_fits.back();
   json vs_prev = json::object(), vs_mean = json::object();
   for (const Quantity& q : kQuantities) {
-    const auto cur = NumAt(fit, q.path);
-    const auto p = NumAt(prev_fit, q.path);
+    const auto cur = (fit.*q.field).value;
+    const auto p = (prev_fit.*q.field).value;
     std::optional<double> delta, z;
     if (cur && p) delta = *cur - *p;
-    const auto se_c = SeOf(fit, q), se_p = SeOf(prev_fit, q);
+    const auto se_c = (fit.*q.field).se, se_p = (prev_fit.*q.field).se;
     if (delta && se_c && se_p) {
       const double s = std::hypot(*se_c, *se_p);
       if (s > 0) z = *delta / s;
@@ -153,8 +147,8 @@ json Change(const json& fit, const std::vector<FitRecord>& history,
         {"current", Num(cur)}, {"previous", Num(p)}, {"delta", Num(delta)}, {"z", Num(z)}};
 
     std::vector<double> vals;
-    for (const json& h : history_fits) {
-      if (auto v = NumAt(h, q.path)) vals.push_back(*v);
+    for (const StoredFit& h : history_fits) {
+      if (auto v = (h.*q.field).value) vals.push_back(*v);
     }
     std::optional<double> mean, sd, dmean;
     if (!vals.empty()) {
@@ -179,10 +173,12 @@ json Change(const json& fit, const std::vector<FitRecord>& history,
 }
 
 json CampaignJson(const ReportCampaign& c, int figure_points) {
-  const json fit = ParseFit(c.fit.result_json);
+  // Parsed once; a missing or mistyped field the report shows is the
+  // campaign's "error" and its cells are null ("—"), never silently blank.
+  const StoredFit fit = ParseStoredFit(c.fit.result_json);
   const RunInfo& run = c.run;
   json o;
-  if (!fit.is_object()) o["error"] = "the stored fit result is not valid JSON";
+  if (fit.error) o["error"] = fit.error->message;
   o["serial"] = run.gyro_serial;
   o["gyro_model"] = run.gyro_model;
   o["table"] = {
@@ -202,31 +198,30 @@ json CampaignJson(const ReportCampaign& c, int figure_points) {
               {"trigger", c.fit.trigger},
               {"created_at", Num(c.fit.created_at)},
               {"stale", c.fit.stale}};
-  o["windows"] = {{"fit", WindowJson(At(fit, "windows.fit"), c.fit.fit_from, c.fit.fit_to)},
-                  {"eval", WindowJson(At(fit, "windows.eval"), c.fit.eval_from, c.fit.eval_to)}};
-  o["residuals"] = {{"inner", At(fit, "residuals.inner")}, {"outer", At(fit, "residuals.outer")}};
-  o["model"] = At(fit, "model");
-  o["drift"] = At(fit, "drift");
-  o["diagnostics"] = At(fit, "diagnostics");
-  const json& reasons = At(fit, "verdict.reasons");
-  o["verdict"] = {{"result", VerdictOf(fit)},
-                  {"limits", At(fit, "verdict.limits")},
-                  {"checks", At(fit, "verdict.checks")},
-                  {"reasons", reasons.is_array() ? reasons : json::array()}};
+  o["windows"] = {{"fit", WindowJson(fit.fit_window, c.fit.fit_from, c.fit.fit_to)},
+                  {"eval", WindowJson(fit.eval_window, c.fit.eval_from, c.fit.eval_to)}};
+  o["residuals"] = {{"inner", fit.residuals_inner}, {"outer", fit.residuals_outer}};
+  o["model"] = fit.model;
+  o["drift"] = fit.drift;
+  o["diagnostics"] = fit.diagnostics;
+  o["verdict"] = {
+      {"result", VerdictOf(fit)},
+      {"limits", fit.verdict_limits},
+      {"checks", fit.verdict_checks},
+      {"reasons", fit.verdict_reasons.is_array() ? fit.verdict_reasons : json::array()}};
   // What the record holds that the fit and verdict handled (core/METHOD.md
   // §6); a fit stored before warnings existed has none.
-  const json& warnings = At(fit, "warnings");
-  o["warnings"] = warnings.is_array() ? warnings : json::array();
-  o["method"] = StrAt(fit, "method", c.fit.method);
-  o["options"] = At(fit, "options");
-  o["software"] = At(fit, "software");
+  o["warnings"] = fit.warnings.is_array() ? fit.warnings : json::array();
+  o["method"] = fit.method.value_or(c.fit.method);
+  o["options"] = fit.options;
+  o["software"] = fit.software;
   o["samples_sha256"] = c.samples_sha256;
-  o["allan"] = At(fit, "allan");
+  o["allan"] = fit.allan;
 
-  std::vector<json> history_fits;
+  std::vector<StoredFit> history_fits;
   json hist = json::array();
   for (const FitRecord& h : c.history) {
-    history_fits.push_back(ParseFit(h.result_json));
+    history_fits.push_back(ParseStoredFit(h.result_json));
     hist.push_back(HistoryEntry(h, history_fits.back()));
   }
   o["history"] = std::move(hist);
@@ -234,10 +229,9 @@ json CampaignJson(const ReportCampaign& c, int figure_points) {
 
   const int cap = std::max(2, figure_points);
   o["figures"] = {
-      {"raw_series", CopySeries(At(fit, "raw_series"), "theta_x", "theta_y", cap)},
-      {"nominal_series", CopySeries(At(fit, "nominal_series"), "theta_x", "theta_y", cap)},
-      {"residual_series",
-       CopySeries(At(fit, "residual_series"), "inner_arcsec", "outer_arcsec", cap)}};
+      {"raw_series", CopySeries(fit.raw_series, "theta_x", "theta_y", cap)},
+      {"nominal_series", CopySeries(fit.nominal_series, "theta_x", "theta_y", cap)},
+      {"residual_series", CopySeries(fit.residual_series, "inner_arcsec", "outer_arcsec", cap)}};
   return o;
 }
 

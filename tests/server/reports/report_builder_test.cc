@@ -561,5 +561,56 @@ TEST_F(ReportTest, WarningsAreShownAndCounted) {
   EXPECT_EQ(html.find("class=\"warnings\""), html.rfind("class=\"warnings\""));
 }
 
+// A fit JSON lacking a field the report shows (here: a renamed key) is the
+// campaign's error, named in the JSON and on the page, and the cell is an
+// explicit "—": never a silently blank cell (reports/stored_fit.h).
+TEST_F(ReportTest, MissingFitFieldIsReportedNotBlanked) {
+  ReportCampaign c = Campaign("SN-M", 12, 22);
+  json fit = json::parse(*fit_json_);
+  fit["residuals"]["outer"]["sd_arcsec"] = fit["residuals"]["outer"]["std_arcsec"];
+  fit["residuals"]["outer"].erase("std_arcsec");
+  c.fit.result_json = fit.dump();
+  const json r = BuildReport(Meta(), std::span<const ReportCampaign>(&c, 1));
+  const json& rc = r["campaigns"][0];
+  ASSERT_TRUE(rc.contains("error")) << rc.dump().substr(0, 400);
+  const std::string error = rc["error"].get<std::string>();
+  EXPECT_NE(error.find("residuals.outer.std_arcsec: missing"), std::string::npos) << error;
+  // The fields that are there are still shown.
+  EXPECT_TRUE(rc["residuals"]["inner"]["std_arcsec"].is_number());
+  EXPECT_NE(rc["verdict"]["result"], "unknown");
+  const std::string html = RenderReportHtml(r);
+  EXPECT_NE(html.find("residuals.outer.std_arcsec: missing"), std::string::npos);
+  EXPECT_NE(html.find("—"), std::string::npos);
+
+  // The intact fit has no error.
+  const ReportCampaign ok = Campaign("SN-M", 12, 22);
+  const json r_ok = BuildReport(Meta(), std::span<const ReportCampaign>(&ok, 1));
+  EXPECT_FALSE(r_ok["campaigns"][0].contains("error")) << r_ok["campaigns"][0]["error"];
+}
+
+// A history fit with a mistyped quantity: its entry says why the value is
+// null.
+TEST(BuildReportTest, MistypedHistoryFitIsReported) {
+  ReportCampaign c;
+  c.run.gyro_serial = "G2";
+  c.fit.id = 31;
+  c.fit.result_json = SyntheticFit(2.0, 0.010, 0.0003, "pass");
+  FitRecord previous;
+  previous.id = 21;
+  json pj = json::parse(SyntheticFit(2.5, 0.011, 0.0004, "pass"));
+  pj["drift"]["a0_deg_per_h"] = "0.011";
+  previous.result_json = pj.dump();
+  c.history = {previous};
+  const json r = BuildReport(ReportMeta{}, std::span<const ReportCampaign>(&c, 1));
+  const json& rc = r["campaigns"][0];
+  EXPECT_FALSE(rc.contains("error"));
+  const json& h = rc["history"][0];
+  EXPECT_TRUE(h["a0_deg_per_h"].is_null());
+  ASSERT_TRUE(h.contains("error"));
+  EXPECT_NE(h["error"].get<std::string>().find("drift.a0_deg_per_h: expected a number"),
+            std::string::npos);
+  EXPECT_TRUE(rc["change"]["vs_previous"]["values"]["a0_deg_per_h"]["delta"].is_null());
+}
+
 }  // namespace
 }  // namespace servodrift::server

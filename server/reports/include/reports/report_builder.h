@@ -95,11 +95,15 @@ struct ReportMeta {
 //       (sample, n − 1; null for n < 2: the campaign-to-campaign
 //       repeatability) over the earlier campaigns holding q;
 //     figures {raw_series, nominal_series, residual_series} (each null when
-//       the fit has none), error (only when result_json does not parse).
+//       the fit has none), error (only when result_json does not parse, or
+//       lacks or mistypes a field the report shows: the fields by path,
+//       reports/stored_fit.h; those cells are null, "—" on the page; a
+//       history entry has "error" the same way).
 //   Quantities q: residual_{mean,std}_{inner,outer}_arcsec, a0_deg_per_h,
 //   a1_per_h, a2_per_h, b0_deg_per_h, b1_per_h, b2_per_h, alpha1_deg_per_h,
 //   beta1_deg_per_h, omega_d_over_sidereal.
-// Never throws on malformed stored JSON: missing values become null.
+// Never throws on malformed stored JSON: missing values become null, and a
+// missing required or mistyped field is the campaign's "error".
 nlohmann::json BuildReport(const ReportMeta& meta, std::span<const ReportCampaign> campaigns);
 
 // ---------------------------------------------------------------------------
