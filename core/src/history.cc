@@ -94,7 +94,7 @@ class Model {
   Eigen::MatrixXd x_;
 };
 
-Error Invalid(const std::string& message) { return Error{"invalid_argument", message}; }
+Error Invalid(const std::string& message) { return Error{ErrorCode::kInvalidArgument, message}; }
 
 // Checks values and SEs; empty string when fine.
 std::string CheckInput(std::span<const CampaignEstimate> c, double alpha) {
@@ -177,7 +177,7 @@ Result<Repeatability> EstimateRepeatability(std::span<const CampaignEstimate> ca
   if (std::string bad = CheckInput(campaigns, alpha); !bad.empty()) return Invalid(bad);
   const int k = static_cast<int>(campaigns.size());
   if (k < 2) {
-    return Error{"too_few_campaigns",
+    return Error{ErrorCode::kTooFewCampaigns,
                  "repeatability needs at least 2 campaigns, got " + std::to_string(k)};
   }
   Eigen::VectorXd y(k), v(k);
@@ -240,7 +240,7 @@ Result<AgingTrend> EstimateAging(std::span<const CampaignEstimate> campaigns,
   if (std::string bad = CheckInput(campaigns, alpha); !bad.empty()) return Invalid(bad);
   const int k = static_cast<int>(campaigns.size());
   if (k < 3) {
-    return Error{"too_few_campaigns",
+    return Error{ErrorCode::kTooFewCampaigns,
                  "an aging trend needs at least 3 campaigns, got " + std::to_string(k)};
   }
   std::vector<CampaignEstimate> c(campaigns.begin(), campaigns.end());

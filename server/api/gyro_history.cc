@@ -192,7 +192,9 @@ std::optional<double> ParseNumber(const std::string& s) {
   return v;
 }
 
-core::Error BadParam(const std::string& message) { return core::Error{"bad_param", message}; }
+core::Error BadParam(const std::string& message) {
+  return core::Error{core::ErrorCode::kBadParam, message};
+}
 
 }  // namespace
 

@@ -29,6 +29,7 @@
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "storage/store_access.h"
+#include "wire/error_json.h"
 
 namespace servodrift::server {
 namespace {
@@ -59,7 +60,7 @@ double WallSeconds() {
 
 std::string Dump(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
 
-json ErrorJson(const core::Error& e) { return {{"code", e.code}, {"message", e.message}}; }
+json ErrorJson(const core::Error& e) { return ErrorObject(e); }
 
 }  // namespace
 
@@ -169,7 +170,7 @@ struct Scheduler::Impl {
       return State{std::move(run).value(), std::move(results).value()};
     });
     if (!state) {
-      if (state.error().code != "not_found") {
+      if (state.error().code != core::ErrorCode::kNotFound) {
         spdlog::warn("scheduler: cannot read run {}: {}", run_id, state.error().message);
       }
       return 0;
@@ -312,12 +313,12 @@ struct Scheduler::Impl {
     };
     if (!std::isfinite(w.fit_to)) {
       spec.fit.fit_to = spec.fit.eval_from = w.fit_from;
-      return fail(core::Error{"bad_job", "job payload has no fit_to"});
+      return fail(core::Error{core::ErrorCode::kBadJob, "job payload has no fit_to"});
     }
     if (job.attempts > options.max_attempts) {
-      return fail(core::Error{"attempts_exhausted", "the window's job was claimed " +
-                                                        std::to_string(job.attempts) +
-                                                        " times without storing a result"});
+      return fail(core::Error{core::ErrorCode::kAttemptsExhausted,
+                              "the window's job was claimed " + std::to_string(job.attempts) +
+                                  " times without storing a result"});
     }
 
     // The window fit of a stored run, as the manual fit route does it
@@ -327,7 +328,7 @@ struct Scheduler::Impl {
                               [&w](const RunInfo&) -> core::Result<WindowSpec> { return w; });
     });
     if (!loaded) {
-      if (loaded.error().code == "not_found") {  // the run is gone
+      if (loaded.error().code == core::ErrorCode::kNotFound) {  // the run is gone
         (void)Write<std::monostate>([id = job.id, e = loaded.error()](Store& s) {
           return s.CompleteJob(id, false, json{{"error", ErrorJson(e)}}.dump());
         });
@@ -423,7 +424,8 @@ Scheduler::~Scheduler() { Stop(); }
 Status Scheduler::Start() {
   {
     std::lock_guard lock(impl_->mu);
-    if (impl_->started) return core::Error{"already_started", "the scheduler is running"};
+    if (impl_->started)
+      return core::Error{core::ErrorCode::kAlreadyStarted, "the scheduler is running"};
   }
   auto requeued = impl_->Write<std::int64_t>([](Store& s) { return s.RequeueRunningJobs(); });
   if (!requeued) return requeued.error();

@@ -46,15 +46,16 @@ core::Result<StoredWindow> LoadStoredWindow(StoreReader& reader, std::int64_t ru
 core::Result<core::Limits> ParseStoredLimits(const RunInfo& run, const EffectiveLimits& limits) {
   const nlohmann::json j = nlohmann::json::parse(limits.limits_json, nullptr, false);
   core::Result<core::Limits> parsed =
-      j.is_discarded() ? core::Result<core::Limits>(core::Error{"invalid_argument", "not JSON"})
-                       : ParseLimits(j);
+      j.is_discarded()
+          ? core::Result<core::Limits>(core::Error{core::ErrorCode::kInvalidArgument, "not JSON"})
+          : ParseLimits(j);
   if (parsed) return parsed;
   const std::string what = limits.source == "profile"
                                ? "the acceptance profile of its gyro model '" + run.gyro_model + "'"
                                : "its stored limits_json";
-  return core::Error{"corrupt_limits", "run " + std::to_string(run.id) + ": " + what +
-                                           " is unusable (" + parsed.error().message +
-                                           "): " + Quote(limits.limits_json)};
+  return core::Error{core::ErrorCode::kCorruptLimits,
+                     "run " + std::to_string(run.id) + ": " + what + " is unusable (" +
+                         parsed.error().message + "): " + Quote(limits.limits_json)};
 }
 
 StoredWindowFit FitStoredWindow(const StoredWindow& w, const StoredWindowFitOptions& options) {

@@ -431,7 +431,7 @@ IngestActions IngestSession::OnBatchDone(const std::optional<core::Result<Insert
   if (!commit) {
     failure = commit.error();
   } else if (!result) {
-    failure = core::Error{"internal", "write did not run"};
+    failure = core::Error{core::ErrorCode::kInternal, "write did not run"};
   } else if (!*result) {
     failure = result->error();
   }

@@ -55,7 +55,7 @@ core::Result<ListenAddress> Listener::Start() {
   const auto address =
       net::ip::make_address(listen.host == "localhost" ? "127.0.0.1" : listen.host, ec);
   const auto fail = [&](const char* what) {
-    return core::Error{"listen_failed",
+    return core::Error{core::ErrorCode::kListenFailed,
                        std::string(what) + " " + FormatListenAddress(listen) + ": " + ec.message()};
   };
   if (ec) return fail("bad address");

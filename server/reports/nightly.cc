@@ -38,13 +38,14 @@ core::Result<std::monostate> WriteAtomically(const fs::path& dir, const std::str
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
     out << text;
     out.close();
-    if (!out) return core::Error{"io_error", "cannot write " + tmp.string()};
+    if (!out) return core::Error{core::ErrorCode::kIoError, "cannot write " + tmp.string()};
   }
   std::error_code ec;
   fs::rename(tmp, dir / name, ec);
   if (ec) {
     fs::remove(tmp, ec);
-    return core::Error{"io_error", "cannot rename " + tmp.string() + ": " + ec.message()};
+    return core::Error{core::ErrorCode::kIoError,
+                       "cannot rename " + tmp.string() + ": " + ec.message()};
   }
   return std::monostate{};
 }
@@ -148,8 +149,8 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
   auto saved = WriteAndWait<std::int64_t>(
       *writer_, [spec](Store& s) { return s.SaveReport(*spec); }, wait);
   if (!saved) {
-    if (saved.error().code == "stopped") {
-      return core::Error{"stopped", "stopping: the nightly report was not saved"};
+    if (saved.error().code == core::ErrorCode::kStopped) {
+      return core::Error{core::ErrorCode::kStopped, "stopping: the nightly report was not saved"};
     }
     return saved.error();
   }
@@ -173,7 +174,9 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
     const fs::path dir(options_.reports_dir);
     std::error_code ec;
     fs::create_directories(dir, ec);
-    if (ec) return core::Error{"io_error", "cannot create " + dir.string() + ": " + ec.message()};
+    if (ec)
+      return core::Error{core::ErrorCode::kIoError,
+                         "cannot create " + dir.string() + ": " + ec.message()};
     const std::string base = "report-" + std::to_string(out.report_id);
     auto j = WriteAtomically(dir, base + ".json", spec->json);
     if (!j) return j.error();

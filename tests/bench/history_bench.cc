@@ -35,7 +35,9 @@ constexpr double kDay = 86400.0;
 
 template <typename T>
 T Check(servodrift::core::Result<T> r) {
-  if (!r.ok()) throw std::runtime_error(r.error().code + ": " + r.error().message);
+  if (!r.ok())
+    throw std::runtime_error(std::string(servodrift::core::ErrorCodeName(r.error().code)) + ": " +
+                             r.error().message);
   return std::move(r).value();
 }
 

@@ -163,16 +163,18 @@ TEST(History, FlagsSlopeAndJumpsOverTheirLimits) {
 }
 
 TEST(History, RejectsBadInput) {
-  EXPECT_EQ(EstimateRepeatability(Campaigns({1.0}, {0.1})).error().code, "too_few_campaigns");
-  EXPECT_EQ(EstimateAging(Campaigns({1.0, 2.0}, {0.1, 0.1})).error().code, "too_few_campaigns");
+  EXPECT_EQ(EstimateRepeatability(Campaigns({1.0}, {0.1})).error().code,
+            servodrift::core::ErrorCode::kTooFewCampaigns);
+  EXPECT_EQ(EstimateAging(Campaigns({1.0, 2.0}, {0.1, 0.1})).error().code,
+            servodrift::core::ErrorCode::kTooFewCampaigns);
   EXPECT_EQ(EstimateRepeatability(Campaigns({1.0, 2.0}, {0.1, 0.0})).error().code,
-            "invalid_argument");
+            servodrift::core::ErrorCode::kInvalidArgument);
   EXPECT_EQ(EstimateRepeatability(Campaigns({1.0, NAN}, {0.1, 0.1})).error().code,
-            "invalid_argument");
+            servodrift::core::ErrorCode::kInvalidArgument);
   EXPECT_EQ(EstimateAging(Campaigns({1, 2, 3}, {0.1, 0.1, 0.1}, {5, 5, 5})).error().code,
-            "invalid_argument");
+            servodrift::core::ErrorCode::kInvalidArgument);
   EXPECT_EQ(EstimateRepeatability(Campaigns({1, 2}, {0.1, 0.1}), 1.5).error().code,
-            "invalid_argument");
+            servodrift::core::ErrorCode::kInvalidArgument);
 }
 
 // A fleet of gyros whose a0 moves between turn-ons by τ = 0.02 °/h, with

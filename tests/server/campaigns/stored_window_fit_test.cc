@@ -33,7 +33,7 @@ TEST(StoredWindowFit, StoredLimitsParseOrFailNamingTheRunTheSourceAndTheText) {
   auto bad =
       ParseStoredLimits(RunWithId(7), EffectiveLimits{R"({"residual_std_inner_arcsec":)", "run"});
   ASSERT_FALSE(bad.ok());
-  EXPECT_EQ(bad.error().code, "corrupt_limits");
+  EXPECT_EQ(bad.error().code, servodrift::core::ErrorCode::kCorruptLimits);
   EXPECT_EQ(
       bad.error().message,
       R"(run 7: its stored limits_json is unusable (not JSON): '{"residual_std_inner_arcsec":')");
@@ -43,7 +43,7 @@ TEST(StoredWindowFit, StoredLimitsParseOrFailNamingTheRunTheSourceAndTheText) {
             "run 8: the acceptance profile of its gyro model 'FOG-X' is unusable (unknown limit "
             "'a0'): '{\"a0\": 1}'");
   bad = ParseStoredLimits(RunWithId(9), EffectiveLimits{"[1]", "run"});
-  EXPECT_EQ(bad.error().code, "corrupt_limits");
+  EXPECT_EQ(bad.error().code, servodrift::core::ErrorCode::kCorruptLimits);
 
   // A long or binary row is quoted cut to 200 bytes, printable ASCII only.
   const std::string junk = "\x01\xff" + std::string(300, 'x');
@@ -86,14 +86,14 @@ TEST(StoredWindowFit, LoadsTheRunItsLimitsAndTheWindowOnAReader) {
 
   // The window's error and an unknown run are load errors.
   auto refused = LoadStoredWindow(r, run->id, [](const RunInfo&) -> core::Result<WindowSpec> {
-    return core::Error{"bad_window", "no"};
+    return core::Error{core::ErrorCode::kBadWindow, "no"};
   });
-  EXPECT_EQ(refused.error().code, "bad_window");
+  EXPECT_EQ(refused.error().code, servodrift::core::ErrorCode::kBadWindow);
   EXPECT_EQ(LoadStoredWindow(r, run->id + 1,
                              [&](const RunInfo&) -> core::Result<WindowSpec> { return w; })
                 .error()
                 .code,
-            "not_found");
+            servodrift::core::ErrorCode::kNotFound);
 
   // Judged: coverage first when asked (6 s of 1 Hz samples in a 5 s window
   // are covered), then the corrupt limits fail it; nothing is fitted.
@@ -102,14 +102,14 @@ TEST(StoredWindowFit, LoadsTheRunItsLimitsAndTheWindowOnAReader) {
   EXPECT_EQ(fit.status, "failed");
   EXPECT_FALSE(fit.coverage.has_value());
   ASSERT_TRUE(fit.error.has_value());
-  EXPECT_EQ(fit.error->code, "corrupt_limits");
+  EXPECT_EQ(fit.error->code, servodrift::core::ErrorCode::kCorruptLimits);
   EXPECT_FALSE(fit.outcome.has_value());
   EXPECT_EQ(fit.limits_source, "run");
   o.min_coverage = 0.9;
   fit = FitStoredWindow(*loaded, o);
   ASSERT_TRUE(fit.coverage.has_value());
   EXPECT_TRUE(fit.coverage->sufficient);
-  EXPECT_EQ(fit.error->code, "corrupt_limits");
+  EXPECT_EQ(fit.error->code, servodrift::core::ErrorCode::kCorruptLimits);
   // A window with a hole is insufficient_data before its limits are looked at.
   StoredWindow holed = *loaded;
   holed.window = WindowSpec{t0 + 2, t0 + 5, t0 + 30};

@@ -338,7 +338,7 @@ TEST(IngestSession, RefusedCheckCountsAgainstTheAddressAndBlocks) {
 TEST(IngestSession, StorageFailureInTheHelloAsksToComeBack) {
   Harness h;
   h.Read(HelloLine());
-  h.AnswerHello(HelloCheck{}, Status(core::Error{"sqlite_full", "disk full"}));
+  h.AnswerHello(HelloCheck{}, Status(core::Error{core::ErrorCode::kSqliteFull, "disk full"}));
   const auto m = h.Of(Kind::kHelloRefused);
   ASSERT_EQ(m.size(), 1u);
   EXPECT_EQ(m[0].error, "storage unavailable: disk full");
@@ -632,7 +632,7 @@ TEST(IngestSession, StorageFailureKeepsTheBatchBusyThenAcks) {
   h.AnswerHello(Accepted());
   h.Read(SampleLine(0) + SampleLine(1));
   h.Read(SampleLine(2));  // waits behind the batch in flight
-  h.FailBatch(core::Error{"sqlite_ioerr", "disk I/O error"});
+  h.FailBatch(core::Error{core::ErrorCode::kSqliteIoerr, "disk I/O error"});
   auto busy = h.Of(Kind::kBusy);
   ASSERT_EQ(busy.size(), 1u);
   EXPECT_EQ(busy[0].retry_ms, kStorageRetryInitial.count());
@@ -643,7 +643,7 @@ TEST(IngestSession, StorageFailureKeepsTheBatchBusyThenAcks) {
   h.Fire(IngestTimer::kRetry);
   ASSERT_TRUE(h.batch_in_flight());
   EXPECT_EQ(h.batch().samples.size(), 3u) << "the kept batch and the line behind it";
-  h.FailBatch(core::Error{"sqlite_ioerr", "disk I/O error"});
+  h.FailBatch(core::Error{core::ErrorCode::kSqliteIoerr, "disk I/O error"});
   EXPECT_EQ(h.armed(IngestTimer::kRetry), 2 * kStorageRetryInitial) << "backoff doubles";
   h.Fire(IngestTimer::kRetry);
   h.Commit();
@@ -659,7 +659,7 @@ TEST(IngestSession, FinalFailureAnswersEveryLineAndCloses) {
   h.Read(HelloLine());
   h.AnswerHello(Accepted());
   h.Read(SampleLine(0) + "bad\n" + SampleLine(1));
-  h.FailBatch(core::Error{"run_not_active", "run 7 is finished"});
+  h.FailBatch(core::Error{core::ErrorCode::kRunNotActive, "run 7 is finished"});
   const auto errors = h.Of(Kind::kLineError);
   ASSERT_EQ(errors.size(), 3u);
   EXPECT_EQ(errors[0].line, 2);

@@ -157,7 +157,7 @@ TEST_F(ListenerTest, BindsPortZeroAndRefusesAPortInUseOrABadHost) {
   Listener second(same, [](tcp::socket, std::string) {});
   auto r = second.Start();
   ASSERT_FALSE(r);
-  EXPECT_EQ(r.error().code, "listen_failed");
+  EXPECT_EQ(r.error().code, servodrift::core::ErrorCode::kListenFailed);
   EXPECT_NE(r.error().message.find("cannot bind 127.0.0.1:" + std::to_string(port_)),
             std::string::npos)
       << r.error().message;
@@ -167,7 +167,7 @@ TEST_F(ListenerTest, BindsPortZeroAndRefusesAPortInUseOrABadHost) {
   Listener third(bad, [](tcp::socket, std::string) {});
   auto b = third.Start();
   ASSERT_FALSE(b);
-  EXPECT_EQ(b.error().code, "listen_failed");
+  EXPECT_EQ(b.error().code, servodrift::core::ErrorCode::kListenFailed);
   EXPECT_EQ(b.error().message.rfind("bad address", 0), 0u) << b.error().message;
 }
 

@@ -44,7 +44,7 @@ TEST(StoreAccess, WriteAndWaitReturnsTheResultAfterTheCommitAndReadsSeeIt) {
     // op's own error comes back as it is (nothing committed by it).
     auto dup = WriteAndWait<std::int64_t>(*writer, [](Store& s) { return CreateTable(s, "T1"); });
     ASSERT_FALSE(dup.ok());
-    EXPECT_EQ(dup.error().code, "already_exists");
+    EXPECT_EQ(dup.error().code, servodrift::core::ErrorCode::kAlreadyExists);
 
     std::unique_ptr<StoreReader> reader;
     auto tables = ReadStore(*writer, reader, [](StoreReader& r) { return r.ListTables(); });
@@ -95,7 +95,7 @@ TEST(StoreAccess, AFullQueueIsRetriedThenGivenUpOrStopped) {
   auto full = WriteAndWait<std::int64_t>(
       *writer, [](Store& s) { return CreateTable(s, "T3"); }, wait);
   ASSERT_FALSE(full.ok());
-  EXPECT_EQ(full.error().code, "queue_full");
+  EXPECT_EQ(full.error().code, servodrift::core::ErrorCode::kQueueFull);
   EXPECT_GE(std::chrono::steady_clock::now() - t0, 100ms);
 
   int pauses = 0;
@@ -107,7 +107,7 @@ TEST(StoreAccess, AFullQueueIsRetriedThenGivenUpOrStopped) {
   auto stopped = WriteAndWait<std::int64_t>(
       *writer, [](Store& s) { return CreateTable(s, "T4"); }, wait);
   ASSERT_FALSE(stopped.ok());
-  EXPECT_EQ(stopped.error().code, "stopped");
+  EXPECT_EQ(stopped.error().code, servodrift::core::ErrorCode::kStopped);
   EXPECT_EQ(pauses, 3);
 
   // Room again: a waiting write goes through once the queue drains.

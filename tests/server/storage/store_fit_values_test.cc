@@ -74,7 +74,7 @@ TEST(ListGyroFitValues, ExtractsPathsOfTheGyrosRunsByStatus) {
   ASSERT_TRUE(none.ok());
   EXPECT_TRUE(none->empty());
   EXPECT_EQ(s.reader().ListGyroFitValues("G1", RunStatus::kFinished, {"$.a"}).error().code,
-            "invalid_argument");
+            servodrift::core::ErrorCode::kInvalidArgument);
 }
 
 }  // namespace

@@ -40,7 +40,7 @@ auto ReadStore(IngestWriter& writer, std::unique_ptr<StoreReader>& reader, F&& f
   using R = decltype(fn(std::declval<StoreReader&>()));
   if (ReadsShareWriterConnection(writer)) {
     // (Not std::optional<R>: GCC 12 warns falsely, -Wfree-nonheap-object.)
-    R out = core::Error{"internal", "the read did not run"};
+    R out = core::Error{core::ErrorCode::kInternal, "the read did not run"};
     writer.WithStore([&](Store& s) { out = fn(s.reader()); });
     return out;
   }
@@ -67,7 +67,8 @@ bool SubmitWrite(IngestWriter& writer, Op op, Done done, std::size_t samples = 0
       [result, done = std::move(done)](const Status& commit) mutable {
         if (!commit) return done(core::Result<T>(commit.error()));
         if (!*result)
-          return done(core::Result<T>(core::Error{"internal", "the write did not run"}));
+          return done(
+              core::Result<T>(core::Error{core::ErrorCode::kInternal, "the write did not run"}));
         done(std::move(**result));
       },
       samples);
@@ -95,10 +96,11 @@ core::Result<T> WriteAndWait(IngestWriter& writer, Op op, const WriteWait& wait 
   while (!SubmitWrite<T>(writer, op,
                          [promise](core::Result<T> r) { promise->set_value(std::move(r)); })) {
     if (std::chrono::steady_clock::now() >= deadline) {
-      return core::Error{"queue_full", "the writer did not take the job"};
+      return core::Error{core::ErrorCode::kQueueFull, "the writer did not take the job"};
     }
     if (wait.pause) {
-      if (wait.pause(wait.retry)) return core::Error{"stopped", "stopping: the write was not made"};
+      if (wait.pause(wait.retry))
+        return core::Error{core::ErrorCode::kStopped, "stopping: the write was not made"};
     } else {
       std::this_thread::sleep_for(wait.retry);
     }
