@@ -370,7 +370,7 @@ struct Api::Impl {
     Add("GET", "/api/v1/gyros/{serial}/history", Auth::kRead,
         "A gyro's history per coefficient: campaign points, run-to-run repeatability, aging trend",
         SD_BIND(GetGyroHistory), {"alpha", "slope_limit", "jump_limit"});
-    // Acceptance reports (issue 4 §3).
+    // Acceptance reports.
     Add("POST", "/api/v1/reports", Auth::kAdmin,
         "Make and store a report of the campaigns evaluated in [since, until) (worker pool)",
         SD_BIND(PostReport), {}, {"application/json"}, 201);
@@ -638,7 +638,7 @@ struct Api::Impl {
     return body;
   }
 
-  // GET /api/v1/runs/{id}/live: Server-Sent Events (issue 5 §1), the
+  // GET /api/v1/runs/{id}/live: Server-Sent Events, the
   // dashboard's live plot. Events:
   //   retry: 2000                        first, the client's reconnect delay
   //   event: run, data: GET /runs/{id}   at start and after a commit (≤ 1/s)
@@ -1086,6 +1086,9 @@ struct Api::Impl {
     j["trigger"] = f->trigger;
     j["created_at"] = Num(f->created_at);
     j["stale"] = f->stale;
+    // A manual fit's stored result carries no status of its own; a fit
+    // stored at all has one (the fits list shows the same).
+    if (!j.contains("status")) j["status"] = f->status;
     reply(Response::Json(200, j));
   }
 

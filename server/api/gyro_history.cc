@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "storage/store.h"
+#include "wire/error_json.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -105,10 +106,6 @@ std::optional<std::pair<double, double>> Extract(const json& values, const Coeff
 }
 
 bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
-
-json ErrorJson(const core::Error& e) {
-  return {{"error", {{"code", e.code}, {"message", e.message}}}};
-}
 
 json RepeatabilityJson(const core::Repeatability& r) {
   json j = {{"campaigns", r.campaigns},
@@ -334,8 +331,8 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
     coefficients[coef.key] = {
         {"unit", coef.unit},
         {"points", std::move(points)},
-        {"repeatability", rep ? RepeatabilityJson(*rep) : ErrorJson(rep.error())},
-        {"aging", aging ? AgingJson(*aging, limits, ids) : ErrorJson(aging.error())}};
+        {"repeatability", rep ? RepeatabilityJson(*rep) : ErrorBody(rep.error())},
+        {"aging", aging ? AgingJson(*aging, limits, ids) : ErrorBody(aging.error())}};
   }
   return json{{"serial", gyro->serial},
               {"model", gyro->model},

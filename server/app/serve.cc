@@ -134,7 +134,7 @@ int RunServe(const ConfigOverrides& flags) {
     spdlog::error("{}", ingest_addr.error().message);
     return kExitConfig;
   }
-  // The dashboard (issue 5 §1), read before the database is touched: web_root,
+  // The dashboard, read before the database is touched: web_root,
   // else the installed copy beside the binary (PREFIX/bin/servodrift →
   // PREFIX/share/servodrift/web), else none.
   std::optional<StaticFiles> web;
@@ -249,7 +249,7 @@ int RunServe(const ConfigOverrides& flags) {
 
   Metrics metrics;
   IngestWriter writer(std::move(store).value(), &metrics);
-  // The campaign scheduler (issue 4 §2): re-queues jobs a crash left running,
+  // The campaign scheduler: re-queues jobs a crash left running,
   // then plans and runs every complete window; poked by both ingest paths.
   SchedulerOptions sched_options;
   sched_options.worker_threads = 1;
@@ -275,7 +275,7 @@ int RunServe(const ConfigOverrides& flags) {
   api_options.scheduler = &scheduler;
   Api api(api_options, &writer, &metrics);
 
-  // The nightly acceptance report (issue 4 §3) at report_time, local.
+  // The nightly acceptance report at report_time, local.
   NightlyOptions nightly_options;
   nightly_options.hour = config.report_time.hour;
   nightly_options.minute = config.report_time.minute;
@@ -307,7 +307,7 @@ int RunServe(const ConfigOverrides& flags) {
     return kExitRuntime;
   }
 
-  // The TCP ingest listener (issue 3 §3a); stopped first on shutdown.
+  // The TCP ingest listener; stopped first on shutdown.
   IngestServerOptions ingest_options;
   ingest_options.listen = *ingest_addr;
   ingest_options.limits = config.limits;

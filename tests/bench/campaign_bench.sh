@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# servodrift: issue 4 §5 — with 50 runs live at 10 Hz, scheduled fits must not
+# servodrift: with 50 runs live at 10 Hz, scheduled fits must not
 # push TCP ingest ack latency past 100 ms at p99.
 #
 #   tests/bench/campaign_bench.sh [--strict] [--quick]
@@ -122,7 +122,7 @@ def row(name, j):
     s = j.get("server", {})
     print(f"  {name:<24} p50 {l['p50']:7.1f} ms  p99 {l['p99']:7.1f} ms  max {l['max']:7.1f} ms"
           f"  acked {j['acked_samples_per_s']:7.0f}/s  server CPU {s.get('cpu_fraction', 0):.2f} core")
-print("\n=== campaign summary (issue 4 §5: p99 ≤ 100 ms with fits) ===")
+print("\n=== campaign summary (p99 ≤ 100 ms with fits) ===")
 row("baseline (no fits)", base)
 row("with scheduled fits", fits)
 print(f"  scheduled fits completed during the second phase: {after - before:.0f} of {runs}")

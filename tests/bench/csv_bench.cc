@@ -1,4 +1,4 @@
-// Benchmark of the sample CSV parser (issue #2 §5: `servodrift fit` on a
+// Benchmark of the sample CSV parser (`servodrift fit` on a
 // 3-day 10 Hz CSV, 2.6 M rows, ≤ 1.5 s end to end). The CSV is generated and
 // held in memory once, outside the timing loop; items are rows.
 #include <benchmark/benchmark.h>

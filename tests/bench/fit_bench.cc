@@ -1,4 +1,4 @@
-// Benchmarks of the identification (issue #2 §5): a refined fit of a 24 h
+// Benchmarks of the identification: a refined fit of a 24 h
 // window must take ≤ 10 ms at 1 Hz and ≤ 100 ms at 10 Hz on one core.
 //
 // Data: the paper's model form (the paper's Table 1 parameters, ωd = sidereal rate)

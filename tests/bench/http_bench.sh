@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# servodrift: the service benchmarks of issue 3 §6, each beside a baseline
+# servodrift: the service benchmarks, each beside a baseline
 # measured in the same run, against a live `servodrift serve`.
 #
 #   tests/bench/http_bench.sh [--strict] [--baselines BENCH_JSON] [--quick]

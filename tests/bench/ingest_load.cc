@@ -1,5 +1,5 @@
 // servodrift_ingest_load: load generator for the TCP ingest listener of
-// `servodrift serve` (issue 3 §6; wire protocol in wire/ingest_protocol.h).
+// `servodrift serve` (wire protocol in wire/ingest_protocol.h).
 //
 // Opens one TCP stream per run, sends the hello, then samples `t,theta_x,theta_y`
 //  * --rate 0: as fast as the server takes them (batches of --batch lines, at

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# servodrift: the full benchmarks against the issue #2 §5 targets, beside the
+# servodrift: the full benchmarks against the README's speed targets, beside the
 # equivalent NumPy/SciPy computation (tests/bench/scipy_baseline.py), then the
-# service benchmarks of issue 3 §6 (tests/bench/http_bench.sh).
+# service benchmarks (tests/bench/http_bench.sh).
 #
 #   tests/bench/run.sh [--strict] [--repeats N] [--service | --no-service]
 #                      [-- BENCHMARK_ARGS...]
@@ -18,7 +18,7 @@
 #     servodrift_ensure_bench_deps) and runs tests/bench/http_bench.sh against a
 #     live `servodrift serve`, with step 3's raw SQLite insert loops as the
 #     ingest baselines; skipped with a message when they cannot be installed;
-#     then tests/bench/campaign_bench.sh (issue 4 §5: ack latency of 50 live
+#     then tests/bench/campaign_bench.sh (ack latency of 50 live
 #     runs at 10 Hz while scheduled fits run).
 # --service: only step 7 (http_bench.sh runs the raw SQLite baselines itself).
 # --no-service: skip step 7.
@@ -83,7 +83,7 @@ service_bench() {
   fi
   local status=0
   SERVODRIFT_BUILD_DIR=$BUILD tests/bench/http_bench.sh "${STRICT_ARG[@]}" "$@" || status=$?
-  heading "campaign benchmark (issue 4 §5)"
+  heading "campaign benchmark"
   SERVODRIFT_BUILD_DIR=$BUILD tests/bench/campaign_bench.sh "${STRICT_ARG[@]}" || status=$?
   return "$status"
 }

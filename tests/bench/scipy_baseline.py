@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""NumPy/SciPy baseline for servodrift's speed targets (issue #2 §5).
+"""NumPy/SciPy baseline for servodrift's speed targets.
 
 The same computations as the C++ benchmarks, written the way a careful
 NumPy/SciPy user would, to put servodrift's figures in context:

@@ -1,4 +1,4 @@
-// Benchmarks of the storage layer (issue 3 §6), on files in the temp directory
+// Benchmarks of the storage layer, on files in the temp directory
 // (override with SERVODRIFT_BENCH_TMPDIR) with synchronous=FULL, WAL:
 //  * RawRowPerSample: the naive baseline, one row per sample, a prepared
 //    INSERT, one transaction per 10 k rows.

@@ -14,7 +14,7 @@
 namespace servodrift::core {
 namespace {
 
-// Acceptance figures of issue #2 §4.
+// Acceptance figures.
 constexpr double kResidualStdRelTol = 0.03;  // day-3 std within 3 % of noise
 constexpr double kResidualMeanTolArcsec = 1.0;
 constexpr double kOmegaRelTol = 3e-5;

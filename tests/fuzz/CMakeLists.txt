@@ -1,4 +1,4 @@
-# libFuzzer targets for the CSV, NDJSON and TCP line parsers (issue 3 §5),
+# libFuzzer targets for the CSV, NDJSON and TCP line parsers,
 # built only with -DSERVODRIFT_FUZZ=ON and Clang (the `fuzz` preset); run by
 # tests/run.sh for a fixed time each, e.g.
 #   build/fuzz/tests/fuzz/fuzz_csv -max_total_time=60 CORPUS_DIR

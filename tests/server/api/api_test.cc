@@ -293,6 +293,7 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   ASSERT_EQ(one.status, 200);
   EXPECT_FALSE(Body(one).contains("residual_series"));
   EXPECT_EQ(Body(one)["model"], fit["model"]);
+  EXPECT_EQ(Body(one)["status"], "ok");  // as in the fits list; the run page reads it
   Response res = Call("GET", "/api/v1/fits/" + fid + "/residuals?max_points=200", "", "");
   ASSERT_EQ(res.status, 200);
   EXPECT_LE(Body(res)["t"].size(), 200u);

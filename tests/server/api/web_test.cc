@@ -1,4 +1,4 @@
-// The dashboard's side of the server (issue 5 §1): static files (ETag, 304,
+// The dashboard's side of the server: static files (ETag, 304,
 // cache headers, no path traversal, symlinks skipped) and the Server-Sent
 // Events stream of a run's new samples, called directly and over a socket.
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// Campaigns run by themselves (issue 4 §4), on the real binaries: two gyros
+// Campaigns run by themselves, on the real binaries: two gyros
 // stream 3 simulated days at 1 Hz as fast as the link allows, one within its
 // limits and one outside, and without any manual fit call the scheduled fit
 // and evaluation appear with the right verdicts and the same numbers as

@@ -1,5 +1,5 @@
 // The real `servodrift serve`, `feed` and `simulate` binaries on loopback, as
-// a lab runs them (issue 3 §5): 3 simulated days at 1 Hz streamed over TCP
+// a lab runs them: 3 simulated days at 1 Hz streamed over TCP
 // with the server killed (-9) and the feeder killed mid-stream, HTTP batches
 // with duplicates, conflicts and garbage across a server kill, a slow client,
 // an oversized body, and graceful shutdown. Every check ends with the stored

@@ -269,6 +269,8 @@ TEST(ErrorMapping, EveryCodeHasItsStatus) {
       {"non_finite", 422},
       {"unsorted", 422},
       {"bad_plan", 422},
+      {"corrupt_limits", 422},
+      {"too_few_campaigns", 422},
       {"not_implemented", 501},
       {"busy", 503},
       {"queue_full", 503},

@@ -1,4 +1,4 @@
-// The fit JSON contract (issue #2 §3) and the Table-1 report, on a real
+// The fit JSON contract and the Table-1 report, on a real
 // campaign: the paper-like model-form record through core::RunCampaign.
 #include "reports/fit_format.h"
 

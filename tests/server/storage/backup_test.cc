@@ -1,5 +1,5 @@
-// `servodrift backup` while `simulate --live` streams into a running server
-// (issue 5 §4): the copy is a consistent, checked snapshot; restored in place
+// `servodrift backup` while `simulate --live` streams into a running
+// server: the copy is a consistent, checked snapshot; restored in place
 // of the database, the server resumes from it and the stream completes, so
 // the stored record equals the source exactly.
 #include "storage/backup.h"

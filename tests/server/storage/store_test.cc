@@ -1,5 +1,5 @@
 // Tests of the storage layer (server/storage/store.cc) on ":memory:" and on real
-// files: entities, tokens, sample semantics of issue 3 §3c (duplicates,
+// files: entities, tokens, sample semantics (duplicates,
 // conflicts, any order, blocks), persistence across reopen, queries, and WAL
 // readers next to an open writer transaction.
 #include "storage/store.h"
@@ -1152,7 +1152,7 @@ TEST(Store, ReaderRefusesAnUnmigratedDatabase) {
   EXPECT_EQ(StoreReader::Open(dir.file("missing.db")).error().name(), "sqlite_cantopen");
 }
 
-// --- campaigns (issue 4) -----------------------------------------------------------
+// --- campaigns -----------------------------------------------------------
 
 std::int64_t CountWhere(Store& store, const std::string& sql) {
   auto st = store.db().Prepare(sql);

@@ -11,7 +11,7 @@ import { sortedFits, targetFit, fitOptionLabel } from './prepare.js';
 
 /** A fit without a result: its status, the reason and its windows. */
 function fitProblem(fit) {
-  const rows = [['Status', fit.status.replace(/_/g, ' ')]];
+  const rows = [['Status', String(fit.status || 'unknown').replace(/_/g, ' ')]];
   const msg = (fit.error && (fit.error.message || fit.error)) || fit.message;
   if (msg) rows.push(['Reason', String(msg)]);
   for (const key of ['fit', 'eval']) {
