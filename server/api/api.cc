@@ -132,6 +132,7 @@ json RunToJson(const RunInfo& r, json schedule = nullptr) {
           {"plan", ParseOrEmpty(r.plan_json)},
           {"limits", ParseOrEmpty(r.limits_json)},
           {"metadata", ParseOrEmpty(r.metadata_json)},
+          {"angle_unit", AngleUnitName(r.angle_unit)},
           {"status", std::string(RunStatusName(r.status))},
           {"stage", stage},
           {"schedule", std::move(schedule)},
@@ -327,7 +328,11 @@ struct Api::Impl {
     Add("POST", "/api/v1/tables/{name}/token", Auth::kAdmin,
         "Rotate a table's ingest token (returns the new one; the old one stops working)",
         SD_BIND(RotateTableToken));
-    Add("POST", "/api/v1/runs", Auth::kAdmin, "Create a run (returns its ingest token)",
+    Add("POST", "/api/v1/runs", Auth::kAdmin,
+        "Create a run (returns its ingest token). Body: {gyro, table, gyro_model?, plan?: "
+        "{warmup_h: hours | \"auto\", warmup_max_h: hours (with \"auto\" only, required), "
+        "fit_h, eval_h, min_coverage, rolling}, angle_unit?: deg | rad | arcsec (the unit the "
+        "samples are sent in; stored in degrees), limits?, metadata?}",
         SD_BIND(CreateRun), {}, {"application/json"}, 201);
     Add("GET", "/api/v1/runs", Auth::kRead, "List runs with stage and latest verdict",
         SD_BIND(ListRuns), {"gyro", "table", "status", "limit", "cursor"});
@@ -489,38 +494,21 @@ struct Api::Impl {
       spec.gyro_model = b["gyro_model"].get<std::string>();
     }
     if (b.contains("plan")) {
-      const json& p = b["plan"];
-      if (!p.is_object()) return reply(BadRequest("invalid_argument", "plan: expected an object"));
-      for (auto [key, dst] : {std::pair<const char*, double*>{"warmup_h", &spec.plan.warmup_h},
-                              {"fit_h", &spec.plan.fit_h},
-                              {"eval_h", &spec.plan.eval_h}}) {
-        if (!p.contains(key)) continue;
-        if (!p[key].is_number() || !(p[key].get<double>() >= 0)) {
-          return reply(
-              BadRequest("invalid_argument", std::string("plan.") + key + ": expected hours ≥ 0"));
-        }
-        *dst = p[key].get<double>();
+      // Validation and the warmup_h "auto" option: campaigns/campaign_schedule.h.
+      auto plan = ParseRunPlan(b["plan"]);
+      if (!plan) return reply(BadRequest(plan.error().code, plan.error().message));
+      spec.plan = *plan;
+    }
+    if (b.contains("angle_unit")) {
+      const json& u = b["angle_unit"];
+      auto unit = u.is_string() ? ParseAngleUnit(u.get<std::string>())
+                                : core::Result<AngleUnit>(core::Error{"usage", ""});
+      if (!unit) {
+        return reply(BadRequest("invalid_argument",
+                                "angle_unit: expected \"deg\", \"rad\" or \"arcsec\" (the "
+                                "unit the run's samples are sent in)"));
       }
-      if (p.contains("min_coverage")) {
-        const json& c = p["min_coverage"];
-        if (!c.is_number() || !(c.get<double>() >= 0 && c.get<double>() <= 1)) {
-          return reply(BadRequest("invalid_argument", "plan.min_coverage: expected 0 … 1"));
-        }
-        spec.plan.min_coverage = c.get<double>();
-      }
-      if (p.contains("rolling")) {
-        if (!p["rolling"].is_boolean()) {
-          return reply(BadRequest("invalid_argument", "plan.rolling: expected true or false"));
-        }
-        spec.plan.rolling = p["rolling"].get<bool>();
-      }
-      for (auto it = p.begin(); it != p.end(); ++it) {
-        const std::string& k = it.key();
-        if (k != "warmup_h" && k != "fit_h" && k != "eval_h" && k != "min_coverage" &&
-            k != "rolling") {
-          return reply(BadRequest("invalid_argument", "plan: unknown key '" + k + "'"));
-        }
-      }
+      spec.angle_unit = *unit;
     }
     if (b.contains("limits")) {
       auto l = ParseLimits(b["limits"]);

@@ -1,7 +1,8 @@
 # campaigns: the window fit shared by the API and the scheduler, the campaign
 # schedule of a run (pure), the scheduler thread. The window fit writes its
 # result in the reports room's fit JSON, so campaigns → reports.
-servodrift_room(campaigns window_fit.cc campaign_schedule.cc scheduler.cc)
+servodrift_room(campaigns window_fit.cc campaign_schedule.cc scheduler.cc warmup_auto.cc
+                angle_unit.cc)
 target_link_libraries(servodrift_campaigns
   PUBLIC servodrift_core servodrift_storage nlohmann_json::nlohmann_json
   PRIVATE servodrift_wire servodrift_reports servodrift_metrics spdlog::spdlog Threads::Threads)

@@ -22,8 +22,11 @@
 #include <utility>
 #include <vector>
 
+#include "campaigns/angle_unit.h"
 #include "campaigns/campaign_schedule.h"
+#include "campaigns/warmup_auto.h"
 #include "campaigns/window_fit.h"
+#include "core/units.h"
 #include "metrics/metrics.h"
 #include "reports/fit_format.h"
 #include "storage/ingest_writer.h"
@@ -204,8 +207,8 @@ struct Scheduler::Impl {
           int n = 0;
           for (const PlannedWindow& w : todo) {
             const json payload = {{"fit_to", w.window.fit_to}, {"method", method}};
-            auto id = s.EnqueueWindowJob(run_id, w.key, w.window.fit_from, w.window.eval_to,
-                                         payload.dump());
+            auto id =
+                s.EnqueueWindowJob(run_id, w.key, w.window.fit_from, w.load_to, payload.dump());
             if (!id) return id.error();
             if (*id) ++n;
           }
@@ -379,7 +382,27 @@ struct Scheduler::Impl {
     }
     const core::Series& series = loaded->series;
     spec.loaded_samples = static_cast<std::int64_t>(series.size());
-    const CoverageCheck coverage = CheckCoverage(series, w, loaded->run.plan.min_coverage);
+    // warmup_h "auto" (campaigns/warmup_auto.h): the job loaded the search
+    // range; the fit window starts where the record shows the transient settled.
+    std::optional<WarmupAutoFit> chosen;
+    if (loaded->run.plan.warmup_auto && spec.window_key == kCampaignWindowKey) {
+      const TestPlan& plan = loaded->run.plan;
+      w.eval_to = w.fit_to + plan.eval_h * core::kSecondsPerHour;  // until one is chosen
+      spec.fit.eval_to = w.eval_to;
+      spec.loaded_samples = SamplesIn(series, w.fit_from, w.eval_to);
+      auto limits = ParseLimits(json::parse(loaded->limits.limits_json, nullptr, false));
+      if (!limits) return fail(limits.error());
+      auto fit = RunWarmupAutoFit(series, plan, *limits, method, options.stored_residual_points);
+      if (!fit) return fail(fit.error());
+      chosen = std::move(fit).value();
+      w = chosen->window;
+      spec.fit.fit_from = w.fit_from;
+      spec.fit.fit_to = spec.fit.eval_from = w.fit_to;
+      spec.fit.eval_to = w.eval_to;
+      spec.loaded_samples = chosen->samples;
+    }
+    const CoverageCheck coverage =
+        chosen ? chosen->coverage : CheckCoverage(series, w, loaded->run.plan.min_coverage);
     if (!coverage.sufficient) {
       spec.status = "insufficient_data";
       json j = InsufficientDataJson(coverage);
@@ -391,10 +414,13 @@ struct Scheduler::Impl {
                           {"eval_window", WindowToJson(coverage.eval)}};
     auto limits = ParseLimits(json::parse(loaded->limits.limits_json, nullptr, false));
     if (!limits) return fail(limits.error(), windows);
-    auto outcome = RunWindowFit(series, w, *limits, method, options.stored_residual_points);
+    auto outcome = chosen
+                       ? core::Result<FitOutcome>(std::move(*chosen->outcome))
+                       : RunWindowFit(series, w, *limits, method, options.stored_residual_points);
     if (!outcome) return fail(outcome.error(), windows);
     spec.fit.series_json = Dump(outcome->series);
     json stored = std::move(outcome.value().stored);
+    AddAngleUnitInput(stored, series, loaded->run.angle_unit);
     stored["status"] = "ok";
     stored["window_key"] = spec.window_key;
     stored["limits_source"] = loaded->limits.source;

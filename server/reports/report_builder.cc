@@ -190,13 +190,19 @@ json CampaignJson(const ReportCampaign& c, int figure_points) {
   o["run"] = {{"id", run.id},
               {"status", std::string(RunStatusName(run.status))},
               {"plan",
-               {{"warmup_h", Num(run.plan.warmup_h)},
+               {{"warmup_h", run.plan.warmup_auto ? json("auto") : Num(run.plan.warmup_h)},
                 {"fit_h", Num(run.plan.fit_h)},
                 {"eval_h", Num(run.plan.eval_h)}}},
               {"created_at", Num(run.created_at)},
               {"finished_at", Num(run.finished_at)},
               {"samples", run.samples},
               {"coverage", Num(run.coverage)}};
+  // warmup_h "auto" (campaigns/warmup_auto.h): the latest fit-window start
+  // and the one the settling time chose.
+  if (run.plan.warmup_auto) {
+    o["run"]["plan"]["warmup_max_h"] = Num(run.plan.warmup_max_h);
+    o["run"]["plan"]["warmup_used_h"] = At(fit, "robustness.warmup_used_h");
+  }
   o["fit"] = {{"id", c.fit.id},
               {"method", c.fit.method},
               {"trigger", c.fit.trigger},
@@ -989,7 +995,10 @@ void Context(Html& h, const json& c) {
   h.Row({"Table",
          Str(At(c, "table.name")) + ", latitude " + Fmt(At(c, "table.latitude_deg"), 6) + "°"});
   h.Row({"Run", "#" + Str(At(c, "run.id")) + ", " + Str(At(c, "run.status")) + ", plan " +
-                    Fmt(At(c, "run.plan.warmup_h")) + " h warm-up / " +
+                    (At(c, "run.plan.warmup_h") == "auto"
+                         ? "warm-up auto (at most " + Fmt(At(c, "run.plan.warmup_max_h")) +
+                               " h, used " + Fmt(At(c, "run.plan.warmup_used_h")) + " h) / "
+                         : Fmt(At(c, "run.plan.warmup_h")) + " h warm-up / ") +
                     Fmt(At(c, "run.plan.fit_h")) + " h fit / " + Fmt(At(c, "run.plan.eval_h")) +
                     " h evaluation"});
   h.Row({"Fit", "#" + Str(At(c, "fit.id")) + ", method " + Str(At(c, "method")) + ", trigger " +

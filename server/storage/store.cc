@@ -12,6 +12,7 @@
 #include <cstring>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <numbers>
 #include <string>
 #include <utility>
 
@@ -180,12 +181,16 @@ class WriteScope {
 // --- JSON of the plan -----------------------------------------------------------
 
 std::string PlanJson(const TestPlan& p) {
-  return nlohmann::json{{"warmup_h", p.warmup_h},
-                        {"fit_h", p.fit_h},
-                        {"eval_h", p.eval_h},
-                        {"min_coverage", p.min_coverage},
-                        {"rolling", p.rolling}}
-      .dump();
+  nlohmann::json j = {{"warmup_h", p.warmup_h},
+                      {"fit_h", p.fit_h},
+                      {"eval_h", p.eval_h},
+                      {"min_coverage", p.min_coverage},
+                      {"rolling", p.rolling}};
+  if (p.warmup_auto) {
+    j["warmup_h"] = "auto";
+    j["warmup_max_h"] = p.warmup_max_h;
+  }
+  return j.dump();
 }
 
 TestPlan ParsePlan(std::string_view text) {
@@ -196,6 +201,11 @@ TestPlan ParsePlan(std::string_view text) {
     if (auto it = j.find(key); it != j.end() && it->is_number()) out = it->get<double>();
   };
   get("warmup_h", p.warmup_h);
+  if (auto it = j.find("warmup_h"); it != j.end() && *it == "auto") {
+    p.warmup_auto = true;
+    p.warmup_h = 0;
+    get("warmup_max_h", p.warmup_max_h);
+  }
   get("fit_h", p.fit_h);
   get("eval_h", p.eval_h);
   get("min_coverage", p.min_coverage);
@@ -393,9 +403,10 @@ JobState ParseJobState(std::string_view s) {
 std::string_view RunStage(const RunInfo& run) {
   if (!run.first_t || !run.last_t) return "waiting";
   const double span_h = (*run.last_t - *run.first_t) / 3600.0;
-  if (span_h < run.plan.warmup_h) return "warmup";
-  if (span_h < run.plan.warmup_h + run.plan.fit_h) return "fit";
-  if (span_h < run.plan.warmup_h + run.plan.fit_h + run.plan.eval_h) return "eval";
+  const double warmup_h = run.plan.latest_warmup_h();
+  if (span_h < warmup_h) return "warmup";
+  if (span_h < warmup_h + run.plan.fit_h) return "fit";
+  if (span_h < warmup_h + run.plan.fit_h + run.plan.eval_h) return "eval";
   return "complete";
 }
 
@@ -473,7 +484,7 @@ namespace {
 constexpr const char* kRunColumns =
     "SELECT r.id, r.gyro_id, g.serial, g.model, r.table_id, t.name, t.latitude_deg, "
     "r.plan_json, r.limits_json, r.metadata_json, r.status, r.created_at, r.finished_at, "
-    "r.sample_count, r.first_t_us, r.last_t_us "
+    "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit "
     "FROM runs r JOIN gyros g ON g.id = r.gyro_id JOIN servo_tables t ON t.id = r.table_id ";
 
 FitRecord ReadFitRow(const Statement& st) {
@@ -518,6 +529,7 @@ core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
   r.samples = st.ColumnInt64(13);
   if (!st.ColumnIsNull(14)) r.first_t = UsToSeconds(st.ColumnInt64(14));
   if (!st.ColumnIsNull(15)) r.last_t = UsToSeconds(st.ColumnInt64(15));
+  if (auto unit = ParseAngleUnit(st.ColumnText(16))) r.angle_unit = *unit;
 
   // Coverage from the typical spacing of the newest blocks.
   if (r.samples >= 2 && r.first_t && r.last_t && *r.last_t > *r.first_t) {
@@ -1190,7 +1202,23 @@ core::Result<ReportRecord> StoreReader::GetReport(std::int64_t report_id) {
 // the run has no samples yet.
 struct Store::Tail {
   std::vector<Rec> recs;
+  double deg_per_unit = 1;  // the run's angle unit in degrees (RunSpec::angle_unit)
 };
+
+namespace {
+// Degrees per unit of an angle unit.
+double DegreesPer(AngleUnit u) {
+  switch (u) {
+    case AngleUnit::kRad:
+      return 180.0 / std::numbers::pi;
+    case AngleUnit::kArcsec:
+      return 1.0 / 3600.0;
+    case AngleUnit::kDeg:
+      break;
+  }
+  return 1.0;
+}
+}  // namespace
 
 // A sample of the batch being inserted, with its position in the batch.
 struct Item {
@@ -1291,25 +1319,8 @@ struct Store::Impl {
   static core::Result<InsertResult> Insert(Store& store, std::int64_t run_id,
                                            std::span<const Sample> samples, double now_s) {
     InsertResult result;
-    std::vector<Item> items;
-    items.reserve(samples.size());
-    for (std::size_t i = 0; i < samples.size(); ++i) {
-      const Sample& s = samples[i];
-      if (auto why = ValidateSample(s.t_s, s.theta_x_deg, s.theta_y_deg, now_s)) {
-        result.invalid.push_back(RejectedSample{i, s.t_s, std::move(*why)});
-        continue;
-      }
-      items.push_back(Item{TimeKeyUs(s.t_s), s.theta_x_deg, s.theta_y_deg, i});
-    }
-    auto by_key = [](const Item& a, const Item& b) {
-      return a.t_us < b.t_us || (a.t_us == b.t_us && a.index < b.index);
-    };
-    if (!std::is_sorted(items.begin(), items.end(), by_key)) {
-      std::sort(items.begin(), items.end(), by_key);
-    }
-
     Tail* tail = nullptr;
-    SD_TRY_STMT(status, store.db_, "SELECT status FROM runs WHERE id = ?1");
+    SD_TRY_STMT(status, store.db_, "SELECT status, angle_unit FROM runs WHERE id = ?1");
     if (auto it = store.tails_.find(run_id); it != store.tails_.end()) {
       tail = it->second.get();
     } else {
@@ -1322,6 +1333,7 @@ struct Store::Impl {
                                                  std::string(status->ColumnText(0))};
       }
       auto t = std::make_unique<Tail>();
+      if (auto unit = ParseAngleUnit(status->ColumnText(1))) t->deg_per_unit = DegreesPer(*unit);
       SD_TRY_STMT(last, store.db_,
                   "SELECT count, data FROM sample_blocks WHERE run_id = ?1 "
                   "ORDER BY block_start_us DESC LIMIT 1");
@@ -1331,6 +1343,26 @@ struct Store::Impl {
       if (*lrow) SD_TRY(Decode(last->ColumnBlob(1), last->ColumnInt64(0), t->recs));
       tail = t.get();
       store.tails_.emplace(run_id, std::move(t));
+    }
+
+    // Degrees from here on: the run's unit is converted before validation.
+    const double scale = tail->deg_per_unit;
+    std::vector<Item> items;
+    items.reserve(samples.size());
+    for (std::size_t i = 0; i < samples.size(); ++i) {
+      const Sample& s = samples[i];
+      const double x = s.theta_x_deg * scale, y = s.theta_y_deg * scale;
+      if (auto why = ValidateSample(s.t_s, x, y, now_s)) {
+        result.invalid.push_back(RejectedSample{i, s.t_s, std::move(*why)});
+        continue;
+      }
+      items.push_back(Item{TimeKeyUs(s.t_s), x, y, i});
+    }
+    auto by_key = [](const Item& a, const Item& b) {
+      return a.t_us < b.t_us || (a.t_us == b.t_us && a.index < b.index);
+    };
+    if (!std::is_sorted(items.begin(), items.end(), by_key)) {
+      std::sort(items.begin(), items.end(), by_key);
     }
     if (items.empty()) return result;
 
@@ -1520,6 +1552,9 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
   if (!(p.min_coverage >= 0 && p.min_coverage <= 1)) {
     return core::Error{"invalid_argument", "plan min_coverage must be within [0, 1]"};
   }
+  if (p.warmup_auto && !(p.warmup_max_h > 0 && std::isfinite(p.warmup_max_h))) {
+    return core::Error{"invalid_argument", "plan warmup_max_h must be finite and > 0"};
+  }
   if (auto bad = ValidateMetadata(spec.metadata_json)) return core::Error{"invalid_argument", *bad};
   DropTailsIfStale();
   auto scope = WriteScope::Open(db_);
@@ -1533,14 +1568,16 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
   const std::string hash = HashToken(*token);
   SD_TRY_STMT(st, db_,
               "INSERT INTO runs(gyro_id, table_id, plan_json, limits_json, status, token_hash, "
-              "metadata_json, created_at) VALUES (?1, ?2, ?3, ?4, 'active', ?5, ?6, ?7)");
+              "metadata_json, created_at, angle_unit) "
+              "VALUES (?1, ?2, ?3, ?4, 'active', ?5, ?6, ?7, ?8)");
   st->Bind(1, gyro->id)
       .Bind(2, table->id)
       .Bind(3, PlanJson(p))
       .Bind(4, spec.limits_json.empty() ? std::string("{}") : spec.limits_json)
       .BindBlob(5, std::as_bytes(std::span(hash)))
       .Bind(6, spec.metadata_json.empty() ? std::string("{}") : spec.metadata_json)
-      .Bind(7, NowUnixSeconds());
+      .Bind(7, NowUnixSeconds())
+      .Bind(8, std::string(AngleUnitName(spec.angle_unit)));
   SD_TRY(st->Run());
   const std::int64_t id = db_.LastInsertRowId();
   SD_TRY(scope.value().Commit());

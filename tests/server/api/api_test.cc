@@ -124,6 +124,61 @@ TEST_F(ApiTest, TablesAndRuns) {
   EXPECT_EQ(late.status, 409) << late.body;
 }
 
+// The plan's warmup_h "auto" and the run's angle unit
+// (campaigns/campaign_schedule.h ParseRunPlan, Store::InsertSamples).
+TEST_F(ApiTest, PlanWarmupAutoAndAngleUnitAreValidatedAndShown) {
+  MakeRun();
+  const auto create = [&](const json& extra) {
+    json body = {{"gyro", "G-auto"}, {"table", "T1"}};
+    body.update(extra);
+    return Call("POST", "/api/v1/runs", body.dump());
+  };
+  const auto refused = [&](const json& extra, const std::string& needle) {
+    Response r = create(extra);
+    EXPECT_EQ(r.status, 400) << extra.dump() << " " << r.body;
+    if (r.status != 400) return;
+    const json e = Body(r)["error"];
+    EXPECT_EQ(e["code"], "invalid_argument");
+    EXPECT_NE(e["message"].get<std::string>().find(needle), std::string::npos) << e.dump();
+  };
+  refused({{"plan", {{"warmup_h", "auto"}}}}, "warmup_max_h: required");
+  refused({{"plan", {{"warmup_h", "auto"}, {"warmup_max_h", -3}}}}, "warmup_max_h");
+  refused({{"plan", {{"warmup_h", "soon"}, {"warmup_max_h", 3}}}}, "\"soon\"");
+  refused({{"plan", {{"warmup_h", 24}, {"warmup_max_h", 3}}}}, "only with");
+  refused({{"plan", {{"warmup_h", -1}}}}, "plan.warmup_h");
+  refused({{"plan", {{"fit", 1}}}}, "unknown key 'fit'");
+  refused({{"angle_unit", "grad"}}, "angle_unit");
+  refused({{"angle_unit", 1}}, "angle_unit");
+
+  Response ok =
+      create({{"plan", {{"warmup_h", "auto"}, {"warmup_max_h", 30}}}, {"angle_unit", "rad"}});
+  ASSERT_EQ(ok.status, 201) << ok.body;
+  const std::int64_t id = Body(ok)["id"].get<std::int64_t>();
+  const std::string token = Body(ok)["ingest_token"].get<std::string>();
+  const json run = Body(Call("GET", "/api/v1/runs/" + std::to_string(id), "", ""));
+  EXPECT_EQ(run["plan"]["warmup_h"], "auto");
+  EXPECT_EQ(run["plan"]["warmup_max_h"], 30);
+  EXPECT_EQ(run["angle_unit"], "rad");
+  EXPECT_EQ(run["schedule"]["progress"]["plan_total_h"], 78);
+  // Samples in radians are stored in degrees.
+  Response in =
+      Call("POST", "/api/v1/runs/" + std::to_string(id) + "/samples",
+           "t,theta_x,theta_y\n" + CsvLine(t0_, 0.0349065850, -0.0087266463), token, "text/csv");
+  ASSERT_EQ(in.status, 200) << in.body;
+  Response exported =
+      Call("GET", "/api/v1/runs/" + std::to_string(id) + "/samples?format=csv", "", "");
+  ASSERT_TRUE(static_cast<bool>(exported.stream));
+  std::string csv;
+  while (auto c = exported.stream()) csv += *c;
+  const std::string row = csv.substr(csv.find('\n') + 1);  // t,theta_x,theta_y
+  const std::size_t c1 = row.find(','), c2 = row.find(',', c1 + 1);
+  ASSERT_NE(c2, std::string::npos) << csv;
+  EXPECT_NEAR(std::stod(row.substr(c1 + 1, c2 - c1 - 1)), 2.0, 1e-7) << csv;
+  EXPECT_NEAR(std::stod(row.substr(c2 + 1)), -0.5, 1e-7) << csv;
+  // The default unit is degrees.
+  EXPECT_EQ(Body(Call("GET", "/api/v1/runs/1", "", ""))["angle_unit"], "deg");
+}
+
 TEST_F(ApiTest, IngestCsvWithDuplicatesConflictsAndGarbage) {
   auto [id, token] = MakeRun();
   const std::string url = "/api/v1/runs/" + std::to_string(id) + "/samples";

@@ -148,5 +148,135 @@ TEST(RunScheduleJson, ShowsProgressNextWindowAndEta) {
   EXPECT_TRUE(RunScheduleJson(run, {})["next_window"]["eta_wall_s"].is_null());
 }
 
+// warmup_h "auto" (campaigns/warmup_auto.h): warm-up at most 3 h, fit 4 h,
+// evaluation 2 h.
+RunInfo MakeAutoRun(double data_h, RunStatus status = RunStatus::kActive) {
+  RunInfo r = MakeRun(data_h, status);
+  r.plan.warmup_h = 0;
+  r.plan.warmup_auto = true;
+  r.plan.warmup_max_h = 3;
+  return r;
+}
+
+TEST(ParseRunPlan, TakesNumbersOrAutoWithAMaximum) {
+  using nlohmann::json;
+  auto fixed = ParseRunPlan(json{{"warmup_h", 2}, {"fit_h", 5}, {"eval_h", 6}});
+  ASSERT_TRUE(fixed.ok()) << fixed.error().message;
+  EXPECT_FALSE(fixed->warmup_auto);
+  EXPECT_EQ(fixed->warmup_h, 2);
+  EXPECT_EQ(fixed->fit_h, 5);
+  EXPECT_EQ(fixed->eval_h, 6);
+  auto defaults = ParseRunPlan(json::object());
+  ASSERT_TRUE(defaults.ok());
+  EXPECT_EQ(defaults->warmup_h, 24);
+  EXPECT_FALSE(defaults->warmup_auto);
+
+  auto automatic = ParseRunPlan(json{{"warmup_h", "auto"}, {"warmup_max_h", 30}, {"fit_h", 24}});
+  ASSERT_TRUE(automatic.ok()) << automatic.error().message;
+  EXPECT_TRUE(automatic->warmup_auto);
+  EXPECT_EQ(automatic->warmup_h, 0);
+  EXPECT_EQ(automatic->warmup_max_h, 30);
+  EXPECT_EQ(automatic->latest_warmup_h(), 30);
+  // What is stored reads back the same.
+  const TestPlan back = ParsePlan(PlanJson(*automatic));
+  EXPECT_TRUE(back.warmup_auto);
+  EXPECT_EQ(back.warmup_h, 0);
+  EXPECT_EQ(back.warmup_max_h, 30);
+  EXPECT_EQ(json::parse(PlanJson(*automatic))["warmup_h"], "auto");
+
+  const auto error_of = [](const json& p) {
+    auto r = ParseRunPlan(p);
+    EXPECT_FALSE(r.ok()) << p.dump();
+    if (r.ok()) return std::string();
+    EXPECT_EQ(r.error().code, "invalid_argument");
+    return r.error().message;
+  };
+  EXPECT_NE(error_of({{"warmup_h", "automatic"}, {"warmup_max_h", 30}}).find("\"automatic\""),
+            std::string::npos);
+  EXPECT_NE(error_of({{"warmup_h", "auto"}}).find("warmup_max_h: required"), std::string::npos);
+  EXPECT_NE(error_of({{"warmup_h", "auto"}, {"warmup_max_h", -1}}).find("warmup_max_h"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"warmup_h", "auto"}, {"warmup_max_h", 0}}).find("warmup_max_h"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"warmup_h", "auto"}, {"warmup_max_h", "36"}}).find("warmup_max_h"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"warmup_h", 24}, {"warmup_max_h", 36}}).find("only with"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"warmup_h", -1}}).find("plan.warmup_h"), std::string::npos);
+  EXPECT_NE(error_of({{"warmup_h", true}}).find("plan.warmup_h"), std::string::npos);
+  EXPECT_NE(error_of({{"fit_h", -2}}).find("plan.fit_h"), std::string::npos);
+  EXPECT_NE(error_of({{"min_coverage", 2}}).find("plan.min_coverage"), std::string::npos);
+  EXPECT_NE(
+      error_of({{"warmup_h", "auto"}, {"warmup_max_h", 3}, {"rolling", true}}).find("plan.rolling"),
+      std::string::npos);
+  EXPECT_NE(error_of({{"warmup", 24}}).find("unknown key 'warmup'"), std::string::npos);
+  EXPECT_FALSE(ParseRunPlan(json::array()).ok());
+}
+
+TEST(PlanWindows, AutoWarmupCompletesWhenTheLatestEvaluationCanEnd) {
+  // Earliest placement: fit 0–4 h, evaluation 4–6 h; the job loads 0–9 h
+  // (M + F + E) and the window completes when data time reaches 9 h.
+  auto w = PlanWindows(MakeAutoRun(8.9));
+  ASSERT_EQ(w.size(), 1u);
+  EXPECT_TRUE(w[0].warmup_auto);
+  EXPECT_NEAR(w[0].window.fit_from, kT0, kTol);
+  EXPECT_NEAR(w[0].window.fit_to, kT0 + 4 * kH, kTol);
+  EXPECT_NEAR(w[0].window.eval_to, kT0 + 6 * kH, kTol);
+  EXPECT_NEAR(w[0].load_to, kT0 + 9 * kH, kTol);
+  EXPECT_FALSE(w[0].complete);
+  EXPECT_TRUE(PlanWindows(MakeAutoRun(9))[0].complete);
+  EXPECT_TRUE(PlanWindows(MakeAutoRun(5, RunStatus::kFinished))[0].complete);
+  // A fixed plan loads its window only.
+  EXPECT_NEAR(PlanWindows(MakeRun(2))[0].load_to, kT0 + 7 * kH, kTol);
+
+  // Stage and progress count the warm-up as its maximum.
+  EXPECT_EQ(ComputeSchedule(MakeAutoRun(2.5), {}).stage, "warming_up");
+  EXPECT_EQ(ComputeSchedule(MakeAutoRun(3.5), {}).stage, "fitting");
+  EXPECT_EQ(ComputeSchedule(MakeAutoRun(7.5), {}).stage, "evaluating");
+  EXPECT_NEAR(ComputeSchedule(MakeAutoRun(4.5), {}).plan_total_h, 9, 1e-12);
+  const nlohmann::json j = RunScheduleJson(MakeAutoRun(4.5), {});
+  EXPECT_NEAR(j["next_window"]["completes_at_data_h"].get<double>(), 9, 1e-9);
+  EXPECT_EQ(j["windows"][0]["warmup"]["auto"], true);
+  EXPECT_EQ(j["windows"][0]["warmup"]["max_h"], 3);
+  EXPECT_TRUE(j["windows"][0]["warmup"]["used_h"].is_null());
+}
+
+TEST(WindowsToRun, AnAutoWarmupResultIsFreshWhereverTheSettlingPutIt) {
+  const RunInfo run = MakeAutoRun(12);
+  const PlannedWindow c = PlanWindows(run)[0];
+  ASSERT_EQ(WindowsToRun(run, {}).size(), 1u);
+  // The settling time chose a fit window from 2.5 h: 2.5–6.5 h, 6.5–8.5 h.
+  WindowResult r = ResultFor(c);
+  r.fit_from = kT0 + 2.5 * kH;
+  r.fit_to = kT0 + 6.5 * kH;
+  r.eval_to = kT0 + 8.5 * kH;
+  EXPECT_TRUE(WindowsToRun(run, {r}).empty());
+  EXPECT_EQ(ComputeSchedule(run, {r}).stage, "done");
+  const nlohmann::json j = RunScheduleJson(run, {r});
+  EXPECT_NEAR(j["windows"][0]["warmup"]["used_h"].get<double>(), 2.5, 1e-9);
+  EXPECT_NEAR(j["windows"][0]["fit"]["from"].get<double>(), r.fit_from, kTol);
+  EXPECT_NEAR(j["windows"][0]["eval"]["to"].get<double>(), r.eval_to, kTol);
+  // The earliest placement (a failed fit is stored there) is fresh too.
+  EXPECT_TRUE(WindowsToRun(run, {ResultFor(c, "failed")}).empty());
+  // Stale, a start past the maximum or before the first sample, or windows
+  // of other lengths: re-run.
+  WindowResult stale = r;
+  stale.stale = true;
+  EXPECT_EQ(WindowsToRun(run, {stale}).size(), 1u);
+  WindowResult late = r;
+  late.fit_from += 1 * kH;  // 3.5 h > 3 h
+  late.fit_to += 1 * kH;
+  late.eval_to += 1 * kH;
+  EXPECT_EQ(WindowsToRun(run, {late}).size(), 1u);
+  WindowResult early = r;
+  early.fit_from = kT0 - 60;
+  early.fit_to = early.fit_from + 4 * kH;
+  early.eval_to = early.fit_to + 2 * kH;
+  EXPECT_EQ(WindowsToRun(run, {early}).size(), 1u);
+  WindowResult longer = r;
+  longer.eval_to += 60;
+  EXPECT_EQ(WindowsToRun(run, {longer}).size(), 1u);
+}
+
 }  // namespace
 }  // namespace servodrift::server

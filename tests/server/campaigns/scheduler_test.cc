@@ -9,8 +9,10 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cmath>
 #include <functional>
 #include <future>
+#include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -94,8 +96,10 @@ class SchedulerTest : public ::testing::Test {
     return std::move(**out);
   }
 
-  std::int64_t MakeRun(TestPlan plan, const std::string& limits = "{}") {
+  std::int64_t MakeRun(TestPlan plan, const std::string& limits = "{}",
+                       AngleUnit unit = AngleUnit::kDeg) {
     RunSpec spec;
+    spec.angle_unit = unit;
     spec.gyro_serial = "G-" + std::to_string(++runs_);
     spec.gyro_model = "FOG-X";
     spec.table_name = "T1";
@@ -234,7 +238,9 @@ TEST_F(SchedulerTest, ScheduledFitRunsWhenTheWindowCompletesAndMatchesTheManualF
                              core::Method::kRefined);
   ASSERT_TRUE(direct.ok()) << direct.error().message;
   json bare = stored;
-  for (const char* extra : {"status", "window_key", "limits_source"}) bare.erase(extra);
+  EXPECT_EQ(stored["input"]["angle_unit"], "deg");
+  for (const json& w : stored["warnings"]) EXPECT_NE(w["code"], "angle_unit");
+  for (const char* extra : {"status", "window_key", "limits_source", "input"}) bare.erase(extra);
   EXPECT_EQ(bare, direct->stored);
   ApiOptions ao;
   ao.admin_token = kAdmin;
@@ -421,6 +427,185 @@ TEST_F(SchedulerTest, RollingPlansFitEveryCompleteDay) {
   const json sched = RunScheduleJson(*info, results, scheduler_->DataRate(run));
   EXPECT_EQ(sched["next_window"]["key"], "day-3");
   EXPECT_EQ(sched["stage"], "done");
+}
+
+// warmup_h "auto" through the scheduler (campaigns/warmup_auto.h,
+// core/METHOD.md §6.3): an exact-kinematics record at 0.1 Hz (encoder noise
+// 2″ / 3″) whose inner axis starts 300″ off and settles onto the
+// trajectory, D e^{−t/τ} with τ = 1.5 h: the excursion falls below 1″ at
+// 1.5 h × ln 300 = 8.6 h. (A step D (1 − e^{−t/τ}) would leave a lasting
+// offset of the inner angle, which the kinematics read as Earth rate on the
+// outer drift, 15°/h × sin 300″ ≈ 0.02 °/h of b0.) The plan:
+// warm-up "auto" at most 12 h, fit 24 h, evaluation 24 h, so the window
+// completes at 60 h of data.
+constexpr double kTransientArcsec = 300;
+constexpr double kTransientTauH = 1.5;
+constexpr double kSettledArcsec = 1.0;  // RobustOptions::settled_arcsec
+constexpr double kAutoMaxH = 12;
+// Drift coefficients within this many standard errors of the truth.
+constexpr double kSeTol = 4;
+constexpr double kRadPerDeg = 3.14159265358979323846 / 180;
+
+core::ServoOptions TransientServo() {
+  core::ServoOptions o;
+  o.drift.a0_deg_per_h = 0.01;
+  o.drift.b0_deg_per_h = -0.005;
+  o.drift.a2_per_h = 2e-5;
+  o.drift.b1_per_h = -2e-5;
+  return o;
+}
+
+core::Series TransientRecord(double t0, double hours) {
+  core::SamplingOptions s;
+  s.start_unix_s = t0;
+  s.days = hours / 24.0;
+  s.rate_hz = kRateHz;
+  s.noise_x_arcsec = 2;
+  s.noise_y_arcsec = 3;
+  s.seed = 5;
+  auto series = core::SimulateServo(s, TransientServo());
+  if (!series.ok()) throw std::runtime_error(series.error().message);
+  core::Series out = std::move(series).value();
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    const double u_h = (out.t_s[i] - t0) / kH;
+    out.theta_x_deg[i] += kTransientArcsec * std::exp(-u_h / kTransientTauH) / 3600.0;
+  }
+  return out;
+}
+
+core::Series InRadians(core::Series s) {
+  for (double& x : s.theta_x_deg) x *= kRadPerDeg;
+  for (double& y : s.theta_y_deg) y *= kRadPerDeg;
+  return s;
+}
+
+bool HasWarning(const json& stored, const std::string& code) {
+  for (const json& w : stored["warnings"]) {
+    if (w["code"] == code) return true;
+  }
+  return false;
+}
+
+TEST_F(SchedulerTest, WarmupAutoStartsTheFitWindowOnceTheTransientHasSettled) {
+  Open();
+  TestPlan plan;
+  plan.warmup_h = 0;
+  plan.warmup_auto = true;
+  plan.warmup_max_h = kAutoMaxH;
+  const double hours = kAutoMaxH + plan.fit_h + plan.eval_h;  // 60 h
+  const core::Series record = TransientRecord(t0_, hours);
+  const std::int64_t run = MakeRun(plan);
+  // The same record in radians, declared so.
+  const std::int64_t rad_run = MakeRun(plan, "{}", AngleUnit::kRad);
+  // A fixed plan with the fit window from the first sample, for contrast.
+  TestPlan fixed = plan;
+  fixed.warmup_auto = false;
+  fixed.warmup_max_h = 0;
+  const std::int64_t fixed_run = MakeRun(fixed);
+
+  // One hour short of the latest evaluation end: not complete yet.
+  Insert(run, record, 0, hours - 1);
+  WaitIdle();
+  EXPECT_TRUE(Results(run).empty());
+  auto info = Reader()->GetRun(run);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(RunScheduleJson(*info, {})["stage"], "evaluating");
+  Insert(run, record, hours - 1, hours);
+  Insert(rad_run, InRadians(record), 0, hours);
+  Insert(fixed_run, record, 0, hours);
+  WaitIdle();
+
+  const auto results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  const WindowResult& r = results[0];
+  ASSERT_EQ(r.status, "ok") << Stored(r.fit_id).dump().substr(0, 400);
+  // The fit window starts after the transient: its excursion left at the
+  // start is below 2″ (D e^{−W/τ} < 2ε), and at most warmup_max_h.
+  const double used_h = (r.fit_from - t0_) / kH;
+  std::cout << "warm-up auto: fit window from " << used_h << " h (transient below 1″ at "
+            << kTransientTauH * std::log(kTransientArcsec / kSettledArcsec) << " h)\n";
+  EXPECT_GT(used_h, kTransientTauH * std::log(kTransientArcsec / (2 * kSettledArcsec)));
+  EXPECT_LE(used_h, kAutoMaxH + 1e-9);
+  EXPECT_NEAR(r.fit_to - r.fit_from, plan.fit_h * kH, 1e-6);
+  EXPECT_NEAR(r.eval_to - r.fit_to, plan.eval_h * kH, 1e-6);
+  const json stored = Stored(r.fit_id);
+  EXPECT_EQ(stored["options"]["warmup_h"], "auto");
+  EXPECT_EQ(stored["options"]["warmup_max_h"], kAutoMaxH);
+  EXPECT_NEAR(stored["robustness"]["warmup_used_h"].get<double>(), used_h, 1e-9);
+  EXPECT_NEAR(stored["windows"]["fit"]["from"].get<double>(), r.fit_from, 1e-6);
+  EXPECT_TRUE(HasWarning(stored, "warmup_auto")) << stored["warnings"].dump();
+  EXPECT_FALSE(HasWarning(stored, "warmup_unsettled")) << stored["warnings"].dump();
+  EXPECT_EQ(stored["verdict"]["result"], "pass");
+  const core::DriftCoefficients truth = TransientServo().drift;
+  const std::pair<const char*, double> coefficients[] = {
+      {"a0_deg_per_h", truth.a0_deg_per_h}, {"a1_per_h", truth.a1_per_h},
+      {"a2_per_h", truth.a2_per_h},         {"b0_deg_per_h", truth.b0_deg_per_h},
+      {"b1_per_h", truth.b1_per_h},         {"b2_per_h", truth.b2_per_h}};
+  for (const auto& [name, value] : coefficients) {
+    const double est = stored["drift"][name].get<double>();
+    const double se = stored["drift"][std::string(name) + "_se"].get<double>();
+    EXPECT_LT(std::abs(est - value), kSeTol * se) << name << " " << est << " ± " << se;
+  }
+  // The schedule shows the chosen window and its warm-up.
+  info = Reader()->GetRun(run);
+  const json schedule = RunScheduleJson(*info, results);
+  EXPECT_EQ(schedule["stage"], "done");
+  EXPECT_NEAR(schedule["windows"][0]["warmup"]["used_h"].get<double>(), used_h, 1e-9);
+  EXPECT_NEAR(schedule["windows"][0]["fit"]["from"].get<double>(), r.fit_from, 1e-6);
+
+  // Without "auto" the transient is in the fit window: named, and it biases
+  // the coefficients.
+  const auto fixed_results = Results(fixed_run);
+  ASSERT_EQ(fixed_results.size(), 1u);
+  const json fixed_stored = Stored(fixed_results[0].fit_id);
+  EXPECT_TRUE(HasWarning(fixed_stored, "warmup_unsettled")) << fixed_stored["warnings"].dump();
+  for (const auto& [name, value] : coefficients) {
+    const double se = stored["drift"][std::string(name) + "_se"].get<double>();
+    std::cout << name << ": auto " << (stored["drift"][name].get<double>() - value) / se
+              << " SE, from the first sample "
+              << (fixed_stored["drift"][name].get<double>() - value) / se << " SE\n";
+  }
+  EXPECT_GT(std::abs(fixed_stored["drift"]["a0_deg_per_h"].get<double>() - truth.a0_deg_per_h),
+            kSeTol * stored["drift"]["a0_deg_per_h_se"].get<double>());
+
+  // The radian record declared "rad": converted on ingest, the same window,
+  // verdict and coefficients.
+  const auto rad_results = Results(rad_run);
+  ASSERT_EQ(rad_results.size(), 1u);
+  ASSERT_EQ(rad_results[0].status, "ok");
+  EXPECT_NEAR(rad_results[0].fit_from, r.fit_from, 1e-6);
+  const json rad_stored = Stored(rad_results[0].fit_id);
+  EXPECT_EQ(rad_stored["verdict"]["result"], stored["verdict"]["result"]);
+  EXPECT_EQ(rad_stored["input"]["angle_unit"], "rad");
+  EXPECT_FALSE(HasWarning(rad_stored, "angle_unit"));
+  for (const auto& [name, value] : coefficients) {
+    const double se = stored["drift"][std::string(name) + "_se"].get<double>();
+    EXPECT_NEAR(rad_stored["drift"][name].get<double>(), stored["drift"][name].get<double>(),
+                1e-6 * se)
+        << name;
+  }
+}
+
+// A run declared in degrees whose samples are radians: stored as sent (they
+// pass the ±90° rule), fitted, and named by the angle_unit warning as
+// `servodrift fit` names it.
+TEST_F(SchedulerTest, RadiansDeclaredAsDegreesGetTheAngleUnitWarning) {
+  Open();
+  TestPlan plan;
+  plan.warmup_h = 12;
+  const double hours = plan.warmup_h + plan.fit_h + plan.eval_h;
+  const std::int64_t run = MakeRun(plan);
+  Insert(run, InRadians(TransientRecord(t0_, hours)), 0, hours);
+  WaitIdle();
+  const auto results = Results(run);
+  ASSERT_EQ(results.size(), 1u);
+  ASSERT_EQ(results[0].status, "ok") << Stored(results[0].fit_id).dump().substr(0, 400);
+  const json stored = Stored(results[0].fit_id);
+  EXPECT_EQ(stored["input"]["angle_unit"], "deg");
+  ASSERT_FALSE(stored["warnings"].empty());
+  EXPECT_EQ(stored["warnings"][0]["code"], "angle_unit");
+  EXPECT_NE(stored["warnings"][0]["message"].get<std::string>().find("\"angle_unit\": \"rad\""),
+            std::string::npos);
 }
 
 }  // namespace

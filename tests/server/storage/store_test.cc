@@ -520,6 +520,40 @@ TEST(Samples, InvalidSamplesAreListedWithTheirIndexAndSkipped) {
   EXPECT_FALSE(j.newest_t_s);
 }
 
+// A run's angle unit: samples are converted to degrees before they are
+// validated and stored (schema/0004_angle_unit.sql); a resent sample in the
+// same unit is a duplicate.
+TEST(Samples, TheRunsAngleUnitIsConvertedToDegreesOnIngest) {
+  Fixture f = Make(":memory:");
+  const double rad = 3.14159265358979323846 / 180;
+  for (AngleUnit unit : {AngleUnit::kRad, AngleUnit::kArcsec}) {
+    RunSpec spec;
+    spec.gyro_serial = std::string("G-") + AngleUnitName(unit);
+    spec.table_name = "T1";
+    spec.angle_unit = unit;
+    auto run = f.store->CreateRun(spec);
+    ASSERT_TRUE(run.ok()) << run.error().message;
+    EXPECT_EQ(f.store->reader().GetRun(run->id)->angle_unit, unit);
+    const double per = unit == AngleUnit::kRad ? rad : 3600.0;  // units per degree
+    // 2° and −0.5°; 100° is over the ±90° rule only after conversion.
+    const std::vector<Sample> batch{{kT0, 2 * per, -0.5 * per}, {kT0 + 1, 100 * per, 0}};
+    auto r = InsertOk(*f.store, run->id, batch);
+    EXPECT_EQ(r.accepted, 1);
+    ASSERT_EQ(r.invalid.size(), 1u);
+    EXPECT_EQ(r.invalid[0].reason, "|theta_x| > 90 deg");
+    const auto back = ReadAll(f.store->reader(), run->id);
+    ASSERT_EQ(back.size(), 1u);
+    EXPECT_NEAR(back[0].theta_x_deg, 2, 1e-12);
+    EXPECT_NEAR(back[0].theta_y_deg, -0.5, 1e-12);
+    EXPECT_EQ(InsertOk(*f.store, run->id, std::span(batch).first(1)).duplicates, 1);
+  }
+  // The default is degrees, stored as sent.
+  EXPECT_EQ(f.store->reader().GetRun(f.run)->angle_unit, AngleUnit::kDeg);
+  const std::vector<Sample> deg{{kT0, 2, -0.5}};
+  InsertOk(*f.store, f.run, deg);
+  EXPECT_EQ(ReadAll(f.store->reader(), f.run)[0].theta_x_deg, 2);
+}
+
 TEST(Samples, OutOfOrderArrivalsMergeSplitAndFillGaps) {
   Fixture f = Make(":memory:", 16);
   // Even indices first (in order), then odd ones shuffled, then a prefix
@@ -1121,6 +1155,26 @@ TEST(Campaigns, PlanJsonKeepsNewFieldsAndReadsOldPlans) {
   EXPECT_EQ(back.eval_h, 6);
   EXPECT_EQ(back.min_coverage, 0.75);
   EXPECT_TRUE(back.rolling);
+  // warmup_h "auto" with its maximum.
+  TestPlan a{0, 24, 24};
+  a.warmup_auto = true;
+  a.warmup_max_h = 30;
+  const TestPlan auto_back = ParsePlan(PlanJson(a));
+  EXPECT_TRUE(auto_back.warmup_auto);
+  EXPECT_EQ(auto_back.warmup_h, 0);
+  EXPECT_EQ(auto_back.warmup_max_h, 30);
+  EXPECT_FALSE(ParsePlan(PlanJson(p)).warmup_auto);
+  RunSpec bad_auto;
+  bad_auto.gyro_serial = "G-A";
+  bad_auto.table_name = "T1";
+  bad_auto.plan = a;
+  bad_auto.plan.warmup_max_h = -1;
+  {
+    Fixture g = Make(":memory:");
+    auto refused = g.store->CreateRun(bad_auto);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_EQ(refused.error().code, "invalid_argument");
+  }
   // A plan stored before min_coverage/rolling existed.
   const TestPlan old = ParsePlan(R"({"warmup_h":2,"fit_h":3,"eval_h":4})");
   EXPECT_EQ(old.warmup_h, 2);

@@ -14,6 +14,14 @@
 // sample is due at or after it: last_t + RunInfo::sample_interval_s ≥ end), or — for "campaign"
 // only — when the run is finished or aborted (then what exists is evaluated, still
 // coverage-checked). Rolling days are only ever evaluated complete.
+//
+// warmup_h "auto" (campaigns/warmup_auto.h, core/METHOD.md §6.3): the fit
+// window of "campaign" starts at the settling time found from the record,
+// W* ∈ [0, M] with M = warmup_max_h. It is complete when data time reaches
+// t0+M+F+E (the latest its evaluation can end), or when the run is
+// finished; its job loads [t0, t0+M+F+E]. Until it has a result the
+// schedule shows its earliest placement (W = 0); stage and progress count
+// the warm-up as M. Such plans are not rolling.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -33,9 +41,24 @@ inline constexpr int kMaxRollingDays = 1000;
 
 struct PlannedWindow {
   std::string key;  // "campaign", "day-1", ...
+  // Under warmup_h "auto": the earliest placement (fit from t0).
   WindowSpec window;
   bool complete = false;
+  // warmup_h "auto": the fit start is chosen from the samples of
+  // [window.fit_from, load_to] when the window is fitted.
+  bool warmup_auto = false;
+  // The end of the samples the window's job loads, and the data time at which
+  // the window completes: window.eval_to, or t0+M+F+E under warmup_auto.
+  double load_to = 0;
 };
+
+// The plan of POST /api/v1/runs ("plan" object) → TestPlan. Keys: warmup_h
+// (hours ≥ 0, or "auto" with warmup_max_h: hours > 0), fit_h, eval_h (hours
+// ≥ 0), min_coverage (0 … 1), rolling (bool, not with "auto"); missing keys
+// keep the defaults. Error "invalid_argument" naming the key: a wrong type or
+// range, an unknown key, warmup_h neither a number nor "auto", "auto"
+// without warmup_max_h, warmup_max_h without "auto".
+core::Result<TestPlan> ParseRunPlan(const nlohmann::json& plan);
 
 // The windows of the run's plan: "campaign" (when the run has samples), then
 // for a rolling plan every complete day window and, while the run is active,
@@ -44,7 +67,8 @@ std::vector<PlannedWindow> PlanWindows(const RunInfo& run);
 
 // Complete windows that need a job: no current result, a stale one, or one
 // whose bounds differ from the plan's (first_t moved: earlier samples arrived
-// late), by more than 1 µs.
+// late), by more than 1 µs. Under warmup_h "auto" the result's fit window
+// must start within [t0, t0+M] and last F, its evaluation window E.
 std::vector<PlannedWindow> WindowsToRun(const RunInfo& run,
                                         const std::vector<WindowResult>& results);
 
@@ -75,6 +99,9 @@ ScheduleStatus ComputeSchedule(const RunInfo& run, const std::vector<WindowResul
 //    t0), "eta_wall_s" (null unless `data_per_wall_s` > 0)},
 //  "windows": [{"key", "fit": {"from","to"}, "eval": {"from","to"},
 //    "complete", "result": null | {"fit_id", "status", "stale"}}]}.
+// Under warmup_h "auto" the "campaign" window also has "warmup": {"auto":
+// true, "max_h", "used_h": null | hours} and, once fitted, the fit and
+// evaluation bounds of its fresh result (used_h = its fit start − t0).
 // `data_per_wall_s` is the recent data-time rate of the stream (data seconds
 // per wall second, Scheduler::DataRate); eta = remaining data time / rate.
 nlohmann::json RunScheduleJson(const RunInfo& run, const std::vector<WindowResult>& results,

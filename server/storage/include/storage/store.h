@@ -35,6 +35,7 @@
 #include "core/series.h"
 #include "storage/sqlite.h"
 #include "storage/writer_lock.h"
+#include "wire/csv.h"
 #include "wire/sample.h"
 
 namespace servodrift::server {
@@ -170,10 +171,21 @@ struct TestPlan {
   // Rolling mode: besides the "campaign" window, fit day k and evaluate day
   // k + 1 for every complete day after warm-up (day length = fit_h).
   bool rolling = false;
+  // warmup_h "auto" (core/METHOD.md §6.3): the fit window starts once the
+  // warm-up transient has settled, as found from the record, at most
+  // warmup_max_h (> 0) after the first sample; warmup_h is then 0, the
+  // earliest start (campaigns/warmup_auto.h).
+  bool warmup_auto = false;
+  double warmup_max_h = 0;
+
+  // The latest fit-window start, hours after the first sample: warmup_h, or
+  // warmup_max_h under warmup_auto.
+  double latest_warmup_h() const { return warmup_auto ? warmup_max_h : warmup_h; }
 };
 
 // plan_json of a run: {"warmup_h", "fit_h", "eval_h", "min_coverage",
-// "rolling"}.
+// "rolling"}; under warmup_auto "warmup_h" is "auto" and "warmup_max_h" is
+// added.
 std::string PlanJson(const TestPlan& plan);
 // Inverse of PlanJson; missing or mistyped keys keep their defaults, so plans
 // stored before min_coverage/rolling existed read back with the defaults.
@@ -191,6 +203,9 @@ struct RunSpec {
   std::string table_name;   // required; must exist ("not_found")
   TestPlan plan;
   std::string limits_json = "{}";  // stored verbatim (caller validates JSON)
+  // Unit of the angles the run's samples arrive in; InsertSamples converts
+  // them to degrees before they are validated and stored.
+  AngleUnit angle_unit = AngleUnit::kDeg;
   // A JSON object of at most 16 KiB, nested at most 8 deep, whose keys are
   // 1..128 bytes of UTF-8 without control characters ("invalid_argument").
   std::string metadata_json = "{}";
@@ -256,6 +271,7 @@ struct RunInfo {
   std::string plan_json;  // {"warmup_h":..,"fit_h":..,"eval_h":..}
   std::string limits_json;
   std::string metadata_json;
+  AngleUnit angle_unit = AngleUnit::kDeg;  // as RunSpec::angle_unit
   RunStatus status = RunStatus::kActive;
   double created_at = 0;
   std::optional<double> finished_at;
@@ -274,6 +290,7 @@ struct RunInfo {
 
 // Stage of a run from its plan and the stored span (last_t - first_t):
 // "waiting" (no samples), "warmup", "fit", "eval", "complete" (span ≥ plan).
+// Under warmup_h "auto" the warm-up is the latest fit-window start (warmup_max_h).
 std::string_view RunStage(const RunInfo& run);
 
 struct RunFilter {
@@ -555,6 +572,8 @@ class Store {
   // its row upserted once per call), older blocks are read, merged and
   // rewritten (split when over the block size). Also updates the run's
   // sample count / first / last t and marks overlapping fits stale.
+  // The angles are in the run's angle unit (RunSpec::angle_unit): they are
+  // converted to degrees first, and what is validated and stored is degrees.
   // Atomic: on error nothing of this batch is stored (savepoint).
   // Errors: "not_found" (run), "run_not_active", sqlite_*.
   core::Result<InsertResult> InsertSamples(std::int64_t run_id, std::span<const Sample> samples,
