@@ -344,7 +344,7 @@ export function renderRun(root, { id }, ctx) {
           ['Coverage', fmtPct(r.coverage)],
         ]),
         kvTable([
-          ['Plan', r.plan ? `warm-up ${r.plan.warmup_h} h · fit ${r.plan.fit_h} h · eval ${r.plan.eval_h} h${r.plan.rolling ? ' · rolling' : ''}` : '—'],
+          ['Plan', r.plan ? `warm-up ${r.plan.warmup_h === 'auto' ? `auto (≤ ${r.plan.warmup_max_h} h)` : `${r.plan.warmup_h} h`} · fit ${r.plan.fit_h} h · eval ${r.plan.eval_h} h${r.plan.rolling ? ' · rolling' : ''}` : '—'],
           ['Min coverage', r.plan ? fmtPct(r.plan.min_coverage) : '—'],
           ['Next window', nw ? nextWindowText(nw) : '—'],
           ['Latitude', r.table && Number.isFinite(r.table.latitude_deg) ? `${r.table.latitude_deg}°` : '—'],
