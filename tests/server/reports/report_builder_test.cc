@@ -528,6 +528,31 @@ TEST(RenderReportHtmlTest, EmptyReportStillRenders) {
   EXPECT_EQ(html.find("<svg"), std::string::npos);
 }
 
+// A plan with warmup_h "auto" (campaigns/warmup_auto.h): the report names it,
+// its maximum and the warm-up the settling time chose.
+TEST_F(ReportTest, AnAutoWarmupPlanShowsItsMaximumAndTheWarmupUsed) {
+  ReportCampaign c = Campaign("SN-W", 12, 22);
+  c.run.plan.warmup_h = 0;
+  c.run.plan.warmup_auto = true;
+  c.run.plan.warmup_max_h = 30;
+  json fit = json::parse(*fit_json_);
+  fit["robustness"]["warmup_used_h"] = 9.5;
+  c.fit.result_json = fit.dump();
+  std::vector<ReportCampaign> in = {c};
+  const json r = BuildReport(Meta(), in);
+  const json& plan = r["campaigns"][0]["run"]["plan"];
+  EXPECT_EQ(plan["warmup_h"], "auto");
+  EXPECT_EQ(plan["warmup_max_h"], 30);
+  EXPECT_EQ(plan["warmup_used_h"], 9.5);
+  const std::string html = RenderReportHtml(r);
+  EXPECT_NE(html.find("warm-up auto (at most 30 h, used 9.5 h)"), std::string::npos);
+  // A fixed plan keeps its number.
+  std::vector<ReportCampaign> fixed = {Campaign("SN-F", 13, 23)};
+  const json f = BuildReport(Meta(), fixed);
+  EXPECT_TRUE(f["campaigns"][0]["run"]["plan"]["warmup_h"].is_number());
+  EXPECT_FALSE(f["campaigns"][0]["run"]["plan"].contains("warmup_max_h"));
+}
+
 }  // namespace
 }  // namespace servodrift::server
 
