@@ -122,6 +122,16 @@ json FitSummary(const FitRecord& f) {
                                                                           : std::size_t{0}}};
 }
 
+// The "angle_unit" of a table or run body: the unit its samples are sent in.
+core::Result<AngleUnit> ParseAngleUnitField(const json& u) {
+  if (u.is_string()) {
+    if (auto unit = ParseAngleUnit(u.get<std::string>())) return *unit;
+  }
+  return core::Error{"invalid_argument",
+                     R"(angle_unit: expected "deg", "rad" or "arcsec" (the unit the samples )"
+                     "are sent in)"};
+}
+
 // A run as the API shows it. `schedule` is RunScheduleJson (null when not
 // computed); its stage replaces the plan-only RunStage.
 json RunToJson(const RunInfo& r, json schedule = nullptr) {
@@ -322,7 +332,9 @@ struct Api::Impl {
     Add("GET", "/metrics", Auth::kRead, "Prometheus metrics", SD_BIND(MetricsText), {}, {}, 200,
         "text/plain");
     Add("GET", "/api/v1/openapi.json", Auth::kOpen, "This OpenAPI document", SD_BIND(OpenApiDoc));
-    Add("POST", "/api/v1/tables", Auth::kAdmin, "Create a servo table (returns its ingest token)",
+    Add("POST", "/api/v1/tables", Auth::kAdmin,
+        "Create a servo table (returns its ingest token). Body: {name, latitude_deg, "
+        "angle_unit?: deg | rad | arcsec (the default unit of its runs' samples)}",
         SD_BIND(CreateTable), {}, {"application/json"}, 201);
     Add("GET", "/api/v1/tables", Auth::kRead, "List servo tables", SD_BIND(ListTables));
     Add("POST", "/api/v1/tables/{name}/token", Auth::kAdmin,
@@ -332,7 +344,7 @@ struct Api::Impl {
         "Create a run (returns its ingest token). Body: {gyro, table, gyro_model?, plan?: "
         "{warmup_h: hours | \"auto\", warmup_max_h: hours (with \"auto\" only, required), "
         "fit_h, eval_h, min_coverage, rolling}, angle_unit?: deg | rad | arcsec (the unit the "
-        "samples are sent in; stored in degrees), limits?, metadata?}",
+        "samples are sent in, default the table's; stored in degrees), limits?, metadata?}",
         SD_BIND(CreateRun), {}, {"application/json"}, 201);
     Add("GET", "/api/v1/runs", Auth::kRead, "List runs with stage and latest verdict",
         SD_BIND(ListRuns), {"gyro", "table", "status", "limit", "cursor"});
@@ -436,8 +448,14 @@ struct Api::Impl {
     }
     std::string name = b["name"].get<std::string>();
     const double lat = b["latitude_deg"].get<double>();
+    AngleUnit unit = AngleUnit::kDeg;
+    if (b.contains("angle_unit")) {
+      auto parsed = ParseAngleUnitField(b["angle_unit"]);
+      if (!parsed) return reply(BadRequest(parsed.error().code, parsed.error().message));
+      unit = *parsed;
+    }
     SubmitWrite<CreatedTable>(
-        reply, 0, [name, lat](Store& s) { return s.CreateTable(name, lat); },
+        reply, 0, [name, lat, unit](Store& s) { return s.CreateTable(name, lat, unit); },
         [](core::Result<CreatedTable> t, const Reply& r) {
           if (!t) return r(Response::FromError(t.error()));
           r(Response::Json(201,
@@ -469,6 +487,7 @@ struct Api::Impl {
       out.push_back({{"id", t.id},
                      {"name", t.name},
                      {"latitude_deg", t.latitude_deg},
+                     {"angle_unit", AngleUnitName(t.angle_unit)},
                      {"created_at", Num(t.created_at)}});
     }
     reply(Response::Json(200, {{"tables", out}}));
@@ -500,14 +519,8 @@ struct Api::Impl {
       spec.plan = *plan;
     }
     if (b.contains("angle_unit")) {
-      const json& u = b["angle_unit"];
-      auto unit = u.is_string() ? ParseAngleUnit(u.get<std::string>())
-                                : core::Result<AngleUnit>(core::Error{"usage", ""});
-      if (!unit) {
-        return reply(BadRequest("invalid_argument",
-                                "angle_unit: expected \"deg\", \"rad\" or \"arcsec\" (the "
-                                "unit the run's samples are sent in)"));
-      }
+      auto unit = ParseAngleUnitField(b["angle_unit"]);
+      if (!unit) return reply(BadRequest(unit.error().code, unit.error().message));
       spec.angle_unit = *unit;
     }
     if (b.contains("limits")) {

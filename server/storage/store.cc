@@ -445,29 +445,39 @@ core::Result<std::unique_ptr<StoreReader>> StoreReader::Open(const std::string& 
 
 core::Result<int> StoreReader::SchemaVersion() { return CurrentSchemaVersion(*db_); }
 
+namespace {
+// A row of SELECT id, name, latitude_deg, created_at, angle_unit.
+TableInfo ReadTableRow(const Statement& st) {
+  TableInfo t{st.ColumnInt64(0), std::string(st.ColumnText(1)), st.ColumnDouble(2),
+              st.ColumnDouble(3)};
+  if (auto unit = ParseAngleUnit(st.ColumnText(4))) t.angle_unit = *unit;
+  return t;
+}
+}  // namespace
+
 core::Result<std::vector<TableInfo>> StoreReader::ListTables() {
   SD_TRY_STMT(st, *db_,
-              "SELECT id, name, latitude_deg, created_at FROM servo_tables ORDER BY name");
+              "SELECT id, name, latitude_deg, created_at, angle_unit FROM servo_tables "
+              "ORDER BY name");
   std::vector<TableInfo> out;
   for (;;) {
     auto row = st->Step();
     if (!row.ok()) return row.error();
     if (!*row) break;
-    out.push_back(TableInfo{st->ColumnInt64(0), std::string(st->ColumnText(1)), st->ColumnDouble(2),
-                            st->ColumnDouble(3)});
+    out.push_back(ReadTableRow(*st));
   }
   return out;
 }
 
 core::Result<TableInfo> StoreReader::GetTable(std::string_view name) {
   SD_TRY_STMT(st, *db_,
-              "SELECT id, name, latitude_deg, created_at FROM servo_tables WHERE name = ?1");
+              "SELECT id, name, latitude_deg, created_at, angle_unit FROM servo_tables "
+              "WHERE name = ?1");
   st->Bind(1, name);
   auto row = st->Step();
   if (!row.ok()) return row.error();
   if (!*row) return NotFound("no servo table named '" + std::string(name) + "'");
-  return TableInfo{st->ColumnInt64(0), std::string(st->ColumnText(1)), st->ColumnDouble(2),
-                   st->ColumnDouble(3)};
+  return ReadTableRow(*st);
 }
 
 core::Result<GyroInfo> StoreReader::GetGyro(std::string_view serial) {
@@ -1492,7 +1502,8 @@ Status Store::Probe() {
   return st->Run();
 }
 
-core::Result<CreatedTable> Store::CreateTable(std::string_view name, double latitude_deg) {
+core::Result<CreatedTable> Store::CreateTable(std::string_view name, double latitude_deg,
+                                              AngleUnit angle_unit) {
   if (auto bad = ValidateName("table name", name)) return core::Error{"invalid_argument", *bad};
   if (!(latitude_deg >= -90 && latitude_deg <= 90)) {
     return core::Error{"invalid_argument", "latitude_deg must be within [-90, 90]"};
@@ -1500,13 +1511,14 @@ core::Result<CreatedTable> Store::CreateTable(std::string_view name, double lati
   auto token = GenerateToken();
   if (!token.ok()) return token.error();
   SD_TRY_STMT(st, db_,
-              "INSERT INTO servo_tables(name, latitude_deg, token_hash, created_at) "
-              "VALUES (?1, ?2, ?3, ?4) ON CONFLICT(name) DO NOTHING");
+              "INSERT INTO servo_tables(name, latitude_deg, token_hash, created_at, angle_unit) "
+              "VALUES (?1, ?2, ?3, ?4, ?5) ON CONFLICT(name) DO NOTHING");
   const std::string hash = HashToken(*token);
   st->Bind(1, name)
       .Bind(2, latitude_deg)
       .BindBlob(3, std::as_bytes(std::span(hash)))
-      .Bind(4, NowUnixSeconds());
+      .Bind(4, NowUnixSeconds())
+      .Bind(5, std::string_view(AngleUnitName(angle_unit)));
   SD_TRY(st->Run());
   if (db_.Changes() == 0) {
     return core::Error{"already_exists", "a servo table named '" + std::string(name) + "' exists"};
@@ -1577,7 +1589,7 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
       .BindBlob(5, std::as_bytes(std::span(hash)))
       .Bind(6, spec.metadata_json.empty() ? std::string("{}") : spec.metadata_json)
       .Bind(7, NowUnixSeconds())
-      .Bind(8, std::string(AngleUnitName(spec.angle_unit)));
+      .Bind(8, std::string_view(AngleUnitName(spec.angle_unit.value_or(table->angle_unit))));
   SD_TRY(st->Run());
   const std::int64_t id = db_.LastInsertRowId();
   SD_TRY(scope.value().Commit());

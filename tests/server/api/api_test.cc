@@ -148,6 +148,24 @@ TEST_F(ApiTest, PlanWarmupAutoAndAngleUnitAreValidatedAndShown) {
   refused({{"plan", {{"warmup_h", -1}}}}, "plan.warmup_h");
   refused({{"plan", {{"fit", 1}}}}, "unknown key 'fit'");
   refused({{"angle_unit", "grad"}}, "angle_unit");
+  // A table's unit: its runs' default.
+  Response bad_table =
+      Call("POST", "/api/v1/tables", R"({"name": "T-bad", "latitude_deg": 1, "angle_unit": "x"})");
+  EXPECT_EQ(bad_table.status, 400) << bad_table.body;
+  Response arcsec_table =
+      Call("POST", "/api/v1/tables",
+           R"({"name": "T-arcsec", "latitude_deg": 1, "angle_unit": "arcsec"})");
+  ASSERT_EQ(arcsec_table.status, 201) << arcsec_table.body;
+  const json tables = Body(Call("GET", "/api/v1/tables", "", ""))["tables"];
+  ASSERT_EQ(tables.size(), 2u);
+  EXPECT_EQ(tables[0]["name"], "T-arcsec");
+  EXPECT_EQ(tables[0]["angle_unit"], "arcsec");
+  EXPECT_EQ(tables[1]["angle_unit"], "deg");
+  Response on_arcsec = Call("POST", "/api/v1/runs", R"({"gyro": "G-s", "table": "T-arcsec"})");
+  ASSERT_EQ(on_arcsec.status, 201) << on_arcsec.body;
+  EXPECT_EQ(Body(Call("GET", "/api/v1/runs/" + std::to_string(Body(on_arcsec)["id"].get<int>()), "",
+                      ""))["angle_unit"],
+            "arcsec");
   refused({{"angle_unit", 1}}, "angle_unit");
 
   Response ok =

@@ -502,6 +502,10 @@ TEST_F(SchedulerTest, WarmupAutoStartsTheFitWindowOnceTheTransientHasSettled) {
   fixed.warmup_auto = false;
   fixed.warmup_max_h = 0;
   const std::int64_t fixed_run = MakeRun(fixed);
+  // A maximum before the settling time: the transient is named.
+  TestPlan short_max = plan;
+  short_max.warmup_max_h = 3;
+  const std::int64_t short_run = MakeRun(short_max);
 
   // One hour short of the latest evaluation end: not complete yet.
   Insert(run, record, 0, hours - 1);
@@ -513,6 +517,7 @@ TEST_F(SchedulerTest, WarmupAutoStartsTheFitWindowOnceTheTransientHasSettled) {
   Insert(run, record, hours - 1, hours);
   Insert(rad_run, InRadians(record), 0, hours);
   Insert(fixed_run, record, 0, hours);
+  Insert(short_run, record, 0, hours);
   WaitIdle();
 
   const auto results = Results(run);
@@ -567,6 +572,22 @@ TEST_F(SchedulerTest, WarmupAutoStartsTheFitWindowOnceTheTransientHasSettled) {
   }
   EXPECT_GT(std::abs(fixed_stored["drift"]["a0_deg_per_h"].get<double>() - truth.a0_deg_per_h),
             kSeTol * stored["drift"]["a0_deg_per_h_se"].get<double>());
+
+  // Not settled within warmup_max_h = 3 h: warmup_unsettled with the
+  // settling time, and warmup_auto saying the maximum was reached.
+  const auto short_results = Results(short_run);
+  ASSERT_EQ(short_results.size(), 1u);
+  ASSERT_EQ(short_results[0].status, "ok");
+  EXPECT_LE(short_results[0].fit_from - t0_, short_max.warmup_max_h * kH + 1e-6);
+  const json short_stored = Stored(short_results[0].fit_id);
+  bool unsettled = false;
+  for (const json& w : short_stored["warnings"]) {
+    if (w["code"] != "warmup_unsettled") continue;
+    unsettled = true;
+    EXPECT_GT(w["value"].get<double>(), short_max.warmup_max_h) << w.dump();
+  }
+  EXPECT_TRUE(unsettled) << short_stored["warnings"].dump();
+  EXPECT_TRUE(HasWarning(short_stored, "warmup_auto")) << short_stored["warnings"].dump();
 
   // The radian record declared "rad": converted on ingest, the same window,
   // verdict and coefficients.

@@ -547,6 +547,24 @@ TEST(Samples, TheRunsAngleUnitIsConvertedToDegreesOnIngest) {
     EXPECT_NEAR(back[0].theta_y_deg, -0.5, 1e-12);
     EXPECT_EQ(InsertOk(*f.store, run->id, std::span(batch).first(1)).duplicates, 1);
   }
+  // A table's unit is its runs' default, also for a run opened by a TCP
+  // hello; a run may name its own.
+  ASSERT_TRUE(f.store->CreateTable("T-rad", 45.5, AngleUnit::kRad).ok());
+  EXPECT_EQ(f.store->reader().GetTable("T-rad")->angle_unit, AngleUnit::kRad);
+  EXPECT_EQ(f.store->reader().GetTable("T1")->angle_unit, AngleUnit::kDeg);
+  auto opened = f.store->OpenOrResumeRun("T-rad", "G-hello");
+  ASSERT_TRUE(opened.ok()) << opened.error().message;
+  EXPECT_EQ(f.store->reader().GetRun(*opened)->angle_unit, AngleUnit::kRad);
+  const std::vector<Sample> one_rad{{kT0, 2 * rad, 0}};
+  InsertOk(*f.store, *opened, one_rad);
+  EXPECT_NEAR(ReadAll(f.store->reader(), *opened)[0].theta_x_deg, 2, 1e-12);
+  RunSpec own;
+  own.gyro_serial = "G-own";
+  own.table_name = "T-rad";
+  own.angle_unit = AngleUnit::kDeg;
+  auto own_run = f.store->CreateRun(own);
+  ASSERT_TRUE(own_run.ok());
+  EXPECT_EQ(f.store->reader().GetRun(own_run->id)->angle_unit, AngleUnit::kDeg);
   // The default is degrees, stored as sent.
   EXPECT_EQ(f.store->reader().GetRun(f.run)->angle_unit, AngleUnit::kDeg);
   const std::vector<Sample> deg{{kT0, 2, -0.5}};

@@ -143,6 +143,8 @@ struct TableInfo {
   std::string name;
   double latitude_deg = 0;
   double created_at = 0;  // Unix seconds
+  // The unit of its runs' samples unless a run names its own (RunSpec).
+  AngleUnit angle_unit = AngleUnit::kDeg;
 };
 
 // What CreateTable returns: the only time the plain token is visible.
@@ -204,8 +206,9 @@ struct RunSpec {
   TestPlan plan;
   std::string limits_json = "{}";  // stored verbatim (caller validates JSON)
   // Unit of the angles the run's samples arrive in; InsertSamples converts
-  // them to degrees before they are validated and stored.
-  AngleUnit angle_unit = AngleUnit::kDeg;
+  // them to degrees before they are validated and stored. nullopt: the
+  // table's (TableInfo::angle_unit), as for runs opened by a TCP hello.
+  std::optional<AngleUnit> angle_unit;
   // A JSON object of at most 16 KiB, nested at most 8 deep, whose keys are
   // 1..128 bytes of UTF-8 without control characters ("invalid_argument").
   std::string metadata_json = "{}";
@@ -271,7 +274,7 @@ struct RunInfo {
   std::string plan_json;  // {"warmup_h":..,"fit_h":..,"eval_h":..}
   std::string limits_json;
   std::string metadata_json;
-  AngleUnit angle_unit = AngleUnit::kDeg;  // as RunSpec::angle_unit
+  AngleUnit angle_unit = AngleUnit::kDeg;  // its own, or its table's (RunSpec::angle_unit)
   RunStatus status = RunStatus::kActive;
   double created_at = 0;
   std::optional<double> finished_at;
@@ -538,7 +541,9 @@ class Store {
   // --- tables and gyros
   // Error "already_exists" for a taken name; "invalid_argument" for an empty
   // name or a latitude outside [-90, 90].
-  core::Result<CreatedTable> CreateTable(std::string_view name, double latitude_deg);
+  // `angle_unit`: the default unit of the table's runs (TableInfo).
+  core::Result<CreatedTable> CreateTable(std::string_view name, double latitude_deg,
+                                         AngleUnit angle_unit = AngleUnit::kDeg);
   // Replaces the table's ingest token by a fresh one (GenerateToken) and
   // returns it; the old token no longer matches from the commit on. Error
   // "not_found" for an unknown table.
