@@ -130,6 +130,16 @@ json FitSummary(const FitRecord& f) {
                                                                           : std::size_t{0}}};
 }
 
+// The "angle_unit" of a table or run body: the unit its samples are sent in.
+core::Result<AngleUnit> ParseAngleUnitField(const json& u) {
+  if (u.is_string()) {
+    if (auto unit = ParseAngleUnit(u.get<std::string>())) return *unit;
+  }
+  return core::Error{core::ErrorCode::kInvalidArgument,
+                     R"(angle_unit: expected "deg", "rad" or "arcsec" (the unit the samples )"
+                     "are sent in)"};
+}
+
 // A run as the API shows it. `schedule` is RunScheduleJson (null when not
 // computed); its stage replaces the plan-only RunStage.
 json RunToJson(const RunInfo& r, json schedule = nullptr) {
@@ -140,6 +150,7 @@ json RunToJson(const RunInfo& r, json schedule = nullptr) {
           {"plan", ParseOrEmpty(r.plan_json)},
           {"limits", ParseOrEmpty(r.limits_json)},
           {"metadata", ParseOrEmpty(r.metadata_json)},
+          {"angle_unit", AngleUnitName(r.angle_unit)},
           {"status", std::string(RunStatusName(r.status))},
           {"stage", stage},
           {"schedule", std::move(schedule)},
@@ -323,13 +334,19 @@ struct Api::Impl {
     Add("GET", "/metrics", Auth::kRead, "Prometheus metrics", SD_BIND(MetricsText), {}, {}, 200,
         "text/plain");
     Add("GET", "/api/v1/openapi.json", Auth::kOpen, "This OpenAPI document", SD_BIND(OpenApiDoc));
-    Add("POST", "/api/v1/tables", Auth::kAdmin, "Create a servo table (returns its ingest token)",
+    Add("POST", "/api/v1/tables", Auth::kAdmin,
+        "Create a servo table (returns its ingest token). Body: {name, latitude_deg, "
+        "angle_unit?: deg | rad | arcsec (the default unit of its runs' samples)}",
         SD_BIND(CreateTable), {}, {"application/json"}, 201);
     Add("GET", "/api/v1/tables", Auth::kRead, "List servo tables", SD_BIND(ListTables));
     Add("POST", "/api/v1/tables/{name}/token", Auth::kAdmin,
         "Rotate a table's ingest token (returns the new one; the old one stops working)",
         SD_BIND(RotateTableToken));
-    Add("POST", "/api/v1/runs", Auth::kAdmin, "Create a run (returns its ingest token)",
+    Add("POST", "/api/v1/runs", Auth::kAdmin,
+        "Create a run (returns its ingest token). Body: {gyro, table, gyro_model?, plan?: "
+        "{warmup_h: hours | \"auto\", warmup_max_h: hours (with \"auto\" only, required), "
+        "fit_h, eval_h, min_coverage, rolling}, angle_unit?: deg | rad | arcsec (the unit the "
+        "samples are sent in, default the table's; stored in degrees), limits?, metadata?}",
         SD_BIND(CreateRun), {}, {"application/json"}, 201);
     Add("GET", "/api/v1/runs", Auth::kRead, "List runs with stage and latest verdict",
         SD_BIND(ListRuns), {"gyro", "table", "status", "limit", "cursor"});
@@ -437,8 +454,14 @@ struct Api::Impl {
     }
     std::string name = b["name"].get<std::string>();
     const double lat = b["latitude_deg"].get<double>();
+    AngleUnit unit = AngleUnit::kDeg;
+    if (b.contains("angle_unit")) {
+      auto parsed = ParseAngleUnitField(b["angle_unit"]);
+      if (!parsed) return reply(BadRequest(parsed.error().code, parsed.error().message));
+      unit = *parsed;
+    }
     SubmitWrite<CreatedTable>(
-        reply, 0, [name, lat](Store& s) { return s.CreateTable(name, lat); },
+        reply, 0, [name, lat, unit](Store& s) { return s.CreateTable(name, lat, unit); },
         [](core::Result<CreatedTable> t, const Reply& r) {
           if (!t) return r(Response::FromError(t.error()));
           r(Response::Json(201,
@@ -470,6 +493,7 @@ struct Api::Impl {
       out.push_back({{"id", t.id},
                      {"name", t.name},
                      {"latitude_deg", t.latitude_deg},
+                     {"angle_unit", AngleUnitName(t.angle_unit)},
                      {"created_at", Num(t.created_at)}});
     }
     reply(Response::Json(200, {{"tables", out}}));
@@ -498,42 +522,15 @@ struct Api::Impl {
       spec.gyro_model = b["gyro_model"].get<std::string>();
     }
     if (b.contains("plan")) {
-      const json& p = b["plan"];
-      if (!p.is_object())
-        return reply(BadRequest(core::ErrorCode::kInvalidArgument, "plan: expected an object"));
-      for (auto [key, dst] : {std::pair<const char*, double*>{"warmup_h", &spec.plan.warmup_h},
-                              {"fit_h", &spec.plan.fit_h},
-                              {"eval_h", &spec.plan.eval_h}}) {
-        if (!p.contains(key)) continue;
-        if (!p[key].is_number() || !(p[key].get<double>() >= 0)) {
-          return reply(BadRequest(core::ErrorCode::kInvalidArgument,
-                                  std::string("plan.") + key + ": expected hours ≥ 0"));
-        }
-        *dst = p[key].get<double>();
-      }
-      if (p.contains("min_coverage")) {
-        const json& c = p["min_coverage"];
-        if (!c.is_number() || !(c.get<double>() >= 0 && c.get<double>() <= 1)) {
-          return reply(
-              BadRequest(core::ErrorCode::kInvalidArgument, "plan.min_coverage: expected 0 … 1"));
-        }
-        spec.plan.min_coverage = c.get<double>();
-      }
-      if (p.contains("rolling")) {
-        if (!p["rolling"].is_boolean()) {
-          return reply(BadRequest(core::ErrorCode::kInvalidArgument,
-                                  "plan.rolling: expected true or false"));
-        }
-        spec.plan.rolling = p["rolling"].get<bool>();
-      }
-      for (auto it = p.begin(); it != p.end(); ++it) {
-        const std::string& k = it.key();
-        if (k != "warmup_h" && k != "fit_h" && k != "eval_h" && k != "min_coverage" &&
-            k != "rolling") {
-          return reply(
-              BadRequest(core::ErrorCode::kInvalidArgument, "plan: unknown key '" + k + "'"));
-        }
-      }
+      // Validation and the warmup_h "auto" option: campaigns/campaign_schedule.h.
+      auto plan = ParseRunPlan(b["plan"]);
+      if (!plan) return reply(BadRequest(plan.error().code, plan.error().message));
+      spec.plan = *plan;
+    }
+    if (b.contains("angle_unit")) {
+      auto unit = ParseAngleUnitField(b["angle_unit"]);
+      if (!unit) return reply(BadRequest(unit.error().code, unit.error().message));
+      spec.angle_unit = *unit;
     }
     if (b.contains("limits")) {
       auto l = ParseLimits(b["limits"]);

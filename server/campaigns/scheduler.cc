@@ -184,8 +184,8 @@ struct Scheduler::Impl {
           int n = 0;
           for (const PlannedWindow& w : todo) {
             const json payload = {{"fit_to", w.window.fit_to}, {"method", method}};
-            auto id = s.EnqueueWindowJob(run_id, w.key, w.window.fit_from, w.window.eval_to,
-                                         payload.dump());
+            auto id =
+                s.EnqueueWindowJob(run_id, w.key, w.window.fit_from, w.load_to, payload.dump());
             if (!id) return id.error();
             if (*id) ++n;
           }
@@ -340,13 +340,21 @@ struct Scheduler::Impl {
       std::this_thread::sleep_for(options.tick);
       return;
     }
-    spec.loaded_samples = static_cast<std::int64_t>(loaded->series.size());
     StoredWindowFitOptions fit_options;
     fit_options.method = method;
     fit_options.residual_points = options.stored_residual_points;
     fit_options.min_coverage = loaded->run.plan.min_coverage;
+    // warmup_h "auto": the job loaded the search range; the fit window starts
+    // where the record shows the transient settled (campaigns/warmup_auto.h).
+    fit_options.warmup_auto = loaded->run.plan.warmup_auto && spec.window_key == kCampaignWindowKey;
     StoredWindowFit fit = FitStoredWindow(*loaded, fit_options);
-    const CoverageCheck& coverage = *fit.coverage;  // min_coverage was given
+    w = fit.window;
+    spec.fit.fit_from = w.fit_from;
+    spec.fit.fit_to = spec.fit.eval_from = w.fit_to;
+    spec.fit.eval_to = w.eval_to;
+    spec.loaded_samples = fit.samples;
+    if (!fit.coverage) return fail(*fit.error);  // failed before the windows were known
+    const CoverageCheck& coverage = *fit.coverage;
     if (fit.status == "insufficient_data") {
       spec.status = "insufficient_data";
       json j = InsufficientDataJson(coverage);

@@ -4,6 +4,10 @@
 #include <nlohmann/json.hpp>
 #include <utility>
 
+#include "campaigns/angle_unit.h"
+#include "campaigns/warmup_auto.h"
+#include "core/units.h"
+
 namespace servodrift::server {
 namespace {
 
@@ -61,26 +65,59 @@ core::Result<core::Limits> ParseStoredLimits(const RunInfo& run, const Effective
 StoredWindowFit FitStoredWindow(const StoredWindow& w, const StoredWindowFitOptions& options) {
   StoredWindowFit out;
   out.limits_source = w.limits.source;
-  if (options.min_coverage) {
-    out.coverage = CheckCoverage(w.series, w.window, *options.min_coverage);
-    if (!out.coverage->sufficient) {
+  out.window = w.window;
+  if (options.warmup_auto) {
+    // Until a window is chosen: the planned one, from the first sample.
+    out.window.eval_to = out.window.fit_to + w.run.plan.eval_h * core::kSecondsPerHour;
+  }
+  out.samples = SamplesIn(w.series, out.window.fit_from, out.window.eval_to);
+  std::optional<core::Limits> limits;
+  const auto parse_limits = [&] {
+    auto parsed = ParseStoredLimits(w.run, w.limits);
+    if (parsed)
+      limits = std::move(parsed).value();
+    else
+      out.error = parsed.error();
+    return parsed.ok();
+  };
+  std::optional<FitOutcome> fitted;
+  if (options.warmup_auto) {
+    out.status = "failed";
+    if (!parse_limits()) return out;
+    auto chosen =
+        RunWarmupAutoFit(w.series, w.run.plan, *limits, options.method, options.residual_points);
+    if (!chosen) {
+      out.error = chosen.error();
+      return out;
+    }
+    out.window = chosen->window;
+    out.samples = chosen->samples;
+    out.coverage = chosen->coverage;
+    if (!chosen->coverage.sufficient) {
       out.status = "insufficient_data";
       return out;
     }
+    fitted = std::move(chosen->outcome);
+  } else {
+    if (options.min_coverage) {
+      out.coverage = CheckCoverage(w.series, w.window, *options.min_coverage);
+      if (!out.coverage->sufficient) {
+        out.status = "insufficient_data";
+        return out;
+      }
+    }
+    out.status = "failed";
+    if (!parse_limits()) return out;
+    auto fit = RunWindowFit(w.series, w.window, *limits, options.method, options.residual_points);
+    if (!fit) {
+      out.error = fit.error();
+      return out;
+    }
+    fitted = std::move(fit).value();
   }
-  out.status = "failed";
-  auto limits = ParseStoredLimits(w.run, w.limits);
-  if (!limits) {
-    out.error = limits.error();
-    return out;
-  }
-  auto fit = RunWindowFit(w.series, w.window, *limits, options.method, options.residual_points);
-  if (!fit) {
-    out.error = fit.error();
-    return out;
-  }
+  AddAngleUnitInput(fitted->stored, w.series, w.run.angle_unit);
   out.status = "ok";
-  out.outcome = std::move(fit).value();
+  out.outcome = std::move(fitted);
   return out;
 }
 

@@ -176,6 +176,9 @@ StoredFit ParseStoredFit(std::string_view text) {
   r.String(model, "coordinates", "model.coordinates", false);
   if (model != nullptr) f.model = *model;
 
+  const json* robustness = r.Object(root, "robustness", "robustness", false);
+  f.warmup_used_h = r.Number(robustness, "warmup_used_h", "robustness.warmup_used_h", false);
+
   f.diagnostics = r.Copy(root, "diagnostics", "diagnostics", &json::is_object, "an object");
   f.warnings = r.Copy(root, "warnings", "warnings", &json::is_array, "an array");
   f.options = r.Copy(root, "options", "options", &json::is_object, "an object");

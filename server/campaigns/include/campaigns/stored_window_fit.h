@@ -7,7 +7,9 @@
 //   2. FitStoredWindow, pure: the coverage check when asked for, the stored
 //      limits parsed (ParseStoredLimits: a limits_json that does not parse
 //      fails the fit with "corrupt_limits" — never the defaults), then
-//      RunWindowFit (campaigns/window_fit.h).
+//      RunWindowFit (campaigns/window_fit.h) — or, for a plan with warmup_h
+//      "auto", RunWarmupAutoFit (campaigns/warmup_auto.h), which chooses the
+//      window — and the declared angle unit checked (campaigns/angle_unit.h).
 // Storing the outcome stays with the caller: a manual fit (Store::SaveFit) or
 // a window's current result (Store::SaveWindowResult).
 #pragma once
@@ -57,6 +59,11 @@ struct StoredWindowFitOptions {
   // (CheckCoverage) is "insufficient_data" and not fitted: the scheduler
   // passes the run's plan min_coverage; the manual fit fits what it is given.
   std::optional<double> min_coverage;
+  // The window's fit part starts once the warm-up transient settled
+  // (RunWarmupAutoFit: the run's plan has warmup_auto, the loaded series is
+  // its search range from the first sample). The scheduler sets it for the
+  // "campaign" window of such a plan.
+  bool warmup_auto = false;
 };
 
 // The outcome of FitStoredWindow.
@@ -66,6 +73,8 @@ struct StoredWindowFit {
   std::optional<core::Error> error;       // "failed": corrupt_limits, RunWindowFit's errors
   std::optional<FitOutcome> outcome;      // "ok"
   std::string limits_source;              // EffectiveLimits::source
+  WindowSpec window;         // the windows fitted: the loaded ones, or those warmup_auto chose
+  std::int64_t samples = 0;  // of the series within `window`
 };
 
 // Checks coverage (when asked), parses the limits (ParseStoredLimits), and

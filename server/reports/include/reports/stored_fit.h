@@ -45,6 +45,9 @@ struct StoredFit {
   Estimate residual_mean_outer_arcsec, residual_std_outer_arcsec;               // residuals.outer
   Estimate a0_deg_per_h, a1_per_h, a2_per_h, b0_deg_per_h, b1_per_h, b2_per_h;  // drift
   Estimate alpha1_deg_per_h, beta1_deg_per_h, omega_d_over_sidereal;            // model
+  // robustness.warmup_used_h: where a warmup_h "auto" plan started the fit
+  // window, hours after the first sample.
+  std::optional<double> warmup_used_h;
 
   // Blocks the report copies as stored (null when absent): the residuals'
   // Table-1 objects, model, drift, diagnostics, verdict limits / checks /
