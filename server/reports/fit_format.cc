@@ -417,7 +417,8 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   }
   for (const TableColumn& c : cols) {
     if (c.error) {
-      out += "  " + c.label + ": error " + std::string(c.error->name()) + ": " + c.error->message + "\n";
+      out += "  " + c.label + ": error " + std::string(c.error->name()) + ": " + c.error->message +
+             "\n";
     }
   }
   if (first == nullptr) return out;

@@ -37,8 +37,8 @@ using Status = core::Result<std::monostate>;
 inline Status OkStatus() { return std::monostate{}; }
 
 // Maps an SQLite result code (primary or extended) to the error of its
-// primary code ("sqlite_<primary name>", core/error_code.h) with `message`. An empty message is replaced
-// by SQLite's own description of the code (sqlite3_errstr).
+// primary code ("sqlite_<primary name>", core/error_code.h) with `message`. An empty message is
+// replaced by SQLite's own description of the code (sqlite3_errstr).
 core::Error SqliteError(int result_code, std::string_view message = {});
 
 // True for a failure of the store itself, which says nothing about the write
