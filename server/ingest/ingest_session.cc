@@ -223,16 +223,7 @@ IngestActions IngestSession::OnSubmitRefused(bool server_stopping) {
   if (!in_flight_) return a;
   // Writer queue full: keep the batch (in front of anything read since),
   // stop reading, retry shortly.
-  IngestBatch b = std::move(*in_flight_);
-  in_flight_.reset();
-  const auto append = [](auto& to, auto& from) {
-    to.insert(to.end(), std::make_move_iterator(from.begin()), std::make_move_iterator(from.end()));
-  };
-  append(b.samples, pending_.samples);
-  append(b.lines, pending_.lines);
-  append(b.errors, pending_.errors);
-  pending_ = std::move(b);
-  submitted_lines_ = in_flight_submitted_before_;
+  RequeueInFlight();
   retry_armed_ = true;
   Arm(a, IngestTimer::kRetry, kSubmitRetry);
   Pump(a);
@@ -481,12 +472,9 @@ void IngestSession::SendErrorsAndAck(IngestActions& a, const std::vector<LineErr
   Send(a, FormatAck(newest_t_, count_, lines));
 }
 
-// The batch met a storage failure: nothing of it was stored. It goes back in
-// front of the lines read while it was in flight, the client is told
-// {"busy":…}, input stops until it commits (WantsInput), and it is submitted
-// again after a backoff — until it commits or the connection ends, its lines
-// unacked (the client resends them on its next connection).
-void IngestSession::RetryBatch(IngestActions& a, const core::Error& e) {
+// The batch in flight goes back in front of the lines read meanwhile, its
+// lines unsubmitted again.
+void IngestSession::RequeueInFlight() {
   IngestBatch b = std::move(*in_flight_);
   in_flight_.reset();
   const auto append = [](auto& to, auto& from) {
@@ -497,6 +485,15 @@ void IngestSession::RetryBatch(IngestActions& a, const core::Error& e) {
   append(b.errors, pending_.errors);
   pending_ = std::move(b);
   submitted_lines_ = in_flight_submitted_before_;
+}
+
+// The batch met a storage failure: nothing of it was stored. It goes back in
+// front of the lines read while it was in flight, the client is told
+// {"busy":…}, input stops until it commits (WantsInput), and it is submitted
+// again after a backoff — until it commits or the connection ends, its lines
+// unacked (the client resends them on its next connection).
+void IngestSession::RetryBatch(IngestActions& a, const core::Error& e) {
+  RequeueInFlight();
   storage_backoff_ = storage_backoff_.count() == 0
                          ? kStorageRetryInitial
                          : std::min(storage_backoff_ * 2, kStorageRetryMax);

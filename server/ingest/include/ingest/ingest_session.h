@@ -219,6 +219,7 @@ class IngestSession {
   void FlushUncommitted(IngestActions& a);
   void SendErrorsAndAck(IngestActions& a, const std::vector<LineError>& errors, std::int64_t lines);
   void RetryBatch(IngestActions& a, const core::Error& e);
+  void RequeueInFlight();
   void FailBatch(IngestActions& a, const std::string& why);
 
   IngestSessionOptions options_;
