@@ -123,6 +123,10 @@ TEST_F(CleanCampaign, RoundTripReachesTheInjectedNoiseAndPasses) {
   expect_recovered("b1", r.drift.b1_per_h, truth.b1_per_h);
   expect_recovered("b2", r.drift.b2_per_h, truth.b2_per_h);
 
+  // The SEs come from the identified noise model's sandwich (core/METHOD.md
+  // §4.2), not a kernel (HAC) estimate: its bandwidth stays 0.
+  EXPECT_EQ(r.model.diagnostics.hac_bandwidth_s, 0);
+
   EXPECT_EQ(r.acceptance.verdict, Verdict::kPass);
   EXPECT_TRUE(r.acceptance.reasons.empty());
   for (const Check& c : r.acceptance.checks) {
