@@ -254,11 +254,6 @@ int RunServe(const ConfigOverrides& flags) {
   SchedulerOptions sched_options;
   sched_options.worker_threads = 1;
   Scheduler scheduler(sched_options, &writer, &metrics);
-  if (auto started = scheduler.Start(); !started) {
-    spdlog::error("cannot start the scheduler: {}", started.error().message);
-    writer.Stop();
-    return kExitRuntime;
-  }
   // One failed-authentication limit for both listeners: a guesser is slowed
   // down whichever port it tries.
   AuthLimiterOptions limiter_options;
@@ -281,7 +276,6 @@ int RunServe(const ConfigOverrides& flags) {
   nightly_options.minute = config.report_time.minute;
   nightly_options.reports_dir = config.reports_dir;
   NightlyReporter nightly(nightly_options, &writer);
-  nightly.Start();
 
   HttpServerOptions http_options;
   http_options.listen = *http_addr;
@@ -298,16 +292,8 @@ int RunServe(const ConfigOverrides& flags) {
   HttpServer http(
       http_options, [&api](Request req, Reply reply) { api.Handle(std::move(req), reply); },
       &metrics);
-  auto bound = http.Start();
-  if (!bound) {
-    spdlog::error("{}", bound.error().message);
-    api.Stop();
-    scheduler.Stop();
-    writer.Stop();
-    return kExitRuntime;
-  }
 
-  // The TCP ingest listener; stopped first on shutdown.
+  // The TCP ingest listener; stopped first on shutdown (stop_all).
   IngestServerOptions ingest_options;
   ingest_options.listen = *ingest_addr;
   ingest_options.limits = config.limits;
@@ -319,15 +305,36 @@ int RunServe(const ConfigOverrides& flags) {
   ingest_options.max_pending_hellos = config.ingest_max_pending_hellos;
   ingest_options.auth_limiter = auth_limiter;
   IngestServer ingest_server(ingest_options, &writer, &metrics);
-  auto ingest_bound = ingest_server.Start();
-  if (!ingest_bound) {
-    spdlog::error("{}", ingest_bound.error().message);
-    http.Shutdown(std::chrono::milliseconds(0));
+
+  // The stop order, the one place it is written: TCP streams first (their
+  // pending lines are committed and acked while the writer still runs), then
+  // HTTP (requests received get their answers), the API (queued fits finish
+  // and are saved), the nightly reporter (a report being made is saved), the
+  // scheduler (a job mid-fit is saved, or re-runs after restart), and the
+  // writer last (everything queued is committed). Each stage gets its own
+  // drain budget; stopping what never started is a no-op, so a failed start
+  // stops the same way.
+  const auto stop_all = [&](std::chrono::milliseconds drain) {
+    ingest_server.Shutdown(drain);
+    http.Shutdown(drain);
     api.Stop();
+    nightly.Stop();
     scheduler.Stop();
     writer.Stop();
+  };
+  const auto fail_start = [&](const std::string& message) {
+    spdlog::error("{}", message);
+    stop_all(std::chrono::milliseconds(0));
     return kExitRuntime;
+  };
+  if (auto started = scheduler.Start(); !started) {
+    return fail_start("cannot start the scheduler: " + started.error().message);
   }
+  nightly.Start();
+  auto bound = http.Start();
+  if (!bound) return fail_start(bound.error().message);
+  auto ingest_bound = ingest_server.Start();
+  if (!ingest_bound) return fail_start(ingest_bound.error().message);
   const std::string ingest = FormatListenAddress(*ingest_bound);
 
   spdlog::info("listening http={} ingest={} db={}{}", FormatListenAddress(*bound), ingest,
@@ -340,14 +347,7 @@ int RunServe(const ConfigOverrides& flags) {
   spdlog::info("signal {}: shutting down (drain up to {} s)", received,
                std::chrono::duration_cast<std::chrono::seconds>(kDrain).count());
   const auto t0 = std::chrono::steady_clock::now();
-  // Each stage gets its own drain budget: TCP streams first (their pending
-  // lines are committed and acked while the writer still runs), then HTTP.
-  ingest_server.Shutdown(kDrain);
-  http.Shutdown(kDrain);  // stop accepting; requests received get their answers
-  api.Stop();             // fits already queued finish and are saved
-  nightly.Stop();         // a report being made is finished and saved
-  scheduler.Stop();       // a job mid-fit finishes and is saved, or re-runs after restart
-  writer.Stop();          // everything queued is committed
+  stop_all(kDrain);
   spdlog::info("stopped in {:.3f} s",
                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   return kExitOk;

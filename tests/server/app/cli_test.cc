@@ -1,6 +1,9 @@
 // The real `servodrift` binary, run as users run it (SERVODRIFT_BINARY):
 // simulate → fit round trips, error exits, formats, stdin.
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -253,6 +256,37 @@ TEST_F(CliTest, UnwritableOutputExitsTwo) {
   const Output o = Run("simulate --days 0.1 --out /nonexistent/dir/x.csv");
   EXPECT_EQ(o.exit_code, 2);
   EXPECT_NE(o.err.find("/nonexistent/dir/x.csv"), std::string::npos) << o.err;
+}
+
+// A listener that cannot bind stops `serve` in the one stop order, with every
+// part started so far (scheduler, nightly reporter, HTTP) stopped: it exits 2
+// naming the address instead of hanging or crashing, whichever port is taken.
+TEST_F(CliTest, ServeWithAPortInUseExitsTwoNamingIt) {
+  const int held = ::socket(AF_INET, SOCK_STREAM, 0);
+  ASSERT_GE(held, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ASSERT_EQ(::bind(held, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+  ASSERT_EQ(::listen(held, 1), 0);
+  socklen_t len = sizeof addr;
+  ASSERT_EQ(::getsockname(held, reinterpret_cast<sockaddr*>(&addr), &len), 0);
+  const std::string taken = "127.0.0.1:" + std::to_string(ntohs(addr.sin_port));
+  for (const char* which : {"--ingest-listen", "--http-listen"}) {
+    const std::string other =
+        std::string(which) == "--http-listen" ? "--ingest-listen" : "--http-listen";
+    // `timeout`: a hang on the failed start is exit 124, not a stuck test.
+    const Output o = servodrift::test_support::RunShell(
+        "SERVODRIFT_ADMIN_TOKEN=9f2c4e7a1b3d5f60718293a4b5c6d7e8f90a1b2c3d4e5f6071829304a5b6c7d8 "
+        "timeout 60 '" +
+            std::string(SERVODRIFT_BINARY) + "' serve --db " + Path("port_in_use.db") + " " +
+            which + " " + taken + " " + other + " 127.0.0.1:0",
+        Path("stderr.txt"));
+    EXPECT_EQ(o.exit_code, 2) << which << "\n" << o.err;
+    EXPECT_NE(o.err.find(taken), std::string::npos) << which << "\n" << o.err;
+    EXPECT_EQ(o.err.find("listening http="), std::string::npos) << which << "\n" << o.err;
+  }
+  ::close(held);
 }
 
 }  // namespace
