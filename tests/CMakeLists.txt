@@ -53,6 +53,7 @@ servodrift_add_tests(server/app)
 servodrift_test_links(server_reports_fit_format_test servodrift_version)
 servodrift_test_links(server_reports_report_from_store_test servodrift_api servodrift_campaigns
                       servodrift_metrics servodrift_version OpenSSL::Crypto)
+servodrift_test_links(server_reports_nightly_test servodrift_storage)
 servodrift_test_links(server_campaigns_scheduler_test servodrift_api servodrift_storage
                       servodrift_metrics)
 servodrift_test_links(server_net_http_server_test servodrift_metrics)
