@@ -28,7 +28,7 @@ TEST(ErrorJson, CodeIsTheWireStringNeverANumber) {
   for (const core::ErrorCode c : core::kAllErrorCodes) {
     const json j = ErrorBody({c, ""});
     ASSERT_TRUE(j["error"]["code"].is_string());
-    EXPECT_EQ(j["error"]["code"], std::string(core::ErrorCodeName(c)));
+    EXPECT_EQ(j["error"]["code"].get<std::string>(), core::ErrorCodeName(c));
   }
 }
 
