@@ -67,7 +67,10 @@ core::Result<FitOutcome> RunWindowFit(const core::Series& series, const WindowSp
   if (!result) return result.error();
   out.result = CampaignToJson(*result, copt);
   out.stored = out.result;
-  const core::Evaluation& ev = result->evaluation;
+  // The residuals the verdict judged: the exact prediction's when it decided
+  // (core/METHOD.md §5.4), else the paper-form curve's.
+  const core::Evaluation& ev =
+      result->verdict_from_exact ? result->exact_evaluation : result->evaluation;
   Decimated3 res = MinMaxDecimate(ev.t_s, ev.inner_arcsec, ev.outer_arcsec, residual_points);
   out.series = {
       {"residual_series", {{"t", res.t}, {"inner_arcsec", res.a}, {"outer_arcsec", res.b}}}};

@@ -15,6 +15,7 @@
 #include <tuple>
 #include <utility>
 
+#include "core/exact_fit.h"
 #include "core/identification.h"
 #include "reports/stored_fit.h"
 #include "wire/json_util.h"
@@ -261,16 +262,30 @@ json FigureSeries(const core::Series& record, const core::CampaignResult& r, int
   std::vector<double> nt, nx, ny;
   nt.reserve(static_cast<std::size_t>(m));
   for (int i = 0; i < m; ++i) {
-    const double ti = t0 + (t1 - t0) * static_cast<double>(i) / static_cast<double>(m - 1);
-    const core::AnglePair p = core::EvaluateModel(r.model, ti);
-    nt.push_back(ti);
-    nx.push_back(p.theta_x_deg);
-    ny.push_back(p.theta_y_deg);
+    nt.push_back(t0 + (t1 - t0) * static_cast<double>(i) / static_cast<double>(m - 1));
+  }
+  // The curve the verdict judged: the exact trajectory when its prediction
+  // decided (core/METHOD.md §5.4; it starts at the fit window), else the
+  // paper-form curve.
+  const bool exact = r.verdict_from_exact && r.exact && nt.front() >= r.exact->state.t0_unix_s;
+  if (exact) {
+    core::ExactTrajectory tr = core::IntegrateExact(r.exact->state, nt, r.exact->step_s);
+    nx = std::move(tr.theta_x_deg);
+    ny = std::move(tr.theta_y_deg);
+  } else {
+    for (const double ti : nt) {
+      const core::AnglePair p = core::EvaluateModel(r.model, ti);
+      nx.push_back(p.theta_x_deg);
+      ny.push_back(p.theta_y_deg);
+    }
   }
   return {{"raw_series",
            {{"t", NumArray(raw.t)}, {"theta_x", NumArray(raw.a)}, {"theta_y", NumArray(raw.b)}}},
           {"nominal_series",
-           {{"t", NumArray(nt)}, {"theta_x", NumArray(nx)}, {"theta_y", NumArray(ny)}}}};
+           {{"t", NumArray(nt)},
+            {"theta_x", NumArray(nx)},
+            {"theta_y", NumArray(ny)},
+            {"curve", exact ? "exact" : "paper_form"}}}};
 }
 
 json BuildReport(const ReportMeta& meta, std::span<const ReportCampaign> campaigns) {

@@ -6,9 +6,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
+#include "core/campaign.h"
 #include "core/simulator.h"
 #include "core/units.h"
 #include "core/window.h"
@@ -224,6 +226,56 @@ TEST(WindowFit, EmptyMisorderedAndTooShortWindowsAreErrorsWithTheirCodes) {
   EXPECT_EQ(code(RunWindowFit(Load(s, t0, t0 + kDay), {t0, t0 + 2 * 3600, t0 + kDay}, {},
                               core::Method::kRefined)),
             "window_too_short");
+}
+
+// On a large cone the paper-form curve is not the motion (core/METHOD.md
+// §5.4): the exact prediction decides the verdict, and the stored figure
+// data show what it judged — the day-3 residuals of the exact trajectory
+// (noise-free: a fraction of an arcsecond, where the paper form leaves ~6″)
+// and the exact curve as the nominal one.
+TEST(WindowFit, LargeConeFiguresShowTheExactPrediction) {
+  constexpr double kNoiseFreeArcsec = 0.5;   // |residual| of the exact prediction, noise-free
+  constexpr double kPaperFormMinArcsec = 2;  // the paper form's systematic residual exceeds it
+  core::SamplingOptions s;
+  s.days = 3;
+  s.rate_hz = 1;
+  s.seed = 3;
+  core::ServoOptions g = Gyro();
+  g.theta_y0_deg = 8;
+  const core::Series rec = core::SimulateServo(s, g).value();
+  const double t0 = rec.t_s.front();
+  const WindowSpec w{t0 + kDay, t0 + 2 * kDay, t0 + 3 * kDay};
+  const core::Series loaded = Load(rec, w.fit_from, w.eval_to);
+  auto out = RunWindowFit(loaded, w, core::Limits{}, core::Method::kRefined);
+  ASSERT_TRUE(out.ok()) << out.error().message;
+  ASSERT_GT(out->result["residuals"]["inner"]["std_arcsec"].get<double>(), 0);
+  const json& res = out->series["residual_series"];
+  ASSERT_GT(res["t"].size(), 100u);
+  double max_abs = 0;
+  for (const char* axis : {"inner_arcsec", "outer_arcsec"}) {
+    for (const json& v : res[axis]) max_abs = std::max(max_abs, std::abs(v.get<double>()));
+  }
+  EXPECT_LT(max_abs, kNoiseFreeArcsec);
+  EXPECT_EQ(out->series["nominal_series"]["curve"], "exact");
+  // The nominal curve follows the record within the same bound: compare it
+  // with the raw samples at the nominal times nearest to each.
+  const json& nom = out->series["nominal_series"];
+  std::size_t j = 0;
+  double worst = 0;
+  for (std::size_t i = 0; i < nom["t"].size(); ++i) {
+    const double t = nom["t"][i].get<double>();
+    while (j + 1 < loaded.size() && loaded.t_s[j + 1] <= t) ++j;
+    if (std::abs(loaded.t_s[j] - t) > 1e-6) continue;  // only exact sample times
+    worst = std::max(worst, std::abs(nom["theta_y"][i].get<double>() - loaded.theta_y_deg[j]) *
+                                core::kArcsecPerDeg);
+  }
+  EXPECT_LT(worst, kNoiseFreeArcsec);
+  // Control: the paper-form curve misses this cone by more than the bound.
+  auto paper = core::RunCampaign(loaded, out->options);
+  ASSERT_TRUE(paper.ok());
+  EXPECT_GT(
+      std::max(paper->evaluation.inner.max_abs_arcsec, paper->evaluation.outer.max_abs_arcsec),
+      kPaperFormMinArcsec);
 }
 
 }  // namespace

@@ -39,10 +39,12 @@ namespace servodrift::server {
 //   "raw_series":     {"t": [...], "theta_x": [...], "theta_y": [...]}
 //       the record's samples in the fit and evaluation windows (days 2–3),
 //       MinMaxDecimate'd to ≤ max_points; t Unix s, angles degrees;
-//   "nominal_series": {"t": [...], "theta_x": [...], "theta_y": [...]}
-//       core::EvaluateModel(r.model, t) at max(2, max_points) evenly spaced
+//   "nominal_series": {"t": [...], "theta_x": [...], "theta_y": [...], "curve"}
+//       the curve the verdict judged at max(2, max_points) evenly spaced
 //       times from the first to the last raw sample (the window bounds when
-//       the windows hold no sample).
+//       the windows hold no sample): the exact trajectory
+//       (core::IntegrateExact, "curve": "exact") when r.verdict_from_exact,
+//       else core::EvaluateModel(r.model, t) ("curve": "paper_form").
 // Precondition: `record` is the series `r` was computed from (the windows'
 // indices point into it). Non-finite numbers become null.
 nlohmann::json FigureSeries(const core::Series& record, const core::CampaignResult& r,
