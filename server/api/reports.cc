@@ -1,0 +1,140 @@
+// HTTP API, acceptance reports: make, list, get, and a run's report (api/api.h).
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <atomic>
+#include <boost/asio/post.hpp>
+#include <charconv>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "api_impl.h"
+#include "reports/report_builder.h"
+#include "reports/report_from_store.h"
+#include "wire/json_util.h"
+
+namespace servodrift::server {
+
+// {"id", "kind", "since", "until", "created_at", "run_id", "report": <json>}
+// spliced as text: the stored report JSON is not parsed again.
+Response Api::Impl::ReportResponse(int status, const ReportRecord& rec, const std::string& report) {
+  const json head = {{"id", rec.id},
+                     {"kind", rec.kind},
+                     {"since", Num(rec.since)},
+                     {"until", Num(rec.until)},
+                     {"created_at", Num(rec.created_at)},
+                     {"run_id", rec.run_id ? json(*rec.run_id) : json(nullptr)}};
+  std::string body = head.dump();
+  body.pop_back();  // the closing brace
+  body += ",\"report\":";
+  body += report;
+  body += '}';
+  return Response::Text(status, std::move(body), "application/json");
+}
+
+// POST /api/v1/reports {"since": t, "until": t} (both optional: 0 and now).
+void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
+  json b = json::object();
+  if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
+    auto body = ParseJsonObject(req.body);
+    if (!body) return reply(Response::FromError(body.error()));
+    b = std::move(body).value();
+  }
+  const double now = NowUnixSeconds();
+  double since = 0, until = now;
+  for (auto [key, dst] : {std::pair<const char*, double*>{"since", &since}, {"until", &until}}) {
+    if (!b.contains(key) || b[key].is_null()) continue;
+    if (!b[key].is_number() || !std::isfinite(b[key].get<double>())) {
+      return reply(
+          BadRequest(core::ErrorCode::kBadParam, std::string(key) + ": expected Unix seconds"));
+    }
+    *dst = b[key].get<double>();
+  }
+  if (since > until)
+    return reply(BadRequest(core::ErrorCode::kBadParam, "since must not be after until"));
+  PostToPool(reply, "report", [this, since, until, now, reply] {
+    ReportRequest rq;
+    rq.since = since;
+    rq.until = until;
+    rq.kind = "on_demand";
+    rq.generated_at = now;
+    auto made = readers.With([&](StoreReader& r) { return MakeReport(r, rq); });
+    if (!made) return reply(Response::FromError(made.error()));
+    auto spec = std::make_shared<const ReportSpec>(std::move(made).value());
+    SubmitWrite<std::int64_t>(
+        reply, 0, [spec](Store& s) { return s.SaveReport(*spec); },
+        [spec](core::Result<std::int64_t> id, const Reply& r) {
+          if (!id) return r(Response::FromError(id.error()));
+          ReportRecord rec;
+          rec.id = *id;
+          rec.kind = spec->kind;
+          rec.since = spec->since;
+          rec.until = spec->until;
+          rec.created_at = std::nan("");  // set by the store; GET shows it
+          r(ReportResponse(201, rec, spec->json));
+        });
+  });
+}
+
+void Api::Impl::ListReports(Request& req, const PathParams&, Reply reply) {
+  auto limit = QueryInt(req, "limit");
+  if (!limit) return reply(Response::FromError(limit.error()));
+  constexpr std::int64_t kDefaultLimit = 50, kMaxLimit = 1000;
+  const std::int64_t n = limit->value_or(kDefaultLimit);
+  if (n < 1 || n > kMaxLimit)
+    return reply(BadRequest(core::ErrorCode::kBadParam, "limit: expected 1..1000"));
+  auto items =
+      readers.With([&](StoreReader& r) { return ListReportSummaries(r, static_cast<int>(n)); });
+  if (!items) return reply(Response::FromError(items.error()));
+  json out = json::array();
+  for (const ReportListItem& it : *items) {
+    const ReportRecord& rec = it.record;
+    out.push_back({{"id", rec.id},
+                   {"kind", rec.kind},
+                   {"since", Num(rec.since)},
+                   {"until", Num(rec.until)},
+                   {"created_at", Num(rec.created_at)},
+                   {"run_id", rec.run_id ? json(*rec.run_id) : json(nullptr)},
+                   {"summary", it.summary}});
+  }
+  reply(Response::Json(200, {{"reports", out}}));
+}
+
+// GET /api/v1/reports/{id} (JSON) and /api/v1/reports/{id}.html.
+void Api::Impl::GetReport(Request&, const PathParams& p, Reply reply) {
+  std::string_view text = p.at("id");
+  constexpr std::string_view kHtml = ".html";
+  const bool html = text.ends_with(kHtml);
+  if (html) text.remove_suffix(kHtml.size());
+  auto id = ParseInt(text);
+  if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such report"));
+  auto rec = readers.With([&](StoreReader& r) { return r.GetReport(*id); });
+  if (!rec) return reply(Response::FromError(rec.error()));
+  if (html) return reply(Response::Text(200, std::move(rec->html), "text/html; charset=utf-8"));
+  reply(ReportResponse(200, *rec, rec->json));
+}
+
+// GET /api/v1/runs/{id}/report[.html]: the report JSON itself (kind "run").
+void Api::Impl::GetRunReport(const PathParams& p, Reply reply, bool html) {
+  auto id = Id(p, "id");
+  if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
+  const std::int64_t run_id = *id;
+  PostToPool(reply, "run report", [this, run_id, html, reply] {
+    ReportRequest rq;
+    rq.kind = "run";
+    rq.run_id = run_id;
+    rq.generated_at = NowUnixSeconds();
+    auto made = readers.With([&](StoreReader& r) { return MakeReport(r, rq); });
+    if (!made) return reply(Response::FromError(made.error()));
+    if (html) return reply(Response::Text(200, std::move(made->html), "text/html; charset=utf-8"));
+    reply(Response::Text(200, std::move(made->json), "application/json"));
+  });
+}
+
+}  // namespace servodrift::server
