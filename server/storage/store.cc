@@ -510,6 +510,18 @@ constexpr const char* kRunColumns =
     "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit "
     "FROM runs r JOIN gyros g ON g.id = r.gyro_id JOIN servo_tables t ON t.id = r.table_id ";
 
+// A reports row read from columns id, since, until, created_at, kind, run_id.
+ReportRecord ReadReportRow(const Statement& st) {
+  ReportRecord r;
+  r.id = st.ColumnInt64(0);
+  r.since = st.ColumnDouble(1);
+  r.until = st.ColumnDouble(2);
+  r.created_at = st.ColumnDouble(3);
+  r.kind = st.ColumnText(4);
+  if (!st.ColumnIsNull(5)) r.run_id = st.ColumnInt64(5);
+  return r;
+}
+
 FitRecord ReadFitRow(const Statement& st) {
   FitRecord f;
   f.id = st.ColumnInt64(0);
@@ -1259,14 +1271,7 @@ core::Result<std::vector<ReportRecord>> StoreReader::ListReports(int limit) {
     auto row = st->Step();
     if (!row.ok()) return row.error();
     if (!*row) break;
-    ReportRecord r;
-    r.id = st->ColumnInt64(0);
-    r.since = st->ColumnDouble(1);
-    r.until = st->ColumnDouble(2);
-    r.created_at = st->ColumnDouble(3);
-    r.kind = st->ColumnText(4);
-    if (!st->ColumnIsNull(5)) r.run_id = st->ColumnInt64(5);
-    out.push_back(std::move(r));
+    out.push_back(ReadReportRow(*st));
   }
   return out;
 }
@@ -1283,12 +1288,7 @@ core::Result<std::vector<ReportSummaryRow>> StoreReader::ListReportSummaries(int
     if (!row.ok()) return row.error();
     if (!*row) break;
     ReportSummaryRow r;
-    r.record.id = st->ColumnInt64(0);
-    r.record.since = st->ColumnDouble(1);
-    r.record.until = st->ColumnDouble(2);
-    r.record.created_at = st->ColumnDouble(3);
-    r.record.kind = st->ColumnText(4);
-    if (!st->ColumnIsNull(5)) r.record.run_id = st->ColumnInt64(5);
+    r.record = ReadReportRow(*st);
     if (!st->ColumnIsNull(6)) r.summary_json = std::string(st->ColumnText(6));
     out.push_back(std::move(r));
   }
