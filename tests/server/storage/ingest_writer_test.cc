@@ -26,6 +26,14 @@
 namespace servodrift::server {
 namespace {
 
+// "T<i>", appended rather than "T" + std::to_string(i): GCC 12 warns falsely
+// on that operator+ (-Wrestrict).
+std::string TableName(int i) {
+  std::string name = "T";
+  name += std::to_string(i);
+  return name;
+}
+
 using test_support::TempDir;
 using test_support::WaitFor;
 using namespace std::chrono_literals;
@@ -146,14 +154,14 @@ TEST(IngestWriter, QueuedJobsShareOneGroupTransactionUpToMaxBatchJobs) {
       ASSERT_TRUE(gate.ok());
       gen_before = writer->generation();
       for (int i = 0; i < kJobs; ++i) {
-        ASSERT_TRUE(writer->TrySubmit(
-            [i](Store& s) { ASSERT_TRUE(s.CreateTable("T" + std::to_string(i), 45).ok()); },
-            [&, i](const Status& c) {
-              EXPECT_TRUE(c.ok());
-              std::lock_guard l(mu);
-              generations[static_cast<std::size_t>(i)] = writer->generation();
-              ++done;
-            }));
+        ASSERT_TRUE(
+            writer->TrySubmit([i](Store& s) { ASSERT_TRUE(s.CreateTable(TableName(i), 45).ok()); },
+                              [&, i](const Status& c) {
+                                EXPECT_TRUE(c.ok());
+                                std::lock_guard l(mu);
+                                generations[static_cast<std::size_t>(i)] = writer->generation();
+                                ++done;
+                              }));
       }
       EXPECT_EQ(writer->queued_jobs(), static_cast<std::size_t>(kJobs));
     }
@@ -165,7 +173,7 @@ TEST(IngestWriter, QueuedJobsShareOneGroupTransactionUpToMaxBatchJobs) {
       const std::uint64_t group = static_cast<std::uint64_t>(i) / max_batch;
       EXPECT_EQ(generations[static_cast<std::size_t>(i)], first + group)
           << "job " << i << " max_batch_jobs " << max_batch;
-      EXPECT_TRUE(TableVisible(path, "T" + std::to_string(i)));
+      EXPECT_TRUE(TableVisible(path, TableName(i)));
     }
   }
 }
@@ -275,12 +283,12 @@ TEST(IngestWriter, StopDrainsQueuedJobs) {
   auto gate = std::make_unique<Gate>(*writer);
   ASSERT_TRUE(gate->ok());
   for (int i = 0; i < kJobs; ++i) {
-    ASSERT_TRUE(writer->TrySubmit(
-        [i](Store& s) { ASSERT_TRUE(s.CreateTable("T" + std::to_string(i), 45).ok()); },
-        [&done](const Status& c) {
-          EXPECT_TRUE(c.ok());
-          ++done;
-        }));
+    ASSERT_TRUE(
+        writer->TrySubmit([i](Store& s) { ASSERT_TRUE(s.CreateTable(TableName(i), 45).ok()); },
+                          [&done](const Status& c) {
+                            EXPECT_TRUE(c.ok());
+                            ++done;
+                          }));
   }
   std::thread stopper([&] { writer->Stop(); });
   // Stopping: refused from now on, while the queued jobs still wait.
@@ -298,7 +306,7 @@ TEST(IngestWriter, StopDrainsQueuedJobs) {
   EXPECT_EQ(done.load(), kJobs);
   EXPECT_EQ(writer->queued_jobs(), 0u);
   EXPECT_EQ(late_done.load(), late_accepted.load());
-  for (int i = 0; i < kJobs; ++i) EXPECT_TRUE(TableVisible(path, "T" + std::to_string(i)));
+  for (int i = 0; i < kJobs; ++i) EXPECT_TRUE(TableVisible(path, TableName(i)));
   writer->Stop();  // idempotent
   EXPECT_FALSE(writer->TrySubmit([](Store&) {}, nullptr));
 }
