@@ -588,6 +588,19 @@ std::optional<RadianSigns> LooksLikeRadians(const core::Series& s) {
   return r;
 }
 
+std::optional<InputWarning> RadiansWarning(const core::Series& s, std::string_view remedy) {
+  const std::optional<RadianSigns> r = LooksLikeRadians(s);
+  if (!r) return std::nullopt;
+  char buf[400];
+  std::snprintf(buf, sizeof buf,
+                "the angles look like radians, not degrees: every |angle| ≤ π (largest %.3g), "
+                "the day-scale range is %.3g / %.3g (inner / outer; a cone of up to 10° in "
+                "radians) and the noise read as degrees is %.3g″ / %.3g″, below any servo-table "
+                "encoder; ",
+                r->max_abs, r->range_x, r->range_y, r->noise_x_arcsec, r->noise_y_arcsec);
+  return MakeInputWarning("angle_unit", std::string(buf) + std::string(remedy));
+}
+
 namespace {
 
 // Parses a record document (ParseRecordCsv): rows kept with their line
@@ -688,15 +701,8 @@ class RecordParser {
   // looks like radians (LooksLikeRadians).
   RecordRead WithUnitWarning(RecordRead out) const {
     if (options_.angle_unit == AngleUnit::kDeg) {
-      if (std::optional<RadianSigns> r = LooksLikeRadians(out.series)) {
-        char buf[480];
-        std::snprintf(buf, sizeof buf,
-                      "the angles look like radians, not degrees: every |angle| ≤ π (largest "
-                      "%.3g), the day-scale range is %.3g / %.3g (inner / outer; a cone of up to "
-                      "10° in radians) and the noise read as degrees is %.3g″ / %.3g″, below "
-                      "any servo-table encoder; if the file is in radians, pass --angle-unit rad",
-                      r->max_abs, r->range_x, r->range_y, r->noise_x_arcsec, r->noise_y_arcsec);
-        out.warnings.push_back(MakeInputWarning("angle_unit", buf));
+      if (auto w = RadiansWarning(out.series, "if the file is in radians, pass --angle-unit rad")) {
+        out.warnings.push_back(std::move(*w));
       }
     }
     return out;

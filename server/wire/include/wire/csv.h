@@ -151,6 +151,11 @@ struct RadianSigns {
 };
 std::optional<RadianSigns> LooksLikeRadians(const core::Series& s);
 
+// The "angle_unit" warning when a record read as degrees LooksLikeRadians:
+// the signs' values, then `remedy` (what the reader should do, e.g. "pass
+// --angle-unit rad"). nullopt when the record does not look like radians.
+std::optional<InputWarning> RadiansWarning(const core::Series& s, std::string_view remedy);
+
 // Writes a series as CSV: the header `t,theta_x,theta_y`, then one row per
 // sample in fixed notation, t with 6 decimals (1 µs) and angles with 9
 // decimals (1e-9° = 3.6 µ″), each correctly rounded (the text of
