@@ -1137,11 +1137,12 @@ core::Result<DecimatedSeries> StoreReader::Decimated(std::int64_t run_id, const 
   return out;
 }
 
-core::Result<std::vector<FitRecord>> StoreReader::ListFits(std::int64_t run_id) {
-  static const std::string kFitsOfRunSql =
-      std::string(kFitColumns) + "WHERE run_id = ?1 ORDER BY id";
-  SD_TRY_STMT(st, *db_, kFitsOfRunSql);
-  st->Bind(1, run_id);
+namespace {
+// The rows of a fit query (kFitColumns …) with `bind` applied.
+template <typename Bind>
+core::Result<std::vector<FitRecord>> FitRows(Database& db, const std::string& sql, Bind bind) {
+  SD_TRY_STMT(st, db, sql);
+  bind(*st);
   std::vector<FitRecord> out;
   for (;;) {
     auto row = st->Step();
@@ -1150,6 +1151,13 @@ core::Result<std::vector<FitRecord>> StoreReader::ListFits(std::int64_t run_id) 
     out.push_back(ReadFitRow(*st));
   }
   return out;
+}
+}  // namespace
+
+core::Result<std::vector<FitRecord>> StoreReader::ListFits(std::int64_t run_id) {
+  static const std::string kFitsOfRunSql =
+      std::string(kFitColumns) + "WHERE run_id = ?1 ORDER BY id";
+  return FitRows(*db_, kFitsOfRunSql, [&](Statement& st) { st.Bind(1, run_id); });
 }
 
 core::Result<std::vector<FitRecord>> StoreReader::ListGyroFitValues(
@@ -1168,19 +1176,12 @@ core::Result<std::vector<FitRecord>> StoreReader::ListGyroFitValues(
       ", f.created_at, f.stale, f.window_key, f.status, f.current FROM fits f "
       "JOIN runs r ON r.id = f.run_id JOIN gyros g ON g.id = r.gyro_id "
       "WHERE g.serial = ?1 AND r.status = ?2 ORDER BY f.run_id, f.id";
-  SD_TRY_STMT(st, *db_, sql);
-  st->Bind(1, serial).Bind(2, RunStatusName(status));
-  for (std::size_t i = 0; i < json_paths.size(); ++i) {
-    st->Bind(static_cast<int>(i + 3), std::string_view(json_paths[i]));
-  }
-  std::vector<FitRecord> out;
-  for (;;) {
-    auto row = st->Step();
-    if (!row.ok()) return row.error();
-    if (!*row) break;
-    out.push_back(ReadFitRow(*st));
-  }
-  return out;
+  return FitRows(*db_, sql, [&](Statement& st) {
+    st.Bind(1, serial).Bind(2, RunStatusName(status));
+    for (std::size_t i = 0; i < json_paths.size(); ++i) {
+      st.Bind(static_cast<int>(i + 3), std::string_view(json_paths[i]));
+    }
+  });
 }
 
 core::Result<FitRecord> StoreReader::GetFit(std::int64_t fit_id) {
@@ -1201,23 +1202,6 @@ core::Result<std::string> StoreReader::GetFitSeries(std::int64_t fit_id) {
   if (!*row) return NotFound("no fit " + std::to_string(fit_id));
   return std::string(st->ColumnText(0));
 }
-
-namespace {
-// The rows of a fit query (kFitColumns …) with `bind` applied.
-template <typename Bind>
-core::Result<std::vector<FitRecord>> FitRows(Database& db, const std::string& sql, Bind bind) {
-  SD_TRY_STMT(st, db, sql);
-  bind(*st);
-  std::vector<FitRecord> out;
-  for (;;) {
-    auto row = st->Step();
-    if (!row.ok()) return row.error();
-    if (!*row) break;
-    out.push_back(ReadFitRow(*st));
-  }
-  return out;
-}
-}  // namespace
 
 core::Result<std::vector<FitRecord>> StoreReader::ListCampaignResultsCreated(double since,
                                                                              double until) {
