@@ -79,6 +79,15 @@ servodrift_test_links(server_app_storage_failure_service_test servodrift_storage
 # Holes filled end to end: a stored run, the TCP listener and the feed.
 servodrift_test_links(server_app_feed_fill_test servodrift_client servodrift_ingest
                       servodrift_storage servodrift_wire servodrift_metrics)
+# Table adapters end to end: a pty / UDP source, the TCP listener, a stored run.
+servodrift_test_links(server_app_table_adapter_test servodrift_client servodrift_ingest
+                      servodrift_storage servodrift_wire servodrift_metrics)
+
+# `feed --serial` through a socat pty pair against the real service
+# (unplugged and plugged back); skipped (77) without socat.
+add_test(NAME feed_serial_socat COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/server/client/feed_serial_socat.sh)
+set_tests_properties(feed_serial_socat PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120
+                     ENVIRONMENT "SERVODRIFT_BIN=$<TARGET_FILE:servodrift>")
 
 # Checks of the source tree itself (Python 3 standard library): no SQL outside
 # server/storage/, and the arrow check's own self-test (the arrow check of the

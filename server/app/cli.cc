@@ -40,6 +40,8 @@
 #include "app/serve.h"
 #include "campaigns/window_fit.h"
 #include "client/feed.h"
+#include "client/frame.h"
+#include "client/table_source.h"
 #include "core/campaign.h"
 #include "core/kinematics.h"
 #include "core/simulator.h"
@@ -236,6 +238,14 @@ struct FeedCmdArgs {
   FeedArgs feed;
   std::string file = "-";
   bool follow = false;
+  // Table adapters (client/table_source.h) and their frame format.
+  std::string serial;
+  long baud = 9600;
+  std::string serial_format = "8N1";
+  bool rtscts = false;
+  std::string udp;
+  FrameFormatText frame;
+  std::vector<CLI::Option*> frame_opts;  // any given: FILE is read as frames
 };
 
 CLI::App* AddFeed(CLI::App& app, FeedCmdArgs& a) {
@@ -249,8 +259,61 @@ CLI::App* AddFeed(CLI::App& app, FeedCmdArgs& a) {
   a.feed.server_opt->required();
   a.feed.token_opt->required();
   f->add_option("FILE", a.file, "CSV file, or '-' for stdin")->capture_default_str();
-  f->add_flag("-f,--follow", a.follow,
-              "at end of file keep waiting for appended lines (like tail -f) until SIGINT/SIGTERM");
+  auto* follow = f->add_flag(
+      "-f,--follow", a.follow,
+      "at end of file keep waiting for appended lines (like tail -f) until SIGINT/SIGTERM");
+
+  const char* kAdapters =
+      "Table adapters (frames from a serial line or UDP; README: Table adapters)";
+  auto* serial = f->add_option("--serial", a.serial,
+                               "read frames from this serial device (raw mode; reopened with "
+                               "backoff when it disappears); runs until SIGINT/SIGTERM")
+                     ->group(kAdapters);
+  f->add_option("--baud", a.baud, "serial speed, a standard rate (50 ... 4000000)")
+      ->capture_default_str()
+      ->needs(serial)
+      ->group(kAdapters);
+  f->add_option("--serial-format", a.serial_format,
+                "data bits, parity, stop bits: 8N1, 7E1, 8O2, ...")
+      ->capture_default_str()
+      ->needs(serial)
+      ->group(kAdapters);
+  f->add_flag("--serial-rtscts", a.rtscts, "RTS/CTS hardware flow control")
+      ->needs(serial)
+      ->group(kAdapters);
+  auto* udp = f->add_option("--udp", a.udp,
+                            "bind HOST:PORT ([v6]:PORT) and read frames from its datagrams (one "
+                            "or more lines each); runs until SIGINT/SIGTERM")
+                  ->excludes(serial)
+                  ->group(kAdapters);
+  auto* file = f->get_option("FILE");
+  file->excludes(serial)->excludes(udp);
+  follow->excludes(serial)->excludes(udp);
+  const auto frame_opt = [&](const char* name, std::string& into, const char* help) {
+    auto* o = f->add_option(name, into, help)->group(kAdapters);
+    a.frame_opts.push_back(o);
+  };
+  frame_opt("--frame-columns", a.frame.columns,
+            "field order, comma-separated: t, x, y (or theta_x, theta_y), _ to ignore a field "
+            "[t,x,y]");
+  frame_opt("--frame-delim", a.frame.delim, "field separator: ',' ';' tab space auto [auto]");
+  frame_opt("--frame-angle-unit", a.frame.angle_unit,
+            "unit of x and y, converted to degrees: deg rad arcsec [deg]");
+  frame_opt("--frame-time-unit", a.frame.time_unit, "unit of t (Unix time): s ms us [s]");
+  frame_opt("--frame-time-source", a.frame.time_source,
+            "frame: t from the frame; wall: stamp each frame with its receive time (tables "
+            "that send no time) [frame]");
+  frame_opt("--frame-checksum", a.frame.checksum,
+            "none, nmea (*HH XOR after '$'), xor8 (*HH XOR of all), crc16 (*HHHH "
+            "CCITT-FALSE), crc16-modbus (*HHHH); bad frames are dropped and counted [none]");
+  frame_opt("--frame-tag", a.frame.tag,
+            "take only frames whose first field is this (e.g. '$ANG'); others are skipped and "
+            "counted");
+  auto* max_bytes = f->add_option("--frame-max-bytes", a.frame.max_line_bytes,
+                                  "longest frame line, bytes (64 ... 65536)")
+                        ->capture_default_str()
+                        ->group(kAdapters);
+  a.frame_opts.push_back(max_bytes);
   return f;
 }
 
@@ -260,12 +323,62 @@ int RunFeedCommand(const FeedCmdArgs& a) {
     std::fprintf(stderr, "servodrift feed: %s\n", o.error().message.c_str());
     return kFeedExitUsage;
   }
-  auto source = FdLineSource::Open(a.file, a.follow);
-  if (!source) {
-    std::fprintf(stderr, "servodrift feed: %s\n", source.error().message.c_str());
-    return kFeedExitFailed;
+  const bool framed = !a.serial.empty() || !a.udp.empty() ||
+                      std::any_of(a.frame_opts.begin(), a.frame_opts.end(),
+                                  [](const CLI::Option* opt) { return opt->count() > 0; });
+  if (!framed) {
+    auto source = FdLineSource::Open(a.file, a.follow);
+    if (!source) {
+      std::fprintf(stderr, "servodrift feed: %s\n", source.error().message.c_str());
+      return kFeedExitFailed;
+    }
+    return RunFeedCli(std::move(o).value(), **source, a.feed.quiet);
   }
-  return RunFeedCli(std::move(o).value(), **source, a.feed.quiet);
+  const auto usage = [](const core::Error& e) {
+    std::fprintf(stderr, "servodrift feed: %s\n", e.message.c_str());
+    return kFeedExitUsage;
+  };
+  const auto failed = [](const core::Error& e) {
+    std::fprintf(stderr, "servodrift feed: %s\n", e.message.c_str());
+    return kFeedExitFailed;
+  };
+  auto format = ParseFrameFormat(a.frame);
+  if (!format) return usage(format.error());
+  if (a.follow) {
+    return usage(core::Error{core::ErrorCode::kUsage,
+                             "--follow does not apply to frames (--frame-* options)"});
+  }
+  std::unique_ptr<LineSource> source;
+  if (!a.serial.empty()) {
+    SerialOptions so;
+    so.device = a.serial;
+    so.baud = a.baud;
+    if (auto b = BaudConstant(a.baud); !b) return usage(b.error());
+    auto framing = ParseSerialFraming(a.serial_format);
+    if (!framing) return usage(framing.error());
+    so.framing = *framing;
+    so.rtscts = a.rtscts;
+    auto s = SerialLineSource::Open(std::move(so), std::move(format).value());
+    if (!s) return failed(s.error());
+    source = std::move(s).value();
+  } else if (!a.udp.empty()) {
+    auto address = ParseServerAddress(a.udp);
+    if (!address) {
+      return usage(core::Error{core::ErrorCode::kUsage,
+                               "--udp: " + address.error().message + " (e.g. 0.0.0.0:5000)"});
+    }
+    UdpOptions uo;
+    uo.host = address->first;
+    uo.port = address->second;
+    auto s = UdpLineSource::Open(uo, std::move(format).value());
+    if (!s) return failed(s.error());
+    source = std::move(s).value();
+  } else {
+    auto s = FileFrameSource::Open(a.file, std::move(format).value());
+    if (!s) return failed(s.error());
+    source = std::move(s).value();
+  }
+  return RunFeedCli(std::move(o).value(), *source, a.feed.quiet);
 }
 
 // --------------------------------------------------------- simulate ---

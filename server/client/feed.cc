@@ -778,6 +778,7 @@ void Feeder::Fill() {
       held_.reset();
     } else {
       core::Result<LineSource::Status> r = source_.TryNext(item);
+      for (const std::string& n : source_.TakeNotices()) observer_->OnNotice(n);
       if (!r) {
         Fail(r.error().code, r.error().message);
         stopping_ = true;
@@ -985,6 +986,7 @@ void Feeder::Progress(bool force) {
   next_progress_ = now + o_.progress_interval;
   s_.unsettled = static_cast<std::int64_t>(window_.size());
   s_.elapsed_s = Seconds(now - start_);
+  s_.source_stats = source_.stats();
   observer_->OnProgress(s_, rate);
 }
 
@@ -1105,6 +1107,7 @@ class StderrObserver final : public FeedObserver {
     std::snprintf(buf, sizeof buf, "  %.0f samples/s", rate);
     line += buf;
     if (s.last_acked_t) line += "  (last t " + UtcIso8601(*s.last_acked_t) + ")";
+    if (!s.source_stats.empty()) line += "  " + s.source_stats;
     std::fprintf(stderr, "\r%s\x1b[K", line.c_str());
     std::fflush(stderr);
     shown_ = true;
@@ -1199,6 +1202,7 @@ std::string FormatFeedSummary(const FeedSummary& s) {
     out += buf;
   }
   if (s.error) out += "; error " + std::string(s.error->name()) + ": " + s.error->message;
+  if (!s.source_stats.empty()) out += "; " + s.source_stats;
   return out;
 }
 

@@ -64,6 +64,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "core/result.h"
 #include "core/series.h"
@@ -106,6 +107,13 @@ class LineSource {
   virtual std::chrono::milliseconds retry_after() const { return std::chrono::milliseconds(200); }
   // The name in messages (`NAME:LINE: ...`): a path, "<stdin>", "simulated".
   virtual std::string name() const = 0;
+  // Events worth a line on stderr since the last call (e.g. a serial device
+  // lost and reopened); RunFeed passes them to FeedObserver::OnNotice after
+  // each TryNext. Default: none.
+  virtual std::vector<std::string> TakeNotices() { return {}; }
+  // The source's own counts for the progress line and the summary (e.g. a
+  // table adapter's frames and bad frames by reason), or empty. Default: empty.
+  virtual std::string stats() const { return {}; }
 };
 
 // CSV lines from a descriptor. The first non-blank line is the header
@@ -224,7 +232,8 @@ struct FeedSummary {
   std::optional<double> last_acked_t;  // the newest t of the last ack
   std::int64_t run = 0;                // run id from the last accepted hello
   double elapsed_s = 0;
-  bool stopped = false;  // ended by `stop`
+  bool stopped = false;      // ended by `stop`
+  std::string source_stats;  // LineSource::stats() at the last progress call
   // Set when the feed failed: "hello_refused" (the server's reason),
   // "unreachable" (connect_timeout passed; the last failure), "io" (source),
   // "tls" (CA file unusable, certificate not verified, TLS protocol failure).
@@ -269,11 +278,12 @@ core::Result<std::pair<std::string, std::uint16_t>> ParseServerAddress(std::stri
 
 // The observer of the command line: on a terminal (isatty(stderr)) one
 // updating progress line `sent N  acked M  rejected R  X samples/s  (last t
-// …)`; rejects as `NAME:LINE: server rejected: ERROR` (or `NAME:LINE: bad
+// …)` and the source's stats; rejects as `NAME:LINE: server rejected: ERROR` (or `NAME:LINE: bad
 // line: ERROR`) and notices on stderr. quiet: only rejects and notices.
 std::unique_ptr<FeedObserver> MakeStderrObserver(bool quiet);
 
-// The one-line final summary printed to stderr (without newline). When the
+// The one-line final summary printed to stderr (without newline), ending
+// with "; " and the source's stats when it has any. When the
 // server listed its holes and lines were skipped or filled: "skipped N held
 // by the server, M sent to fill its holes"; otherwise, with lines skipped,
 // "skipped N (t <= server's last_t)".
