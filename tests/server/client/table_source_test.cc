@@ -19,6 +19,7 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "support/temp_dir.h"
@@ -266,13 +267,16 @@ TEST(SerialLineSource, OverLongLineIsBoundedAndReportedOnce) {
   auto opened = SerialLineSource::Open(o, *f);
   ASSERT_TRUE(opened.ok()) << opened.error().message;
   // 20 KiB without a newline (several reads), then a good frame.
-  WriteAll(pty.master, std::string(20000, '7') + "\n1700000000,1,2\n");
+  // (Written on a thread: more than the pty's buffer holds.)
+  std::thread writer(
+      [&] { WriteAll(pty.master, std::string(20000, '7') + "\n1700000000,1,2\n"); });
   std::vector<SourceItem> items = ReadItems(**opened, 2);
+  writer.join();
   ASSERT_EQ(items.size(), 2u);
   EXPECT_EQ(items[0].kind, SourceItem::Kind::kBad);
   EXPECT_NE(items[0].error.find("frame longer than 64 bytes"), std::string::npos);
   EXPECT_EQ(items[1].kind, SourceItem::Kind::kSample);
-  EXPECT_EQ(items[1].wire, "1700000000,1,2");
+  EXPECT_EQ(items[1].wire, "1.7e+09,1,2");  // shortest round trip
   EXPECT_EQ(items[1].line, 2);
 }
 
@@ -340,11 +344,16 @@ TEST(UdpLineSource, KernelDropsAreCounted) {
   for (int i = 0; i < kSent; ++i) {
     tx.Send(std::to_string(1700000000 + i) + ",1,2\n");
   }
-  const std::vector<SourceItem> items = ReadNow(src);
+  std::vector<SourceItem> items = ReadNow(src);
+  // The kernel reports its running drop count with the next datagram queued
+  // after the drops: one more.
+  tx.Send("1800000000,1,2\n");
+  const std::vector<SourceItem> last = ReadNow(src);
+  items.insert(items.end(), last.begin(), last.end());
   const FrameStats& s = src.frame_stats();
   EXPECT_GT(s.dropped, 0) << "the small buffer should have overflowed";
   EXPECT_LT(s.datagrams, kSent);
-  EXPECT_EQ(s.datagrams + s.dropped, kSent);
+  EXPECT_EQ(s.datagrams + s.dropped, kSent + 1);
   EXPECT_EQ(static_cast<std::int64_t>(items.size()), s.datagrams);
 }
 

@@ -14,8 +14,9 @@
 //    so the kernel's tty buffer fills and then overflows (or, with RTS/CTS
 //    flow control, the table is paused) — backpressure; UDP datagrams queue
 //    in the socket's receive buffer (SO_RCVBUF, asked for 4 MiB) and past
-//    that the kernel drops them, which is counted (SO_RXQ_OVFL) and reported
-//    as "dropped".
+//    that the kernel drops them, which is counted (SO_RXQ_OVFL: the kernel
+//    reports its running count with the next datagram it queues after the
+//    drops) and reported as "dropped".
 //
 // Threads: like every LineSource, called on the feed's thread only.
 #pragma once
