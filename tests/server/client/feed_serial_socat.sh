@@ -92,7 +92,7 @@ sleep 0.3 # the feed opens the device
 {
   frames 0 100
   printf '$ANG,1,2,3*00\r\n' # bad checksum
-  printf '$STS,OK*00\r\n'    # another sentence (not checked)
+  printf '$STS,OK*7C\r\n'    # another sentence (valid checksum, other tag)
 } >&3
 
 samples() { # samples N: the run holds N samples

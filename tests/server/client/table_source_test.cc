@@ -268,8 +268,7 @@ TEST(SerialLineSource, OverLongLineIsBoundedAndReportedOnce) {
   ASSERT_TRUE(opened.ok()) << opened.error().message;
   // 20 KiB without a newline (several reads), then a good frame.
   // (Written on a thread: more than the pty's buffer holds.)
-  std::thread writer(
-      [&] { WriteAll(pty.master, std::string(20000, '7') + "\n1700000000,1,2\n"); });
+  std::thread writer([&] { WriteAll(pty.master, std::string(20000, '7') + "\n1700000000,1,2\n"); });
   std::vector<SourceItem> items = ReadItems(**opened, 2);
   writer.join();
   ASSERT_EQ(items.size(), 2u);

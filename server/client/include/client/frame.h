@@ -33,7 +33,8 @@
 //      kCrc16Modbus `*HHHH`: CRC-16/MODBUS of BODY (poly 0xA001 reflected,
 //              init 0xFFFF; "123456789" → 4B37).
 //    A frame whose checksum is missing or wrong is refused (kChecksum):
-//    never sent.
+//    never sent. The checksum is checked before the tag, so a corrupted
+//    frame of any sentence is kChecksum.
 //  - Over-long lines are the reader's to bound (max_line_bytes); ParseFrame
 //    refuses a line longer than that too (kTooLong).
 #pragma once
