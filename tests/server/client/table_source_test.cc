@@ -234,6 +234,9 @@ TEST(SerialLineSource, PartialReadsCrLfBadFramesAndReopen) {
   // device appears under the same name later.
   WriteAll(pty.master, "$ANG,17000");
   EXPECT_TRUE(ReadNow(src).empty());  // takes the partial bytes
+  // The name goes first (as udev removes it), so that a pty another test
+  // opens meanwhile under the same number is never opened here.
+  std::filesystem::remove(link);
   ::close(pty.master);
   pty.master = -1;
   std::vector<std::string> notices;
@@ -245,7 +248,6 @@ TEST(SerialLineSource, PartialReadsCrLfBadFramesAndReopen) {
 
   Pty again;
   ASSERT_TRUE(again.Open());
-  std::filesystem::remove(link);
   std::filesystem::create_symlink(again.path, link);
   Pump(src, items, notices, [&] { return Contains(notices, "reopened"); });
   ASSERT_TRUE(Contains(notices, "reopened"));
