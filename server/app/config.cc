@@ -159,6 +159,27 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
       return "startup_check_timeout_s: expected seconds in (0, 86400], got '" + v + "'";
     }
     c.startup_check_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
+  } else if (key == "default_latitude_deg") {
+    if (v.empty()) {
+      c.default_latitude_deg.reset();
+    } else {
+      auto d = ParseNumber<double>(value);
+      if (!d || !(*d >= -90 && *d <= 90)) {
+        return "default_latitude_deg: expected degrees in [-90, 90], got '" + v + "'";
+      }
+      c.default_latitude_deg = *d;
+    }
+  } else if (key == "timezone") {
+    if (auto why = TimeZoneProblem(v)) return "timezone: " + *why;
+    c.timezone = v;
+  } else if (key == "auto_create_gyros") {
+    if (v == "true" || v == "1" || v == "yes") {
+      c.auto_create_gyros = true;
+    } else if (v == "false" || v == "0" || v == "no" || v.empty()) {
+      c.auto_create_gyros = false;
+    } else {
+      return "auto_create_gyros: expected true or false, got '" + v + "'";
+    }
   } else {
     return "unknown key '" + std::string(key) + "'";
   }
@@ -234,6 +255,72 @@ EnvLookup ProcessEnv() {
   };
 }
 
+namespace {
+constexpr EnvSetting kEnv[] = {
+    {"SERVODRIFT_HTTP_LISTEN", "http_listen", "HTTP address HOST:PORT (default 127.0.0.1:8080)"},
+    {"SERVODRIFT_INGEST_LISTEN", "ingest_listen",
+     "TCP ingest address HOST:PORT (default 127.0.0.1:7411)"},
+    {"SERVODRIFT_DB", "db", "SQLite database path (default ./var/servodrift.db)"},
+    {"SERVODRIFT_ADMIN_TOKEN", "admin_token",
+     "bearer token of the admin routes (unset: generated and printed at start)"},
+    {"SERVODRIFT_READ_TOKEN", "read_token", "bearer token of the read routes (unset: reads open)"},
+    {"SERVODRIFT_WORKERS", "workers", "worker threads, HTTP I/O and fits (default 2)"},
+    {"SERVODRIFT_LOG_FORMAT", "log_format", "text | json (default text)"},
+    {"SERVODRIFT_REPORT_TIME", "report_time", "HH:MM local time of the nightly report (02:00)"},
+    {"SERVODRIFT_REPORTS_DIR", "reports_dir",
+     "directory the nightly reports are also written to (unset: database only)"},
+    {"SERVODRIFT_WEB_ROOT", "web_root", "directory of the dashboard's files, served at /"},
+    {"SERVODRIFT_TLS_CERT", "tls_cert", "PEM certificate chain (with SERVODRIFT_TLS_KEY: TLS)"},
+    {"SERVODRIFT_TLS_KEY", "tls_key", "PEM private key (with SERVODRIFT_TLS_CERT)"},
+    {"SERVODRIFT_STARTUP_CHECK", "startup_check",
+     "database check before serving: quick | full | off (default quick)"},
+    {"SERVODRIFT_ALLOW_WEAK_TOKENS", "allow_weak_tokens",
+     "true: accept admin/read tokens under 128 bits"},
+    {"SERVODRIFT_DEFAULT_LATITUDE_DEG", "default_latitude_deg",
+     "latitude of a table created without latitude_deg (unset: required)"},
+    {"SERVODRIFT_TIMEZONE", "timezone",
+     "IANA zone the dashboard and report HTML show times in (default UTC)"},
+    {"SERVODRIFT_AUTO_CREATE_GYROS", "auto_create_gyros",
+     "true: a table hello for an unknown gyro serial opens a run without new_gyro=1"},
+};
+}  // namespace
+
+std::span<const EnvSetting> ServeEnvironment() { return kEnv; }
+
+std::string ServeEnvironmentHelp() {
+  std::string out = "Environment (config file < environment < flags):\n";
+  for (const EnvSetting& e : kEnv) {
+    std::string line = std::string("  ") + e.var;
+    if (line.size() < 34) line.resize(34, ' ');
+    out += line + " " + e.meaning + " [config key " + e.key + "]\n";
+  }
+  out +=
+      "The config file (--config) takes the same keys, one `key = value` a line, and more "
+      "(limits, timeouts); see README.md, \"Configuration\".";
+  return out;
+}
+
+std::optional<std::string> TimeZoneProblem(std::string_view name) {
+  if (name.empty()) return std::string("expected an IANA zone name such as UTC or Europe/Paris");
+  if (name == "UTC") return std::nullopt;
+  // A zone name is letters, digits and "/_+-"; no "..", no leading '/'.
+  for (const char ch : name) {
+    const bool ok = (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') ||
+                    (ch >= '0' && ch <= '9') || ch == '/' || ch == '_' || ch == '+' || ch == '-';
+    if (!ok) return "'" + std::string(name) + "' is not an IANA zone name";
+  }
+  if (name.front() == '/' || name.find("..") != std::string_view::npos) {
+    return "'" + std::string(name) + "' is not an IANA zone name";
+  }
+  std::ifstream f("/usr/share/zoneinfo/" + std::string(name), std::ios::binary);
+  char magic[4] = {};
+  if (!f || !f.read(magic, 4) || std::string_view(magic, 4) != "TZif") {
+    return "unknown zone '" + std::string(name) +
+           "' (not in /usr/share/zoneinfo; e.g. UTC, Europe/Paris, America/New_York)";
+  }
+  return std::nullopt;
+}
+
 core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::string& name,
                                           ServeConfig into) {
   return ParseText(text, name, std::move(into), nullptr);
@@ -276,23 +363,7 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
     if (!parsed) return parsed.error();
     c = std::move(parsed).value();
   }
-  static constexpr std::pair<const char*, const char*> kEnv[] = {
-      {"SERVODRIFT_HTTP_LISTEN", "http_listen"},
-      {"SERVODRIFT_INGEST_LISTEN", "ingest_listen"},
-      {"SERVODRIFT_DB", "db"},
-      {"SERVODRIFT_ADMIN_TOKEN", "admin_token"},
-      {"SERVODRIFT_READ_TOKEN", "read_token"},
-      {"SERVODRIFT_WORKERS", "workers"},
-      {"SERVODRIFT_LOG_FORMAT", "log_format"},
-      {"SERVODRIFT_REPORT_TIME", "report_time"},
-      {"SERVODRIFT_REPORTS_DIR", "reports_dir"},
-      {"SERVODRIFT_WEB_ROOT", "web_root"},
-      {"SERVODRIFT_TLS_CERT", "tls_cert"},
-      {"SERVODRIFT_TLS_KEY", "tls_key"},
-      {"SERVODRIFT_STARTUP_CHECK", "startup_check"},
-      {"SERVODRIFT_ALLOW_WEAK_TOKENS", "allow_weak_tokens"},
-  };
-  for (const auto& [var, key] : kEnv) {
+  for (const auto& [var, key, meaning] : ServeEnvironment()) {
     if (auto v = env(var)) {
       if (auto err = Apply(c, key, *v)) {
         return core::Error{core::ErrorCode::kConfigValue, std::string(var) + ": " + *err};

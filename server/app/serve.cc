@@ -268,6 +268,8 @@ int RunServe(const ConfigOverrides& flags) {
   api_options.read_token = config.read_token;
   api_options.fit_threads = config.worker_threads;
   api_options.scheduler = &scheduler;
+  api_options.default_latitude_deg = config.default_latitude_deg;
+  api_options.timezone = config.timezone;
   Api api(api_options, &writer, &metrics);
 
   // The nightly acceptance report at report_time, local.
@@ -298,6 +300,7 @@ int RunServe(const ConfigOverrides& flags) {
   ingest_options.listen = *ingest_addr;
   ingest_options.limits = config.limits;
   ingest_options.idle_timeout = config.ingest_idle_timeout;
+  ingest_options.auto_create_gyros = config.auto_create_gyros;
   ingest_options.io_threads = config.worker_threads;
   ingest_options.on_committed = [&scheduler](std::int64_t run) { scheduler.Poke(run); };
   ingest_options.tls = tls;
@@ -365,7 +368,7 @@ ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
       "Run the live service: TCP/HTTP ingest into SQLite and the JSON HTTP API.\n"
       "Settings: config file < SERVODRIFT_* environment < flags.");
   cmd_->add_option("--config", args_->config_file,
-                   "Config file (key = value lines; see app/config.h)");
+                   "Config file (key = value lines; keys in README.md, \"Configuration\")");
   cmd_->add_option("--http-listen", args_->http_listen,
                    "HTTP address HOST:PORT (default 127.0.0.1:8080; port 0: any free port)");
   cmd_->add_option("--ingest-listen", args_->ingest_listen,
@@ -380,6 +383,7 @@ ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
       ->check(CLI::IsMember({"text", "json"}));
   cmd_->add_flag("--allow-weak-tokens", args_->allow_weak_tokens,
                  "Accept admin/read tokens under 128 bits (default: refused at start)");
+  cmd_->footer(ServeEnvironmentHelp());
 }
 
 bool ServeCommand::parsed() const { return cmd_->parsed(); }

@@ -55,14 +55,20 @@
 //                                Relative paths are taken from the working
 //                                directory; an empty value unsets. The files
 //                                are read by `serve` at start-up.
+//   default_latitude_deg         latitude (degrees, -90..90) of a table
+//                                created without latitude_deg (unset: the
+//                                field is required)
+//   timezone                     IANA zone name times are shown in by the
+//                                dashboard and report HTML (default UTC)
+//   auto_create_gyros            true: a table hello naming an unknown gyro
+//                                serial opens a run without new_gyro=1
+//                                (default false: refused, close serials
+//                                listed)
 // An unknown key, a malformed line or a bad value is an error that names the
 // file and the line ("FILE:LINE: ...").
 //
-// Environment: SERVODRIFT_HTTP_LISTEN, SERVODRIFT_INGEST_LISTEN,
-// SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
-// SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
-// SERVODRIFT_REPORTS_DIR, SERVODRIFT_WEB_ROOT, SERVODRIFT_TLS_CERT,
-// SERVODRIFT_TLS_KEY, SERVODRIFT_STARTUP_CHECK, SERVODRIFT_ALLOW_WEAK_TOKENS.
+// Environment: the variables of ServeEnvironment() (one list, used by
+// LoadConfig and by `serve --help`).
 // Flag: --allow-weak-tokens.
 #pragma once
 
@@ -71,6 +77,7 @@
 #include <cstdint>
 #include <functional>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -89,6 +96,10 @@ struct TimeOfDay {
 // "HH:MM" (one or two digit hour 0..23, two digit minute 00..59); nullopt
 // for anything else.
 std::optional<TimeOfDay> ParseTimeOfDay(std::string_view text);
+
+// Why `name` is not a usable time zone (nullopt: it is): "UTC", or an IANA
+// name with a TZif file under /usr/share/zoneinfo.
+std::optional<std::string> TimeZoneProblem(std::string_view name);
 
 struct ServeConfig {
   std::string http_listen = "127.0.0.1:8080";
@@ -116,7 +127,29 @@ struct ServeConfig {
   std::chrono::milliseconds auth_failure_window{60'000};  // to regain auth_failure_limit
   bool allow_weak_tokens = false;
   std::vector<std::string> trusted_proxies;  // IP addresses, as text
+  // The latitude of a table created without latitude_deg (the lab's site);
+  // unset: POST /api/v1/tables requires latitude_deg.
+  std::optional<double> default_latitude_deg;
+  // IANA time-zone name the dashboard and report HTML show times in
+  // ("UTC", "Europe/Paris"); checked at load against the system's zoneinfo.
+  std::string timezone = "UTC";
+  // A table hello naming a gyro serial the store has never seen opens a run
+  // only with new_gyro=1, or always when this is true.
+  bool auto_create_gyros = false;
 };
+
+// One SERVODRIFT_* environment variable: its name, the config-file key it
+// sets and what it means. LoadConfig reads exactly these; `serve --help`
+// lists them.
+struct EnvSetting {
+  const char* var;
+  const char* key;
+  const char* meaning;
+};
+std::span<const EnvSetting> ServeEnvironment();
+
+// The `serve --help` footer: every ServeEnvironment() variable and meaning.
+std::string ServeEnvironmentHelp();
 
 // Values given on the command line; unset fields leave lower sources alone.
 struct ConfigOverrides {
