@@ -23,14 +23,27 @@ void Api::Impl::CreateTable(Request& req, const PathParams&, Reply reply) {
   auto body = ParseJsonObject(req.body);
   if (!body) return reply(Response::FromError(body.error()));
   const json& b = *body;
+  if (auto e = RefuseUnknownFields(b, {"name", "latitude_deg", "angle_unit"})) {
+    return reply(Response::FromError(*e));
+  }
   if (!b.contains("name") || !b["name"].is_string()) {
     return reply(BadRequest(core::ErrorCode::kInvalidArgument, "name: expected a string"));
   }
-  if (!b.contains("latitude_deg") || !b["latitude_deg"].is_number()) {
-    return reply(BadRequest(core::ErrorCode::kInvalidArgument, "latitude_deg: expected a number"));
+  double lat = 0;
+  if (b.contains("latitude_deg")) {
+    if (!b["latitude_deg"].is_number()) {
+      return reply(
+          BadRequest(core::ErrorCode::kInvalidArgument, "latitude_deg: expected a number"));
+    }
+    lat = b["latitude_deg"].get<double>();
+  } else if (options.default_latitude_deg) {
+    lat = *options.default_latitude_deg;
+  } else {
+    return reply(BadRequest(core::ErrorCode::kInvalidArgument,
+                            "latitude_deg: required (the table's latitude in degrees, -90..90); "
+                            "no default_latitude_deg is configured for this service"));
   }
   std::string name = b["name"].get<std::string>();
-  const double lat = b["latitude_deg"].get<double>();
   AngleUnit unit = AngleUnit::kDeg;
   if (b.contains("angle_unit")) {
     auto parsed = ParseAngleUnitField(b["angle_unit"]);

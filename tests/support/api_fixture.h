@@ -21,11 +21,13 @@ inline constexpr char kAdminToken[] =
 
 class ApiFixture : public ::testing::Test {
  protected:
-  void SetUp() override {
+  void SetUp() override { SetUpWith(server::ApiOptions{}); }
+
+  // SetUp with options of the test's own (the admin token is set here).
+  void SetUpWith(server::ApiOptions o) {
     auto store = server::Store::Open(":memory:");
     ASSERT_TRUE(store.ok()) << store.error().message;
     writer_ = std::make_unique<server::IngestWriter>(std::move(store).value(), &metrics_);
-    server::ApiOptions o;
     o.admin_token = kAdminToken;
     api_ = std::make_unique<server::Api>(o, writer_.get(), &metrics_);
   }

@@ -12,6 +12,7 @@
 
 #include <cstddef>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "net/router.h"
@@ -44,6 +45,11 @@ struct ApiOptions {
   // Failed bearer tokens per client address (net/auth_limiter.h), optional;
   // handed to the router (RouterOptions::auth_limiter).
   std::shared_ptr<AuthFailureLimiter> auth_limiter;
+  // Latitude of a table created without latitude_deg (unset: required).
+  std::optional<double> default_latitude_deg;
+  // IANA zone name the dashboard and report HTML show times in (GET
+  // /api/v1/config).
+  std::string timezone = "UTC";
 };
 
 class Api {
