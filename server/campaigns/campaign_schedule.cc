@@ -51,7 +51,8 @@ core::Result<TestPlan> ParseRunPlan(const json& p) {
     const std::string& k = it.key();
     if (k != "warmup_h" && k != "warmup_max_h" && k != "fit_h" && k != "eval_h" &&
         k != "min_coverage" && k != "rolling") {
-      return bad("plan: unknown key '" + k + "'");
+      return bad("plan: unknown key '" + k +
+                 "'; valid: warmup_h, warmup_max_h, fit_h, eval_h, min_coverage, rolling");
     }
   }
   if (auto it = p.find("warmup_h"); it != p.end() && it->is_string()) {

@@ -39,7 +39,11 @@ core::Result<core::Limits> ParseLimits(const json& j) {
     } else if (k == "b0_abs_deg_per_h") {
       l.b0_abs_deg_per_h = v;
     } else {
-      return core::Error{core::ErrorCode::kInvalidArgument, "unknown limit '" + k + "'"};
+      return core::Error{core::ErrorCode::kInvalidArgument,
+                         "unknown limit '" + k +
+                             "'; valid: residual_std_inner_arcsec, residual_std_outer_arcsec, "
+                             "trend_inner_abs_deg_per_h, trend_outer_abs_deg_per_h, "
+                             "a0_abs_deg_per_h, b0_abs_deg_per_h"};
     }
   }
   return l;

@@ -41,7 +41,9 @@ TEST(StoredWindowFit, StoredLimitsParseOrFailNamingTheRunTheSourceAndTheText) {
   ASSERT_FALSE(bad.ok());
   EXPECT_EQ(bad.error().message,
             "run 8: the acceptance profile of its gyro model 'FOG-X' is unusable (unknown limit "
-            "'a0'): '{\"a0\": 1}'");
+            "'a0'; valid: residual_std_inner_arcsec, residual_std_outer_arcsec, "
+            "trend_inner_abs_deg_per_h, trend_outer_abs_deg_per_h, a0_abs_deg_per_h, "
+            "b0_abs_deg_per_h): '{\"a0\": 1}'");
   bad = ParseStoredLimits(RunWithId(9), EffectiveLimits{"[1]", "run"});
   EXPECT_EQ(bad.error().code, servodrift::core::ErrorCode::kCorruptLimits);
 

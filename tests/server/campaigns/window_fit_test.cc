@@ -145,7 +145,10 @@ TEST(WindowFit, LimitsRefuseAnUnknownKeyANonNumberAndANonObjectByName) {
   auto bad = ParseLimits(json{{"residual_std_inner_arcsec", 4}, {"a0", 1}});
   ASSERT_FALSE(bad.ok());
   EXPECT_EQ(bad.error().code, core::ErrorCode::kInvalidArgument);
-  EXPECT_EQ(bad.error().message, "unknown limit 'a0'");
+  EXPECT_EQ(bad.error().message,
+            "unknown limit 'a0'; valid: residual_std_inner_arcsec, residual_std_outer_arcsec, "
+            "trend_inner_abs_deg_per_h, trend_outer_abs_deg_per_h, a0_abs_deg_per_h, "
+            "b0_abs_deg_per_h");
 
   bad = ParseLimits(json{{"b0_abs_deg_per_h", "0.1"}});
   ASSERT_FALSE(bad.ok());
