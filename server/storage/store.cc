@@ -624,15 +624,32 @@ core::Result<RunPage> StoreReader::ListRuns(const RunFilter& filter) {
   const int limit = std::clamp(filter.limit, 1, 1000);
   static const std::string kListRunsSql =
       std::string(kRunColumns) +
-      "WHERE (?1 IS NULL OR g.serial = ?1) AND (?2 IS NULL OR t.name = ?2) "
+      "WHERE (?1 IS NULL OR g.serial = ?1 COLLATE NOCASE) "
+      "AND (?2 IS NULL OR t.name = ?2 COLLATE NOCASE) "
       "AND (?3 IS NULL OR r.status = ?3) AND (?4 IS NULL OR r.id < ?4) "
+      "AND (?6 IS NULL OR (SELECT json_extract(f.result_json, '$.verdict.result') FROM fits f "
+      "WHERE f.run_id = r.id ORDER BY f.id DESC LIMIT 1) = ?6 COLLATE NOCASE) "
+      "AND (?7 IS NULL OR g.serial LIKE ?7 ESCAPE '\\' OR g.model LIKE ?7 ESCAPE '\\' "
+      "OR t.name LIKE ?7 ESCAPE '\\') "
+      "AND (?8 IS NULL OR r.created_at >= ?8) AND (?9 IS NULL OR r.created_at < ?9) "
       "ORDER BY r.id DESC LIMIT ?5";
   SD_TRY_STMT(st, *db_, kListRunsSql);
   st->Bind(1, filter.gyro_serial).Bind(2, filter.table_name);
   if (filter.status) {
     st->Bind(3, RunStatusName(*filter.status));
   }
-  st->Bind(4, filter.cursor).Bind(5, limit + 1);
+  st->Bind(4, filter.cursor).Bind(5, limit + 1).Bind(6, filter.verdict);
+  if (filter.search) {
+    // LIKE pattern: the text's own %, _ and \ escaped, so it matches literally.
+    std::string pattern = "%";
+    for (const char ch : *filter.search) {
+      if (ch == '%' || ch == '_' || ch == '\\') pattern += '\\';
+      pattern += ch;
+    }
+    pattern += '%';
+    st->Bind(7, pattern);
+  }
+  st->Bind(8, filter.created_since).Bind(9, filter.created_until);
   RunPage page;
   for (;;) {
     auto row = st->Step();
@@ -693,6 +710,53 @@ core::Result<bool> StoreReader::CheckTableToken(std::string_view table_name,
   SD_TRY_STMT(st, *db_, "SELECT token_hash FROM servo_tables WHERE name = ?1");
   st->Bind(1, table_name);
   return CheckHash(*st, token);
+}
+
+core::Result<std::vector<std::string>> StoreReader::ListGyroSerials(std::size_t max) {
+  SD_TRY_STMT(st, *db_, "SELECT serial FROM gyros ORDER BY serial LIMIT ?1");
+  st->Bind(1, static_cast<std::int64_t>(std::min<std::size_t>(max, 1u << 30)));
+  std::vector<std::string> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.emplace_back(st->ColumnText(0));
+  }
+  return out;
+}
+
+core::Result<std::pair<std::string, RunStatus>> StoreReader::GetRunTable(std::int64_t run_id) {
+  SD_TRY_STMT(st, *db_,
+              "SELECT t.name, r.status FROM runs r JOIN servo_tables t ON t.id = r.table_id "
+              "WHERE r.id = ?1");
+  st->Bind(1, run_id);
+  auto row = st->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return NotFound("no run " + std::to_string(run_id));
+  return std::pair<std::string, RunStatus>(
+      std::string(st->ColumnText(0)),
+      ParseRunStatus(st->ColumnText(1)).value_or(RunStatus::kActive));
+}
+
+core::Result<std::optional<IdempotentResponse>> StoreReader::GetIdempotentResponse(
+    std::string_view route, std::string_view key, double not_before) {
+  SD_TRY_STMT(st, *db_,
+              "SELECT body_sha256, status, content_type, response, created_at "
+              "FROM idempotency_keys WHERE route = ?1 AND key = ?2 AND created_at >= ?3");
+  st->Bind(1, route).Bind(2, key).Bind(3, not_before);
+  auto row = st->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return std::optional<IdempotentResponse>();
+  IdempotentResponse r;
+  r.route = route;
+  r.key = key;
+  const auto blob = st->ColumnBlob(0);
+  r.body_sha256.assign(reinterpret_cast<const char*>(blob.data()), blob.size());
+  r.status = static_cast<int>(st->ColumnInt64(1));
+  r.content_type = st->ColumnText(2);
+  r.response = st->ColumnText(3);
+  r.created_at = st->ColumnDouble(4);
+  return std::optional<IdempotentResponse>(std::move(r));
 }
 
 core::Result<bool> StoreReader::RunExists(std::int64_t run_id) {
@@ -1863,6 +1927,26 @@ core::Result<std::int64_t> Store::RequeueRunningJobs() {
   return db_.Changes();
 }
 
+Status Store::SaveIdempotentResponse(const IdempotentResponse& r, double expired_before) {
+  {
+    SD_TRY_STMT(del, db_, "DELETE FROM idempotency_keys WHERE created_at < ?1");
+    del->Bind(1, expired_before);
+    SD_TRY(del->Run());
+  }
+  SD_TRY_STMT(st, db_,
+              "INSERT OR IGNORE INTO idempotency_keys(route, key, body_sha256, status, "
+              "content_type, response, created_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
+  st->Bind(1, r.route)
+      .Bind(2, r.key)
+      .BindBlob(3, std::as_bytes(std::span<const char>(r.body_sha256)))
+      .Bind(4, r.status)
+      .Bind(5, r.content_type)
+      .Bind(6, r.response)
+      .Bind(7, r.created_at);
+  SD_TRY(st->Run());
+  return OkStatus();
+}
+
 core::Result<std::int64_t> Store::SaveReport(double since, double until, std::string_view json,
                                              std::string_view html) {
   SD_TRY_STMT(st, db_,
@@ -1888,7 +1972,7 @@ core::Result<std::int64_t> Store::SaveReport(const ReportSpec& report) {
       .Bind(2, report.until)
       .Bind(3, report.json)
       .Bind(4, report.html)
-      .Bind(5, NowUnixSeconds())
+      .Bind(5, report.created_at.value_or(NowUnixSeconds()))
       .Bind(6, report.kind)
       .Bind(7, report.run_id);
   auto s = st->Run();

@@ -29,6 +29,7 @@
 #include <string>
 #include <string_view>
 #include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "core/result.h"
@@ -296,10 +297,19 @@ struct RunInfo {
 // Under warmup_h "auto" the warm-up is the latest fit-window start (warmup_max_h).
 std::string_view RunStage(const RunInfo& run);
 
+// Text filters compare without regard to ASCII case (SQLite NOCASE).
 struct RunFilter {
   std::optional<std::string> gyro_serial;
   std::optional<std::string> table_name;
   std::optional<RunStatus> status;
+  // The latest fit's verdict ("pass", "fail", ...); runs without a fit never
+  // match.
+  std::optional<std::string> verdict;
+  // A substring of the gyro serial, the gyro model or the table name (the
+  // text is matched literally: % and _ are not wildcards).
+  std::optional<std::string> search;
+  // Runs created in [created_since, created_until) (Unix seconds).
+  std::optional<double> created_since, created_until;
   int limit = 100;                     // clamped to [1, 1000]
   std::optional<std::int64_t> cursor;  // from a previous page's next_cursor
 };
@@ -365,8 +375,21 @@ struct ReportRecord {
   std::optional<std::int64_t> run_id;  // set for kind "run"
 };
 
+// The first answer to a POST carrying an Idempotency-Key (schema 0008).
+struct IdempotentResponse {
+  std::string route;        // "POST /api/v1/runs"
+  std::string key;          // the header's value
+  std::string body_sha256;  // 32 raw bytes: SHA-256 of the request body
+  int status = 0;
+  std::string content_type;
+  std::string response;  // the body sent
+  double created_at = 0;
+};
+
 struct ReportSpec {
   double since = 0, until = 0;
+  // The row's created_at (Unix s); unset: the time of the save.
+  std::optional<double> created_at;
   std::string json, html;
   std::string kind = "on_demand";  // "nightly", "on_demand" or "run"
   std::optional<std::int64_t> run_id;
@@ -433,6 +456,8 @@ class StoreReader {
   core::Result<std::vector<TableInfo>> ListTables();        // by name
   core::Result<TableInfo> GetTable(std::string_view name);  // "not_found"
   core::Result<GyroInfo> GetGyro(std::string_view serial);  // "not_found"
+  // Every gyro serial, sorted (at most `max`).
+  core::Result<std::vector<std::string>> ListGyroSerials(std::size_t max = 100000);
 
   // --- runs
   // "not_found" if no such run.
@@ -447,6 +472,13 @@ class StoreReader {
   // token and for an unknown run/table (same work either way).
   core::Result<bool> CheckRunToken(std::int64_t run_id, std::string_view token);
   core::Result<bool> CheckTableToken(std::string_view table_name, std::string_view token);
+  // The stored answer for (route, key) saved at or after `not_before`
+  // (Unix s), or nullopt.
+  core::Result<std::optional<IdempotentResponse>> GetIdempotentResponse(std::string_view route,
+                                                                        std::string_view key,
+                                                                        double not_before);
+  // The name of the run's table and the run's status ("not_found").
+  core::Result<std::pair<std::string, RunStatus>> GetRunTable(std::int64_t run_id);
 
   // --- samples
   // Newest stored t of the run (nullopt when none). Error "not_found" for an
@@ -617,6 +649,10 @@ class Store {
   // returns it; the old token no longer matches from the commit on. Error
   // "not_found" for an unknown table.
   core::Result<std::string> RotateTableToken(std::string_view name);
+  // Keeps the first answer for (r.route, r.key) — an existing row for them
+  // is replaced only when older than `expired_before` — and deletes every
+  // row older than `expired_before` (Unix s).
+  Status SaveIdempotentResponse(const IdempotentResponse& r, double expired_before);
   // Returns the gyro with `serial`, creating it if unknown. A non-empty
   // `model` is recorded when the gyro has none yet.
   core::Result<GyroInfo> GetOrCreateGyro(std::string_view serial, std::string_view model = {});
