@@ -188,6 +188,8 @@ int HttpStatusForError(core::ErrorCode code) {
     case kBadPlan:
     case kCorruptLimits:  // a run's stored limits do not parse
     case kTooFewCampaigns:
+    case kEmptyPeriod:          // a report of a period without any evaluation
+    case kIdempotencyConflict:  // an Idempotency-Key reused with another body
       return 422;
     case kNotImplemented:
       return 501;

@@ -125,6 +125,8 @@ namespace servodrift::core {
   X(kUnsupportedMediaType, "unsupported_media_type")                          \
   X(kNotReady, "not_ready")                                                   \
   X(kBusy, "busy")                                                            \
+  X(kEmptyPeriod, "empty_period")                                             \
+  X(kIdempotencyConflict, "idempotency_conflict")                             \
   /* client (feed) */                                                         \
   X(kBadServer, "bad_server")                                                 \
   X(kUnreachable, "unreachable")                                              \
