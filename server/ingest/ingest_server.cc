@@ -247,8 +247,9 @@ class Connection : public Listener::Connection, public std::enable_shared_from_t
 
   void SubmitHello(Hello hello) {
     auto check = std::make_shared<HelloCheck>();
-    IngestWriter::Apply apply = [h = std::move(hello), check](Store& store) {
-      *check = CheckHello(store, h);
+    IngestWriter::Apply apply = [h = std::move(hello), check,
+                                 auto_create = state_.options.auto_create_gyros](Store& store) {
+      *check = CheckHello(store, h, auto_create);
     };
     IngestWriter::Done done = [self = shared_from_this(), check](const Status& commit) {
       net::post(self->strand_, [self, check, commit] {

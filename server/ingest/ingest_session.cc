@@ -29,7 +29,27 @@ void SortByLine(std::vector<LineError>& errors) {
 
 }  // namespace
 
-HelloCheck CheckHello(Store& store, const Hello& h) {
+std::size_t EditDistance(std::string_view a, std::string_view b, std::size_t cap) {
+  const std::size_t diff = a.size() > b.size() ? a.size() - b.size() : b.size() - a.size();
+  if (diff > cap) return cap + 1;
+  std::vector<std::size_t> row(b.size() + 1);
+  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    std::size_t diag = row[0];
+    row[0] = i;
+    std::size_t best = row[0];
+    for (std::size_t j = 1; j <= b.size(); ++j) {
+      const std::size_t up = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diag + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      diag = up;
+      best = std::min(best, row[j]);
+    }
+    if (best > cap) return cap + 1;
+  }
+  return std::min(row[b.size()], cap + 1);
+}
+
+HelloCheck CheckHello(Store& store, const Hello& h, bool auto_create_gyros) {
   HelloCheck out;
   StoreReader& reader = store.reader();
   std::int64_t run_id = 0;
@@ -66,6 +86,39 @@ HelloCheck CheckHello(Store& store, const Hello& h) {
       out.bad_token = true;
       out.refused = "unknown table or wrong token";
       return out;
+    }
+    if (!h.new_gyro && !auto_create_gyros) {
+      auto gyro = reader.GetGyro(h.gyro);
+      if (!gyro && gyro.error().code != core::ErrorCode::kNotFound) {
+        out.failed = gyro.error();
+        return out;
+      }
+      if (!gyro) {
+        auto serials = reader.ListGyroSerials();
+        if (!serials) {
+          out.failed = serials.error();
+          return out;
+        }
+        constexpr std::size_t kMaxTypo = 2, kMaxShown = 5;
+        std::vector<std::pair<std::size_t, std::string>> close;
+        for (const std::string& s : *serials) {
+          const std::size_t d = EditDistance(h.gyro, s, kMaxTypo);
+          if (d <= kMaxTypo) close.emplace_back(d, s);
+        }
+        std::stable_sort(close.begin(), close.end(),
+                         [](const auto& x, const auto& y) { return x.first < y.first; });
+        std::string msg = "unknown gyro serial '" + h.gyro.substr(0, 128) + "'";
+        if (!close.empty()) {
+          msg += " (known serials close to it: ";
+          for (std::size_t i = 0; i < close.size() && i < kMaxShown; ++i) {
+            msg += (i == 0 ? "" : ", ") + close[i].second;
+          }
+          msg += ")";
+        }
+        msg += "; a new gyro needs \"new_gyro\": true in the hello (feed --new-gyro)";
+        out.refused = std::move(msg);
+        return out;
+      }
     }
     auto id = store.OpenOrResumeRun(h.table, h.gyro, &out.created);
     if (!id) {

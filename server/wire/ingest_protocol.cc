@@ -80,6 +80,16 @@ core::Result<Hello> ParseHello(std::string_view line) {
     if (!g->is_boolean()) return BadHello("'gaps' must be a boolean");
     h.gaps = g->get<bool>();
   }
+  if (auto g = j.find("new_gyro"); g != j.end()) {
+    if (g->is_boolean()) {
+      h.new_gyro = g->get<bool>();
+    } else if (g->is_number_integer() && (*g == 0 || *g == 1)) {
+      h.new_gyro = *g == 1;
+    } else {
+      return BadHello("'new_gyro' must be true, false, 1 or 0");
+    }
+    if (h.run && h.new_gyro) return BadHello("'new_gyro' goes with 'table' and 'gyro', not 'run'");
+  }
   return h;
 }
 
@@ -93,6 +103,7 @@ std::string FormatHello(const Hello& hello) {
   }
   j["token"] = hello.token;
   if (hello.gaps) j["gaps"] = true;
+  if (hello.new_gyro) j["new_gyro"] = true;
   // Replace, not throw, on invalid UTF-8 (e.g. a token from a command line).
   return j.dump(-1, ' ', false, json::error_handler_t::replace);
 }

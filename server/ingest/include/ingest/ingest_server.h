@@ -97,6 +97,9 @@ struct IngestServerOptions {
   std::shared_ptr<TlsContext> tls;
   // Connections that have not sent their hello line, at most (see above).
   std::size_t max_pending_hellos = 64;
+  // A table hello for an unknown gyro serial opens a run without new_gyro
+  // (CheckHello).
+  bool auto_create_gyros = false;
   std::chrono::milliseconds hello_timeout{5'000};  // from the connect
   // Failed-hello rate limit per client address (net/auth_limiter.h),
   // optional and shareable with the HTTP router.

@@ -110,7 +110,14 @@ struct HelloCheck {
 // A wrong token and an unknown run (or table) get the same refusal, so ids
 // cannot be probed. With h.gaps, the run's holes (StoreReader::ListGaps, at
 // most kMaxHelloGaps). Runs on the writer thread inside the job's transaction.
-HelloCheck CheckHello(Store& store, const Hello& h);
+// By table, a gyro serial the store does not know is refused (naming the
+// known serials within edit distance 2) unless h.new_gyro or
+// `auto_create_gyros`.
+HelloCheck CheckHello(Store& store, const Hello& h, bool auto_create_gyros = false);
+
+// Levenshtein distance of two byte strings, stopping early: any value above
+// `cap` is returned as cap + 1.
+std::size_t EditDistance(std::string_view a, std::string_view b, std::size_t cap);
 
 // The session's timers; the transport keeps one of each.
 enum class IngestTimer { kHello, kIdle, kRetry };

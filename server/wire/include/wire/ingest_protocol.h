@@ -89,6 +89,10 @@ struct Hello {
   std::string gyro;
   std::string token;
   bool gaps = false;  // "gaps": true — ask for the run's holes in the answer
+  // "new_gyro": true (or 1) — by table: the gyro serial may be one the store
+  // has never seen (a new gyro is registered). Without it an unknown serial
+  // is refused, so a typo does not open a run of a gyro that does not exist.
+  bool new_gyro = false;
 };
 
 // Most holes a hello answer lists (about 40 bytes each).
