@@ -126,6 +126,7 @@ struct FeedArgs {
   double connect_timeout_s = 60;
   bool quiet = false;
   bool tls = false;
+  bool new_gyro = false;
   std::string ca_file;
   CLI::Option* server_opt = nullptr;
   CLI::Option* tls_opt = nullptr;
@@ -150,6 +151,11 @@ void AddFeedOptions(CLI::App* cmd, FeedArgs& a, const char* group) {
                    ->needs(a.table_opt)
                    ->group(group);
   a.table_opt->needs(gyro);
+  cmd->add_flag("--new-gyro", a.new_gyro,
+                "the --gyro serial is a new gyro (without it the server refuses a serial it "
+                "does not know, naming close known ones, so a typo does not open a run)")
+      ->needs(gyro)
+      ->group(group);
   a.token_opt = cmd->add_option("--token", a.token,
                                 "the run's or the table's ingest token (or $SERVODRIFT_TOKEN, "
                                 "which keeps it out of the process list)")
@@ -190,6 +196,7 @@ core::Result<FeedOptions> ToFeedOptions(const FeedArgs& a) {
   } else {
     o.hello.table = a.table;
     o.hello.gyro = a.gyro;
+    o.hello.new_gyro = a.new_gyro;
   }
   o.hello.token = a.token;
   o.tls = a.tls || !a.ca_file.empty();

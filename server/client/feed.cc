@@ -420,6 +420,10 @@ class Feeder {
   bool Handshake(std::string& why);
   void CloseConnection();
   bool AwaitHello(ServerMessage& reply, std::string& why);
+  // Set by AwaitHello when the peer does not speak the ingest protocol (an
+  // HTTP port, say): the feed stops at once with this message, no retries.
+  std::string wrong_protocol_;
+  bool WrongProtocol();
   void Disconnect(const std::string& why);
   void Fill();
   void Queue(Entry& e) {
@@ -567,6 +571,10 @@ void Feeder::TryConnect() {
       return;
     }
     CloseConnection();
+    if (!wrong_protocol_.empty()) {
+      Fail(core::ErrorCode::kBadServer, wrong_protocol_);
+      return;
+    }
   } else {
     why = fd.error().message;
   }
@@ -689,11 +697,29 @@ void Feeder::CloseConnection() {
   sock_.Close();
 }
 
+// True (with wrong_protocol_ set) when what the server sent so far is an
+// HTTP response: the address is the HTTP port, not the ingest port.
+bool Feeder::WrongProtocol() {
+  constexpr std::string_view kHttp = "HTTP/";
+  if (in_.size() < kHttp.size() || in_.compare(0, kHttp.size(), kHttp) != 0) return false;
+  std::string status = in_.substr(0, std::min(in_.find_first_of("\r\n"), std::size_t{60}));
+  wrong_protocol_ = o_.host + ":" + std::to_string(o_.port) +
+                    " is an HTTP port (it answered the hello with \"" + status +
+                    "\"); feed speaks the TCP ingest protocol: the ingest port is serve's "
+                    "ingest_listen (default 7411; the server logs it as ingest=HOST:PORT)";
+  return true;
+}
+
 // Sends the hello (in out_) and reads the reply line. False with `why` on a
-// failure that deserves a retry.
+// failure that deserves a retry, or with wrong_protocol_ set when the peer
+// does not speak the ingest protocol.
 bool Feeder::AwaitHello(ServerMessage& reply, std::string& why) {
   const auto deadline = Clock::now() + o_.hello_timeout;
   while (true) {
+    if (WrongProtocol()) {
+      why = wrong_protocol_;
+      return false;
+    }
     const std::size_t nl = in_.find('\n');
     if (nl != std::string::npos) {
       std::string_view line(in_.data(), nl);
@@ -702,6 +728,9 @@ bool Feeder::AwaitHello(ServerMessage& reply, std::string& why) {
       if (!m || (m->kind != ServerMessage::Kind::kHelloOk &&
                  m->kind != ServerMessage::Kind::kHelloRefused)) {
         why = "unexpected answer to the hello: " + std::string(line.substr(0, 200));
+        wrong_protocol_ = o_.host + ":" + std::to_string(o_.port) +
+                          " does not speak the servodrift ingest protocol (" + why +
+                          "); the ingest port is serve's ingest_listen (default 7411)";
         return false;
       }
       reply = *m;
@@ -736,7 +765,7 @@ bool Feeder::AwaitHello(ServerMessage& reply, std::string& why) {
       return false;
     }
     if ((p.revents & (POLLIN | POLLHUP | POLLERR)) != 0 && !Receive()) {
-      why = last_failure_;
+      why = WrongProtocol() ? wrong_protocol_ : last_failure_;
       return false;
     }
   }

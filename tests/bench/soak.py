@@ -264,7 +264,7 @@ def main():
             log = open(os.path.join(tmp, f"feed-{k}.log"), "wb")
             feeds.append(subprocess.Popen(
                 [binary, "feed", "--server", server.ingest, "--table", f"soak-{k}",
-                 "--gyro", f"SOAK-{k:02d}", "--token", table_tokens[k],
+                 "--gyro", f"SOAK-{k:02d}", "--new-gyro", "--token", table_tokens[k],
                  "--connect-timeout", "300", "--follow", live_files[k]],
                 stdout=log, stderr=subprocess.STDOUT))
 
