@@ -312,16 +312,18 @@ json BuildReport(const ReportMeta& meta, std::span<const ReportCampaign> campaig
   json summary = {{"campaigns", campaigns.size()}, {"gyros", serials.size()}};
   for (const auto& [k, v] : counts) summary[k] = v;
   summary["with_warnings"] = with_warnings;
-  return {{"format", "servodrift-report/1"},
-          {"meta",
-           {{"kind", meta.kind},
-            {"software_version", meta.software_version},
-            {"generated_at", Num(meta.generated_at)},
-            {"since", Num(meta.since)},
-            {"until", Num(meta.until)},
-            {"figure_points", meta.figure_points}}},
-          {"summary", std::move(summary)},
-          {"campaigns", std::move(list)}};
+  json out = {{"format", "servodrift-report/1"},
+              {"meta",
+               {{"kind", meta.kind},
+                {"software_version", meta.software_version},
+                {"generated_at", Num(meta.generated_at)},
+                {"since", Num(meta.since)},
+                {"until", Num(meta.until)},
+                {"figure_points", meta.figure_points}}},
+              {"summary", std::move(summary)},
+              {"campaigns", std::move(list)}};
+  if (meta.since_open) out["meta"]["since_from"] = "first_campaign";
+  return out;
 }
 
 // ---------------------------------------------------------------------------
@@ -1247,8 +1249,11 @@ std::string RenderReportHtml(const json& report) {
   h.Raw(kCss);
   h.Raw("</style></head><body><header>");
   h.El("h1", "Gyro drift acceptance report");
+  const std::string from = At(meta, "since_from") == "first_campaign"
+                               ? "the first campaign (" + UtcTime(At(meta, "since")) + ")"
+                               : UtcTime(At(meta, "since"));
   h.El("p",
-       "Kind: " + kind + ". Evaluations completed from " + UtcTime(At(meta, "since")) + " to " +
+       "Kind: " + kind + ". Evaluations completed from " + from + " to " +
            UtcTime(At(meta, "until")) + ". Generated " + UtcTime(At(meta, "generated_at")) +
            " by servodrift " + StrAt(meta, "software_version", "?") + " (" +
            StrAt(report, "format", "?") + ").",

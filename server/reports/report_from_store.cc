@@ -97,6 +97,10 @@ core::Result<Collected> CollectRange(StoreReader& reader, const ReportRequest& r
   out.until = req.until;
   auto fits = reader.ListCampaignResultsCreated(req.since, req.until);
   if (!fits) return fits.error();
+  if (req.since_open && !fits->empty()) {
+    out.since = fits->front().created_at;
+    for (const FitRecord& fit : *fits) out.since = std::min(out.since, fit.created_at);
+  }
   RunCache runs(reader);
   for (FitRecord& fit : fits.value()) {
     auto run = runs.Get(fit.run_id);
@@ -148,6 +152,7 @@ core::Result<ReportSpec> Make(StoreReader& reader, const ReportRequest& req) {
   meta.since = c.since;
   meta.until = c.until;
   meta.kind = req.kind;
+  meta.since_open = req.kind != "run" && req.since_open;
   meta.figure_points = req.figure_points;
   json report = BuildReport(meta, c.campaigns);
   std::sort(c.skipped.begin(), c.skipped.end(), [](const auto& a, const auto& b) {

@@ -36,6 +36,7 @@
 #include "storage/store.h"
 #include "support/html_check.h"
 #include "support/temp_dir.h"
+#include "wire/json_util.h"
 #include "support/wait_for.h"
 
 namespace servodrift::server {
@@ -281,7 +282,25 @@ TEST_F(ReportingTest, PostReportListsCampaignsWithVerdictsHistoryAndHashes) {
   const json body = json::parse(r.body);
   const std::int64_t id = body["id"].get<std::int64_t>();
   EXPECT_EQ(body["kind"], "on_demand");
-  EXPECT_EQ(body["since"], 0.0);
+  // No since asked for: the report starts at its first campaign, not 1970,
+  // and its created_at is the stored row's, not null.
+  {
+    double first = 0;
+    for (std::int64_t fit : {f.fa1, f.fa2, f.fb, f.fc}) {
+      auto rec = Reader()->GetFit(fit);
+      ASSERT_TRUE(rec.ok());
+      first = first == 0 ? rec->created_at : std::min(first, rec->created_at);
+    }
+    EXPECT_EQ(body["since"].get<double>(), first);
+    EXPECT_EQ(body["report"]["meta"]["since_from"], "first_campaign");
+    ASSERT_TRUE(body["created_at"].is_number()) << body["created_at"];
+    const Response again = Call("GET", "/api/v1/reports/" + body["id"].dump(), "", "");
+    EXPECT_EQ(json::parse(again.body)["created_at"], body["created_at"]);
+    const Response page = Call("GET", "/api/v1/reports/" + body["id"].dump() + ".html", "", "");
+    EXPECT_EQ(page.body.find("1970"), std::string::npos);
+    EXPECT_NE(page.body.find("from the first campaign (" + UtcIso8601(first).substr(0, 10)),
+              std::string::npos);
+  }
   const json& rep = body["report"];
   EXPECT_EQ(rep["format"], "servodrift-report/1");
   EXPECT_EQ(rep["meta"]["software_version"], SERVODRIFT_VERSION);
@@ -374,12 +393,25 @@ TEST_F(ReportingTest, PostReportListsCampaignsWithVerdictsHistoryAndHashes) {
 
 TEST_F(ReportingTest, ReportRangesAuthAndErrors) {
   const Fleet f = MakeFleet();
-  // Nothing was evaluated in 1970.
+  // Nothing was evaluated in 1970: refused, nothing stored.
   Response r = Call("POST", "/api/v1/reports", R"({"since": 0, "until": 1})");
-  ASSERT_EQ(r.status, 201) << r.body;
+  ASSERT_EQ(r.status, 422) << r.body;
   json j = json::parse(r.body);
-  EXPECT_EQ(j["report"]["summary"]["campaigns"], 0);
-  EXPECT_EQ(j["until"], 1.0);
+  EXPECT_EQ(j["error"]["code"], "empty_period");
+  EXPECT_NE(j["error"]["message"].get<std::string>().find("nothing was stored"),
+            std::string::npos);
+  EXPECT_EQ(json::parse(Call("GET", "/api/v1/reports", "", "").body)["reports"].size(), 0u);
+  // ISO-8601 bounds, the same period as Unix seconds.
+  r = Call("POST", "/api/v1/reports", R"({"since": "1970-01-01", "until": "1970-01-01T00:00:01Z"})");
+  EXPECT_EQ(r.status, 422) << r.body;
+  r = Call("POST", "/api/v1/reports",
+           json{{"since", "2000-01-01T01:00:00+01:00"}, {"until", UtcIso8601(NowUnixSeconds() + 2)}}
+               .dump());
+  ASSERT_EQ(r.status, 201) << r.body;
+  j = json::parse(r.body);
+  EXPECT_EQ(j["since"], 946684800.0);
+  EXPECT_EQ(j["report"]["summary"]["campaigns"], 3);
+  EXPECT_FALSE(j["report"]["meta"].contains("since_from"));
   // Everything from the beginning up to now.
   r = Call("POST", "/api/v1/reports", json{{"until", NowUnixSeconds() + 1}}.dump());
   ASSERT_EQ(r.status, 201);
@@ -404,7 +436,12 @@ TEST_F(ReportingTest, ReportRangesAuthAndErrors) {
   r = Call("POST", "/api/v1/reports", R"({"since": 10, "until": 5})");
   EXPECT_EQ(r.status, 400);
   EXPECT_EQ(json::parse(r.body)["error"]["code"], "bad_param");
-  EXPECT_EQ(Call("POST", "/api/v1/reports", R"({"since": "yesterday"})").status, 400);
+  r = Call("POST", "/api/v1/reports", R"({"since": "yesterday"})");
+  EXPECT_EQ(r.status, 400);
+  EXPECT_NE(json::parse(r.body)["error"]["message"].get<std::string>().find(
+                "since: expected Unix seconds (1767225600) or an ISO-8601 date-time"),
+            std::string::npos)
+      << r.body;
   EXPECT_EQ(Call("POST", "/api/v1/reports", "{not json").status, 400);
 
   for (const char* bad : {"/api/v1/reports/999", "/api/v1/reports/999.html", "/api/v1/reports/abc",

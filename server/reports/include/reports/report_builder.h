@@ -66,6 +66,10 @@ struct ReportMeta {
   double generated_at = 0;       // Unix s; an input, so reports are reproducible
   double since = 0, until = 0;   // Unix s: evaluations completed in [since, until)
   std::string kind;              // "nightly" | "on_demand" | "run"
+  // since is the first covered result's time, no bound asked for: the JSON
+  // says meta.since_from "first_campaign" and the HTML "from the first
+  // campaign (DATE)".
+  bool since_open = false;
   // Cap on the points of each figure series copied into the report
   // (re-decimated with MinMaxDecimate when a stored series is longer).
   int figure_points = 2000;
@@ -73,7 +77,8 @@ struct ReportMeta {
 
 // The report JSON (contract; every number finite or null):
 //   "format": "servodrift-report/1"
-//   "meta": {kind, software_version, generated_at, since, until, figure_points}
+//   "meta": {kind, software_version, generated_at, since, until, figure_points,
+//     since_from: "first_campaign" (only when ReportMeta::since_open)}
 //   "summary": {campaigns, gyros, pass, marginal, fail, unknown}
 //   "campaigns": [ ... ] sorted by (gyro serial, eval window end, run id, fit id),
 //     so the input order does not matter; each:

@@ -34,7 +34,11 @@
 namespace servodrift::server {
 
 struct ReportRequest {
-  double since = 0, until = 0;         // Unix s: results created in [since, until)
+  double since = 0, until = 0;  // Unix s: results created in [since, until)
+  // No lower bound was asked for: the report's since becomes the creation
+  // time of the first result it covers (meta.since_from "first_campaign"),
+  // not the Unix epoch.
+  bool since_open = false;
   std::string kind = "on_demand";      // "nightly" | "on_demand" | "run"
   std::optional<std::int64_t> run_id;  // required for kind "run"
   double generated_at = 0;             // Unix s, recorded in the report's meta
