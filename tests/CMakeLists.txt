@@ -93,3 +93,4 @@ add_test(NAME arrows_self_test
 if(SERVODRIFT_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
+servodrift_test_links(server_api_friction_test servodrift_storage servodrift_metrics)

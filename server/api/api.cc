@@ -16,6 +16,7 @@
 #include "api_impl.h"
 #include "net/static_files.h"
 #include "storage/migrations.h"
+#include "wire/csv.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -77,6 +78,36 @@ core::Result<std::optional<std::int64_t>> QueryInt(const Request& req, const cha
   return std::optional<std::int64_t>(*d);
 }
 
+core::Result<double> ParseTimeValue(const json& v, std::string_view name) {
+  if (v.is_number()) {
+    const double d = v.get<double>();
+    if (std::isfinite(d)) return d;
+  } else if (v.is_string()) {
+    const std::string& s = v.get_ref<const std::string&>();
+    if (auto d = ParseDouble(s)) return *d;
+    if (auto t = ParseIsoTime(s)) return *t;
+    // A date alone: its midnight UTC.
+    if (s.size() == 10 && s[4] == '-' && s[7] == '-') {
+      if (auto t = ParseIsoTime(s + "T00:00:00Z")) return *t;
+    }
+  }
+  std::string shown = v.dump(-1, ' ', true, json::error_handler_t::replace);
+  if (shown.size() > 64) shown = shown.substr(0, 64) + "…";
+  return core::Error{
+      core::ErrorCode::kBadParam,
+      std::string(name) + ": expected Unix seconds (1767225600) or an ISO-8601 " +
+          "date-time (2026-01-01, 2026-01-01T00:00:00Z, 2026-01-01T01:00:00+01:00; " +
+          "without a zone: UTC), got " + shown};
+}
+
+core::Result<std::optional<double>> QueryTime(const Request& req, const char* name) {
+  auto v = req.Query(name);
+  if (!v || v->empty()) return std::optional<double>();
+  auto t = ParseTimeValue(json(*v), name);
+  if (!t) return t.error();
+  return std::optional<double>(*t);
+}
+
 // Key numbers of a stored fit (for lists and the gyro history).
 json FitSummary(const FitRecord& f) {
   const json r = ParseOrEmpty(f.result_json);
@@ -101,6 +132,28 @@ json FitSummary(const FitRecord& f) {
           {"b0_deg_per_h", At(r, {"drift", "b0_deg_per_h"})},
           {"warnings", r.contains("warnings") && r["warnings"].is_array() ? r["warnings"].size()
                                                                           : std::size_t{0}}};
+}
+
+std::optional<core::Error> RefuseUnknownFields(const json& body,
+                                               std::initializer_list<std::string_view> valid,
+                                               std::string_view where) {
+  if (!body.is_object()) return std::nullopt;
+  for (auto it = body.begin(); it != body.end(); ++it) {
+    if (std::find(valid.begin(), valid.end(), std::string_view(it.key())) != valid.end()) continue;
+    std::string list;
+    for (std::string_view v : valid) {
+      if (!list.empty()) list += ", ";
+      list += v;
+    }
+    // The key is the caller's text: shown as JSON would quote it, cut short.
+    std::string key =
+        json(it.key().substr(0, 64)).dump(-1, ' ', true, json::error_handler_t::replace);
+    key = key.substr(1, key.size() - 2);
+    return core::Error{
+        core::ErrorCode::kInvalidArgument,
+        std::string("unknown field '") + std::string(where) + key + "'; valid: " + list};
+  }
+  return std::nullopt;
 }
 
 // The "angle_unit" of a table or run body: the unit its samples are sent in.
@@ -142,7 +195,18 @@ Api::Impl::Impl(ApiOptions o, IngestWriter* w, Metrics* m)
 bool Api::Impl::CheckRunToken(const std::string& id, std::string_view token) {
   auto run = ParseInt(id);
   if (!run) return false;
-  auto ok = readers.With([&](StoreReader& r) { return r.CheckRunToken(*run, token); });
+  // The run's own token, or the ingest token of its table while the run is
+  // active (what a table's TCP hello accepts, so one token serves both).
+  auto ok = readers.With([&](StoreReader& r) -> core::Result<bool> {
+    auto own = r.CheckRunToken(*run, token);
+    if (!own || *own) return own;
+    auto info = r.GetRunTable(*run);
+    if (!info && info.error().code == core::ErrorCode::kNotFound) return false;
+    if (!info) return info.error();
+    auto table = r.CheckTableToken(info->first, token);
+    if (!table || !*table) return table;
+    return info->second == RunStatus::kActive;
+  });
   return ok.ok() && ok.value();
 }
 
@@ -166,10 +230,15 @@ void Api::Impl::AddRoutes() {
   Add("GET", "/metrics", Auth::kRead, "Prometheus metrics", SD_BIND(MetricsText), {}, {}, 200,
       "text/plain");
   Add("GET", "/api/v1/openapi.json", Auth::kOpen, "This OpenAPI document", SD_BIND(OpenApiDoc));
+  Add("GET", "/api/v1/config", Auth::kOpen,
+      "Display settings of the service: {timezone} (IANA name the dashboard shows times in)",
+      SD_BIND(DisplayConfig));
   Add("POST", "/api/v1/tables", Auth::kAdmin,
-      "Create a servo table (returns its ingest token). Body: {name, latitude_deg, "
-      "angle_unit?: deg | rad | arcsec (the default unit of its runs' samples)}",
-      SD_BIND(CreateTable), {}, {"application/json"}, 201);
+      "Create a servo table (returns its ingest token). Body: {name, latitude_deg (optional "
+      "when the service sets default_latitude_deg), angle_unit?: deg | rad | arcsec (the "
+      "default unit of its runs' samples)}; unknown fields are refused; Idempotency-Key "
+      "honoured",
+      Idempotent(SD_BIND(CreateTable)), {}, {"application/json"}, 201);
   Add("GET", "/api/v1/tables", Auth::kRead, "List servo tables", SD_BIND(ListTables));
   Add("POST", "/api/v1/tables/{name}/token", Auth::kAdmin,
       "Rotate a table's ingest token (returns the new one; the old one stops working)",
@@ -178,10 +247,15 @@ void Api::Impl::AddRoutes() {
       "Create a run (returns its ingest token). Body: {gyro, table, gyro_model?, plan?: "
       "{warmup_h: hours | \"auto\", warmup_max_h: hours (with \"auto\" only, required), "
       "fit_h, eval_h, min_coverage, rolling}, angle_unit?: deg | rad | arcsec (the unit the "
-      "samples are sent in, default the table's; stored in degrees), limits?, metadata?}",
-      SD_BIND(CreateRun), {}, {"application/json"}, 201);
-  Add("GET", "/api/v1/runs", Auth::kRead, "List runs with stage and latest verdict",
-      SD_BIND(ListRuns), {"gyro", "table", "status", "limit", "cursor"});
+      "samples are sent in, default the table's; stored in degrees), limits?, metadata?}; "
+      "unknown fields are refused; Idempotency-Key honoured",
+      Idempotent(SD_BIND(CreateRun)), {}, {"application/json"}, 201);
+  Add("GET", "/api/v1/runs", Auth::kRead,
+      "List runs with stage and latest verdict; gyro, table, status, verdict and stage match "
+      "without regard to case, q is a substring of serial, model or table, since/until "
+      "(Unix seconds or ISO-8601) bound the creation time",
+      SD_BIND(ListRuns),
+      {"gyro", "table", "status", "verdict", "stage", "q", "since", "until", "limit", "cursor"});
   Add("GET", "/api/v1/runs/{id}", Auth::kRead, "One run: status, samples, coverage, latest fit",
       SD_BIND(GetRun));
   Add("GET", "/api/v1/runs/{id}/live", Auth::kRead,
@@ -190,7 +264,8 @@ void Api::Impl::AddRoutes() {
   Add("POST", "/api/v1/runs/{id}/finish", Auth::kAdmin, "Finish (or abort) a run",
       SD_BIND(FinishRun), {}, {"application/json"});
   Add("POST", "/api/v1/runs/{id}/samples", Auth::kRunToken,
-      "Ingest samples (CSV or NDJSON); duplicates counted, conflicts and bad lines rejected",
+      "Ingest samples (CSV or NDJSON; the run's token, or its table's ingest token while the "
+      "run is active); duplicates counted, conflicts and bad lines rejected",
       SD_BIND(PostSamples), {}, {"text/csv", "application/x-ndjson"});
   Add("GET", "/api/v1/runs/{id}/samples", Auth::kRead,
       "Samples of a time range, min/max decimated, or the full range as streamed CSV",
@@ -199,7 +274,8 @@ void Api::Impl::AddRoutes() {
       "Holes of a run: consecutive stored samples more than 1.5 typical intervals apart",
       SD_BIND(GetGaps), {"max_gaps"});
   Add("POST", "/api/v1/runs/{id}/fits", Auth::kAdmin,
-      "Fit the drift model on a window (worker pool); returns the fit JSON", SD_BIND(PostFit), {},
+      "Fit the drift model on a window (worker pool); returns the fit JSON; Idempotency-Key "
+      "honoured",Idempotent(SD_BIND(PostFit)), {},
       {"application/json"}, 201);
   Add("GET", "/api/v1/runs/{id}/fits", Auth::kRead, "Fits of a run", SD_BIND(ListFits));
   Add("GET", "/api/v1/fits/{fid}", Auth::kRead, "One fit", SD_BIND(GetFit));
@@ -221,8 +297,10 @@ void Api::Impl::AddRoutes() {
       SD_BIND(GetGyroHistory), {"alpha", "slope_limit", "jump_limit"});
   // Acceptance reports.
   Add("POST", "/api/v1/reports", Auth::kAdmin,
-      "Make and store a report of the campaigns evaluated in [since, until) (worker pool)",
-      SD_BIND(PostReport), {}, {"application/json"}, 201);
+      "Make and store a report of the campaigns evaluated in [since, until) (Unix seconds or "
+      "ISO-8601; default from the first campaign to now; worker pool); a period without any "
+      "is refused (422 empty_period); Idempotency-Key honoured",
+      Idempotent(SD_BIND(PostReport)), {}, {"application/json"}, 201);
   Add("GET", "/api/v1/reports", Auth::kRead, "Stored reports, newest first, with summary counts",
       SD_BIND(ListReports), {"limit"});
   // The router matches whole segments, so "/api/v1/reports/{id}.html" is
@@ -262,6 +340,10 @@ void Api::Impl::Readyz(Request&, const PathParams&, Reply reply) {
                                      std::to_string(LatestSchemaVersion())));
   }
   reply(Response::Json(200, {{"status", "ready"}, {"schema_version", *v}}));
+}
+
+void Api::Impl::DisplayConfig(Request&, const PathParams&, Reply reply) {
+  reply(Response::Json(200, {{"timezone", options.timezone}}));
 }
 
 void Api::Impl::MetricsText(Request&, const PathParams&, Reply reply) {

@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cstdint>
 #include <exception>
+#include <initializer_list>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -22,6 +23,7 @@
 #include <string>
 #include <string_view>
 #include <unordered_map>
+#include <unordered_set>
 #include <utility>
 #include <vector>
 
@@ -59,8 +61,24 @@ core::Result<std::optional<double>> QueryDouble(const Request& req, const char* 
 
 core::Result<std::optional<std::int64_t>> QueryInt(const Request& req, const char* name);
 
+// A point in time given as Unix seconds (a number, or a string of one) or
+// as ISO-8601 text: "2026-01-02", "2026-01-02T03:04:05Z", with a fraction
+// and/or an offset (wire/csv.h ParseIsoTime; without a zone: UTC). Error
+// bad_param naming `name` and the accepted forms.
+core::Result<double> ParseTimeValue(const json& v, std::string_view name);
+
+// Optional time query parameter (ParseTimeValue of its text).
+core::Result<std::optional<double>> QueryTime(const Request& req, const char* name);
+
 // Key numbers of a stored fit (for lists and the gyro history).
 json FitSummary(const FitRecord& f);
+
+// Refuses a JSON body holding a key outside `valid`: invalid_argument
+// "unknown field 'x'; valid: a, b, c" (`where` prefixes the field, e.g.
+// "plan."), for the first such key. nullopt when every key is known.
+std::optional<core::Error> RefuseUnknownFields(const json& body,
+                                               std::initializer_list<std::string_view> valid,
+                                               std::string_view where = "");
 
 // The "angle_unit" of a table or run body: the unit its samples are sent in.
 core::Result<AngleUnit> ParseAngleUnitField(const json& u);
@@ -138,6 +156,9 @@ struct Api::Impl {
   std::mutex run_cache_mu;
   std::unordered_map<std::int64_t, CachedRun> run_cache;  // by run id
   std::atomic<std::size_t> pending_fits{0};
+  // Idempotency-Key slots ("route\nkey") whose first request is running.
+  std::mutex idempotency_mu;
+  std::unordered_set<std::string> idempotency_in_flight;
   std::atomic<bool> stopping{false};
   std::mutex stop_mu;
   bool stopped = false;
@@ -201,11 +222,21 @@ struct Api::Impl {
     });
   }
 
+  // idempotency.cc: `h` behind the Idempotency-Key header. Without the
+  // header: h. With it: the stored answer of the first request with that key
+  // on the same route (method and path) within 24 h — its status and body,
+  // with Idempotent-Replayed: true — when the body is the same (SHA-256),
+  // 422 idempotency_conflict when it is not, 409 already_exists with
+  // Retry-After while the first is still running; else h, and a 2xx answer
+  // of h is kept (schema 0008) before it is sent. Errors are not kept.
+  Handler Idempotent(Handler h);
+
   // api.cc: the route table, health, metrics, OpenAPI, the run cache.
   void AddRoutes();
   void Healthz(Request&, const PathParams&, Reply reply);
   void Readyz(Request&, const PathParams&, Reply reply);
   void MetricsText(Request&, const PathParams&, Reply reply);
+  void DisplayConfig(Request&, const PathParams&, Reply reply);
   void OpenApiDoc(Request&, const PathParams&, Reply reply);
   core::Result<std::string> RunBody(std::int64_t id);
   core::Result<int> MaxPoints(const Request& req) const;

@@ -40,6 +40,15 @@ void Api::Impl::PostFit(Request& req, const PathParams& p, Reply reply) {
     if (!body) return reply(Response::FromError(body.error()));
     b = std::move(body).value();
   }
+  if (auto e = RefuseUnknownFields(b, {"method", "fit", "eval"})) {
+    return reply(Response::FromError(*e));
+  }
+  for (const char* w : {"fit", "eval"}) {
+    if (!b.contains(w)) continue;
+    if (auto e = RefuseUnknownFields(b[w], {"from", "to"}, std::string(w) + ".")) {
+      return reply(Response::FromError(*e));
+    }
+  }
   core::Method method = core::Method::kRefined;
   if (b.contains("method")) {
     if (!b["method"].is_string())

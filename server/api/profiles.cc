@@ -41,6 +41,7 @@ void Api::Impl::PutProfile(Request& req, const PathParams& p, Reply reply) {
     return reply(BadRequest(core::ErrorCode::kInvalidArgument, "model: expected a name"));
   auto body = ParseJsonObject(req.body);
   if (!body) return reply(Response::FromError(body.error()));
+  if (auto e = RefuseUnknownFields(*body, {"limits"})) return reply(Response::FromError(*e));
   if (!body->contains("limits") || !(*body)["limits"].is_object()) {
     return reply(BadRequest(core::ErrorCode::kInvalidArgument, "limits: expected an object"));
   }

@@ -38,7 +38,9 @@ Response Api::Impl::ReportResponse(int status, const ReportRecord& rec, const st
   return Response::Text(status, std::move(body), "application/json");
 }
 
-// POST /api/v1/reports {"since": t, "until": t} (both optional: 0 and now).
+// POST /api/v1/reports {"since": t, "until": t}, Unix seconds or ISO-8601
+// (both optional: from the first campaign, and now). A period without any
+// evaluated (or failed) campaign window: 422 empty_period, nothing stored.
 void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
   json b = json::object();
   if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
@@ -46,26 +48,44 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
     if (!body) return reply(Response::FromError(body.error()));
     b = std::move(body).value();
   }
+  if (auto e = RefuseUnknownFields(b, {"since", "until"})) return reply(Response::FromError(*e));
   const double now = NowUnixSeconds();
   double since = 0, until = now;
+  bool since_given = false;
   for (auto [key, dst] : {std::pair<const char*, double*>{"since", &since}, {"until", &until}}) {
     if (!b.contains(key) || b[key].is_null()) continue;
-    if (!b[key].is_number() || !std::isfinite(b[key].get<double>())) {
-      return reply(
-          BadRequest(core::ErrorCode::kBadParam, std::string(key) + ": expected Unix seconds"));
-    }
-    *dst = b[key].get<double>();
+    auto t = ParseTimeValue(b[key], key);
+    if (!t) return reply(Response::FromError(t.error()));
+    *dst = *t;
+    if (dst == &since) since_given = true;
   }
   if (since > until)
     return reply(BadRequest(core::ErrorCode::kBadParam, "since must not be after until"));
-  PostToPool(reply, "report", [this, since, until, now, reply] {
+  PostToPool(reply, "report", [this, since, since_given, until, now, reply] {
     ReportRequest rq;
     rq.since = since;
+    rq.since_open = !since_given;
     rq.until = until;
     rq.kind = "on_demand";
     rq.generated_at = now;
     auto made = readers.With([&](StoreReader& r) { return MakeReport(r, rq); });
     if (!made) return reply(Response::FromError(made.error()));
+    // A period in which nothing was evaluated is refused, not stored as an
+    // empty report (documented in README, "Campaigns and reports").
+    const json summary = At(ParseOrEmpty(made->json), {"summary"});
+    const auto count = [&](const char* k) {
+      return summary.contains(k) && summary[k].is_number() ? summary[k].get<double>() : 0.0;
+    };
+    if (count("campaigns") == 0 && count("not_evaluated") == 0) {
+      return reply(Response::Error(
+          core::ErrorCode::kEmptyPeriod,
+          std::string("no campaign was evaluated ") +
+              (since_given
+                   ? std::string("in [") + UtcIso8601(since) + ", " + UtcIso8601(until) + ")"
+                   : std::string("before ") + UtcIso8601(until)) +
+              "; nothing was stored (GET /api/v1/runs shows the runs and their stages)"));
+    }
+    made->created_at = now;
     auto spec = std::make_shared<const ReportSpec>(std::move(made).value());
     SubmitWrite<std::int64_t>(
         reply, 0, [spec](Store& s) { return s.SaveReport(*spec); },
@@ -76,7 +96,7 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
           rec.kind = spec->kind;
           rec.since = spec->since;
           rec.until = spec->until;
-          rec.created_at = std::nan("");  // set by the store; GET shows it
+          rec.created_at = spec->created_at.value_or(std::nan(""));
           r(ReportResponse(201, rec, spec->json));
         });
   });

@@ -53,6 +53,10 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
   auto body = ParseJsonObject(req.body);
   if (!body) return reply(Response::FromError(body.error()));
   const json& b = *body;
+  if (auto e = RefuseUnknownFields(
+          b, {"gyro", "table", "gyro_model", "plan", "angle_unit", "limits", "metadata"})) {
+    return reply(Response::FromError(*e));
+  }
   RunSpec spec;
   if (!b.contains("gyro") || !b["gyro"].is_string() || b["gyro"].get<std::string>().empty()) {
     return reply(
@@ -102,10 +106,31 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
 
 void Api::Impl::ListRuns(Request& req, const PathParams&, Reply reply) {
   RunFilter f;
-  if (auto g = req.Query("gyro")) f.gyro_serial = *g;
-  if (auto t = req.Query("table")) f.table_name = *t;
+  const auto lower = [](std::string s) {
+    for (char& ch : s) {
+      if (ch >= 'A' && ch <= 'Z') ch = static_cast<char>(ch - 'A' + 'a');
+    }
+    return s;
+  };
+  if (auto g = req.Query("gyro"); g && !g->empty()) f.gyro_serial = *g;
+  if (auto t = req.Query("table"); t && !t->empty()) f.table_name = *t;
+  if (auto v = req.Query("verdict"); v && !v->empty()) f.verdict = *v;
+  if (auto q = req.Query("q"); q && !q->empty()) {
+    if (q->size() > 128) {
+      return reply(BadRequest(core::ErrorCode::kBadParam, "q: at most 128 bytes"));
+    }
+    f.search = *q;
+  }
+  std::optional<std::string> stage;
+  if (auto s = req.Query("stage"); s && !s->empty()) stage = lower(*s);
+  auto since = QueryTime(req, "since");
+  if (!since) return reply(Response::FromError(since.error()));
+  auto until = QueryTime(req, "until");
+  if (!until) return reply(Response::FromError(until.error()));
+  f.created_since = *since;
+  f.created_until = *until;
   if (auto s = req.Query("status"); s && !s->empty()) {
-    f.status = ParseRunStatus(*s);
+    f.status = ParseRunStatus(lower(*s));
     if (!f.status) {
       return reply(
           BadRequest(core::ErrorCode::kBadParam, "status: expected active, finished or aborted"));
@@ -124,6 +149,12 @@ void Api::Impl::ListRuns(Request& req, const PathParams&, Reply reply) {
     for (const RunInfo& run : page->runs) {
       auto j = RunWithSchedule(r, run);
       if (!j) return j.error();
+      // The stage is computed, not stored: filtered on this page (a page may
+      // then hold fewer runs than `limit`; next_cursor still continues).
+      if (stage &&
+          !((*j)["stage"].is_string() && lower((*j)["stage"].get<std::string>()) == *stage)) {
+        continue;
+      }
       runs.push_back(std::move(j).value());
     }
     return json{{"runs", std::move(runs)},
@@ -162,6 +193,7 @@ void Api::Impl::FinishRun(Request& req, const PathParams& p, Reply reply) {
   if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
     auto body = ParseJsonObject(req.body);
     if (!body) return reply(Response::FromError(body.error()));
+    if (auto e = RefuseUnknownFields(*body, {"status"})) return reply(Response::FromError(*e));
     if (body->contains("status")) {
       const json& s = (*body)["status"];
       auto parsed = s.is_string() ? ParseRunStatus(s.get<std::string>()) : std::nullopt;
