@@ -2,8 +2,8 @@
 // server only serves static files; each view returns a cleanup function that stops its
 // requests, streams, timers and plots when the route changes.
 
-import { getToken, setToken, ApiError } from './api.js';
-import { h, clear } from './dom.js';
+import { api, getToken, setToken, ApiError } from './api.js';
+import { h, clear, setTimeZone } from './dom.js';
 import { dbg } from './state.js';
 import { renderRuns } from './views/runs.js';
 import { renderRun } from './views/run.js';
@@ -95,4 +95,8 @@ tokenForm.addEventListener('submit', (e) => {
 
 window.addEventListener('hashchange', route);
 if (!window.location.hash) history.replaceState(null, '', '#/runs');
-route();
+// The display time zone first (UTC if the service does not say), then the page.
+api('api/v1/config').then((c) => {
+  dbg.timezone = c && c.timezone ? c.timezone : 'UTC';
+  if (!setTimeZone(dbg.timezone)) dbg.errors.push(`unknown time zone ${dbg.timezone}; showing UTC`);
+}).catch(() => { dbg.timezone = 'UTC'; }).finally(route);

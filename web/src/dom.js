@@ -33,15 +33,51 @@ export function clear(el) {
 
 const finite = (v) => typeof v === 'number' && Number.isFinite(v);
 
-/** Unix seconds → 'YYYY-MM-DD HH:MM:SS' UTC ('—' when absent). */
+// The zone times are shown in: the service's `timezone` (GET api/v1/config), UTC until it is
+// known or when the browser does not know the zone.
+let zone = 'UTC';
+let zoneFormat = null;
+
+/** Shows times in IANA zone `name` from now on; false (and UTC) when the browser cannot. */
+export function setTimeZone(name) {
+  if (!name || name === 'UTC') { zone = 'UTC'; zoneFormat = null; return true; }
+  try {
+    zoneFormat = new Intl.DateTimeFormat('en-CA', {
+      timeZone: name, hourCycle: 'h23', year: 'numeric', month: '2-digit', day: '2-digit',
+      hour: '2-digit', minute: '2-digit', second: '2-digit',
+    });
+    zone = name;
+    return true;
+  } catch {
+    zone = 'UTC';
+    zoneFormat = null;
+    return false;
+  }
+}
+
+/** The zone times are shown in ('UTC', 'Europe/Paris'), for column heads and labels. */
+export function zoneName() {
+  return zone;
+}
+
+// 'YYYY-MM-DD HH:MM:SS' of Unix seconds in the display zone.
+function zoned(t) {
+  if (!zoneFormat) {
+    const s = new Date(t * 1000).toISOString();
+    return `${s.slice(0, 10)} ${s.slice(11, 19)}`;
+  }
+  const p = Object.fromEntries(zoneFormat.formatToParts(new Date(t * 1000)).map((x) => [x.type, x.value]));
+  return `${p.year}-${p.month}-${p.day} ${p.hour}:${p.minute}:${p.second}`;
+}
+
+/** Unix seconds → 'YYYY-MM-DD HH:MM:SS' in the display zone ('—' when absent). */
 export function fmtTime(t, { seconds = true } = {}) {
   if (!finite(t)) return '—';
-  const s = new Date(t * 1000).toISOString();
-  return `${s.slice(0, 10)} ${s.slice(11, seconds ? 19 : 16)}`;
+  return zoned(t).slice(0, seconds ? 19 : 16);
 }
 
 export function fmtDate(t) {
-  return finite(t) ? new Date(t * 1000).toISOString().slice(0, 10) : '—';
+  return finite(t) ? zoned(t).slice(0, 10) : '—';
 }
 
 /** Duration in seconds → '3 d 4 h', '12 h 5 min', '40 s'. */
