@@ -131,7 +131,7 @@ async function main() {
     const [tok1, tok2] = [(await createTable('E2E-T1')).ingest_token, (await createTable('E2E-T2')).ingest_token];
     const csv = join(tmp, 'campaign.csv');
     await runOk(['simulate', '--days', '3', '--rate-hz', '1', '--seed', '11', '--out', csv], 'simulate');
-    await runOk(['feed', '--server', ingest, '--table', 'E2E-T1', '--gyro', 'E2E-100', '--token', tok1, '--quiet', csv], 'feed');
+    await runOk(['feed', '--server', ingest, '--table', 'E2E-T1', '--gyro', 'E2E-100', '--new-gyro', '--token', tok1, '--quiet', csv], 'feed');
     complete = await waitFor('the scheduled fit of the fed campaign', async () => {
       const r = await runOf('E2E-100');
       return r && r.verdict && r.latest_fit && r.latest_fit.status === 'ok' ? r : null;
@@ -152,7 +152,7 @@ async function main() {
     reportId = rep.id;
     check(Number.isInteger(reportId), `POST /api/v1/reports: no id in ${JSON.stringify(rep).slice(0, 200)}`);
     run(['simulate', '--days', '3', '--rate-hz', '1', '--seed', '12', '--live', '--speed', String(LIVE_SPEED),
-      '--server', ingest, '--table', 'E2E-T2', '--gyro', 'E2E/200', '--token', tok2], { name: 'live simulate' });
+      '--server', ingest, '--table', 'E2E-T2', '--gyro', 'E2E/200', '--new-gyro', '--token', tok2], { name: 'live simulate' });
     live = await waitFor('the live run to have samples', async () => {
       const r = await runOf('E2E/200');
       return r && r.samples > 0 ? r : null;
@@ -209,8 +209,9 @@ async function main() {
     const liveRow = await page.locator(`tr[data-run="${live.id}"]`).innerText();
     check(liveRow.includes('E2E/200') && /warming up|fitting|evaluating|waiting/i.test(liveRow), `live run row: ${liveRow}`);
     await shot('runs.png');
-    await page.locator('input[name="gyro"]').fill('E2E-100');
-    await waitFor('the gyro filter to leave only the runs of E2E-100', async () => {
+    // the search box: any part of a serial, model or table, in any case
+    await page.locator('input[name="q"]').fill('e2e-1');
+    await waitFor('the search to leave only the runs of E2E-100', async () => {
       const ids = await dbg(page, () => window.__dashboard.runs && window.__dashboard.runs.ids);
       return ids && ids.length === 2 && ids.includes(complete.id) && ids.includes(earlier.id) && (await page.locator('tr[data-run]').count()) === 2;
     });
@@ -219,7 +220,7 @@ async function main() {
       const ids = await dbg(page, () => window.__dashboard.runs && window.__dashboard.runs.ids);
       return ids && ids.length === 1 && ids[0] === earlier.id && (await page.locator('tr[data-run]').count()) === 1;
     });
-    check(page.url().includes('gyro=E2E-100') && page.url().includes('status=finished'), `filters not in the URL: ${page.url()}`);
+    check(page.url().includes('q=e2e-1') && page.url().includes('status=finished'), `filters not in the URL: ${page.url()}`);
   });
 
   await step('run page of the fitted campaign: plots with data, nominal curve, Table-1 and coefficients', async () => {
@@ -236,6 +237,10 @@ async function main() {
     check(t1.length === 2 && t1.every((r) => /\d\.\d+/.test(r)), `Table-1 rows: ${JSON.stringify(t1)}`);
     const coeffs = await page.locator('table.coeffs').innerText();
     check(/α0[\s\S]*±[\s\S]*β2/.test(coeffs), `coefficient table lacks values with standard errors: ${coeffs.slice(0, 200)}`);
+    // the model formula is typeset (superscripts, Unicode), never raw TeX
+    const body = await page.locator('main').innerText();
+    check(!body.includes('^{') && !/\\[a-z]+/.test(body), 'the run page shows raw TeX (^{…} or \\name)');
+    check(await page.locator('main sup').count() >= 2, 'the model formula has no superscripts');
     const drift = await page.locator('table.drift').innerText();
     check(['a0', 'a1', 'a2', 'b0', 'b1', 'b2'].every((k) => drift.includes(k)) && drift.includes('±'), `drift table: ${drift.slice(0, 200)}`);
     const checks = await page.locator('table.checks [data-verdict]').count();
@@ -340,6 +345,34 @@ async function main() {
     const text = await page.locator('#run-gaps').innerText();
     check(/1 hole/.test(text) && text.includes('3 min 21 s'), `holes summary: ${text.slice(0, 300)}`);
     await shot('run-hole.png');
+  });
+
+  await step('every page at 1400 and 400 px: no horizontal overflow, the run verdict on the first screen', async () => {
+    const shots = join(repo, 'build', 'web-screenshots');
+    mkdirSync(shots, { recursive: true });
+    const pages = [['runs', '#/runs'], ['run', `#/runs/${complete.id}`], ['gyro', '#/gyros/E2E-100'], ['reports', '#/reports']];
+    const bad = [];
+    for (const width of [1400, 400]) {
+      await page.setViewportSize({ width, height: width === 400 ? 800 : 1000 });
+      for (const [name, hash] of pages) {
+        await page.goto(`${base}${hash}`);
+        await waitFor(`the ${name} page at ${width} px to load`, () => dbg(page, () => window.__dashboard.ready));
+        if (name === 'run') await waitFor('the fit to load', () => dbg(page, () => window.__dashboard.fit && window.__dashboard.fit.status === 'ok'));
+        await page.waitForTimeout(300); // plots resize to the new width
+        const m = await page.evaluate(() => ({ scroll: document.documentElement.scrollWidth, inner: window.innerWidth }));
+        if (m.scroll > m.inner) bad.push(`${name} at ${width} px: scrollWidth ${m.scroll} > innerWidth ${m.inner}`);
+        if (name === 'run') {
+          const box = await page.locator('.run-header [data-verdict]').first().boundingBox();
+          if (!box || box.x < 0 || box.x + box.width > m.inner || box.y + box.height > (width === 400 ? 800 : 1000)) {
+            bad.push(`run verdict at ${width} px not on the first screen: ${JSON.stringify(box)}`);
+          }
+        }
+        await page.screenshot({ path: join(shots, `${name}-${width}.png`), fullPage: true });
+      }
+    }
+    await page.setViewportSize({ width: 1400, height: 1000 });
+    check(bad.length === 0, bad.join('; '));
+    log(`  screenshots in ${shots}`);
   });
 
   await step('no console errors, uncaught exceptions or off-origin requests', async () => {

@@ -1,4 +1,4 @@
-// uPlot wrappers: time-series plots (UTC axis), the θx–θy phase portrait (uPlot mode 2) and
+// uPlot wrappers: time-series plots (axis in the display zone, dom.js zoneName), the θx–θy phase portrait (uPlot mode 2) and
 // the log-log Allan deviation with confidence bands. Each Plot resizes with its container and
 // publishes its point counts in window.__dashboard.plots[name] and data-points on its element.
 // The pure parts (point counts, axis ranges, ticks, the Allan columns) are in plot_data.js.
@@ -6,6 +6,7 @@
 import { dbg } from './state.js';
 import { gapBands } from './gaps.js';
 import { countPoints, paddedTimeRange, utcTicks, numTicks, equalRange, allanColumns } from './plot_data.js';
+import { fmtTime, zoneName } from './dom.js';
 
 export { paddedTimeRange, numTicks };
 
@@ -22,7 +23,24 @@ export const COLORS = {
   std: '#2f9e44',
 };
 
-const utc = (ts) => uPlot.tzDate(new Date(ts * 1000), 'Etc/UTC');
+const utc = (ts) => uPlot.tzDate(new Date(ts * 1000), zoneName() === 'UTC' ? 'Etc/UTC' : zoneName());
+
+// Time-axis tick labels: utcTicks' layout, in the display zone.
+function zoneTicks(u, splits, axisIdx, space, incr) {
+  if (zoneName() === 'UTC') return utcTicks(u, splits, axisIdx, space, incr);
+  let prevDay = null;
+  return splits.map((v) => {
+    if (v === null || v === undefined) return '';
+    const s = fmtTime(v);
+    const day = s.slice(5, 10);
+    if (incr >= 86400 * 28) return s.slice(0, 7);
+    if (incr >= 86400) return day;
+    const time = incr < 60 ? s.slice(11, 19) : s.slice(11, 16);
+    const label = day !== prevDay ? `${time}\n${day}` : time;
+    prevDay = day;
+    return label;
+  });
+}
 
 /** One uPlot in `container` (an element that is emptied). opts are uPlot options without width;
  *  height defaults to 240 (or `aspect`× the width for square plots). */
@@ -87,11 +105,11 @@ export function timeOptions({ title, yLabel, series, height = 240, syncKey, hook
     tzDate: utc,
     scales: { x: { time: true, ...(xRange ? { range: xRange } : {}) } },
     axes: [
-      { stroke: '#555', grid: { stroke: '#eceff3' }, ticks: { stroke: '#d0d5dc' }, values: utcTicks, space: 60 },
+      { stroke: '#555', grid: { stroke: '#eceff3' }, ticks: { stroke: '#d0d5dc' }, values: zoneTicks, space: 60 },
       { label: yLabel, size: 70, stroke: '#555', grid: { stroke: '#eceff3' }, ticks: { stroke: '#d0d5dc' }, values: numTicks },
     ],
     series: [
-      { label: 'UTC', value: '{YYYY}-{MM}-{DD} {HH}:{mm}:{ss}' },
+      { label: zoneName(), value: '{YYYY}-{MM}-{DD} {HH}:{mm}:{ss}' },
       ...series.map((s) => line(s.label, s.color, {
         width: s.width || 1.25, dash: s.dash, spanGaps: s.spanGaps || false,
         value: (u, v) => (v === null || v === undefined ? '—' : v.toFixed(s.decimals ?? 4)),

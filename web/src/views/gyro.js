@@ -4,7 +4,7 @@
 // core/METHOD.md §8).
 
 import { api, isAbort, ApiError } from '../api.js';
-import { h, clear, fmtTime, fmtNum, fmtSe, fmtPct, verdictBadge, stageBadge } from '../dom.js';
+import { h, clear, fmtTime, fmtNum, fmtSe, fmtPct, verdictBadge, stageBadge, zoneName } from '../dom.js';
 import { Plot, COLORS, timeOptions, paddedTimeRange } from '../plots.js';
 import { dbg } from '../state.js';
 
@@ -104,7 +104,7 @@ export function renderGyro(root, { serial }, ctx) {
         }
       }
       clear(campaigns).append(rows.length ? h('div', { class: 'table-wrap' }, h('table', { class: 'data' },
-        h('thead', {}, h('tr', {}, ['Run', 'Table', 'Data (UTC)', 'Stage', 'Coverage', 'Fit', 'Eval from', 'Residual std ″ (x / y)', 'a0 (°/h)', 'b0 (°/h)', 'ωd / ωe', 'Verdict'].map((c) => h('th', { scope: 'col' }, c)))),
+        h('thead', {}, h('tr', {}, ['Run', 'Table', `Data (${zoneName()})`, 'Stage', 'Coverage', 'Fit', 'Eval from', 'Residual std ″ (x / y)', 'a0 (°/h)', 'b0 (°/h)', 'ωd / ωe', 'Verdict'].map((c) => h('th', { scope: 'col' }, c)))),
         h('tbody', {}, rows.map((cells) => h('tr', {}, cells.map((c) => h('td', {}, c))))))) : h('p', { class: 'empty' }, 'No campaigns.'));
       dbg.ready = true;
     } catch (err) {

@@ -2,7 +2,7 @@
 // their self-contained HTML pages. "Make a report now" needs the admin token.
 
 import { api, apiUrl, isAbort } from '../api.js';
-import { h, clear, fmtTime } from '../dom.js';
+import { h, clear, fmtTime, zoneName } from '../dom.js';
 import { dbg } from '../state.js';
 
 export function renderReports(root, _params, ctx) {
@@ -34,7 +34,7 @@ export function renderReports(root, _params, ctx) {
             s.not_evaluated ? ` · ${s.not_evaluated} not evaluated` : '');
         };
         clear(body).append(h('div', { class: 'table-wrap' }, h('table', { class: 'data reports' },
-          h('thead', {}, h('tr', {}, ['Report', 'Made (UTC)', 'Kind', 'Covers (UTC)', 'Summary', ''].map((c) => h('th', { scope: 'col' }, c)))),
+          h('thead', {}, h('tr', {}, ['Report', `Made (${zoneName()})`, 'Kind', `Covers (${zoneName()})`, 'Summary', ''].map((c) => h('th', { scope: 'col' }, c)))),
           h('tbody', {}, reports.map((rep) => h('tr', { 'data-report': rep.id },
             h('td', {}, `#${rep.id}`),
             h('td', {}, fmtTime(rep.created_at)),

@@ -1,8 +1,9 @@
-// #/runs?gyro=&table=&status= — the runs list: filters, stage, progress and verdict at a glance.
+// #/runs?q=&table=&status=&verdict=&stage= — the runs list: a search box (any part of a serial,
+// model or table, any case), filters, stage, progress and verdict at a glance.
 // The list refreshes every few seconds while the page is visible.
 
 import { api, isAbort } from '../api.js';
-import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar } from '../dom.js';
+import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar, zoneName } from '../dom.js';
 import { dbg } from '../state.js';
 
 const REFRESH_MS = 5000;
@@ -10,15 +11,21 @@ const PAGE = 100;
 
 export function renderRuns(root, { query }, ctx) {
   const filters = {
-    gyro: query.get('gyro') || '',
+    q: query.get('q') || query.get('gyro') || '',
     table: query.get('table') || '',
     status: query.get('status') || '',
+    verdict: query.get('verdict') || '',
+    stage: query.get('stage') || '',
   };
   const controller = new AbortController();
   let timer = null;
   let shown = PAGE;
 
-  const gyroInput = h('input', { type: 'search', name: 'gyro', value: filters.gyro, placeholder: 'serial', spellcheck: 'false', list: 'gyro-serials' });
+  const gyroInput = h('input', { type: 'search', name: 'q', value: filters.q, placeholder: 'serial, model or table', spellcheck: 'false', list: 'gyro-serials' });
+  const select = (name, values) => h('select', { name },
+    values.map((s) => h('option', { value: s, selected: s === filters[name] }, s ? s.replace(/_/g, ' ') : 'any')));
+  const verdictSelect = select('verdict', ['', 'pass', 'marginal', 'fail', 'unknown']);
+  const stageSelect = select('stage', ['', 'warming_up', 'fitting', 'evaluating', 'done', 'insufficient_data', 'aborted']);
   const serials = h('datalist', { id: 'gyro-serials' });
   const tableSelect = h('select', { name: 'table' }, h('option', { value: '' }, 'any'));
   const statusSelect = h('select', { name: 'status' },
@@ -28,23 +35,29 @@ export function renderRuns(root, { query }, ctx) {
   const more = h('button', { type: 'button', hidden: true, onclick: () => { shown += PAGE; load(); } }, 'Show more');
 
   const form = h('form', { class: 'filters', onsubmit: (e) => { e.preventDefault(); apply(); } },
-    h('label', {}, 'Gyro ', gyroInput), serials,
+    h('label', {}, 'Search ', gyroInput), serials,
     h('label', {}, 'Table ', tableSelect),
     h('label', {}, 'Status ', statusSelect),
-    h('button', { type: 'button', onclick: () => { gyroInput.value = ''; tableSelect.value = ''; statusSelect.value = ''; apply(); } }, 'Clear'),
+    h('label', {}, 'Stage ', stageSelect),
+    h('label', {}, 'Verdict ', verdictSelect),
+    h('button', { type: 'button', onclick: () => { for (const el of [gyroInput, tableSelect, statusSelect, stageSelect, verdictSelect]) el.value = ''; apply(); } }, 'Clear'),
     summary);
   let debounce = null;
   gyroInput.addEventListener('input', () => { clearTimeout(debounce); debounce = setTimeout(apply, 300); });
   tableSelect.addEventListener('change', apply);
   statusSelect.addEventListener('change', apply);
+  stageSelect.addEventListener('change', apply);
+  verdictSelect.addEventListener('change', apply);
 
   clear(root).append(h('section', { class: 'card' },
     h('div', { class: 'card-head' }, h('h1', {}, 'Runs'), form), body, more));
 
   function apply() {
-    filters.gyro = gyroInput.value.trim();
+    filters.q = gyroInput.value.trim();
     filters.table = tableSelect.value;
     filters.status = statusSelect.value;
+    filters.stage = stageSelect.value;
+    filters.verdict = verdictSelect.value;
     const q = new URLSearchParams(Object.entries(filters).filter(([, v]) => v));
     const hash = `#/runs${q.toString() ? `?${q}` : ''}`;
     if (window.location.hash !== hash) history.replaceState(null, '', hash);
@@ -116,7 +129,7 @@ export function renderRuns(root, { query }, ctx) {
     });
     clear(body).append(h('div', { class: 'table-wrap' }, h('table', { class: 'data runs' },
       h('thead', {}, h('tr', {}, ['Run', 'Gyro', 'Table', 'Status', 'Stage', 'Progress', 'Samples',
-        'Coverage', 'Last sample (UTC)', 'Residual std ″ (x / y)', 'Verdict'].map((c) => h('th', { scope: 'col' }, c)))),
+        'Coverage', `Last sample (${zoneName()})`, 'Residual std ″ (x / y)', 'Verdict'].map((c) => h('th', { scope: 'col' }, c)))),
       h('tbody', {}, rows))));
   }
 

@@ -2,7 +2,7 @@
 // with standard errors, the verdict checks, the Allan noise terms and the windows with the
 // solver's diagnostics. Each function draws one table into its container.
 
-import { h, clear, fmtTime, fmtDuration, fmtNum, fmtSe, fmtPct, verdictBadge, kvTable, dataTable } from '../../dom.js';
+import { h, clear, fmtTime, fmtDuration, fmtNum, fmtSe, fmtPct, verdictBadge, kvTable, dataTable, zoneName } from '../../dom.js';
 import { fftOmegaOverSidereal } from './prepare.js';
 
 const se = (o, k) => fmtSe(o[k], o[`${k}_se`]);
@@ -45,7 +45,7 @@ export function drawCoefficients(container, fit) {
       ['ω (rad/s)', Number.isFinite(m.omega_rad_s) ? se(m, 'omega_rad_s') : null],
       ['σ = ζω (1/s)', se(m, 'sigma_per_s')],
       ['ζ', se(m, 'zeta')],
-      ['t₀ (start of the fit window)', `${fmtTime(m.t0_unix_s)} UTC`],
+      ['t₀ (start of the fit window)', `${fmtTime(m.t0_unix_s)} ${zoneName()}`],
     ].filter((row) => row[1] !== null)),
     dataTable(['', 'inner θx', '', 'outer θy'], [
       ['α0 (°)', se(mi, 'alpha0_deg'), 'β0 (°)', se(mo, 'beta0_deg')],
@@ -53,7 +53,7 @@ export function drawCoefficients(container, fit) {
       ['α2 (°)', se(mi, 'alpha2_deg'), 'β2 (°)', se(mo, 'beta2_deg')],
       ['φ1 (rad)', se(mi, 'phi_rad'), 'φ2 (rad)', se(mo, 'phi_rad')],
     ], 'data coeffs'),
-    h('p', { class: 'muted small' }, 'θx = α0 + α1 t + α2 e^{σt} sin(ωd t + φ1), θy = β0 + β1 t + β2 e^{σt} cos(ωd t + φ2); ± standard errors under the noise model identified from the fit residuals (white, ARW, Gauss–Markov).'));
+    h('p', { class: 'muted small' }, 'θx = α₀ + α₁t + α₂e', h('sup', {}, 'σt'), ' sin(ω', h('sub', {}, 'd'), 't + φ₁), θy = β₀ + β₁t + β₂e', h('sup', {}, 'σt'), ' cos(ω', h('sub', {}, 'd'), 't + φ₂); ± standard errors under the noise model identified from the fit residuals (white, ARW, Gauss–Markov).'));
 }
 
 /** The drift coefficients (core/METHOD.md §3). */
@@ -101,7 +101,7 @@ export function drawWindows(container, fit) {
   const dg = fit.diagnostics || {};
   const fft = fftOmegaOverSidereal(dg);
   clear(container).append(
-    dataTable(['window', 'UTC', 'samples', 'coverage', 'gaps', 'longest gap'], [wrow('fit', w.fit), wrow('eval', w.eval)].filter(Boolean), 'data small'),
+    dataTable(['window', zoneName(), 'samples', 'coverage', 'gaps', 'longest gap'], [wrow('fit', w.fit), wrow('eval', w.eval)].filter(Boolean), 'data small'),
     kvTable([
       ['Converged', dg.converged === undefined ? '—' : (dg.converged ? `yes, ${dg.iterations} iterations` : 'no')],
       ['Start', dg.initialisation || '—'],

@@ -1,7 +1,7 @@
 // The fit card: the fit selector (the run's fits, newest first), the shown fit's status line,
 // its warnings, plots and tables. Follows the run's latest fit until the user picks one.
 
-import { h, clear, fmtTime, fmtPct, verdictBadge, kvTable } from '../../dom.js';
+import { h, clear, fmtTime, fmtPct, verdictBadge, kvTable, zoneName } from '../../dom.js';
 import { isAbort } from '../../api.js';
 import { dbg } from '../../state.js';
 import { createFitPlots } from './fit_plots.js';
@@ -24,7 +24,7 @@ function fitProblem(fit) {
 /** The one-line summary of a fit with a result. */
 function fitSummary(fit) {
   return h('p', { class: 'fit-summary' }, verdictBadge(fit.verdict && fit.verdict.result), ' ',
-    `fit #${fit.id} · ${fit.method} (${fit.model && fit.model.coordinates ? `${fit.model.coordinates} coordinates` : ''}) · ${fit.trigger} · window ${fit.window_key || '—'} · computed ${fmtTime(fit.created_at)} UTC${fit.stale ? ' · stale: new samples arrived in its window' : ''} · limits: ${fit.limits_source || '—'}`);
+    `fit #${fit.id} · ${fit.method} (${fit.model && fit.model.coordinates ? `${fit.model.coordinates} coordinates` : ''}) · ${fit.trigger} · window ${fit.window_key || '—'} · computed ${fmtTime(fit.created_at)} ${zoneName()}${fit.stale ? ' · stale: new samples arrived in its window' : ''} · limits: ${fit.limits_source || '—'}`);
 }
 
 /** The fit card in el. data: runData(); getRun() → the last run JSON (or null);

@@ -2,7 +2,7 @@
 // count changed (at most every GAPS_REFRESH_MS), shaded on the live plots and summed up and
 // listed under them.
 
-import { h, clear, fmtTime, dataTable } from '../../dom.js';
+import { h, clear, fmtTime, dataTable, zoneName } from '../../dom.js';
 import { isAbort } from '../../api.js';
 import { dbg } from '../../state.js';
 import { summarizeGaps } from '../../gaps.js';
@@ -52,8 +52,8 @@ export function createGapsView({ container, data, onLoaded, onError }) {
         h('strong', {}, `${sum.count.toLocaleString('en')}${sum.truncated ? '+' : ''} hole${sum.count === 1 ? '' : 's'}`),
         ` (shaded), ${fmtSpan(sum.totalMissingS)} missing in total, the longest ${fmtSpan(sum.longestS)}`,
         h('span', { class: 'muted' }, ` · a hole: consecutive samples more than ${fmtSpan(gaps.threshold_s)} apart (1.5 × the ${fmtSpan(gaps.interval_s)} interval)`),
-        sum.truncated ? h('span', { class: 'muted' }, ` · listed up to ${fmtTime(gaps.complete_through)} UTC`) : null),
-      dataTable(['from (UTC)', 'to (UTC)', 'missing', '≈ samples'], longestGaps(gaps, GAPS_LISTED).map((g) => [
+        sum.truncated ? h('span', { class: 'muted' }, ` · listed up to ${fmtTime(gaps.complete_through)} ${zoneName()}`) : null),
+      dataTable([`from (${zoneName()})`, `to (${zoneName()})`, 'missing', '≈ samples'], longestGaps(gaps, GAPS_LISTED).map((g) => [
         fmtTime(g.from), fmtTime(g.to), fmtSpan(g.missing_s), Number(g.missing_samples_est).toLocaleString('en'),
       ]), 'data small'),
       ...(sum.count > GAPS_LISTED ? [h('p', { class: 'muted small' }, `The ${GAPS_LISTED} longest are listed.`)] : []),

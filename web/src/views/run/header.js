@@ -3,7 +3,7 @@
 
 import { apiUrl } from '../../api.js';
 import {
-  h, clear, fmtTime, fmtNum, fmtPct, verdictBadge, stageBadge, progressBar, kvTable,
+  h, clear, fmtTime, fmtNum, fmtPct, verdictBadge, stageBadge, progressBar, kvTable, zoneName,
 } from '../../dom.js';
 import { nextWindowText } from './prepare.js';
 
@@ -23,8 +23,8 @@ export function drawHeader(container, r) {
     h('div', { class: 'run-progress' }, progressBar(s.progress)),
     h('div', { class: 'grid-3 kv-grid' },
       kvTable([
-        ['First sample', `${fmtTime(r.first_t)} UTC`],
-        ['Last sample', `${fmtTime(r.last_t)} UTC`],
+        ['First sample', `${fmtTime(r.first_t)} ${zoneName()}`],
+        ['Last sample', `${fmtTime(r.last_t)} ${zoneName()}`],
         ['Samples', Number(r.samples || 0).toLocaleString('en')],
         ['Coverage', fmtPct(r.coverage)],
       ]),

@@ -1,6 +1,6 @@
 // The run page's skeleton: the cards and the elements the parts of the view draw into.
 
-import { h, clear } from '../../dom.js';
+import { h, clear, zoneName } from '../../dom.js';
 
 /** Empties root and builds the page of run `id`; returns its elements by name. onResetZoom:
  *  the "Reset zoom" button; onFitSelect(id | null): the fit selector changed. */
@@ -37,7 +37,7 @@ export function buildLayout(root, id, { onResetZoom, onFitSelect }) {
     h('section', { class: 'card' },
       h('div', { class: 'card-head' }, h('h2', {}, 'Angles (live)'),
         h('div', { class: 'live-bar' }, el.liveState, el.liveInfo, el.resetZoom)),
-      h('p', { class: 'muted small' }, 'Inner axis θx and outer axis θy, whole run, UTC. Drag to zoom (full detail), double-click to return to the live view.'),
+      h('p', { class: 'muted small' }, `Inner axis θx and outer axis θy, whole run, ${zoneName()}. Drag to zoom (full detail), double-click to return to the live view.`),
       el.plotX, el.plotY, el.gaps),
     h('div', { class: 'grid-2' },
       h('section', { class: 'card' }, h('h2', {}, 'Phase portrait θx–θy'), el.phaseNote, el.phase),

@@ -2,7 +2,7 @@
 // from the API's answers. Pure functions (no DOM, no uPlot, no requests), so node can test them
 // (tests/web/run_prepare_test.mjs).
 
-import { fmtDuration, fmtNum, fmtTime } from '../../dom.js';
+import { fmtDuration, fmtNum, fmtTime, zoneName } from '../../dom.js';
 
 /** Sidereal rate ωe (rad/s), the unit of ωd / ωe (core/METHOD.md §1). */
 export const SIDEREAL_RAD_S = 7.2921150e-5;
@@ -54,13 +54,13 @@ export function phaseData(buf, nominal) {
 /** The line next to the live state: points shown and the last sample. */
 export function liveInfoText(buf) {
   return buf.t.length
-    ? `${buf.t.length.toLocaleString('en')} points shown · last sample ${fmtTime(buf.t[buf.t.length - 1])} UTC`
+    ? `${buf.t.length.toLocaleString('en')} points shown · last sample ${fmtTime(buf.t[buf.t.length - 1])} ${zoneName()}`
     : 'no samples yet';
 }
 
 /** The line next to the live state while zoomed into [min, max] with the samples answer d. */
 export function zoomInfoText(min, max, d) {
-  return `zoomed: ${fmtTime(min)} – ${fmtTime(max)} UTC, ${d.t.length.toLocaleString('en')} of ${Number(d.source_count).toLocaleString('en')} samples${d.decimated ? ' (decimated)' : ''}; live view paused`;
+  return `zoomed: ${fmtTime(min)} – ${fmtTime(max)} ${zoneName()}, ${d.t.length.toLocaleString('en')} of ${Number(d.source_count).toLocaleString('en')} samples${d.decimated ? ' (decimated)' : ''}; live view paused`;
 }
 
 /** Whether the holes should be fetched again: forced, or the run's sample count changed and the

@@ -1,6 +1,6 @@
 // The warnings list of the shown fit.
 
-import { h, clear, fmtTime } from '../../dom.js';
+import { h, clear, fmtTime, zoneName } from '../../dom.js';
 
 /** What the record holds that the fit and verdict handled (glitches, level shifts, an unsettled
  *  warm-up, structure left in the residuals; core/METHOD.md §6), and why the verdict is worse
@@ -14,6 +14,6 @@ export function drawWarnings(container, fit) {
   container.append(h('h3', {}, `Warnings (${ws.length})`),
     h('ul', {}, ...ws.map((w) => h('li', { 'data-code': w.code },
       h('strong', {}, String(w.code).replace(/_/g, ' ')), ': ', String(w.message || ''),
-      Number.isFinite(w.from) ? ` (at ${fmtTime(w.from)} UTC)` : ''))),
+      Number.isFinite(w.from) ? ` (at ${fmtTime(w.from)} ${zoneName()})` : ''))),
     ...reasons.map((r) => h('p', { class: 'reason' }, `Verdict: ${r}`)));
 }
