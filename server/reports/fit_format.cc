@@ -318,7 +318,21 @@ std::size_t Width(const std::string& s) {
 class TextTable {
  public:
   void Row(std::vector<std::string> cells) { rows_.push_back(std::move(cells)); }
-  void Heading(std::string text) { rows_.push_back({std::move(text)}); }
+  void Heading(std::string text) {
+    heading_ = text;
+    rows_.push_back({std::move(text)});
+  }
+  // Where Rows puts a row whose value is the same in every column (shown
+  // once, under this table's current heading); null: nowhere, kept here.
+  void ShareInto(TextTable* shared) { shared_ = shared; }
+  TextTable* shared() const { return shared_; }
+  // A row under `heading` (repeated once in this table when it changes).
+  void RowUnder(const std::string& heading, std::vector<std::string> cells) {
+    if (heading != heading_) Heading(heading);
+    Row(std::move(cells));
+  }
+  const std::string& heading() const { return heading_; }
+  bool empty() const { return rows_.empty(); }
 
   std::string Render() const {
     std::vector<std::size_t> width;
@@ -328,7 +342,9 @@ class TextTable {
       for (std::size_t i = 0; i < r.size(); ++i) width[i] = std::max(width[i], Width(r[i]));
     }
     std::string out;
-    for (const auto& r : rows_) {
+    for (std::size_t k = 0; k < rows_.size(); ++k) {
+      const auto& r = rows_[k];
+      if (r.size() == 1 && (k + 1 == rows_.size() || rows_[k + 1].size() < 2)) continue;  // empty
       if (r.size() < 2) {
         out += r.empty() ? "" : r[0];
         out += '\n';
@@ -351,6 +367,8 @@ class TextTable {
 
  private:
   std::vector<std::vector<std::string>> rows_;
+  TextTable* shared_ = nullptr;
+  std::string heading_;
 };
 
 std::string Fixed(double v, int decimals) {
@@ -386,6 +404,16 @@ void Rows(TextTable& t, const std::vector<TableColumn>& cols, const std::string&
           const std::string& unit, const Getter& get) {
   std::vector<std::string> row = {name, unit};
   for (const TableColumn& c : cols) row.push_back(c.result != nullptr ? get(*c.result) : "—");
+  // Several methods giving the same text (the drift-rate Allan deviation and
+  // the exact-kinematics fit do not depend on the method): shown once.
+  const bool same =
+      cols.size() > 1 &&
+      std::all_of(cols.begin(), cols.end(), [](const auto& c) { return c.result != nullptr; }) &&
+      std::all_of(row.begin() + 3, row.end(), [&](const std::string& v) { return v == row[2]; });
+  if (same && t.shared() != nullptr) {
+    t.shared()->RowUnder(t.heading(), {name, unit, row[2]});
+    return;
+  }
   t.Row(std::move(row));
 }
 
@@ -477,8 +505,11 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
   out += t.Render();
   out += "\n";
 
-  // Parameters: one "value ± SE" cell per column.
+  // Parameters: one "value ± SE" cell per column; with several methods, the
+  // rows equal in all of them go to `shared`, printed once after the table.
   TextTable p;
+  TextTable shared;
+  if (!single) p.ShareInto(&shared);
   {
     std::vector<std::string> head = {"parameter", "unit"};
     for (const TableColumn& c : cols) head.push_back(c.label);
@@ -614,6 +645,11 @@ std::string Report(const std::vector<TableColumn>& cols, const core::CampaignOpt
        [](R r) { return Printf("%.6e", r.model.diagnostics.fft_omega_d_rad_s); });
   out += p.Render();
   out += "\n";
+  if (!shared.empty()) {
+    out += "Equal for every method (" + labels + "), shown once:\n";
+    out += shared.Render();
+    out += "\n";
+  }
 
   // Verdict: each check with its interval and limit.
   TextTable v;

@@ -166,6 +166,11 @@ TEST_F(CliTest, CompareShowsBothMethods) {
   EXPECT_NE(o.out.find("paper vs refined"), std::string::npos) << o.out;
   EXPECT_NE(o.out.find("paper mean (″)"), std::string::npos) << o.out;
   EXPECT_NE(o.out.find("refined std (″)"), std::string::npos) << o.out;
+  // The random-drift (Allan) rows do not depend on the method: printed once.
+  const std::size_t arw = o.out.find("angle random walk, inner / outer");
+  ASSERT_NE(arw, std::string::npos) << o.out;
+  EXPECT_EQ(o.out.find("angle random walk, inner / outer", arw + 1), std::string::npos) << o.out;
+  EXPECT_LT(o.out.find("Equal for every method (paper vs refined)"), arw) << o.out;
 
   const Output both = Run("fit " + Path("paper.csv") + " --method both");
   ASSERT_EQ(both.exit_code, 0) << both.err;

@@ -356,6 +356,28 @@ TEST_F(FitReportTest, ComparisonTableHasBothColumnsAndErrors) {
   EXPECT_NE(t.find("=> refined: PASS"), std::string::npos) << t;
 }
 
+// Quantities equal in every column are printed once, under their heading,
+// in the "equal for every method" section; nothing is lost.
+TEST_F(FitReportTest, ComparisonTablePrintsSharedQuantitiesOnce) {
+  const std::string t = ComparisonTable(
+      {TableColumn{"a", result_, std::nullopt}, TableColumn{"b", result_, std::nullopt}},
+      *options_);
+  const auto count = [&](const std::string& s) {
+    std::size_t n = 0;
+    for (std::size_t at = t.find(s); at != std::string::npos; at = t.find(s, at + 1)) ++n;
+    return n;
+  };
+  EXPECT_EQ(count("Equal for every method (a vs b), shown once:"), 1u) << t;
+  for (const char* row :
+       {"angle random walk, inner / outer", "white angle noise Q, inner / outer",
+        "eval residual std inner / outer", "Random drift (Allan deviation", "\n  a0 ", "\n  b2 "}) {
+    EXPECT_EQ(count(row), 1u) << "'" << row << "' in\n" << t;
+  }
+  // The shared section comes after the per-method table and before the verdict.
+  EXPECT_LT(t.find("parameter"), t.find("Equal for every method"));
+  EXPECT_LT(t.find("Equal for every method"), t.find("Verdict"));
+}
+
 }  // namespace
 }  // namespace servodrift::server
 
