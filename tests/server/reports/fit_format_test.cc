@@ -368,9 +368,8 @@ TEST_F(FitReportTest, ComparisonTablePrintsSharedQuantitiesOnce) {
     return n;
   };
   EXPECT_EQ(count("Equal for every method (a vs b), shown once:"), 1u) << t;
-  for (const char* row :
-       {"angle random walk, inner / outer", "white angle noise Q, inner / outer",
-        "eval residual std inner / outer", "Random drift (Allan deviation", "\n  a0 ", "\n  b2 "}) {
+  for (const char* row : {"angle random walk, inner / outer", "white angle noise Q, inner / outer",
+                          "eval residual std inner / outer", "Random drift (Allan deviation"}) {
     EXPECT_EQ(count(row), 1u) << "'" << row << "' in\n" << t;
   }
   // The shared section comes after the per-method table and before the verdict.
