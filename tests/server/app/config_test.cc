@@ -389,5 +389,60 @@ TEST(DeployConfig, ExampleConfigLoads) {
   EXPECT_EQ(c->log_format, "json");
 }
 
+// The friction list (issue 14): the latitude default, the display zone and
+// gyro auto-creation as keys and variables; serve --help's variable list is
+// the one LoadConfig reads.
+TEST_F(ConfigTest, LatitudeDefaultTimeZoneAndGyroCreationKeys) {
+  auto c = LoadConfig({}, MapEnv({}));
+  ASSERT_TRUE(c.ok());
+  EXPECT_FALSE(c->default_latitude_deg.has_value());
+  EXPECT_EQ(c->timezone, "UTC");
+  EXPECT_FALSE(c->auto_create_gyros);
+
+  c = ParseConfigText(
+      "default_latitude_deg = 48.85\ntimezone = Europe/Paris\nauto_create_gyros = true\n", "f", {});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_DOUBLE_EQ(*c->default_latitude_deg, 48.85);
+  EXPECT_EQ(c->timezone, "Europe/Paris");
+  EXPECT_TRUE(c->auto_create_gyros);
+
+  for (const char* bad :
+       {"default_latitude_deg = 91", "default_latitude_deg = north", "timezone = Mars/Olympus",
+        "timezone = ../../etc/passwd", "timezone = Europe/Paris ", "auto_create_gyros = maybe"}) {
+    c = ParseConfigText(std::string(bad) + "x\n", "f", {});
+    EXPECT_FALSE(c.ok()) << bad;
+  }
+  c = ParseConfigText("timezone = Mars/Olympus\n", "f", {});
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.error().message.find("f:1: timezone: unknown zone 'Mars/Olympus'"), std::string::npos)
+      << c.error().message;
+
+  c = LoadConfig({}, MapEnv({{"SERVODRIFT_DEFAULT_LATITUDE_DEG", "-33.9"},
+                             {"SERVODRIFT_TIMEZONE", "America/New_York"},
+                             {"SERVODRIFT_AUTO_CREATE_GYROS", "1"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_DOUBLE_EQ(*c->default_latitude_deg, -33.9);
+  EXPECT_EQ(c->timezone, "America/New_York");
+  EXPECT_TRUE(c->auto_create_gyros);
+}
+
+TEST_F(ConfigTest, ServeHelpListsEveryVariableLoadConfigReads) {
+  const std::string help = ServeEnvironmentHelp();
+  ASSERT_GE(ServeEnvironment().size(), 17u);
+  for (const EnvSetting& e : ServeEnvironment()) {
+    EXPECT_NE(help.find(e.var), std::string::npos) << e.var;
+    EXPECT_NE(help.find(e.meaning), std::string::npos) << e.var;
+    // Each variable is read: a bad value is refused naming it (or a good
+    // one accepted) — never an unknown key.
+    auto c = LoadConfig({}, MapEnv({{e.var, "\x01"}}));
+    if (!c.ok()) {
+      EXPECT_NE(c.error().message.find(e.var), std::string::npos) << c.error().message;
+      EXPECT_EQ(c.error().message.find("unknown key"), std::string::npos) << c.error().message;
+    }
+  }
+  EXPECT_EQ(help.find(".cc"), std::string::npos) << help;
+  EXPECT_EQ(help.find("config.h"), std::string::npos) << help;
+}
+
 }  // namespace
 }  // namespace servodrift::server
