@@ -58,6 +58,9 @@ class FakeServer {
     // acking anything received after ack_limit sample lines (0: never).
     int drop_after = 0;
     int ack_limit = 0;
+    // Non-empty: these bytes answer every hello, then the connection closes
+    // (an HTTP server, say).
+    std::string raw_answer;
   };
 
   explicit FakeServer(Knobs knobs) : knobs_(std::move(knobs)) {
@@ -177,6 +180,10 @@ class FakeServer {
             ++hellos_;
             last_hello_ = line;
             all_hellos_.push_back(line);
+          }
+          if (!knobs_.raw_answer.empty()) {
+            (void)::send(fd, knobs_.raw_answer.data(), knobs_.raw_answer.size(), MSG_NOSIGNAL);
+            return;
           }
           if (!hello) {
             Send(fd, FormatHelloRefused(hello.error().message));
@@ -840,6 +847,56 @@ TEST_F(FeedTest, CliSimulateLive) {
   auto hello = ParseHello(server.last_hello());
   ASSERT_TRUE(hello.ok());
   EXPECT_EQ(hello->table, "T");
+}
+
+// feed pointed at an HTTP port: the answer is HTTP, so it stops at the first
+// hello (no retries for --connect-timeout) and names the mistake.
+TEST_F(FeedTest, CliNamesTheHttpPortMistakeAtOnce) {
+  FakeServer::Knobs knobs;
+  knobs.raw_answer =
+      "HTTP/1.1 400 Bad Request\r\nContent-Type: application/json\r\nContent-Length: 2\r\n\r\n{}";
+  FakeServer server(knobs);
+  const std::string csv = dir_.file("h.csv");
+  WriteFile(csv, Csv(1, 4));
+  const std::string err = dir_.file("err.txt");
+  const std::string port = "127.0.0.1:" + std::to_string(server.port());
+  const Output o =
+      RunBinary("feed --connect-timeout 600 --server " + port + " --token t --run 7 " + csv, err);
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find(port + " is an HTTP port (it answered the hello with \"HTTP/1.1 400 Bad "
+                              "Request\")"),
+            std::string::npos)
+      << o.err;
+  EXPECT_NE(o.err.find("ingest_listen (default 7411"), std::string::npos) << o.err;
+  EXPECT_EQ(server.hellos(), 1);  // not retried
+
+  // Not the protocol at all: the same, without waiting either.
+  knobs.raw_answer = "SSH-2.0-OpenSSH_9.2\r\n";
+  FakeServer ssh(knobs);
+  const std::string ssh_port = "127.0.0.1:" + std::to_string(ssh.port());
+  const Output o2 = RunBinary(
+      "feed --connect-timeout 600 --server " + ssh_port + " --token t --run 7 " + csv, err);
+  EXPECT_EQ(o2.exit_code, 2) << o2.err;
+  EXPECT_NE(o2.err.find("does not speak the servodrift ingest protocol"), std::string::npos)
+      << o2.err;
+  EXPECT_EQ(ssh.hellos(), 1);
+}
+
+TEST_F(FeedTest, CliNewGyroGoesInTheTableHello) {
+  FakeServer server({});
+  const std::string err = dir_.file("err.txt");
+  const Output o =
+      RunBinary("simulate --live --days 0.001 --rate-hz 1 --speed 1e6 --server 127.0.0.1:" +
+                    std::to_string(server.port()) + " --token t --table T --gyro G-NEW --new-gyro",
+                err);
+  EXPECT_EQ(o.exit_code, 0) << o.err;
+  auto hello = ParseHello(server.last_hello());
+  ASSERT_TRUE(hello.ok());
+  EXPECT_TRUE(hello->new_gyro);
+  EXPECT_EQ(hello->gyro, "G-NEW");
+  // --new-gyro needs --gyro (a hello by run names no gyro).
+  const Output bad = RunBinary("feed --server 127.0.0.1:1 --token t --run 7 --new-gyro x.csv", err);
+  EXPECT_EQ(bad.exit_code, 1) << bad.err;
 }
 
 TEST_F(FeedTest, CliStopsOnSigtermAfterSettling) {
