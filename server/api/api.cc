@@ -275,8 +275,8 @@ void Api::Impl::AddRoutes() {
       SD_BIND(GetGaps), {"max_gaps"});
   Add("POST", "/api/v1/runs/{id}/fits", Auth::kAdmin,
       "Fit the drift model on a window (worker pool); returns the fit JSON; Idempotency-Key "
-      "honoured",Idempotent(SD_BIND(PostFit)), {},
-      {"application/json"}, 201);
+      "honoured",
+      Idempotent(SD_BIND(PostFit)), {}, {"application/json"}, 201);
   Add("GET", "/api/v1/runs/{id}/fits", Auth::kRead, "Fits of a run", SD_BIND(ListFits));
   Add("GET", "/api/v1/fits/{fid}", Auth::kRead, "One fit", SD_BIND(GetFit));
   Add("GET", "/api/v1/fits/{fid}/residuals", Auth::kRead,

@@ -7,6 +7,7 @@
 #include <mutex>
 #include <string>
 #include <utility>
+#include <variant>
 
 #include "api_impl.h"
 #include "wire/json_util.h"
@@ -96,8 +97,7 @@ Handler Api::Impl::Idempotent(Handler h) {
           },
           [reply, answer, release, route](core::Result<std::monostate> saved) {
             if (!saved) {
-              spdlog::warn("api: Idempotency-Key of {} not kept: {}", route,
-                           saved.error().message);
+              spdlog::warn("api: Idempotency-Key of {} not kept: {}", route, saved.error().message);
             }
             release();
             reply(std::move(*answer));

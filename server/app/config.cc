@@ -307,15 +307,15 @@ std::optional<std::string> TimeZoneProblem(std::string_view name) {
   for (const char ch : name) {
     const bool ok = (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') ||
                     (ch >= '0' && ch <= '9') || ch == '/' || ch == '_' || ch == '+' || ch == '-';
-    if (!ok) return "'" + std::string(name) + "' is not an IANA zone name";
+    if (!ok) return std::string("'") + std::string(name) + "' is not an IANA zone name";
   }
   if (name.front() == '/' || name.find("..") != std::string_view::npos) {
-    return "'" + std::string(name) + "' is not an IANA zone name";
+    return std::string("'") + std::string(name) + "' is not an IANA zone name";
   }
   std::ifstream f("/usr/share/zoneinfo/" + std::string(name), std::ios::binary);
   char magic[4] = {};
   if (!f || !f.read(magic, 4) || std::string_view(magic, 4) != "TZif") {
-    return "unknown zone '" + std::string(name) +
+    return std::string("unknown zone '") + std::string(name) +
            "' (not in /usr/share/zoneinfo; e.g. UTC, Europe/Paris, America/New_York)";
   }
   return std::nullopt;

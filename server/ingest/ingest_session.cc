@@ -107,7 +107,7 @@ HelloCheck CheckHello(Store& store, const Hello& h, bool auto_create_gyros) {
         }
         std::stable_sort(close.begin(), close.end(),
                          [](const auto& x, const auto& y) { return x.first < y.first; });
-        std::string msg = "unknown gyro serial '" + h.gyro.substr(0, 128) + "'";
+        std::string msg = std::string("unknown gyro serial '") + h.gyro.substr(0, 128) + "'";
         if (!close.empty()) {
           msg += " (known serials close to it: ";
           for (std::size_t i = 0; i < close.size() && i < kMaxShown; ++i) {
