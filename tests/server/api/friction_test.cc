@@ -119,10 +119,10 @@ TEST_F(FrictionTest, RunFiltersIgnoreCaseAndSearchFindsSubstringsLiterally) {
   EXPECT_EQ(serials("status=ACTIVE").size(), 3u);
   EXPECT_EQ(serials("stage=Warming_Up").size(), 3u);
   EXPECT_EQ(serials("stage=done").size(), 0u);
-  EXPECT_EQ(serials("verdict=PASS").size(), 0u);  // no fit yet
+  EXPECT_EQ(serials("verdict=PASS").size(), 0u);             // no fit yet
   EXPECT_EQ(serials("q=FOG"), (V{"fog-0102", "FOG-0101"}));  // serials
-  EXPECT_EQ(serials("q=rlg"), V{"fog-0102"});                 // a model
-  EXPECT_EQ(serials("q=north"), V{"FOG-0101"});               // a table
+  EXPECT_EQ(serials("q=rlg"), V{"fog-0102"});                // a model
+  EXPECT_EQ(serials("q=north"), V{"FOG-0101"});              // a table
   // % and _ are literal, not LIKE wildcards.
   EXPECT_EQ(serials("q=%25"), V{"ESG_7%"});
   EXPECT_EQ(serials("q=G_7"), V{"ESG_7%"});

@@ -36,8 +36,8 @@
 #include "storage/store.h"
 #include "support/html_check.h"
 #include "support/temp_dir.h"
-#include "wire/json_util.h"
 #include "support/wait_for.h"
+#include "wire/json_util.h"
 
 namespace servodrift::server {
 namespace {
@@ -398,11 +398,11 @@ TEST_F(ReportingTest, ReportRangesAuthAndErrors) {
   ASSERT_EQ(r.status, 422) << r.body;
   json j = json::parse(r.body);
   EXPECT_EQ(j["error"]["code"], "empty_period");
-  EXPECT_NE(j["error"]["message"].get<std::string>().find("nothing was stored"),
-            std::string::npos);
+  EXPECT_NE(j["error"]["message"].get<std::string>().find("nothing was stored"), std::string::npos);
   EXPECT_EQ(json::parse(Call("GET", "/api/v1/reports", "", "").body)["reports"].size(), 0u);
   // ISO-8601 bounds, the same period as Unix seconds.
-  r = Call("POST", "/api/v1/reports", R"({"since": "1970-01-01", "until": "1970-01-01T00:00:01Z"})");
+  r = Call("POST", "/api/v1/reports",
+           R"({"since": "1970-01-01", "until": "1970-01-01T00:00:01Z"})");
   EXPECT_EQ(r.status, 422) << r.body;
   r = Call("POST", "/api/v1/reports",
            json{{"since", "2000-01-01T01:00:00+01:00"}, {"until", UtcIso8601(NowUnixSeconds() + 2)}}
