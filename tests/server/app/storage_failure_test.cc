@@ -169,6 +169,7 @@ class StorageFailureTest : public ::testing::Test {
     o.hello.table = "T1";
     o.hello.gyro = gyro;
     o.hello.token = table_token_;
+    o.hello.new_gyro = true;  // a gyro the store does not know yet
     return o;
   }
   FeedOptions FeedToListener() const {

@@ -329,6 +329,7 @@ TEST_F(IngestServerTest, HelloByTableCreatesThenResumesTheRun) {
   h.table = "T1";
   h.gyro = "G9";
   h.token = table_token_;
+  h.new_gyro = true;  // a gyro the store does not know yet
   std::int64_t first = 0;
   for (int i = 0; i < 2; ++i) {
     Client c(port_);
@@ -777,6 +778,7 @@ TEST_F(IngestServerTest, PerAddressConnectionLimit) {
   h.table = "T1";
   h.gyro = "G9";
   h.token = table_token_;
+  h.new_gyro = true;  // a gyro the store does not know yet
   ASSERT_TRUE(other.Send(FormatHello(h) + "\n"));
   auto ok = other.ReadMessage();
   ASSERT_TRUE(ok);
@@ -825,6 +827,7 @@ TEST_F(IngestServerTest, RotatedTableTokenRefusesTheOldOne) {
   h.table = "T1";
   h.gyro = "G7";
   h.token = table_token_;
+  h.new_gyro = true;  // a gyro the store does not know yet
   Client before(port_);
   ASSERT_TRUE(before.Send(FormatHello(h) + "\n"));
   auto ok = before.ReadMessage();
