@@ -85,8 +85,9 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
                    : std::string("before ") + UtcIso8601(until)) +
               "; nothing was stored (GET /api/v1/runs shows the runs and their stages)"));
     }
-    made->created_at = now;
-    auto spec = std::make_shared<const ReportSpec>(std::move(made).value());
+    ReportSpec report = std::move(made).value();
+    report.created_at = now;
+    auto spec = std::make_shared<const ReportSpec>(std::move(report));
     SubmitWrite<std::int64_t>(
         reply, 0, [spec](Store& s) { return s.SaveReport(*spec); },
         [spec](core::Result<std::int64_t> id, const Reply& r) {
