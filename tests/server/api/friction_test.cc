@@ -109,7 +109,8 @@ TEST_F(FrictionTest, RunFiltersIgnoreCaseAndSearchFindsSubstringsLiterally) {
     Response r = Call("GET", "/api/v1/runs?" + query);
     EXPECT_EQ(r.status, 200) << query << ": " << r.body;
     std::vector<std::string> out;
-    for (const json& run : Body(r)["runs"]) out.push_back(run["gyro"]["serial"]);
+    const json body = Body(r);  // kept: the loop reads into it
+    for (const json& run : body["runs"]) out.push_back(run["gyro"]["serial"]);
     return out;
   };
   using V = std::vector<std::string>;
