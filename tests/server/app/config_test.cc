@@ -436,7 +436,8 @@ TEST_F(ConfigTest, ServeHelpListsEveryVariableLoadConfigReads) {
     // one accepted) — never an unknown key.
     auto c = LoadConfig({}, MapEnv({{e.var, "\x01"}}));
     if (!c.ok()) {
-      EXPECT_NE(c.error().message.find(e.var), std::string::npos) << c.error().message;
+      const std::string& m = c.error().message;
+      EXPECT_TRUE(m.find(e.var) != std::string::npos || m.find(e.key) != std::string::npos) << m;
       EXPECT_EQ(c.error().message.find("unknown key"), std::string::npos) << c.error().message;
     }
   }

@@ -69,7 +69,7 @@ TEST_F(CheckHelloTest, AKnownSerialOrNewGyroOrAutoCreationOpensARun) {
   EXPECT_TRUE(c.run.has_value()) << c.refused.value_or("");
   // A wrong token is refused for its token first, whatever the serial.
   Hello wrong = ByTable("NOPE");
-  wrong.token = "x";
+  wrong.token = std::string(40, 'x');
   c = CheckHello(*store_, wrong);
   EXPECT_TRUE(c.bad_token);
 }
