@@ -137,6 +137,7 @@ Api::Impl::Impl(ApiOptions o, IngestWriter* w, Metrics* m)
                            metrics, options.auth_limiter}),
       pool(static_cast<std::size_t>(std::max(1, options.fit_threads))) {
   AddRoutes();
+  DescribeRoutes();
 }
 
 bool Api::Impl::CheckRunToken(const std::string& id, std::string_view token) {

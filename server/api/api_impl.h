@@ -203,6 +203,8 @@ struct Api::Impl {
 
   // api.cc: the route table, health, metrics, OpenAPI, the run cache.
   void AddRoutes();
+  // openapi_docs.cc: the OpenAPI documentation of every route.
+  void DescribeRoutes();
   void Healthz(Request&, const PathParams&, Reply reply);
   void Readyz(Request&, const PathParams&, Reply reply);
   void MetricsText(Request&, const PathParams&, Reply reply);

@@ -12,6 +12,7 @@
 #include <exception>
 #include <future>
 #include <set>
+#include <stdexcept>
 #include <string_view>
 
 #include "metrics/metrics.h"
@@ -333,6 +334,7 @@ Router::Router(RouterOptions options) : options_(std::move(options)) {}
 
 void Router::Add(Route route) {
   segments_.push_back(SplitPath(route.pattern));
+  docs_.emplace_back();
   routes_.push_back(std::move(route));
 }
 
@@ -468,84 +470,273 @@ Response Router::Call(Request req) const {
   return f.get();
 }
 
+void Router::Describe(const std::string& method, const std::string& pattern, RouteDoc doc) {
+  for (std::size_t i = 0; i < routes_.size(); ++i) {
+    if (routes_[i].method == method && routes_[i].pattern == pattern) {
+      if (docs_.size() < routes_.size()) docs_.resize(routes_.size());
+      docs_[i] = std::move(doc);
+      return;
+    }
+  }
+  throw std::invalid_argument("Router::Describe: no route " + method + " " + pattern);
+}
+
+void Router::DescribeAlias(const std::string& method, const std::string& doc_path,
+                           const std::string& route_pattern, RouteDoc doc) {
+  for (std::size_t i = 0; i < routes_.size(); ++i) {
+    if (routes_[i].method == method && routes_[i].pattern == route_pattern) {
+      aliases_.push_back(Alias{method, doc_path, i, std::move(doc)});
+      return;
+    }
+  }
+  throw std::invalid_argument("Router::DescribeAlias: no route " + method + " " + route_pattern);
+}
+
+void Router::DescribeDocument(json base) { document_base_ = std::move(base); }
+
+const RouteDoc* Router::Doc(const std::string& method, const std::string& pattern) const {
+  for (std::size_t i = 0; i < routes_.size() && i < docs_.size(); ++i) {
+    if (routes_[i].method == method && routes_[i].pattern == pattern && docs_[i]) {
+      return &*docs_[i];
+    }
+  }
+  return nullptr;
+}
+
+namespace {
+
+// "GET" + "/api/v1/runs/{id}/fits" -> "getRunsIdFits": lowerCamelCase, the
+// "api/v1" prefix dropped, URL-safe.
+std::string OperationId(const std::string& method, const std::vector<std::string>& segments) {
+  std::string id;
+  for (char c : method)
+    id.push_back(static_cast<char>(std::tolower(static_cast<unsigned char>(c))));
+  std::size_t first = 0;
+  if (segments.size() >= 2 && segments[0] == "api" && segments[1] == "v1") first = 2;
+  for (std::size_t k = first; k < segments.size(); ++k) {
+    bool upper = true;
+    for (char c : segments[k]) {
+      if (std::isalnum(static_cast<unsigned char>(c)) == 0) {
+        upper = true;
+        continue;
+      }
+      id.push_back(upper ? static_cast<char>(std::toupper(static_cast<unsigned char>(c))) : c);
+      upper = false;
+    }
+  }
+  return id;
+}
+
+// The {name} of a path segment ("{id}" or "{id}.html"), or "".
+std::string SegmentParam(const std::string& seg) {
+  const std::size_t open = seg.find('{');
+  const std::size_t close = seg.find('}');
+  if (open == std::string::npos || close == std::string::npos || close < open) return {};
+  return seg.substr(open + 1, close - open - 1);
+}
+
+json ContentJson(const std::vector<ContentDoc>& content) {
+  json out = json::object();
+  for (const ContentDoc& c : content) out[c.media_type] = {{"schema", c.schema}};
+  return out;
+}
+
+const char* ReasonPhrase(int status) {
+  switch (status) {
+    case 400:
+      return "Bad request";
+    case 401:
+      return "Missing or wrong bearer token";
+    case 404:
+      return "Not found";
+    case 409:
+      return "Conflict with the stored state";
+    case 413:
+      return "Request body too large";
+    case 415:
+      return "Unsupported media type";
+    case 422:
+      return "Data that cannot be fitted or reported";
+    case 429:
+      return "Too many failed tokens from this address";
+    case 500:
+      return "Internal error";
+    case 503:
+      return "Busy or storage unavailable; retry later";
+    default:
+      return "Error";
+  }
+}
+
+// One operation of the document.
+json Operation(const Route& r, const std::vector<std::string>& segments, const RouteDoc* doc,
+               const std::string& operation_id) {
+  json op;
+  op["summary"] = r.summary;
+  if (doc != nullptr && !doc->description.empty()) op["description"] = doc->description;
+  op["operationId"] = operation_id;
+  if (doc != nullptr && !doc->tag.empty()) op["tags"] = json::array({doc->tag});
+  op["x-auth"] = AuthName(r.auth);
+  json params = json::array();
+  const auto documented = [&](const std::string& name, const std::string& in) -> const ParamDoc* {
+    if (doc == nullptr) return nullptr;
+    for (const ParamDoc& p : doc->params) {
+      if (p.name == name && p.in == in) return &p;
+    }
+    return nullptr;
+  };
+  const auto param_json = [](const std::string& name, const std::string& in,
+                             const ParamDoc* p) -> json {
+    json j = {{"name", name},
+              {"in", in},
+              {"required", in == "path" || (p != nullptr && p->required)},
+              {"schema", p != nullptr ? p->schema : json{{"type", "string"}}}};
+    if (p != nullptr && !p->description.empty()) j["description"] = p->description;
+    return j;
+  };
+  for (const std::string& s : segments) {
+    const std::string name = SegmentParam(s);
+    if (!name.empty()) params.push_back(param_json(name, "path", documented(name, "path")));
+  }
+  std::set<std::string> queries;
+  for (const std::string& q : r.query_params) {
+    queries.insert(q);
+    params.push_back(param_json(q, "query", documented(q, "query")));
+  }
+  if (doc != nullptr) {
+    for (const ParamDoc& p : doc->params) {
+      if (p.in == "query" && queries.insert(p.name).second) {
+        params.push_back(param_json(p.name, "query", &p));
+      }
+    }
+  }
+  if (!params.empty()) op["parameters"] = params;
+  const bool has_body = doc != nullptr ? !doc->request.empty() : !r.request_types.empty();
+  if (doc != nullptr && has_body) {
+    op["requestBody"] = {{"required", doc->request_required},
+                         {"content", ContentJson(doc->request)}};
+  } else if (has_body) {
+    json content = json::object();
+    for (const std::string& t : r.request_types) content[t] = {{"schema", json::object()}};
+    op["requestBody"] = {{"required", true}, {"content", content}};
+  }
+  json responses = json::object();
+  if (doc != nullptr && !doc->responses.empty()) {
+    for (const ResponseDoc& d : doc->responses) {
+      json one = {{"description", d.description.empty() ? "success" : d.description}};
+      if (!d.content.empty()) one["content"] = ContentJson(d.content);
+      responses[std::to_string(d.status)] = one;
+    }
+  } else {
+    responses[std::to_string(r.success_status)] = {
+        {"description", "success (undocumented)"},
+        {"content", {{r.response_type, {{"schema", json::object()}}}}}};
+  }
+  // Errors: the handler's codes and the router's, grouped by status.
+  std::vector<core::ErrorCode> codes = {core::ErrorCode::kInternal};
+  if (r.auth != Auth::kOpen) {
+    codes.push_back(core::ErrorCode::kUnauthorized);
+    codes.push_back(core::ErrorCode::kTooManyRequests);
+  }
+  if (has_body) codes.push_back(core::ErrorCode::kPayloadTooLarge);
+  if (doc != nullptr) codes.insert(codes.end(), doc->errors.begin(), doc->errors.end());
+  std::map<int, std::set<std::string>> by_status;
+  for (core::ErrorCode c : codes) {
+    by_status[HttpStatusForError(c)].insert(std::string(core::ErrorCodeName(c)));
+  }
+  for (const auto& [status, names] : by_status) {
+    std::string description = std::string(ReasonPhrase(status)) + ": ";
+    bool first = true;
+    for (const std::string& n : names) {
+      description += (first ? "" : ", ") + n;
+      first = false;
+    }
+    const json narrowed = {
+        {"allOf",
+         json::array(
+             {{{"$ref", "#/components/schemas/Error"}},
+              {{"type", "object"},
+               {"properties",
+                {{"error",
+                  {{"type", "object"}, {"properties", {{"code", {{"enum", json(names)}}}}}}}}}}})}};
+    responses[std::to_string(status)] = {
+        {"description", description}, {"content", {{"application/json", {{"schema", narrowed}}}}}};
+  }
+  op["responses"] = responses;
+  switch (r.auth) {
+    case Auth::kOpen:
+      op["security"] = json::array();
+      break;
+    case Auth::kRead:
+      op["security"] = json::array({json::object(), {{"bearer", json::array()}}});
+      break;
+    case Auth::kAdmin:
+    case Auth::kRunToken:
+      op["security"] = json::array({{{"bearer", json::array()}}});
+      break;
+  }
+  return op;
+}
+
+std::string LowerMethod(std::string method) {
+  std::transform(method.begin(), method.end(), method.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return method;
+}
+
+}  // namespace
+
 json Router::OpenApi(const std::string& title, const std::string& version) const {
   json paths = json::object();
-  const json error_schema = {{"$ref", "#/components/schemas/Error"}};
   for (std::size_t i = 0; i < routes_.size(); ++i) {
     const Route& r = routes_[i];
-    json op;
-    op["summary"] = r.summary;
-    op["operationId"] = [&] {
-      std::string id = r.method;
-      for (const std::string& s : segments_[i]) {
-        std::string seg;
-        for (char c : s) {
-          if (c != '{' && c != '}') seg.push_back(c == '-' || c == '.' ? '_' : c);
-        }
-        id += "_" + seg;
-      }
-      return id;
-    }();
-    op["x-auth"] = AuthName(r.auth);
-    json params = json::array();
-    for (const std::string& s : segments_[i]) {
-      if (s.size() >= 2 && s.front() == '{') {
-        params.push_back({{"name", s.substr(1, s.size() - 2)},
-                          {"in", "path"},
-                          {"required", true},
-                          {"schema", {{"type", "string"}}}});
-      }
-    }
-    for (const std::string& q : r.query_params) {
-      params.push_back(
-          {{"name", q}, {"in", "query"}, {"required", false}, {"schema", {{"type", "string"}}}});
-    }
-    if (!params.empty()) op["parameters"] = params;
-    if (!r.request_types.empty()) {
-      json content = json::object();
-      for (const std::string& t : r.request_types) content[t] = {{"schema", json::object()}};
-      op["requestBody"] = {{"required", true}, {"content", content}};
-    }
-    json responses = json::object();
-    responses[std::to_string(r.success_status)] = {
-        {"description", "success"}, {"content", {{r.response_type, {{"schema", json::object()}}}}}};
-    responses["default"] = {{"description", "error"},
-                            {"content", {{"application/json", {{"schema", error_schema}}}}}};
-    op["responses"] = responses;
-    switch (r.auth) {
-      case Auth::kOpen:
-        op["security"] = json::array();
-        break;
-      case Auth::kRead:
-        op["security"] = json::array({json::object(), {{"bearer", json::array()}}});
-        break;
-      case Auth::kAdmin:
-      case Auth::kRunToken:
-        op["security"] = json::array({{{"bearer", json::array()}}});
-        break;
-    }
-    std::string method = r.method;
-    std::transform(method.begin(), method.end(), method.begin(),
-                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-    paths[r.pattern][method] = op;
+    const RouteDoc* doc = i < docs_.size() && docs_[i] ? &*docs_[i] : nullptr;
+    paths[r.pattern][LowerMethod(r.method)] =
+        Operation(r, segments_[i], doc, OperationId(r.method, segments_[i]));
   }
-  return {
-      {"openapi", "3.0.3"},
-      {"info", {{"title", title}, {"version", version}}},
-      {"paths", paths},
-      {"components",
-       {{"securitySchemes", {{"bearer", {{"type", "http"}, {"scheme", "bearer"}}}}},
-        {"schemas",
-         {{"Error",
-           {{"type", "object"},
-            {"required", {"error"}},
-            {"properties",
-             {{"error",
-               {{"type", "object"},
-                {"required", {"code", "message"}},
-                {"properties",
-                 {{"code", {{"type", "string"}}}, {"message", {{"type", "string"}}}}}}}}}}}}}}},
-  };
+  for (const Alias& a : aliases_) {
+    const std::vector<std::string> segments = SplitPath(a.path);
+    json op = Operation(routes_[a.route], segments, &a.doc, OperationId(a.method, segments));
+    op["x-served-by"] = routes_[a.route].pattern;
+    paths[a.path][LowerMethod(a.method)] = op;
+  }
+  json codes = json::array();
+  for (core::ErrorCode c : core::kAllErrorCodes)
+    codes.push_back(std::string(core::ErrorCodeName(c)));
+  const json error_schema = {
+      {"type", "object"},
+      {"description",
+       "Every error answer: a machine-readable code (its HTTP status is fixed per code) and a "
+       "message for people."},
+      {"required", {"error"}},
+      {"additionalProperties", false},
+      {"properties",
+       {{"error",
+         {{"type", "object"},
+          {"required", {"code", "message"}},
+          {"additionalProperties", false},
+          {"properties",
+           {{"code", {{"type", "string"}, {"enum", codes}}},
+            {"message", {{"type", "string"}}}}}}}}}};
+  json doc = document_base_.is_object() ? document_base_ : json::object();
+  doc["openapi"] = "3.1.0";
+  doc["jsonSchemaDialect"] = "https://json-schema.org/draft/2020-12/schema";
+  json& info = doc["info"];
+  if (!info.is_object()) info = json::object();
+  info["title"] = title;
+  info["version"] = version;
+  doc["servers"] = json::array({{{"url", "/"}, {"description", "this service"}}});
+  doc["paths"] = paths;
+  json& components = doc["components"];
+  if (!components.is_object()) components = json::object();
+  components["securitySchemes"] = {
+      {"bearer",
+       {{"type", "http"},
+        {"scheme", "bearer"},
+        {"description",
+         "The admin token, the read token (when one is configured) or a run's ingest token"}}}};
+  components["schemas"]["Error"] = error_schema;
+  return doc;
 }
 
 }  // namespace servodrift::server

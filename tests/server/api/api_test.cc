@@ -515,6 +515,11 @@ TEST_F(ApiTest, OpenApiDescribesEveryRoute) {
     for (const auto& [method, op] : ops.items()) {
       std::string up = method;
       for (char& c : up) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+      // A documented alias (GET /api/v1/reports/{id}.html) is served by a route.
+      if (op.contains("x-served-by")) {
+        documented.emplace(up, op["x-served-by"].get<std::string>());
+        continue;
+      }
       documented.emplace(up, path);
     }
   }

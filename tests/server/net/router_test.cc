@@ -182,7 +182,7 @@ TEST_F(RouterTest, CountsRequestsByRouteAndStatus) {
 
 TEST_F(RouterTest, OpenApiListsExactlyTheRoutes) {
   const json doc = router_.OpenApi("servodrift", "test");
-  EXPECT_EQ(doc["openapi"], "3.0.3");
+  EXPECT_EQ(doc["openapi"], "3.1.0");
   std::set<std::pair<std::string, std::string>> documented, routed;
   for (const auto& [path, ops] : doc["paths"].items()) {
     for (const auto& [method, op] : ops.items()) {

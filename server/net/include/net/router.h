@@ -122,6 +122,50 @@ struct Route {
   int success_status = 200;
 };
 
+// The OpenAPI documentation of one operation (Router::Describe), kept apart
+// from Route so a route is added without it (it is then documented with
+// untyped parameters and an empty schema, and the api room's test that every
+// route is described fails naming it). Schemas are JSON Schema 2020-12
+// (OpenAPI 3.1), usually a {"$ref": "#/components/schemas/X"} of the
+// schemas given to Router::DescribeDocument.
+struct ParamDoc {
+  std::string name = {};
+  std::string in = "query";  // "query" or "path"
+  nlohmann::json schema = {{"type", "string"}};
+  std::string description = {};
+  bool required = false;  // path parameters are always required
+};
+
+// One media type of a request or response body.
+struct ContentDoc {
+  std::string media_type = {};
+  nlohmann::json schema = {};
+};
+
+// One documented non-error answer (a route may answer 200 or 201, ...).
+struct ResponseDoc {
+  int status = 200;
+  std::string description = {};
+  std::vector<ContentDoc> content = {};
+};
+
+struct RouteDoc {
+  std::string tag = {};          // the resource: "runs", "fits", ...
+  std::string description = {};  // longer text than the route's summary, optional
+  // Path parameters ({name} of the pattern: a missing one is generated as a
+  // string) and query parameters, in this order.
+  std::vector<ParamDoc> params = {};
+  std::vector<ContentDoc> request = {};  // request body per media type (empty: none)
+  bool request_required = true;
+  std::vector<ResponseDoc> responses = {};  // at least the route's success status
+  // Error codes the handler may answer with. The document lists each code's
+  // status (HttpStatusForError) with the Error schema narrowed to the codes
+  // of that status. The router's own answers are added to every route:
+  // 500 internal; 401 unauthorized and 429 too_many_requests unless open;
+  // 413 payload_too_large with a request body.
+  std::vector<core::ErrorCode> errors = {};
+};
+
 // Tokens compared in constant time (CRYPTO_memcmp over SHA-256 digests, so
 // the length of the secret does not leak either). Empty never matches.
 bool TokenEquals(std::string_view presented, std::string_view secret);
@@ -168,7 +212,27 @@ class Router {
   // Dispatch for tests and in-process callers: blocks until the reply.
   Response Call(Request req) const;
 
-  // OpenAPI 3.0 document of the table (one operation per route).
+  // Documents the route `method` `pattern` (Add it first; a route not
+  // added is a precondition failure, thrown as std::invalid_argument).
+  void Describe(const std::string& method, const std::string& pattern, RouteDoc doc);
+  // Documents an extra path of the document that the router matches through
+  // the route `method` `route_pattern` (e.g. "/api/v1/reports/{id}.html",
+  // an {id} ending in ".html"). The operation carries
+  // "x-served-by": route_pattern.
+  void DescribeAlias(const std::string& method, const std::string& doc_path,
+                     const std::string& route_pattern, RouteDoc doc);
+  // The document's fixed parts: `base` holds "info" fields beyond title and
+  // version (description, license, contact), "tags" and
+  // "components": {"schemas": ...}; OpenApi() merges the paths into it.
+  void DescribeDocument(nlohmann::json base);
+  // The documentation of a route, or nullptr when it has none.
+  const RouteDoc* Doc(const std::string& method, const std::string& pattern) const;
+
+  // OpenAPI 3.1.0 document of the table: one operation per route (and per
+  // alias), typed parameters, bodies and errors from the routes' RouteDoc,
+  // `servers` [{"url": "/"}], the bearer scheme, and components/schemas with
+  // "Error" ({"error": {"code", "message"}}, code an enum of every
+  // core::ErrorCode wire string) beside DescribeDocument's schemas.
   nlohmann::json OpenApi(const std::string& title, const std::string& version) const;
 
   const std::vector<Route>& routes() const { return routes_; }
@@ -183,6 +247,14 @@ class Router {
   RouterOptions options_;
   std::vector<Route> routes_;
   std::vector<std::vector<std::string>> segments_;  // per route, split pattern
+  std::vector<std::optional<RouteDoc>> docs_;       // per route
+  struct Alias {
+    std::string method, path;
+    std::size_t route;
+    RouteDoc doc;
+  };
+  std::vector<Alias> aliases_;
+  nlohmann::json document_base_ = nlohmann::json::object();
 };
 
 // Splits a path "/a/b/" into {"a", "b"} (empty segments dropped).

@@ -1,0 +1,653 @@
+// HTTP API: the OpenAPI documentation of every route (Router::Describe):
+// typed parameters, request and response schemas, the error codes each
+// handler may answer with. The schemas are JSON Schema 2020-12 under
+// components/schemas; the objects whose contract is closed say
+// additionalProperties: false, so tests/web/openapi_validate.mjs catches a
+// field the code sends and the document lacks. A route added without a
+// Describe call here fails tests/server/api/openapi_docs_test.cc.
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "api_impl.h"
+#include "reports/json_schemas.h"
+
+namespace servodrift::server {
+namespace {
+
+using core::ErrorCode;
+
+json Ref(const std::string& name) { return {{"$ref", "#/components/schemas/" + name}}; }
+
+// The shared schemas. Conventions of the contract (README "JSON contract"):
+// time in Unix seconds, angles in degrees, residuals in arcseconds, rates in
+// °/h; a number the service could not compute is null.
+const char* const kSchemas = R"json({
+  "Num": {"type": ["number", "null"], "description": "A number, or null when it does not apply or could not be computed"},
+  "Health": {
+    "type": "object", "additionalProperties": false, "required": ["status"],
+    "properties": {"status": {"const": "ok"}}
+  },
+  "Ready": {
+    "type": "object", "additionalProperties": false, "required": ["status", "schema_version"],
+    "properties": {"status": {"const": "ready"}, "schema_version": {"type": "integer"}}
+  },
+  "OpenApiDocument": {
+    "type": "object", "required": ["openapi", "info", "paths"],
+    "properties": {"openapi": {"type": "string"}, "info": {"type": "object"}, "paths": {"type": "object"}},
+    "description": "This document (OpenAPI 3.1)"
+  },
+  "AngleUnit": {"type": "string", "enum": ["deg", "rad", "arcsec"], "description": "The unit samples are sent in (stored in degrees)"},
+  "TableCreate": {
+    "type": "object", "required": ["name", "latitude_deg"],
+    "properties": {
+      "name": {"type": "string", "minLength": 1},
+      "latitude_deg": {"type": "number", "minimum": -90, "maximum": 90},
+      "angle_unit": {"$ref": "#/components/schemas/AngleUnit"}
+    }
+  },
+  "TableCreated": {
+    "type": "object", "additionalProperties": false, "required": ["id", "name", "ingest_token"],
+    "properties": {"id": {"type": "integer"}, "name": {"type": "string"}, "ingest_token": {"type": "string"}}
+  },
+  "Table": {
+    "type": "object", "additionalProperties": false,
+    "required": ["id", "name", "latitude_deg", "angle_unit", "created_at"],
+    "properties": {
+      "id": {"type": "integer"}, "name": {"type": "string"}, "latitude_deg": {"type": "number"},
+      "angle_unit": {"$ref": "#/components/schemas/AngleUnit"}, "created_at": {"$ref": "#/components/schemas/Num"}
+    }
+  },
+  "TableList": {
+    "type": "object", "additionalProperties": false, "required": ["tables"],
+    "properties": {"tables": {"type": "array", "items": {"$ref": "#/components/schemas/Table"}}}
+  },
+  "TableToken": {
+    "type": "object", "additionalProperties": false, "required": ["table", "token"],
+    "properties": {"table": {"type": "string"}, "token": {"type": "string", "description": "The new ingest token"}}
+  },
+  "Plan": {
+    "type": "object", "additionalProperties": false,
+    "description": "A run's test plan: warm-up, fit and evaluation windows in hours from the first sample",
+    "properties": {
+      "warmup_h": {"oneOf": [{"type": "number", "minimum": 0}, {"const": "auto"}]},
+      "warmup_max_h": {"type": "number", "exclusiveMinimum": 0, "description": "With warmup_h \"auto\" only (then required)"},
+      "fit_h": {"type": "number", "minimum": 0},
+      "eval_h": {"type": "number", "minimum": 0},
+      "min_coverage": {"type": "number", "minimum": 0, "maximum": 1},
+      "rolling": {"type": "boolean"}
+    }
+  },
+  "Limits": {
+    "type": "object", "additionalProperties": false,
+    "description": "Acceptance limits (core::Limits); a missing key keeps its default",
+    "properties": {
+      "residual_std_inner_arcsec": {"type": "number"}, "residual_std_outer_arcsec": {"type": "number"},
+      "trend_inner_abs_deg_per_h": {"type": "number"}, "trend_outer_abs_deg_per_h": {"type": "number"},
+      "a0_abs_deg_per_h": {"type": "number"}, "b0_abs_deg_per_h": {"type": "number"}
+    }
+  },
+  "RunCreate": {
+    "type": "object", "required": ["gyro", "table"],
+    "properties": {
+      "gyro": {"type": "string", "minLength": 1, "description": "The gyro's serial number"},
+      "table": {"type": "string", "description": "The servo table's name"},
+      "gyro_model": {"type": "string"},
+      "plan": {"$ref": "#/components/schemas/Plan"},
+      "angle_unit": {"$ref": "#/components/schemas/AngleUnit"},
+      "limits": {"$ref": "#/components/schemas/Limits"},
+      "metadata": {"type": "object"}
+    }
+  },
+  "RunCreated": {
+    "type": "object", "additionalProperties": false, "required": ["id", "ingest_token"],
+    "properties": {"id": {"type": "integer"}, "ingest_token": {"type": "string"}}
+  },
+  "RunStatus": {"type": "string", "enum": ["active", "finished", "aborted"]},
+  "Verdict": {"type": ["string", "null"], "description": "pass, marginal, fail, insufficient_data (null before a fit)"},
+  "Window": {
+    "type": "object", "additionalProperties": false, "required": ["from", "to"],
+    "properties": {"from": {"$ref": "#/components/schemas/Num"}, "to": {"$ref": "#/components/schemas/Num"}}
+  },
+  "FitSummary": {
+    "type": "object", "additionalProperties": false,
+    "description": "Key numbers of a stored fit",
+    "required": ["id", "run_id", "method", "trigger", "window_key", "status", "current", "fit", "eval", "created_at",
+                 "stale", "verdict", "residual_std_inner_arcsec", "residual_std_outer_arcsec", "omega_d_over_sidereal",
+                 "alpha1_deg_per_h", "beta1_deg_per_h", "a0_deg_per_h", "b0_deg_per_h", "warnings"],
+    "properties": {
+      "id": {"type": "integer"}, "run_id": {"type": "integer"}, "method": {"type": "string"},
+      "trigger": {"type": "string", "description": "manual, scheduled, ..."},
+      "window_key": {"type": ["string", "null"], "description": "campaign, day-1, ... (null for a manual fit)"},
+      "status": {"type": "string"}, "current": {"type": "boolean"},
+      "fit": {"$ref": "#/components/schemas/Window"}, "eval": {"$ref": "#/components/schemas/Window"},
+      "created_at": {"$ref": "#/components/schemas/Num"}, "stale": {"type": "boolean"},
+      "verdict": {"$ref": "#/components/schemas/Verdict"},
+      "residual_std_inner_arcsec": {"$ref": "#/components/schemas/Num"},
+      "residual_std_outer_arcsec": {"$ref": "#/components/schemas/Num"},
+      "omega_d_over_sidereal": {"$ref": "#/components/schemas/Num"},
+      "alpha1_deg_per_h": {"$ref": "#/components/schemas/Num"}, "beta1_deg_per_h": {"$ref": "#/components/schemas/Num"},
+      "a0_deg_per_h": {"$ref": "#/components/schemas/Num"}, "b0_deg_per_h": {"$ref": "#/components/schemas/Num"},
+      "warnings": {"type": "integer", "minimum": 0, "description": "How many warnings the fit has"}
+    }
+  },
+  "FitList": {
+    "type": "object", "additionalProperties": false, "required": ["fits"],
+    "properties": {"fits": {"type": "array", "items": {"$ref": "#/components/schemas/FitSummary"}}}
+  },
+  "Schedule": {
+    "type": "object", "additionalProperties": false, "required": ["stage", "progress", "next_window", "windows"],
+    "description": "The run's campaign schedule: stage, progress and the planned windows with their results",
+    "properties": {
+      "stage": {"type": "string", "description": "waiting_for_data, warming_up, fitting, evaluating, complete, ..."},
+      "progress": {
+        "type": "object", "additionalProperties": false, "required": ["data_time_h", "plan_total_h", "fraction"],
+        "properties": {"data_time_h": {"$ref": "#/components/schemas/Num"}, "plan_total_h": {"$ref": "#/components/schemas/Num"},
+                       "fraction": {"$ref": "#/components/schemas/Num"}}
+      },
+      "next_window": {
+        "oneOf": [{"type": "null"}, {
+          "type": "object", "additionalProperties": false,
+          "required": ["key", "completes_at_data_t", "completes_at_data_h", "eta_wall_s"],
+          "properties": {"key": {"type": "string"}, "completes_at_data_t": {"$ref": "#/components/schemas/Num"},
+                         "completes_at_data_h": {"$ref": "#/components/schemas/Num"}, "eta_wall_s": {"$ref": "#/components/schemas/Num"}}
+        }]
+      },
+      "windows": {"type": "array", "items": {
+        "type": "object", "additionalProperties": false, "required": ["key", "fit", "eval", "complete", "result"],
+        "properties": {
+          "key": {"type": "string"}, "fit": {"$ref": "#/components/schemas/Window"}, "eval": {"$ref": "#/components/schemas/Window"},
+          "complete": {"type": "boolean"},
+          "result": {"oneOf": [{"type": "null"}, {
+            "type": "object", "additionalProperties": false, "required": ["fit_id", "status", "stale"],
+            "properties": {"fit_id": {"type": "integer"}, "status": {"type": "string"}, "stale": {"type": "boolean"}}}]},
+          "warmup": {
+            "type": "object", "additionalProperties": false, "required": ["auto", "max_h", "used_h"],
+            "properties": {"auto": {"const": true}, "max_h": {"$ref": "#/components/schemas/Num"}, "used_h": {"$ref": "#/components/schemas/Num"}}
+          }
+        }}}
+    }
+  },
+  "RunList": {
+    "type": "object", "additionalProperties": false, "required": ["runs", "next_cursor"],
+    "properties": {
+      "runs": {"type": "array", "items": {"$ref": "#/components/schemas/Run"}},
+      "next_cursor": {"type": ["integer", "null"], "description": "Pass as cursor for the next page; null on the last"}
+    }
+  },
+  "RunFinish": {
+    "type": "object",
+    "properties": {"status": {"type": "string", "enum": ["finished", "aborted"], "default": "finished"}}
+  },
+  "RunFinished": {
+    "type": "object", "additionalProperties": false, "required": ["id", "status"],
+    "properties": {"id": {"type": "integer"}, "status": {"$ref": "#/components/schemas/RunStatus"}}
+  },
+  "SampleCsv": {"type": "string", "description": "CSV with a header naming t (Unix s), theta_x and theta_y (the run's angle unit); , ; or tab delimited"},
+  "SampleNdjson": {"type": "string", "description": "One JSON object per line: {\"t\": Unix s, \"theta_x\": angle, \"theta_y\": angle}"},
+  "IngestResult": {
+    "type": "object", "additionalProperties": false, "required": ["accepted", "duplicates", "rejected", "rejected_total"],
+    "description": "What a sample post stored: 200 when every line was stored or a duplicate, 400 when some were rejected (the others are stored)",
+    "properties": {
+      "accepted": {"type": "integer", "minimum": 0}, "duplicates": {"type": "integer", "minimum": 0},
+      "rejected": {"type": "array", "maxItems": 100, "description": "The first 100 rejected lines",
+        "items": {"type": "object", "additionalProperties": false, "required": ["line", "error"],
+                  "properties": {"line": {"type": "integer"}, "error": {"type": "string"}}}},
+      "rejected_total": {"type": "integer", "minimum": 0}
+    }
+  },
+  "Samples": {
+    "type": "object", "additionalProperties": false, "required": ["t", "theta_x", "theta_y", "source_count", "decimated"],
+    "description": "Samples of a range, min/max decimated to at most max_points",
+    "properties": {
+      "t": {"type": "array", "items": {"type": "number"}},
+      "theta_x": {"type": "array", "items": {"type": "number"}},
+      "theta_y": {"type": "array", "items": {"type": "number"}},
+      "source_count": {"type": "integer", "minimum": 0, "description": "Stored samples in the range"},
+      "decimated": {"type": "boolean"}
+    }
+  },
+  "SamplesCsvExport": {"type": "string", "description": "t,theta_x,theta_y header, then one row per stored sample (degrees), streamed"},
+  "LiveEvents": {"type": "string", "description": "Server-Sent Events: retry, then `event: run` (data: a Run) at start and after commits, `event: samples` (id: last t, data: Samples), `: keep-alive` comments"},
+  "Gaps": {
+    "type": "object", "additionalProperties": false,
+    "required": ["run", "first_t", "last_t", "samples", "interval_s", "threshold_s", "gaps", "truncated", "complete_through"],
+    "properties": {
+      "run": {"type": "integer"}, "first_t": {"$ref": "#/components/schemas/Num"}, "last_t": {"$ref": "#/components/schemas/Num"},
+      "samples": {"type": "integer", "minimum": 0}, "interval_s": {"$ref": "#/components/schemas/Num"},
+      "threshold_s": {"$ref": "#/components/schemas/Num"},
+      "gaps": {"type": "array", "items": {
+        "type": "object", "additionalProperties": false, "required": ["from", "to", "missing_s", "missing_samples_est"],
+        "properties": {"from": {"$ref": "#/components/schemas/Num"}, "to": {"$ref": "#/components/schemas/Num"},
+                       "missing_s": {"$ref": "#/components/schemas/Num"}, "missing_samples_est": {"type": "integer", "minimum": 0}}}},
+      "truncated": {"type": "boolean"}, "complete_through": {"$ref": "#/components/schemas/Num"}
+    }
+  },
+  "FitRequest": {
+    "type": "object",
+    "description": "Windows default to the run's plan; eval.from must equal fit.to",
+    "properties": {
+      "method": {"type": "string", "enum": ["refined", "paper"], "default": "refined"},
+      "fit": {"type": "object", "properties": {"from": {"type": "number"}, "to": {"type": "number"}}},
+      "eval": {"type": "object", "properties": {"from": {"type": "number"}, "to": {"type": "number"}}}
+    }
+  },
+  "Residuals": {
+    "type": "object", "additionalProperties": false, "required": ["fit_id", "t", "inner_arcsec", "outer_arcsec", "source_count"],
+    "properties": {
+      "fit_id": {"type": "integer"},
+      "t": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}},
+      "inner_arcsec": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}},
+      "outer_arcsec": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}},
+      "source_count": {"type": "integer", "minimum": 0}
+    }
+  },
+  "Profile": {
+    "type": "object", "additionalProperties": false, "required": ["model", "limits", "updated_at"],
+    "properties": {"model": {"type": "string"}, "limits": {"$ref": "#/components/schemas/Limits"},
+                   "updated_at": {"$ref": "#/components/schemas/Num"}}
+  },
+  "ProfileList": {
+    "type": "object", "additionalProperties": false, "required": ["profiles"],
+    "properties": {"profiles": {"type": "array", "items": {"$ref": "#/components/schemas/Profile"}}}
+  },
+  "ProfilePut": {
+    "type": "object", "required": ["limits"],
+    "properties": {"limits": {"$ref": "#/components/schemas/Limits"}}
+  },
+  "ProfileSet": {
+    "type": "object", "additionalProperties": false, "required": ["model", "limits"],
+    "properties": {"model": {"type": "string"}, "limits": {"$ref": "#/components/schemas/Limits"}}
+  },
+  "ReportCreate": {
+    "type": "object",
+    "properties": {
+      "since": {"type": ["number", "null"], "description": "Unix s, default 0"},
+      "until": {"type": ["number", "null"], "description": "Unix s, default now"}
+    }
+  },
+  "ReportKind": {"type": "string", "enum": ["nightly", "on_demand", "run"]},
+  "StoredReport": {
+    "type": "object", "additionalProperties": false, "required": ["id", "kind", "since", "until", "created_at", "run_id", "report"],
+    "properties": {
+      "id": {"type": "integer"}, "kind": {"$ref": "#/components/schemas/ReportKind"},
+      "since": {"$ref": "#/components/schemas/Num"}, "until": {"$ref": "#/components/schemas/Num"},
+      "created_at": {"$ref": "#/components/schemas/Num", "description": "null in the answer of the POST (set by the store)"},
+      "run_id": {"type": ["integer", "null"]},
+      "report": {"$ref": "#/components/schemas/Report"}
+    }
+  },
+  "ReportList": {
+    "type": "object", "additionalProperties": false, "required": ["reports"],
+    "properties": {"reports": {"type": "array", "items": {
+      "type": "object", "additionalProperties": false, "required": ["id", "kind", "since", "until", "created_at", "run_id", "summary"],
+      "properties": {
+        "id": {"type": "integer"}, "kind": {"$ref": "#/components/schemas/ReportKind"},
+        "since": {"$ref": "#/components/schemas/Num"}, "until": {"$ref": "#/components/schemas/Num"},
+        "created_at": {"$ref": "#/components/schemas/Num"}, "run_id": {"type": ["integer", "null"]},
+        "summary": {"$ref": "#/components/schemas/ReportSummary"}
+      }}}}
+  },
+  "Html": {"type": "string", "description": "A self-contained HTML5 page"},
+  "Prometheus": {"type": "string", "description": "Prometheus text exposition format 0.0.4"}
+})json";
+
+// GET /api/v1/gyros/{serial} and its history (gyros.cc, gyro_history.cc).
+json GyroSchemas() {
+  return json::parse(R"json({
+  "Gyro": {
+    "type": "object", "additionalProperties": false, "required": ["serial", "model", "runs"],
+    "properties": {"serial": {"type": "string"}, "model": {"type": ["string", "null"]},
+                   "runs": {"type": "array", "items": {"$ref": "#/components/schemas/GyroRun"}}}
+  },
+  "GyroHistory": {"type": "object"}
+})json");
+}
+
+// A run as the API shows it (runs.cc RunToJson).
+const char* const kRunSchema = R"json({
+  "type": "object", "additionalProperties": false,
+  "required": ["id", "gyro", "table", "plan", "limits", "metadata", "angle_unit", "status", "stage", "schedule",
+               "created_at", "finished_at", "samples", "first_t", "last_t", "coverage", "latest_fit", "verdict"],
+  "properties": {
+    "id": {"type": "integer"},
+    "gyro": {"type": "object", "additionalProperties": false, "required": ["serial", "model"],
+             "properties": {"serial": {"type": "string"}, "model": {"type": ["string", "null"]}}},
+    "table": {"type": "object", "additionalProperties": false, "required": ["id", "name", "latitude_deg"],
+              "properties": {"id": {"type": "integer"}, "name": {"type": "string"}, "latitude_deg": {"type": "number"}}},
+    "plan": {"$ref": "#/components/schemas/Plan"},
+    "limits": {"$ref": "#/components/schemas/Limits"},
+    "metadata": {"type": "object"},
+    "angle_unit": {"$ref": "#/components/schemas/AngleUnit"},
+    "status": {"$ref": "#/components/schemas/RunStatus"},
+    "stage": {"type": "string"},
+    "schedule": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/Schedule"}]},
+    "created_at": {"$ref": "#/components/schemas/Num"},
+    "finished_at": {"$ref": "#/components/schemas/Num"},
+    "samples": {"type": "integer", "minimum": 0},
+    "first_t": {"$ref": "#/components/schemas/Num"},
+    "last_t": {"$ref": "#/components/schemas/Num"},
+    "coverage": {"$ref": "#/components/schemas/Num"},
+    "latest_fit": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/FitSummary"}]},
+    "verdict": {"$ref": "#/components/schemas/Verdict"}
+  }
+})json";
+
+json Schemas() {
+  json s = json::parse(kSchemas);
+  for (const json& more : {FitSchemas(), ReportSchemas(), GyroSchemas()}) {
+    for (const auto& [name, schema] : more.items()) s[name] = schema;
+  }
+  // Run: RunToJson (runs.cc); GyroRun: a run of GET /gyros/{serial} with
+  // its fits.
+  s["Run"] = json::parse(kRunSchema);
+  json gyro_run = s["Run"];
+  gyro_run["properties"]["fits"] = {{"type", "array"}, {"items", Ref("FitSummary")}};
+  gyro_run["required"].push_back("fits");
+  s["GyroRun"] = gyro_run;
+  return s;
+}
+
+// The document's fixed parts: info, tags, schemas.
+json DocumentBase() {
+  const auto tag = [](const char* name, const char* description) {
+    return json{{"name", name}, {"description", description}};
+  };
+  return {
+      {"info",
+       {{"summary", "Servo-table drift tests of gyros: ingest, fits, acceptance reports"},
+        {"description",
+         "The servodrift service: servo tables and runs, sample ingest (HTTP here, TCP on the "
+         "ingest port), the drift-model fits of each campaign, acceptance profiles, gyro "
+         "histories and acceptance reports. Time is Unix seconds (UTC), angles degrees, "
+         "residuals arcseconds, rates deg/h. Every error is {\"error\": {\"code\", "
+         "\"message\"}} with a fixed status per code. Read routes need the read token when "
+         "one is configured; writes need the admin token; a run's samples also accept its "
+         "ingest token."},
+        {"license", {{"name", "Proprietary"}, {"identifier", "LicenseRef-servodrift"}}},
+        {"contact",
+         {{"name", "servodrift maintainers"}, {"url", "https://example.invalid/servodrift"}}}}},
+      {"tags", json::array({tag("service", "Health, readiness, metrics and this document"),
+                            tag("tables", "Servo tables and their ingest tokens"),
+                            tag("runs", "Test runs: one gyro on one table, its samples and gaps"),
+                            tag("fits", "Drift-model fits of a run's windows"),
+                            tag("profiles", "Acceptance limits per gyro model"),
+                            tag("gyros", "A gyro's runs and history over campaigns"),
+                            tag("reports", "Acceptance reports")})},
+      {"components", {{"schemas", Schemas()}}},
+  };
+}
+
+ParamDoc PathParam(std::string name, json schema, std::string description) {
+  return ParamDoc{std::move(name), "path", std::move(schema), std::move(description), true};
+}
+
+ParamDoc QueryParam(std::string name, json schema, std::string description) {
+  return ParamDoc{std::move(name), "query", std::move(schema), std::move(description), false};
+}
+
+ResponseDoc Answer(int status, std::string description, std::string media_type, json schema) {
+  return ResponseDoc{
+      status, std::move(description), {ContentDoc{std::move(media_type), std::move(schema)}}};
+}
+
+ResponseDoc JsonAnswer(int status, std::string description, const std::string& schema) {
+  return Answer(status, std::move(description), "application/json", Ref(schema));
+}
+
+std::vector<ContentDoc> JsonBody(const std::string& schema) {
+  return {ContentDoc{"application/json", Ref(schema)}};
+}
+
+// Errors shared by many routes.
+std::vector<ErrorCode> Codes(std::initializer_list<std::vector<ErrorCode>> lists) {
+  std::vector<ErrorCode> out;
+  for (const auto& l : lists) out.insert(out.end(), l.begin(), l.end());
+  return out;
+}
+const std::vector<ErrorCode> kRead = {ErrorCode::kStorageUnavailable};
+const std::vector<ErrorCode> kWrite = {ErrorCode::kStorageUnavailable, ErrorCode::kQueueFull};
+const std::vector<ErrorCode> kJsonBody = {ErrorCode::kBadJson, ErrorCode::kInvalidArgument};
+const std::vector<ErrorCode> kFitData = {ErrorCode::kEmptyInput,     ErrorCode::kEmptyWindow,
+                                         ErrorCode::kWindowTooShort, ErrorCode::kWindowTooSparse,
+                                         ErrorCode::kNoConvergence,  ErrorCode::kNonFinite,
+                                         ErrorCode::kUnsorted,       ErrorCode::kCorruptLimits};
+
+}  // namespace
+
+void Api::Impl::DescribeRoutes() {
+  router.DescribeDocument(DocumentBase());
+  const json id_schema = {{"type", "integer"}, {"minimum", 1}};
+  const ParamDoc run_id = PathParam("id", id_schema, "The run's id");
+  const ParamDoc fit_id = PathParam("fid", id_schema, "The fit's id");
+  const ParamDoc serial = PathParam("serial", {{"type", "string"}, {"minLength", 1}},
+                                    "The gyro's serial number (a '/' written %2F)");
+  const ParamDoc max_points =
+      QueryParam("max_points", {{"type", "integer"}, {"minimum", 2}},
+                 "At most this many points (min/max decimated); capped by the service's "
+                 "max_max_points");
+  const auto describe = [this](const char* method, const char* pattern, RouteDoc doc) {
+    router.Describe(method, pattern, std::move(doc));
+  };
+  const auto not_found = [](std::vector<ErrorCode> more) {
+    more.push_back(ErrorCode::kNotFound);
+    return more;
+  };
+
+  describe("GET", "/healthz",
+           {.tag = "service", .responses = {JsonAnswer(200, "The process is up", "Health")}});
+  describe("GET", "/readyz",
+           {.tag = "service",
+            .responses = {JsonAnswer(200, "Database open, migrations applied", "Ready")},
+            .errors = {ErrorCode::kNotReady}});
+  describe("GET", "/metrics",
+           {.tag = "service",
+            .responses = {Answer(200, "Prometheus text", "text/plain", Ref("Prometheus"))}});
+  describe("GET", "/api/v1/openapi.json",
+           {.tag = "service", .responses = {JsonAnswer(200, "This document", "OpenApiDocument")}});
+
+  describe("POST", "/api/v1/tables",
+           {.tag = "tables",
+            .request = JsonBody("TableCreate"),
+            .responses = {JsonAnswer(201, "Created, with its ingest token", "TableCreated")},
+            .errors = Codes({kJsonBody, kWrite, {ErrorCode::kAlreadyExists}})});
+  describe("GET", "/api/v1/tables",
+           {.tag = "tables",
+            .responses = {JsonAnswer(200, "The tables", "TableList")},
+            .errors = kRead});
+  describe(
+      "POST", "/api/v1/tables/{name}/token",
+      {.tag = "tables",
+       .params = {PathParam("name", {{"type", "string"}, {"minLength", 1}}, "The table's name")},
+       .responses = {JsonAnswer(200, "The new token", "TableToken")},
+       .errors = not_found(kWrite)});
+
+  describe("POST", "/api/v1/runs",
+           {.tag = "runs",
+            .request = JsonBody("RunCreate"),
+            .responses = {JsonAnswer(201, "Created, with its ingest token", "RunCreated")},
+            .errors = not_found(Codes({kJsonBody, kWrite, {ErrorCode::kBadPlan}}))});
+  describe(
+      "GET", "/api/v1/runs",
+      {.tag = "runs",
+       .params = {QueryParam("gyro", {{"type", "string"}}, "Only this gyro's runs (serial)"),
+                  QueryParam("table", {{"type", "string"}}, "Only this table's runs (name)"),
+                  QueryParam("status", Ref("RunStatus"), "Only runs of this status"),
+                  QueryParam("limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}},
+                             "Page size (clamped to 1..1000)"),
+                  QueryParam("cursor", {{"type", "integer"}}, "next_cursor of the previous page")},
+       .responses = {JsonAnswer(200, "A page of runs, newest first", "RunList")},
+       .errors = Codes({kRead, {ErrorCode::kBadParam}})});
+  describe("GET", "/api/v1/runs/{id}",
+           {.tag = "runs",
+            .params = {run_id},
+            .responses = {JsonAnswer(200, "The run", "Run")},
+            .errors = not_found(kRead)});
+  describe(
+      "GET", "/api/v1/runs/{id}/live",
+      {.tag = "runs",
+       .description = "Events: `retry: 2000`; `event: run` with a Run as data, at start and "
+                      "after commits (at most 1/s); `event: samples` with id = the last t "
+                      "sent and a Samples object as data; `: keep-alive` comments. Resumes "
+                      "after the Last-Event-ID header when an EventSource reconnects.",
+       .params = {run_id,
+                  QueryParam("after", {{"type", "number"}},
+                             "Send samples with t > after (Unix s); default: from now"),
+                  max_points},
+       .responses = {Answer(200, "The event stream", "text/event-stream", Ref("LiveEvents"))},
+       .errors = not_found(Codes({kRead, {ErrorCode::kBadParam, ErrorCode::kTooManyStreams}}))});
+  describe("POST", "/api/v1/runs/{id}/finish",
+           {.tag = "runs",
+            .params = {run_id},
+            .request = JsonBody("RunFinish"),
+            .request_required = false,
+            .responses = {JsonAnswer(200, "The run's new status", "RunFinished")},
+            .errors = not_found(Codes({kJsonBody, kWrite, {ErrorCode::kRunNotActive}}))});
+  describe(
+      "POST", "/api/v1/runs/{id}/samples",
+      {.tag = "runs",
+       .description = "Lines that do not parse, and samples that conflict with stored "
+                      "ones, are rejected with their line number (400 with the same "
+                      "body); the other lines are stored.",
+       .params = {run_id},
+       .request = {ContentDoc{"text/csv", Ref("SampleCsv")},
+                   ContentDoc{"application/x-ndjson", Ref("SampleNdjson")}},
+       .responses = {JsonAnswer(200, "Every line stored or a duplicate", "IngestResult"),
+                     JsonAnswer(400, "Some lines rejected (the others stored)", "IngestResult")},
+       .errors = not_found(
+           Codes({kWrite, {ErrorCode::kRunNotActive, ErrorCode::kUnsupportedMediaType}}))});
+  describe(
+      "GET", "/api/v1/runs/{id}/samples",
+      {.tag = "runs",
+       .params = {run_id, QueryParam("from", {{"type", "number"}}, "Range start, Unix s"),
+                  QueryParam("to", {{"type", "number"}}, "Range end, Unix s"), max_points,
+                  QueryParam("format",
+                             {{"type", "string"}, {"enum", {"json", "csv"}}, {"default", "json"}},
+                             "json: decimated; csv: every sample of the range, streamed")},
+       .responses = {ResponseDoc{200,
+                                 "Decimated samples (format=json) or the full-resolution CSV "
+                                 "(format=csv)",
+                                 {ContentDoc{"application/json", Ref("Samples")},
+                                  ContentDoc{"text/csv", Ref("SamplesCsvExport")}}}},
+       .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
+  describe(
+      "GET", "/api/v1/runs/{id}/gaps",
+      {.tag = "runs",
+       .params = {run_id,
+                  QueryParam(
+                      "max_gaps",
+                      {{"type", "integer"}, {"minimum", 0}, {"maximum", 100000}, {"default", 1000}},
+                      "At most this many gaps")},
+       .responses = {JsonAnswer(200, "The run's holes", "Gaps")},
+       .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
+
+  describe("POST", "/api/v1/runs/{id}/fits",
+           {.tag = "fits",
+            .params = {run_id},
+            .request = JsonBody("FitRequest"),
+            .request_required = false,
+            .responses = {JsonAnswer(201, "The stored fit (the fit JSON contract)", "Fit")},
+            .errors = not_found(Codes({kFitData,
+                                       kWrite,
+                                       {ErrorCode::kBadJson, ErrorCode::kBadMethod,
+                                        ErrorCode::kBadWindow, ErrorCode::kBusy}}))});
+  describe("GET", "/api/v1/runs/{id}/fits",
+           {.tag = "fits",
+            .params = {run_id},
+            .responses = {JsonAnswer(200, "The run's fits", "FitList")},
+            .errors = not_found(kRead)});
+  describe("GET", "/api/v1/fits/{fid}",
+           {.tag = "fits",
+            .params = {fit_id},
+            .responses = {JsonAnswer(200, "The fit JSON contract, with its storage fields", "Fit")},
+            .errors = not_found(kRead)});
+  describe("GET", "/api/v1/fits/{fid}/residuals",
+           {.tag = "fits",
+            .params = {fit_id, max_points},
+            .responses = {JsonAnswer(200, "Day-3 residuals, decimated", "Residuals")},
+            .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
+  describe("GET", "/api/v1/fits/{fid}/series",
+           {.tag = "fits",
+            .params = {fit_id, max_points},
+            .responses = {JsonAnswer(200, "The figure series", "FitSeries")},
+            .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
+
+  describe("GET", "/api/v1/profiles",
+           {.tag = "profiles",
+            .responses = {JsonAnswer(200, "Every profile", "ProfileList")},
+            .errors = kRead});
+  describe(
+      "PUT", "/api/v1/profiles/{model}",
+      {.tag = "profiles",
+       .params = {PathParam("model", {{"type", "string"}, {"minLength", 1}}, "The gyro model")},
+       .request = JsonBody("ProfilePut"),
+       .responses = {JsonAnswer(200, "The stored limits", "ProfileSet")},
+       .errors = Codes({kJsonBody, kWrite})});
+
+  describe("GET", "/api/v1/gyros/{serial}",
+           {.tag = "gyros",
+            .params = {serial},
+            .responses = {JsonAnswer(200, "The gyro and its runs with their fits", "Gyro")},
+            .errors = not_found(kRead)});
+  describe("GET", "/api/v1/gyros/{serial}/history",
+           {.tag = "gyros",
+            .params = {serial,
+                       QueryParam("alpha",
+                                  {{"type", "number"},
+                                   {"exclusiveMinimum", 0},
+                                   {"exclusiveMaximum", 1},
+                                   {"default", 0.05}},
+                                  "Level of the tests; intervals at 1 - alpha"),
+                       QueryParam("slope_limit",
+                                  {{"type", "string"},
+                                   {"pattern", "^[a-z0-9_]+:[^,]+(,[a-z0-9_]+:[^,]+)*$"}},
+                                  "Aging alarm per 30 days, KEY:VALUE[,KEY:VALUE...] in the "
+                                  "coefficient's unit"),
+                       QueryParam("jump_limit",
+                                  {{"type", "string"},
+                                   {"pattern", "^[a-z0-9_]+:[^,]+(,[a-z0-9_]+:[^,]+)*$"}},
+                                  "Run-to-run jump alarm, KEY:VALUE[,KEY:VALUE...]")},
+            .responses = {JsonAnswer(200, "Per coefficient: campaign points, repeatability, aging",
+                                     "GyroHistory")},
+            .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
+
+  describe(
+      "POST", "/api/v1/reports",
+      {.tag = "reports",
+       .request = JsonBody("ReportCreate"),
+       .request_required = false,
+       .responses = {JsonAnswer(201, "The stored report", "StoredReport")},
+       .errors = Codes({kWrite, {ErrorCode::kBadJson, ErrorCode::kBadParam, ErrorCode::kBusy}})});
+  describe("GET", "/api/v1/reports",
+           {.tag = "reports",
+            .params = {QueryParam(
+                "limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}, {"default", 50}},
+                "At most this many reports")},
+            .responses = {JsonAnswer(200, "Stored reports, newest first", "ReportList")},
+            .errors = Codes({kRead, {ErrorCode::kBadParam}})});
+  const ParamDoc report_id = PathParam("id", id_schema, "The report's id");
+  describe("GET", "/api/v1/reports/{id}",
+           {.tag = "reports",
+            .params = {report_id},
+            .responses = {JsonAnswer(200, "The stored report", "StoredReport")},
+            .errors = not_found(kRead)});
+  router.DescribeAlias(
+      "GET", "/api/v1/reports/{id}.html", "/api/v1/reports/{id}",
+      {.tag = "reports",
+       .description = "The route GET /api/v1/reports/{id} with the id written {id}.html.",
+       .params = {report_id},
+       .responses = {Answer(200, "The report's page", "text/html", Ref("Html"))},
+       .errors = not_found(kRead)});
+  describe("GET", "/api/v1/runs/{id}/report",
+           {.tag = "reports",
+            .params = {run_id},
+            .responses = {JsonAnswer(200, "The report of the run's campaign", "Report")},
+            .errors = not_found(Codes({kRead, {ErrorCode::kBusy}}))});
+  describe("GET", "/api/v1/runs/{id}/report.html",
+           {.tag = "reports",
+            .params = {run_id},
+            .responses = {Answer(200, "The report's page", "text/html", Ref("Html"))},
+            .errors = not_found(Codes({kRead, {ErrorCode::kBusy}}))});
+}
+
+}  // namespace servodrift::server

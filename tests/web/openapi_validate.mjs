@@ -1,0 +1,282 @@
+// The OpenAPI document against real answers: starts `servodrift serve` on a temp database (as
+// the e2e test does, tests/web/harness.mjs), reads GET /api/v1/openapi.json, makes a table, a
+// run with three simulated days of samples (0.1 Hz: small, but the campaign fits), a manual fit
+// and a report, then calls every operation of the document — successes and error cases (400,
+// 401, 404, 415) — and validates each answer against the document's schema for its status and
+// media type with Ajv (JSON Schema 2020-12, ajv-formats). The SSE stream's event data are
+// validated against the Run and Samples schemas. Fails with the operation, the status and Ajv's
+// errors; also fails when an operation of the document was never answered with success, or an
+// answer's status or media type is not documented.
+//
+//   node tests/web/openapi_validate.mjs      (SERVODRIFT_BIN: default build/release/servodrift)
+
+import { createRequire } from 'node:module';
+import { join } from 'node:path';
+import { readFileSync } from 'node:fs';
+import { createHarness, bin, webRoot, repo, adminToken, check, CheckError, missing } from './harness.mjs';
+
+const require = createRequire(join(repo, 'web', 'package.json'));
+const Ajv2020 = require('ajv/dist/2020').default;
+const addFormats = require('ajv-formats').default;
+
+const gone = missing([
+  ['servodrift binary', bin, 'build it: cmake --build --preset release --target servodrift'],
+  ['dashboard build', webRoot, 'build it: cd web && npm ci && npm run build'],
+]);
+if (gone) {
+  console.error(`openapi_validate: ${gone}`);
+  process.exit(1);
+}
+
+const { log, waitFor, runOk, cleanup, watchdog, makeTmp, startServer } =
+  createHarness({ timeoutS: 90, what: 'the OpenAPI validation' });
+
+let base = '';
+let doc = null;
+let ajv = null;
+const validated = new Map(); // "METHOD path" -> Set of statuses seen
+const failures = [];
+
+/** JSON pointer escaping of one token. */
+const esc = (s) => s.replace(/~/g, '~0').replace(/\//g, '~1');
+
+/** The media type of a Content-Type header ("text/html; charset=utf-8" -> "text/html"). */
+const mediaType = (h) => (h || '').split(';')[0].trim().toLowerCase();
+
+/** Validates `value` against the schema at `pointer` of the document; records a failure. */
+function validateAt(pointer, value, what) {
+  let fn = ajv.getSchema(`openapi.json#${pointer}`);
+  if (!fn) fn = ajv.compile({ $ref: `openapi.json#${pointer}` });
+  if (!fn(value)) {
+    failures.push(`${what}: ${ajv.errorsText(fn.errors, { separator: '\n    ' })}\n    body: ${JSON.stringify(value).slice(0, 300)}`);
+    return false;
+  }
+  return true;
+}
+
+/**
+ * Calls operation `path` (a path of the document, e.g. /api/v1/runs/{id}) with `params`
+ * substituted, checks that the status and media type are documented, validates the body.
+ * Returns { status, body (parsed JSON or text), headers }.
+ */
+async function call(method, path, { params = {}, query = {}, body, contentType, token = adminToken, expect } = {}) {
+  const op = doc.paths[path]?.[method.toLowerCase()];
+  const what = `${method} ${path}`;
+  check(op, `${what}: not in the document`);
+  let url = path.replace(/\{(\w+)\}/g, (_, k) => encodeURIComponent(String(params[k])));
+  const qs = new URLSearchParams(query).toString();
+  if (qs) url += `?${qs}`;
+  const headers = {};
+  if (token) headers.Authorization = `Bearer ${token}`;
+  let payload = body;
+  if (body !== undefined && typeof body !== 'string') {
+    payload = JSON.stringify(body);
+    headers['Content-Type'] = 'application/json';
+  }
+  if (contentType) headers['Content-Type'] = contentType;
+  const res = await fetch(new URL(url.slice(1), base), { method, headers, body: payload });
+  const text = await res.text();
+  const status = res.status;
+  const label = `${what} -> ${status}`;
+  if (expect !== undefined && status !== expect) {
+    failures.push(`${label}: expected ${expect}: ${text.slice(0, 300)}`);
+  }
+  const response = op.responses[String(status)] || op.responses.default;
+  const media = mediaType(res.headers.get('content-type'));
+  let parsed = text;
+  if (!response) {
+    failures.push(`${label}: status not documented (${Object.keys(op.responses).join(', ')})`);
+  } else if (!response.content?.[media]) {
+    failures.push(`${label}: media type ${media} not documented (${Object.keys(response.content || {}).join(', ')})`);
+  } else {
+    if (media === 'application/json') {
+      try {
+        parsed = JSON.parse(text);
+      } catch {
+        failures.push(`${label}: not JSON: ${text.slice(0, 200)}`);
+      }
+    }
+    const key = String(op.responses[String(status)] ? status : 'default');
+    if (validateAt(`/paths/${esc(path)}/${method.toLowerCase()}/responses/${key}/content/${esc(media)}/schema`, parsed, label)) {
+      if (!validated.has(what)) validated.set(what, new Set());
+      validated.get(what).add(status);
+    }
+  }
+  return { status, body: parsed, headers: res.headers };
+}
+
+/** Reads the SSE stream until a run and a samples event arrived; validates their data. */
+async function liveEvents(runId) {
+  const path = '/api/v1/runs/{id}/live';
+  const ctl = new AbortController();
+  const res = await fetch(new URL(`api/v1/runs/${runId}/live?after=0&max_points=50`, base),
+    { headers: { Authorization: `Bearer ${adminToken}` }, signal: ctl.signal });
+  check(res.status === 200, `GET ${path}: ${res.status}`);
+  const media = mediaType(res.headers.get('content-type'));
+  const op = doc.paths[path].get;
+  check(op.responses['200'].content[media], `GET ${path}: media type ${media} not documented`);
+  const seen = new Set();
+  let buf = '';
+  const reader = res.body.getReader();
+  const dec = new TextDecoder();
+  const end = Date.now() + 15000;
+  while (seen.size < 2 && Date.now() < end) {
+    const { value, done } = await reader.read();
+    if (done) break;
+    buf += dec.decode(value, { stream: true });
+    let cut;
+    while ((cut = buf.indexOf('\n\n')) >= 0) {
+      const block = buf.slice(0, cut);
+      buf = buf.slice(cut + 2);
+      const event = /^event: (\w+)$/m.exec(block)?.[1];
+      const data = block.split('\n').filter((l) => l.startsWith('data: ')).map((l) => l.slice(6)).join('\n');
+      if (!event || !data) continue;
+      const schema = { run: 'Run', samples: 'Samples' }[event];
+      check(schema, `GET ${path}: undocumented event ${event}`);
+      validateAt(`/components/schemas/${schema}`, JSON.parse(data), `GET ${path} event ${event}`);
+      seen.add(event);
+    }
+  }
+  ctl.abort();
+  await reader.cancel().catch(() => {});
+  check(seen.size === 2, `GET ${path}: events seen: ${[...seen].join(', ') || 'none'}`);
+  validated.set(`GET ${path}`, new Set([200]));
+}
+
+async function main() {
+  const tmp = makeTmp('servodrift-openapi-');
+  ({ base } = await startServer(join(tmp, 'db.sqlite')));
+
+  // The document itself.
+  const r0 = await fetch(new URL('api/v1/openapi.json', base));
+  doc = await r0.json();
+  check(doc.openapi === '3.1.0', `openapi: ${doc.openapi}`);
+  ajv = new Ajv2020({ strict: false, allErrors: true, validateSchema: false });
+  addFormats(ajv);
+  ajv.addSchema(doc, 'openapi.json');
+  await call('GET', '/api/v1/openapi.json', { expect: 200 });
+
+  // Service.
+  await call('GET', '/healthz', { expect: 200 });
+  await call('GET', '/readyz', { expect: 200 });
+  await call('GET', '/metrics', { expect: 200 });
+
+  // Tables.
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-T1', latitude_deg: 39.9 }, expect: 201 });
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-T1', latitude_deg: 39.9 }, expect: 409 });
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-T2' }, expect: 400 });
+  await call('POST', '/api/v1/tables', { body: '{not json', contentType: 'application/json', expect: 400 });
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-T3', latitude_deg: 1 }, token: null, expect: 401 });
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-T3', latitude_deg: 1 }, token: 'x'.repeat(32), expect: 401 });
+  await call('GET', '/api/v1/tables', { expect: 200 });
+  await call('POST', '/api/v1/tables/{name}/token', { params: { name: 'OA-T1' }, expect: 200 });
+  await call('POST', '/api/v1/tables/{name}/token', { params: { name: 'nope' }, expect: 404 });
+
+  // Profiles.
+  const limits = { residual_std_inner_arcsec: 5, residual_std_outer_arcsec: 5 };
+  await call('PUT', '/api/v1/profiles/{model}', { params: { model: 'OA-M' }, body: { limits }, expect: 200 });
+  await call('PUT', '/api/v1/profiles/{model}', { params: { model: 'OA-M' }, body: { limits: { nope: 1 } }, expect: 400 });
+  await call('GET', '/api/v1/profiles', { expect: 200 });
+
+  // A run with three simulated days.
+  const run = (await call('POST', '/api/v1/runs', {
+    body: { gyro: 'OA-100', table: 'OA-T1', gyro_model: 'OA-M', metadata: { operator: 'openapi test' } }, expect: 201,
+  })).body;
+  await call('POST', '/api/v1/runs', { body: { gyro: 'OA-100', table: 'no-such-table' }, expect: 404 });
+  await call('POST', '/api/v1/runs', { body: { gyro: 'OA-100', table: 'OA-T1', plan: { fit_h: -1 } }, expect: 400 });
+  const csv = join(tmp, 'sim.csv');
+  await runOk(['simulate', '--days', '3', '--rate-hz', '0.1', '--seed', '21', '--out', csv], 'simulate');
+  const text = readFileSync(csv, 'utf8');
+  await call('POST', '/api/v1/runs/{id}/samples', { params: { id: run.id }, body: text, contentType: 'text/csv', token: run.ingest_token, expect: 200 });
+  await call('POST', '/api/v1/runs/{id}/samples', { params: { id: run.id }, body: text.split('\n').slice(0, 50).join('\n'), contentType: 'text/csv', token: run.ingest_token, expect: 200 });
+  await call('POST', '/api/v1/runs/{id}/samples', { params: { id: run.id }, body: 't,theta_x,theta_y\n1,2\nx,1,1\n', contentType: 'text/csv', expect: 400 });
+  await call('POST', '/api/v1/runs/{id}/samples', { params: { id: run.id }, body: '{"t": 1767225600.5, "theta_x": 0, "theta_y": 0}\n', contentType: 'application/x-ndjson', expect: 200 });
+  await call('POST', '/api/v1/runs/{id}/samples', { params: { id: run.id }, body: 'x', contentType: 'image/png', expect: 415 });
+  await call('POST', '/api/v1/runs/{id}/samples', { params: { id: 999999 }, body: text.slice(0, 200), contentType: 'text/csv', expect: 404 });
+
+  await call('GET', '/api/v1/runs', { query: { gyro: 'OA-100', limit: 10 }, expect: 200 });
+  await call('GET', '/api/v1/runs', { query: { limit: 'x' }, expect: 400 });
+  await call('GET', '/api/v1/runs', { token: null, expect: 200 });
+  await call('GET', '/api/v1/runs/{id}', { params: { id: run.id }, expect: 200 });
+  await call('GET', '/api/v1/runs/{id}', { params: { id: 999999 }, expect: 404 });
+  await call('GET', '/api/v1/runs/{id}/samples', { params: { id: run.id }, query: { max_points: 100 }, expect: 200 });
+  await call('GET', '/api/v1/runs/{id}/samples', { params: { id: run.id }, query: { max_points: 1 }, expect: 400 });
+  const exported = await call('GET', '/api/v1/runs/{id}/samples', { params: { id: run.id }, query: { format: 'csv', to: 1767225600 + 3600 }, expect: 200 });
+  check(String(exported.body).startsWith('t,theta_x,theta_y\n'), 'CSV export: no header');
+  await call('GET', '/api/v1/runs/{id}/gaps', { params: { id: run.id }, expect: 200 });
+  await call('GET', '/api/v1/runs/{id}/gaps', { params: { id: run.id }, query: { max_gaps: -1 }, expect: 400 });
+  await liveEvents(run.id);
+  await call('GET', '/api/v1/runs/{id}/live', { params: { id: 999999 }, expect: 404 });
+
+  // Finishing the run completes its campaign window: the scheduler fits it.
+  await call('POST', '/api/v1/runs/{id}/finish', { params: { id: run.id }, body: { status: 'running' }, expect: 400 });
+  await call('POST', '/api/v1/runs/{id}/finish', { params: { id: run.id }, body: {}, expect: 200 });
+  await call('POST', '/api/v1/runs/{id}/samples', { params: { id: run.id }, body: text.slice(0, 200), contentType: 'text/csv', expect: 409 });
+  const fit = (await call('POST', '/api/v1/runs/{id}/fits', { params: { id: run.id }, body: { method: 'refined' }, expect: 201 })).body;
+  await call('POST', '/api/v1/runs/{id}/fits', { params: { id: run.id }, body: { method: 'nope' }, expect: 400 });
+  await call('POST', '/api/v1/runs/{id}/fits', { params: { id: run.id }, body: { fit: { from: 0, to: 1 } }, expect: 422 });
+  await waitFor('the campaign fit of the finished run', async () => {
+    const r = await fetch(new URL(`api/v1/runs/${run.id}`, base), { headers: { Authorization: `Bearer ${adminToken}` } });
+    const j = await r.json();
+    return j.schedule?.windows?.some((w) => w.key === 'campaign' && w.result);
+  }, { timeoutMs: 40000, intervalMs: 250 });
+  await call('GET', '/api/v1/runs/{id}', { params: { id: run.id }, expect: 200 });
+  const fits = (await call('GET', '/api/v1/runs/{id}/fits', { params: { id: run.id }, expect: 200 })).body;
+  await call('GET', '/api/v1/runs/{id}/fits', { params: { id: 999999 }, expect: 404 });
+  for (const f of fits.fits) await call('GET', '/api/v1/fits/{fid}', { params: { fid: f.id }, expect: 200 });
+  await call('GET', '/api/v1/fits/{fid}', { params: { fid: 999999 }, expect: 404 });
+  await call('GET', '/api/v1/fits/{fid}/residuals', { params: { fid: fit.id }, query: { max_points: 200 }, expect: 200 });
+  await call('GET', '/api/v1/fits/{fid}/residuals', { params: { fid: fit.id }, query: { max_points: 'x' }, expect: 400 });
+  for (const f of fits.fits) await call('GET', '/api/v1/fits/{fid}/series', { params: { fid: f.id }, query: { max_points: 200 }, expect: 200 });
+  await call('GET', '/api/v1/fits/{fid}/series', { params: { fid: 999999 }, expect: 404 });
+
+  // Gyros.
+  await call('GET', '/api/v1/gyros/{serial}', { params: { serial: 'OA-100' }, expect: 200 });
+  await call('GET', '/api/v1/gyros/{serial}', { params: { serial: 'nope' }, expect: 404 });
+  await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, expect: 200 });
+  await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, query: { alpha: 2 }, expect: 400 });
+
+  // Reports.
+  const rep = (await call('POST', '/api/v1/reports', { body: {}, expect: 201 })).body;
+  await call('POST', '/api/v1/reports', { body: { since: 'yesterday' }, expect: 400 });
+  await call('GET', '/api/v1/reports', { expect: 200 });
+  await call('GET', '/api/v1/reports', { query: { limit: 0 }, expect: 400 });
+  await call('GET', '/api/v1/reports/{id}', { params: { id: rep.id }, expect: 200 });
+  await call('GET', '/api/v1/reports/{id}', { params: { id: 999999 }, expect: 404 });
+  await call('GET', '/api/v1/reports/{id}.html', { params: { id: rep.id }, expect: 200 });
+  await call('GET', '/api/v1/reports/{id}.html', { params: { id: 999999 }, expect: 404 });
+  await call('GET', '/api/v1/runs/{id}/report', { params: { id: run.id }, expect: 200 });
+  await call('GET', '/api/v1/runs/{id}/report', { params: { id: 999999 }, expect: 404 });
+  await call('GET', '/api/v1/runs/{id}/report.html', { params: { id: run.id }, expect: 200 });
+
+  // Every operation answered with a documented success.
+  for (const [path, ops] of Object.entries(doc.paths)) {
+    for (const [method, op] of Object.entries(ops)) {
+      const what = `${method.toUpperCase()} ${path}`;
+      const ok = Object.keys(op.responses).filter((s) => s.startsWith('2'));
+      const seen = validated.get(what);
+      if (!seen || !ok.some((s) => seen.has(Number(s)))) failures.push(`${what}: no validated success answer (${ok.join(', ')})`);
+    }
+  }
+  const statuses = [...validated.values()].reduce((n, s) => n + s.size, 0);
+  log(`${validated.size} operations, ${statuses} (operation, status) pairs validated`);
+}
+
+let code = 0;
+try {
+  await main();
+  if (failures.length) {
+    for (const f of failures) console.error(`FAIL ${f}`);
+    code = 1;
+  } else {
+    log('PASS: every answer matches the OpenAPI document');
+  }
+} catch (err) {
+  for (const f of failures) console.error(`FAIL ${f}`);
+  console.error(err instanceof CheckError ? `FAIL: ${err.message}` : err);
+  code = 1;
+} finally {
+  clearTimeout(watchdog);
+  await cleanup();
+}
+process.exit(code);
