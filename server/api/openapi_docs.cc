@@ -300,7 +300,20 @@ json GyroSchemas() {
     "properties": {"serial": {"type": "string"}, "model": {"type": ["string", "null"]},
                    "runs": {"type": "array", "items": {"$ref": "#/components/schemas/GyroRun"}}}
   },
-  "GyroHistory": {"type": "object"}
+  "GyroHistory": {
+    "type": "object", "additionalProperties": false,
+    "required": ["serial", "model", "alpha", "campaigns", "coefficients", "skipped_runs"],
+    "description": "Per coefficient of the final fits: campaign points, run-to-run repeatability, aging trend (core/METHOD.md)",
+    "properties": {
+      "serial": {"type": "string"}, "model": {"type": ["string", "null"]}, "alpha": {"type": "number"},
+      "aging_period_days": {"type": "number"}, "campaigns": {"type": "integer", "minimum": 0},
+      "coefficients": {"type": "object", "additionalProperties": {
+        "type": "object", "additionalProperties": false, "required": ["unit", "points", "repeatability", "aging"],
+        "properties": {"unit": {"type": "string"}, "points": {"type": "array", "items": {"type": "object"}},
+                       "repeatability": {"type": ["object", "null"]}, "aging": {"type": ["object", "null"]}}}},
+      "skipped_runs": {"type": "array"}
+    }
+  }
 })json");
 }
 

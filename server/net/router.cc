@@ -559,6 +559,8 @@ const char* ReasonPhrase(int status) {
       return "Data that cannot be fitted or reported";
     case 429:
       return "Too many failed tokens from this address";
+    case 431:
+      return "Request headers too large";
     case 500:
       return "Internal error";
     case 503:
@@ -633,7 +635,9 @@ json Operation(const Route& r, const std::vector<std::string>& segments, const R
         {"content", {{r.response_type, {{"schema", json::object()}}}}}};
   }
   // Errors: the handler's codes and the router's, grouped by status.
-  std::vector<core::ErrorCode> codes = {core::ErrorCode::kInternal};
+  // The HTTP server answers 431 before routing, to any request.
+  std::vector<core::ErrorCode> codes = {core::ErrorCode::kInternal,
+                                        core::ErrorCode::kHeaderTooLarge};
   if (r.auth != Auth::kOpen) {
     codes.push_back(core::ErrorCode::kUnauthorized);
     codes.push_back(core::ErrorCode::kTooManyRequests);

@@ -8,11 +8,13 @@
 // errors; also fails when an operation of the document was never answered with success, or an
 // answer's status or media type is not documented.
 //
-//   node tests/web/openapi_validate.mjs      (SERVODRIFT_BIN: default build/release/servodrift)
+//   node tests/web/openapi_validate.mjs      (SERVODRIFT_BIN: default build/release/servodrift;
+//                                             OPENAPI_DUMP=DIR writes each 2xx body there)
 
+import { execFileSync } from 'node:child_process';
 import { createRequire } from 'node:module';
 import { join } from 'node:path';
-import { readFileSync } from 'node:fs';
+import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
 import { createHarness, bin, webRoot, repo, adminToken, check, CheckError, missing } from './harness.mjs';
 
 const require = createRequire(join(repo, 'web', 'package.json'));
@@ -102,6 +104,10 @@ async function call(method, path, { params = {}, query = {}, body, contentType, 
       validated.get(what).add(status);
     }
   }
+  if (process.env.OPENAPI_DUMP && status < 300) {
+    mkdirSync(process.env.OPENAPI_DUMP, { recursive: true });
+    writeFileSync(join(process.env.OPENAPI_DUMP, `${method}${path.replace(/[^\w]+/g, '_')}.${status}.txt`), text);
+  }
   return { status, body: parsed, headers: res.headers };
 }
 
@@ -143,7 +149,32 @@ async function liveEvents(runId) {
   validated.set(`GET ${path}`, new Set([200]));
 }
 
+/**
+ * Redocly CLI's recommended rules (tests/web/redocly.yaml) on the served document: no error and
+ * no warning.
+ */
+function lint(document, tmp) {
+  const file = join(tmp, 'openapi.json');
+  writeFileSync(file, JSON.stringify(document, null, 1));
+  const cli = join(repo, 'web', 'node_modules', '@redocly', 'cli', 'bin', 'cli.js');
+  let out = '';
+  try {
+    out = execFileSync(process.execPath, [cli, 'lint', '--config', join(repo, 'tests', 'web', 'redocly.yaml'),
+      '--format', 'json', file], { encoding: 'utf8', stdio: ['ignore', 'pipe', 'pipe'] });
+  } catch (err) {
+    out = err.stdout || '';
+    if (!out) throw new CheckError(`redocly lint failed: ${String(err.stderr).slice(-800)}`);
+  }
+  const report = JSON.parse(out);
+  const { errors = 0, warnings = 0 } = report.totals || {};
+  for (const p of report.problems || []) {
+    failures.push(`redocly ${p.severity} ${p.ruleId}: ${p.message} at ${p.location?.[0]?.pointer}`);
+  }
+  log(`redocly lint (recommended): ${errors} errors, ${warnings} warnings`);
+}
+
 async function main() {
+  process.env.SERVODRIFT_ADMIN_TOKEN = adminToken;
   const tmp = makeTmp('servodrift-openapi-');
   ({ base } = await startServer(join(tmp, 'db.sqlite')));
 
@@ -155,6 +186,7 @@ async function main() {
   addFormats(ajv);
   ajv.addSchema(doc, 'openapi.json');
   await call('GET', '/api/v1/openapi.json', { expect: 200 });
+  lint(doc, tmp);
 
   // Service.
   await call('GET', '/healthz', { expect: 200 });

@@ -161,7 +161,8 @@ struct RouteDoc {
   // Error codes the handler may answer with. The document lists each code's
   // status (HttpStatusForError) with the Error schema narrowed to the codes
   // of that status. The router's own answers are added to every route:
-  // 500 internal; 401 unauthorized and 429 too_many_requests unless open;
+  // 500 internal; 431 header_too_large (the HTTP server's, before
+  // routing); 401 unauthorized and 429 too_many_requests unless open;
   // 413 payload_too_large with a request body.
   std::vector<core::ErrorCode> errors = {};
 };
