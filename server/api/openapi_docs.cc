@@ -479,7 +479,7 @@ void Api::Impl::DescribeRoutes() {
            {.tag = "runs",
             .request = JsonBody("RunCreate"),
             .responses = {JsonAnswer(201, "Created, with its ingest token", "RunCreated")},
-            .errors = not_found(Codes({kJsonBody, kWrite, {ErrorCode::kBadPlan}}))});
+            .errors = not_found(Codes({kJsonBody, kWrite}))});
   describe(
       "GET", "/api/v1/runs",
       {.tag = "runs",

@@ -663,8 +663,17 @@ json Operation(const Route& r, const std::vector<std::string>& segments, const R
                {"properties",
                 {{"error",
                   {{"type", "object"}, {"properties", {{"code", {{"enum", json(names)}}}}}}}}}}})}};
-    responses[std::to_string(status)] = {
-        {"description", description}, {"content", {{"application/json", {{"schema", narrowed}}}}}};
+    json& res = responses[std::to_string(status)];
+    if (res.is_object() && res["content"].contains("application/json")) {
+      // A documented answer of the same status (400 with a sample post's
+      // result): either body.
+      json& schema = res["content"]["application/json"]["schema"];
+      schema = {{"anyOf", json::array({schema, narrowed})}};
+      res["description"] = res["description"].get<std::string>() + "; or " + description;
+    } else {
+      res = {{"description", description},
+             {"content", {{"application/json", {{"schema", narrowed}}}}}};
+    }
   }
   op["responses"] = responses;
   switch (r.auth) {
