@@ -56,6 +56,8 @@ servodrift_test_links(server_reports_report_from_store_test servodrift_api servo
 servodrift_test_links(server_reports_nightly_test servodrift_storage)
 servodrift_test_links(server_campaigns_scheduler_test servodrift_api servodrift_storage
                       servodrift_metrics)
+servodrift_test_links(server_campaigns_scheduler_lifecycle_test servodrift_storage
+                      servodrift_metrics)
 servodrift_test_links(server_net_http_server_test servodrift_metrics)
 servodrift_test_links(server_net_router_test servodrift_metrics)
 servodrift_test_links(server_net_http_admission_test servodrift_metrics)
@@ -63,6 +65,7 @@ servodrift_test_links(server_net_listener_test servodrift_metrics Boost::headers
 servodrift_test_links(server_ingest_ingest_server_test servodrift_wire servodrift_storage
                       servodrift_metrics servodrift_net)
 servodrift_test_links(server_api_api_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_lifecycle_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_gyro_history_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_web_test servodrift_net servodrift_storage servodrift_metrics)
 servodrift_test_links(server_tls_tls_test servodrift_client servodrift_wire servodrift_net

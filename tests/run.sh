@@ -246,6 +246,7 @@ if step "web: npm ci + build" servodrift_build_web; then
   step "web: holes unit test" script_test node --test tests/web/gaps_test.mjs || true
   step "web: plot data unit test" script_test node --test tests/web/plot_data_test.mjs || true
   step "web: run view data unit test" script_test node --test tests/web/run_prepare_test.mjs || true
+  step "web: notes unit test" script_test node --test tests/web/notes_test.mjs || true
   step "browser e2e (tests/web)" script_test node tests/web/dashboard_e2e.mjs || true
 else
   record "web: eslint" SKIP 0
@@ -253,6 +254,7 @@ else
   record "web: holes unit test" SKIP 0
   record "web: plot data unit test" SKIP 0
   record "web: run view data unit test" SKIP 0
+  record "web: notes unit test" SKIP 0
   record "browser e2e (tests/web)" SKIP 0
 fi
 for deploy_test in tests/deploy/*_test.sh; do

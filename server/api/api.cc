@@ -180,15 +180,38 @@ void Api::Impl::AddRoutes() {
       "fit_h, eval_h, min_coverage, rolling}, angle_unit?: deg | rad | arcsec (the unit the "
       "samples are sent in, default the table's; stored in degrees), limits?, metadata?}",
       SD_BIND(CreateRun), {}, {"application/json"}, 201);
-  Add("GET", "/api/v1/runs", Auth::kRead, "List runs with stage and latest verdict",
-      SD_BIND(ListRuns), {"gyro", "table", "status", "limit", "cursor"});
+  Add("GET", "/api/v1/runs", Auth::kRead,
+      "List runs with stage and latest verdict; archived and deleted runs only with "
+      "include=archived,deleted",
+      SD_BIND(ListRuns), {"gyro", "table", "status", "include", "limit", "cursor"});
   Add("GET", "/api/v1/runs/{id}", Auth::kRead, "One run: status, samples, coverage, latest fit",
       SD_BIND(GetRun));
   Add("GET", "/api/v1/runs/{id}/live", Auth::kRead,
       "Server-Sent Events: new samples (min/max decimated) and run updates as they commit",
       SD_BIND(LiveRun), {"after", "max_points"}, {}, 200, "text/event-stream");
-  Add("POST", "/api/v1/runs/{id}/finish", Auth::kAdmin, "Finish (or abort) a run",
+  Add("POST", "/api/v1/runs/{id}/finish", Auth::kAdmin,
+      "Finish or abort an active run. Body (optional; empty: finished): {status?: finished | "
+      "aborted, reason?: text of at most 500 bytes}; unknown fields are refused",
       SD_BIND(FinishRun), {}, {"application/json"});
+  Add("PATCH", "/api/v1/runs/{id}", Auth::kAdmin,
+      "Edit a run. Body: {metadata: object of at most 16384 bytes as JSON} (replaces the "
+      "metadata); unknown fields are refused",
+      SD_BIND(PatchRun), {}, {"application/json"});
+  Add("POST", "/api/v1/runs/{id}/archive", Auth::kAdmin,
+      "Archive a finished or aborted run (hidden from the run list unless include=archived)",
+      SD_BIND(ArchiveRun));
+  Add("DELETE", "/api/v1/runs/{id}", Auth::kAdmin,
+      "Delete a finished or aborted run: hidden at once, its data purged after the retention "
+      "grace period (deleted_retention_days) unless restored",
+      SD_BIND(DeleteRun));
+  Add("POST", "/api/v1/runs/{id}/restore", Auth::kAdmin,
+      "Restore an archived or deleted run (before the purge)", SD_BIND(RestoreRun));
+  Add("POST", "/api/v1/runs/{id}/notes", Auth::kAdmin,
+      "Add a note to a run. Body: {t_from_s: Unix s, t_to_s?: Unix s (a range), text: at most "
+      "2000 bytes, author?: at most 100 bytes}",
+      SD_BIND(PostNote), {}, {"application/json"}, 201);
+  Add("GET", "/api/v1/runs/{id}/notes", Auth::kRead, "A run's notes, by time", SD_BIND(ListNotes));
+  Add("DELETE", "/api/v1/notes/{nid}", Auth::kAdmin, "Delete a note", SD_BIND(DeleteNote));
   Add("POST", "/api/v1/runs/{id}/samples", Auth::kRunToken,
       "Ingest samples (CSV or NDJSON); duplicates counted, conflicts and bad lines rejected",
       SD_BIND(PostSamples), {}, {"text/csv", "application/x-ndjson"});

@@ -69,6 +69,46 @@ core::Result<AngleUnit> ParseAngleUnitField(const json& u);
 // send it: {t, theta_x, theta_y, source_count, decimated}.
 json DecimatedJson(const DecimatedSeries& d);
 
+// --- lifecycle.cc: the helpers of the run lifecycle and notes routes.
+
+inline constexpr std::size_t kMaxReasonBytes = 500;      // finish/abort reason
+inline constexpr std::size_t kMaxMetadataBytes = 16384;  // a run's metadata, as compact JSON
+inline constexpr std::size_t kMaxNoteBytes = 2000;       // a note's text
+inline constexpr std::size_t kMaxAuthorBytes = 100;      // a note's author
+
+// Who the request acts as, recorded with every lifecycle change and note.
+// The admin token names no user, so "admin" for now: the one place a named
+// user (an audit log's actor) would be taken from the request.
+std::string Actor(const Request& req);
+
+// The body as a JSON object whose members are all among `allowed`; an
+// unknown member is "invalid_argument" naming it and listing the valid ones.
+core::Result<json> ParseBodyFields(const std::string& body,
+                                   const std::vector<std::string>& allowed);
+
+// A string member of at most `max_bytes` UTF-8 bytes, without control
+// characters (tab and newline allowed when `multiline`); "invalid_argument"
+// naming the member otherwise, or when empty and !allow_empty.
+core::Result<std::string> TextField(const json& body, const char* name, std::size_t max_bytes,
+                                    bool allow_empty, bool multiline = false);
+
+// A run's "metadata" value: a JSON object of at most kMaxMetadataBytes as
+// compact JSON → that text. "invalid_argument" / "payload_too_large".
+core::Result<std::string> MetadataField(const json& metadata);
+
+// ?include= of GET /api/v1/runs: a comma-separated subset of "archived",
+// "deleted" → (archived, deleted). "bad_param" for anything else.
+core::Result<std::pair<bool, bool>> ParseInclude(const std::string& include);
+
+// A run's "lifecycle" object: finish_reason, finished_by, archived_at,
+// archived_by, deleted_at, deleted_by, purge_after (deleted_at + retention),
+// metadata_updated_at, metadata_updated_by, last_ingest_at (null when unset).
+json LifecycleJson(const RunInfo& run, double retention_s);
+
+// A note as the API shows it: {id, run_id, t_from_s, t_to_s, text, author,
+// created_at}.
+json NoteJson(const NoteRecord& note);
+
 }  // namespace api_detail
 
 using namespace api_detail;  // NOLINT: a private header of the api room only
@@ -222,6 +262,20 @@ struct Api::Impl {
   void GetRun(Request&, const PathParams& p, Reply reply);
   void FinishRun(Request& req, const PathParams& p, Reply reply);
   void GetGaps(Request& req, const PathParams& p, Reply reply);
+
+  // lifecycle.cc
+  double RetentionSeconds() const { return options.deleted_retention_days * 86400.0; }
+  // Runs a lifecycle action `op(Store&, run_id, change)` as one writer job
+  // and answers {"id", "status", "lifecycle"} read back on the writer.
+  template <typename Op>
+  void RunAction(const Request& req, const PathParams& p, Reply reply, Op op);
+  void PatchRun(Request& req, const PathParams& p, Reply reply);
+  void ArchiveRun(Request& req, const PathParams& p, Reply reply);
+  void DeleteRun(Request& req, const PathParams& p, Reply reply);
+  void RestoreRun(Request& req, const PathParams& p, Reply reply);
+  void PostNote(Request& req, const PathParams& p, Reply reply);
+  void ListNotes(Request& req, const PathParams& p, Reply reply);
+  void DeleteNote(Request& req, const PathParams& p, Reply reply);
 
   // samples.cc
   void PostSamples(Request& req, const PathParams& p, Reply reply);

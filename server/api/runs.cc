@@ -1,4 +1,5 @@
-// HTTP API, runs: create, list, get, finish, and a run's gaps (api/api.h).
+// HTTP API, runs: create, list, get, finish, and a run's gaps (api/api.h);
+// the rest of a run's lifecycle and its notes are in lifecycle.cc.
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -25,7 +26,7 @@ namespace {
 
 // A run as the API shows it. `schedule` is RunScheduleJson (null when not
 // computed); its stage replaces the plan-only RunStage.
-json RunToJson(const RunInfo& r, json schedule = nullptr) {
+json RunToJson(const RunInfo& r, double retention_s, json schedule = nullptr) {
   const json stage = schedule.is_object() ? schedule["stage"] : json(std::string(RunStage(r)));
   return {{"id", r.id},
           {"gyro", {{"serial", r.gyro_serial}, {"model", r.gyro_model}}},
@@ -44,7 +45,8 @@ json RunToJson(const RunInfo& r, json schedule = nullptr) {
           {"last_t", Num(r.last_t)},
           {"coverage", Num(r.coverage)},
           {"latest_fit", r.latest_fit ? FitSummary(*r.latest_fit) : json(nullptr)},
-          {"verdict", r.latest_fit ? FitSummary(*r.latest_fit)["verdict"] : json(nullptr)}};
+          {"verdict", r.latest_fit ? FitSummary(*r.latest_fit)["verdict"] : json(nullptr)},
+          {"lifecycle", LifecycleJson(r, retention_s)}};
 }
 
 }  // namespace
@@ -87,10 +89,9 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
     spec.limits_json = b["limits"].dump();
   }
   if (b.contains("metadata")) {
-    if (!b["metadata"].is_object()) {
-      return reply(BadRequest(core::ErrorCode::kInvalidArgument, "metadata: expected an object"));
-    }
-    spec.metadata_json = b["metadata"].dump();
+    auto metadata = MetadataField(b["metadata"]);
+    if (!metadata) return reply(Response::FromError(metadata.error()));
+    spec.metadata_json = std::move(metadata).value();
   }
   SubmitWrite<CreatedRun>(
       reply, 0, [spec = std::move(spec)](Store& s) { return s.CreateRun(spec); },
@@ -115,6 +116,12 @@ void Api::Impl::ListRuns(Request& req, const PathParams&, Reply reply) {
   auto cursor = QueryInt(req, "cursor");
   if (!limit) return reply(Response::FromError(limit.error()));
   if (!cursor) return reply(Response::FromError(cursor.error()));
+  if (auto include = req.Query("include")) {
+    auto flags = ParseInclude(*include);
+    if (!flags) return reply(Response::FromError(flags.error()));
+    f.include_archived = flags->first;
+    f.include_deleted = flags->second;
+  }
   if (*limit) f.limit = static_cast<int>(std::clamp<std::int64_t>(**limit, 1, 1000));
   f.cursor = *cursor;
   auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
@@ -140,7 +147,7 @@ core::Result<json> Api::Impl::RunWithSchedule(StoreReader& r, const RunInfo& run
   if (!results) return results.error();
   std::optional<double> rate;
   if (options.scheduler != nullptr) rate = options.scheduler->DataRate(run.id);
-  return RunToJson(run, RunScheduleJson(run, *results, rate));
+  return RunToJson(run, RetentionSeconds(), RunScheduleJson(run, *results, rate));
 }
 
 // GET /api/v1/runs/{id}, the most polled route (dashboards, scripts): an
@@ -155,30 +162,42 @@ void Api::Impl::GetRun(Request&, const PathParams& p, Reply reply) {
   reply(Response::Text(200, std::move(body).value(), "application/json"));
 }
 
+// POST /api/v1/runs/{id}/finish, body (optional; empty means finished):
+// {"status": "finished" | "aborted", "reason": text ≤ kMaxReasonBytes}.
 void Api::Impl::FinishRun(Request& req, const PathParams& p, Reply reply) {
   auto id = Id(p, "id");
   if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
   RunStatus status = RunStatus::kFinished;
+  RunChange change;
+  change.by = Actor(req);
   if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
-    auto body = ParseJsonObject(req.body);
+    auto body = ParseBodyFields(req.body, {"status", "reason"});
     if (!body) return reply(Response::FromError(body.error()));
     if (body->contains("status")) {
       const json& s = (*body)["status"];
       auto parsed = s.is_string() ? ParseRunStatus(s.get<std::string>()) : std::nullopt;
       if (!parsed || *parsed == RunStatus::kActive) {
-        return reply(
-            BadRequest(core::ErrorCode::kInvalidArgument, "status: expected finished or aborted"));
+        return reply(BadRequest(core::ErrorCode::kInvalidArgument,
+                                R"(status: expected "finished" or "aborted")"));
       }
       status = *parsed;
+    }
+    if (body->contains("reason")) {
+      auto reason = TextField(*body, "reason", kMaxReasonBytes, true);
+      if (!reason) return reply(Response::FromError(reason.error()));
+      change.reason = *reason;
     }
   }
   const std::int64_t run_id = *id;
   SubmitWrite<std::monostate>(
-      reply, 0, [run_id, status](Store& s) { return s.FinishRun(run_id, status); },
-      [run_id, status, sched = options.scheduler](Status st, const Reply& r) {
+      reply, 0, [run_id, status, change](Store& s) { return s.FinishRun(run_id, status, change); },
+      [run_id, status, change, sched = options.scheduler](Status st, const Reply& r) {
         if (!st) return r(Response::FromError(st.error()));
         if (sched != nullptr) sched->Poke(run_id);  // the campaign window is now complete
-        r(Response::Json(200, {{"id", run_id}, {"status", std::string(RunStatusName(status))}}));
+        r(Response::Json(
+            200, {{"id", run_id},
+                  {"status", std::string(RunStatusName(status))},
+                  {"reason", change.reason.empty() ? json(nullptr) : json(change.reason)}}));
       });
 }
 

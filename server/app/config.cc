@@ -136,6 +136,18 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
       return "ingest_idle_timeout_s: expected seconds in (0, 604800], got '" + v + "'";
     }
     c.ingest_idle_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
+  } else if (key == "idle_timeout_h") {
+    auto h = ParseNumber<double>(value);
+    if (!h || !(*h >= 0) || *h > 24 * 365) {
+      return "idle_timeout_h: expected hours in [0, 8760] (0: off), got '" + v + "'";
+    }
+    c.idle_timeout_h = *h;
+  } else if (key == "deleted_retention_days") {
+    auto d = ParseNumber<double>(value);
+    if (!d || !(*d >= 0) || *d > 3650) {
+      return "deleted_retention_days: expected days in [0, 3650], got '" + v + "'";
+    }
+    c.deleted_retention_days = *d;
   } else if (key == "report_time") {
     auto t = ParseTimeOfDay(value);
     if (!t) return "report_time: expected HH:MM (00:00..23:59), got '" + v + "'";

@@ -253,6 +253,8 @@ int RunServe(const ConfigOverrides& flags) {
   // then plans and runs every complete window; poked by both ingest paths.
   SchedulerOptions sched_options;
   sched_options.worker_threads = 1;
+  sched_options.idle_timeout_h = config.idle_timeout_h;
+  sched_options.deleted_retention_days = config.deleted_retention_days;
   Scheduler scheduler(sched_options, &writer, &metrics);
   // One failed-authentication limit for both listeners: a guesser is slowed
   // down whichever port it tries.
@@ -268,6 +270,7 @@ int RunServe(const ConfigOverrides& flags) {
   api_options.read_token = config.read_token;
   api_options.fit_threads = config.worker_threads;
   api_options.scheduler = &scheduler;
+  api_options.deleted_retention_days = config.deleted_retention_days;
   Api api(api_options, &writer, &metrics);
 
   // The nightly acceptance report at report_time, local.

@@ -198,6 +198,47 @@ struct Scheduler::Impl {
     return *queued;
   }
 
+  double Now() const { return options.now ? options.now() : NowUnixSeconds(); }
+
+  // The idle timeout and the purge of deleted runs (SchedulerOptions); the
+  // runs it finishes are added to `plan`.
+  void Housekeep(std::set<std::int64_t>& plan) {
+    const double now = Now();
+    if (options.idle_timeout_h > 0) {
+      const double idle_s = options.idle_timeout_h * 3600.0;
+      auto finished = Write<std::vector<std::int64_t>>(
+          [now, idle_s](Store& s) { return s.FinishIdleRuns(now, idle_s); });
+      if (!finished) {
+        spdlog::warn("scheduler: idle timeout: {}", finished.error().message);
+      } else {
+        for (std::int64_t id : *finished) {
+          spdlog::info("scheduler: run {} idle for {} h: finished (idle_timeout)", id,
+                       options.idle_timeout_h);
+          plan.insert(id);
+        }
+      }
+    }
+    if (options.deleted_retention_days >= 0) {
+      const double before = now - options.deleted_retention_days * 86400.0;
+      constexpr int kBatch = 16, kMaxBatches = 8;  // bounded writer jobs per pass
+      for (int i = 0; i < kMaxBatches && !Stopping(); ++i) {
+        auto purged = Write<std::vector<std::int64_t>>(
+            [before](Store& s) { return s.PurgeDeletedRuns(before, kBatch); });
+        if (!purged) {
+          spdlog::warn("scheduler: purge: {}", purged.error().message);
+          break;
+        }
+        for (std::int64_t id : *purged) {
+          spdlog::info("scheduler: run {} purged (deleted over {} days ago)", id,
+                       options.deleted_retention_days);
+          std::lock_guard lock(rate_mu);
+          rates.erase(id);
+        }
+        if (static_cast<int>(purged->size()) < kBatch) break;
+      }
+    }
+  }
+
   void PlannerLoop() {
     LowerThreadPriority(options.worker_nice);
     std::unique_ptr<StoreReader> reader;
@@ -216,6 +257,7 @@ struct Scheduler::Impl {
         planning = true;
       }
       if (full) {
+        Housekeep(runs);
         auto ids = Read(reader, [](StoreReader& r) { return r.ListRunsToSchedule(); });
         if (ids) {
           runs.insert(ids->begin(), ids->end());

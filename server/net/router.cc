@@ -170,6 +170,8 @@ int HttpStatusForError(core::ErrorCode code) {
       return 405;
     case kAlreadyExists:
     case kRunNotActive:
+    case kRunActive:
+    case kRunDeleted:
       return 409;
     case kPayloadTooLarge:
       return 413;

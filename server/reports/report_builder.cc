@@ -1304,6 +1304,22 @@ std::string RenderReportHtml(const json& report) {
     }
     h.Raw("</tbody></table>");
   }
+  // Operators' notes (report_from_store.h: a run report's notes, or those in
+  // the period): context such as "table bumped at 14:02".
+  const json& notes = At(report, "notes");
+  if (notes.is_array() && !notes.empty()) {
+    h.El("h3", "Notes (" + std::to_string(notes.size()) + ")");
+    h.Raw("<table class=\"notes\"><thead>");
+    h.Row({"Gyro", "Run", "From", "To", "Note", "Author"}, true);
+    h.Raw("</thead><tbody>");
+    for (const json& n : notes) {
+      const json& to = At(n, "t_to");
+      h.Row({StrAt(n, "serial"), "#" + Str(At(n, "run_id")), UtcTime(At(n, "t_from")),
+             to.is_number() ? UtcTime(to) : std::string("—"), StrAt(n, "text"),
+             StrAt(n, "author")});
+    }
+    h.Raw("</tbody></table>");
+  }
   h.Raw("</section>");
 
   if (campaigns.is_array()) {

@@ -138,6 +138,34 @@ core::Result<Collected> CollectRun(StoreReader& reader, std::int64_t run_id) {
   return out;
 }
 
+// The report's "notes": a run report's every note, else the notes in
+// [since, until) of the runs not deleted, each with its gyro's serial.
+core::Result<json> ReportNotes(StoreReader& reader, const ReportRequest& req, double since,
+                               double until) {
+  auto notes =
+      req.kind == "run" ? reader.ListNotes(*req.run_id) : reader.ListNotesBetween(since, until);
+  if (!notes) return notes.error();
+  std::map<std::int64_t, std::string> serials;
+  json out = json::array();
+  for (const NoteRecord& n : *notes) {
+    auto it = serials.find(n.run_id);
+    if (it == serials.end()) {
+      auto run = reader.GetRun(n.run_id);
+      if (!run) return run.error();
+      it = serials.emplace(n.run_id, run->gyro_serial).first;
+    }
+    out.push_back({{"id", n.id},
+                   {"run_id", n.run_id},
+                   {"serial", it->second},
+                   {"t_from", Num(n.t_from_s)},
+                   {"t_to", Num(n.t_to_s)},
+                   {"text", n.text},
+                   {"author", n.author},
+                   {"created_at", Num(n.created_at)}});
+  }
+  return out;
+}
+
 core::Result<ReportSpec> Make(StoreReader& reader, const ReportRequest& req) {
   auto collected = req.kind == "run" ? CollectRun(reader, *req.run_id) : CollectRange(reader, req);
   if (!collected) return collected.error();
@@ -158,6 +186,10 @@ core::Result<ReportSpec> Make(StoreReader& reader, const ReportRequest& req) {
   for (auto& s : c.skipped) skipped.push_back(std::move(std::get<3>(s)));
   report["summary"]["not_evaluated"] = skipped.size();
   report["not_evaluated"] = std::move(skipped);
+  auto notes = ReportNotes(reader, req, c.since, c.until);
+  if (!notes) return notes.error();
+  report["summary"]["notes"] = notes->size();
+  report["notes"] = std::move(notes).value();
 
   ReportSpec spec;
   spec.since = c.since;

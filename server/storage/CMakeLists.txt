@@ -1,7 +1,7 @@
 # storage: the SQLite RAII layer, the migrations of schema/, the block sample
 # store and its reader, the single writer thread, backup. All SQL lives here;
 # <sqlite3.h> stays out of the headers (SQLite is a PRIVATE dependency).
-servodrift_room(storage sqlite.cc migrations.cc store.cc ingest_writer.cc backup.cc
+servodrift_room(storage sqlite.cc migrations.cc store.cc store_lifecycle.cc ingest_writer.cc backup.cc
                 writer_lock.cc db_check.cc
                 ${CMAKE_CURRENT_BINARY_DIR}/schema_sql.cc)
 target_link_libraries(servodrift_storage

@@ -507,7 +507,9 @@ namespace {
 constexpr const char* kRunColumns =
     "SELECT r.id, r.gyro_id, g.serial, g.model, r.table_id, t.name, t.latitude_deg, "
     "r.plan_json, r.limits_json, r.metadata_json, r.status, r.created_at, r.finished_at, "
-    "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit "
+    "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit, r.finish_reason, r.finished_by, "
+    "r.archived_at, r.archived_by, r.deleted_at, r.deleted_by, r.metadata_updated_at, "
+    "r.metadata_updated_by, r.last_ingest_at "
     "FROM runs r JOIN gyros g ON g.id = r.gyro_id JOIN servo_tables t ON t.id = r.table_id ";
 
 // A reports row read from columns id, since, until, created_at, kind, run_id.
@@ -565,6 +567,18 @@ core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
   if (!st.ColumnIsNull(14)) r.first_t = UsToSeconds(st.ColumnInt64(14));
   if (!st.ColumnIsNull(15)) r.last_t = UsToSeconds(st.ColumnInt64(15));
   if (auto unit = ParseAngleUnit(st.ColumnText(16))) r.angle_unit = *unit;
+  const auto opt_double = [&st](int col) {
+    return st.ColumnIsNull(col) ? std::optional<double>() : std::optional(st.ColumnDouble(col));
+  };
+  r.finish_reason = st.ColumnText(17);
+  r.finished_by = st.ColumnText(18);
+  r.archived_at = opt_double(19);
+  r.archived_by = st.ColumnText(20);
+  r.deleted_at = opt_double(21);
+  r.deleted_by = st.ColumnText(22);
+  r.metadata_updated_at = opt_double(23);
+  r.metadata_updated_by = st.ColumnText(24);
+  r.last_ingest_at = opt_double(25);
 
   // Coverage from the typical spacing of the newest blocks.
   if (r.samples >= 2 && r.first_t && r.last_t && *r.last_t > *r.first_t) {
@@ -626,6 +640,7 @@ core::Result<RunPage> StoreReader::ListRuns(const RunFilter& filter) {
       std::string(kRunColumns) +
       "WHERE (?1 IS NULL OR g.serial = ?1) AND (?2 IS NULL OR t.name = ?2) "
       "AND (?3 IS NULL OR r.status = ?3) AND (?4 IS NULL OR r.id < ?4) "
+      "AND (?6 OR r.archived_at IS NULL) AND (?7 OR r.deleted_at IS NULL) "
       "ORDER BY r.id DESC LIMIT ?5";
   SD_TRY_STMT(st, *db_, kListRunsSql);
   st->Bind(1, filter.gyro_serial).Bind(2, filter.table_name);
@@ -633,6 +648,7 @@ core::Result<RunPage> StoreReader::ListRuns(const RunFilter& filter) {
     st->Bind(3, RunStatusName(*filter.status));
   }
   st->Bind(4, filter.cursor).Bind(5, limit + 1);
+  st->Bind(6, filter.include_archived ? 1 : 0).Bind(7, filter.include_deleted ? 1 : 0);
   RunPage page;
   for (;;) {
     auto row = st->Step();
@@ -946,11 +962,11 @@ core::Result<std::vector<WindowResult>> StoreReader::ListWindowResults(std::int6
 
 core::Result<std::vector<std::int64_t>> StoreReader::ListRunsToSchedule() {
   SD_TRY_STMT(st, *db_,
-              "SELECT r.id FROM runs r WHERE r.status = 'active' "
+              "SELECT r.id FROM runs r WHERE r.deleted_at IS NULL AND (r.status = 'active' "
               "OR NOT EXISTS (SELECT 1 FROM fits f WHERE f.run_id = r.id AND "
               "f.window_key = 'campaign' AND f.current = 1) "
               "OR EXISTS (SELECT 1 FROM fits f WHERE f.run_id = r.id AND "
-              "f.window_key IS NOT NULL AND f.current = 1 AND f.stale = 1) ORDER BY r.id");
+              "f.window_key IS NOT NULL AND f.current = 1 AND f.stale = 1)) ORDER BY r.id");
   std::vector<std::int64_t> out;
   for (;;) {
     auto row = st->Step();
@@ -1534,8 +1550,9 @@ struct Store::Impl {
       SD_TRY_STMT(upd, store.db_,
                   "UPDATE runs SET sample_count = sample_count + ?2, "
                   "first_t_us = MIN(COALESCE(first_t_us, ?3), ?3), "
-                  "last_t_us = MAX(COALESCE(last_t_us, ?4), ?4) WHERE id = ?1");
-      upd->Bind(1, run_id).Bind(2, result.accepted).Bind(3, min_us).Bind(4, max_us);
+                  "last_t_us = MAX(COALESCE(last_t_us, ?4), ?4), last_ingest_at = ?5 "
+                  "WHERE id = ?1");
+      upd->Bind(1, run_id).Bind(2, result.accepted).Bind(3, min_us).Bind(4, max_us).Bind(5, now_s);
       SD_TRY(upd->Run());
       SD_TRY_STMT(stale, store.db_,
                   "UPDATE fits SET stale = 1 WHERE run_id = ?1 AND stale = 0 AND "
@@ -1715,13 +1732,18 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
   return CreatedRun{id, std::move(token).value()};
 }
 
-Status Store::FinishRun(std::int64_t run_id, RunStatus status) {
+Status Store::FinishRun(std::int64_t run_id, RunStatus status, const RunChange& change) {
   if (status == RunStatus::kActive) {
     return core::Error{core::ErrorCode::kInvalidArgument, "FinishRun needs finished or aborted"};
   }
   SD_TRY_STMT(st, db_,
-              "UPDATE runs SET status = ?2, finished_at = ?3 WHERE id = ?1 AND status = 'active'");
-  st->Bind(1, run_id).Bind(2, RunStatusName(status)).Bind(3, NowUnixSeconds());
+              "UPDATE runs SET status = ?2, finished_at = ?3, finish_reason = ?4, "
+              "finished_by = ?5 WHERE id = ?1 AND status = 'active'");
+  st->Bind(1, run_id)
+      .Bind(2, RunStatusName(status))
+      .Bind(3, change.at_s.value_or(NowUnixSeconds()))
+      .Bind(4, change.reason.empty() ? std::optional<std::string>() : change.reason)
+      .Bind(5, change.by.empty() ? std::optional<std::string>() : change.by);
   SD_TRY(st->Run());
   if (db_.Changes() == 0) {
     auto exists = reader_->RunExists(run_id);
@@ -1733,6 +1755,8 @@ Status Store::FinishRun(std::int64_t run_id, RunStatus status) {
   tails_.erase(run_id);
   return OkStatus();
 }
+
+void Store::ForgetTail(std::int64_t run_id) { tails_.erase(run_id); }
 
 core::Result<std::int64_t> Store::OpenOrResumeRun(std::string_view table_name,
                                                   std::string_view gyro_serial, bool* created) {

@@ -5,6 +5,7 @@
 
 import { dbg } from './state.js';
 import { gapBands } from './gaps.js';
+import { noteMarks, notesAt, notesTitle } from './notes.js';
 import { countPoints, paddedTimeRange, utcTicks, numTicks, equalRange, allanColumns } from './plot_data.js';
 
 export { paddedTimeRange, numTicks };
@@ -223,4 +224,40 @@ export function gapBandsHook(getGaps, color = 'rgba(217, 72, 15, 0.16)') {
     for (const [x0, w] of bands) ctx.fillRect(x0, bbox.top, w, bbox.height);
     ctx.restore();
   };
+}
+
+/** uPlot hooks marking `getNotes()` ([{t_from_s, t_to_s, text, author}], see notes.js) on a
+ *  time plot: a line for an instant, a band for a range, drawn over the series; the notes
+ *  under the cursor become the plot's hover title. Merge into timeOptions' hooks. */
+export function notesHooks(getNotes, color = 'rgba(111, 66, 193, 0.85)', band = 'rgba(111, 66, 193, 0.12)') {
+  let marks = []; // CSS pixels from the plot area's left edge
+  return {
+    draw: [(u) => {
+      const { min, max } = u.scales.x;
+      marks = noteMarks(getNotes() || [], min, max, (v) => u.valToPos(v, 'x'), 2);
+      u.over.dataset.notes = String(marks.length);
+      if (!marks.length) return;
+      const ratio = uPlot.pxRatio || window.devicePixelRatio || 1;
+      const { ctx, bbox } = u;
+      ctx.save();
+      for (const m of marks) {
+        ctx.fillStyle = m.w > 2 ? band : color;
+        ctx.fillRect(bbox.left + m.x0 * ratio, bbox.top, m.w * ratio, bbox.height);
+      }
+      ctx.restore();
+    }],
+    setCursor: [(u) => {
+      const hit = u.cursor.left >= 0 ? notesAt(marks, u.cursor.left) : [];
+      u.over.title = hit.length ? notesTitle(hit) : '';
+    }],
+  };
+}
+
+/** Hooks objects merged: {draw: [a, b], ...}. */
+export function mergeHooks(...all) {
+  const out = {};
+  for (const hooks of all) {
+    for (const [k, fns] of Object.entries(hooks || {})) out[k] = [...(out[k] || []), ...fns];
+  }
+  return out;
 }

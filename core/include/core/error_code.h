@@ -49,6 +49,8 @@ namespace servodrift::core {
   X(kNotFound, "not_found")                                                   \
   X(kAlreadyExists, "already_exists")                                         \
   X(kRunNotActive, "run_not_active")                                          \
+  X(kRunActive, "run_active")                                                 \
+  X(kRunDeleted, "run_deleted")                                               \
   X(kInvalidArgument, "invalid_argument")                                     \
   X(kCorruptBlock, "corrupt_block")                                           \
   X(kRandomFailed, "random_failed")                                           \

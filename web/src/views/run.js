@@ -6,7 +6,9 @@
 // The parts live in views/run/: data.js (the requests), prepare.js (the plot data and texts,
 // pure), layout.js (the page), header.js, live_plots.js (the live plots, their buffer and
 // zoom), live_stream.js (the event stream), gaps_view.js (the holes), fit_view.js with
-// fit_plots.js, fit_tables.js and warnings_view.js (the fit card). This function wires them.
+// fit_plots.js, fit_tables.js and warnings_view.js (the fit card), lifecycle_view.js (finish,
+// abort, archive, delete, restore, metadata and notes; the notes are marked on the time
+// plots). This function wires them.
 
 import { isAbort, ApiError } from '../api.js';
 import { h, clear } from '../dom.js';
@@ -18,6 +20,7 @@ import { createLivePlots } from './run/live_plots.js';
 import { startLiveStream } from './run/live_stream.js';
 import { createGapsView } from './run/gaps_view.js';
 import { createFitView } from './run/fit_view.js';
+import { createLifecycleView } from './run/lifecycle_view.js';
 import { latestFitKey } from './run/prepare.js';
 
 export function renderRun(root, { id }, ctx) {
@@ -42,9 +45,21 @@ export function renderRun(root, { id }, ctx) {
   const gapsView = createGapsView({
     container: el.gaps, data, onError, onLoaded: () => livePlots.redrawGaps(),
   });
-  const livePlots = createLivePlots({ el, id, data, signal, live, getGaps: gapsView.current, onError });
+  let notes = null;
+  const getNotes = () => notes;
+  const livePlots = createLivePlots({ el, id, data, signal, live, getGaps: gapsView.current, getNotes, onError });
   const fitView = createFitView({
-    el, data, getRun: () => run, setNominal: (n) => livePlots.setNominal(n), onError,
+    el, data, getRun: () => run, setNominal: (n) => livePlots.setNominal(n), onError, getNotes,
+  });
+  const lifecycleView = createLifecycleView({
+    el, data, onError,
+    onChanged: async () => onRun(await data.run()),
+    onNotes: (n) => {
+      notes = n;
+      dbg.notes = n.length;
+      livePlots.redrawGaps();
+      fitView.redrawNotes();
+    },
   });
 
   // A run answer (the first load or a pushed `run` event): header, holes, and the fits when
@@ -52,6 +67,7 @@ export function renderRun(root, { id }, ctx) {
   function onRun(r) {
     run = r;
     drawHeader(el.header, r);
+    lifecycleView.draw(r);
     gapsView.load(r);
     const key = latestFitKey(r);
     if (key !== fitKey) {
@@ -65,6 +81,7 @@ export function renderRun(root, { id }, ctx) {
       const [r, samples] = await Promise.all([data.run(), data.fullRange()]);
       livePlots.setSamples(samples);
       onRun(r);
+      lifecycleView.loadNotes();
       stream = startLiveStream({
         el, live, url: () => data.liveUrl(livePlots.after(run)), onSamples: (d) => livePlots.append(d), onRun,
       });

@@ -33,6 +33,10 @@ struct ApiOptions {
   int max_max_points = 1'000'000;
   // Residual points kept with a stored fit (decimated min/max per bucket).
   int stored_residual_points = 20'000;
+  // Days a deleted run's samples are kept before the purge (shown as the
+  // run's lifecycle.purge_after; the scheduler purges:
+  // SchedulerOptions::deleted_retention_days).
+  double deleted_retention_days = 30;
   // The campaign scheduler (optional, borrowed; must outlive the Api): poked
   // after every committed sample batch and run finish, and asked for the data
   // rate shown in a run's schedule.

@@ -41,6 +41,12 @@
 //                                bits (default false; see CheckTokens)
 //   ingest_idle_timeout_s        TCP ingest: seconds without input before a
 //                                connection is closed (blank lines count)
+//   idle_timeout_h               hours without a commit of samples after
+//                                which an active run is finished (reason
+//                                idle_timeout) and its campaign evaluated
+//                                with what exists (default 0: off)
+//   deleted_retention_days       days a deleted run is kept (restorable)
+//                                before its data is purged (default 30)
 //   report_time                  HH:MM local time of the nightly report
 //                                (24 h clock, default 02:00)
 //   reports_dir                  directory the nightly reports are also
@@ -100,11 +106,13 @@ struct ServeConfig {
   std::string log_format = "text";  // "text" or "json"
   ServerLimits limits;
   std::chrono::milliseconds ingest_idle_timeout{600'000};
-  TimeOfDay report_time{2, 0};  // nightly report, local time
-  std::string reports_dir;      // empty: reports are only stored in the database
-  std::string web_root;         // dashboard files; empty: see serve.h (installed copy or none)
-  std::string tls_cert;         // PEM chain; empty (with tls_key): no TLS
-  std::string tls_key;          // PEM private key
+  TimeOfDay report_time{2, 0};         // nightly report, local time
+  double idle_timeout_h = 0;           // SchedulerOptions::idle_timeout_h; 0: off
+  double deleted_retention_days = 30;  // SchedulerOptions / ApiOptions
+  std::string reports_dir;             // empty: reports are only stored in the database
+  std::string web_root;  // dashboard files; empty: see serve.h (installed copy or none)
+  std::string tls_cert;  // PEM chain; empty (with tls_key): no TLS
+  std::string tls_key;   // PEM private key
   // Corruption check of an existing database before serving (db_check.h):
   // "quick" (default), "full" or "off"; a check still running after
   // startup_check_timeout is reported incomplete and the server starts.

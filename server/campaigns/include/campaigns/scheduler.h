@@ -15,6 +15,8 @@
 //    StoreReader::ListRunsToSchedule. Planning a run reads it and its window
 //    results and queues a job for each complete window without a fresh
 //    current result (Store::EnqueueWindowJob, through the writer).
+//    At each full scan it first applies the idle timeout and purges the
+//    deleted runs past their grace period (SchedulerOptions).
 //  * `worker_threads` workers: claim a job (through the writer), fit the
 //    window as the manual fit route does (campaigns/stored_window_fit.h:
 //    loaded on their own StoreReader, or under IngestWriter::WithStore for
@@ -49,6 +51,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 
@@ -70,6 +73,19 @@ struct SchedulerOptions {
   int stored_residual_points = 20'000;  // as ApiOptions::stored_residual_points
   // Nice value of the planner and worker threads (0..19; 0 leaves it).
   int worker_nice = 10;
+  // Idle timeout, hours (0: off). At every full scan the planner finishes
+  // each active run whose last commit of samples (else its creation) is at
+  // least this old (Store::FinishIdleRuns: reason "idle_timeout"), and plans
+  // it at once: its campaign window is then complete and evaluated with what
+  // exists, below min_coverage stored insufficient_data with its gaps.
+  double idle_timeout_h = 0;
+  // Retention grace period of deleted runs, days: at every full scan the
+  // planner purges (Store::PurgeDeletedRuns) runs deleted at least this long
+  // ago. Negative: never purge.
+  double deleted_retention_days = 30;
+  // The wall clock, Unix seconds, of the idle timeout and the purge (tests
+  // inject one); empty: NowUnixSeconds.
+  std::function<double()> now;
 };
 
 class Scheduler {

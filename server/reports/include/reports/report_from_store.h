@@ -46,7 +46,11 @@ struct ReportRequest {
 //   "not_evaluated": [{run_id, serial, fit_id, status, created_at, error}]
 //     (results "insufficient_data" / "failed" of the range, by serial then
 //     run id; error is the stored error object or null), and
-//   summary.not_evaluated: their count.
+//   summary.not_evaluated: their count, and
+//   "notes": [{id, run_id, serial, t_from, t_to (null: an instant), text,
+//     author, created_at}] by t_from: every note of the run for kind "run",
+//     else the notes meeting [since, until) of the runs not deleted
+//     (StoreReader::ListNotesBetween); summary.notes: their count.
 // For kind "run", since = until = the result's created_at.
 // Errors: "invalid_argument" (unknown kind, non-finite or since > until, kind
 // "run" without run_id), "not_found" (kind "run": no such run, or no current

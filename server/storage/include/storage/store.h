@@ -289,6 +289,48 @@ struct RunInfo {
   // sample stands for one interval, so the data reach last_t + interval.
   double sample_interval_s = 0;
   std::optional<FitRecord> latest_fit;  // newest saved fit, if any
+  // Lifecycle (schema 0005): why and by whom it ended ("" before; the idle
+  // timeout writes reason "idle_timeout", by "scheduler"), archive and soft
+  // delete marks with who, the last metadata edit, and the wall time of the
+  // last commit that stored samples (nullopt before the first).
+  std::string finish_reason;
+  std::string finished_by;
+  std::optional<double> archived_at;
+  std::string archived_by;
+  std::optional<double> deleted_at;
+  std::string deleted_by;
+  std::optional<double> metadata_updated_at;
+  std::string metadata_updated_by;
+  std::optional<double> last_ingest_at;
+};
+
+// Who changes a run and when (Store::FinishRun, ArchiveRun, ...): one value
+// per action, so an audit log can hook in where each is written.
+struct RunChange {
+  std::string by;              // the actor, e.g. "admin" or "scheduler"
+  std::string reason;          // free text (finish/abort only); "" for none
+  std::optional<double> at_s;  // Unix s; nullopt: the wall clock
+};
+
+// A note on a run (schema 0005): an instant (t_to_s nullopt) or a time range,
+// in sample time (Unix s).
+struct NoteRecord {
+  std::int64_t id = 0;
+  std::int64_t run_id = 0;
+  double t_from_s = 0;
+  std::optional<double> t_to_s;
+  std::string text;
+  std::string author;
+  double created_at = 0;
+};
+
+struct NoteSpec {
+  std::int64_t run_id = 0;
+  double t_from_s = 0;
+  std::optional<double> t_to_s;
+  std::string text;
+  std::string author;
+  std::optional<double> created_at;  // nullopt: the wall clock
 };
 
 // Stage of a run from its plan and the stored span (last_t - first_t):
@@ -300,6 +342,9 @@ struct RunFilter {
   std::optional<std::string> gyro_serial;
   std::optional<std::string> table_name;
   std::optional<RunStatus> status;
+  // Archived and deleted runs are left out unless asked for.
+  bool include_archived = false;
+  bool include_deleted = false;
   int limit = 100;                     // clamped to [1, 1000]
   std::optional<std::int64_t> cursor;  // from a previous page's next_cursor
 };
@@ -504,7 +549,19 @@ class StoreReader {
   core::Result<std::vector<WindowResult>> ListWindowResults(std::int64_t run_id);
   // Runs the scheduler must look at: active ones, and finished/aborted ones
   // without a current "campaign" result or with a stale current result.
+  // Deleted runs are left out.
   core::Result<std::vector<std::int64_t>> ListRunsToSchedule();
+
+  // --- notes (store_lifecycle.cc)
+  // The run's notes by (t_from_s, id). "not_found" for an unknown run.
+  core::Result<std::vector<NoteRecord>> ListNotes(std::int64_t run_id);
+  // Notes of runs not deleted whose span [t_from_s, t_to_s or t_from_s]
+  // meets [from_s, to_s), by (t_from_s, id); at most `limit` (clamped to
+  // [1, 10000]).
+  core::Result<std::vector<NoteRecord>> ListNotesBetween(double from_s, double to_s,
+                                                         int limit = 1000);
+  // "not_found".
+  core::Result<NoteRecord> GetNote(std::int64_t note_id);
   // Jobs in `state`.
   core::Result<std::int64_t> CountJobs(JobState state);
 
@@ -625,10 +682,43 @@ class Store {
   // Creates an active run. Errors: "not_found" (table), "invalid_argument"
   // (empty serial, negative plan durations).
   core::Result<CreatedRun> CreateRun(const RunSpec& spec);
-  // Sets status (kFinished or kAborted) and finished_at. "not_found";
-  // "run_not_active" if already finished/aborted; "invalid_argument" for
-  // kActive.
-  Status FinishRun(std::int64_t run_id, RunStatus status = RunStatus::kFinished);
+  // Sets status (kFinished or kAborted) and finished_at, with who and why
+  // (`change`). "not_found"; "run_not_active" if already finished/aborted;
+  // "invalid_argument" for kActive.
+  Status FinishRun(std::int64_t run_id, RunStatus status = RunStatus::kFinished,
+                   const RunChange& change = {});
+
+  // --- lifecycle (store_lifecycle.cc). One method per action, each the one
+  // place that action is written.
+  // Replaces the run's metadata_json (a JSON object's text, checked by the
+  // caller) and records who/when. "not_found", "run_deleted".
+  Status UpdateRunMetadata(std::int64_t run_id, std::string_view metadata_json,
+                           const RunChange& change);
+  // Marks a finished or aborted run archived (hidden from ListRuns unless
+  // asked for). Archiving an archived run keeps the first mark. "not_found",
+  // "run_active", "run_deleted".
+  Status ArchiveRun(std::int64_t run_id, const RunChange& change);
+  // Marks a finished or aborted run deleted: hidden from ListRuns unless
+  // asked for, not scheduled, purged by PurgeDeletedRuns after the grace
+  // period. Deleting a deleted run keeps the first mark (the grace period
+  // does not restart). "not_found", "run_active".
+  Status DeleteRun(std::int64_t run_id, const RunChange& change);
+  // Clears the archive and delete marks (before the purge). "not_found".
+  Status RestoreRun(std::int64_t run_id, const RunChange& change);
+  // Removes, with their samples, fits, jobs, reports and notes, at most
+  // `max_runs` runs deleted at or before `deleted_before_s`, oldest mark
+  // first. Returns the ids removed.
+  core::Result<std::vector<std::int64_t>> PurgeDeletedRuns(double deleted_before_s,
+                                                           int max_runs = 16);
+  // Finishes (reason "idle_timeout", by "scheduler", at now_s) every active,
+  // not deleted run whose last commit of samples (else its creation) is at or
+  // before now_s − idle_s. Returns their ids. idle_s > 0 ("invalid_argument").
+  core::Result<std::vector<std::int64_t>> FinishIdleRuns(double now_s, double idle_s);
+  // Adds a note; returns it. "not_found" (run), "run_deleted",
+  // "invalid_argument" (empty text, non-finite times, t_to_s < t_from_s).
+  core::Result<NoteRecord> AddNote(const NoteSpec& note);
+  // Removes a note; returns what it was. "not_found".
+  core::Result<NoteRecord> DeleteNote(std::int64_t note_id);
   // The newest active run of (table, gyro); creates one with the default plan
   // if there is none (TCP hello by table). `created` tells which happened.
   // The new run's own token is not returned (the client authenticated with
@@ -724,6 +814,8 @@ class Store {
   Store(WriterLock lock, Database db, const StoreOptions& options);
   // Forgets the in-memory tails if a rollback happened (tails_stale_).
   void DropTailsIfStale();
+  // Forgets the in-memory tail of one run (it ended or is gone).
+  void ForgetTail(std::int64_t run_id);
   core::Result<std::int64_t> InsertFit(const FitSpec& fit, bool stale,
                                        const std::optional<std::string>& window_key,
                                        std::string_view status);

@@ -41,6 +41,16 @@ export function runData(id, signal) {
       ]);
       return { series: { raw_series: raw, nominal_series: null, residual_series: res }, fallback: true };
     },
+    notes: () => api(`api/v1/runs/${id}/notes`, { signal }),
+    /** Admin actions (each rejects with ApiError, e.g. 401 without the admin token). */
+    addNote: (body) => api(`api/v1/runs/${id}/notes`, { method: 'POST', body, signal }),
+    deleteNote: (nid) => api(`api/v1/notes/${nid}`, { method: 'DELETE', signal }),
+    /** body {status: 'finished' | 'aborted', reason?} */
+    finish: (body) => api(`api/v1/runs/${id}/finish`, { method: 'POST', body, signal }),
+    patch: (body) => api(`api/v1/runs/${id}`, { method: 'PATCH', body, signal }),
+    archive: () => api(`api/v1/runs/${id}/archive`, { method: 'POST', signal }),
+    remove: () => api(`api/v1/runs/${id}`, { method: 'DELETE', signal }),
+    restore: () => api(`api/v1/runs/${id}/restore`, { method: 'POST', signal }),
     /** URL of the event stream, resuming after Unix time `after` ('' for the server's default). */
     liveUrl: (after) => apiUrl(`api/v1/runs/${id}/live`, { after, max_points: LIVE_EVENT_POINTS }),
   };

@@ -29,10 +29,10 @@ function fitSummary(fit) {
 
 /** The fit card in el. data: runData(); getRun() → the last run JSON (or null);
  *  setNominal(series | null): the shown fit's nominal curve for the phase portrait;
- *  onError(err): a failed request (not an abort). An answer that arrives after a newer request
- *  is dropped. */
-export function createFitView({ el, data, getRun, setNominal, onError }) {
-  const plots = createFitPlots(el);
+ *  onError(err): a failed request (not an abort); getNotes() → the run's notes marked on the
+ *  time plots. An answer that arrives after a newer request is dropped. */
+export function createFitView({ el, data, getRun, setNominal, onError, getNotes = () => null }) {
+  const plots = createFitPlots(el, getNotes);
   let chosen = null; // a fit the user picked; null: follow the run's latest
   let shown = null;
   let fitsSeq = 0;
@@ -109,6 +109,8 @@ export function createFitView({ el, data, getRun, setNominal, onError }) {
       chosen = fid;
       loadFit(chosen);
     },
+    /** Redraws the fit's time plots (the notes changed). */
+    redrawNotes: () => plots.redraw(),
     destroy: () => plots.destroy(),
   };
 }

@@ -5,7 +5,7 @@
 // or "Reset zoom" returns to the live view. Holes are shaded under the series.
 
 import { isAbort } from '../../api.js';
-import { Plot, COLORS, timeOptions, phaseOptions, gapBandsHook } from '../../plots.js';
+import { Plot, COLORS, timeOptions, phaseOptions, gapBandsHook, notesHooks, mergeHooks } from '../../plots.js';
 import {
   bufferOf, appendNewer, mergeRefetched, selectionRange, phaseData, liveInfoText, zoomInfoText, streamAfter,
 } from './prepare.js';
@@ -14,9 +14,10 @@ export const LIVE_MAX = 30000; // most points kept in the browser before re-fetc
 
 /** The live plots of run `id` in el.plotX / el.plotY / el.phase. data: runData(); live: the
  *  debug object (window.__dashboard.live) whose points, lastT, pushedPoints and refetches this
- *  keeps; getGaps() → the holes to shade ([{from, to}] or null); onError(err): a failed request
- *  (not an abort). Nothing is drawn once signal is aborted. */
-export function createLivePlots({ el, id, data, signal, live, getGaps, onError }) {
+ *  keeps; getGaps() → the holes to shade ([{from, to}] or null); getNotes() → the run's notes to
+ *  mark ([{t_from_s, t_to_s, text, author}] or null); onError(err): a failed request (not an
+ *  abort). Nothing is drawn once signal is aborted. */
+export function createLivePlots({ el, id, data, signal, live, getGaps, getNotes = () => null, onError }) {
   let buf = { t: [], x: [], y: [] };
   let nominal = null; // {t, theta_x, theta_y} of the shown fit
   let zoom = null; // {min, max} while zoomed
@@ -24,14 +25,14 @@ export function createLivePlots({ el, id, data, signal, live, getGaps, onError }
   let drawPending = false;
   let refetching = false;
 
-  const hooks = {
+  const hooks = mergeHooks({
     drawClear: [gapBandsHook(getGaps)],
     setSelect: [(u) => {
       const range = selectionRange(u.select, (px) => u.posToVal(px, 'x'));
       if (range) zoomTo(range.min, range.max);
       u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
     }],
-  };
+  }, notesHooks(getNotes));
   const cursor = { drag: { x: true, y: false, setScale: false } };
   const anglePlot = (container, name, label, color) => new Plot(container, name, timeOptions({
     yLabel: label, height: 220, syncKey: `run-${id}`, hooks, cursor,
@@ -126,7 +127,7 @@ export function createLivePlots({ el, id, data, signal, live, getGaps, onError }
       nominal = n;
       scheduleDraw();
     },
-    /** Redraws the time plots (the holes changed). */
+    /** Redraws the time plots (the holes or the notes changed). */
     redrawGaps() {
       for (const p of [px, py]) p.u.redraw(false);
     },
