@@ -71,10 +71,9 @@ json DecimatedJson(const DecimatedSeries& d);
 
 // --- lifecycle.cc: the helpers of the run lifecycle and notes routes.
 
-inline constexpr std::size_t kMaxReasonBytes = 500;      // finish/abort reason
-inline constexpr std::size_t kMaxMetadataBytes = 16384;  // a run's metadata, as compact JSON
-inline constexpr std::size_t kMaxNoteBytes = 2000;       // a note's text
-inline constexpr std::size_t kMaxAuthorBytes = 100;      // a note's author
+inline constexpr std::size_t kMaxReasonBytes = 500;  // finish/abort reason
+inline constexpr std::size_t kMaxNoteBytes = 2000;   // a note's text
+inline constexpr std::size_t kMaxAuthorBytes = 100;  // a note's author
 
 // Who the request acts as, recorded with every lifecycle change and note.
 // The admin token names no user, so "admin" for now: the one place a named
@@ -92,8 +91,9 @@ core::Result<json> ParseBodyFields(const std::string& body,
 core::Result<std::string> TextField(const json& body, const char* name, std::size_t max_bytes,
                                     bool allow_empty, bool multiline = false);
 
-// A run's "metadata" value: a JSON object of at most kMaxMetadataBytes as
-// compact JSON → that text. "invalid_argument" / "payload_too_large".
+// A run's "metadata" value: a JSON object → its compact text
+// ("invalid_argument" otherwise). Its size (16 KiB), depth and keys are the
+// store's rule (Store::CreateRun, UpdateRunMetadata).
 core::Result<std::string> MetadataField(const json& metadata);
 
 // ?include= of GET /api/v1/runs: a comma-separated subset of "archived",

@@ -61,13 +61,8 @@ core::Result<std::string> MetadataField(const json& metadata) {
   if (!metadata.is_object()) {
     return core::Error{core::ErrorCode::kInvalidArgument, "metadata: expected an object"};
   }
-  std::string text = metadata.dump(-1, ' ', false, json::error_handler_t::replace);
-  if (text.size() > kMaxMetadataBytes) {
-    return core::Error{core::ErrorCode::kPayloadTooLarge,
-                       "metadata: at most " + std::to_string(kMaxMetadataBytes) +
-                           " bytes as compact JSON, got " + std::to_string(text.size())};
-  }
-  return text;
+  // Size, depth and keys are checked by the store (the rule CreateRun applies).
+  return metadata.dump(-1, ' ', false, json::error_handler_t::replace);
 }
 
 core::Result<std::pair<bool, bool>> ParseInclude(const std::string& include) {

@@ -1758,6 +1758,32 @@ Status Store::FinishRun(std::int64_t run_id, RunStatus status, const RunChange& 
 
 void Store::ForgetTail(std::int64_t run_id) { tails_.erase(run_id); }
 
+// The lifecycle's other actions are in store_lifecycle.cc; this one shares
+// ValidateMetadata with CreateRun.
+Status Store::UpdateRunMetadata(std::int64_t run_id, std::string_view metadata_json,
+                                const RunChange& change) {
+  if (auto bad = ValidateMetadata(metadata_json)) {
+    return core::Error{core::ErrorCode::kInvalidArgument, *bad};
+  }
+  SD_TRY_STMT(state, db_, "SELECT deleted_at FROM runs WHERE id = ?1");
+  state->Bind(1, run_id);
+  auto row = state->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return NotFound("no run " + std::to_string(run_id));
+  if (!state->ColumnIsNull(0)) {
+    return core::Error{core::ErrorCode::kRunDeleted,
+                       "run " + std::to_string(run_id) + " is deleted; restore it first"};
+  }
+  SD_TRY_STMT(st, db_,
+              "UPDATE runs SET metadata_json = ?2, metadata_updated_at = ?3, "
+              "metadata_updated_by = ?4 WHERE id = ?1");
+  st->Bind(1, run_id)
+      .Bind(2, metadata_json.empty() ? std::string_view("{}") : metadata_json)
+      .Bind(3, change.at_s.value_or(NowUnixSeconds()))
+      .Bind(4, change.by.empty() ? std::optional<std::string>() : change.by);
+  return st->Run();
+}
+
 core::Result<std::int64_t> Store::OpenOrResumeRun(std::string_view table_name,
                                                   std::string_view gyro_serial, bool* created) {
   if (created != nullptr) *created = false;

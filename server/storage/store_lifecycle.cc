@@ -123,20 +123,7 @@ core::Result<NoteRecord> StoreReader::GetNote(std::int64_t note_id) {
 
 // --- writer -------------------------------------------------------------------
 
-Status Store::UpdateRunMetadata(std::int64_t run_id, std::string_view metadata_json,
-                                const RunChange& change) {
-  auto state = ReadState(db_, run_id);
-  if (!state) return state.error();
-  if (state->deleted) return Deleted(run_id);
-  SD_TRY_STMT(st, db_,
-              "UPDATE runs SET metadata_json = ?2, metadata_updated_at = ?3, "
-              "metadata_updated_by = ?4 WHERE id = ?1");
-  st->Bind(1, run_id)
-      .Bind(2, metadata_json)
-      .Bind(3, change.at_s.value_or(NowUnixSeconds()))
-      .Bind(4, OrNull(change.by));
-  return st->Run();
-}
+// Store::UpdateRunMetadata is in store.cc, beside the metadata rule of CreateRun.
 
 Status Store::ArchiveRun(std::int64_t run_id, const RunChange& change) {
   auto state = ReadState(db_, run_id);

@@ -6,7 +6,8 @@
 // run page draws its plots with data (series-colour pixels on the canvases, not just axes); the
 // live plot advances as samples arrive, pushed over the event stream without polling; the
 // report link opens the HTML report; the gyro and reports pages render (a serial with '/' too); a run
-// with a hole lists it; the page makes no
+// with a hole lists it; the campaign card (admin token) adds a note that is marked on the plots,
+// edits the metadata, aborts, deletes and restores the run after a confirm; the page makes no
 // request off its own origin and logs no console error. Screenshots: tests/artifacts/web/.
 //
 //   (cd web && npm ci && npm run build) && node tests/web/dashboard_e2e.mjs
@@ -126,6 +127,8 @@ async function main() {
   let earlier = null; // the first campaign of E2E-100
   let live = null; // the streamed run
   let reportId = null;
+  let holeRun = null; // the run with a hole (E2E-300), then aborted and deleted from the page
+  let holeT0 = 0;
   const setupOk = await step('setup: server, two fitted campaigns of one gyro, a report and a live stream', async () => {
     ({ base, ingest } = await startServer(join(tmp, 'e2e.db')));
     const [tok1, tok2] = [(await createTable('E2E-T1')).ingest_token, (await createTable('E2E-T2')).ingest_token];
@@ -340,6 +343,58 @@ async function main() {
     const text = await page.locator('#run-gaps').innerText();
     check(/1 hole/.test(text) && text.includes('3 min 21 s'), `holes summary: ${text.slice(0, 300)}`);
     await shot('run-hole.png');
+    holeRun = created.id;
+    holeT0 = t0;
+  });
+
+  await step('campaign card (admin): a note marked on the plots, metadata edited, abort, delete and restore after a confirm', async () => {
+    check(holeRun !== null, 'needs the run of the previous step');
+    await page.evaluate((t) => localStorage.setItem('servodrift.token', t), adminToken);
+    await page.goto(`${base}#/runs/${holeRun}`);
+    await page.reload();
+    await page.locator('#run-abort').waitFor();
+    // a note at t0 + 500 s: listed, and marked on the live plots
+    const when = new Date((holeT0 + 500) * 1000).toISOString().slice(0, 19).replace('T', ' ');
+    await page.locator('#note-from').fill(when);
+    await page.locator('#note-text').fill('table bumped at 14:02');
+    await page.locator('#note-add').click();
+    await page.locator('#notes-list li.note').first().waitFor();
+    const notes = await api(`api/v1/runs/${holeRun}/notes`);
+    check(notes.notes.length === 1 && notes.notes[0].t_from_s === holeT0 + 500 && notes.notes[0].text === 'table bumped at 14:02',
+      `notes: ${JSON.stringify(notes).slice(0, 300)}`);
+    await waitFor('the note to be marked on the θx plot', () => page.locator('[data-plot="live_x"] .u-over[data-notes="1"]').count().then((n) => n === 1));
+    const marked = await waitFor('the note mark to be drawn', async () => {
+      const st = await canvasStats(page, 'live_x', ['#6f42c1']);
+      return st && st.counts[0] >= 100 ? st : null;
+    }, { timeoutMs: 10000 });
+    log(`  note mark: ${marked.counts[0]} pixels on live_x`);
+    // metadata
+    await page.locator('#metadata-edit').click();
+    await page.locator('#metadata-text').fill('{"operator": "kim", "room": 2}');
+    await page.locator('#metadata-save').click();
+    await waitFor('the metadata to be shown', () => page.locator('#metadata-view').innerText().then((t) => t.includes('kim')));
+    const meta = await api(`api/v1/runs/${holeRun}`);
+    check(meta.metadata.operator === 'kim' && meta.metadata.room === 2, `metadata: ${JSON.stringify(meta.metadata)}`);
+    // abort: nothing happens before the confirm
+    await page.locator('#run-abort').click();
+    await page.locator('#run-confirm-reason').fill('test ended early');
+    check((await api(`api/v1/runs/${holeRun}`)).status === 'active', 'the run ended before the confirm');
+    await page.locator('#run-confirm-yes').click();
+    await page.locator('#run-delete').waitFor();
+    const aborted = await api(`api/v1/runs/${holeRun}`);
+    check(aborted.status === 'aborted' && aborted.lifecycle.finish_reason === 'test ended early', `after abort: ${aborted.status} ${JSON.stringify(aborted.lifecycle)}`);
+    await shot('run-lifecycle.png');
+    // delete, then restore
+    await page.locator('#run-delete').click();
+    await page.locator('#run-confirm-yes').click();
+    await page.locator('#run-restore').waitFor();
+    const listed = (await api('api/v1/runs?gyro=E2E-300')).runs.length;
+    const withDeleted = (await api('api/v1/runs?gyro=E2E-300&include=deleted')).runs.length;
+    check(listed === 0 && withDeleted === 1, `deleted run: ${listed} in the list, ${withDeleted} with include=deleted`);
+    await page.locator('#run-restore').click();
+    await page.locator('#run-confirm-yes').click();
+    await page.locator('#run-archive').waitFor();
+    check((await api('api/v1/runs?gyro=E2E-300')).runs.length === 1, 'the restored run is not listed');
   });
 
   await step('no console errors, uncaught exceptions or off-origin requests', async () => {

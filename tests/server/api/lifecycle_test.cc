@@ -117,7 +117,9 @@ TEST_F(LifecycleApiTest, PatchReplacesTheMetadata) {
   EXPECT_EQ(unknown.status, 400);
   EXPECT_NE(Message(unknown).find("valid fields: metadata"), std::string::npos);
   Response big = Call("PATCH", Url(a), json{{"metadata", {{"x", std::string(17000, 'a')}}}}.dump());
-  EXPECT_EQ(big.status, 413) << big.body;
+  EXPECT_EQ(big.status, 400) << big.body;  // the rule of POST /api/v1/runs: 16 KiB
+  EXPECT_NE(Message(big).find("16384"), std::string::npos) << Message(big);
+  EXPECT_EQ(Call("PATCH", Url(a), R"({"metadata": {"bad\u0001key": 1}})").status, 400);
   EXPECT_EQ(
       Call("POST", "/api/v1/runs",
            json{{"gyro", "G9"}, {"table", "T1"}, {"metadata", {{"x", std::string(17000, 'a')}}}}
