@@ -459,6 +459,47 @@ TEST_F(ReportingTest, RunReportRoutes) {
   EXPECT_NE(r.body.find("insufficient_data"), std::string::npos) << r.body;
 }
 
+// Notes (schema 0005): a run's report lists all its notes, a range report the
+// notes whose time meets its period; both in the JSON and on the HTML page.
+TEST_F(ReportingTest, ReportsListTheNotes) {
+  const Fleet f = MakeFleet();
+  const double now = NowUnixSeconds();
+  const auto note = [&](std::int64_t run, double t, const std::string& text) {
+    Response r = Call("POST", "/api/v1/runs/" + std::to_string(run) + "/notes",
+                      json{{"t_from_s", t}, {"text", text}}.dump());
+    ASSERT_EQ(r.status, 201) << r.body;
+  };
+  note(f.a2, now - 3600, "table bumped <at> 14:02");
+  note(f.a2, now - 30 * 86400.0, "long ago");
+  note(f.b, now - 60, "door open");
+  Response r = Call("GET", "/api/v1/runs/" + std::to_string(f.a2) + "/report", "", "");
+  ASSERT_EQ(r.status, 200) << r.body.substr(0, 300);
+  json j = json::parse(r.body);
+  ASSERT_EQ(j["notes"].size(), 2u);  // every note of the run, by time
+  EXPECT_EQ(j["notes"][0]["text"], "long ago");
+  EXPECT_EQ(j["notes"][1]["text"], "table bumped <at> 14:02");
+  EXPECT_EQ(j["notes"][1]["serial"], "SN-A");
+  EXPECT_EQ(j["notes"][1]["author"], "admin");
+  EXPECT_TRUE(j["notes"][1]["t_to"].is_null());
+  EXPECT_EQ(j["summary"]["notes"], 2);
+  r = Call("GET", "/api/v1/runs/" + std::to_string(f.a2) + "/report.html", "", "");
+  ASSERT_EQ(r.status, 200);
+  EXPECT_NE(r.body.find("Notes (2)"), std::string::npos);
+  EXPECT_NE(r.body.find("table bumped &lt;at&gt; 14:02"), std::string::npos);  // escaped
+  ASSERT_TRUE(test_support::InspectHtml(dir_, r.body).is_object());
+  // A range report: the notes in [since, until) of every run.
+  r = Call("POST", "/api/v1/reports", json{{"since", now - 86400}, {"until", now + 1}}.dump());
+  ASSERT_EQ(r.status, 201) << r.body;
+  j = json::parse(r.body)["report"];
+  ASSERT_EQ(j["notes"].size(), 2u);
+  EXPECT_EQ(j["notes"][0]["text"], "table bumped <at> 14:02");
+  EXPECT_EQ(j["notes"][1]["text"], "door open");
+  EXPECT_EQ(j["notes"][1]["run_id"], f.b);
+  r = Call("POST", "/api/v1/reports", R"({"since": 0, "until": 1})");
+  ASSERT_EQ(r.status, 201);
+  EXPECT_TRUE(json::parse(r.body)["report"]["notes"].empty());
+}
+
 TEST_F(ReportingTest, SamplesHashIsTheStoredRecordsAndFollowsLateSamples) {
   // Known truth: no samples hash as no bytes; two samples as their records.
   const std::int64_t tiny = MakeRun("SN-T");
