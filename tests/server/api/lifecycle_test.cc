@@ -8,6 +8,8 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "api/api.h"
 #include "storage/store.h"
@@ -162,9 +164,9 @@ TEST_F(LifecycleApiTest, ArchiveDeleteRestoreAndTheIncludeFilter) {
   EXPECT_TRUE(GetRun(b)["lifecycle"]["deleted_at"].is_number());
   EXPECT_EQ(Code(Call("PATCH", Url(b), R"({"metadata": {}})")), "run_deleted");
   // Auth and unknown runs.
-  for (const auto& [method, tail] : {std::pair<std::string, std::string>{"POST", "/archive"},
-                                     {"DELETE", ""},
-                                     {"POST", "/restore"}}) {
+  const std::vector<std::pair<std::string, std::string>> routes = {
+      {"POST", "/archive"}, {"DELETE", ""}, {"POST", "/restore"}};
+  for (const auto& [method, tail] : routes) {
     EXPECT_EQ(Call(method, Url(c, tail), "", "").status, 401) << method << tail;
     EXPECT_EQ(Call(method, Url(c, tail), "", kReadToken).status, 401) << method << tail;
     EXPECT_EQ(Call(method, Url(999, tail)).status, 404) << method << tail;

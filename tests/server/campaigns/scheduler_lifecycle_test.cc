@@ -135,13 +135,14 @@ TEST_F(SchedulerLifecycleTest, IdleTimeoutEndsAnIncompleteCampaignWithItsGaps) {
   EXPECT_EQ(Read<RunInfo>([&](StoreReader& r) { return *r.GetRun(idle); }).status,
             RunStatus::kActive);
   // Two and a half hours later (injected clock), `idle` has been silent too
-  // long; `fresh` gets a commit just before.
-  clock_.store(clock_.load() + 2.5 * kH);
-  const double now = clock_.load();
+  // long; `fresh` got a commit a minute before (stored first, so no scan can
+  // see the new clock without it).
+  const double later = clock_.load() + 2.5 * kH;
   const double t = t0_ + 2 * kH + 10;
-  ASSERT_TRUE(Apply<core::Result<InsertResult>>([fresh, now, t](Store& s) {
-                return s.InsertSamples(fresh, std::vector<Sample>{{t, 0, 0}}, now - 60);
+  ASSERT_TRUE(Apply<core::Result<InsertResult>>([fresh, later, t](Store& s) {
+                return s.InsertSamples(fresh, std::vector<Sample>{{t, 0, 0}}, later - 60);
               }).ok());
+  clock_.store(later);
   ASSERT_TRUE(WaitFor([&] {
     auto results =
         Read<std::vector<WindowResult>>([&](StoreReader& r) { return *r.ListWindowResults(idle); });
