@@ -1,4 +1,5 @@
-// #/runs?gyro=&table=&status= — the runs list: filters, stage, progress and verdict at a glance.
+// #/runs?gyro=&table=&status=&include= — the runs list: filters, stage, progress and verdict at a
+// glance; archived and deleted runs only when asked for (include=archived,deleted).
 // The list refreshes every few seconds while the page is visible.
 
 import { api, isAbort } from '../api.js';
@@ -13,6 +14,7 @@ export function renderRuns(root, { query }, ctx) {
     gyro: query.get('gyro') || '',
     table: query.get('table') || '',
     status: query.get('status') || '',
+    include: query.get('include') || '',
   };
   const controller = new AbortController();
   let timer = null;
@@ -23,6 +25,9 @@ export function renderRuns(root, { query }, ctx) {
   const tableSelect = h('select', { name: 'table' }, h('option', { value: '' }, 'any'));
   const statusSelect = h('select', { name: 'status' },
     ['', 'active', 'finished', 'aborted'].map((s) => h('option', { value: s, selected: s === filters.status }, s || 'any')));
+  const includeSelect = h('select', { name: 'include' },
+    [['', 'current'], ['archived', '+ archived'], ['deleted', '+ deleted'], ['archived,deleted', '+ both']]
+      .map(([v, label]) => h('option', { value: v, selected: v === filters.include }, label)));
   const summary = h('span', { class: 'muted', id: 'runs-summary' });
   const body = h('div', { class: 'runs-body' }, h('p', { class: 'muted' }, 'Loading runs…'));
   const more = h('button', { type: 'button', hidden: true, onclick: () => { shown += PAGE; load(); } }, 'Show more');
@@ -31,12 +36,14 @@ export function renderRuns(root, { query }, ctx) {
     h('label', {}, 'Gyro ', gyroInput), serials,
     h('label', {}, 'Table ', tableSelect),
     h('label', {}, 'Status ', statusSelect),
-    h('button', { type: 'button', onclick: () => { gyroInput.value = ''; tableSelect.value = ''; statusSelect.value = ''; apply(); } }, 'Clear'),
+    h('label', {}, 'Show ', includeSelect),
+    h('button', { type: 'button', onclick: () => { gyroInput.value = ''; tableSelect.value = ''; statusSelect.value = ''; includeSelect.value = ''; apply(); } }, 'Clear'),
     summary);
   let debounce = null;
   gyroInput.addEventListener('input', () => { clearTimeout(debounce); debounce = setTimeout(apply, 300); });
   tableSelect.addEventListener('change', apply);
   statusSelect.addEventListener('change', apply);
+  includeSelect.addEventListener('change', apply);
 
   clear(root).append(h('section', { class: 'card' },
     h('div', { class: 'card-head' }, h('h1', {}, 'Runs'), form), body, more));
@@ -45,6 +52,7 @@ export function renderRuns(root, { query }, ctx) {
     filters.gyro = gyroInput.value.trim();
     filters.table = tableSelect.value;
     filters.status = statusSelect.value;
+    filters.include = includeSelect.value;
     const q = new URLSearchParams(Object.entries(filters).filter(([, v]) => v));
     const hash = `#/runs${q.toString() ? `?${q}` : ''}`;
     if (window.location.hash !== hash) history.replaceState(null, '', hash);
@@ -104,7 +112,9 @@ export function renderRuns(root, { query }, ctx) {
         h('td', {}, r.gyro && r.gyro.serial ? h('a', { href: `#/gyros/${encodeURIComponent(r.gyro.serial)}` }, r.gyro.serial) : '—',
           r.gyro && r.gyro.model ? h('span', { class: 'muted' }, ` ${r.gyro.model}`) : null),
         h('td', {}, r.table ? r.table.name : '—'),
-        h('td', {}, h('span', { class: `status status-${r.status}` }, r.status)),
+        h('td', {}, h('span', { class: `status status-${r.status}` }, r.status),
+          r.lifecycle && r.lifecycle.deleted_at ? h('span', { class: 'muted small' }, ' deleted')
+            : r.lifecycle && r.lifecycle.archived_at ? h('span', { class: 'muted small' }, ' archived') : null),
         h('td', {}, stageBadge(sched.stage || r.stage)),
         h('td', { class: 'col-progress' }, progressBar(sched.progress)),
         h('td', { class: 'num' }, Number(r.samples || 0).toLocaleString('en')),
