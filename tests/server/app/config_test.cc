@@ -63,6 +63,25 @@ TEST_F(ConfigTest, IngestIdleTimeout) {
   }
 }
 
+TEST_F(ConfigTest, IdleTimeoutAndDeletedRetention) {
+  auto c = LoadConfig({}, MapEnv({}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->idle_timeout_h, 0);  // off
+  EXPECT_EQ(c->deleted_retention_days, 30);
+  c = ParseConfigText("idle_timeout_h = 6.5\ndeleted_retention_days = 0\n", "f", {});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->idle_timeout_h, 6.5);
+  EXPECT_EQ(c->deleted_retention_days, 0);
+  for (const char* bad : {"idle_timeout_h = -1", "idle_timeout_h = soon", "idle_timeout_h = 9000",
+                          "deleted_retention_days = -2", "deleted_retention_days = 4000",
+                          "deleted_retention_days = nan"}) {
+    c = ParseConfigText(std::string(bad) + "\n", "f", {});
+    ASSERT_FALSE(c.ok()) << bad;
+    EXPECT_NE(c.error().message.find("f:1: " + std::string(bad).substr(0, 12)), std::string::npos)
+        << c.error().message;
+  }
+}
+
 TEST_F(ConfigTest, ReportTimeAndReportsDir) {
   auto c = LoadConfig({}, MapEnv({}));
   ASSERT_TRUE(c.ok()) << c.error().message;
