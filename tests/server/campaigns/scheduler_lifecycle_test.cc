@@ -113,7 +113,7 @@ class SchedulerLifecycleTest : public ::testing::Test {
     return done();
   }
 
-  TempDir dir_;
+  TempDir dir_{"servodrift_life_"};
   std::string path_;
   double t0_ = 0;
   std::atomic<double> clock_{0};
