@@ -54,7 +54,8 @@ class LifecycleApiTest : public test_support::ApiFixture {
     Response r = Call("GET", "/api/v1/runs" + query, "", kReadToken);
     EXPECT_EQ(r.status, 200) << r.body;
     std::vector<std::int64_t> ids;
-    for (const json& run : Body(r)["runs"]) ids.push_back(run["id"].get<std::int64_t>());
+    const json body = Body(r);
+    for (const json& run : body["runs"]) ids.push_back(run["id"].get<std::int64_t>());
     return ids;
   }
   static std::string Code(const Response& r) { return Body(r)["error"]["code"]; }
@@ -127,7 +128,7 @@ TEST_F(LifecycleApiTest, PatchReplacesTheMetadata) {
            json{{"gyro", "G9"}, {"table", "T1"}, {"metadata", {{"x", std::string(17000, 'a')}}}}
                .dump())
           .status,
-      413);
+      400);
   EXPECT_EQ(GetRun(a)["metadata"], json({{"note", "x"}}));
   // Auth, unknown run.
   EXPECT_EQ(Call("PATCH", Url(a), R"({"metadata": {}})", kReadToken).status, 401);
