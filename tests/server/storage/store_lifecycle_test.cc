@@ -157,7 +157,7 @@ TEST_F(StoreLifecycleTest, PurgeRemovesOnlyRunsPastTheGracePeriod) {
 TEST_F(StoreLifecycleTest, PurgeIsBatched) {
   std::vector<std::int64_t> ids;
   for (int i = 0; i < 5; ++i) {
-    ids.push_back(MakeRun("G" + std::to_string(i)));
+    ids.push_back(MakeRun(std::string("G") + std::to_string(i)));
     ASSERT_TRUE(store_->FinishRun(ids.back()).ok());
     ASSERT_TRUE(store_->DeleteRun(ids.back(), {"admin", "", kNow - 40 * kDay + i}).ok());
   }
