@@ -507,7 +507,9 @@ namespace {
 constexpr const char* kRunColumns =
     "SELECT r.id, r.gyro_id, g.serial, g.model, r.table_id, t.name, t.latitude_deg, "
     "r.plan_json, r.limits_json, r.metadata_json, r.status, r.created_at, r.finished_at, "
-    "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit "
+    "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit, r.finish_reason, r.finished_by, "
+    "r.archived_at, r.archived_by, r.deleted_at, r.deleted_by, r.metadata_updated_at, "
+    "r.metadata_updated_by, r.last_ingest_at "
     "FROM runs r JOIN gyros g ON g.id = r.gyro_id JOIN servo_tables t ON t.id = r.table_id ";
 
 // A reports row read from columns id, since, until, created_at, kind, run_id.
@@ -565,6 +567,18 @@ core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
   if (!st.ColumnIsNull(14)) r.first_t = UsToSeconds(st.ColumnInt64(14));
   if (!st.ColumnIsNull(15)) r.last_t = UsToSeconds(st.ColumnInt64(15));
   if (auto unit = ParseAngleUnit(st.ColumnText(16))) r.angle_unit = *unit;
+  const auto opt_double = [&st](int col) {
+    return st.ColumnIsNull(col) ? std::optional<double>() : std::optional(st.ColumnDouble(col));
+  };
+  r.finish_reason = st.ColumnText(17);
+  r.finished_by = st.ColumnText(18);
+  r.archived_at = opt_double(19);
+  r.archived_by = st.ColumnText(20);
+  r.deleted_at = opt_double(21);
+  r.deleted_by = st.ColumnText(22);
+  r.metadata_updated_at = opt_double(23);
+  r.metadata_updated_by = st.ColumnText(24);
+  r.last_ingest_at = opt_double(25);
 
   // Coverage from the typical spacing of the newest blocks.
   if (r.samples >= 2 && r.first_t && r.last_t && *r.last_t > *r.first_t) {
@@ -632,6 +646,7 @@ core::Result<RunPage> StoreReader::ListRuns(const RunFilter& filter) {
       "AND (?7 IS NULL OR g.serial LIKE ?7 ESCAPE '\\' OR g.model LIKE ?7 ESCAPE '\\' "
       "OR t.name LIKE ?7 ESCAPE '\\') "
       "AND (?8 IS NULL OR r.created_at >= ?8) AND (?9 IS NULL OR r.created_at < ?9) "
+      "AND (?10 OR r.archived_at IS NULL) AND (?11 OR r.deleted_at IS NULL) "
       "ORDER BY r.id DESC LIMIT ?5";
   SD_TRY_STMT(st, *db_, kListRunsSql);
   st->Bind(1, filter.gyro_serial).Bind(2, filter.table_name);
@@ -650,6 +665,7 @@ core::Result<RunPage> StoreReader::ListRuns(const RunFilter& filter) {
     st->Bind(7, pattern);
   }
   st->Bind(8, filter.created_since).Bind(9, filter.created_until);
+  st->Bind(10, filter.include_archived ? 1 : 0).Bind(11, filter.include_deleted ? 1 : 0);
   RunPage page;
   for (;;) {
     auto row = st->Step();
@@ -1010,11 +1026,11 @@ core::Result<std::vector<WindowResult>> StoreReader::ListWindowResults(std::int6
 
 core::Result<std::vector<std::int64_t>> StoreReader::ListRunsToSchedule() {
   SD_TRY_STMT(st, *db_,
-              "SELECT r.id FROM runs r WHERE r.status = 'active' "
+              "SELECT r.id FROM runs r WHERE r.deleted_at IS NULL AND (r.status = 'active' "
               "OR NOT EXISTS (SELECT 1 FROM fits f WHERE f.run_id = r.id AND "
               "f.window_key = 'campaign' AND f.current = 1) "
               "OR EXISTS (SELECT 1 FROM fits f WHERE f.run_id = r.id AND "
-              "f.window_key IS NOT NULL AND f.current = 1 AND f.stale = 1) ORDER BY r.id");
+              "f.window_key IS NOT NULL AND f.current = 1 AND f.stale = 1)) ORDER BY r.id");
   std::vector<std::int64_t> out;
   for (;;) {
     auto row = st->Step();
@@ -1598,8 +1614,9 @@ struct Store::Impl {
       SD_TRY_STMT(upd, store.db_,
                   "UPDATE runs SET sample_count = sample_count + ?2, "
                   "first_t_us = MIN(COALESCE(first_t_us, ?3), ?3), "
-                  "last_t_us = MAX(COALESCE(last_t_us, ?4), ?4) WHERE id = ?1");
-      upd->Bind(1, run_id).Bind(2, result.accepted).Bind(3, min_us).Bind(4, max_us);
+                  "last_t_us = MAX(COALESCE(last_t_us, ?4), ?4), last_ingest_at = ?5 "
+                  "WHERE id = ?1");
+      upd->Bind(1, run_id).Bind(2, result.accepted).Bind(3, min_us).Bind(4, max_us).Bind(5, now_s);
       SD_TRY(upd->Run());
       SD_TRY_STMT(stale, store.db_,
                   "UPDATE fits SET stale = 1 WHERE run_id = ?1 AND stale = 0 AND "
@@ -1779,13 +1796,18 @@ core::Result<CreatedRun> Store::CreateRun(const RunSpec& spec) {
   return CreatedRun{id, std::move(token).value()};
 }
 
-Status Store::FinishRun(std::int64_t run_id, RunStatus status) {
+Status Store::FinishRun(std::int64_t run_id, RunStatus status, const RunChange& change) {
   if (status == RunStatus::kActive) {
     return core::Error{core::ErrorCode::kInvalidArgument, "FinishRun needs finished or aborted"};
   }
   SD_TRY_STMT(st, db_,
-              "UPDATE runs SET status = ?2, finished_at = ?3 WHERE id = ?1 AND status = 'active'");
-  st->Bind(1, run_id).Bind(2, RunStatusName(status)).Bind(3, NowUnixSeconds());
+              "UPDATE runs SET status = ?2, finished_at = ?3, finish_reason = ?4, "
+              "finished_by = ?5 WHERE id = ?1 AND status = 'active'");
+  st->Bind(1, run_id)
+      .Bind(2, RunStatusName(status))
+      .Bind(3, change.at_s.value_or(NowUnixSeconds()))
+      .Bind(4, change.reason.empty() ? std::optional<std::string>() : change.reason)
+      .Bind(5, change.by.empty() ? std::optional<std::string>() : change.by);
   SD_TRY(st->Run());
   if (db_.Changes() == 0) {
     auto exists = reader_->RunExists(run_id);
@@ -1796,6 +1818,34 @@ Status Store::FinishRun(std::int64_t run_id, RunStatus status) {
   }
   tails_.erase(run_id);
   return OkStatus();
+}
+
+void Store::ForgetTail(std::int64_t run_id) { tails_.erase(run_id); }
+
+// The lifecycle's other actions are in store_lifecycle.cc; this one shares
+// ValidateMetadata with CreateRun.
+Status Store::UpdateRunMetadata(std::int64_t run_id, std::string_view metadata_json,
+                                const RunChange& change) {
+  if (auto bad = ValidateMetadata(metadata_json)) {
+    return core::Error{core::ErrorCode::kInvalidArgument, *bad};
+  }
+  SD_TRY_STMT(state, db_, "SELECT deleted_at FROM runs WHERE id = ?1");
+  state->Bind(1, run_id);
+  auto row = state->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return NotFound("no run " + std::to_string(run_id));
+  if (!state->ColumnIsNull(0)) {
+    return core::Error{core::ErrorCode::kRunDeleted,
+                       "run " + std::to_string(run_id) + " is deleted; restore it first"};
+  }
+  SD_TRY_STMT(st, db_,
+              "UPDATE runs SET metadata_json = ?2, metadata_updated_at = ?3, "
+              "metadata_updated_by = ?4 WHERE id = ?1");
+  st->Bind(1, run_id)
+      .Bind(2, metadata_json.empty() ? std::string_view("{}") : metadata_json)
+      .Bind(3, change.at_s.value_or(NowUnixSeconds()))
+      .Bind(4, change.by.empty() ? std::optional<std::string>() : change.by);
+  return st->Run();
 }
 
 core::Result<std::int64_t> Store::OpenOrResumeRun(std::string_view table_name,

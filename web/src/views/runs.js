@@ -1,5 +1,6 @@
-// #/runs?q=&table=&status=&verdict=&stage= — the runs list: a search box (any part of a serial,
-// model or table, any case), filters, stage, progress and verdict at a glance.
+// #/runs?q=&table=&status=&verdict=&stage=&include= — the runs list: a search box (any part of a
+// serial, model or table, any case), filters, stage, progress and verdict at a glance; archived
+// and deleted runs only when asked for (include=archived,deleted).
 // The list refreshes every few seconds while the page is visible.
 
 import { api, isAbort } from '../api.js';
@@ -16,6 +17,7 @@ export function renderRuns(root, { query }, ctx) {
     status: query.get('status') || '',
     verdict: query.get('verdict') || '',
     stage: query.get('stage') || '',
+    include: query.get('include') || '',
   };
   const controller = new AbortController();
   let timer = null;
@@ -30,6 +32,9 @@ export function renderRuns(root, { query }, ctx) {
   const tableSelect = h('select', { name: 'table' }, h('option', { value: '' }, 'any'));
   const statusSelect = h('select', { name: 'status' },
     ['', 'active', 'finished', 'aborted'].map((s) => h('option', { value: s, selected: s === filters.status }, s || 'any')));
+  const includeSelect = h('select', { name: 'include' },
+    [['', 'current'], ['archived', '+ archived'], ['deleted', '+ deleted'], ['archived,deleted', '+ both']]
+      .map(([v, label]) => h('option', { value: v, selected: v === filters.include }, label)));
   const summary = h('span', { class: 'muted', id: 'runs-summary' });
   const body = h('div', { class: 'runs-body' }, h('p', { class: 'muted' }, 'Loading runs…'));
   const more = h('button', { type: 'button', hidden: true, onclick: () => { shown += PAGE; load(); } }, 'Show more');
@@ -40,7 +45,8 @@ export function renderRuns(root, { query }, ctx) {
     h('label', {}, 'Status ', statusSelect),
     h('label', {}, 'Stage ', stageSelect),
     h('label', {}, 'Verdict ', verdictSelect),
-    h('button', { type: 'button', onclick: () => { for (const el of [gyroInput, tableSelect, statusSelect, stageSelect, verdictSelect]) el.value = ''; apply(); } }, 'Clear'),
+    h('label', {}, 'Show ', includeSelect),
+    h('button', { type: 'button', onclick: () => { for (const el of [gyroInput, tableSelect, statusSelect, stageSelect, verdictSelect, includeSelect]) el.value = ''; apply(); } }, 'Clear'),
     summary);
   let debounce = null;
   gyroInput.addEventListener('input', () => { clearTimeout(debounce); debounce = setTimeout(apply, 300); });
@@ -48,6 +54,7 @@ export function renderRuns(root, { query }, ctx) {
   statusSelect.addEventListener('change', apply);
   stageSelect.addEventListener('change', apply);
   verdictSelect.addEventListener('change', apply);
+  includeSelect.addEventListener('change', apply);
 
   clear(root).append(h('section', { class: 'card' },
     h('div', { class: 'card-head' }, h('h1', {}, 'Runs'), form), body, more));
@@ -58,6 +65,7 @@ export function renderRuns(root, { query }, ctx) {
     filters.status = statusSelect.value;
     filters.stage = stageSelect.value;
     filters.verdict = verdictSelect.value;
+    filters.include = includeSelect.value;
     const q = new URLSearchParams(Object.entries(filters).filter(([, v]) => v));
     const hash = `#/runs${q.toString() ? `?${q}` : ''}`;
     if (window.location.hash !== hash) history.replaceState(null, '', hash);
@@ -117,7 +125,9 @@ export function renderRuns(root, { query }, ctx) {
         h('td', {}, r.gyro && r.gyro.serial ? h('a', { href: `#/gyros/${encodeURIComponent(r.gyro.serial)}` }, r.gyro.serial) : '—',
           r.gyro && r.gyro.model ? h('span', { class: 'muted' }, ` ${r.gyro.model}`) : null),
         h('td', {}, r.table ? r.table.name : '—'),
-        h('td', {}, h('span', { class: `status status-${r.status}` }, r.status)),
+        h('td', {}, h('span', { class: `status status-${r.status}` }, r.status),
+          r.lifecycle && r.lifecycle.deleted_at ? h('span', { class: 'muted small' }, ' deleted')
+            : r.lifecycle && r.lifecycle.archived_at ? h('span', { class: 'muted small' }, ' archived') : null),
         h('td', {}, stageBadge(sched.stage || r.stage)),
         h('td', { class: 'col-progress' }, progressBar(sched.progress)),
         h('td', { class: 'num' }, Number(r.samples || 0).toLocaleString('en')),
