@@ -63,6 +63,8 @@ servodrift_test_links(server_net_listener_test servodrift_metrics Boost::headers
 servodrift_test_links(server_ingest_ingest_server_test servodrift_wire servodrift_storage
                       servodrift_metrics servodrift_net)
 servodrift_test_links(server_api_api_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_run_stream_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_metrics_promtool_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_gyro_history_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_web_test servodrift_net servodrift_storage servodrift_metrics)
 servodrift_test_links(server_tls_tls_test servodrift_client servodrift_wire servodrift_net

@@ -6,7 +6,8 @@
 #                                 (for web/), clang for the fuzzers
 #   servodrift_ensure_test_deps   tests/run.sh: Debian's chromium (browser
 #                                 test), nginx + its stream module, curl,
-#                                 openssl (proxy and TLS tests)
+#                                 openssl (proxy and TLS tests), prometheus
+#                                 (promtool checks /metrics and the alert rules)
 #   servodrift_ensure_bench_deps  tests/bench/run.sh --service: wrk, nginx, curl
 #
 # Only missing packages are installed, and `apt-get update` runs only when
@@ -28,7 +29,9 @@ SERVODRIFT_PACKAGES=(
   clang-14 libclang-rt-14-dev
 )
 # The browser test drives Debian's chromium (/usr/bin/chromium) headless.
-SERVODRIFT_TEST_PACKAGES=(chromium fonts-liberation nginx libnginx-mod-stream curl openssl)
+# promtool (Debian's prometheus package) checks /metrics and deploy/prometheus/.
+SERVODRIFT_TEST_PACKAGES=(chromium fonts-liberation nginx libnginx-mod-stream curl openssl
+                          prometheus)
 # wrk drives the HTTP benchmarks; nginx is their static-file baseline.
 # Debian's nginx package enables and starts a system service on port 80 when
 # installed (unless policy-rc.d forbids it); no test or benchmark uses that

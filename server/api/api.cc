@@ -264,10 +264,6 @@ void Api::Impl::Readyz(Request&, const PathParams&, Reply reply) {
   reply(Response::Json(200, {{"status", "ready"}, {"schema_version", *v}}));
 }
 
-void Api::Impl::MetricsText(Request&, const PathParams&, Reply reply) {
-  reply(Response::Text(200, metrics->RenderPrometheus(), "text/plain; version=0.0.4"));
-}
-
 void Api::Impl::OpenApiDoc(Request&, const PathParams&, Reply reply) {
   reply(Response::Json(200, router.OpenApi("servodrift", SERVODRIFT_VERSION)));
 }
@@ -275,7 +271,7 @@ void Api::Impl::OpenApiDoc(Request&, const PathParams&, Reply reply) {
 // The JSON of GET /api/v1/runs/{id}, reused while no write has committed
 // since it was built (and for at most kRunCacheTtl: the schedule's ETA
 // moves with the clock).
-core::Result<std::string> Api::Impl::RunBody(std::int64_t id) {
+core::Result<std::string> Api::Impl::RunBody(std::int64_t id, std::optional<double>* stalls_at) {
   const std::uint64_t generation = writer->generation();  // before the read
   const auto now = std::chrono::steady_clock::now();
   {
@@ -283,20 +279,23 @@ core::Result<std::string> Api::Impl::RunBody(std::int64_t id) {
     auto it = run_cache.find(id);
     if (it != run_cache.end() && it->second.generation == generation &&
         now - it->second.built < kRunCacheTtl) {
+      if (stalls_at != nullptr) *stalls_at = it->second.stalls_at;
       return it->second.body;
     }
   }
+  RunStream stream;
   auto out = readers.With([&](StoreReader& r) -> core::Result<json> {
     auto run = r.GetRun(id);
     if (!run) return run.error();
-    return RunWithSchedule(r, *run);
+    return RunWithSchedule(r, *run, &stream);
   });
   if (!out) return out.error();
   std::string body = out->dump(-1, ' ', false, json::error_handler_t::replace);
+  if (stalls_at != nullptr) *stalls_at = stream.stalls_at;
   {
     std::lock_guard lock(run_cache_mu);
     if (run_cache.size() >= kRunCacheMaxEntries) run_cache.clear();
-    run_cache[id] = CachedRun{generation, now, body};
+    run_cache[id] = CachedRun{generation, now, body, stream.stalls_at};
   }
   return body;
 }

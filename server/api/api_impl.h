@@ -31,6 +31,7 @@
 #include "metrics/metrics.h"
 #include "net/router.h"
 #include "storage/ingest_writer.h"
+#include "storage/run_activity.h"
 #include "storage/store.h"
 #include "storage/store_access.h"
 
@@ -68,6 +69,11 @@ core::Result<AngleUnit> ParseAngleUnitField(const json& u);
 // A decimated range as GET …/samples and the live stream's samples event
 // send it: {t, theta_x, theta_y, source_count, decimated}.
 json DecimatedJson(const DecimatedSeries& d);
+
+// A run's "stream" object (runs.cc): {state, last_sample_t_s,
+// last_sample_wall (ISO) / _s, last_sample_age_s, rate_hz,
+// expected_interval_s, stall_after_s, stalled_since (ISO) / _s}.
+json RunStreamJson(const RunStream& s);
 
 }  // namespace api_detail
 
@@ -132,6 +138,7 @@ struct Api::Impl {
     std::uint64_t generation = 0;
     std::chrono::steady_clock::time_point built;
     std::string body;
+    std::optional<double> stalls_at;  // RunStream::stalls_at of the body
   };
   static constexpr auto kRunCacheTtl = std::chrono::seconds(1);
   static constexpr std::size_t kRunCacheMaxEntries = 4096;
@@ -205,9 +212,12 @@ struct Api::Impl {
   void AddRoutes();
   void Healthz(Request&, const PathParams&, Reply reply);
   void Readyz(Request&, const PathParams&, Reply reply);
-  void MetricsText(Request&, const PathParams&, Reply reply);
+  void MetricsText(Request&, const PathParams&, Reply reply);  // run_metrics.cc
+  void RenderRunMetrics(std::string& out);
   void OpenApiDoc(Request&, const PathParams&, Reply reply);
-  core::Result<std::string> RunBody(std::int64_t id);
+  // The run's JSON; `stalls_at` (optional) gets RunStream::stalls_at (the
+  // live stream re-sends the run when it passes).
+  core::Result<std::string> RunBody(std::int64_t id, std::optional<double>* stalls_at = nullptr);
   core::Result<int> MaxPoints(const Request& req) const;
 
   // tables.cc
@@ -218,7 +228,10 @@ struct Api::Impl {
   // runs.cc
   void CreateRun(Request& req, const PathParams&, Reply reply);
   void ListRuns(Request& req, const PathParams&, Reply reply);
-  core::Result<json> RunWithSchedule(StoreReader& r, const RunInfo& run);
+  core::Result<json> RunWithSchedule(StoreReader& r, const RunInfo& run,
+                                     RunStream* stream_out = nullptr);
+  // The run's stream now (storage/run_activity.h, the configured stall rule).
+  RunStream StreamOf(const RunInfo& run) const;
   void GetRun(Request&, const PathParams& p, Reply reply);
   void FinishRun(Request& req, const PathParams& p, Reply reply);
   void GetGaps(Request& req, const PathParams& p, Reply reply);

@@ -124,7 +124,10 @@ void Api::Impl::RunFit(std::int64_t run_id, core::Method method, std::optional<d
   StoredWindowFitOptions fit_options;
   fit_options.method = method;
   fit_options.residual_points = options.stored_residual_points;
+  const auto fit_started = std::chrono::steady_clock::now();
   StoredWindowFit fit = FitStoredWindow(*loaded, fit_options);
+  metrics->fit_duration.Observe(
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - fit_started).count());
   if (fit.status != "ok") {
     metrics->fits_failed.Inc();
     return reply(Response::FromError(*fit.error));

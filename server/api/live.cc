@@ -22,7 +22,8 @@ namespace servodrift::server {
 // GET /api/v1/runs/{id}/live: Server-Sent Events, the
 // dashboard's live plot. Events:
 //   retry: 2000                        first, the client's reconnect delay
-//   event: run, data: GET /runs/{id}   at start and after a commit (≤ 1/s)
+//   event: run, data: GET /runs/{id}   at start and after a commit (≤ 1/s),
+//                                       and when its stream turns stalled
 //   event: samples, id: T, data: {t, theta_x, theta_y, source_count,
 //       decimated}                      the samples with t > the last sent,
 //                                       min/max decimated to max_points
@@ -68,6 +69,7 @@ Response Api::Impl::LiveStream(std::int64_t run_id, double after, int max_points
     bool started = false;
     std::uint64_t samples_gen = 0, run_gen = 0;  // generation last looked at
     Clock::time_point run_sent, last_write;
+    std::optional<double> stalls_at;  // of the run last sent (RunStream::stalls_at)
   };
   auto st = std::make_shared<State>();
   st->after = after;
@@ -102,9 +104,12 @@ Response Api::Impl::LiveStream(std::int64_t run_id, double after, int max_points
         out += "\ndata: " + DecimatedJson(*d).dump() + "\n\n";
       }
     }
-    if (st->run_gen != gen &&
+    // A live stream that goes quiet turns stalled without any commit: the
+    // run is sent again once its stall time has passed.
+    const bool stalled_since_sent = st->stalls_at && NowUnixSeconds() > *st->stalls_at;
+    if ((st->run_gen != gen || stalled_since_sent) &&
         (st->run_sent == Clock::time_point() || now - st->run_sent >= kRunEvery)) {
-      auto body = RunBody(run_id);
+      auto body = RunBody(run_id, &st->stalls_at);
       if (!body) throw std::runtime_error("live run: " + body.error().message);
       st->run_gen = gen;
       st->run_sent = now;

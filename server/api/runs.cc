@@ -25,7 +25,7 @@ namespace {
 
 // A run as the API shows it. `schedule` is RunScheduleJson (null when not
 // computed); its stage replaces the plan-only RunStage.
-json RunToJson(const RunInfo& r, json schedule = nullptr) {
+json RunToJson(const RunInfo& r, json schedule = nullptr, json stream = nullptr) {
   const json stage = schedule.is_object() ? schedule["stage"] : json(std::string(RunStage(r)));
   return {{"id", r.id},
           {"gyro", {{"serial", r.gyro_serial}, {"model", r.gyro_model}}},
@@ -44,8 +44,34 @@ json RunToJson(const RunInfo& r, json schedule = nullptr) {
           {"last_t", Num(r.last_t)},
           {"coverage", Num(r.coverage)},
           {"latest_fit", r.latest_fit ? FitSummary(*r.latest_fit) : json(nullptr)},
-          {"verdict", r.latest_fit ? FitSummary(*r.latest_fit)["verdict"] : json(nullptr)}};
+          {"verdict", r.latest_fit ? FitSummary(*r.latest_fit)["verdict"] : json(nullptr)},
+          {"stream", std::move(stream)}};
 }
+
+json IsoOrNull(const std::optional<double>& unix_s) {
+  return unix_s ? json(UtcIso8601(*unix_s)) : json(nullptr);
+}
+
+}  // namespace
+
+namespace api_detail {
+
+json RunStreamJson(const RunStream& s) {
+  return {{"state", std::string(StreamStateName(s.state))},
+          {"last_sample_t_s", Num(s.last_sample_t_s)},
+          {"last_sample_wall", IsoOrNull(s.last_sample_wall)},
+          {"last_sample_wall_s", Num(s.last_sample_wall)},
+          {"last_sample_age_s", Num(s.last_sample_age_s)},
+          {"rate_hz", Num(s.rate_hz)},
+          {"expected_interval_s", Num(s.expected_interval_s)},
+          {"stall_after_s", Num(s.stall_after_s)},
+          {"stalled_since", IsoOrNull(s.stalled_since)},
+          {"stalled_since_s", Num(s.stalled_since)}};
+}
+
+}  // namespace api_detail
+
+namespace {
 
 }  // namespace
 
@@ -134,13 +160,28 @@ void Api::Impl::ListRuns(Request& req, const PathParams&, Reply reply) {
 }
 
 // A run with its campaign schedule (stage, progress, windows), its window
-// results read on `r`.
-core::Result<json> Api::Impl::RunWithSchedule(StoreReader& r, const RunInfo& run) {
+// results read on `r`, and its stream (storage/run_activity.h): while the
+// stream is stalled the next window has no ETA but "stalled_since".
+core::Result<json> Api::Impl::RunWithSchedule(StoreReader& r, const RunInfo& run,
+                                              RunStream* stream_out) {
   auto results = r.ListWindowResults(run.id);
   if (!results) return results.error();
+  const RunStream stream = StreamOf(run);
   std::optional<double> rate;
   if (options.scheduler != nullptr) rate = options.scheduler->DataRate(run.id);
-  return RunToJson(run, RunScheduleJson(run, *results, rate));
+  const bool stalled = stream.state == StreamState::kStalled;
+  if (stalled) rate.reset();
+  json schedule = RunScheduleJson(run, *results, rate);
+  if (json& next = schedule["next_window"]; next.is_object()) {
+    next["stalled_since"] = stalled ? json(UtcIso8601(*stream.stalled_since)) : json(nullptr);
+  }
+  if (stream_out != nullptr) *stream_out = stream;
+  return RunToJson(run, std::move(schedule), RunStreamJson(stream));
+}
+
+RunStream Api::Impl::StreamOf(const RunInfo& run) const {
+  return ComputeRunStream(run, writer->activity().Get(run.id), NowUnixSeconds(),
+                          StreamSettings{options.stall_factor, options.stall_min_s});
 }
 
 // GET /api/v1/runs/{id}, the most polled route (dashboards, scripts): an

@@ -79,6 +79,9 @@ void Api::Impl::PostSamples(Request& req, const PathParams& p, Reply reply) {
         if (!res) return r(Response::FromError(res.error()));
         if (sched != nullptr && res->accepted > 0) sched->Poke(run_id);
         std::vector<ParsedBody::Reject> rejects = std::move(shared->rejects);
+        m->samples_rejected.Inc("parse", rejects.size());
+        m->samples_rejected.Inc("invalid", res->invalid.size());
+        m->samples_rejected.Inc("conflict", res->conflicts.size());
         for (const auto* list : {&res->invalid, &res->conflicts}) {
           for (const RejectedSample& x : *list) {
             rejects.push_back({shared->lines.at(x.index), x.reason});
@@ -92,7 +95,6 @@ void Api::Impl::PostSamples(Request& req, const PathParams& p, Reply reply) {
         }
         m->samples_accepted.Inc(static_cast<std::uint64_t>(res->accepted));
         m->samples_duplicate.Inc(static_cast<std::uint64_t>(res->duplicates));
-        m->samples_rejected.Inc(rejects.size());
         r(Response::Json(rejects.empty() ? 200 : 400, {{"accepted", res->accepted},
                                                        {"duplicates", res->duplicates},
                                                        {"rejected", listed},

@@ -124,6 +124,18 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     } else {
       return "allow_weak_tokens: expected true or false, got '" + v + "'";
     }
+  } else if (key == "stall_factor") {
+    auto f = ParseNumber<double>(value);
+    if (!f || !(*f >= 1) || *f > 1e6) {
+      return "stall_factor: expected a number in [1, 1000000], got '" + v + "'";
+    }
+    c.stall_factor = *f;
+  } else if (key == "stall_min_s") {
+    auto f = ParseNumber<double>(value);
+    if (!f || !(*f > 0) || *f > 7 * 86400) {
+      return "stall_min_s: expected seconds in (0, 604800], got '" + v + "'";
+    }
+    c.stall_min_s = *f;
   } else if (key == "read_timeout_s") {
     auto s = ParseNumber<double>(value);
     if (!s || !(*s > 0) || *s > 86400) {
@@ -291,6 +303,8 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
       {"SERVODRIFT_TLS_KEY", "tls_key"},
       {"SERVODRIFT_STARTUP_CHECK", "startup_check"},
       {"SERVODRIFT_ALLOW_WEAK_TOKENS", "allow_weak_tokens"},
+      {"SERVODRIFT_STALL_FACTOR", "stall_factor"},
+      {"SERVODRIFT_STALL_MIN_S", "stall_min_s"},
   };
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {
@@ -322,6 +336,8 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   if (auto e = flag("--db", "db", flags.db_path)) return *e;
   if (auto e = flag("--log-format", "log_format", flags.log_format)) return *e;
   if (auto e = flag("--web-root", "web_root", flags.web_root)) return *e;
+  if (auto e = flag("--stall-factor", "stall_factor", flags.stall_factor)) return *e;
+  if (auto e = flag("--stall-min-s", "stall_min_s", flags.stall_min_s)) return *e;
   if (flags.worker_threads) {
     if (auto e = flag("--workers", "workers", std::to_string(*flags.worker_threads))) return *e;
   }

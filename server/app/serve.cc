@@ -268,6 +268,8 @@ int RunServe(const ConfigOverrides& flags) {
   api_options.read_token = config.read_token;
   api_options.fit_threads = config.worker_threads;
   api_options.scheduler = &scheduler;
+  api_options.stall_factor = config.stall_factor;
+  api_options.stall_min_s = config.stall_min_s;
   Api api(api_options, &writer, &metrics);
 
   // The nightly acceptance report at report_time, local.
@@ -354,7 +356,8 @@ int RunServe(const ConfigOverrides& flags) {
 }
 
 struct ServeCommand::Args {
-  std::string config_file, http_listen, ingest_listen, db, log_format, web_root;
+  std::string config_file, http_listen, ingest_listen, db, log_format, web_root, stall_factor,
+      stall_min_s;
   int workers = 0;
   bool allow_weak_tokens = false;
 };
@@ -378,6 +381,11 @@ ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
       ->check(CLI::Range(1, 256));
   cmd_->add_option("--log-format", args_->log_format, "Log format")
       ->check(CLI::IsMember({"text", "json"}));
+  cmd_->add_option("--stall-factor", args_->stall_factor,
+                   "A run's stream is stalled after this many expected sample intervals "
+                   "without data (default 10)");
+  cmd_->add_option("--stall-min-s", args_->stall_min_s,
+                   "... and at least this many seconds (default 30)");
   cmd_->add_flag("--allow-weak-tokens", args_->allow_weak_tokens,
                  "Accept admin/read tokens under 128 bits (default: refused at start)");
 }
@@ -395,6 +403,8 @@ int ServeCommand::Run() const {
   set(f.db_path, args_->db);
   set(f.log_format, args_->log_format);
   set(f.web_root, args_->web_root);
+  set(f.stall_factor, args_->stall_factor);
+  set(f.stall_min_s, args_->stall_min_s);
   if (args_->workers > 0) f.worker_threads = args_->workers;
   f.allow_weak_tokens = args_->allow_weak_tokens;
   return RunServe(f);

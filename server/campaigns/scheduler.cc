@@ -347,7 +347,12 @@ struct Scheduler::Impl {
     // warmup_h "auto": the job loaded the search range; the fit window starts
     // where the record shows the transient settled (campaigns/warmup_auto.h).
     fit_options.warmup_auto = loaded->run.plan.warmup_auto && spec.window_key == kCampaignWindowKey;
+    const auto fit_started = Clock::now();
     StoredWindowFit fit = FitStoredWindow(*loaded, fit_options);
+    if (fit.status != "insufficient_data") {  // a fit ran
+      metrics->fit_duration.Observe(
+          std::chrono::duration<double>(Clock::now() - fit_started).count());
+    }
     w = fit.window;
     spec.fit.fit_from = w.fit_from;
     spec.fit.fit_to = spec.fit.eval_from = w.fit_to;

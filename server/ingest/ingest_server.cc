@@ -197,10 +197,20 @@ class Connection : public Listener::Connection, public std::enable_shared_from_t
   void Apply(IngestActions a) {
     if (closed_) return;
     if (Metrics* m = state_.metrics) {
-      if (a.hello_refused) m->ingest_hello_refused.Inc();
+      if (a.hello_refused) {
+        m->ingest_hello_refused.Inc(a.hello_refused_reason.empty() ? std::string_view("error")
+                                                                   : a.hello_refused_reason);
+      }
+      if (a.auth_bad_token) m->auth_failures.Inc("bad_token");
+      if (a.auth_rate_limited) m->auth_failures.Inc("rate_limited");
       if (a.samples_accepted > 0) m->samples_accepted.Inc(a.samples_accepted);
       if (a.samples_duplicate > 0) m->samples_duplicate.Inc(a.samples_duplicate);
-      if (a.samples_rejected > 0) m->samples_rejected.Inc(a.samples_rejected);
+      if (a.samples_rejected > 0) {
+        const std::uint64_t parse = a.samples_rejected - a.samples_invalid - a.samples_conflict;
+        if (parse > 0) m->samples_rejected.Inc("parse", parse);
+        if (a.samples_invalid > 0) m->samples_rejected.Inc("invalid", a.samples_invalid);
+        if (a.samples_conflict > 0) m->samples_rejected.Inc("conflict", a.samples_conflict);
+      }
     }
     if (!a.send.empty()) Send(std::move(a.send));
     for (std::size_t i = 0; i < kIngestTimers; ++i) {

@@ -173,7 +173,7 @@ IngestActions IngestSession::OnTimer(IngestTimer timer) {
       if (phase_ == Phase::kHello && !refused_) {
         spdlog::info("ingest {}: no hello within {} ms; closing", options_.peer,
                      options_.hello_timeout.count());
-        RefuseHello(a, "timeout waiting for the hello");
+        RefuseHello(a, "timeout", "timeout waiting for the hello");
       }
       break;
     case IngestTimer::kIdle:
@@ -205,7 +205,7 @@ IngestActions IngestSession::OnShutdown() {
 IngestActions IngestSession::OnEvict() {
   IngestActions a;
   if (phase_ != Phase::kHello || refused_) return a;
-  RefuseHello(a, "too many connections", kHelloRetryMs);
+  RefuseHello(a, "evicted", "too many connections", kHelloRetryMs);
   return a;
 }
 
@@ -214,7 +214,7 @@ IngestActions IngestSession::OnSubmitRefused(bool server_stopping) {
   if (phase_ == Phase::kHelloPending) {
     // Writer queue full (or stopping): retry unless the server is going down.
     if (server_stopping) {
-      RefuseHello(a, "server shutting down", kHelloRetryMs);
+      RefuseHello(a, "shutdown", "server shutting down", kHelloRetryMs);
     } else {
       Arm(a, IngestTimer::kRetry, kSubmitRetry);
     }
@@ -237,7 +237,7 @@ void IngestSession::ConsumeHello(IngestActions& a, std::string_view data) {
   if (nl == std::string_view::npos) {
     partial_.append(data);
     if (partial_.size() > kMaxHelloBytes + 1) {
-      RefuseHello(a, "hello longer than " + std::to_string(kMaxHelloBytes) + " bytes");
+      RefuseHello(a, "malformed", "hello longer than " + std::to_string(kMaxHelloBytes) + " bytes");
     }
     return;
   }
@@ -254,10 +254,12 @@ void IngestSession::HandleHello(IngestActions& a, std::string_view line) {
   // No longer waiting for the hello line, whatever comes of it.
   phase_ = Phase::kHelloPending;
   core::Result<Hello> hello = ParseHello(line);
-  if (!hello) return RefuseHello(a, hello.error().message);
+  if (!hello) return RefuseHello(a, "malformed", hello.error().message);
   if (AuthFailureLimiter* limiter = options_.auth_limiter) {
     if (auto wait = limiter->Blocked(options_.address)) {
-      return RefuseHello(a, "too many failed authentications from this address", wait->count());
+      a.auth_rate_limited = true;
+      return RefuseHello(a, "rate_limited", "too many failed authentications from this address",
+                         wait->count());
     }
   }
   hello_ = std::move(hello).value();
@@ -275,17 +277,18 @@ IngestActions IngestSession::OnHelloChecked(const HelloCheck& check, const Statu
     const core::Error& e = !commit ? commit.error() : *check.failed;
     spdlog::error("ingest {}: hello failed: {}", options_.peer, e.message);
     if (IsStorageFailure(e)) {
-      RefuseHello(a, "storage unavailable: " + e.message, kHelloRetryMs);
+      RefuseHello(a, "storage", "storage unavailable: " + e.message, kHelloRetryMs);
     } else {
-      RefuseHello(a, e.message);
+      RefuseHello(a, "error", e.message);
     }
     return a;
   }
-  if (check.bad_token && options_.auth_limiter != nullptr) {
-    options_.auth_limiter->Failure(options_.address);
+  if (check.bad_token) {
+    a.auth_bad_token = true;
+    if (options_.auth_limiter != nullptr) options_.auth_limiter->Failure(options_.address);
   }
   if (check.refused || !check.run) {
-    RefuseHello(a, check.refused.value_or("refused"));
+    RefuseHello(a, "refused", check.refused.value_or("refused"));
     return a;
   }
   run_id_ = *check.run;
@@ -300,9 +303,10 @@ IngestActions IngestSession::OnHelloChecked(const HelloCheck& check, const Statu
   return a;
 }
 
-void IngestSession::RefuseHello(IngestActions& a, const std::string& reason,
-                                std::optional<std::int64_t> retry_ms) {
+void IngestSession::RefuseHello(IngestActions& a, std::string_view kind,
+                                const std::string& reason, std::optional<std::int64_t> retry_ms) {
   a.hello_refused = true;
+  a.hello_refused_reason = kind;
   spdlog::info("ingest {}: hello refused: {}", options_.peer, reason);
   Send(a, FormatHelloRefused(reason, retry_ms));
   refused_ = true;
@@ -449,6 +453,8 @@ IngestActions IngestSession::OnBatchDone(const std::optional<core::Result<Insert
   a.samples_accepted += static_cast<std::uint64_t>(res.accepted);
   a.samples_duplicate += static_cast<std::uint64_t>(res.duplicates);
   a.samples_rejected += errors.size();
+  a.samples_invalid += res.invalid.size();
+  a.samples_conflict += res.conflicts.size();
   count_ += res.accepted + res.duplicates;
   if (res.newest_t_s && (!newest_t_ || *res.newest_t_s > *newest_t_)) newest_t_ = res.newest_t_s;
   SendErrorsAndAck(a, errors, b.last_line);

@@ -430,12 +430,14 @@ void Router::Dispatch(Request req, Reply reply) const {
           Response::Error(core::ErrorCode::kTooManyRequests,
                           "too many failed authentications from this address; retry later");
       r.headers.emplace_back("Retry-After", std::to_string(RetryAfterSeconds(*wait)));
+      if (metrics != nullptr) metrics->auth_failures.Inc("rate_limited");
       counted(std::move(r));
       return;
     }
   }
   if (!Authorized(route, req, params)) {
     if (limiter != nullptr && presented) limiter->Failure(req.remote);
+    if (metrics != nullptr && presented) metrics->auth_failures.Inc("bad_token");
     Response r =
         Response::Error(core::ErrorCode::kUnauthorized,
                         req.BearerToken().empty() ? "this route needs Authorization: Bearer <token>"

@@ -154,6 +154,12 @@ Status IngestWriter::ApplyGroup(std::vector<Job>& batch) {
                       commit.error().message);
       }
     }
+    // What the group stored per run counts only once committed.
+    std::vector<Store::StoredSamples> stored = store_->TakeStoredSamples();
+    if (commit) {
+      const double now_s = NowUnixSeconds();
+      for (const Store::StoredSamples& x : stored) activity_.Record(x.run_id, x.samples, now_s);
+    }
   }
   NoteOutcome(commit, before, /*probe=*/false, wrote);
   return commit;

@@ -507,7 +507,7 @@ namespace {
 constexpr const char* kRunColumns =
     "SELECT r.id, r.gyro_id, g.serial, g.model, r.table_id, t.name, t.latitude_deg, "
     "r.plan_json, r.limits_json, r.metadata_json, r.status, r.created_at, r.finished_at, "
-    "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit "
+    "r.sample_count, r.first_t_us, r.last_t_us, r.angle_unit, r.last_sample_at "
     "FROM runs r JOIN gyros g ON g.id = r.gyro_id JOIN servo_tables t ON t.id = r.table_id ";
 
 // A reports row read from columns id, since, until, created_at, kind, run_id.
@@ -565,6 +565,7 @@ core::Result<RunInfo> StoreReader::ReadRunRow(Statement& st) {
   if (!st.ColumnIsNull(14)) r.first_t = UsToSeconds(st.ColumnInt64(14));
   if (!st.ColumnIsNull(15)) r.last_t = UsToSeconds(st.ColumnInt64(15));
   if (auto unit = ParseAngleUnit(st.ColumnText(16))) r.angle_unit = *unit;
+  if (!st.ColumnIsNull(17)) r.last_sample_at = st.ColumnDouble(17);
 
   // Coverage from the typical spacing of the newest blocks.
   if (r.samples >= 2 && r.first_t && r.last_t && *r.last_t > *r.first_t) {
@@ -1534,8 +1535,13 @@ struct Store::Impl {
       SD_TRY_STMT(upd, store.db_,
                   "UPDATE runs SET sample_count = sample_count + ?2, "
                   "first_t_us = MIN(COALESCE(first_t_us, ?3), ?3), "
-                  "last_t_us = MAX(COALESCE(last_t_us, ?4), ?4) WHERE id = ?1");
-      upd->Bind(1, run_id).Bind(2, result.accepted).Bind(3, min_us).Bind(4, max_us);
+                  "last_t_us = MAX(COALESCE(last_t_us, ?4), ?4), last_sample_at = ?5 "
+                  "WHERE id = ?1");
+      upd->Bind(1, run_id)
+          .Bind(2, result.accepted)
+          .Bind(3, min_us)
+          .Bind(4, max_us)
+          .Bind(5, NowUnixSeconds());
       SD_TRY(upd->Run());
       SD_TRY_STMT(stale, store.db_,
                   "UPDATE fits SET stale = 1 WHERE run_id = ?1 AND stale = 0 AND "
@@ -1757,7 +1763,10 @@ core::Result<InsertResult> Store::InsertSamples(std::int64_t run_id,
   auto result = Impl::Insert(*this, run_id, samples, now_s.value_or(NowUnixSeconds()));
   if (result.ok()) {
     auto s = scope.value().Commit();
-    if (s.ok()) return result;
+    if (s.ok()) {
+      if (result->accepted > 0) stored_samples_.push_back({run_id, result->accepted});
+      return result;
+    }
     result = s.error();
   }
   // Undo this batch (scope's destructor) and forget the run's cached tail,

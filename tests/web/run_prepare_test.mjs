@@ -144,3 +144,23 @@ test('next window: key, completion and ETA', () => {
   assert.equal(nextWindowText({ key: 'eval', completes_at_data_h: 72, eta_wall_s: 5400 }), 'eval · complete at 72.0 h of data · in 1 h 30 min at the current rate');
   assert.equal(nextWindowText({}), '—');
 });
+
+test('the stream badge: live only while data arrive, stalled since HH:MM, none when finished', async () => {
+  const { streamBadge, liveLabel } = await import('../../web/src/views/run/prepare.js');
+  const since = Date.UTC(2026, 0, 1, 4, 12, 30) / 1000;
+  assert.deepEqual(streamBadge({ state: 'live', last_sample_age_s: 0.4 }, since), { state: 'live', text: '● live' });
+  assert.equal(streamBadge({ state: 'finished', last_sample_age_s: 3 }, since), null, 'a finished run has no badge');
+  assert.equal(streamBadge(undefined, since), null);
+  assert.deepEqual(streamBadge({ state: 'idle' }, since), { state: 'idle', text: 'waiting for data' });
+  const stalled = { state: 'stalled', stalled_since_s: since, last_sample_wall_s: since, last_sample_age_s: 40 };
+  assert.deepEqual(streamBadge(stalled, since + 185), { state: 'stalled', text: 'stalled since 04:12 UTC (3 min 5 s)' },
+    'the age advances with the clock');
+  assert.equal(streamBadge(stalled, since + 10).text, 'stalled since 04:12 UTC (40 s)', 'never younger than the server said');
+  // The run page's label: the connection's text until it is open, then the run's stream.
+  assert.deepEqual(liveLabel('connecting', 'connecting…', stalled, since + 60), { state: 'connecting', text: 'connecting…' });
+  assert.equal(liveLabel('open', '● live', stalled, since + 60).text, 'stalled since 04:12 UTC (1 min 0 s)');
+  assert.equal(liveLabel('open', '● live', { state: 'live' }, since).text, '● live');
+  assert.deepEqual(liveLabel('open', '● live', { state: 'finished' }, since), { state: 'finished', text: '' });
+  assert.deepEqual(liveLabel('retrying', 'reconnecting…', { state: 'finished' }, since), { state: 'finished', text: '' });
+  assert.equal(liveLabel('open', '● live', undefined, since).text, '● live', 'a server without stream');
+});

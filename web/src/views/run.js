@@ -67,6 +67,7 @@ export function renderRun(root, { id }, ctx) {
       onRun(r);
       stream = startLiveStream({
         el, live, url: () => data.liveUrl(livePlots.after(run)), onSamples: (d) => livePlots.append(d), onRun,
+        getRun: () => run,
       });
       dbg.ready = true;
     } catch (err) {

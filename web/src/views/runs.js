@@ -4,9 +4,17 @@
 import { api, isAbort } from '../api.js';
 import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar } from '../dom.js';
 import { dbg } from '../state.js';
+import { streamBadge } from './run/prepare.js';
 
 const REFRESH_MS = 5000;
 const PAGE = 100;
+
+// The stream badge after the status: '● live' only while data arrive, "stalled since …" when
+// they stopped, nothing for a finished run (views/run/prepare.js streamBadge).
+function streamCell(stream) {
+  const b = streamBadge(stream, Date.now() / 1000);
+  return b ? h('span', { class: `stream-badge stream-${b.state}`, 'data-stream': b.state }, ` ${b.text}`) : null;
+}
 
 export function renderRuns(root, { query }, ctx) {
   const filters = {
@@ -104,7 +112,7 @@ export function renderRuns(root, { query }, ctx) {
         h('td', {}, r.gyro && r.gyro.serial ? h('a', { href: `#/gyros/${encodeURIComponent(r.gyro.serial)}` }, r.gyro.serial) : '—',
           r.gyro && r.gyro.model ? h('span', { class: 'muted' }, ` ${r.gyro.model}`) : null),
         h('td', {}, r.table ? r.table.name : '—'),
-        h('td', {}, h('span', { class: `status status-${r.status}` }, r.status)),
+        h('td', {}, h('span', { class: `status status-${r.status}` }, r.status), streamCell(r.stream)),
         h('td', {}, stageBadge(sched.stage || r.stage)),
         h('td', { class: 'col-progress' }, progressBar(sched.progress)),
         h('td', { class: 'num' }, Number(r.samples || 0).toLocaleString('en')),

@@ -44,6 +44,11 @@ struct ApiOptions {
   // Failed bearer tokens per client address (net/auth_limiter.h), optional;
   // handed to the router (RouterOptions::auth_limiter).
   std::shared_ptr<AuthFailureLimiter> auth_limiter;
+  // The stall rule of a run's stream (storage/run_activity.h StreamSettings):
+  // an open run is "stalled" after max(stall_factor × its expected interval,
+  // stall_min_s) without a committed sample.
+  double stall_factor = 10;
+  double stall_min_s = 30;
 };
 
 class Api {

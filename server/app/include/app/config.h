@@ -41,6 +41,10 @@
 //                                bits (default false; see CheckTokens)
 //   ingest_idle_timeout_s        TCP ingest: seconds without input before a
 //                                connection is closed (blank lines count)
+//   stall_factor, stall_min_s    an open run's stream is "stalled" after
+//                                max(stall_factor × its expected interval,
+//                                stall_min_s) without a committed sample
+//                                (default 10 and 30 s; storage/run_activity.h)
 //   report_time                  HH:MM local time of the nightly report
 //                                (24 h clock, default 02:00)
 //   reports_dir                  directory the nightly reports are also
@@ -62,8 +66,9 @@
 // SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
 // SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
 // SERVODRIFT_REPORTS_DIR, SERVODRIFT_WEB_ROOT, SERVODRIFT_TLS_CERT,
-// SERVODRIFT_TLS_KEY, SERVODRIFT_STARTUP_CHECK, SERVODRIFT_ALLOW_WEAK_TOKENS.
-// Flag: --allow-weak-tokens.
+// SERVODRIFT_TLS_KEY, SERVODRIFT_STARTUP_CHECK, SERVODRIFT_ALLOW_WEAK_TOKENS,
+// SERVODRIFT_STALL_FACTOR, SERVODRIFT_STALL_MIN_S.
+// Flags: --allow-weak-tokens, --stall-factor, --stall-min-s.
 #pragma once
 
 #include <chrono>
@@ -116,6 +121,8 @@ struct ServeConfig {
   std::chrono::milliseconds auth_failure_window{60'000};  // to regain auth_failure_limit
   bool allow_weak_tokens = false;
   std::vector<std::string> trusted_proxies;  // IP addresses, as text
+  double stall_factor = 10;  // × a run's expected interval: stalled after that
+  double stall_min_s = 30;   // ... and at least this long
 };
 
 // Values given on the command line; unset fields leave lower sources alone.
@@ -128,6 +135,8 @@ struct ConfigOverrides {
   std::optional<std::string> log_format;
   std::optional<std::string> web_root;
   bool allow_weak_tokens = false;  // --allow-weak-tokens
+  std::optional<std::string> stall_factor;  // --stall-factor
+  std::optional<std::string> stall_min_s;   // --stall-min-s
 };
 
 // Reads an environment variable; nullopt when unset. Tests inject a map.

@@ -136,8 +136,18 @@ struct IngestActions {
   // hello refused.
   std::uint64_t samples_accepted = 0;
   std::uint64_t samples_duplicate = 0;
-  std::uint64_t samples_rejected = 0;
+  std::uint64_t samples_rejected = 0;  // all rejected lines; of them:
+  std::uint64_t samples_invalid = 0;   //   a value out of range
+  std::uint64_t samples_conflict = 0;  //   another value at a stored time
   bool hello_refused = false;
+  // Why, for the metrics (Metrics::ingest_hello_refused): "malformed",
+  // "refused", "rate_limited", "timeout", "evicted", "storage", "shutdown",
+  // "error".
+  std::string_view hello_refused_reason;
+  // A hello with a wrong token (Metrics::auth_failures "bad_token"), or one
+  // refused by the failed-authentication limit ("rate_limited").
+  bool auth_bad_token = false;
+  bool auth_rate_limited = false;
 
   const TimerChange& timer(IngestTimer t) const { return timers[static_cast<std::size_t>(t)]; }
 };
@@ -213,7 +223,8 @@ class IngestSession {
   void ConsumeData(std::string_view data);
   void HandleLine(std::int64_t line_no, std::string_view line);
   void HandleHello(IngestActions& a, std::string_view line);
-  void RefuseHello(IngestActions& a, const std::string& reason,
+  // `kind` is IngestActions::hello_refused_reason (a string constant).
+  void RefuseHello(IngestActions& a, std::string_view kind, const std::string& reason,
                    std::optional<std::int64_t> retry_ms = std::nullopt);
   void SubmitPending(IngestActions& a);
   void FlushUncommitted(IngestActions& a);

@@ -12,7 +12,9 @@
 #include <cstdint>
 #include <map>
 #include <mutex>
+#include <functional>
 #include <string>
+#include <string_view>
 #include <utility>
 
 namespace servodrift::server {
@@ -54,11 +56,46 @@ class LatencyHistogram {
   std::atomic<std::uint64_t> sum_ns_{0};
 };
 
+// Fit durations in seconds, 10 ms to 10 min (rendered like LatencyHistogram).
+class DurationHistogram {
+ public:
+  static constexpr std::array<double, 13> kBoundsS = {0.01, 0.05, 0.1, 0.25, 0.5, 1,  2.5,
+                                                      5,    10,   30,  60,   120, 600};
+  void Observe(double seconds);
+  std::uint64_t count() const { return count_.load(std::memory_order_relaxed); }
+  void Render(const std::string& name, const std::string& help, std::string& out) const;
+
+ private:
+  std::array<std::atomic<std::uint64_t>, kBoundsS.size() + 1> buckets_{};  // last: +Inf
+  std::atomic<std::uint64_t> count_{0};
+  std::atomic<std::uint64_t> sum_ns_{0};
+};
+
+// A counter with one label, `reason`, whose values are a fixed set chosen by
+// the callers (string constants: the cardinality stays bounded). value() is
+// the sum over reasons. Thread-safe (a mutex).
+class ReasonCounter {
+ public:
+  void Inc(std::string_view reason, std::uint64_t n = 1);
+  std::uint64_t value() const;
+  std::uint64_t value(std::string_view reason) const;
+  // `# HELP`, `# TYPE counter` and one `servodrift_<name>{reason="…"}` line
+  // per reason seen.
+  void Render(const std::string& name, const std::string& help, std::string& out) const;
+
+ private:
+  mutable std::mutex mu_;
+  std::map<std::string, std::uint64_t, std::less<>> by_reason_;
+};
+
 struct Metrics {
   // Ingest (HTTP and TCP alike).
   Counter samples_accepted;
   Counter samples_duplicate;
-  Counter samples_rejected;
+  // Lines or samples rejected, by reason: "parse" (a line that does not
+  // parse, or is too long), "invalid" (a value out of range), "conflict"
+  // (another value at a stored time).
+  ReasonCounter samples_rejected;
   LatencyHistogram commit_latency;  // enqueue → COMMIT done, per batch
   Gauge queue_depth;                // batches waiting for the writer
   // HTTP.
@@ -67,10 +104,17 @@ struct Metrics {
   // TCP ingest listener.
   Gauge ingest_connections;            // open, hello included
   Counter ingest_connections_refused;  // over the connection cap
-  Counter ingest_hello_refused;        // bad hello, wrong token, inactive run, timeout
+  // Refused hellos by reason: "malformed", "refused" (wrong token, unknown
+  // or inactive run/table), "rate_limited", "timeout", "evicted",
+  // "storage", "shutdown", "error".
+  ReasonCounter ingest_hello_refused;
+  // Failed authentications, HTTP and TCP: "bad_token" (a wrong bearer token
+  // or hello token), "rate_limited" (refused before any check, 429).
+  ReasonCounter auth_failures;
   // Fits.
   Counter fits_run;
   Counter fits_failed;
+  DurationHistogram fit_duration;  // every fit, manual and scheduled
   // Campaign scheduler (campaigns/scheduler.h): stored window results by status,
   // and window jobs waiting in the job table.
   Counter scheduled_fits_run;
@@ -99,5 +143,14 @@ struct Metrics {
   std::map<std::pair<std::string, int>, std::uint64_t> http_requests_;  // bounded by routes
   std::map<std::string, std::uint64_t> storage_errors_;                 // bounded by SQLite's codes
 };
+
+// The standard process metrics of the calling process from /proc/self
+// (Linux): process_cpu_seconds_total, process_resident_memory_bytes,
+// process_virtual_memory_bytes, process_open_fds, process_max_fds,
+// process_start_time_seconds. Appends nothing for what cannot be read.
+void RenderProcessMetrics(std::string& out);
+
+// A Prometheus label value escaped (backslash, double quote, newline).
+std::string EscapeLabelValue(std::string_view s);
 
 }  // namespace servodrift::server

@@ -41,6 +41,7 @@
 #include <thread>
 #include <vector>
 
+#include "storage/run_activity.h"
 #include "storage/sqlite.h"
 #include "storage/store.h"
 
@@ -113,6 +114,10 @@ class IngestWriter {
   std::uint64_t generation() const { return generation_.load(std::memory_order_acquire); }
   const std::string& db_path() const { return path_; }
 
+  // The recent committed sample batches per run (storage/run_activity.h),
+  // recorded after each COMMIT. Thread-safe.
+  const RunActivity& activity() const { return activity_; }
+
  private:
   struct Job {
     Apply apply;
@@ -144,6 +149,7 @@ class IngestWriter {
   mutable std::mutex health_mu_;  // guards health_
   StorageHealth health_;
   std::mutex store_mu_;  // held while a group transaction is applied
+  RunActivity activity_;
   std::thread thread_;
 };
 

@@ -29,6 +29,7 @@
 #include <string>
 #include <string_view>
 #include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "core/result.h"
@@ -289,6 +290,9 @@ struct RunInfo {
   // sample stands for one interval, so the data reach last_t + interval.
   double sample_interval_s = 0;
   std::optional<FitRecord> latest_fit;  // newest saved fit, if any
+  // Wall-clock Unix seconds of the newest write that stored new samples
+  // (runs.last_sample_at, migration 0007); nullopt before the first.
+  std::optional<double> last_sample_at;
 };
 
 // Stage of a run from its plan and the stored span (last_t - first_t):
@@ -716,6 +720,15 @@ class Store {
   const std::string& path() const { return db_.path(); }
   int max_block_samples() const { return max_block_; }
 
+  // New samples stored per run by InsertSamples since the last call (writer
+  // thread): the IngestWriter takes them after a COMMIT (into RunActivity,
+  // storage/run_activity.h) and drops them after a rollback.
+  struct StoredSamples {
+    std::int64_t run_id = 0;
+    std::int64_t samples = 0;
+  };
+  std::vector<StoredSamples> TakeStoredSamples() { return std::exchange(stored_samples_, {}); }
+
  private:
   struct Tail;  // in-memory copy of a run's newest block (store.cc)
   struct Impl;  // insert machinery (store.cc)
@@ -734,6 +747,7 @@ class Store {
   std::unique_ptr<StoreReader> reader_;
   std::unordered_map<std::int64_t, std::unique_ptr<Tail>> tails_;  // by run id
   bool tails_stale_ = false;  // set by the rollback hook, which may run mid-call
+  std::vector<StoredSamples> stored_samples_;  // TakeStoredSamples
 };
 
 }  // namespace servodrift::server

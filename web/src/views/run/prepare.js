@@ -142,3 +142,32 @@ export function nextWindowText(nw) {
   if (Number.isFinite(nw.eta_wall_s)) parts.push(`in ${fmtDuration(nw.eta_wall_s)} at the current rate`);
   return parts.join(' · ') || '—';
 }
+
+/** The badge of a run's stream (its `stream` object in GET api/v1/runs/ID and the list) at wall
+ *  time nowS (Unix seconds): {state, text}, or null for no badge (a finished run, or a server
+ *  without `stream`). live → '● live'; stalled → 'stalled since HH:MM UTC (age)', the age of
+ *  the newest sample at nowS; idle (an open run without samples) → 'waiting for data'. */
+export function streamBadge(stream, nowS) {
+  if (!stream || typeof stream.state !== 'string' || stream.state === 'finished') return null;
+  if (stream.state === 'live') return { state: 'live', text: '● live' };
+  if (stream.state === 'idle') return { state: 'idle', text: 'waiting for data' };
+  if (stream.state === 'stalled') {
+    const since = Number.isFinite(stream.stalled_since_s) ? stream.stalled_since_s : stream.last_sample_wall_s;
+    let age = Number.isFinite(stream.last_sample_age_s) ? stream.last_sample_age_s : NaN;
+    if (Number.isFinite(since) && Number.isFinite(nowS)) age = Math.max(Number.isFinite(age) ? age : 0, nowS - since);
+    const hhmm = Number.isFinite(since) ? fmtTime(since, { seconds: false }).slice(11) : '?';
+    return { state: 'stalled', text: `stalled since ${hhmm} UTC (${fmtDuration(age)})` };
+  }
+  return { state: stream.state, text: stream.state };
+}
+
+/** The run page's live label: while the event stream is connected (connState 'open') the
+ *  run's stream badge (streamBadge; '● live' only while data arrive), else the connection's
+ *  state text (connecting…, reconnecting…); '' for a finished run. */
+export function liveLabel(connState, connText, stream, nowS) {
+  if (stream && stream.state === 'finished') return { state: 'finished', text: '' };
+  if (connState !== 'open') return { state: connState, text: connText };
+  if (!stream) return { state: 'open', text: connText }; // a server without `stream`
+  const b = streamBadge(stream, nowS);
+  return b ? { state: b.state, text: b.text } : { state: 'open', text: '' };
+}
