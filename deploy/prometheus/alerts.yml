@@ -1,7 +1,7 @@
 # Example Prometheus alerting rules for servodrift (`rule_files:` in
 # prometheus.yml; scrape GET /metrics, with the read token as bearer token
 # when one is configured). Checked by `promtool check rules` in
-# tests/server/app/metrics_promtool_test.cc. Thresholds are examples: tune
+# tests/server/api/metrics_promtool_test.cc. Thresholds are examples: tune
 # `for:` and the rates to the lab.
 groups:
   - name: servodrift

@@ -169,7 +169,8 @@ void RenderProcessMetrics(std::string& out) {
        it.increment(ec)) {
     ++fds;
   }
-  if (!ec) gauge("process_open_fds", "gauge", "Number of open file descriptors.", fds);
+  if (!ec) gauge("process_open_fds", "gauge", "Number of open file descriptors.",
+                    static_cast<double>(fds));
   std::ifstream limits("/proc/self/limits");
   for (std::string line; std::getline(limits, line);) {
     if (line.rfind("Max open files", 0) == 0) {

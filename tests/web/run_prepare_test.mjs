@@ -164,3 +164,9 @@ test('the stream badge: live only while data arrive, stalled since HH:MM, none w
   assert.deepEqual(liveLabel('retrying', 'reconnecting…', { state: 'finished' }, since), { state: 'finished', text: '' });
   assert.equal(liveLabel('open', '● live', undefined, since).text, '● live', 'a server without stream');
 });
+
+test('the next window of a stalled run has no ETA but says since when', () => {
+  const nw = { key: 'campaign', completes_at_data_h: 72, eta_wall_s: null, stalled_since: '2026-01-01T04:12:30Z' };
+  assert.equal(nextWindowText(nw), 'campaign · complete at 72.0 h of data · no ETA: stalled since 04:12 UTC');
+  assert.equal(nextWindowText({ ...nw, eta_wall_s: 420, stalled_since: null }), 'campaign · complete at 72.0 h of data · in 7 min 0 s at the current rate');
+});

@@ -179,7 +179,8 @@ TEST(RunActivity, WriterRecordsOnlyCommittedSamplesAndTheColumnSurvivesReopen) {
 }
 
 // The API on a run whose samples are 1 ms apart, under a stall rule of one
-// interval and a 50 ms floor: live right after the post, stalled soon after.
+// interval and a 0.5 s floor: live right after the post, stalled a second
+// later.
 class RunStreamApiTest : public test_support::ApiFixture {
  protected:
   void SetUp() override {
@@ -189,7 +190,7 @@ class RunStreamApiTest : public test_support::ApiFixture {
     ApiOptions o;
     o.admin_token = test_support::kAdminToken;
     o.stall_factor = 1;
-    o.stall_min_s = 0.05;
+    o.stall_min_s = 0.5;
     api_ = std::make_unique<Api>(o, writer_.get(), &metrics_);
   }
 };
@@ -223,12 +224,12 @@ TEST_F(RunStreamApiTest, LiveThenStalledWithoutEta) {
   EXPECT_NEAR(s["last_sample_wall_s"].get<double>(), before, kWallTolS);
   EXPECT_EQ(s["last_sample_wall"].get<std::string>().size(), 20u);  // 2026-01-02T00:00:00Z
   EXPECT_NEAR(s["expected_interval_s"].get<double>(), 0.001, kTimeTolS);
-  EXPECT_DOUBLE_EQ(s["stall_after_s"].get<double>(), 0.05);
+  EXPECT_DOUBLE_EQ(s["stall_after_s"].get<double>(), 0.5);
   EXPECT_TRUE(s["stalled_since"].is_null());
 
-  // Wait until the 50 ms threshold has certainly passed (the answer is
+  // Wait until the 0.5 s threshold has certainly passed (the answer is
   // cached for at most one second).
-  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  std::this_thread::sleep_for(std::chrono::milliseconds(1200));
   json stalled = Body(Call("GET", url, "", ""));
   EXPECT_EQ(stalled["stream"]["state"], "stalled") << stalled["stream"].dump();
   EXPECT_EQ(stalled["stream"]["stalled_since"], s["last_sample_wall"]);

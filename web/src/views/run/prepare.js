@@ -140,6 +140,7 @@ export function nextWindowText(nw) {
   if (nw.key) parts.push(nw.key);
   if (Number.isFinite(nw.completes_at_data_h)) parts.push(`complete at ${fmtNum(nw.completes_at_data_h, 3)} h of data`);
   if (Number.isFinite(nw.eta_wall_s)) parts.push(`in ${fmtDuration(nw.eta_wall_s)} at the current rate`);
+  else if (typeof nw.stalled_since === 'string') parts.push(`no ETA: stalled since ${nw.stalled_since.slice(11, 16)} UTC`);
   return parts.join(' · ') || '—';
 }
 
