@@ -25,14 +25,14 @@ namespace {
 
 using nlohmann::json;
 
-struct Run {
+struct ShellResult {
   int status = -1;
   std::string output;
 };
 
 // Runs a shell command, stdout and stderr together.
-Run Shell(const std::string& command) {
-  Run r;
+ShellResult Shell(const std::string& command) {
+  ShellResult r;
   FILE* p = ::popen((command + " 2>&1").c_str(), "r");
   if (p == nullptr) return r;
   char buf[4096];
@@ -159,7 +159,7 @@ TEST_F(MetricsPromtoolTest, RealMetricsPassPromtoolAndCarryTheNewFamilies) {
   std::filesystem::create_directories(dir);
   const auto file = dir / "metrics.txt";
   std::ofstream(file, std::ios::binary) << text;
-  const Run check = Shell("promtool check metrics < '" + file.string() + "'");
+  const ShellResult check = Shell("promtool check metrics < '" + file.string() + "'");
   EXPECT_EQ(check.status, 0) << check.output;
   EXPECT_EQ(check.output, "") << "promtool lint findings";
   std::filesystem::remove_all(dir);
@@ -169,7 +169,7 @@ TEST_F(MetricsPromtoolTest, AlertRulesAndDashboardUseExportedMetrics) {
   if (!HavePromtool()) GTEST_SKIP() << "promtool not installed (Debian package prometheus)";
   const std::filesystem::path root = SERVODRIFT_SOURCE_DIR;
   const auto rules = root / "deploy/prometheus/alerts.yml";
-  const Run check = Shell("promtool check rules '" + rules.string() + "'");
+  const ShellResult check = Shell("promtool check rules '" + rules.string() + "'");
   EXPECT_EQ(check.status, 0) << check.output;
   EXPECT_NE(check.output.find("SUCCESS"), std::string::npos) << check.output;
 

@@ -75,6 +75,10 @@ TEST(ComputeRunStream, StallsAfterFactorTimesIntervalAndAtLeastTheFloor) {
   EXPECT_EQ(s.state, StreamState::kStalled);
   EXPECT_NEAR(*s.stalled_since, kNow - 31, kTimeTolS);
   EXPECT_FALSE(s.stalls_at);
+  EXPECT_FALSE(s.rate_hz) << "no commit seen since start and the newest is within the minute";
+  fast.last_sample_at = kNow - 61;
+  s = ComputeRunStream(fast, {}, kNow, st);
+  ASSERT_TRUE(s.rate_hz);
   EXPECT_DOUBLE_EQ(*s.rate_hz, 0.0) << "nothing arrived in the last minute";
 
   // 60 s spacing: the factor decides (600 s).
@@ -168,13 +172,14 @@ TEST(RunActivity, WriterRecordsOnlyCommittedSamplesAndTheColumnSurvivesReopen) {
     EXPECT_NEAR(snap.commits[0].wall_s, before, kWallTolS);
     writer.Stop();
   }
-  auto reader = StoreReader::Open(path);
-  ASSERT_TRUE(reader.ok()) << reader.error().message;
-  auto info = (*reader)->GetRun(run);
-  ASSERT_TRUE(info.ok());
-  ASSERT_TRUE(info->last_sample_at) << "runs.last_sample_at is stored with the batch";
-  EXPECT_NEAR(*info->last_sample_at, before, kWallTolS);
-  reader->reset();
+  {
+    auto reader = StoreReader::Open(path);
+    ASSERT_TRUE(reader.ok()) << reader.error().message;
+    auto info = (*reader)->GetRun(run);
+    ASSERT_TRUE(info.ok());
+    ASSERT_TRUE(info->last_sample_at) << "runs.last_sample_at is stored with the batch";
+    EXPECT_NEAR(*info->last_sample_at, before, kWallTolS);
+  }
   std::filesystem::remove_all(dir);
 }
 
