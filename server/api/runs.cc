@@ -71,9 +71,7 @@ json RunStreamJson(const RunStream& s) {
 
 }  // namespace api_detail
 
-namespace {
-
-}  // namespace
+namespace {}  // namespace
 
 void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
   auto body = ParseJsonObject(req.body);

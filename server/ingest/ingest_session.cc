@@ -303,8 +303,8 @@ IngestActions IngestSession::OnHelloChecked(const HelloCheck& check, const Statu
   return a;
 }
 
-void IngestSession::RefuseHello(IngestActions& a, std::string_view kind,
-                                const std::string& reason, std::optional<std::int64_t> retry_ms) {
+void IngestSession::RefuseHello(IngestActions& a, std::string_view kind, const std::string& reason,
+                                std::optional<std::int64_t> retry_ms) {
   a.hello_refused = true;
   a.hello_refused_reason = kind;
   spdlog::info("ingest {}: hello refused: {}", options_.peer, reason);

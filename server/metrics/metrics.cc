@@ -40,8 +40,8 @@ void RenderBuckets(const std::string& name, const std::string& help,
   std::uint64_t cumulative = 0;
   for (std::size_t i = 0; i < N; ++i) {
     cumulative += buckets[i].load(std::memory_order_relaxed);
-    out += full + "_bucket{le=\"" + FormatDouble(bounds[i]) + "\"} " +
-           std::to_string(cumulative) + "\n";
+    out += full + "_bucket{le=\"" + FormatDouble(bounds[i]) + "\"} " + std::to_string(cumulative) +
+           "\n";
   }
   cumulative += buckets.back().load(std::memory_order_relaxed);
   out += full + "_bucket{le=\"+Inf\"} " + std::to_string(cumulative) + "\n";
@@ -169,8 +169,9 @@ void RenderProcessMetrics(std::string& out) {
        it.increment(ec)) {
     ++fds;
   }
-  if (!ec) gauge("process_open_fds", "gauge", "Number of open file descriptors.",
-                    static_cast<double>(fds));
+  if (!ec)
+    gauge("process_open_fds", "gauge", "Number of open file descriptors.",
+          static_cast<double>(fds));
   std::ifstream limits("/proc/self/limits");
   for (std::string line; std::getline(limits, line);) {
     if (line.rfind("Max open files", 0) == 0) {

@@ -147,15 +147,16 @@ TEST_F(MetricsPromtoolTest, RealMetricsPassPromtoolAndCarryTheNewFamilies) {
             std::string::npos);
   EXPECT_NE(text.find("servodrift_auth_failures_total{reason=\"bad_token\"} 1\n"),
             std::string::npos);
-  EXPECT_TRUE(std::regex_search(text, std::regex("\nservodrift_build_info\\{version=\"[^\"]+\"\\} 1\n")))
+  EXPECT_TRUE(
+      std::regex_search(text, std::regex("\nservodrift_build_info\\{version=\"[^\"]+\"\\} 1\n")))
       << "build_info";
   for (const char* name : {"process_resident_memory_bytes", "process_cpu_seconds_total",
                            "process_open_fds", "process_start_time_seconds"}) {
     EXPECT_NE(text.find(std::string("\n") + name + " "), std::string::npos) << name;
   }
 
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("sd_promtool_" + std::to_string(::getpid()));
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("sd_promtool_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   const auto file = dir / "metrics.txt";
   std::ofstream(file, std::ios::binary) << text;

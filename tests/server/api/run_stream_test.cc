@@ -136,8 +136,8 @@ TEST(RunActivity, KeepsTheNewestCommitsPerRunAndMergesOneGroup) {
 }
 
 TEST(RunActivity, WriterRecordsOnlyCommittedSamplesAndTheColumnSurvivesReopen) {
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("sd_run_stream_" + std::to_string(::getpid()));
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("sd_run_stream_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   const std::string path = (dir / "db.sqlite").string();
   std::int64_t run = 0;
@@ -156,15 +156,13 @@ TEST(RunActivity, WriterRecordsOnlyCommittedSamplesAndTheColumnSurvivesReopen) {
     const double t0 = std::floor(before) - 3600;
     std::vector<Sample> batch = {{t0, 0.1, 0.2}, {t0 + 1, 0.1, 0.2}};
     std::promise<void> done;
-    ASSERT_TRUE(writer.TrySubmit(
-        [&](Store& s) { ASSERT_TRUE(s.InsertSamples(run, batch).ok()); },
-        [&](const Status&) { done.set_value(); }, batch.size()));
+    ASSERT_TRUE(writer.TrySubmit([&](Store& s) { ASSERT_TRUE(s.InsertSamples(run, batch).ok()); },
+                                 [&](const Status&) { done.set_value(); }, batch.size()));
     done.get_future().wait();
     // A duplicate-only batch stores nothing new: no commit is recorded.
     std::promise<void> again;
-    ASSERT_TRUE(writer.TrySubmit(
-        [&](Store& s) { ASSERT_TRUE(s.InsertSamples(run, batch).ok()); },
-        [&](const Status&) { again.set_value(); }, batch.size()));
+    ASSERT_TRUE(writer.TrySubmit([&](Store& s) { ASSERT_TRUE(s.InsertSamples(run, batch).ok()); },
+                                 [&](const Status&) { again.set_value(); }, batch.size()));
     again.get_future().wait();
     const auto snap = writer.activity().Get(run);
     ASSERT_EQ(snap.commits.size(), 1u);

@@ -121,8 +121,8 @@ struct ServeConfig {
   std::chrono::milliseconds auth_failure_window{60'000};  // to regain auth_failure_limit
   bool allow_weak_tokens = false;
   std::vector<std::string> trusted_proxies;  // IP addresses, as text
-  double stall_factor = 10;  // × a run's expected interval: stalled after that
-  double stall_min_s = 30;   // ... and at least this long
+  double stall_factor = 10;                  // × a run's expected interval: stalled after that
+  double stall_min_s = 30;                   // ... and at least this long
 };
 
 // Values given on the command line; unset fields leave lower sources alone.
@@ -134,7 +134,7 @@ struct ConfigOverrides {
   std::optional<int> worker_threads;
   std::optional<std::string> log_format;
   std::optional<std::string> web_root;
-  bool allow_weak_tokens = false;  // --allow-weak-tokens
+  bool allow_weak_tokens = false;           // --allow-weak-tokens
   std::optional<std::string> stall_factor;  // --stall-factor
   std::optional<std::string> stall_min_s;   // --stall-min-s
 };

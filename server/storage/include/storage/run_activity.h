@@ -28,7 +28,7 @@ namespace servodrift::server {
 
 // One group commit's contribution to a run.
 struct RunCommit {
-  double wall_s = 0;        // Unix seconds of the COMMIT
+  double wall_s = 0;         // Unix seconds of the COMMIT
   std::int64_t samples = 0;  // new samples stored (> 0)
 };
 
@@ -74,8 +74,8 @@ std::string_view StreamStateName(StreamState s);
 
 struct RunStream {
   StreamState state = StreamState::kIdle;
-  std::optional<double> last_sample_t_s;   // newest stored sample time (data time)
-  std::optional<double> last_sample_wall;  // Unix s of the newest commit with new samples
+  std::optional<double> last_sample_t_s;    // newest stored sample time (data time)
+  std::optional<double> last_sample_wall;   // Unix s of the newest commit with new samples
   std::optional<double> last_sample_age_s;  // now − last_sample_wall, ≥ 0
   // Samples per wall second over the last kStreamRateWindowS: 0 when nothing
   // arrived in it, null when not known (fewer than two commits seen since

@@ -746,7 +746,7 @@ class Store {
   int max_block_;
   std::unique_ptr<StoreReader> reader_;
   std::unordered_map<std::int64_t, std::unique_ptr<Tail>> tails_;  // by run id
-  bool tails_stale_ = false;  // set by the rollback hook, which may run mid-call
+  bool tails_stale_ = false;                   // set by the rollback hook, which may run mid-call
   std::vector<StoredSamples> stored_samples_;  // TakeStoredSamples
 };
 
