@@ -253,6 +253,12 @@ async function main() {
     await page.goto(`${base}#/runs/${live.id}`);
     await waitFor('the live stream to open', () => dbg(page, () => window.__dashboard.live && window.__dashboard.live.state === 'open'));
     check(requests.slice(before).some((u) => u.includes(`/api/v1/runs/${live.id}/live`)), 'no request to the live event stream');
+    // '● live' while the run's data arrive (its stream.state), not merely while connected.
+    const badge = await waitFor('the live badge', () => page.locator('.live-state').evaluate((e) => ({ text: e.textContent, state: e.dataset.liveState }))
+      .then((b) => (b.state === 'live' ? b : null)));
+    check(badge.text === '● live', `live badge of a streaming run: ${JSON.stringify(badge)}`);
+    const stream = (await api(`api/v1/runs/${live.id}`)).stream;
+    check(stream && stream.state === 'live' && stream.last_sample_age_s < stream.stall_after_s, `stream of the live run: ${JSON.stringify(stream)}`);
     await expectPlotWithData(page, 'live_x', ['x']);
     await expectPlotWithData(page, 'live_y', ['y']);
     await expectPlotWithData(page, 'phase', ['x']);
