@@ -173,6 +173,10 @@ TEST(MigrationFiles, AFailingMigrationRollsBackWholeAndEarlierOnesStay) {
   ASSERT_TRUE(db.Exec("DELETE FROM schema_migrations WHERE version >= 4").ok());
   ASSERT_TRUE(db.Exec("ALTER TABLE servo_tables DROP COLUMN angle_unit").ok());
   ASSERT_TRUE(HasColumn(db, "runs", "angle_unit"));
+  // Later migrations re-apply too: undo what they added (0007: runs.last_sample_at).
+  if (HasColumn(db, "runs", "last_sample_at")) {
+    ASSERT_TRUE(db.Exec("ALTER TABLE runs DROP COLUMN last_sample_at").ok());
+  }
 
   for (int attempt = 0; attempt < 2; ++attempt) {
     auto r = ApplyMigrations(db);
