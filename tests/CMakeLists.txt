@@ -66,6 +66,8 @@ servodrift_test_links(server_ingest_ingest_server_test servodrift_wire servodrif
                       servodrift_metrics servodrift_net)
 servodrift_test_links(server_api_api_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_lifecycle_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_run_stream_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_metrics_promtool_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_gyro_history_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_web_test servodrift_net servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_openapi_docs_test servodrift_storage servodrift_metrics)

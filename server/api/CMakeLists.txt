@@ -2,7 +2,8 @@
 # samples, live stream, fits, reports, tables, profiles, gyro history.
 servodrift_room(api api.cc tables.cc runs.cc samples.cc live.cc fits.cc profiles.cc gyros.cc
                 reports.cc gyro_history.cc idempotency.cc
-                openapi_docs.cc lifecycle.cc)
+                openapi_docs.cc lifecycle.cc
+                run_metrics.cc)
 target_link_libraries(servodrift_api
   PUBLIC servodrift_core servodrift_net
   PRIVATE servodrift_wire servodrift_storage servodrift_reports servodrift_campaigns

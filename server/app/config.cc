@@ -124,6 +124,18 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     } else {
       return "allow_weak_tokens: expected true or false, got '" + v + "'";
     }
+  } else if (key == "stall_factor") {
+    auto f = ParseNumber<double>(value);
+    if (!f || !(*f >= 1) || *f > 1e6) {
+      return "stall_factor: expected a number in [1, 1000000], got '" + v + "'";
+    }
+    c.stall_factor = *f;
+  } else if (key == "stall_min_s") {
+    auto f = ParseNumber<double>(value);
+    if (!f || !(*f > 0) || *f > 7 * 86400) {
+      return "stall_min_s: expected seconds in (0, 604800], got '" + v + "'";
+    }
+    c.stall_min_s = *f;
   } else if (key == "read_timeout_s") {
     auto s = ParseNumber<double>(value);
     if (!s || !(*s > 0) || *s > 86400) {
@@ -294,6 +306,9 @@ constexpr EnvSetting kEnv[] = {
      "IANA zone the dashboard and report HTML show times in (default UTC)"},
     {"SERVODRIFT_AUTO_CREATE_GYROS", "auto_create_gyros",
      "true: a table hello for an unknown gyro serial opens a run without new_gyro=1"},
+    {"SERVODRIFT_STALL_FACTOR", "stall_factor",
+     "an open run is stalled after this many expected sample intervals without data (10)"},
+    {"SERVODRIFT_STALL_MIN_S", "stall_min_s", "... and after at least this many seconds (30)"},
 };
 }  // namespace
 
@@ -405,6 +420,8 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   if (auto e = flag("--db", "db", flags.db_path)) return *e;
   if (auto e = flag("--log-format", "log_format", flags.log_format)) return *e;
   if (auto e = flag("--web-root", "web_root", flags.web_root)) return *e;
+  if (auto e = flag("--stall-factor", "stall_factor", flags.stall_factor)) return *e;
+  if (auto e = flag("--stall-min-s", "stall_min_s", flags.stall_min_s)) return *e;
   if (flags.worker_threads) {
     if (auto e = flag("--workers", "workers", std::to_string(*flags.worker_threads))) return *e;
   }

@@ -1871,7 +1871,10 @@ core::Result<InsertResult> Store::InsertSamples(std::int64_t run_id,
   auto result = Impl::Insert(*this, run_id, samples, now_s.value_or(NowUnixSeconds()));
   if (result.ok()) {
     auto s = scope.value().Commit();
-    if (s.ok()) return result;
+    if (s.ok()) {
+      if (result->accepted > 0) stored_samples_.push_back({run_id, result->accepted});
+      return result;
+    }
     result = s.error();
   }
   // Undo this batch (scope's destructor) and forget the run's cached tail,

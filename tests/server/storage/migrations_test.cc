@@ -168,11 +168,18 @@ TEST(MigrationFiles, AFailingMigrationRollsBackWholeAndEarlierOnesStay) {
   ASSERT_EQ(EmbeddedMigrations()[kVersion - 1].name, "0004_angle_unit.sql");
   TempDir dir("servodrift_migrations_");
   Database db = OpenOrDie(dir.file("m.db"));
-  ASSERT_TRUE(ApplyMigrations(db).ok());
-  // Back to version 3, except that runs keeps its angle_unit column.
-  ASSERT_TRUE(db.Exec("DELETE FROM schema_migrations WHERE version >= 4").ok());
-  ASSERT_TRUE(db.Exec("ALTER TABLE servo_tables DROP COLUMN angle_unit").ok());
-  ASSERT_TRUE(HasColumn(db, "runs", "angle_unit"));
+  // A database at version 3 (the embedded migrations before 0004, applied
+  // by hand) whose runs table already has 0004's second column.
+  for (int v = 1; v < kVersion; ++v) {
+    const Migration& m = EmbeddedMigrations()[v - 1];
+    ASSERT_TRUE(db.Exec(std::string(m.sql)).ok()) << m.name;
+    auto st = db.Prepare(
+        "INSERT INTO schema_migrations(version, name, applied_at) VALUES (?1, ?2, 0)");
+    ASSERT_TRUE(st.ok());
+    st.value().Bind(1, m.version).Bind(2, std::string(m.name));
+    ASSERT_TRUE(st.value().Run().ok());
+  }
+  ASSERT_TRUE(db.Exec("ALTER TABLE runs ADD COLUMN angle_unit TEXT").ok());
 
   for (int attempt = 0; attempt < 2; ++attempt) {
     auto r = ApplyMigrations(db);

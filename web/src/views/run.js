@@ -84,6 +84,7 @@ export function renderRun(root, { id }, ctx) {
       lifecycleView.loadNotes();
       stream = startLiveStream({
         el, live, url: () => data.liveUrl(livePlots.after(run)), onSamples: (d) => livePlots.append(d), onRun,
+        getRun: () => run,
       });
       dbg.ready = true;
     } catch (err) {

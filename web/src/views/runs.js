@@ -6,9 +6,17 @@
 import { api, isAbort } from '../api.js';
 import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar, zoneName } from '../dom.js';
 import { dbg } from '../state.js';
+import { streamBadge } from './run/prepare.js';
 
 const REFRESH_MS = 5000;
 const PAGE = 100;
+
+// The stream badge after the status: '● live' only while data arrive, "stalled since …" when
+// they stopped, nothing for a finished run (views/run/prepare.js streamBadge).
+function streamCell(stream) {
+  const b = streamBadge(stream, Date.now() / 1000);
+  return b ? h('span', { class: `stream-badge stream-${b.state}`, 'data-stream': b.state }, ` ${b.text}`) : null;
+}
 
 export function renderRuns(root, { query }, ctx) {
   const filters = {
@@ -127,7 +135,8 @@ export function renderRuns(root, { query }, ctx) {
         h('td', {}, r.table ? r.table.name : '—'),
         h('td', {}, h('span', { class: `status status-${r.status}` }, r.status),
           r.lifecycle && r.lifecycle.deleted_at ? h('span', { class: 'muted small' }, ' deleted')
-            : r.lifecycle && r.lifecycle.archived_at ? h('span', { class: 'muted small' }, ' archived') : null),
+            : r.lifecycle && r.lifecycle.archived_at ? h('span', { class: 'muted small' }, ' archived') : null,
+          streamCell(r.stream)),
         h('td', {}, stageBadge(sched.stage || r.stage)),
         h('td', { class: 'col-progress' }, progressBar(sched.progress)),
         h('td', { class: 'num' }, Number(r.samples || 0).toLocaleString('en')),

@@ -54,6 +54,11 @@ struct ApiOptions {
   // IANA zone name the dashboard and report HTML show times in (GET
   // /api/v1/config).
   std::string timezone = "UTC";
+  // The stall rule of a run's stream (storage/run_activity.h StreamSettings):
+  // an open run is "stalled" after max(stall_factor × its expected interval,
+  // stall_min_s) without a committed sample.
+  double stall_factor = 10;
+  double stall_min_s = 30;
 };
 
 class Api {

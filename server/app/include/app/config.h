@@ -47,6 +47,10 @@
 //                                with what exists (default 0: off)
 //   deleted_retention_days       days a deleted run is kept (restorable)
 //                                before its data is purged (default 30)
+//   stall_factor, stall_min_s    an open run's stream is "stalled" after
+//                                max(stall_factor × its expected interval,
+//                                stall_min_s) without a committed sample
+//                                (default 10 and 30 s; storage/run_activity.h)
 //   report_time                  HH:MM local time of the nightly report
 //                                (24 h clock, default 02:00)
 //   reports_dir                  directory the nightly reports are also
@@ -75,7 +79,7 @@
 //
 // Environment: the variables of ServeEnvironment() (one list, used by
 // LoadConfig and by `serve --help`).
-// Flag: --allow-weak-tokens.
+// Flags: --allow-weak-tokens, --stall-factor, --stall-min-s.
 #pragma once
 
 #include <chrono>
@@ -144,6 +148,8 @@ struct ServeConfig {
   // A table hello naming a gyro serial the store has never seen opens a run
   // only with new_gyro=1, or always when this is true.
   bool auto_create_gyros = false;
+  double stall_factor = 10;                  // × a run's expected interval: stalled after that
+  double stall_min_s = 30;                   // ... and at least this long
 };
 
 // One SERVODRIFT_* environment variable: its name, the config-file key it
@@ -168,7 +174,9 @@ struct ConfigOverrides {
   std::optional<int> worker_threads;
   std::optional<std::string> log_format;
   std::optional<std::string> web_root;
-  bool allow_weak_tokens = false;  // --allow-weak-tokens
+  bool allow_weak_tokens = false;           // --allow-weak-tokens
+  std::optional<std::string> stall_factor;  // --stall-factor
+  std::optional<std::string> stall_min_s;   // --stall-min-s
 };
 
 // Reads an environment variable; nullopt when unset. Tests inject a map.

@@ -842,6 +842,15 @@ class Store {
   const std::string& path() const { return db_.path(); }
   int max_block_samples() const { return max_block_; }
 
+  // New samples stored per run by InsertSamples since the last call (writer
+  // thread): the IngestWriter takes them after a COMMIT (into RunActivity,
+  // storage/run_activity.h) and drops them after a rollback.
+  struct StoredSamples {
+    std::int64_t run_id = 0;
+    std::int64_t samples = 0;
+  };
+  std::vector<StoredSamples> TakeStoredSamples() { return std::exchange(stored_samples_, {}); }
+
  private:
   struct Tail;  // in-memory copy of a run's newest block (store.cc)
   struct Impl;  // insert machinery (store.cc)
@@ -861,7 +870,8 @@ class Store {
   int max_block_;
   std::unique_ptr<StoreReader> reader_;
   std::unordered_map<std::int64_t, std::unique_ptr<Tail>> tails_;  // by run id
-  bool tails_stale_ = false;  // set by the rollback hook, which may run mid-call
+  bool tails_stale_ = false;                   // set by the rollback hook, which may run mid-call
+  std::vector<StoredSamples> stored_samples_;  // TakeStoredSamples
 };
 
 }  // namespace servodrift::server
