@@ -15,6 +15,7 @@
 
 #include "api_impl.h"
 #include "net/static_files.h"
+#include "storage/api_keys.h"
 #include "storage/migrations.h"
 #include "wire/json_util.h"
 
@@ -123,6 +124,31 @@ json DecimatedJson(const DecimatedSeries& d) {
           {"decimated", d.decimated}};
 }
 
+Identity Who(const Request& req) {
+  return req.identity.value_or(Identity{"anonymous", Role::kViewer});
+}
+
+Status Audit(Store& s, const Identity& who, std::string_view action, std::string_view target,
+             const json& before, const json& after) {
+  AuditEntrySpec e;
+  e.at = NowUnixSeconds();
+  e.actor = who.name;
+  e.role = RoleName(who.role);
+  e.action = std::string(action);
+  e.target = std::string(target);
+  e.before_json = before.dump(-1, ' ', false, json::error_handler_t::replace);
+  e.after_json = after.dump(-1, ' ', false, json::error_handler_t::replace);
+  auto a = AppendAudit(s, e);
+  if (!a) return a.error();
+  return OkStatus();
+}
+
+json SignoffJson(const SignoffRecord& s) {
+  return {{"id", s.id},         {"run_id", s.run_id},   {"fit_id", s.fit_id},
+          {"decision", s.decision}, {"reason", s.reason}, {"actor", s.actor},
+          {"role", s.role},     {"verdict", s.verdict}, {"at", Num(s.at)}};
+}
+
 }  // namespace api_detail
 
 Api::Impl::Impl(ApiOptions o, IngestWriter* w, Metrics* m)
@@ -130,11 +156,16 @@ Api::Impl::Impl(ApiOptions o, IngestWriter* w, Metrics* m)
       writer(w),
       metrics(m != nullptr ? m : &own_metrics),
       readers(w),
-      router(RouterOptions{options.admin_token, options.read_token,
-                           [this](const std::string& id, std::string_view token) {
-                             return CheckRunToken(id, token);
-                           },
-                           metrics, options.auth_limiter}),
+      router(RouterOptions{.admin_token = options.admin_token,
+                           .read_token = options.read_token,
+                           .run_token_check =
+                               [this](const std::string& id, std::string_view token) {
+                                 return CheckRunToken(id, token);
+                               },
+                           .resolve_identity =
+                               [this](std::string_view token) { return ResolveKey(token); },
+                           .metrics = metrics,
+                           .auth_limiter = options.auth_limiter}),
       pool(static_cast<std::size_t>(std::max(1, options.fit_threads))) {
   AddRoutes();
 }
@@ -144,6 +175,32 @@ bool Api::Impl::CheckRunToken(const std::string& id, std::string_view token) {
   if (!run) return false;
   auto ok = readers.With([&](StoreReader& r) { return r.CheckRunToken(*run, token); });
   return ok.ok() && ok.value();
+}
+
+std::optional<Identity> Api::Impl::ResolveKey(std::string_view token) {
+  auto key = readers.With([&](StoreReader& r) { return FindApiKey(r, token); });
+  if (!key.ok() || !key.value() || (*key)->revoked_at) return std::nullopt;
+  const ApiKeyInfo& k = **key;
+  const std::optional<Role> role = ParseRole(k.role);
+  if (!role) return std::nullopt;
+  const auto now = std::chrono::steady_clock::now();
+  bool touch = false;
+  {
+    std::lock_guard lock(key_touch_mu);
+    auto [it, fresh] = key_touched.try_emplace(k.id, now);
+    if (fresh || now - it->second >= kKeyTouchInterval) {
+      it->second = now;
+      touch = true;
+    }
+  }
+  if (touch && !writer->degraded()) {
+    // Not waited for; a full queue skips this touch (the next use retries
+    // after the interval).
+    (void)server::SubmitWrite<std::monostate>(
+        *writer, [id = k.id](Store& s) { return TouchApiKey(s, id, NowUnixSeconds()); },
+        [](const Status&) {});
+  }
+  return Identity{k.name, *role};
 }
 
 std::optional<std::int64_t> Api::Impl::Id(const PathParams& p, const char* name) {
@@ -166,15 +223,15 @@ void Api::Impl::AddRoutes() {
   Add("GET", "/metrics", Auth::kRead, "Prometheus metrics", SD_BIND(MetricsText), {}, {}, 200,
       "text/plain");
   Add("GET", "/api/v1/openapi.json", Auth::kOpen, "This OpenAPI document", SD_BIND(OpenApiDoc));
-  Add("POST", "/api/v1/tables", Auth::kAdmin,
+  Add("POST", "/api/v1/tables", Auth::kOperator,
       "Create a servo table (returns its ingest token). Body: {name, latitude_deg, "
       "angle_unit?: deg | rad | arcsec (the default unit of its runs' samples)}",
       SD_BIND(CreateTable), {}, {"application/json"}, 201);
   Add("GET", "/api/v1/tables", Auth::kRead, "List servo tables", SD_BIND(ListTables));
-  Add("POST", "/api/v1/tables/{name}/token", Auth::kAdmin,
+  Add("POST", "/api/v1/tables/{name}/token", Auth::kOperator,
       "Rotate a table's ingest token (returns the new one; the old one stops working)",
       SD_BIND(RotateTableToken));
-  Add("POST", "/api/v1/runs", Auth::kAdmin,
+  Add("POST", "/api/v1/runs", Auth::kOperator,
       "Create a run (returns its ingest token). Body: {gyro, table, gyro_model?, plan?: "
       "{warmup_h: hours | \"auto\", warmup_max_h: hours (with \"auto\" only, required), "
       "fit_h, eval_h, min_coverage, rolling}, angle_unit?: deg | rad | arcsec (the unit the "
@@ -187,7 +244,7 @@ void Api::Impl::AddRoutes() {
   Add("GET", "/api/v1/runs/{id}/live", Auth::kRead,
       "Server-Sent Events: new samples (min/max decimated) and run updates as they commit",
       SD_BIND(LiveRun), {"after", "max_points"}, {}, 200, "text/event-stream");
-  Add("POST", "/api/v1/runs/{id}/finish", Auth::kAdmin, "Finish (or abort) a run",
+  Add("POST", "/api/v1/runs/{id}/finish", Auth::kOperator, "Finish (or abort) a run",
       SD_BIND(FinishRun), {}, {"application/json"});
   Add("POST", "/api/v1/runs/{id}/samples", Auth::kRunToken,
       "Ingest samples (CSV or NDJSON); duplicates counted, conflicts and bad lines rejected",
@@ -198,7 +255,7 @@ void Api::Impl::AddRoutes() {
   Add("GET", "/api/v1/runs/{id}/gaps", Auth::kRead,
       "Holes of a run: consecutive stored samples more than 1.5 typical intervals apart",
       SD_BIND(GetGaps), {"max_gaps"});
-  Add("POST", "/api/v1/runs/{id}/fits", Auth::kAdmin,
+  Add("POST", "/api/v1/runs/{id}/fits", Auth::kOperator,
       "Fit the drift model on a window (worker pool); returns the fit JSON", SD_BIND(PostFit), {},
       {"application/json"}, 201);
   Add("GET", "/api/v1/runs/{id}/fits", Auth::kRead, "Fits of a run", SD_BIND(ListFits));
@@ -220,7 +277,7 @@ void Api::Impl::AddRoutes() {
       "A gyro's history per coefficient: campaign points, run-to-run repeatability, aging trend",
       SD_BIND(GetGyroHistory), {"alpha", "slope_limit", "jump_limit"});
   // Acceptance reports.
-  Add("POST", "/api/v1/reports", Auth::kAdmin,
+  Add("POST", "/api/v1/reports", Auth::kOperator,
       "Make and store a report of the campaigns evaluated in [since, until) (worker pool)",
       SD_BIND(PostReport), {}, {"application/json"}, 201);
   Add("GET", "/api/v1/reports", Auth::kRead, "Stored reports, newest first, with summary counts",
@@ -238,6 +295,27 @@ void Api::Impl::AddRoutes() {
       "The run's report as a self-contained HTML page (generated on request, not stored)",
       [this](Request&, const PathParams& p, Reply r) { GetRunReport(p, std::move(r), true); }, {},
       {}, 200, "text/html");
+  // Named API keys, the audit log, QA sign-offs (README.md, "Users, roles and
+  // the audit trail").
+  Add("POST", "/api/v1/keys", Auth::kAdmin,
+      "Create a named API key (returns the key, shown once). Body: {name, role: viewer | "
+      "operator | qa | admin}",
+      SD_BIND(CreateKey), {}, {"application/json"}, 201);
+  Add("GET", "/api/v1/keys", Auth::kAdmin,
+      "List API keys: name, role, created, revoked, last used (never the key or its hash)",
+      SD_BIND(ListKeys));
+  Add("DELETE", "/api/v1/keys/{name}", Auth::kAdmin,
+      "Revoke an API key (it stays listed, revoked; its name is not reused)", SD_BIND(RevokeKey));
+  Add("GET", "/api/v1/audit", Auth::kQa,
+      "The audit log in seq order: who, when, what, before and after, with the hash chain",
+      SD_BIND(ListAuditLog), {"after", "limit", "target", "actor"});
+  Add("POST", "/api/v1/runs/{id}/signoff", Auth::kQa,
+      "Sign a campaign's verdict off: {decision: accept | reject, reason, fit_id? (default: "
+      "the run's current campaign result)}",
+      SD_BIND(PostSignoff), {}, {"application/json"}, 201);
+  Add("GET", "/api/v1/runs/{id}/signoffs", Auth::kRead,
+      "A run's sign-offs, oldest first; the newest is the current one",
+      SD_BIND(ListRunSignoffs));
 #undef SD_BIND
 }
 

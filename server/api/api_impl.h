@@ -21,6 +21,7 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <type_traits>
 #include <unordered_map>
 #include <utility>
 #include <vector>
@@ -30,7 +31,9 @@
 #include "core/identification.h"
 #include "metrics/metrics.h"
 #include "net/router.h"
+#include "storage/audit_log.h"
 #include "storage/ingest_writer.h"
+#include "storage/signoffs.h"
 #include "storage/store.h"
 #include "storage/store_access.h"
 
@@ -68,6 +71,28 @@ core::Result<AngleUnit> ParseAngleUnitField(const json& u);
 // A decimated range as GET …/samples and the live stream's samples event
 // send it: {t, theta_x, theta_y, source_count, decimated}.
 json DecimatedJson(const DecimatedSeries& d);
+
+// The identity a write is recorded under: the request's (the router sets it
+// on every route that needs a role), else {"anonymous", viewer}.
+Identity Who(const Request& req);
+
+// What an audited write's op may fill in: the entry's target (preset) and
+// the state before and after the change (JSON; null when there is none).
+// Never a secret: keys and tokens are not written to the audit log.
+struct AuditChange {
+  std::string target;
+  json before = nullptr;
+  json after = nullptr;
+};
+
+// Appends the audit entry of `who` doing `action` on `target` (storage/
+// audit_log.h AppendAudit, at = now). Writer thread, inside the job that
+// makes the change: the entry commits or rolls back with it.
+Status Audit(Store& s, const Identity& who, std::string_view action, std::string_view target,
+             const json& before, const json& after);
+
+// {"id", "run_id", "fit_id", "decision", "reason", "actor", "role", "verdict", "at"}.
+json SignoffJson(const SignoffRecord& s);
 
 }  // namespace api_detail
 
@@ -170,6 +195,51 @@ struct Api::Impl {
     if (!queued) reply(QueueFull());
   }
 
+  // SubmitWrite of a change and its audit entry in one write scope of one
+  // writer job: `op` is op(Store&) or op(Store&, AuditChange&) → Result<T>;
+  // when it fails, or the entry cannot be written, nothing of either is
+  // kept. `then` as for SubmitWrite. Every write of the API goes through
+  // here (README.md, "Users, roles and the audit trail", lists the actions).
+  template <typename T, typename Op, typename Then>
+  void SubmitAudited(const Reply& reply, Identity who, std::string action, std::string target,
+                     Op op, Then then) {
+    SubmitWrite<T>(
+        reply, 0,
+        [who = std::move(who), action = std::move(action), target = std::move(target),
+         op = std::move(op)](Store& s) mutable -> core::Result<T> {
+          auto scope = s.BeginWrite();
+          if (!scope) return scope.error();
+          AuditChange change{target};
+          core::Result<T> r = [&]() -> core::Result<T> {
+            if constexpr (std::is_invocable_v<Op&, Store&, AuditChange&>) {
+              return op(s, change);
+            } else {
+              return op(s);
+            }
+          }();
+          if (!r) return r;  // the scope undoes whatever op wrote
+          if (auto a = Audit(s, who, action, change.target, change.before, change.after); !a)
+            return a.error();
+          if (auto c = scope.value().Commit(); !c) return c.error();
+          return r;
+        },
+        std::move(then));
+  }
+  template <typename T, typename Op, typename Then>
+  void SubmitAudited(const Reply& reply, const Request& req, std::string action,
+                     std::string target, Op op, Then then) {
+    SubmitAudited<T>(reply, Who(req), std::move(action), std::move(target), std::move(op),
+                     std::move(then));
+  }
+
+  // RouterOptions::resolve_identity: the API key of `token` unless unknown or
+  // revoked; its last_used_at is written (a writer job, not waited for) at
+  // most once per kKeyTouchInterval.
+  std::optional<Identity> ResolveKey(std::string_view token);
+  static constexpr auto kKeyTouchInterval = std::chrono::seconds(60);
+  std::mutex key_touch_mu;
+  std::unordered_map<std::int64_t, std::chrono::steady_clock::time_point> key_touched;
+
   static std::optional<std::int64_t> Id(const PathParams& p, const char* name);
 
   void Add(std::string method, std::string pattern, Auth auth, std::string summary, Handler h,
@@ -234,7 +304,7 @@ struct Api::Impl {
 
   // fits.cc
   void PostFit(Request& req, const PathParams& p, Reply reply);
-  void RunFit(std::int64_t run_id, core::Method method, std::optional<double> fit_from,
+  void RunFit(const Identity& who, std::int64_t run_id, core::Method method, std::optional<double> fit_from,
               std::optional<double> fit_to, std::optional<double> eval_from,
               std::optional<double> eval_to, const Reply& reply);
   void ListFits(Request&, const PathParams& p, Reply reply);
@@ -260,6 +330,16 @@ struct Api::Impl {
   void ListReports(Request& req, const PathParams&, Reply reply);
   void GetReport(Request&, const PathParams& p, Reply reply);
   void GetRunReport(const PathParams& p, Reply reply, bool html);
+
+  // keys.cc: named API keys (storage/api_keys.h), admin only.
+  void CreateKey(Request& req, const PathParams&, Reply reply);
+  void ListKeys(Request&, const PathParams&, Reply reply);
+  void RevokeKey(Request& req, const PathParams& p, Reply reply);
+
+  // audit.cc: the audit log, and QA sign-offs.
+  void ListAuditLog(Request& req, const PathParams&, Reply reply);
+  void PostSignoff(Request& req, const PathParams& p, Reply reply);
+  void ListRunSignoffs(Request&, const PathParams& p, Reply reply);
 };
 
 }  // namespace servodrift::server

@@ -73,13 +73,14 @@ void Api::Impl::PostFit(Request& req, const PathParams& p, Reply reply) {
     return reply(std::move(r));
   }
   const std::int64_t run_id = *id;
-  boost::asio::post(pool, [this, run_id, method, fit, eval, reply]() {
+  const Identity who = Who(req);
+  boost::asio::post(pool, [this, who, run_id, method, fit, eval, reply]() {
     struct Done {
       std::atomic<std::size_t>& n;
       ~Done() { n.fetch_sub(1); }
     } done{pending_fits};
     try {
-      RunFit(run_id, method, fit.from, fit.to, eval.from, eval.to, reply);
+      RunFit(who, run_id, method, fit.from, fit.to, eval.from, eval.to, reply);
     } catch (const std::exception& e) {
       spdlog::error("api: fit of run {} failed: {}", run_id, e.what());
       reply(Response::Error(core::ErrorCode::kInternal, "internal error"));
@@ -88,7 +89,7 @@ void Api::Impl::PostFit(Request& req, const PathParams& p, Reply reply) {
 }
 
 // On a pool thread.
-void Api::Impl::RunFit(std::int64_t run_id, core::Method method, std::optional<double> fit_from,
+void Api::Impl::RunFit(const Identity& who, std::int64_t run_id, core::Method method, std::optional<double> fit_from,
                        std::optional<double> fit_to, std::optional<double> eval_from,
                        std::optional<double> eval_to, const Reply& reply) {
   // The window fit of a stored run, as the scheduler does it
@@ -144,8 +145,21 @@ void Api::Impl::RunFit(std::int64_t run_id, core::Method method, std::optional<d
   spec.result_json = stored.dump(-1, ' ', false, json::error_handler_t::replace);
   spec.series_json = outcome.series.dump(-1, ' ', false, json::error_handler_t::replace);
   Metrics* m = metrics;
-  SubmitWrite<std::int64_t>(
-      reply, 0, [spec = std::move(spec)](Store& s) { return s.SaveFit(spec); },
+  const json audit_after = {{"run_id", run_id},
+                            {"method", spec.method},
+                            {"fit", {{"from", Num(from)}, {"to", Num(to)}}},
+                            {"eval", {{"from", Num(to)}, {"to", Num(until)}}},
+                            {"verdict", At(j, {"verdict", "result"})}};
+  SubmitAudited<std::int64_t>(
+      reply, who, "fit.create", "run:" + std::to_string(run_id),
+      [spec = std::move(spec), audit_after](Store& s,
+                                            AuditChange& change) -> core::Result<std::int64_t> {
+        auto fid = s.SaveFit(spec);
+        if (!fid) return fid.error();
+        change.after = audit_after;
+        change.after["fit_id"] = *fid;
+        return fid;
+      },
       [j = std::move(j), run_id, m](core::Result<std::int64_t> fid, const Reply& r) mutable {
         if (!fid) return r(Response::FromError(fid.error()));
         m->fits_run.Inc();

@@ -47,8 +47,17 @@ void Api::Impl::PutProfile(Request& req, const PathParams& p, Reply reply) {
   auto l = ParseLimits((*body)["limits"]);
   if (!l) return reply(Response::FromError(l.error()));
   const std::string limits = (*body)["limits"].dump();
-  SubmitWrite<std::monostate>(
-      reply, 0, [model, limits](Store& s) { return s.SetProfile(model, limits); },
+  SubmitAudited<std::monostate>(
+      reply, req, "profile.put", "profile:" + model,
+      [model, limits](Store& s, AuditChange& change) -> Status {
+        auto before = s.reader().GetProfile(model);
+        if (!before && before.error().code != core::ErrorCode::kNotFound) return before.error();
+        auto st = s.SetProfile(model, limits);
+        if (!st) return st;
+        change.before = before ? json{{"limits", ParseOrEmpty(before->limits_json)}} : json(nullptr);
+        change.after = {{"limits", ParseOrEmpty(limits)}};
+        return st;
+      },
       [model, limits](Status st, const Reply& r) {
         if (!st) return r(Response::FromError(st.error()));
         r(Response::Json(200, {{"model", model}, {"limits", json::parse(limits)}}));

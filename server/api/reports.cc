@@ -58,7 +58,8 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
   }
   if (since > until)
     return reply(BadRequest(core::ErrorCode::kBadParam, "since must not be after until"));
-  PostToPool(reply, "report", [this, since, until, now, reply] {
+  const Identity who = Who(req);
+  PostToPool(reply, "report", [this, who, since, until, now, reply] {
     ReportRequest rq;
     rq.since = since;
     rq.until = until;
@@ -67,8 +68,18 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
     auto made = readers.With([&](StoreReader& r) { return MakeReport(r, rq); });
     if (!made) return reply(Response::FromError(made.error()));
     auto spec = std::make_shared<const ReportSpec>(std::move(made).value());
-    SubmitWrite<std::int64_t>(
-        reply, 0, [spec](Store& s) { return s.SaveReport(*spec); },
+    SubmitAudited<std::int64_t>(
+        reply, who, "report.create", "report:?",
+        [spec](Store& s, AuditChange& change) -> core::Result<std::int64_t> {
+          auto id = s.SaveReport(*spec);
+          if (!id) return id.error();
+          change.target = "report:" + std::to_string(*id);
+          change.after = {{"id", *id},
+                          {"kind", spec->kind},
+                          {"since", Num(spec->since)},
+                          {"until", Num(spec->until)}};
+          return id;
+        },
         [spec](core::Result<std::int64_t> id, const Reply& r) {
           if (!id) return r(Response::FromError(id.error()));
           ReportRecord rec;

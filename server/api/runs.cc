@@ -92,8 +92,23 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
     }
     spec.metadata_json = b["metadata"].dump();
   }
-  SubmitWrite<CreatedRun>(
-      reply, 0, [spec = std::move(spec)](Store& s) { return s.CreateRun(spec); },
+  SubmitAudited<CreatedRun>(
+      reply, req, "run.create", "run:?",
+      [spec = std::move(spec)](Store& s, AuditChange& change) -> core::Result<CreatedRun> {
+        auto run = s.CreateRun(spec);
+        if (!run) return run.error();
+        change.target = "run:" + std::to_string(run->id);
+        change.after = {{"id", run->id},
+                        {"gyro", spec.gyro_serial},
+                        {"gyro_model", spec.gyro_model},
+                        {"table", spec.table_name},
+                        {"plan", ParseOrEmpty(PlanJson(spec.plan))},
+                        {"limits", ParseOrEmpty(spec.limits_json)},
+                        {"angle_unit", spec.angle_unit ? json(AngleUnitName(*spec.angle_unit))
+                                                       : json(nullptr)},
+                        {"metadata", ParseOrEmpty(spec.metadata_json)}};
+        return run;
+      },
       [](core::Result<CreatedRun> run, const Reply& r) {
         if (!run) return r(Response::FromError(run.error()));
         r(Response::Json(201, {{"id", run->id}, {"ingest_token", run->ingest_token}}));
@@ -140,7 +155,13 @@ core::Result<json> Api::Impl::RunWithSchedule(StoreReader& r, const RunInfo& run
   if (!results) return results.error();
   std::optional<double> rate;
   if (options.scheduler != nullptr) rate = options.scheduler->DataRate(run.id);
-  return RunToJson(run, RunScheduleJson(run, *results, rate));
+  json out = RunToJson(run, RunScheduleJson(run, *results, rate));
+  // The current QA sign-off (storage/signoffs.h), null when none.
+  const std::int64_t ids[] = {run.id};
+  auto signoff = CurrentSignoffs(r, ids);
+  if (!signoff) return signoff.error();
+  out["signoff"] = signoff->empty() ? json(nullptr) : SignoffJson(signoff->begin()->second);
+  return out;
 }
 
 // GET /api/v1/runs/{id}, the most polled route (dashboards, scripts): an
@@ -173,8 +194,17 @@ void Api::Impl::FinishRun(Request& req, const PathParams& p, Reply reply) {
     }
   }
   const std::int64_t run_id = *id;
-  SubmitWrite<std::monostate>(
-      reply, 0, [run_id, status](Store& s) { return s.FinishRun(run_id, status); },
+  SubmitAudited<std::monostate>(
+      reply, req, "run.finish", "run:" + std::to_string(run_id),
+      [run_id, status](Store& s, AuditChange& change) -> Status {
+        auto before = s.reader().GetRun(run_id);
+        if (!before) return before.error();
+        auto st = s.FinishRun(run_id, status);
+        if (!st) return st;
+        change.before = {{"status", std::string(RunStatusName(before->status))}};
+        change.after = {{"status", std::string(RunStatusName(status))}};
+        return st;
+      },
       [run_id, status, sched = options.scheduler](Status st, const Reply& r) {
         if (!st) return r(Response::FromError(st.error()));
         if (sched != nullptr) sched->Poke(run_id);  // the campaign window is now complete

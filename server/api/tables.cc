@@ -37,8 +37,17 @@ void Api::Impl::CreateTable(Request& req, const PathParams&, Reply reply) {
     if (!parsed) return reply(BadRequest(parsed.error().code, parsed.error().message));
     unit = *parsed;
   }
-  SubmitWrite<CreatedTable>(
-      reply, 0, [name, lat, unit](Store& s) { return s.CreateTable(name, lat, unit); },
+  SubmitAudited<CreatedTable>(
+      reply, req, "table.create", "table:" + name,
+      [name, lat, unit](Store& s, AuditChange& change) -> core::Result<CreatedTable> {
+        auto t = s.CreateTable(name, lat, unit);
+        if (!t) return t.error();
+        change.after = {{"id", t->id},
+                        {"name", t->name},
+                        {"latitude_deg", lat},
+                        {"angle_unit", AngleUnitName(unit)}};
+        return t;
+      },
       [](core::Result<CreatedTable> t, const Reply& r) {
         if (!t) return r(Response::FromError(t.error()));
         r(Response::Json(201,
@@ -50,12 +59,19 @@ void Api::Impl::CreateTable(Request& req, const PathParams&, Reply reply) {
 // old one is refused by every hello checked after the commit (hellos are
 // serialised with writes on the writer); streams that already said hello
 // go on until they close, since a token is checked only at the hello.
-void Api::Impl::RotateTableToken(Request&, const PathParams& p, Reply reply) {
+void Api::Impl::RotateTableToken(Request& req, const PathParams& p, Reply reply) {
   auto it = p.find("name");
   if (it == p.end()) return reply(Response::Error(core::ErrorCode::kNotFound, "no such table"));
   std::string name = it->second;
-  SubmitWrite<std::string>(
-      reply, 0, [name](Store& s) { return s.RotateTableToken(name); },
+  // Audited without the token: after says only that a new one was issued.
+  SubmitAudited<std::string>(
+      reply, req, "table.rotate_token", "table:" + name,
+      [name](Store& s, AuditChange& change) -> core::Result<std::string> {
+        auto t = s.RotateTableToken(name);
+        if (!t) return t.error();
+        change.after = {{"table", name}, {"token", "rotated"}};
+        return t;
+      },
       [name](core::Result<std::string> t, const Reply& r) {
         if (!t) return r(Response::FromError(t.error()));
         r(Response::Json(200, {{"table", name}, {"token", *t}}));

@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "app/serve.h"
+#include "app/users_cli.h"
 #include "campaigns/window_fit.h"
 #include "client/feed.h"
 #include "core/campaign.h"
@@ -1003,6 +1004,7 @@ int RunCli(int argc, char** argv) {
   CLI::App* backup_cmd = AddBackup(app, backup);
   CheckArgs check;
   CLI::App* check_cmd = AddCheck(app, check);
+  UsersCommands users(app);
 
   try {
     app.parse(argc, argv);
@@ -1019,6 +1021,7 @@ int RunCli(int argc, char** argv) {
     if (feed_cmd->parsed()) return RunFeedCommand(feed);
     if (backup_cmd->parsed()) return RunBackup(backup);
     if (check_cmd->parsed()) return RunCheck(check);
+    if (users.parsed()) return users.Run();
   } catch (const std::exception& e) {
     std::fprintf(stderr, "servodrift: internal error: %s\n", e.what());
     return kExitData;

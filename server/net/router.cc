@@ -163,6 +163,8 @@ int HttpStatusForError(core::ErrorCode code) {
     // Auth.
     case kUnauthorized:
       return 401;
+    case kForbidden:
+      return 403;
     // Resources.
     case kNotFound:
       return 404;
@@ -278,8 +280,50 @@ int HttpStatusForError(core::ErrorCode code) {
   return 500;
 }
 
+const char* RoleName(Role r) {
+  switch (r) {
+    case Role::kViewer:
+      return "viewer";
+    case Role::kOperator:
+      return "operator";
+    case Role::kQa:
+      return "qa";
+    case Role::kAdmin:
+      return "admin";
+  }
+  return "viewer";
+}
+
+std::optional<Role> ParseRole(std::string_view name) {
+  for (const Role r : {Role::kViewer, Role::kOperator, Role::kQa, Role::kAdmin}) {
+    if (name == RoleName(r)) return r;
+  }
+  return std::nullopt;
+}
+
+std::optional<Role> RequiredRole(Auth a) {
+  switch (a) {
+    case Auth::kOpen:
+      return std::nullopt;
+    case Auth::kRead:
+      return Role::kViewer;
+    case Auth::kRunToken:
+    case Auth::kOperator:
+      return Role::kOperator;
+    case Auth::kQa:
+      return Role::kQa;
+    case Auth::kAdmin:
+      return Role::kAdmin;
+  }
+  return Role::kAdmin;
+}
+
 const char* AuthName(Auth a) {
   switch (a) {
+    case Auth::kOperator:
+      return "operator";
+    case Auth::kQa:
+      return "qa";
     case Auth::kOpen:
       return "open";
     case Auth::kRead:
@@ -373,24 +417,15 @@ std::optional<std::size_t> Router::Match(const Request& req, PathParams& params,
   return std::nullopt;
 }
 
-bool Router::Authorized(const Route& r, const Request& req, const PathParams& params) const {
-  const std::string_view token = req.BearerToken();
+std::optional<Identity> Router::Resolve(std::string_view token) const {
+  if (token.empty()) return std::nullopt;
+  // Both built-in tokens are compared (constant time) whatever the outcome.
   const bool admin = TokenEquals(token, options_.admin_token);
-  switch (r.auth) {
-    case Auth::kOpen:
-      return true;
-    case Auth::kRead:
-      return options_.read_token.empty() || admin || TokenEquals(token, options_.read_token);
-    case Auth::kAdmin:
-      return admin;
-    case Auth::kRunToken: {
-      if (admin) return true;
-      if (token.empty() || !options_.run_token_check) return false;
-      auto it = params.find("id");
-      return it != params.end() && options_.run_token_check(it->second, token);
-    }
-  }
-  return false;
+  const bool reader = TokenEquals(token, options_.read_token);
+  if (admin) return Identity{"admin", Role::kAdmin};
+  if (reader) return Identity{"reader", Role::kViewer};
+  if (options_.resolve_identity) return options_.resolve_identity(token);
+  return std::nullopt;
 }
 
 void Router::Dispatch(Request req, Reply reply) const {
@@ -434,15 +469,32 @@ void Router::Dispatch(Request req, Reply reply) const {
       return;
     }
   }
-  if (!Authorized(route, req, params)) {
-    if (limiter != nullptr && presented) limiter->Failure(req.remote);
-    Response r =
-        Response::Error(core::ErrorCode::kUnauthorized,
-                        req.BearerToken().empty() ? "this route needs Authorization: Bearer <token>"
-                                                  : "the token is not valid for this route");
-    r.headers.emplace_back("WWW-Authenticate", "Bearer");
-    counted(std::move(r));
-    return;
+  if (const std::optional<Role> need = RequiredRole(route.auth)) {
+    const std::string_view token = req.BearerToken();
+    req.identity = Resolve(token);
+    const bool open_read = route.auth == Auth::kRead && options_.read_token.empty();
+    bool run_token = false;
+    if (!req.identity && route.auth == Auth::kRunToken && !token.empty() &&
+        options_.run_token_check) {
+      auto it = params.find("id");
+      run_token = it != params.end() && options_.run_token_check(it->second, token);
+    }
+    if (!req.identity && !run_token && !open_read) {
+      if (limiter != nullptr && presented) limiter->Failure(req.remote);
+      Response r = Response::Error(core::ErrorCode::kUnauthorized,
+                                   token.empty() ? "this route needs Authorization: Bearer <token>"
+                                                 : "the token is not valid for this route");
+      r.headers.emplace_back("WWW-Authenticate", "Bearer");
+      counted(std::move(r));
+      return;
+    }
+    if (req.identity && req.identity->role < *need && !open_read) {
+      counted(Response::Error(core::ErrorCode::kForbidden,
+                              std::string("this route needs the role ") + RoleName(*need) +
+                                  "; '" + req.identity->name + "' has the role " +
+                                  RoleName(req.identity->role)));
+      return;
+    }
   }
   // The request boundary: nothing unexpected escapes a handler. A handler
   // that threw after replying has replied; otherwise answer 500.
@@ -521,6 +573,8 @@ json Router::OpenApi(const std::string& title, const std::string& version) const
         break;
       case Auth::kAdmin:
       case Auth::kRunToken:
+      case Auth::kOperator:
+      case Auth::kQa:
         op["security"] = json::array({{{"bearer", json::array()}}});
         break;
     }

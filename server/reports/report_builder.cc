@@ -223,6 +223,14 @@ json CampaignJson(const ReportCampaign& c, int figure_points) {
   o["options"] = fit.options;
   o["software"] = fit.software;
   o["samples_sha256"] = c.samples_sha256;
+  if (c.signoff) {
+    const SignoffRecord& so = *c.signoff;
+    o["signoff"] = {{"id", so.id},         {"fit_id", so.fit_id}, {"decision", so.decision},
+                    {"reason", so.reason}, {"actor", so.actor},   {"role", so.role},
+                    {"verdict", so.verdict}, {"at", Num(so.at)},  {"this_fit", so.fit_id == c.fit.id}};
+  } else {
+    o["signoff"] = nullptr;
+  }
   o["allan"] = fit.allan;
 
   std::vector<StoredFit> history_fits;
@@ -1070,6 +1078,26 @@ std::string WarningCodes(const json& c) {
   return out;
 }
 
+// The QA sign-off line of a campaign: who accepted or rejected its verdict,
+// when and why, or that nobody has yet.
+void Signoff(Html& h, const json& c) {
+  const json& so = At(c, "signoff");
+  if (!so.is_object()) {
+    h.El("p", "QA sign-off: none yet", "signoff");
+    return;
+  }
+  const std::string decision = StrAt(so, "decision", "?");
+  const json& at = At(so, "at");
+  std::string line = "QA sign-off: " + std::string(decision == "accept" ? "accepted" : "rejected") +
+                     " by " + StrAt(so, "actor", "?") + " (" + StrAt(so, "role", "?") + ")";
+  if (at.is_number()) line += " on " + UtcIso8601(at.get<double>());
+  line += " — " + StrAt(so, "reason", "");
+  if (At(so, "this_fit") == json(false)) {
+    line += " (for fit " + Str(At(so, "fit_id")) + " of this run, not this one)";
+  }
+  h.El("p", line, decision == "accept" ? "signoff v-pass" : "signoff v-fail");
+}
+
 void Verdict(Html& h, const json& c) {
   const std::string v = StrAt(c, "verdict.result", "unknown");
   h.Raw("<h3>Verdict: ");
@@ -1091,6 +1119,7 @@ void Verdict(Html& h, const json& c) {
   if (reasons.is_array()) {
     for (const json& why : reasons) h.El("p", "Because: " + Str(why), "reason");
   }
+  Signoff(h, c);
   Warnings(h, c);
 }
 

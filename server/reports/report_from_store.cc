@@ -55,6 +55,10 @@ core::Result<ReportCampaign> Campaign(StoreReader& reader, const RunInfo& run, F
   auto hash = SamplesSha256(reader, run.id, TimeRange{fit.fit_from, fit.eval_to});
   if (!hash) return hash.error();
   c.samples_sha256 = std::move(hash).value();
+  const std::int64_t run_ids[] = {run.id};
+  auto signoff = CurrentSignoffs(reader, run_ids);
+  if (!signoff) return signoff.error();
+  if (!signoff->empty()) c.signoff = signoff->begin()->second;
   auto history = reader.ListEarlierCampaigns(run.gyro_id, run.id);
   if (!history) return history.error();
   c.history = std::move(history).value();

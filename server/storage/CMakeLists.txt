@@ -2,7 +2,7 @@
 # store and its reader, the single writer thread, backup. All SQL lives here;
 # <sqlite3.h> stays out of the headers (SQLite is a PRIVATE dependency).
 servodrift_room(storage sqlite.cc migrations.cc store.cc ingest_writer.cc backup.cc
-                writer_lock.cc db_check.cc
+                writer_lock.cc db_check.cc api_keys.cc audit_log.cc signoffs.cc
                 ${CMAKE_CURRENT_BINARY_DIR}/schema_sql.cc)
 target_link_libraries(servodrift_storage
   PUBLIC servodrift_core servodrift_wire

@@ -6,7 +6,8 @@
 // The parts live in views/run/: data.js (the requests), prepare.js (the plot data and texts,
 // pure), layout.js (the page), header.js, live_plots.js (the live plots, their buffer and
 // zoom), live_stream.js (the event stream), gaps_view.js (the holes), fit_view.js with
-// fit_plots.js, fit_tables.js and warnings_view.js (the fit card). This function wires them.
+// fit_plots.js, fit_tables.js and warnings_view.js (the fit card), signoff_view.js (the QA
+// sign-off). This function wires them.
 
 import { isAbort, ApiError } from '../api.js';
 import { h, clear } from '../dom.js';
@@ -19,6 +20,7 @@ import { startLiveStream } from './run/live_stream.js';
 import { createGapsView } from './run/gaps_view.js';
 import { createFitView } from './run/fit_view.js';
 import { latestFitKey } from './run/prepare.js';
+import { createSignoffView } from './run/signoff_view.js';
 
 export function renderRun(root, { id }, ctx) {
   const controller = new AbortController();
@@ -43,6 +45,7 @@ export function renderRun(root, { id }, ctx) {
     container: el.gaps, data, onError, onLoaded: () => livePlots.redrawGaps(),
   });
   const livePlots = createLivePlots({ el, id, data, signal, live, getGaps: gapsView.current, onError });
+  const signoffView = createSignoffView({ container: el.signoff, id, signal, onError });
   const fitView = createFitView({
     el, data, getRun: () => run, setNominal: (n) => livePlots.setNominal(n), onError,
   });
@@ -52,6 +55,7 @@ export function renderRun(root, { id }, ctx) {
   function onRun(r) {
     run = r;
     drawHeader(el.header, r);
+    signoffView.draw(r);
     gapsView.load(r);
     const key = latestFitKey(r);
     if (key !== fitKey) {

@@ -28,6 +28,24 @@ namespace servodrift::server {
 struct Metrics;
 class AuthFailureLimiter;
 
+// The roles of a caller, lowest first: each may do what the ones below it
+// may (README.md, "Users, roles and the audit trail").
+//  kViewer    reads
+//  kOperator  creates tables and runs, finishes runs, posts samples, fits
+//  kQa        signs a campaign's verdict off, reads the audit log
+//  kAdmin     keys, profiles, reports, deletions
+enum class Role { kViewer, kOperator, kQa, kAdmin };
+const char* RoleName(Role r);                        // "viewer" / "operator" / "qa" / "admin"
+std::optional<Role> ParseRole(std::string_view name);  // inverse of RoleName
+
+// Who made a request: the name the audit log records and the role it acts
+// with. The bootstrap admin token is {"admin", kAdmin}, the read token
+// {"reader", kViewer}; a named API key is its name and role.
+struct Identity {
+  std::string name;
+  Role role = Role::kViewer;
+};
+
 // A parsed HTTP request. Header names are lower-case.
 struct Request {
   std::string method;                          // "GET", "POST", ...
@@ -39,6 +57,11 @@ struct Request {
   // The client's IP address as text (no port), set by the HTTP server; ""
   // for in-process callers. Keys the failed-authentication limit.
   std::string remote;
+  // Set by the router before the handler runs when the request's bearer
+  // token names an identity (the bootstrap admin or read token, or an API
+  // key: RouterOptions::resolve_identity); nullopt on open routes, for run
+  // (ingest) tokens and for reads without a token.
+  std::optional<Identity> identity;
 
   // The header's value, or "" when absent. `name` lower-case.
   std::string_view Header(const std::string& name) const;
@@ -96,15 +119,22 @@ using PathParams = std::map<std::string, std::string>;
 // now or later. An exception thrown by the call becomes a 500.
 using Handler = std::function<void(Request& req, const PathParams& params, Reply reply)>;
 
-// Who may call a route.
+// Who may call a route. A route that needs a role answers 401 to a missing,
+// unknown or revoked token and 403 "forbidden" to an identity whose role is
+// below it.
 //  kOpen      anyone
-//  kRead      anyone when no read token is configured, else the read or the
-//             admin token
-//  kAdmin     the admin token
-//  kRunToken  the admin token, or a token accepted by the run-token checker
+//  kRead      role viewer; anyone when no read token is configured
+//  kAdmin     role admin
+//  kRunToken  role operator, or a token accepted by the run-token checker
 //             for the route's {id} (the run's ingest token)
-enum class Auth { kOpen, kRead, kAdmin, kRunToken };
-const char* AuthName(Auth a);  // "open" / "read" / "admin" / "run_token"
+//  kOperator  role operator
+//  kQa        role qa
+enum class Auth { kOpen, kRead, kAdmin, kRunToken, kOperator, kQa };
+// "open" / "read" / "admin" / "run_token" / "operator" / "qa"
+const char* AuthName(Auth a);
+// The least role a route of `a` needs (kRunToken: without a run token);
+// nullopt for kOpen.
+std::optional<Role> RequiredRole(Auth a);
 
 struct Route {
   std::string method;  // upper-case
@@ -140,6 +170,10 @@ struct RouterOptions {
   std::string read_token;   // empty: kRead routes are open
   // kRunToken: true when `token` is the ingest token of run `id`.
   std::function<bool(const std::string& id, std::string_view token)> run_token_check;
+  // The identity of a bearer token that is neither the admin nor the read
+  // token (a named API key), or nullopt for an unknown or revoked one.
+  // Called from any thread; optional (then only the two tokens name anyone).
+  std::function<std::optional<Identity>(std::string_view token)> resolve_identity;
   Metrics* metrics = nullptr;  // HTTP requests by route and status, optional
   // Failed bearer tokens per client address (Request::remote), optional: a
   // request that presents a token to a non-open route from a blocked
@@ -161,7 +195,8 @@ class Router {
   // "not_found"; path matched but not the method: 405 "method_not_allowed"
   // with an Allow header; bad or missing token: 401 "unauthorized" (with
   // WWW-Authenticate: Bearer); too many failed tokens from the address: 429
-  // (see RouterOptions::auth_limiter). A handler exception: 500 "internal" and an
+  // (see RouterOptions::auth_limiter); a valid token whose role is below the
+  // route's: 403 "forbidden". A handler exception: 500 "internal" and an
   // error log line. Thread-safe.
   void Dispatch(Request req, Reply reply) const;
 
@@ -178,7 +213,8 @@ class Router {
   // the methods of the matching patterns if none matches the method.
   std::optional<std::size_t> Match(const Request& req, PathParams& params,
                                    std::vector<std::string>& allow) const;
-  bool Authorized(const Route& r, const Request& req, const PathParams& params) const;
+  // The identity of the request's bearer token (see Request::identity).
+  std::optional<Identity> Resolve(std::string_view token) const;
 
   RouterOptions options_;
   std::vector<Route> routes_;

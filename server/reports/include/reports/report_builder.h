@@ -28,6 +28,7 @@
 #include "core/campaign.h"
 #include "core/series.h"
 #include "reports/decimate.h"
+#include "storage/signoffs.h"
 #include "storage/store.h"
 
 namespace servodrift::server {
@@ -59,6 +60,9 @@ struct ReportCampaign {
   FitRecord fit;                   // result_json: the fit JSON + figure series
   std::vector<FitRecord> history;  // the gyro's earlier campaign fits (other runs), oldest first
   std::string samples_sha256;      // hash of the samples the fit used (hex)
+  // The run's current QA sign-off (storage/signoffs.h) when the report was
+  // made, if any; it may name another fit of the run than `fit`.
+  std::optional<SignoffRecord> signoff;
 };
 
 struct ReportMeta {
@@ -86,6 +90,8 @@ struct ReportMeta {
 //     model, drift, diagnostics: copied from the fit JSON (values with _se),
 //     verdict {result, limits, checks}: copied (result "unknown" if absent),
 //     method, options, software (the fit's), samples_sha256,
+//     signoff: null, or the run's current QA sign-off {id, fit_id, decision,
+//       reason, actor, role, verdict, at, this_fit: fit_id == fit.id},
 //     allan {inner, outer, residual_inner, residual_outer} (copied),
 //     history: [{fit_id, run_id, eval_to, method, verdict, <quantities>}],
 //     change: null without history, else

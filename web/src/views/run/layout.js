@@ -7,6 +7,7 @@ import { h, clear } from '../../dom.js';
 export function buildLayout(root, id, { onResetZoom, onFitSelect }) {
   const el = {
     header: h('section', { class: 'card run-header' }, h('p', { class: 'muted' }, `Loading run ${id}…`)),
+    signoff: h('section', { class: 'card run-signoff', id: 'run-signoff' }),
     liveState: h('span', { class: 'live-state', 'data-live-state': 'idle' }, 'connecting…'),
     liveInfo: h('span', { class: 'muted' }),
     resetZoom: h('button', { type: 'button', hidden: true, onclick: () => onResetZoom() }, 'Reset zoom'),
@@ -34,6 +35,7 @@ export function buildLayout(root, id, { onResetZoom, onFitSelect }) {
 
   clear(root).append(
     el.header,
+    el.signoff,
     h('section', { class: 'card' },
       h('div', { class: 'card-head' }, h('h2', {}, 'Angles (live)'),
         h('div', { class: 'live-bar' }, el.liveState, el.liveInfo, el.resetZoom)),
