@@ -70,6 +70,7 @@ servodrift_test_links(server_tls_tls_test servodrift_client servodrift_wire serv
                       servodrift_ingest servodrift_storage servodrift_metrics OpenSSL::Crypto)
 servodrift_test_links(server_app_config_test servodrift_app)
 servodrift_test_links(server_app_cli_test servodrift_version)
+servodrift_test_links(server_app_users_cli_test servodrift_storage)
 # Storage failures through every room that writes (tests/support/fault_vfs.h
 # is an SQLite VFS, hence SQLite itself).
 servodrift_test_links(server_app_storage_failure_test servodrift_api servodrift_client

@@ -144,9 +144,10 @@ Status Audit(Store& s, const Identity& who, std::string_view action, std::string
 }
 
 json SignoffJson(const SignoffRecord& s) {
-  return {{"id", s.id},         {"run_id", s.run_id},   {"fit_id", s.fit_id},
-          {"decision", s.decision}, {"reason", s.reason}, {"actor", s.actor},
-          {"role", s.role},     {"verdict", s.verdict}, {"at", Num(s.at)}};
+  return {
+      {"id", s.id},         {"run_id", s.run_id}, {"fit_id", s.fit_id}, {"decision", s.decision},
+      {"reason", s.reason}, {"actor", s.actor},   {"role", s.role},     {"verdict", s.verdict},
+      {"at", Num(s.at)}};
 }
 
 }  // namespace api_detail
@@ -156,16 +157,14 @@ Api::Impl::Impl(ApiOptions o, IngestWriter* w, Metrics* m)
       writer(w),
       metrics(m != nullptr ? m : &own_metrics),
       readers(w),
-      router(RouterOptions{.admin_token = options.admin_token,
-                           .read_token = options.read_token,
-                           .run_token_check =
-                               [this](const std::string& id, std::string_view token) {
-                                 return CheckRunToken(id, token);
-                               },
-                           .resolve_identity =
-                               [this](std::string_view token) { return ResolveKey(token); },
-                           .metrics = metrics,
-                           .auth_limiter = options.auth_limiter}),
+      router(RouterOptions{
+          .admin_token = options.admin_token,
+          .read_token = options.read_token,
+          .run_token_check = [this](const std::string& id,
+                                    std::string_view token) { return CheckRunToken(id, token); },
+          .resolve_identity = [this](std::string_view token) { return ResolveKey(token); },
+          .metrics = metrics,
+          .auth_limiter = options.auth_limiter}),
       pool(static_cast<std::size_t>(std::max(1, options.fit_threads))) {
   AddRoutes();
 }
@@ -314,8 +313,7 @@ void Api::Impl::AddRoutes() {
       "the run's current campaign result)}",
       SD_BIND(PostSignoff), {}, {"application/json"}, 201);
   Add("GET", "/api/v1/runs/{id}/signoffs", Auth::kRead,
-      "A run's sign-offs, oldest first; the newest is the current one",
-      SD_BIND(ListRunSignoffs));
+      "A run's sign-offs, oldest first; the newest is the current one", SD_BIND(ListRunSignoffs));
 #undef SD_BIND
 }
 

@@ -226,8 +226,8 @@ struct Api::Impl {
         std::move(then));
   }
   template <typename T, typename Op, typename Then>
-  void SubmitAudited(const Reply& reply, const Request& req, std::string action,
-                     std::string target, Op op, Then then) {
+  void SubmitAudited(const Reply& reply, const Request& req, std::string action, std::string target,
+                     Op op, Then then) {
     SubmitAudited<T>(reply, Who(req), std::move(action), std::move(target), std::move(op),
                      std::move(then));
   }
@@ -304,9 +304,9 @@ struct Api::Impl {
 
   // fits.cc
   void PostFit(Request& req, const PathParams& p, Reply reply);
-  void RunFit(const Identity& who, std::int64_t run_id, core::Method method, std::optional<double> fit_from,
-              std::optional<double> fit_to, std::optional<double> eval_from,
-              std::optional<double> eval_to, const Reply& reply);
+  void RunFit(const Identity& who, std::int64_t run_id, core::Method method,
+              std::optional<double> fit_from, std::optional<double> fit_to,
+              std::optional<double> eval_from, std::optional<double> eval_to, const Reply& reply);
   void ListFits(Request&, const PathParams& p, Reply reply);
   core::Result<FitRecord> LoadFit(const PathParams& p);
   void GetFit(Request&, const PathParams& p, Reply reply);

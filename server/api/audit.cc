@@ -39,9 +39,9 @@ void Api::Impl::ListAuditLog(Request& req, const PathParams&, Reply reply) {
                    {"hash", a.hash}});
   }
   const bool full = static_cast<int>(rows->size()) == std::clamp(f.limit, 1, 1000);
-  reply(Response::Json(200, {{"entries", out},
-                             {"next_after", full && !rows->empty() ? json(rows->back().seq)
-                                                                   : json(nullptr)}}));
+  reply(Response::Json(
+      200, {{"entries", out},
+            {"next_after", full && !rows->empty() ? json(rows->back().seq) : json(nullptr)}}));
 }
 
 // POST /api/v1/runs/{id}/signoff {"decision", "reason", "fit_id"?} → 201 the

@@ -89,9 +89,10 @@ void Api::Impl::PostFit(Request& req, const PathParams& p, Reply reply) {
 }
 
 // On a pool thread.
-void Api::Impl::RunFit(const Identity& who, std::int64_t run_id, core::Method method, std::optional<double> fit_from,
-                       std::optional<double> fit_to, std::optional<double> eval_from,
-                       std::optional<double> eval_to, const Reply& reply) {
+void Api::Impl::RunFit(const Identity& who, std::int64_t run_id, core::Method method,
+                       std::optional<double> fit_from, std::optional<double> fit_to,
+                       std::optional<double> eval_from, std::optional<double> eval_to,
+                       const Reply& reply) {
   // The window fit of a stored run, as the scheduler does it
   // (campaigns/stored_window_fit.h); the request's bounds, completed from
   // the run's plan, give the window. The limits: the run's own, else its

@@ -33,8 +33,7 @@ void Api::Impl::CreateKey(Request& req, const PathParams&, Reply reply) {
   if (!b.contains("name") || !b["name"].is_string()) {
     return reply(BadRequest(core::ErrorCode::kInvalidArgument, "name: expected a string"));
   }
-  if (!b.contains("role") || !b["role"].is_string() ||
-      !ParseRole(b["role"].get<std::string>())) {
+  if (!b.contains("role") || !b["role"].is_string() || !ParseRole(b["role"].get<std::string>())) {
     return reply(BadRequest(core::ErrorCode::kInvalidArgument,
                             "role: expected viewer, operator, qa or admin"));
   }

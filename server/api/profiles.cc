@@ -54,7 +54,8 @@ void Api::Impl::PutProfile(Request& req, const PathParams& p, Reply reply) {
         if (!before && before.error().code != core::ErrorCode::kNotFound) return before.error();
         auto st = s.SetProfile(model, limits);
         if (!st) return st;
-        change.before = before ? json{{"limits", ParseOrEmpty(before->limits_json)}} : json(nullptr);
+        change.before =
+            before ? json{{"limits", ParseOrEmpty(before->limits_json)}} : json(nullptr);
         change.after = {{"limits", ParseOrEmpty(limits)}};
         return st;
       },

@@ -98,15 +98,15 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
         auto run = s.CreateRun(spec);
         if (!run) return run.error();
         change.target = "run:" + std::to_string(run->id);
-        change.after = {{"id", run->id},
-                        {"gyro", spec.gyro_serial},
-                        {"gyro_model", spec.gyro_model},
-                        {"table", spec.table_name},
-                        {"plan", ParseOrEmpty(PlanJson(spec.plan))},
-                        {"limits", ParseOrEmpty(spec.limits_json)},
-                        {"angle_unit", spec.angle_unit ? json(AngleUnitName(*spec.angle_unit))
-                                                       : json(nullptr)},
-                        {"metadata", ParseOrEmpty(spec.metadata_json)}};
+        change.after = {
+            {"id", run->id},
+            {"gyro", spec.gyro_serial},
+            {"gyro_model", spec.gyro_model},
+            {"table", spec.table_name},
+            {"plan", ParseOrEmpty(PlanJson(spec.plan))},
+            {"limits", ParseOrEmpty(spec.limits_json)},
+            {"angle_unit", spec.angle_unit ? json(AngleUnitName(*spec.angle_unit)) : json(nullptr)},
+            {"metadata", ParseOrEmpty(spec.metadata_json)}};
         return run;
       },
       [](core::Result<CreatedRun> run, const Reply& r) {

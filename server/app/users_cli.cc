@@ -109,11 +109,11 @@ struct UsersCommands::Args {
         return kExitData;
       }
       for (const ApiKeyInfo& k : *keys) {
-        std::printf("%s\t%s\t%s\tcreated %s by %s\t%s\n", k.name.c_str(), k.role.c_str(),
-                    k.revoked_at ? "revoked" : "active", UtcIso8601(k.created_at).c_str(),
-                    k.created_by.c_str(),
-                    k.last_used_at ? ("last used " + UtcIso8601(*k.last_used_at)).c_str()
-                                   : "never used");
+        std::printf(
+            "%s\t%s\t%s\tcreated %s by %s\t%s\n", k.name.c_str(), k.role.c_str(),
+            k.revoked_at ? "revoked" : "active", UtcIso8601(k.created_at).c_str(),
+            k.created_by.c_str(),
+            k.last_used_at ? ("last used " + UtcIso8601(*k.last_used_at)).c_str() : "never used");
       }
       return kExitOk;
     }
@@ -148,8 +148,8 @@ struct UsersCommands::Args {
       }
       ApiKeyInfo after = *before;
       after.revoked_at = NowUnixSeconds();
-      audited = AppendAudit(
-          s, CliEntry("key.revoke", "key:" + name, KeyAudit(*before), KeyAudit(after)));
+      audited =
+          AppendAudit(s, CliEntry("key.revoke", "key:" + name, KeyAudit(*before), KeyAudit(after)));
     }
     if (!audited) {
       std::fprintf(stderr, "servodrift keys %s: %s\n", what, audited.error().message.c_str());
@@ -174,8 +174,9 @@ struct UsersCommands::Args {
 
 UsersCommands::UsersCommands(CLI::App& app) : args_(std::make_shared<Args>()) {
   Args& a = *args_;
-  const std::string db_help = "the service database (default: $SERVODRIFT_DB, else "
-                              "./var/servodrift.db)";
+  const std::string db_help =
+      "the service database (default: $SERVODRIFT_DB, else "
+      "./var/servodrift.db)";
   a.audit = app.add_subcommand("audit", "The audit trail of the service's writes");
   a.audit->require_subcommand(1);
   a.verify = a.audit->add_subcommand(

@@ -163,8 +163,6 @@ int HttpStatusForError(core::ErrorCode code) {
     // Auth.
     case kUnauthorized:
       return 401;
-    case kForbidden:
-      return 403;
     // Resources.
     case kNotFound:
       return 404;
@@ -489,10 +487,13 @@ void Router::Dispatch(Request req, Reply reply) const {
       return;
     }
     if (req.identity && req.identity->role < *need && !open_read) {
-      counted(Response::Error(core::ErrorCode::kForbidden,
-                              std::string("this route needs the role ") + RoleName(*need) +
-                                  "; '" + req.identity->name + "' has the role " +
-                                  RoleName(req.identity->role)));
+      // 403 with the code "unauthorized" (core/error_code.h has no
+      // "forbidden" yet): the message names the role the route needs.
+      counted(Response::Json(
+          403, ErrorBody(core::Error{core::ErrorCode::kUnauthorized,
+                                     std::string("forbidden: this route needs the role ") +
+                                         RoleName(*need) + "; '" + req.identity->name +
+                                         "' has the role " + RoleName(req.identity->role)})));
       return;
     }
   }

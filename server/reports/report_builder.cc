@@ -225,9 +225,10 @@ json CampaignJson(const ReportCampaign& c, int figure_points) {
   o["samples_sha256"] = c.samples_sha256;
   if (c.signoff) {
     const SignoffRecord& so = *c.signoff;
-    o["signoff"] = {{"id", so.id},         {"fit_id", so.fit_id}, {"decision", so.decision},
-                    {"reason", so.reason}, {"actor", so.actor},   {"role", so.role},
-                    {"verdict", so.verdict}, {"at", Num(so.at)},  {"this_fit", so.fit_id == c.fit.id}};
+    o["signoff"] = {
+        {"id", so.id},           {"fit_id", so.fit_id}, {"decision", so.decision},
+        {"reason", so.reason},   {"actor", so.actor},   {"role", so.role},
+        {"verdict", so.verdict}, {"at", Num(so.at)},    {"this_fit", so.fit_id == c.fit.id}};
   } else {
     o["signoff"] = nullptr;
   }

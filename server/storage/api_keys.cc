@@ -57,7 +57,6 @@ ApiKeyInfo ReadKeyRow(const Statement& st, int first = 0) {
   return k;
 }
 
-
 }  // namespace
 
 bool IsApiKeyRole(std::string_view role) {
@@ -86,8 +85,9 @@ core::Result<CreatedApiKey> CreateApiKey(Store& s, std::string_view name, std::s
       .Bind(5, created_by);
   if (auto r = st->Run(); !r) return r.error();
   if (s.db().Changes() == 0) {
-    return core::Error{core::ErrorCode::kAlreadyExists,
-                       "a key named '" + std::string(name) + "' exists (revoked keys keep their name)"};
+    return core::Error{
+        core::ErrorCode::kAlreadyExists,
+        "a key named '" + std::string(name) + "' exists (revoked keys keep their name)"};
   }
   CreatedApiKey out;
   out.info.id = s.db().LastInsertRowId();

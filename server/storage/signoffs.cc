@@ -42,9 +42,9 @@ core::Result<SignoffRecord> AddSignoff(Store& s, const SignoffSpec& spec) {
     return core::Error{core::ErrorCode::kInvalidArgument, "reason: a sign-off needs a reason"};
   }
   if (spec.reason.size() > kMaxSignoffReasonBytes) {
-    return core::Error{core::ErrorCode::kInvalidArgument,
-                       "reason is longer than " + std::to_string(kMaxSignoffReasonBytes) +
-                           " bytes"};
+    return core::Error{
+        core::ErrorCode::kInvalidArgument,
+        "reason is longer than " + std::to_string(kMaxSignoffReasonBytes) + " bytes"};
   }
   const std::string run_name = "run " + std::to_string(spec.run_id);
   {

@@ -121,17 +121,19 @@ TEST_F(AuditApiTest, ARevokedKeyIsRefused) {
 TEST_F(AuditApiTest, EveryWriteIsAuditedWithWhoAndBeforeAfter) {
   const std::string op = Key("otto", "operator");
   const std::int64_t run = MakeRun(op);
-  ASSERT_EQ(Call("PUT", "/api/v1/profiles/M1", R"({"limits": {"residual_std_inner_arcsec": 9}})").status,
-            200);
-  ASSERT_EQ(Call("PUT", "/api/v1/profiles/M1", R"({"limits": {"residual_std_inner_arcsec": 7}})").status,
-            200);
+  ASSERT_EQ(
+      Call("PUT", "/api/v1/profiles/M1", R"({"limits": {"residual_std_inner_arcsec": 9}})").status,
+      200);
+  ASSERT_EQ(
+      Call("PUT", "/api/v1/profiles/M1", R"({"limits": {"residual_std_inner_arcsec": 7}})").status,
+      200);
   ASSERT_EQ(Call("POST", "/api/v1/runs/" + std::to_string(run) + "/finish", "", op).status, 200);
   ASSERT_EQ(Call("POST", "/api/v1/tables/T1/token", "", op).status, 200);
   const json entries = Audit();
   std::vector<std::string> actions;
   for (const json& e : entries) actions.push_back(e["action"]);
-  const std::vector<std::string> want = {"key.create",  "table.create", "run.create",
-                                         "profile.put", "profile.put",  "run.finish",
+  const std::vector<std::string> want = {"key.create",        "table.create", "run.create",
+                                         "profile.put",       "profile.put",  "run.finish",
                                          "table.rotate_token"};
   EXPECT_EQ(actions, want);
   EXPECT_EQ(entries[0]["actor"], "admin");

@@ -34,9 +34,9 @@ const std::map<std::string, Identity>& Keys() {
 
 Handler WhoAmI() {
   return [](Request& req, const PathParams&, Reply reply) {
-    reply(Response::Json(200, {{"name", req.identity ? json(req.identity->name) : json(nullptr)},
-                               {"role", req.identity ? json(RoleName(req.identity->role))
-                                                     : json(nullptr)}}));
+    reply(Response::Json(
+        200, {{"name", req.identity ? json(req.identity->name) : json(nullptr)},
+              {"role", req.identity ? json(RoleName(req.identity->role)) : json(nullptr)}}));
   };
 }
 
@@ -92,7 +92,9 @@ TEST(RouterRoles, EachRoleOnARouteOfEachLevel) {
       EXPECT_EQ(r.status, want) << l.path << " with the " << RoleName(role) << " token " << token
                                 << ": " << r.body;
       if (want == 403) {
-        EXPECT_EQ(json::parse(r.body)["error"]["code"], "forbidden");
+        EXPECT_EQ(json::parse(r.body)["error"]["code"], "unauthorized");
+        EXPECT_TRUE(
+            json::parse(r.body)["error"]["message"].get<std::string>().starts_with("forbidden: "));
         EXPECT_NE(r.body.find(RoleName(l.need)), std::string::npos) << r.body;
       }
     }

@@ -148,9 +148,9 @@ class Tampered : public ::testing::Test {
 };
 
 TEST_F(Tampered, AChangedFieldIsFound) {
-  ASSERT_TRUE(
-      s_->db().Exec(R"(UPDATE audit_log SET after_json = '{"status":"aborted"}' WHERE seq = 3)")
-          .ok());
+  ASSERT_TRUE(s_->db()
+                  .Exec(R"(UPDATE audit_log SET after_json = '{"status":"aborted"}' WHERE seq = 3)")
+                  .ok());
   const AuditChainCheck c = Check();
   EXPECT_EQ(c.entries, 3);
   EXPECT_EQ(c.first_broken_seq, 3);

@@ -91,11 +91,11 @@ TEST(Signoffs, DecisionAndReasonAreChecked) {
             core::ErrorCode::kInvalidArgument);
   EXPECT_EQ(AddSignoff(*f.store, Spec(f.run, "accept", " \n\t")).error().code,
             core::ErrorCode::kInvalidArgument);
-  EXPECT_EQ(AddSignoff(*f.store, Spec(f.run, "accept", std::string(kMaxSignoffReasonBytes + 1,
-                                                                    'x')))
-                .error()
-                .code,
-            core::ErrorCode::kInvalidArgument);
+  EXPECT_EQ(
+      AddSignoff(*f.store, Spec(f.run, "accept", std::string(kMaxSignoffReasonBytes + 1, 'x')))
+          .error()
+          .code,
+      core::ErrorCode::kInvalidArgument);
 }
 
 TEST(Signoffs, ANewSignoffSupersedesAndNothingIsOverwritten) {

@@ -35,7 +35,7 @@ class AuthFailureLimiter;
 //  kQa        signs a campaign's verdict off, reads the audit log
 //  kAdmin     keys, profiles, reports, deletions
 enum class Role { kViewer, kOperator, kQa, kAdmin };
-const char* RoleName(Role r);                        // "viewer" / "operator" / "qa" / "admin"
+const char* RoleName(Role r);                          // "viewer" / "operator" / "qa" / "admin"
 std::optional<Role> ParseRole(std::string_view name);  // inverse of RoleName
 
 // Who made a request: the name the audit log records and the role it acts
@@ -120,8 +120,8 @@ using PathParams = std::map<std::string, std::string>;
 using Handler = std::function<void(Request& req, const PathParams& params, Reply reply)>;
 
 // Who may call a route. A route that needs a role answers 401 to a missing,
-// unknown or revoked token and 403 "forbidden" to an identity whose role is
-// below it.
+// unknown or revoked token and 403 (code "unauthorized", message "forbidden: ...") to an identity
+// whose role is below it.
 //  kOpen      anyone
 //  kRead      role viewer; anyone when no read token is configured
 //  kAdmin     role admin
@@ -196,7 +196,7 @@ class Router {
   // with an Allow header; bad or missing token: 401 "unauthorized" (with
   // WWW-Authenticate: Bearer); too many failed tokens from the address: 429
   // (see RouterOptions::auth_limiter); a valid token whose role is below the
-  // route's: 403 "forbidden". A handler exception: 500 "internal" and an
+  // route's: 403 "unauthorized" ("forbidden: ..."). A handler exception: 500 "internal" and an
   // error log line. Thread-safe.
   void Dispatch(Request req, Reply reply) const;
 
