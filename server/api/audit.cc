@@ -1,5 +1,6 @@
 // HTTP API, the audit trail: the audit log and QA sign-offs (api/api.h;
 // storage/audit_log.h, storage/signoffs.h).
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <utility>
@@ -74,7 +75,7 @@ void Api::Impl::PostSignoff(Request& req, const PathParams& p, Reply reply) {
   spec.actor = who.name;
   spec.role = RoleName(who.role);
   SubmitAudited<SignoffRecord>(
-      reply, who, "signoff.create", "run:" + std::to_string(*id),
+      reply, who, "signoff.create", std::string("run:") + std::to_string(*id),
       [spec](Store& s, AuditChange& change) mutable -> core::Result<SignoffRecord> {
         const std::int64_t run_ids[] = {spec.run_id};
         auto previous = CurrentSignoffs(s.reader(), run_ids);

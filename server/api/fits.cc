@@ -152,7 +152,7 @@ void Api::Impl::RunFit(const Identity& who, std::int64_t run_id, core::Method me
                             {"eval", {{"from", Num(to)}, {"to", Num(until)}}},
                             {"verdict", At(j, {"verdict", "result"})}};
   SubmitAudited<std::int64_t>(
-      reply, who, "fit.create", "run:" + std::to_string(run_id),
+      reply, who, "fit.create", std::string("run:") + std::to_string(run_id),
       [spec = std::move(spec), audit_after](Store& s,
                                             AuditChange& change) -> core::Result<std::int64_t> {
         auto fid = s.SaveFit(spec);

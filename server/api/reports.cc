@@ -73,7 +73,7 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
         [spec](Store& s, AuditChange& change) -> core::Result<std::int64_t> {
           auto id = s.SaveReport(*spec);
           if (!id) return id.error();
-          change.target = "report:" + std::to_string(*id);
+          change.target = std::string("report:") + std::to_string(*id);
           change.after = {{"id", *id},
                           {"kind", spec->kind},
                           {"since", Num(spec->since)},

@@ -97,7 +97,7 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
       [spec = std::move(spec)](Store& s, AuditChange& change) -> core::Result<CreatedRun> {
         auto run = s.CreateRun(spec);
         if (!run) return run.error();
-        change.target = "run:" + std::to_string(run->id);
+        change.target = std::string("run:") + std::to_string(run->id);
         change.after = {
             {"id", run->id},
             {"gyro", spec.gyro_serial},
@@ -195,7 +195,7 @@ void Api::Impl::FinishRun(Request& req, const PathParams& p, Reply reply) {
   }
   const std::int64_t run_id = *id;
   SubmitAudited<std::monostate>(
-      reply, req, "run.finish", "run:" + std::to_string(run_id),
+      reply, req, "run.finish", std::string("run:") + std::to_string(run_id),
       [run_id, status](Store& s, AuditChange& change) -> Status {
         auto before = s.reader().GetRun(run_id);
         if (!before) return before.error();

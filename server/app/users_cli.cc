@@ -15,6 +15,8 @@
 
 namespace servodrift::server {
 
+using nlohmann::json;
+
 namespace {
 
 constexpr int kExitOk = 0;

@@ -1089,8 +1089,9 @@ void Signoff(Html& h, const json& c) {
   }
   const std::string decision = StrAt(so, "decision", "?");
   const json& at = At(so, "at");
-  std::string line = "QA sign-off: " + std::string(decision == "accept" ? "accepted" : "rejected") +
-                     " by " + StrAt(so, "actor", "?") + " (" + StrAt(so, "role", "?") + ")";
+  std::string line = std::string("QA sign-off: ") +
+                     std::string(decision == "accept" ? "accepted" : "rejected") + " by " +
+                     StrAt(so, "actor", "?") + " (" + StrAt(so, "role", "?") + ")";
   if (at.is_number()) line += " on " + UtcIso8601(at.get<double>());
   line += " — " + StrAt(so, "reason", "");
   if (At(so, "this_fit") == json(false)) {

@@ -25,7 +25,7 @@ core::Error Invalid(std::string message) {
 std::optional<std::string> BadKeyName(std::string_view name) {
   if (name.empty()) return std::string("name is empty");
   if (name.size() > kMaxKeyNameBytes) {
-    return "name is longer than " + std::to_string(kMaxKeyNameBytes) + " characters";
+    return std::string("name is longer than ") + std::to_string(kMaxKeyNameBytes) + " characters";
   }
   for (const char c : name) {
     const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
@@ -33,7 +33,7 @@ std::optional<std::string> BadKeyName(std::string_view name) {
     if (!ok) return std::string("name: only letters, digits and . _ - @ are allowed");
   }
   if (IsReservedKeyName(name)) {
-    return "name '" + std::string(name) +
+    return std::string("name '") + std::string(name) +
            "' is reserved (the bootstrap admin token is 'admin', the read token 'reader')";
   }
   return std::nullopt;
@@ -109,7 +109,8 @@ core::Result<ApiKeyInfo> RevokeApiKey(Store& s, std::string_view name) {
     auto row = st->Step();
     if (!row) return row.error();
     if (!*row) {
-      return core::Error{core::ErrorCode::kNotFound, "no key named '" + std::string(name) + "'"};
+      return core::Error{core::ErrorCode::kNotFound,
+                         std::string("no key named '") + std::string(name) + "'"};
     }
     before = ReadKeyRow(*st);
   }

@@ -157,7 +157,7 @@ core::Result<AuditChainCheck> VerifyAuditChain(StoreReader& r) {
       out.reason = std::move(why);
     };
     if (a.seq != prev_seq + 1) {
-      broken("seq " + std::to_string(a.seq) + " follows " + std::to_string(prev_seq) +
+      broken(std::string("seq ") + std::to_string(a.seq) + " follows " + std::to_string(prev_seq) +
              ": an entry is missing");
     } else if (a.prev_hash != prev) {
       broken("its prev_hash is not the hash of the entry before it");

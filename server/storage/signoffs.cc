@@ -46,7 +46,7 @@ core::Result<SignoffRecord> AddSignoff(Store& s, const SignoffSpec& spec) {
         core::ErrorCode::kInvalidArgument,
         "reason is longer than " + std::to_string(kMaxSignoffReasonBytes) + " bytes"};
   }
-  const std::string run_name = "run " + std::to_string(spec.run_id);
+  const std::string run_name = std::string("run ") + std::to_string(spec.run_id);
   {
     SD_SIGNOFF_STMT(run, s.db(), "SELECT 1 FROM runs WHERE id = ?1");
     run->Bind(1, spec.run_id);
@@ -71,8 +71,9 @@ core::Result<SignoffRecord> AddSignoff(Store& s, const SignoffSpec& spec) {
     if (!*row) {
       return core::Error{
           core::ErrorCode::kNotFound,
-          spec.fit_id ? "fit " + std::to_string(*spec.fit_id) + " is not a fit of " + run_name
-                      : run_name + " has no evaluated campaign to sign off (give fit_id)"};
+          spec.fit_id
+              ? std::string("fit ") + std::to_string(*spec.fit_id) + " is not a fit of " + run_name
+              : run_name + " has no evaluated campaign to sign off (give fit_id)"};
     }
     fit_id = fit->ColumnInt64(0);
     verdict = std::string(fit->ColumnText(1));
