@@ -105,12 +105,12 @@ struct UsersCommands::Args {
         std::fprintf(stderr, "servodrift keys list: %s\n", reader.error().message.c_str());
         return kExitData;
       }
-      auto keys = ListApiKeys(**reader);
-      if (!keys) {
-        std::fprintf(stderr, "servodrift keys list: %s\n", keys.error().message.c_str());
+      auto listed = ListApiKeys(**reader);
+      if (!listed) {
+        std::fprintf(stderr, "servodrift keys list: %s\n", listed.error().message.c_str());
         return kExitData;
       }
-      for (const ApiKeyInfo& k : *keys) {
+      for (const ApiKeyInfo& k : *listed) {
         std::printf(
             "%s\t%s\t%s\tcreated %s by %s\t%s\n", k.name.c_str(), k.role.c_str(),
             k.revoked_at ? "revoked" : "active", UtcIso8601(k.created_at).c_str(),
