@@ -122,8 +122,23 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
     if (!metadata) return reply(Response::FromError(metadata.error()));
     spec.metadata_json = std::move(metadata).value();
   }
-  SubmitWrite<CreatedRun>(
-      reply, 0, [spec = std::move(spec)](Store& s) { return s.CreateRun(spec); },
+  SubmitAudited<CreatedRun>(
+      reply, req, "run.create", "run:?",
+      [spec = std::move(spec)](Store& s, AuditChange& change) -> core::Result<CreatedRun> {
+        auto run = s.CreateRun(spec);
+        if (!run) return run.error();
+        change.target = std::string("run:") + std::to_string(run->id);
+        change.after = {
+            {"id", run->id},
+            {"gyro", spec.gyro_serial},
+            {"gyro_model", spec.gyro_model},
+            {"table", spec.table_name},
+            {"plan", ParseOrEmpty(PlanJson(spec.plan))},
+            {"limits", ParseOrEmpty(spec.limits_json)},
+            {"angle_unit", spec.angle_unit ? json(AngleUnitName(*spec.angle_unit)) : json(nullptr)},
+            {"metadata", ParseOrEmpty(spec.metadata_json)}};
+        return run;
+      },
       [](core::Result<CreatedRun> run, const Reply& r) {
         if (!run) return r(Response::FromError(run.error()));
         r(Response::Json(201, {{"id", run->id}, {"ingest_token", run->ingest_token}}));
@@ -213,7 +228,13 @@ core::Result<json> Api::Impl::RunWithSchedule(StoreReader& r, const RunInfo& run
     next["stalled_since"] = stalled ? json(UtcIso8601(*stream.stalled_since)) : json(nullptr);
   }
   if (stream_out != nullptr) *stream_out = stream;
-  return RunToJson(run, RetentionSeconds(), std::move(schedule), RunStreamJson(stream));
+  json out = RunToJson(run, RetentionSeconds(), std::move(schedule), RunStreamJson(stream));
+  // The current QA sign-off (storage/signoffs.h), null when none.
+  const std::int64_t ids[] = {run.id};
+  auto signoff = CurrentSignoffs(r, ids);
+  if (!signoff) return signoff.error();
+  out["signoff"] = signoff->empty() ? json(nullptr) : SignoffJson(signoff->begin()->second);
+  return out;
 }
 
 RunStream Api::Impl::StreamOf(const RunInfo& run) const {
@@ -261,8 +282,17 @@ void Api::Impl::FinishRun(Request& req, const PathParams& p, Reply reply) {
     }
   }
   const std::int64_t run_id = *id;
-  SubmitWrite<std::monostate>(
-      reply, 0, [run_id, status, change](Store& s) { return s.FinishRun(run_id, status, change); },
+  SubmitAudited<std::monostate>(
+      reply, req, "run.finish", std::string("run:") + std::to_string(run_id),
+      [run_id, status, change = std::move(change)](Store& s, AuditChange& audit) -> Status {
+        auto before = s.reader().GetRun(run_id);
+        if (!before) return before.error();
+        auto st = s.FinishRun(run_id, status, change);
+        if (!st) return st;
+        audit.before = {{"status", std::string(RunStatusName(before->status))}};
+        audit.after = {{"status", std::string(RunStatusName(status))}};
+        return st;
+      },
       [run_id, status, change, sched = options.scheduler](Status st, const Reply& r) {
         if (!st) return r(Response::FromError(st.error()));
         if (sched != nullptr) sched->Poke(run_id);  // the campaign window is now complete

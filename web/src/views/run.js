@@ -8,7 +8,7 @@
 // zoom), live_stream.js (the event stream), gaps_view.js (the holes), fit_view.js with
 // fit_plots.js, fit_tables.js and warnings_view.js (the fit card), lifecycle_view.js (finish,
 // abort, archive, delete, restore, metadata and notes; the notes are marked on the time
-// plots). This function wires them.
+// plots), signoff_view.js (the QA sign-off). This function wires them.
 
 import { isAbort, ApiError } from '../api.js';
 import { h, clear } from '../dom.js';
@@ -22,6 +22,7 @@ import { createGapsView } from './run/gaps_view.js';
 import { createFitView } from './run/fit_view.js';
 import { createLifecycleView } from './run/lifecycle_view.js';
 import { latestFitKey } from './run/prepare.js';
+import { createSignoffView } from './run/signoff_view.js';
 
 export function renderRun(root, { id }, ctx) {
   const controller = new AbortController();
@@ -48,6 +49,7 @@ export function renderRun(root, { id }, ctx) {
   let notes = null;
   const getNotes = () => notes;
   const livePlots = createLivePlots({ el, id, data, signal, live, getGaps: gapsView.current, getNotes, onError });
+  const signoffView = createSignoffView({ container: el.signoff, id, signal, onError });
   const fitView = createFitView({
     el, data, getRun: () => run, setNominal: (n) => livePlots.setNominal(n), onError, getNotes,
   });
@@ -68,6 +70,7 @@ export function renderRun(root, { id }, ctx) {
     run = r;
     drawHeader(el.header, r);
     lifecycleView.draw(r);
+    signoffView.draw(r);
     gapsView.load(r);
     const key = latestFitKey(r);
     if (key !== fitKey) {
