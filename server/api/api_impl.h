@@ -97,9 +97,8 @@ inline constexpr std::size_t kMaxReasonBytes = 500;  // finish/abort reason
 inline constexpr std::size_t kMaxNoteBytes = 2000;   // a note's text
 inline constexpr std::size_t kMaxAuthorBytes = 100;  // a note's author
 
-// Who the request acts as, recorded with every lifecycle change and note.
-// The admin token names no user, so "admin" for now: the one place a named
-// user (an audit log's actor) would be taken from the request.
+// Who the request acts as, recorded with every lifecycle change and note:
+// the name of its identity (Who).
 std::string Actor(const Request& req);
 
 // The body as a JSON object whose members are all among `allowed`; an

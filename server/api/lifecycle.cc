@@ -15,7 +15,7 @@ namespace servodrift::server {
 
 namespace api_detail {
 
-std::string Actor(const Request&) { return "admin"; }
+std::string Actor(const Request& req) { return Who(req).name; }
 
 core::Result<json> ParseBodyFields(const std::string& body,
                                    const std::vector<std::string>& allowed) {
