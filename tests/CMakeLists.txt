@@ -64,6 +64,8 @@ servodrift_test_links(server_ingest_ingest_server_test servodrift_wire servodrif
                       servodrift_metrics servodrift_net)
 servodrift_test_links(server_api_api_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_gyro_history_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_model_spc_test servodrift_storage servodrift_metrics
+                      servodrift_reports)
 servodrift_test_links(server_api_web_test servodrift_net servodrift_storage servodrift_metrics)
 servodrift_test_links(server_tls_tls_test servodrift_client servodrift_wire servodrift_net
                       servodrift_ingest servodrift_storage servodrift_metrics OpenSSL::Crypto)

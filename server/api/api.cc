@@ -219,6 +219,11 @@ void Api::Impl::AddRoutes() {
   Add("GET", "/api/v1/gyros/{serial}/history", Auth::kRead,
       "A gyro's history per coefficient: campaign points, run-to-run repeatability, aging trend",
       SD_BIND(GetGyroHistory), {"alpha", "slope_limit", "jump_limit"});
+  Add("GET", "/api/v1/models", Auth::kRead, "Gyro models with their gyro and campaign counts",
+      SD_BIND(ListModels));
+  Add("GET", "/api/v1/models/{model}/spc", Auth::kRead,
+      "A gyro model's fleet control charts: I-MR charts, Nelson rule violations, capability",
+      SD_BIND(GetModelSpc), {"metrics", "since", "until", "rules", "alpha"});
   // Acceptance reports.
   Add("POST", "/api/v1/reports", Auth::kAdmin,
       "Make and store a report of the campaigns evaluated in [since, until) (worker pool)",

@@ -253,6 +253,9 @@ struct Api::Impl {
   // gyros.cc
   void GetGyro(Request&, const PathParams& p, Reply reply);
   void GetGyroHistory(Request& req, const PathParams& p, Reply reply);
+  // models.cc: the gyro models and their fleet control charts (reports/model_spc.h).
+  void ListModels(Request&, const PathParams&, Reply reply);
+  void GetModelSpc(Request& req, const PathParams& p, Reply reply);
 
   // reports.cc
   static Response ReportResponse(int status, const ReportRecord& rec, const std::string& report);

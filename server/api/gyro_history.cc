@@ -35,7 +35,18 @@ struct Coefficient {
   const char* se = nullptr;
   const char* ci_low = nullptr;
   const char* ci_high = nullptr;
+  // The warm-up settling time: a value only where the plan detected
+  // settling (options.warmup_h "auto" and a start below warmup_max_h), with
+  // the fixed SE kWarmupSeH (core/METHOD.md §9.4). The paths of the plan's
+  // option and maximum.
+  const char* auto_option = nullptr;
+  const char* auto_max = nullptr;
 };
+
+// SE of a settling time, h: the detector's measured error (within 0.6 h of
+// the truth, METHOD.md §6.3) taken as one SD, which covers the rounding up
+// to half hours too. Conservative: a larger SE only hides run-to-run spread.
+constexpr double kWarmupSeH = 0.6;
 
 const std::vector<Coefficient>& Coefficients() {
   static const std::vector<Coefficient> kAll = {
@@ -50,6 +61,8 @@ const std::vector<Coefficient>& Coefficients() {
        "$.residuals.inner.std_ci_low_arcsec", "$.residuals.inner.std_ci_high_arcsec"},
       {"residual_std_outer_arcsec", "arcsec", "$.residuals.outer.std_arcsec", nullptr,
        "$.residuals.outer.std_ci_low_arcsec", "$.residuals.outer.std_ci_high_arcsec"},
+      {"warmup_h", "h", "$.robustness.warmup_used_h", nullptr, nullptr, nullptr,
+       "$.options.warmup_h", "$.options.warmup_max_h"},
   };
   return kAll;
 }
@@ -67,7 +80,10 @@ const Paths& ExtractPaths() {
     for (const Coefficient& c : Coefficients()) {
       p.first.push_back(p.paths.size());
       p.paths.emplace_back(c.value);
-      if (c.se != nullptr) {
+      if (c.auto_option != nullptr) {
+        p.paths.emplace_back(c.auto_option);
+        p.paths.emplace_back(c.auto_max);
+      } else if (c.se != nullptr) {
         p.paths.emplace_back(c.se);
       } else {
         p.paths.emplace_back(c.ci_low);
@@ -93,6 +109,13 @@ std::optional<std::pair<double, double>> Extract(const json& values, const Coeff
   const std::size_t at = ExtractPaths().first[ci];
   const auto v = Number(values, at);
   if (!v) return std::nullopt;
+  if (c.auto_option != nullptr) {
+    const bool is_auto = values.is_array() && at + 1 < values.size() &&
+                         values[at + 1].is_string() && values[at + 1].get<std::string>() == "auto";
+    const auto max = Number(values, at + 2);
+    if (!is_auto || (max && *v >= *max)) return std::nullopt;  // not detected, or censored
+    return std::pair{*v, kWarmupSeH};
+  }
   std::optional<double> se;
   if (c.se != nullptr) {
     se = Number(values, at + 1);

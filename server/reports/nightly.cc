@@ -169,6 +169,12 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
       out.report_id, out.campaigns, summary.value("pass", 0), summary.value("marginal", 0),
       summary.value("fail", 0), summary.value("not_evaluated", 0),
       summary.value("with_warnings", 0), out.since, out.until);
+  // Models whose fleet control charts fire a rule (reports/model_spc.h).
+  const nlohmann::json ooc = summary.value("out_of_control_models", nlohmann::json::array());
+  if (ooc.is_array() && !ooc.empty()) {
+    spdlog::warn("nightly report {}: out of control: {}", out.report_id, ooc.dump());
+  }
+  out.out_of_control_models = ooc.is_array() ? ooc.size() : 0;
 
   if (!options_.reports_dir.empty()) {
     const fs::path dir(options_.reports_dir);

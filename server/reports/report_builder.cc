@@ -16,7 +16,9 @@
 #include <utility>
 
 #include "core/exact_fit.h"
+#include "core/history.h"
 #include "core/identification.h"
+#include "reports/model_spc.h"
 #include "reports/stored_fit.h"
 #include "wire/json_util.h"
 
@@ -173,6 +175,58 @@ json Change(const StoredFit& fit, const std::vector<FitRecord>& history,
           {"vs_mean", {{"count", history.size()}, {"values", std::move(vs_mean)}}}};
 }
 
+// The gyro's history statistics over its earlier campaigns and this one
+// (core/history.h, METHOD.md §8): per quantity with standard errors, the
+// run-to-run repeatability (k ≥ 2) and the aging trend (k ≥ 3); each an
+// error object when there are too few campaigns. Times are fit_from.
+json HistoryStats(const ReportCampaign& c, const StoredFit& fit,
+                  const std::vector<StoredFit>& history_fits) {
+  json out = json::object();
+  for (const Quantity& q : kQuantities) {
+    std::vector<core::CampaignEstimate> est;
+    const auto add = [&](const StoredFit& f, double t) {
+      const StoredFit::Estimate& e = f.*q.field;
+      if (e.value && e.se && std::isfinite(*e.value) && *e.se > 0 && std::isfinite(*e.se)) {
+        core::CampaignEstimate ce;
+        ce.time_s = t;
+        ce.value = *e.value;
+        ce.se = *e.se;
+        est.push_back(std::move(ce));
+      }
+    };
+    for (std::size_t i = 0; i < history_fits.size(); ++i) {
+      add(history_fits[i], c.history[i].fit_from);
+    }
+    add(fit, c.fit.fit_from);
+    if (est.empty()) continue;  // a quantity without SEs (residual mean/std)
+    json j = {{"campaigns", est.size()}};
+    if (auto r = core::EstimateRepeatability(est); r) {
+      j["repeatability"] = {{"tau", Num(r->tau)},
+                            {"tau_ci_low", Num(std::sqrt(r->tau2_ci_low))},
+                            {"tau_ci_high", Num(std::sqrt(r->tau2_ci_high))},
+                            {"mean", Num(r->mean)},
+                            {"mean_se", Num(r->mean_se)},
+                            {"p", Num(r->p)},
+                            {"reading", r->reading}};
+    } else {
+      j["repeatability"] = {{"error", std::string(r.error().name())},
+                            {"message", r.error().message}};
+    }
+    if (auto a = core::EstimateAging(est); a) {
+      j["aging"] = {{"slope_per_30d", Num(a->slope)},
+                    {"slope_per_30d_se", Num(a->slope_se)},
+                    {"slope_ci_low", Num(a->slope_ci_low)},
+                    {"slope_ci_high", Num(a->slope_ci_high)},
+                    {"p", Num(a->p)},
+                    {"max_abs_jump", Num(a->max_abs_jump)}};
+    } else {
+      j["aging"] = {{"error", std::string(a.error().name())}, {"message", a.error().message}};
+    }
+    out[q.name] = std::move(j);
+  }
+  return out;
+}
+
 json CampaignJson(const ReportCampaign& c, int figure_points) {
   // Parsed once; a missing or mistyped field the report shows is the
   // campaign's "error" and its cells are null ("—"), never silently blank.
@@ -233,6 +287,7 @@ json CampaignJson(const ReportCampaign& c, int figure_points) {
   }
   o["history"] = std::move(hist);
   o["change"] = Change(fit, c.history, history_fits);
+  o["history_stats"] = HistoryStats(c, fit, history_fits);
 
   const int cap = std::max(2, figure_points);
   o["figures"] = {
@@ -1212,6 +1267,114 @@ void History(Html& h, const json& c) {
   }
 }
 
+// The gyro's repeatability and aging over its campaigns (history_stats).
+void HistoryStatsTable(Html& h, const json& c) {
+  const json& hs = At(c, "history_stats");
+  if (!hs.is_object() || hs.empty()) return;
+  h.El("h3", "This gyro's history: run-to-run repeatability and aging");
+  h.El("p",
+       "Over the earlier campaigns and this one (core/METHOD.md §8): τ = the run-to-run "
+       "standard deviation (Paule–Mandel, 95 % Q-profile interval), p of the homogeneity "
+       "test; aging slope per 30 days (Hartung–Knapp SE).");
+  h.Raw("<table><thead>");
+  h.Row({"Quantity", "Campaigns", "Mean", "τ", "τ 95 % CI", "p", "Reading", "Slope / 30 d",
+         "Slope SE", "Slope p"},
+        true);
+  h.Raw("</thead><tbody>");
+  for (const auto& [name, q] : hs.items()) {
+    const json& r = At(q, "repeatability");
+    const json& a = At(q, "aging");
+    const bool rok = !r.contains("error"), aok = !a.contains("error");
+    h.Row(
+        {name, Str(At(q, "campaigns")), rok ? Fmt(At(r, "mean"), 5) : "—",
+         rok ? Fmt(At(r, "tau"), 3) : "—",
+         rok ? Fmt(At(r, "tau_ci_low"), 3) + " – " + Fmt(At(r, "tau_ci_high"), 3) : "—",
+         rok ? Fmt(At(r, "p"), 3) : "—", rok ? StrAt(r, "reading") : StrAt(r, "message"),
+         aok ? Fmt(At(a, "slope_per_30d"), 3) : "—", aok ? Fmt(At(a, "slope_per_30d_se"), 3) : "—",
+         aok ? Fmt(At(a, "p"), 3) : StrAt(a, "message")},
+        false, {"", "n", "n", "n", "", "n", "", "n", "n", ""});
+  }
+  h.Raw("</tbody></table>");
+}
+
+// The fleet control charts of the report's gyro models (report "models",
+// reports/model_spc.h): per model the I-MR chart SVGs and the out-of-control list.
+void Models(Html& h, const json& report) {
+  const json& models = At(report, "models");
+  if (!models.is_array() || models.empty()) return;
+  h.Raw("<section class=\"models\">");
+  h.El("h2", "Fleet control charts per gyro model");
+  h.El("p",
+       "Every campaign of the model's gyros up to the end of the period, in campaign order: "
+       "individuals and moving-range charts (centre x̄, limits ±3σ̂, σ̂ = MR̄/1.128), the "
+       "Nelson rules, and Cpk against the acceptance limit (core/METHOD.md §9).");
+  for (const json& m : models) {
+    const std::string name = StrAt(m, "model");
+    h.El("h3", "Model " + name + ": " + Str(At(m, "campaigns")) + " campaign(s) of " +
+                   Str(At(m, "gyros")) + " gyro(s)" +
+                   (At(m, "out_of_control").is_boolean() && At(m, "out_of_control").get<bool>()
+                        ? " — out of control"
+                        : ""));
+    const json& metrics = At(m, "metrics");
+    bool any = false;
+    h.El("h4", "Out of control");
+    h.Raw("<table><thead>");
+    h.Row({"Metric", "Rule", "Pattern", "Serials", "Points (campaign number)"}, true);
+    h.Raw("</thead><tbody>");
+    if (metrics.is_object()) {
+      for (const auto& [key, mj] : metrics.items()) {
+        const json& pts = At(mj, "points");
+        for (const json& v : At(mj, "violations")) {
+          any = true;
+          std::string serials, points;
+          for (const json& sj : At(v, "serials"))
+            serials += (serials.empty() ? "" : ", ") + Str(sj);
+          for (const json& i : At(v, "indices")) {
+            const std::size_t k = i.is_number_unsigned() ? i.get<std::size_t>() : 0;
+            points += (points.empty() ? "" : ", ") + std::to_string(k + 1);
+            if (pts.is_array() && k < pts.size()) {
+              points += " (" + Str(At(pts[k], "serial")) + " run #" + Str(At(pts[k], "run")) + ")";
+            }
+          }
+          h.Row({key, "Nelson " + Str(At(v, "rule")), StrAt(v, "name"), serials, points});
+        }
+      }
+    }
+    if (!any) h.Row({"—", "—", "no rule fired", "—", "—"});
+    h.Raw("</tbody></table>");
+    h.Raw("<table><thead>");
+    h.Row({"Metric", "n", "Centre", "σ̂ within", "LCL", "UCL", "Limit", "Cpk", "Cpk 95 % CI", "Ppk"},
+          true);
+    h.Raw("</thead><tbody>");
+    if (metrics.is_object()) {
+      for (const auto& [key, mj] : metrics.items()) {
+        const json& ch = At(mj, "chart");
+        const json& cap = At(mj, "capability");
+        const bool has = cap.is_object();
+        h.Row({key, Str(At(ch, "n")), Fmt(At(ch, "centre"), 5), Fmt(At(ch, "sigma_within"), 3),
+               Fmt(At(ch, "lcl"), 5), Fmt(At(ch, "ucl"), 5), Fmt(At(mj, "limit.value"), 4),
+               has ? Fmt(At(cap, "cpk"), 3) : StrAt(mj, "capability_reason", "—"),
+               has ? Fmt(At(cap, "cpk_ci_low"), 3) + " – " + Fmt(At(cap, "cpk_ci_high"), 3) : "—",
+               has ? Fmt(At(cap, "ppk"), 3) : "—"},
+              false, {"", "n", "n", "n", "n", "n", "n", has ? "n" : "", "", "n"});
+      }
+      for (const auto& [key, mj] : metrics.items()) {
+        const std::string svg_text = ModelSpcSvg(mj, name + " — " + key);
+        if (svg_text.empty()) continue;
+        Figure(h, svg_text,
+               "I-MR chart of " + key + " (" + StrAt(mj, "unit") + "), model " + name +
+                   "; red points fire a Nelson rule.",
+               false);
+      }
+    }
+    h.El("p",
+         "Inputs: SHA-256 " + StrAt(m, "analysis.inputs_sha256", "?") + ", analysis servodrift " +
+             StrAt(m, "analysis.software_version", "?") + ".",
+         "meta");
+  }
+  h.Raw("</section>");
+}
+
 void Reproducibility(Html& h, const json& c, const json& meta) {
   h.El("h3", "Reproducibility");
   h.Raw("<table><tbody>");
@@ -1305,6 +1468,7 @@ std::string RenderReportHtml(const json& report) {
     h.Raw("</tbody></table>");
   }
   h.Raw("</section>");
+  Models(h, report);
 
   if (campaigns.is_array()) {
     int index = 0;
@@ -1317,6 +1481,7 @@ std::string RenderReportHtml(const json& report) {
       Verdict(h, c);
       Model(h, c);
       History(h, c);
+      HistoryStatsTable(h, c);
       Figures(h, c, index);
       AllanTerms(h, c);
       Reproducibility(h, c, meta);

@@ -9,11 +9,13 @@
 #include <cmath>
 #include <map>
 #include <memory>
+#include <set>
 #include <span>
 #include <string_view>
 #include <tuple>
 #include <utility>
 
+#include "reports/model_spc.h"
 #include "reports/report_builder.h"
 #include "wire/json_util.h"
 
@@ -154,6 +156,27 @@ core::Result<ReportSpec> Make(StoreReader& reader, const ReportRequest& req) {
     return std::tie(std::get<0>(a), std::get<1>(a), std::get<2>(a)) <
            std::tie(std::get<0>(b), std::get<1>(b), std::get<2>(b));
   });
+  // A period report's fleet control charts: each gyro model of its
+  // campaigns, over every campaign of the model with fit_from < until
+  // (reports/model_spc.h); the out-of-control models in the summary.
+  if (req.kind != "run") {
+    std::set<std::string> model_names;
+    for (const ReportCampaign& rc : c.campaigns) {
+      if (!rc.run.gyro_model.empty()) model_names.insert(rc.run.gyro_model);
+    }
+    json models = json::array();
+    json ooc = json::array();
+    ModelSpcOptions spc;
+    spc.until = c.until;
+    for (const std::string& m : model_names) {
+      auto mj = ModelSpcJson(reader, m, spc);
+      if (!mj) return mj.error();
+      if ((*mj)["out_of_control"].get<bool>()) ooc.push_back(m);
+      models.push_back(std::move(mj).value());
+    }
+    report["summary"]["out_of_control_models"] = std::move(ooc);
+    report["models"] = std::move(models);
+  }
   json skipped = json::array();
   for (auto& s : c.skipped) skipped.push_back(std::move(std::get<3>(s)));
   report["summary"]["not_evaluated"] = skipped.size();

@@ -1288,6 +1288,78 @@ core::Result<std::optional<double>> StoreReader::LastNightlyReportUntil() {
   return std::optional<double>(st->ColumnDouble(0));
 }
 
+namespace {
+// The campaigns of a model: finished runs' current "campaign" results.
+constexpr const char* kModelCampaignsWhere =
+    "FROM gyros g JOIN runs r ON r.gyro_id = g.id "
+    "JOIN fits f ON f.run_id = r.id AND f.window_key = 'campaign' AND f.current = 1 "
+    "WHERE r.status = 'finished' AND f.status = 'ok' AND f.stale = 0 ";
+}  // namespace
+
+core::Result<std::vector<ModelCampaignValues>> StoreReader::ListModelCampaignValues(
+    std::string_view model, double since, double until, const std::vector<std::string>& json_paths,
+    int limit) {
+  if (json_paths.size() < 2 || json_paths.size() > 64) {
+    return core::Error{core::ErrorCode::kInvalidArgument,
+                       "ListModelCampaignValues: 2 to 64 JSON paths"};
+  }
+  // With several paths json_extract parses the text once and answers an array.
+  std::string extract = "CASE WHEN json_valid(f.result_json) THEN json_extract(f.result_json";
+  for (std::size_t i = 0; i < json_paths.size(); ++i) {
+    extract += ", ?" + std::to_string(i + 5);
+  }
+  extract += ") END";
+  const std::string sql = "SELECT g.serial, f.run_id, f.id, f.fit_from, f.eval_to, " + extract +
+                          " " + kModelCampaignsWhere +
+                          "AND g.model = ?1 AND f.fit_from >= ?2 AND f.fit_from < ?3 "
+                          "ORDER BY f.fit_from, f.run_id LIMIT ?4";
+  SD_TRY_STMT(st, *db_, sql);
+  st->Bind(1, model).Bind(2, since).Bind(3, until).Bind(4, static_cast<std::int64_t>(limit));
+  for (std::size_t i = 0; i < json_paths.size(); ++i) {
+    st->Bind(static_cast<int>(i + 5), std::string_view(json_paths[i]));
+  }
+  std::vector<ModelCampaignValues> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    ModelCampaignValues v;
+    v.serial = st->ColumnText(0);
+    v.run_id = st->ColumnInt64(1);
+    v.fit_id = st->ColumnInt64(2);
+    v.fit_from = st->ColumnDouble(3);
+    v.eval_to = st->ColumnDouble(4);
+    if (!st->ColumnIsNull(5)) v.values_json = st->ColumnText(5);
+    out.push_back(std::move(v));
+  }
+  return out;
+}
+
+core::Result<std::vector<ModelCount>> StoreReader::ListModels() {
+  static const std::string kSql =
+      std::string(
+          "SELECT m.model, (SELECT COUNT(*) FROM gyros WHERE model = m.model), "
+          "(SELECT COUNT(*) ") +
+      kModelCampaignsWhere +
+      "AND g.model = m.model), "
+      "EXISTS (SELECT 1 FROM acceptance_profiles p WHERE p.model = m.model) "
+      "FROM (SELECT DISTINCT model FROM gyros WHERE model != '') m ORDER BY m.model";
+  SD_TRY_STMT(st, *db_, kSql);
+  std::vector<ModelCount> out;
+  for (;;) {
+    auto row = st->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    ModelCount m;
+    m.model = st->ColumnText(0);
+    m.gyros = st->ColumnInt64(1);
+    m.campaigns = st->ColumnInt64(2);
+    m.has_profile = st->ColumnInt64(3) != 0;
+    out.push_back(std::move(m));
+  }
+  return out;
+}
+
 core::Result<ReportRecord> StoreReader::GetReport(std::int64_t report_id) {
   SD_TRY_STMT(st, *db_,
               "SELECT id, since, until, json, html, created_at, kind, run_id FROM reports "

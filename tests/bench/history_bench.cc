@@ -20,6 +20,7 @@
 #include "core/campaign.h"
 #include "core/simulator.h"
 #include "reports/fit_format.h"
+#include "reports/model_spc.h"
 #include "storage/store.h"
 #include "support/temp_dir.h"
 
@@ -131,5 +132,70 @@ void BM_GyroHistory100Rolling(benchmark::State& state) { HistoryBench(state, tru
 
 BENCHMARK(BM_GyroHistory100)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_GyroHistory100Rolling)->Unit(benchmark::kMillisecond);
+
+// The fleet control charts of a model (GET /api/v1/models/{model}/spc,
+// reports/model_spc.cc; target ≤ 200 ms for 1,000 campaigns): 1,000
+// finished runs of 50 gyros of one model, each with the real ~34 KB stored
+// fit (a0, b0 varied), and a profile. Each iteration runs the store query
+// (values extracted inside SQLite), the four I-MR charts, the eight rules,
+// capability, and serialises the answer.
+constexpr int kFleetCampaigns = 1000;
+
+std::string MakeFleetDatabase() {
+  static servodrift::test_support::TempDir dir("servodrift_bench_", "SERVODRIFT_BENCH_TMPDIR");
+  const std::string path = dir.file("fleet.db");
+  if (std::filesystem::exists(path)) return path;
+  auto store = Check(Store::Open(path));
+  Check(store->CreateTable("T1", 40.0));
+  Check(store->SetProfile("ESG-FLEET", R"({"a0_abs_deg_per_h": 0.5, "b0_abs_deg_per_h": 0.5})"));
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> z(0.0, 1.0);
+  const json& base = RealFitJson();
+  for (int i = 0; i < kFleetCampaigns; ++i) {
+    auto spec = Spec("FLEET-" + std::to_string(i % 50), "T1");
+    spec.gyro_model = "ESG-FLEET";
+    const auto run = Check(store->CreateRun(spec));
+    Check(store->FinishRun(run.id));
+    const double t = 1.75e9 + 0.5 * kDay * i;
+    json r = base;
+    r["drift"]["a0_deg_per_h"] = r["drift"]["a0_deg_per_h"].get<double>() + 0.01 * z(rng);
+    r["drift"]["b0_deg_per_h"] = r["drift"]["b0_deg_per_h"].get<double>() + 0.01 * z(rng);
+    servodrift::server::WindowResultSpec w;
+    w.fit.run_id = run.id;
+    w.fit.method = "refined";
+    w.fit.trigger = "schedule";
+    w.fit.fit_from = t;
+    w.fit.fit_to = t + kDay;
+    w.fit.eval_from = t + kDay;
+    w.fit.eval_to = t + 2 * kDay;
+    w.fit.result_json = r.dump();
+    w.window_key = "campaign";
+    Check(store->SaveWindowResult(w));
+  }
+  return path;
+}
+
+void BM_ModelSpc1000(benchmark::State& state) {
+  const std::string path = MakeFleetDatabase();
+  auto reader = Check(StoreReader::Open(path));
+  const servodrift::server::ModelSpcOptions options;
+  std::size_t bytes = 0;
+  std::size_t campaigns = 0;
+  for (auto _ : state) {
+    auto h = servodrift::server::ModelSpcJson(*reader, "ESG-FLEET", options);
+    if (!h.ok()) {
+      state.SkipWithError(h.error().message.c_str());
+      break;
+    }
+    campaigns = (*h)["campaigns"].get<std::size_t>();
+    const std::string body = h->dump();
+    bytes = body.size();
+    benchmark::DoNotOptimize(body.data());
+  }
+  state.counters["campaigns"] = static_cast<double>(campaigns);
+  state.counters["answer_bytes"] = static_cast<double>(bytes);
+}
+
+BENCHMARK(BM_ModelSpc1000)->Unit(benchmark::kMillisecond);
 
 }  // namespace

@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <random>
+#include <string>
 #include <vector>
 
 namespace servodrift::core {
@@ -231,6 +232,7 @@ TEST(SpcRules, Rule1FalseAlarmRateNearTheory) {
     alarms += static_cast<long>((*v)[0].indices.size());
   }
   const double rate = static_cast<double>(alarms) / (kSeries * kPoints);
+  RecordProperty("rule1_rate_percent", std::to_string(100 * rate));
   EXPECT_NEAR(rate, kTheory, kRateTol);
 }
 

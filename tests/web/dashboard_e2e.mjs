@@ -5,7 +5,8 @@
 // chromium driven by playwright-core. Checks: the runs list shows both runs (and filters); the
 // run page draws its plots with data (series-colour pixels on the canvases, not just axes); the
 // live plot advances as samples arrive, pushed over the event stream without polling; the
-// report link opens the HTML report; the gyro and reports pages render (a serial with '/' too); a run
+// report link opens the HTML report; the gyro, model and reports pages render (a serial with '/'
+// too); a run
 // with a hole lists it; the page makes no
 // request off its own origin and logs no console error. Screenshots: tests/artifacts/web/.
 //
@@ -311,8 +312,24 @@ async function main() {
     // the history card: one row per coefficient of GET …/history
     await page.locator('#gyro-history-table tbody tr').first().waitFor({ timeout: 10000 });
     const hist = await page.locator('#gyro-history-table tbody tr').allInnerTexts();
-    check(hist.length === 9 && hist[0].startsWith('a0_deg_per_h'), `gyro history table: ${JSON.stringify(hist)}`);
+    check(hist.length === 10 && hist[0].startsWith('a0_deg_per_h'), `gyro history table: ${JSON.stringify(hist)}`);
     await shot('gyro.png');
+  });
+  await step('model page: the fleet control charts of the gyro model, linked from the gyro page', async () => {
+    // A run naming the model sets it on gyro E2E-100 (its two finished campaigns count).
+    await createTable('E2E-T3');
+    await api('api/v1/runs', { method: 'POST', body: { gyro: 'E2E-100', table: 'E2E-T3', gyro_model: 'E2E-M' }, token: adminToken });
+    await page.goto(`${base}#/gyros/E2E-100`);
+    await page.locator('#gyro-model-link').click();
+    await waitFor('the model page to load', () => dbg(page, () => {
+      const m = window.__dashboard.model;
+      return window.__dashboard.ready && m && m.model === 'E2E-M' && m.campaigns === 2;
+    }));
+    check(page.url().endsWith('#/models/E2E-M'), `model link opened ${page.url()}`);
+    const a0 = await expectPlotWithData(page, 'model_a0', ['x'], 20);
+    check(a0.info.series[0].points === 2, `model_a0: ${JSON.stringify(a0.info.series)} (expected 2 campaigns)`);
+    await expectPlotWithData(page, 'model_a0_mr', ['x'], 5);
+    await shot('model.png');
   });
   await step("a serial with '/' has a working gyro page (percent-encoded in the route)", async () => {
     await page.goto(`${base}#/gyros/${encodeURIComponent('E2E/200')}`);

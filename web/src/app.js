@@ -1,4 +1,5 @@
-// servodrift dashboard: hash routing (#/runs, #/runs/12, #/gyros/SERIAL, #/reports), so the
+// servodrift dashboard: hash routing (#/runs, #/runs/12, #/gyros/SERIAL, #/models/MODEL,
+// #/reports), so the
 // server only serves static files; each view returns a cleanup function that stops its
 // requests, streams, timers and plots when the route changes.
 
@@ -8,6 +9,7 @@ import { dbg } from './state.js';
 import { renderRuns } from './views/runs.js';
 import { renderRun } from './views/run.js';
 import { renderGyro } from './views/gyro.js';
+import { renderModel } from './views/model.js';
 import { renderReports } from './views/reports.js';
 
 const view = document.getElementById('view');
@@ -65,6 +67,10 @@ function route() {
     name = 'gyro';
     render = renderGyro;
     params = { serial: parts[1], query };
+  } else if (name === 'models' && parts[1]) {
+    name = 'model';
+    render = renderModel;
+    params = { model: parts[1], query };
   } else if (name === 'reports') {
     render = renderReports;
   } else {
@@ -74,7 +80,7 @@ function route() {
   for (const a of document.querySelectorAll('[data-nav]')) {
     a.classList.toggle('active', a.dataset.nav === (name === 'run' ? 'runs' : name));
   }
-  document.title = `servodrift — ${name === 'run' ? `run ${params.id}` : name === 'gyro' ? `gyro ${params.serial}` : name}`;
+  document.title = `servodrift — ${name === 'run' ? `run ${params.id}` : name === 'gyro' ? `gyro ${params.serial}` : name === 'model' ? `model ${params.model}` : name}`;
   cleanup = render(view, params, ctx) || null;
 }
 

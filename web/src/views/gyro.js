@@ -55,7 +55,7 @@ export function renderGyro(root, { serial }, ctx) {
       }));
       dbg.gyro = { serial, runs: runs.length, points: points.length };
       clear(body).append(
-        h('p', {}, g.model ? `Model ${g.model} · ` : '', `${runs.length} run${runs.length === 1 ? '' : 's'}, ${points.length} evaluated window${points.length === 1 ? '' : 's'}. `,
+        h('p', {}, g.model ? h('span', {}, 'Model ', h('a', { href: `#/models/${encodeURIComponent(g.model)}`, id: 'gyro-model-link' }, g.model), ' (fleet control charts) · ') : '', `${runs.length} run${runs.length === 1 ? '' : 's'}, ${points.length} evaluated window${points.length === 1 ? '' : 's'}. `,
           h('a', { href: `#/runs?gyro=${encodeURIComponent(serial)}` }, 'Runs of this gyro')));
 
       const t = points.map((p) => p.t);

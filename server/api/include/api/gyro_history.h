@@ -24,7 +24,9 @@ struct GyroHistoryOptions {
 };
 
 // The coefficient keys, in the order the answer lists them: the drift
-// coefficients, ωd and the day-3 residual std per axis.
+// coefficients, ωd, the day-3 residual std per axis and warmup_h, the
+// settling time of the campaigns whose plan has warmup_h "auto" (the
+// fit-window start it chose, SE 0.6 h: core/METHOD.md §9.4).
 const std::vector<std::string>& GyroHistoryKeys();
 
 // Options from the query parameters `alpha`, `slope_limit` and

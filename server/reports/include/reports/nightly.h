@@ -53,6 +53,9 @@ struct NightlyResult {
   std::int64_t report_id = 0;
   double since = 0, until = 0;
   std::int64_t campaigns = 0;
+  // Gyro models whose control charts fire a Nelson rule (summary
+  // "out_of_control_models"; also logged as a warning).
+  std::size_t out_of_control_models = 0;
 };
 
 class NightlyReporter {

@@ -96,6 +96,12 @@ struct ReportMeta {
 //       for quantities with standard errors (null otherwise); mean and std
 //       (sample, n − 1; null for n < 2: the campaign-to-campaign
 //       repeatability) over the earlier campaigns holding q;
+//     history_stats: {q: {campaigns, repeatability {tau, tau_ci_low,
+//       tau_ci_high, mean, mean_se, p, reading} | {error, message},
+//       aging {slope_per_30d, slope_per_30d_se, slope_ci_low, slope_ci_high,
+//       p, max_abs_jump} | {error, message}}} over the earlier campaigns and
+//       this one (fit_from as time), for the quantities with SEs
+//       (core/history.h, METHOD.md §8);
 //     figures {raw_series, nominal_series, residual_series} (each null when
 //       the fit has none), error (only when result_json does not parse, or
 //       lacks or mistypes a field the report shows: the fields by path,
@@ -117,6 +123,9 @@ nlohmann::json BuildReport(const ReportMeta& meta, std::span<const ReportCampaig
 // then per campaign its tables and four inline SVG figures: raw angles of
 // days 2–3 with the nominal curve (paper Fig. 2), day-3 residuals with ±std
 // (Fig. 3), the θx–θy phase portrait, Allan deviation with CI whiskers.
+// When the report has "models" (report_from_store.h), a section per gyro
+// model after the summary: its out-of-control table, chart limits and
+// capability, and the I-MR chart SVGs (reports/model_spc.h).
 // Every text from the input is escaped; the output is also well-formed XML.
 std::string RenderReportHtml(const nlohmann::json& report);
 

@@ -46,7 +46,10 @@ struct ReportRequest {
 //   "not_evaluated": [{run_id, serial, fit_id, status, created_at, error}]
 //     (results "insufficient_data" / "failed" of the range, by serial then
 //     run id; error is the stored error object or null), and
-//   summary.not_evaluated: their count.
+//   summary.not_evaluated: their count, and for kind "nightly"/"on_demand"
+//   "models": [ModelSpcJson of each gyro model of the report's campaigns,
+//     over the model's campaigns with fit_from < until] (reports/model_spc.h)
+//   and summary.out_of_control_models: the models where a rule fired.
 // For kind "run", since = until = the result's created_at.
 // Errors: "invalid_argument" (unknown kind, non-finite or since > until, kind
 // "run" without run_id), "not_found" (kind "run": no such run, or no current

@@ -380,6 +380,28 @@ struct ReportSummaryRow {
   std::optional<std::string> summary_json;
 };
 
+// One campaign of a gyro model's fleet (StoreReader::ListModelCampaignValues):
+// the current "campaign" window result (the day-3 evaluation of the
+// campaign stage) of one finished run, with the numbers a caller asked for.
+struct ModelCampaignValues {
+  std::string serial;
+  std::int64_t run_id = 0;
+  std::int64_t fit_id = 0;
+  double fit_from = 0;  // Unix s: the campaign's time, its order
+  double eval_to = 0;
+  // The JSON array of the values at the requested paths (null where
+  // missing), or "" when the stored result is not valid JSON.
+  std::string values_json;
+};
+
+// A gyro model with how many gyros and campaigns it has (GET /api/v1/models).
+struct ModelCount {
+  std::string model;
+  std::int64_t gyros = 0;
+  std::int64_t campaigns = 0;  // as ListModelCampaignValues counts them
+  bool has_profile = false;
+};
+
 // ---------------------------------------------------------------------------
 // Write scope
 
@@ -520,6 +542,17 @@ class StoreReader {
   // paths ("invalid_argument" otherwise). An unknown serial gives no fits.
   core::Result<std::vector<FitRecord>> ListGyroFitValues(
       std::string_view serial, RunStatus status, const std::vector<std::string>& json_paths);
+  // Every campaign of the gyros of `model`: the current, not stale, "ok"
+  // result of the "campaign" window of each finished run, with fit_from in
+  // [since, until), in campaign order (fit_from, then run id), each with the
+  // values at `json_paths` extracted by SQLite (as ListGyroFitValues: 2 to
+  // 64 paths, else "invalid_argument"). At most `limit` campaigns (the
+  // oldest); an unknown model gives none. Uses the fits_current_window index.
+  core::Result<std::vector<ModelCampaignValues>> ListModelCampaignValues(
+      std::string_view model, double since, double until,
+      const std::vector<std::string>& json_paths, int limit = 100000);
+  // The gyro models (non-empty, by name) with their gyro and campaign counts.
+  core::Result<std::vector<ModelCount>> ListModels();
   // The fit's figure series JSON (FitSpec::series_json); "not_found".
   core::Result<std::string> GetFitSeries(std::int64_t fit_id);
   // Current "campaign" window results created in [since, until), by id (the
