@@ -212,7 +212,7 @@ json MetricJson(const Metric& m, std::size_t mi, const std::vector<ModelCampaign
               {"limit", nullptr}};
   auto chart = core::ComputeImrChart(x);
   if (!chart) {
-    out["error"] = ErrorBody(chart.error());
+    out["error"] = ErrorObject(chart.error());
     out["capability_reason"] = "no control chart: " + chart.error().message;
     return out;
   }
@@ -444,7 +444,8 @@ std::string ModelSpcSvg(const json& metric, std::string_view title) {
   }
   for (const json& v : metric["violations"]) {
     for (const json& i : v["indices"]) {
-      const auto k = i.get<std::size_t>();
+      if (!i.is_number_integer() || i.get<std::int64_t>() < 0) continue;
+      const auto k = static_cast<std::size_t>(i.get<std::int64_t>());
       if (k < ys.size()) fired_y[k] = ys[k];
     }
   }

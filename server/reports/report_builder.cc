@@ -1330,7 +1330,8 @@ void Models(Html& h, const json& report) {
           for (const json& sj : At(v, "serials"))
             serials += (serials.empty() ? "" : ", ") + Str(sj);
           for (const json& i : At(v, "indices")) {
-            const std::size_t k = i.is_number_unsigned() ? i.get<std::size_t>() : 0;
+            if (!i.is_number_integer() || i.get<std::int64_t>() < 0) continue;
+            const auto k = static_cast<std::size_t>(i.get<std::int64_t>());
             points += (points.empty() ? "" : ", ") + std::to_string(k + 1);
             if (pts.is_array() && k < pts.size()) {
               points += " (" + Str(At(pts[k], "serial")) + " run #" + Str(At(pts[k], "run")) + ")";
