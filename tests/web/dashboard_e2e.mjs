@@ -316,10 +316,13 @@ async function main() {
     await shot('gyro.png');
   });
   await step('model page: the fleet control charts of the gyro model, linked from the gyro page', async () => {
-    // A run naming the model sets it on gyro E2E-100 (its two finished campaigns count).
+    // A run naming the model sets it on gyro E2E-100; finishing the second campaign's run makes
+    // both campaigns count (the charts use finished runs).
+    await api(`api/v1/runs/${complete.id}/finish`, { method: 'POST', body: {}, token: adminToken });
     await createTable('E2E-T3');
     await api('api/v1/runs', { method: 'POST', body: { gyro: 'E2E-100', table: 'E2E-T3', gyro_model: 'E2E-M' }, token: adminToken });
     await page.goto(`${base}#/gyros/E2E-100`);
+    await page.reload(); // the same route as the step before: load it again, now with the model
     await page.locator('#gyro-model-link').click();
     await waitFor('the model page to load', () => dbg(page, () => {
       const m = window.__dashboard.model;
