@@ -70,6 +70,8 @@ servodrift_test_links(server_api_run_stream_test servodrift_storage servodrift_m
 servodrift_test_links(server_api_metrics_promtool_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_gyro_history_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_audit_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_model_spc_test servodrift_storage servodrift_metrics
+                      servodrift_reports)
 servodrift_test_links(server_api_web_test servodrift_net servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_openapi_docs_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_tls_tls_test servodrift_client servodrift_wire servodrift_net

@@ -54,7 +54,11 @@ struct ReportRequest {
 //   "notes": [{id, run_id, serial, t_from, t_to (null: an instant), text,
 //     author, created_at}] by t_from: every note of the run for kind "run",
 //     else the notes meeting [since, until) of the runs not deleted
-//     (StoreReader::ListNotesBetween); summary.notes: their count.
+//     (StoreReader::ListNotesBetween); summary.notes: their count, and for kind
+//   "nightly"/"on_demand" "models": [ModelSpcJson of each gyro model of the
+//   report's campaigns, over the model's campaigns with fit_from < until]
+//   (reports/model_spc.h) and summary.out_of_control_models: the models where
+//   a rule fired.
 // For kind "run", since = until = the result's created_at.
 // Errors: "invalid_argument" (unknown kind, non-finite or since > until, kind
 // "run" without run_id), "not_found" (kind "run": no such run, or no current
