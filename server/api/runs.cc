@@ -140,7 +140,13 @@ core::Result<json> Api::Impl::RunWithSchedule(StoreReader& r, const RunInfo& run
   if (!results) return results.error();
   std::optional<double> rate;
   if (options.scheduler != nullptr) rate = options.scheduler->DataRate(run.id);
-  return RunToJson(run, RunScheduleJson(run, *results, rate));
+  json schedule = RunScheduleJson(run, *results, rate);
+  // The early verdict while the evaluation window streams
+  // (campaigns/early_verdicts.h); null otherwise.
+  std::optional<json> early;
+  if (options.scheduler != nullptr) early = options.scheduler->EarlyVerdict(run.id);
+  schedule["early_verdict"] = early ? std::move(*early) : json(nullptr);
+  return RunToJson(run, std::move(schedule));
 }
 
 // GET /api/v1/runs/{id}, the most polled route (dashboards, scripts): an

@@ -136,6 +136,24 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
       return "ingest_idle_timeout_s: expected seconds in (0, 604800], got '" + v + "'";
     }
     c.ingest_idle_timeout = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
+  } else if (key == "early_stop_probability" || key == "early_warn_probability" ||
+             key == "early_min_fraction") {
+    auto p = ParseNumber<double>(value);
+    const bool fraction = key == "early_min_fraction";
+    if (!p || !(fraction ? *p >= 0 : *p > 0) || !(*p <= 1)) {
+      return std::string(key) + (fraction ? ": expected a fraction in [0, 1], got '"
+                                          : ": expected a probability in (0, 1], got '") +
+             v + "'";
+    }
+    if (key == "early_stop_probability") c.early_stop_probability = *p;
+    if (key == "early_warn_probability") c.early_warn_probability = *p;
+    if (fraction) c.early_min_fraction = *p;
+  } else if (key == "early_refresh_s") {
+    auto s = ParseNumber<double>(value);
+    if (!s || !(*s >= 0) || *s > 86400) {
+      return "early_refresh_s: expected seconds in [0, 86400] (0: off), got '" + v + "'";
+    }
+    c.early_refresh = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
   } else if (key == "report_time") {
     auto t = ParseTimeOfDay(value);
     if (!t) return "report_time: expected HH:MM (00:00..23:59), got '" + v + "'";
@@ -291,6 +309,8 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
       {"SERVODRIFT_TLS_KEY", "tls_key"},
       {"SERVODRIFT_STARTUP_CHECK", "startup_check"},
       {"SERVODRIFT_ALLOW_WEAK_TOKENS", "allow_weak_tokens"},
+      {"SERVODRIFT_EARLY_STOP_PROBABILITY", "early_stop_probability"},
+      {"SERVODRIFT_EARLY_REFRESH_S", "early_refresh_s"},
   };
   for (const auto& [var, key] : kEnv) {
     if (auto v = env(var)) {
@@ -322,6 +342,10 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   if (auto e = flag("--db", "db", flags.db_path)) return *e;
   if (auto e = flag("--log-format", "log_format", flags.log_format)) return *e;
   if (auto e = flag("--web-root", "web_root", flags.web_root)) return *e;
+  if (auto e = flag("--early-stop-probability", "early_stop_probability",
+                    flags.early_stop_probability)) {
+    return *e;
+  }
   if (flags.worker_threads) {
     if (auto e = flag("--workers", "workers", std::to_string(*flags.worker_threads))) return *e;
   }

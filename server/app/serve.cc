@@ -253,6 +253,10 @@ int RunServe(const ConfigOverrides& flags) {
   // then plans and runs every complete window; poked by both ingest paths.
   SchedulerOptions sched_options;
   sched_options.worker_threads = 1;
+  sched_options.early.refresh = config.early_refresh;
+  sched_options.early.verdict.stop_probability = config.early_stop_probability;
+  sched_options.early.verdict.warn_probability = config.early_warn_probability;
+  sched_options.early.verdict.min_fraction = config.early_min_fraction;
   Scheduler scheduler(sched_options, &writer, &metrics);
   // One failed-authentication limit for both listeners: a guesser is slowed
   // down whichever port it tries.
@@ -355,6 +359,7 @@ int RunServe(const ConfigOverrides& flags) {
 
 struct ServeCommand::Args {
   std::string config_file, http_listen, ingest_listen, db, log_format, web_root;
+  std::string early_stop_probability;
   int workers = 0;
   bool allow_weak_tokens = false;
 };
@@ -378,6 +383,8 @@ ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
       ->check(CLI::Range(1, 256));
   cmd_->add_option("--log-format", args_->log_format, "Log format")
       ->check(CLI::IsMember({"text", "json"}));
+  cmd_->add_option("--early-stop-probability", args_->early_stop_probability,
+                   "P(fail) at which a run in evaluation is told to stop (0, 1]; default 0.99");
   cmd_->add_flag("--allow-weak-tokens", args_->allow_weak_tokens,
                  "Accept admin/read tokens under 128 bits (default: refused at start)");
 }
@@ -395,6 +402,7 @@ int ServeCommand::Run() const {
   set(f.db_path, args_->db);
   set(f.log_format, args_->log_format);
   set(f.web_root, args_->web_root);
+  set(f.early_stop_probability, args_->early_stop_probability);
   if (args_->workers > 0) f.worker_threads = args_->workers;
   f.allow_weak_tokens = args_->allow_weak_tokens;
   return RunServe(f);

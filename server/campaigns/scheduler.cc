@@ -92,9 +92,14 @@ struct Scheduler::Impl {
 
   std::thread planner;
   std::vector<std::thread> workers;
+  EarlyVerdicts early;
+  std::thread early_thread;
 
   Impl(SchedulerOptions o, IngestWriter* w, Metrics* m)
-      : options(std::move(o)), writer(w), metrics(m != nullptr ? m : &own_metrics) {
+      : options(std::move(o)),
+        writer(w),
+        metrics(m != nullptr ? m : &own_metrics),
+        early(options.early, metrics) {
     options.worker_threads = std::max(1, options.worker_threads);
     options.max_attempts = std::max(1, options.max_attempts);
   }
@@ -176,6 +181,7 @@ struct Scheduler::Impl {
       return 0;
     }
     ObserveRate(state->run);
+    early.Observe(state->run, state->results);
     std::vector<PlannedWindow> todo = WindowsToRun(state->run, state->results);
     if (todo.empty()) return 0;
     const std::string method = core::MethodName(options.method);
@@ -406,6 +412,33 @@ struct Scheduler::Impl {
     busy[index] = false;
   }
 
+  // --- early verdict --------------------------------------------------------
+
+  void EarlyLoop() {
+    LowerThreadPriority(options.worker_nice);
+    std::unique_ptr<StoreReader> reader;
+    for (;;) {
+      {
+        std::unique_lock lock(mu);
+        plan_cv.wait_for(lock, options.tick, [this] { return stopping; });
+        if (stopping) return;
+      }
+      for (std::int64_t id : early.Due(Clock::now())) {
+        if (Stopping()) return;
+        // The load on a reader (for ":memory:" between group commits), the
+        // fit and the verdict outside it.
+        auto loaded = Read(reader, [&](StoreReader& r) { return early.Load(r, id); });
+        if (!loaded) {
+          if (loaded.error().code != core::ErrorCode::kNotFound) {
+            spdlog::warn("scheduler: early verdict of run {}: {}", id, loaded.error().message);
+          }
+          continue;
+        }
+        early.Compute(id, std::move(loaded).value());
+      }
+    }
+  }
+
   void Poke(std::int64_t run_id) {
     {
       std::lock_guard lock(mu);
@@ -444,6 +477,7 @@ Status Scheduler::Start() {
   impl_->busy.assign(n, false);
   impl_->seen_gen.assign(n, 0);
   impl_->planner = std::thread([this] { impl_->PlannerLoop(); });
+  if (impl_->early.enabled()) impl_->early_thread = std::thread([this] { impl_->EarlyLoop(); });
   for (std::size_t i = 0; i < n; ++i) {
     impl_->workers.emplace_back([this, i] { impl_->WorkerLoop(i); });
   }
@@ -462,6 +496,7 @@ void Scheduler::Stop() {
   impl_->work_cv.notify_all();
   impl_->idle_cv.notify_all();
   if (impl_->planner.joinable()) impl_->planner.join();
+  if (impl_->early_thread.joinable()) impl_->early_thread.join();
   for (std::thread& t : impl_->workers) {
     if (t.joinable()) t.join();
   }
@@ -469,6 +504,10 @@ void Scheduler::Stop() {
 
 std::optional<double> Scheduler::DataRate(std::int64_t run_id) const {
   return impl_->DataRate(run_id);
+}
+
+std::optional<nlohmann::json> Scheduler::EarlyVerdict(std::int64_t run_id) const {
+  return impl_->early.Json(run_id);
 }
 
 bool Scheduler::WaitIdle(std::chrono::milliseconds timeout) {

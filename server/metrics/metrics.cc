@@ -85,6 +85,24 @@ std::uint64_t Metrics::StorageErrors(const std::string& kind) const {
   return it == storage_errors_.end() ? 0 : it->second;
 }
 
+void Metrics::SetRunFailProbability(std::int64_t run, const std::string& gyro,
+                                    const std::string& table, double p) {
+  std::lock_guard lock(http_mu_);
+  run_fail_probability_[run] = RunGauge{gyro, table, p};
+}
+
+void Metrics::ClearRunFailProbability(std::int64_t run) {
+  std::lock_guard lock(http_mu_);
+  run_fail_probability_.erase(run);
+}
+
+std::optional<double> Metrics::RunFailProbability(std::int64_t run) const {
+  std::lock_guard lock(http_mu_);
+  auto it = run_fail_probability_.find(run);
+  if (it == run_fail_probability_.end()) return std::nullopt;
+  return it->second.p;
+}
+
 std::string Metrics::RenderPrometheus() const {
   std::string out;
   out.reserve(4096);
@@ -137,6 +155,15 @@ std::string Metrics::RenderPrometheus() const {
   for (const auto& [key, n] : http_requests_) {
     out += "servodrift_http_requests_total{route=\"" + EscapeLabel(key.first) + "\",status=\"" +
            std::to_string(key.second) + "\"} " + std::to_string(n) + "\n";
+  }
+  out +=
+      "# HELP servodrift_run_fail_probability Early verdict of a run in evaluation: probability "
+      "that its end-of-window residual std exceeds a limit.\n";
+  out += "# TYPE servodrift_run_fail_probability gauge\n";
+  for (const auto& [run, g] : run_fail_probability_) {
+    out += "servodrift_run_fail_probability{run=\"" + std::to_string(run) + "\",gyro=\"" +
+           EscapeLabel(g.gyro) + "\",table=\"" + EscapeLabel(g.table) + "\"} " +
+           FormatDouble(g.p) + "\n";
   }
   return out;
 }

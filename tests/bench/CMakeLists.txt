@@ -13,3 +13,9 @@ target_include_directories(servodrift_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 add_executable(servodrift_ingest_load ingest_load.cc)
 target_link_libraries(servodrift_ingest_load PRIVATE servodrift_wire servodrift_net CLI11::CLI11
                                                       Boost::headers nlohmann_json::nlohmann_json)
+
+# The early-verdict figures on held-out simulated campaigns (a table, not a
+# timing; core/METHOD.md §9). Not named *_bench.cc, so the glob above leaves it out.
+add_executable(servodrift_early_verdict_figures early_verdict_figures.cc)
+target_link_libraries(servodrift_early_verdict_figures PRIVATE servodrift_core)
+target_include_directories(servodrift_early_verdict_figures PRIVATE ${PROJECT_SOURCE_DIR}/tests)

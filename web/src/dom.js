@@ -105,6 +105,11 @@ export function verdictBadge(verdict, { status } = {}) {
   return h('span', { class: `badge badge-${v || 'none'}`, 'data-verdict': v || 'none' }, label);
 }
 
+/** The early-verdict badge of a run in evaluation (views/run/prepare.js earlyVerdictInfo). */
+export function earlyBadge(info) {
+  return info ? h('span', { class: `badge badge-early-${info.level}`, 'data-early': info.level }, info.badge) : null;
+}
+
 export function stageBadge(stage) {
   return h('span', { class: `stage stage-${String(stage || 'unknown').replace(/[^a-z_]/gi, '')}` },
     String(stage || '—').replace(/_/g, ' '));

@@ -2,8 +2,18 @@
 // The list refreshes every few seconds while the page is visible.
 
 import { api, isAbort } from '../api.js';
-import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar } from '../dom.js';
+import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar, earlyBadge } from '../dom.js';
 import { dbg } from '../state.js';
+import { earlyVerdictInfo } from './run/prepare.js';
+
+// The at-risk badge of a run in evaluation (none while it is on track).
+function earlyListBadge(ev) {
+  const info = earlyVerdictInfo(ev);
+  if (!info || info.level === 'ok') return null;
+  const b = earlyBadge(info);
+  b.title = info.summary;
+  return b;
+}
 
 const REFRESH_MS = 5000;
 const PAGE = 100;
@@ -105,7 +115,7 @@ export function renderRuns(root, { query }, ctx) {
           r.gyro && r.gyro.model ? h('span', { class: 'muted' }, ` ${r.gyro.model}`) : null),
         h('td', {}, r.table ? r.table.name : '—'),
         h('td', {}, h('span', { class: `status status-${r.status}` }, r.status)),
-        h('td', {}, stageBadge(sched.stage || r.stage)),
+        h('td', {}, stageBadge(sched.stage || r.stage), ' ', earlyListBadge(sched.early_verdict)),
         h('td', { class: 'col-progress' }, progressBar(sched.progress)),
         h('td', { class: 'num' }, Number(r.samples || 0).toLocaleString('en')),
         h('td', { class: 'num' }, fmtPct(r.coverage)),

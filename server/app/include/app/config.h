@@ -55,6 +55,15 @@
 //                                Relative paths are taken from the working
 //                                directory; an empty value unsets. The files
 //                                are read by `serve` at start-up.
+//   early_stop_probability       the early verdict of a run in evaluation
+//                                (campaigns/early_verdicts.h) recommends
+//                                stopping at P(fail) ≥ this, (0, 1]
+//                                (default 0.99)
+//   early_warn_probability       ... shows at_risk at P(fail) ≥ this (0.5)
+//   early_min_fraction           ... never recommends stopping before this
+//                                share of the evaluation window, [0, 1] (0.1)
+//   early_refresh_s              ... is refreshed at most this often, s
+//                                (default 30; 0: off)
 // An unknown key, a malformed line or a bad value is an error that names the
 // file and the line ("FILE:LINE: ...").
 //
@@ -62,8 +71,9 @@
 // SERVODRIFT_DB, SERVODRIFT_ADMIN_TOKEN, SERVODRIFT_READ_TOKEN,
 // SERVODRIFT_WORKERS, SERVODRIFT_LOG_FORMAT, SERVODRIFT_REPORT_TIME,
 // SERVODRIFT_REPORTS_DIR, SERVODRIFT_WEB_ROOT, SERVODRIFT_TLS_CERT,
-// SERVODRIFT_TLS_KEY, SERVODRIFT_STARTUP_CHECK, SERVODRIFT_ALLOW_WEAK_TOKENS.
-// Flag: --allow-weak-tokens.
+// SERVODRIFT_TLS_KEY, SERVODRIFT_STARTUP_CHECK, SERVODRIFT_ALLOW_WEAK_TOKENS,
+// SERVODRIFT_EARLY_STOP_PROBABILITY, SERVODRIFT_EARLY_REFRESH_S.
+// Flags: --allow-weak-tokens, --early-stop-probability.
 #pragma once
 
 #include <chrono>
@@ -116,6 +126,11 @@ struct ServeConfig {
   std::chrono::milliseconds auth_failure_window{60'000};  // to regain auth_failure_limit
   bool allow_weak_tokens = false;
   std::vector<std::string> trusted_proxies;  // IP addresses, as text
+  // The early verdict (campaigns/early_verdicts.h, core/early_verdict.h).
+  double early_stop_probability = 0.99;
+  double early_warn_probability = 0.5;
+  double early_min_fraction = 0.10;
+  std::chrono::milliseconds early_refresh{30'000};
 };
 
 // Values given on the command line; unset fields leave lower sources alone.
@@ -127,6 +142,7 @@ struct ConfigOverrides {
   std::optional<int> worker_threads;
   std::optional<std::string> log_format;
   std::optional<std::string> web_root;
+  std::optional<std::string> early_stop_probability;  // --early-stop-probability
   bool allow_weak_tokens = false;  // --allow-weak-tokens
 };
 

@@ -50,8 +50,10 @@
 #include <chrono>
 #include <cstdint>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <optional>
 
+#include "campaigns/early_verdicts.h"
 #include "core/identification.h"
 #include "storage/sqlite.h"
 
@@ -70,6 +72,9 @@ struct SchedulerOptions {
   int stored_residual_points = 20'000;  // as ApiOptions::stored_residual_points
   // Nice value of the planner and worker threads (0..19; 0 leaves it).
   int worker_nice = 10;
+  // The early verdict of runs in evaluation (campaigns/early_verdicts.h),
+  // refreshed by its own thread at most every early.refresh (0: off).
+  EarlyVerdictServiceOptions early;
 };
 
 class Scheduler {
@@ -102,6 +107,11 @@ class Scheduler {
   // wall second, from the last_t the planner saw over the last two minutes;
   // nullopt without two observations ≥ 1 s apart. Thread-safe.
   std::optional<double> DataRate(std::int64_t run_id) const;
+
+  // schedule.early_verdict of run `run_id` (campaigns/early_verdicts.h):
+  // nullopt when it is not in evaluation or the early verdict is off.
+  // Thread-safe.
+  std::optional<nlohmann::json> EarlyVerdict(std::int64_t run_id) const;
 
   // Blocks until no poke is pending, no planning pass runs and every worker
   // has found the job queue empty since the last job was queued; false on

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -90,6 +91,15 @@ struct Metrics {
   void CountHttpRequest(const std::string& route, int status);
   std::uint64_t HttpRequests(const std::string& route, int status) const;
 
+  // The early verdict of a run in its evaluation stage (core/early_verdict.h):
+  // rendered as servodrift_run_fail_probability{run,gyro,table}. Set by the
+  // scheduler at each refresh, cleared when the run leaves evaluation.
+  // Bounded by the runs in evaluation.
+  void SetRunFailProbability(std::int64_t run, const std::string& gyro, const std::string& table,
+                             double p);
+  void ClearRunFailProbability(std::int64_t run);
+  std::optional<double> RunFailProbability(std::int64_t run) const;
+
   // The whole registry in Prometheus text format, names prefixed
   // `servodrift_`.
   std::string RenderPrometheus() const;
@@ -98,6 +108,11 @@ struct Metrics {
   mutable std::mutex http_mu_;  // guards http_requests_ and storage_errors_
   std::map<std::pair<std::string, int>, std::uint64_t> http_requests_;  // bounded by routes
   std::map<std::string, std::uint64_t> storage_errors_;                 // bounded by SQLite's codes
+  struct RunGauge {
+    std::string gyro, table;
+    double p = 0;
+  };
+  std::map<std::int64_t, RunGauge> run_fail_probability_;  // guarded by http_mu_
 };
 
 }  // namespace servodrift::server

@@ -3,15 +3,16 @@
 
 import { apiUrl } from '../../api.js';
 import {
-  h, clear, fmtTime, fmtNum, fmtPct, verdictBadge, stageBadge, progressBar, kvTable,
+  h, clear, fmtTime, fmtNum, fmtPct, verdictBadge, stageBadge, progressBar, kvTable, earlyBadge,
 } from '../../dom.js';
-import { nextWindowText } from './prepare.js';
+import { nextWindowText, earlyVerdictInfo } from './prepare.js';
 
 /** Draws the header of run r (the run JSON) into container. */
 export function drawHeader(container, r) {
   const s = r.schedule || {};
   const f = r.latest_fit;
   const nw = s.next_window;
+  const ev = earlyVerdictInfo(s.early_verdict);
   clear(container).append(
     h('div', { class: 'card-head' },
       h('h1', {}, `Run #${r.id} `, h('span', { class: 'muted' }, '· gyro '),
@@ -21,6 +22,9 @@ export function drawHeader(container, r) {
       h('div', { class: 'head-badges' }, h('span', { class: `status status-${r.status}` }, r.status),
         stageBadge(s.stage || r.stage), verdictBadge(r.verdict, { status: f && f.status }))),
     h('div', { class: 'run-progress' }, progressBar(s.progress)),
+    ev ? h('div', { class: `early-verdict early-${ev.level}`, id: 'early-verdict', 'data-level': ev.level },
+      h('strong', {}, earlyBadge(ev), ' ', ev.summary),
+      kvTable(ev.axes)) : null,
     h('div', { class: 'grid-3 kv-grid' },
       kvTable([
         ['First sample', `${fmtTime(r.first_t)} UTC`],

@@ -142,3 +142,28 @@ export function nextWindowText(nw) {
   if (Number.isFinite(nw.eta_wall_s)) parts.push(`in ${fmtDuration(nw.eta_wall_s)} at the current rate`);
   return parts.join(' · ') || '—';
 }
+
+/**
+ * The early verdict of a run in evaluation (schedule.early_verdict, core/early_verdict.h) as
+ * text: null when there is none or it is not computed yet ("pending"); otherwise
+ * { level: 'ok' | 'at_risk' | 'stop', badge, summary, axes: [label, text][] } with P(fail) in
+ * percent and, per axis, the std so far and the predicted end-of-window std with its 95 %
+ * prediction interval against the limit.
+ */
+export function earlyVerdictInfo(ev) {
+  if (!ev || ev.status !== 'ok' || !Number.isFinite(ev.p_fail)) return null;
+  const pct = (p) => `${(100 * p).toFixed(p >= 0.99 || p < 0.01 ? 1 : 0)} %`;
+  const level = ev.stop_recommended ? 'stop' : ev.at_risk ? 'at_risk' : 'ok';
+  const badge = level === 'stop' ? 'stop recommended' : level === 'at_risk' ? 'at risk' : 'on track';
+  const seen = Number.isFinite(ev.evaluated_fraction) ? ` · ${(100 * ev.evaluated_fraction).toFixed(0)} % of the evaluation window seen` : '';
+  let summary = `${level === 'ok' ? 'P(fail)' : 'at risk: P(fail)'} ${pct(ev.p_fail)}${seen}`;
+  if (level === 'stop') summary += ' · stop recommended: the test can be ended and the table freed';
+  const axes = [];
+  for (const [key, label] of [['inner', 'inner (x)'], ['outer', 'outer (y)']]) {
+    const a = ev[key];
+    if (!a || !Number.isFinite(a.predicted)) continue;
+    axes.push([label, `std so far ${fmtNum(a.std_so_far, 3)}″ · predicted ${fmtNum(a.predicted, 3)}″ `
+      + `[${fmtNum(a.pi_low, 3)}, ${fmtNum(a.pi_high, 3)}]″ (95 %) · limit ${fmtNum(a.limit, 3)}″ · P(fail) ${pct(a.p_fail)}`]);
+  }
+  return { level, badge, summary, axes };
+}
