@@ -73,8 +73,8 @@ Posterior Filter(const AxisSetup& a, const std::vector<double>& bin_t,
     // against r/n for the bin widths used).
     h.setZero();
     h(0) = 1;
-    for (int j = 0; j < m; ++j) h(2 + j) = a.past_cols[static_cast<std::size_t>(j)](
-        static_cast<Eigen::Index>(k));
+    for (int j = 0; j < m; ++j)
+      h(2 + j) = a.past_cols[static_cast<std::size_t>(j)](static_cast<Eigen::Index>(k));
     const double s = h.dot(p * h) + a.white_var / bin_n[k];
     if (!(s > 0)) continue;
     const Eigen::VectorXd kg = p * h / s;
@@ -155,8 +155,7 @@ double Quantile(std::vector<double> v, double q) {
 
 Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, const Series& so_far,
                                          double eval_from, double eval_to, double interval_s,
-                                         const Limits& limits,
-                                         const EarlyVerdictOptions& options) {
+                                         const Limits& limits, const EarlyVerdictOptions& options) {
   if (prediction.model == nullptr || !(eval_to > eval_from) || !(interval_s > 0) ||
       !(options.warn_probability > 0 && options.warn_probability <= 1) ||
       !(options.stop_probability > 0 && options.stop_probability <= 1) ||
@@ -192,14 +191,14 @@ Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, cons
   const double n_rest = std::max(0.0, std::round(n_future * coverage));
 
   // Past bins (uniform in time over [t_first, t_last]).
-  const int kp = static_cast<int>(std::min<std::size_t>(
-      static_cast<std::size_t>(options.past_bins), std::max<std::size_t>(1, n / 4)));
+  const int kp = static_cast<int>(std::min<std::size_t>(static_cast<std::size_t>(options.past_bins),
+                                                        std::max<std::size_t>(1, n / 4)));
   const double past_span = std::max(t_last - t_first, 1e-9);
   const double pw = past_span / kp;
   std::vector<double> pt(static_cast<std::size_t>(kp), 0), pn(pt.size(), 0);
   // Future bins over [t_next, eval_to).
-  const int kf = n_rest > 0 ? std::max(1, std::min(options.future_bins, static_cast<int>(n_rest)))
-                            : 0;
+  const int kf =
+      n_rest > 0 ? std::max(1, std::min(options.future_bins, static_cast<int>(n_rest))) : 0;
   const double fw = kf > 0 ? (eval_to - t_next) / kf : 0;
   std::vector<double> ft(static_cast<std::size_t>(kf)), fn(ft.size());
   for (int b = 0; b < kf; ++b) {
@@ -312,8 +311,8 @@ Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, cons
     for (std::size_t k = 0; k < pn.size(); ++k) {
       if (pn[k] > 0) bin_mean[a][k] /= pn[k];
     }
-    const double level_sd = 1e3 * std::max({1.0, s.limit, stats[a]->std_arcsec,
-                                            std::abs(stats[a]->mean_arcsec)});
+    const double level_sd =
+        1e3 * std::max({1.0, s.limit, stats[a]->std_arcsec, std::abs(stats[a]->mean_arcsec)});
     post[a] = Filter(s, pt, bin_mean[a], pn, eval_from, level_sd);
   }
 
@@ -334,8 +333,8 @@ Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, cons
     Eigen::MatrixXd l = ldlt.matrixL();
     Eigen::VectorXd dd = ldlt.vectorD().cwiseMax(0.0).cwiseSqrt();
     Eigen::VectorXd z(d), x(d);
-    const double s_n = n > 1 ? std::sqrt(std::max(0.0, (sum2[a] - sum1[a] * sum1[a] / n) / (n - 1)))
-                             : 0;
+    const double s_n =
+        n > 1 ? std::sqrt(std::max(0.0, (sum2[a] - sum1[a] * sum1[a] / n) / (n - 1))) : 0;
     for (int i = 0; i < draws; ++i) {
       for (Eigen::Index k = 0; k < d; ++k) z(k) = normal(rng);
       // x = m + Pᵀ L D^{1/2} z
@@ -358,8 +357,8 @@ Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, cons
         }
         double mean_b = level;
         for (std::size_t j = 0; j < s.future_cols.size(); ++j) {
-          mean_b += x(2 + static_cast<Eigen::Index>(j)) *
-                    s.future_cols[j](static_cast<Eigen::Index>(b));
+          mean_b +=
+              x(2 + static_cast<Eigen::Index>(j)) * s.future_cols[j](static_cast<Eigen::Index>(b));
         }
         const double nb = fn[static_cast<std::size_t>(b)];
         m1 += nb * mean_b;

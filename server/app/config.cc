@@ -141,8 +141,9 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
     auto p = ParseNumber<double>(value);
     const bool fraction = key == "early_min_fraction";
     if (!p || !(fraction ? *p >= 0 : *p > 0) || !(*p <= 1)) {
-      return std::string(key) + (fraction ? ": expected a fraction in [0, 1], got '"
-                                          : ": expected a probability in (0, 1], got '") +
+      return std::string(key) +
+             (fraction ? ": expected a fraction in [0, 1], got '"
+                       : ": expected a probability in (0, 1], got '") +
              v + "'";
     }
     if (key == "early_stop_probability") c.early_stop_probability = *p;

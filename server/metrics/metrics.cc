@@ -162,8 +162,8 @@ std::string Metrics::RenderPrometheus() const {
   out += "# TYPE servodrift_run_fail_probability gauge\n";
   for (const auto& [run, g] : run_fail_probability_) {
     out += "servodrift_run_fail_probability{run=\"" + std::to_string(run) + "\",gyro=\"" +
-           EscapeLabel(g.gyro) + "\",table=\"" + EscapeLabel(g.table) + "\"} " +
-           FormatDouble(g.p) + "\n";
+           EscapeLabel(g.gyro) + "\",table=\"" + EscapeLabel(g.table) + "\"} " + FormatDouble(g.p) +
+           "\n";
   }
   return out;
 }

@@ -42,10 +42,8 @@ TEST(EarlyVerdict, RejectsBadInput) {
   const Series s = WhiteSeries(1000, 100, 1, 2, 1);
   Limits lim;
   EXPECT_EQ(ComputeEarlyVerdict({}, s, 1000, 2000, 1, lim).error().code, ErrorCode::kBadOption);
-  EXPECT_EQ(ComputeEarlyVerdict(pred, s, 2000, 1000, 1, lim).error().code,
-            ErrorCode::kBadOption);
-  EXPECT_EQ(ComputeEarlyVerdict(pred, s, 1000, 2000, 0, lim).error().code,
-            ErrorCode::kBadOption);
+  EXPECT_EQ(ComputeEarlyVerdict(pred, s, 2000, 1000, 1, lim).error().code, ErrorCode::kBadOption);
+  EXPECT_EQ(ComputeEarlyVerdict(pred, s, 1000, 2000, 0, lim).error().code, ErrorCode::kBadOption);
   EarlyVerdictOptions o;
   o.stop_probability = 1.5;
   EXPECT_EQ(ComputeEarlyVerdict(pred, s, 1000, 2000, 1, lim, o).error().code,

@@ -97,8 +97,8 @@ inline EarlyOutcome RunEarlyCampaign(const EarlyGyro& g, const EarlyCampaignOpti
                        eval_part.theta_y_deg[next]);
       ++next;
     }
-    core::Result<core::EarlyVerdict> v = core::ComputeEarlyVerdict(
-        pred, so_far, t_fit_end, t_end, interval, limits, o.verdict);
+    core::Result<core::EarlyVerdict> v =
+        core::ComputeEarlyVerdict(pred, so_far, t_fit_end, t_end, interval, limits, o.verdict);
     if (!v) continue;
     for (const core::EarlyAxis* a : {&v->inner, &v->outer}) {
       const double fin = a == &v->inner ? out.final_std_inner : out.final_std_outer;

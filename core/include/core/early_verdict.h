@@ -42,8 +42,8 @@ struct EarlyVerdictOptions {
   double min_fraction = 0.10;
   int draws = 2000;
   std::uint64_t seed = 1;
-  int past_bins = 512;    // bins of the Kalman filter over the samples so far
-  int future_bins = 64;   // bins of the simulated rest of the window
+  int past_bins = 512;   // bins of the Kalman filter over the samples so far
+  int future_bins = 64;  // bins of the simulated rest of the window
 };
 
 // The prediction made from the fit window.
@@ -57,14 +57,14 @@ struct EarlyPrediction {
 };
 
 struct EarlyAxis {
-  std::size_t n = 0;           // samples so far
-  double std_so_far = 0;       // s_n (n − 1), arcsec
-  double predicted = 0;        // median of S_N, arcsec
-  double pi_low = 0;           // 2.5 % and 97.5 % quantiles of S_N
+  std::size_t n = 0;      // samples so far
+  double std_so_far = 0;  // s_n (n − 1), arcsec
+  double predicted = 0;   // median of S_N, arcsec
+  double pi_low = 0;      // 2.5 % and 97.5 % quantiles of S_N
   double pi_high = 0;
-  double p_fail = 0;           // P(S_N > limit)
-  double limit = 0;            // arcsec
-  double expected_total = 0;   // N: samples so far + expected to come
+  double p_fail = 0;          // P(S_N > limit)
+  double limit = 0;           // arcsec
+  double expected_total = 0;  // N: samples so far + expected to come
 };
 
 struct EarlyVerdict {

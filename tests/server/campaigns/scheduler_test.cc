@@ -18,6 +18,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "api/api.h"
@@ -712,6 +713,64 @@ TEST_F(SchedulerTest, RadiansDeclaredAsDegreesGetTheAngleUnitWarning) {
   EXPECT_EQ(stored["warnings"][0]["code"], "angle_unit");
   EXPECT_NE(stored["warnings"][0]["message"].get<std::string>().find("\"angle_unit\": \"rad\""),
             std::string::npos);
+}
+
+}  // namespace
+}  // namespace servodrift::server
+
+namespace servodrift::server {
+namespace {
+
+// The early verdict (campaigns/early_verdicts.h): while the evaluation window
+// streams, the scheduler predicts the end-of-window residual std; a gyro at
+// 2″ / 3″ against a 1″ limit is called (stop recommended) a third into the
+// window; the gauge carries it; once the window completes it goes away.
+TEST_F(SchedulerTest, EarlyVerdictWhileTheEvaluationWindowStreams) {
+  SchedulerOptions o = Fast();
+  o.early.refresh = std::chrono::milliseconds(50);
+  Open(o);
+  const std::int64_t run =
+      MakeRun(ShortPlan(), R"({"residual_std_inner_arcsec":1,"residual_std_outer_arcsec":50})");
+  const core::Series s = Simulate(19);
+  Insert(run, s, 0, 12);  // warm-up and most of the fit window: not evaluating
+  WaitIdle();
+  EXPECT_FALSE(scheduler_->EarlyVerdict(run).has_value());
+  Insert(run, s, 12, 15);  // 2 h of the 6 h evaluation window
+  WaitIdle();
+  std::optional<json> ev;
+  for (int i = 0; i < 1200; ++i) {
+    ev = scheduler_->EarlyVerdict(run);
+    if (ev && (*ev)["status"] != "pending") break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(ev.has_value());
+  ASSERT_EQ((*ev)["status"], "ok") << ev->dump();
+  EXPECT_NEAR((*ev)["evaluated_fraction"].get<double>(), 2.0 / 6.0, 0.01);
+  EXPECT_NEAR((*ev)["inner"]["std_so_far"].get<double>(), 2, kFitStdTolArcsec);
+  EXPECT_EQ((*ev)["inner"]["limit"], 1);
+  EXPECT_LE((*ev)["inner"]["pi_low"].get<double>(), (*ev)["inner"]["predicted"].get<double>());
+  EXPECT_GE((*ev)["inner"]["pi_high"].get<double>(), (*ev)["inner"]["predicted"].get<double>());
+  EXPECT_EQ((*ev)["inner"]["p_fail"], 1);
+  EXPECT_EQ((*ev)["outer"]["p_fail"], 0);
+  EXPECT_EQ((*ev)["p_fail"], 1);
+  EXPECT_EQ((*ev)["at_risk"], true);
+  EXPECT_EQ((*ev)["stop_recommended"], true);
+  EXPECT_EQ((*ev)["stop_probability"], 0.99);
+  EXPECT_EQ(metrics_.RunFailProbability(run), 1.0);
+  const std::string prom = metrics_.RenderPrometheus();
+  EXPECT_NE(prom.find("servodrift_run_fail_probability{run=\"" + std::to_string(run) +
+                      "\",gyro=\"G-1\",table=\"T1\"} 1"),
+            std::string::npos)
+      << prom;
+
+  Insert(run, s, 15, 19);  // the window completes: scheduled fit, stage done
+  WaitIdle();
+  for (int i = 0; i < 200 && scheduler_->EarlyVerdict(run).has_value(); ++i) {
+    scheduler_->Poke(run);
+    WaitIdle();
+  }
+  EXPECT_FALSE(scheduler_->EarlyVerdict(run).has_value());
+  EXPECT_FALSE(metrics_.RunFailProbability(run).has_value());
 }
 
 }  // namespace

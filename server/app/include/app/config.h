@@ -142,8 +142,9 @@ struct ConfigOverrides {
   std::optional<int> worker_threads;
   std::optional<std::string> log_format;
   std::optional<std::string> web_root;
-  std::optional<std::string> early_stop_probability;  // --early-stop-probability
   bool allow_weak_tokens = false;  // --allow-weak-tokens
+  // --early-stop-probability
+  std::optional<std::string> early_stop_probability;
 };
 
 // Reads an environment variable; nullopt when unset. Tests inject a map.
