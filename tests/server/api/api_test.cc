@@ -405,6 +405,9 @@ TEST_F(ApiTest, FitOnStoredWindow) {
   EXPECT_EQ(Body(run)["stage"], "evaluating");
   EXPECT_EQ(Body(run)["schedule"]["windows"][0]["complete"], true);
   EXPECT_TRUE(Body(run)["schedule"]["next_window"].is_null());
+  // Without a scheduler no early verdict is kept: the field is null.
+  EXPECT_TRUE(Body(run)["schedule"].contains("early_verdict"));
+  EXPECT_TRUE(Body(run)["schedule"]["early_verdict"].is_null());
   Response gyro = Call("GET", "/api/v1/gyros/G-FIT", "", "");
   ASSERT_EQ(gyro.status, 200) << gyro.body;
   EXPECT_EQ(Body(gyro)["runs"][0]["fits"].size(), 1u);

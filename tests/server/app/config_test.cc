@@ -116,6 +116,42 @@ TEST_F(ConfigTest, WebRootFromFileEnvAndFlag) {
   EXPECT_TRUE(LoadConfig({}, MapEnv({}))->web_root.empty());
 }
 
+TEST_F(ConfigTest, EarlyVerdictFromFileEnvAndFlag) {
+  auto c = LoadConfig({}, MapEnv({}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->early_stop_probability, 0.99);
+  EXPECT_EQ(c->early_warn_probability, 0.5);
+  EXPECT_EQ(c->early_min_fraction, 0.1);
+  EXPECT_EQ(c->early_refresh, std::chrono::seconds(30));
+  c = ParseConfigText(
+      "early_stop_probability = 0.999\nearly_warn_probability = 0.8\nearly_min_fraction = 0\n"
+      "early_refresh_s = 0\n",
+      "f", {});
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->early_stop_probability, 0.999);
+  EXPECT_EQ(c->early_warn_probability, 0.8);
+  EXPECT_EQ(c->early_min_fraction, 0);
+  EXPECT_EQ(c->early_refresh, std::chrono::milliseconds(0));
+  for (const char* bad : {"0", "-0.5", "1.01", "likely"}) {
+    c = ParseConfigText(std::string("early_stop_probability = ") + bad + "\n", "f", {});
+    ASSERT_FALSE(c.ok()) << bad;
+    EXPECT_NE(c.error().message.find("f:1: early_stop_probability"), std::string::npos)
+        << c.error().message;
+  }
+  c = LoadConfig({}, MapEnv({{"SERVODRIFT_EARLY_STOP_PROBABILITY", "0.95"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->early_stop_probability, 0.95);
+  ConfigOverrides flags;
+  flags.early_stop_probability = "0.9";
+  c = LoadConfig(flags, MapEnv({{"SERVODRIFT_EARLY_STOP_PROBABILITY", "0.95"}}));
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ(c->early_stop_probability, 0.9);
+  flags.early_stop_probability = "2";
+  c = LoadConfig(flags, MapEnv({}));
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.error().message.find("--early-stop-probability"), std::string::npos);
+}
+
 TEST_F(ConfigTest, FileThenEnvThenFlags) {
   Write(
       "# servodrift\n"
