@@ -228,6 +228,11 @@ core::Result<json> Api::Impl::RunWithSchedule(StoreReader& r, const RunInfo& run
     next["stalled_since"] = stalled ? json(UtcIso8601(*stream.stalled_since)) : json(nullptr);
   }
   if (stream_out != nullptr) *stream_out = stream;
+  // The early verdict while the evaluation window streams
+  // (campaigns/early_verdicts.h); null otherwise.
+  std::optional<json> early;
+  if (options.scheduler != nullptr) early = options.scheduler->EarlyVerdict(run.id);
+  schedule["early_verdict"] = early ? std::move(*early) : json(nullptr);
   json out = RunToJson(run, RetentionSeconds(), std::move(schedule), RunStreamJson(stream));
   // The current QA sign-off (storage/signoffs.h), null when none.
   const std::int64_t ids[] = {run.id};

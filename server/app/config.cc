@@ -160,6 +160,25 @@ std::optional<std::string> Apply(ServeConfig& c, std::string_view key, std::stri
       return "deleted_retention_days: expected days in [0, 3650], got '" + v + "'";
     }
     c.deleted_retention_days = *d;
+  } else if (key == "early_stop_probability" || key == "early_warn_probability" ||
+             key == "early_min_fraction") {
+    auto p = ParseNumber<double>(value);
+    const bool fraction = key == "early_min_fraction";
+    if (!p || !(fraction ? *p >= 0 : *p > 0) || !(*p <= 1)) {
+      return std::string(key) +
+             (fraction ? ": expected a fraction in [0, 1], got '"
+                       : ": expected a probability in (0, 1], got '") +
+             v + "'";
+    }
+    if (key == "early_stop_probability") c.early_stop_probability = *p;
+    if (key == "early_warn_probability") c.early_warn_probability = *p;
+    if (fraction) c.early_min_fraction = *p;
+  } else if (key == "early_refresh_s") {
+    auto s = ParseNumber<double>(value);
+    if (!s || !(*s >= 0) || *s > 86400) {
+      return "early_refresh_s: expected seconds in [0, 86400] (0: off), got '" + v + "'";
+    }
+    c.early_refresh = std::chrono::milliseconds(static_cast<std::int64_t>(*s * 1000));
   } else if (key == "report_time") {
     auto t = ParseTimeOfDay(value);
     if (!t) return "report_time: expected HH:MM (00:00..23:59), got '" + v + "'";
@@ -309,6 +328,10 @@ constexpr EnvSetting kEnv[] = {
     {"SERVODRIFT_STALL_FACTOR", "stall_factor",
      "an open run is stalled after this many expected sample intervals without data (10)"},
     {"SERVODRIFT_STALL_MIN_S", "stall_min_s", "... and after at least this many seconds (30)"},
+    {"SERVODRIFT_EARLY_STOP_PROBABILITY", "early_stop_probability",
+     "P(fail) at which a run in evaluation is told to stop, (0, 1] (0.99)"},
+    {"SERVODRIFT_EARLY_REFRESH_S", "early_refresh_s",
+     "seconds between early-verdict refreshes (30; 0: off)"},
 };
 }  // namespace
 
@@ -422,6 +445,10 @@ core::Result<ServeConfig> LoadConfig(const ConfigOverrides& flags, const EnvLook
   if (auto e = flag("--web-root", "web_root", flags.web_root)) return *e;
   if (auto e = flag("--stall-factor", "stall_factor", flags.stall_factor)) return *e;
   if (auto e = flag("--stall-min-s", "stall_min_s", flags.stall_min_s)) return *e;
+  if (auto e = flag("--early-stop-probability", "early_stop_probability",
+                    flags.early_stop_probability)) {
+    return *e;
+  }
   if (flags.worker_threads) {
     if (auto e = flag("--workers", "workers", std::to_string(*flags.worker_threads))) return *e;
   }

@@ -255,6 +255,10 @@ int RunServe(const ConfigOverrides& flags) {
   sched_options.worker_threads = 1;
   sched_options.idle_timeout_h = config.idle_timeout_h;
   sched_options.deleted_retention_days = config.deleted_retention_days;
+  sched_options.early.refresh = config.early_refresh;
+  sched_options.early.verdict.stop_probability = config.early_stop_probability;
+  sched_options.early.verdict.warn_probability = config.early_warn_probability;
+  sched_options.early.verdict.min_fraction = config.early_min_fraction;
   Scheduler scheduler(sched_options, &writer, &metrics);
   // One failed-authentication limit for both listeners: a guesser is slowed
   // down whichever port it tries.
@@ -364,6 +368,7 @@ int RunServe(const ConfigOverrides& flags) {
 struct ServeCommand::Args {
   std::string config_file, http_listen, ingest_listen, db, log_format, web_root, stall_factor,
       stall_min_s;
+  std::string early_stop_probability;
   int workers = 0;
   bool allow_weak_tokens = false;
 };
@@ -392,6 +397,8 @@ ServeCommand::ServeCommand(CLI::App& app) : args_(std::make_shared<Args>()) {
                    "without data (default 10)");
   cmd_->add_option("--stall-min-s", args_->stall_min_s,
                    "... and at least this many seconds (default 30)");
+  cmd_->add_option("--early-stop-probability", args_->early_stop_probability,
+                   "P(fail) at which a run in evaluation is told to stop (0, 1]; default 0.99");
   cmd_->add_flag("--allow-weak-tokens", args_->allow_weak_tokens,
                  "Accept admin/read tokens under 128 bits (default: refused at start)");
   cmd_->footer(ServeEnvironmentHelp());
@@ -412,6 +419,7 @@ int ServeCommand::Run() const {
   set(f.web_root, args_->web_root);
   set(f.stall_factor, args_->stall_factor);
   set(f.stall_min_s, args_->stall_min_s);
+  set(f.early_stop_probability, args_->early_stop_probability);
   if (args_->workers > 0) f.worker_threads = args_->workers;
   f.allow_weak_tokens = args_->allow_weak_tokens;
   return RunServe(f);

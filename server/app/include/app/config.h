@@ -74,12 +74,22 @@
 //                                serial opens a run without new_gyro=1
 //                                (default false: refused, close serials
 //                                listed)
+//   early_stop_probability       the early verdict of a run in evaluation
+//                                (campaigns/early_verdicts.h) recommends
+//                                stopping at P(fail) ≥ this, (0, 1]
+//                                (default 0.99)
+//   early_warn_probability       ... shows at_risk at P(fail) ≥ this (0.5)
+//   early_min_fraction           ... never recommends stopping before this
+//                                share of the evaluation window, [0, 1] (0.1)
+//   early_refresh_s              ... is refreshed at most this often, s
+//                                (default 30; 0: off)
 // An unknown key, a malformed line or a bad value is an error that names the
 // file and the line ("FILE:LINE: ...").
 //
 // Environment: the variables of ServeEnvironment() (one list, used by
 // LoadConfig and by `serve --help`).
-// Flags: --allow-weak-tokens, --stall-factor, --stall-min-s.
+// Flags: --allow-weak-tokens, --stall-factor, --stall-min-s,
+// --early-stop-probability.
 #pragma once
 
 #include <chrono>
@@ -150,6 +160,11 @@ struct ServeConfig {
   bool auto_create_gyros = false;
   double stall_factor = 10;                  // × a run's expected interval: stalled after that
   double stall_min_s = 30;                   // ... and at least this long
+  // The early verdict (campaigns/early_verdicts.h, core/early_verdict.h).
+  double early_stop_probability = 0.99;
+  double early_warn_probability = 0.5;
+  double early_min_fraction = 0.10;
+  std::chrono::milliseconds early_refresh{30'000};
 };
 
 // One SERVODRIFT_* environment variable: its name, the config-file key it
@@ -177,6 +192,8 @@ struct ConfigOverrides {
   bool allow_weak_tokens = false;           // --allow-weak-tokens
   std::optional<std::string> stall_factor;  // --stall-factor
   std::optional<std::string> stall_min_s;   // --stall-min-s
+  // --early-stop-probability
+  std::optional<std::string> early_stop_probability;
 };
 
 // Reads an environment variable; nullopt when unset. Tests inject a map.

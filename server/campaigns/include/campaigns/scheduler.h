@@ -53,8 +53,10 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <optional>
 
+#include "campaigns/early_verdicts.h"
 #include "core/identification.h"
 #include "storage/sqlite.h"
 
@@ -86,6 +88,9 @@ struct SchedulerOptions {
   // The wall clock, Unix seconds, of the idle timeout and the purge (tests
   // inject one); empty: NowUnixSeconds.
   std::function<double()> now;
+  // The early verdict of runs in evaluation (campaigns/early_verdicts.h),
+  // refreshed by its own thread at most every early.refresh (0: off).
+  EarlyVerdictServiceOptions early;
 };
 
 class Scheduler {
@@ -118,6 +123,11 @@ class Scheduler {
   // wall second, from the last_t the planner saw over the last two minutes;
   // nullopt without two observations ≥ 1 s apart. Thread-safe.
   std::optional<double> DataRate(std::int64_t run_id) const;
+
+  // schedule.early_verdict of run `run_id` (campaigns/early_verdicts.h):
+  // nullopt when it is not in evaluation or the early verdict is off.
+  // Thread-safe.
+  std::optional<nlohmann::json> EarlyVerdict(std::int64_t run_id) const;
 
   // Blocks until no poke is pending, no planning pass runs and every worker
   // has found the job queue empty since the last job was queued; false on
