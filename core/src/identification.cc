@@ -544,9 +544,17 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
     // walks are replaced by one isotropic rotated walk.
     internal::NoiseParams wx = nx, wy = ny;
     wx.rw_q = wy.rw_q = 0;
+    wx.gm_var = wy.gm_var = 0;
+    // The Gauss–Markov rate, like the walk, is one isotropic rotated
+    // term: the two axes' variances averaged, their correlation times
+    // averaged with those variances as weights.
+    const double gm_var = 0.5 * (nx.gm_var + ny.gm_var);
+    const double gm_tau =
+        gm_var > 0 ? (nx.gm_var * nx.gm_tau + ny.gm_var * ny.gm_tau) / (nx.gm_var + ny.gm_var) : 0;
     score_cov = internal::ScoreCovariance(bx, wx, s.pass.hx) +
                 internal::ScoreCovariance(by, wy, s.pass.hy) +
-                internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega);
+                internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega) +
+                internal::RotatedGaussMarkovCovariance(bx, by, gm_var, gm_tau, p.omega);
   }
   const Eigen::MatrixXd cov = Sandwich(h, score_cov);
   if (!cov.allFinite()) return Error{ErrorCode::kDegenerate, "the model's Jacobian is singular"};
@@ -909,7 +917,29 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
   // what the structure function can see next to the white noise yet the
   // largest term of the a0…b2 errors when there is little random drift
   // (core/METHOD.md §3). Added to each equation's identified walk.
-  internal::NoiseParams nx = internal::IdentifyNoise(bx), ny = internal::IdentifyNoise(by);
+  internal::NoiseParams nx = internal::IdentifyNoise(bx, 0, internal::kDriftMaxTauSpans);
+  internal::NoiseParams ny = internal::IdentifyNoise(by, 0, internal::kDriftMaxTauSpans);
+  // The random rate drift is the rotor's, seen by both equations; an axis
+  // with the larger white noise can hide it from its own structure
+  // function while it still moves that axis's coefficients. So each
+  // equation takes the larger of the two identified low-frequency levels
+  // q + 2σ²τ (core/METHOD.md §4.1, step 7): never smaller SEs, larger
+  // ones only where the other axis shows more drift.
+  {
+    const auto level = [](const internal::NoiseParams& p) {
+      return p.rw_q + 2 * p.gm_var * p.gm_tau;
+    };
+    const auto take_drift = [](internal::NoiseParams* to, const internal::NoiseParams& from) {
+      to->rw_q = from.rw_q;
+      to->gm_var = from.gm_var;
+      to->gm_tau = from.gm_tau;
+    };
+    if (level(nx) < level(ny)) {
+      take_drift(&nx, ny);
+    } else if (level(ny) < level(nx)) {
+      take_drift(&ny, nx);
+    }
+  }
   const double mean_interval_h = d.span() / double(n - 1);
   const double we2 = kEarthRateRadPerH * kEarthRateRadPerH * mean_interval_h;
   const double cross_x = we2 * ny.white_var, cross_y = we2 * nx.white_var;

@@ -35,11 +35,9 @@ constexpr Eigen::Index kMinBinsForDrift = 16;
 // Lags of the structure function: geometric, ratio √2, up to K/4 bins.
 constexpr double kLagRatio = 1.41421356;
 constexpr Eigen::Index kMaxLagDivisor = 4;
-// Gauss–Markov correlation times tried: 4 bins · 2^j up to a quarter of
-// the span (drift correlated over longer is indistinguishable from the
-// offset and trend the fit estimates, core/METHOD.md §4.1).
+// Gauss–Markov correlation times tried: 4 bins · 2^j up to max_tau_spans
+// of the span (core/METHOD.md §4.1 step 4).
 constexpr double kMinTauBins = 4;
-constexpr double kMaxTauSpans = 0.25;
 // Cost slack of the conservative choice among near-equivalent fits (≈ 2σ
 // of a χ² difference).
 constexpr double kProfileSlack = 4;
@@ -219,7 +217,7 @@ double Nnls3(const std::vector<Row>& rows, const std::vector<double>& w, int all
 
 }  // namespace
 
-NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
+NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain, double max_tau_spans) {
   const Eigen::Index kk = a.bins();
   const double b = a.width();
   const Eigen::VectorXd& n = a.count();
@@ -325,7 +323,7 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain) {
     }
   }
   double best_tau = 0;
-  for (double tau = kMinTauBins * b; tau <= kMaxTauSpans * double(kk) * b; tau *= 2) {
+  for (double tau = kMinTauBins * b; tau <= max_tau_spans * double(kk) * b; tau *= 2) {
     const double rho = std::exp(-b / tau);
     Eigen::MatrixXd gm;
     if (pr.p() > 0) gm = MakeTerm(pr, UGaussMarkov(pr.a(), b, rho));
@@ -409,6 +407,39 @@ Eigen::MatrixXd RotatedWalkCovariance(const BinnedAxis& bx, const BinnedAxis& by
     const double dt = k == 0 ? b / 2 : b;
     s += (q * dt) * (m1 * m1.transpose() + m2 * m2.transpose());
   }
+  return s;
+}
+
+Eigen::MatrixXd RotatedGaussMarkovCovariance(const BinnedAxis& bx, const BinnedAxis& by, double var,
+                                             double tau, double omega) {
+  const Eigen::Index kk = bx.bins(), p = bx.jsum().rows();
+  const double b = bx.width();
+  Eigen::MatrixXd s = Eigen::MatrixXd::Zero(p, p);
+  if (!(var > 0) || !(tau > 0) || p == 0) return s;
+  // M_k = Σ_{l≥k} [ΣJx_l, ΣJy_l] Φ(t_l), its two columns kept as m1, m2.
+  Eigen::MatrixXd m1(p, kk), m2(p, kk);
+  Eigen::VectorXd a1 = Eigen::VectorXd::Zero(p), a2 = Eigen::VectorXd::Zero(p);
+  for (Eigen::Index k = kk - 1; k >= 0; --k) {
+    const double t = (double(k) + 0.5) * b;
+    const double c = std::cos(omega * t), sn = std::sin(omega * t);
+    m1.col(k) = a1 += bx.jsum().col(k) * c - by.jsum().col(k) * sn;
+    m2.col(k) = a2 += bx.jsum().col(k) * sn + by.jsum().col(k) * c;
+  }
+  // G_k: the rate of every bin j ≤ k, decayed and rotated on to bin k.
+  const double rho = std::exp(-b / tau);
+  const double cb = std::cos(omega * b), sb = std::sin(omega * b);
+  Eigen::VectorXd g1 = Eigen::VectorXd::Zero(p), g2 = Eigen::VectorXd::Zero(p);
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(p, p), d = Eigen::MatrixXd::Zero(p, p);
+  for (Eigen::Index k = 0; k < kk; ++k) {
+    // G Φ(b): columns g1 cos ωb − g2 sin ωb and g1 sin ωb + g2 cos ωb.
+    const Eigen::VectorXd n1 = rho * (g1 * cb - g2 * sb) + m1.col(k);
+    const Eigen::VectorXd n2 = rho * (g1 * sb + g2 * cb) + m2.col(k);
+    g1 = n1;
+    g2 = n2;
+    a.noalias() += g1 * m1.col(k).transpose() + g2 * m2.col(k).transpose();
+    d.noalias() += m1.col(k) * m1.col(k).transpose() + m2.col(k) * m2.col(k).transpose();
+  }
+  s = (var * b * b) * (a + a.transpose() - d);
   return s;
 }
 

@@ -73,7 +73,13 @@ int NoiseBins(std::size_t samples, int max_bins);
 // min_gain > 0: a drift term (walk, Gauss–Markov) is kept only when it
 // lowers the weighted cost (≈ χ²) by more than min_gain; 0 keeps the best
 // fit (conservative for standard errors).
-NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain = 0);
+// max_tau_spans: the longest Gauss–Markov correlation time tried, as a share
+// of the span (kMaxTauSpans; the drift fit tries up to the whole span,
+// kDriftMaxTauSpans: §4.1 step 4).
+inline constexpr double kMaxTauSpans = 0.25;
+inline constexpr double kDriftMaxTauSpans = 0.5;
+NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain = 0,
+                          double max_tau_spans = kMaxTauSpans);
 
 // Covariance of the scores Σ_i J_i e_i of one axis under `n`:
 //   white_var·jtj + (random walk and Gauss–Markov terms from the binned J).
@@ -90,6 +96,16 @@ Eigen::MatrixXd ScoreCovariance(const BinnedAxis& a, const NoiseParams& n,
 // core/METHOD.md §4.2.
 Eigen::MatrixXd RotatedWalkCovariance(const BinnedAxis& bx, const BinnedAxis& by, double q,
                                       double omega);
+
+// The same for an isotropic first-order Gauss–Markov rate (variance `var`
+// per axis, correlation time `tau`, both axes independent): the rate of
+// bin j reaches bin k as Φ(t_k − t_j) b ε_j with Cov(ε_j, ε_l) =
+// var ρ^{|j−l|} I, ρ = e^{−b/τ}, so
+//   S = var b² Σ_{j,l} ρ^{|j−l|} M_j Φ(t_l − t_j) M_lᵀ = var b² (A + Aᵀ − D),
+//   A = Σ_l G_l M_lᵀ,  G_l = ρ G_{l−1} Φ(b) + M_l,  D = Σ_l M_l M_lᵀ.
+// core/METHOD.md §4.2.
+Eigen::MatrixXd RotatedGaussMarkovCovariance(const BinnedAxis& bx, const BinnedAxis& by, double var,
+                                             double tau, double omega);
 
 // The sample variance s² of a residual series with noise `n` (a bare
 // BinnedAxis, params = 0): its expectation and Satterthwaite's equivalent
