@@ -164,6 +164,8 @@ int HttpStatusForError(core::ErrorCode code) {
     // Auth.
     case kUnauthorized:
       return 401;
+    case kForbidden:  // a valid identity whose role is too low
+      return 403;
     // Resources.
     case kNotFound:
       return 404;
@@ -495,13 +497,11 @@ void Router::Dispatch(Request req, Reply reply) const {
       return;
     }
     if (req.identity && req.identity->role < *need && !open_read) {
-      // 403 with the code "unauthorized" (core/error_code.h has no
-      // "forbidden" yet): the message names the role the route needs.
-      counted(Response::Json(
-          403, ErrorBody(core::Error{core::ErrorCode::kUnauthorized,
-                                     std::string("forbidden: this route needs the role ") +
-                                         RoleName(*need) + "; '" + req.identity->name +
-                                         "' has the role " + RoleName(req.identity->role)})));
+      // 403 forbidden: the message names the role the route needs.
+      counted(Response::Error(core::ErrorCode::kForbidden,
+                              std::string("forbidden: this route needs the role ") +
+                                  RoleName(*need) + "; '" + req.identity->name +
+                                  "' has the role " + RoleName(req.identity->role)));
       return;
     }
   }
@@ -699,6 +699,7 @@ json Operation(const Route& r, const std::vector<std::string>& segments, const R
                                         core::ErrorCode::kHeaderTooLarge};
   if (r.auth != Auth::kOpen) {
     codes.push_back(core::ErrorCode::kUnauthorized);
+    codes.push_back(core::ErrorCode::kForbidden);
     codes.push_back(core::ErrorCode::kTooManyRequests);
   }
   if (has_body) codes.push_back(core::ErrorCode::kPayloadTooLarge);

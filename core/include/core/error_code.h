@@ -113,6 +113,7 @@ namespace servodrift::core {
   X(kTooManyConnections, "too_many_connections")                              \
   X(kTooManyStreams, "too_many_streams")                                      \
   X(kUnauthorized, "unauthorized")                                            \
+  X(kForbidden, "forbidden")                                                  \
   X(kTooManyRequests, "too_many_requests")                                    \
   X(kMethodNotAllowed, "method_not_allowed")                                  \
   X(kStorageUnavailable, "storage_unavailable")                               \

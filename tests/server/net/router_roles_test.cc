@@ -92,7 +92,7 @@ TEST(RouterRoles, EachRoleOnARouteOfEachLevel) {
       EXPECT_EQ(r.status, want) << l.path << " with the " << RoleName(role) << " token " << token
                                 << ": " << r.body;
       if (want == 403) {
-        EXPECT_EQ(json::parse(r.body)["error"]["code"], "unauthorized");
+        EXPECT_EQ(json::parse(r.body)["error"]["code"], "forbidden");
         EXPECT_TRUE(
             json::parse(r.body)["error"]["message"].get<std::string>().starts_with("forbidden: "));
         EXPECT_NE(r.body.find(RoleName(l.need)), std::string::npos) << r.body;
