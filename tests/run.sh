@@ -248,6 +248,8 @@ if step "web: npm ci + build" servodrift_build_web; then
   step "web: run view data unit test" script_test node --test tests/web/run_prepare_test.mjs || true
   step "web: OpenAPI contract (redocly lint + Ajv on real answers)" script_test node tests/web/openapi_validate.mjs || true
   step "web: notes unit test" script_test node --test tests/web/notes_test.mjs || true
+  step "web: early verdict unit test" script_test node --test tests/web/early_verdict_test.mjs || true
+  step "web: sign-off unit test" script_test node --test tests/web/signoff_test.mjs || true
   step "browser e2e (tests/web)" script_test node tests/web/dashboard_e2e.mjs || true
 else
   record "web: eslint" SKIP 0
@@ -257,6 +259,8 @@ else
   record "web: run view data unit test" SKIP 0
   record "web: OpenAPI contract (redocly lint + Ajv on real answers)" SKIP 0
   record "web: notes unit test" SKIP 0
+  record "web: early verdict unit test" SKIP 0
+  record "web: sign-off unit test" SKIP 0
   record "browser e2e (tests/web)" SKIP 0
 fi
 for deploy_test in tests/deploy/*_test.sh; do

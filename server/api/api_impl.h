@@ -383,7 +383,7 @@ struct Api::Impl {
   // Runs a lifecycle action `op(Store&, run_id, change)` as one writer job
   // and answers {"id", "status", "lifecycle"} read back on the writer.
   template <typename Op>
-  void RunAction(const Request& req, const PathParams& p, Reply reply, Op op);
+  void RunAction(const Request& req, const PathParams& p, Reply reply, std::string action, Op op);
   void PatchRun(Request& req, const PathParams& p, Reply reply);
   void ArchiveRun(Request& req, const PathParams& p, Reply reply);
   void DeleteRun(Request& req, const PathParams& p, Reply reply);

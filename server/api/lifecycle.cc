@@ -111,17 +111,32 @@ json NoteJson(const NoteRecord& n) {
 }  // namespace api_detail
 
 template <typename Op>
-void Api::Impl::RunAction(const Request& req, const PathParams& p, Reply reply, Op op) {
+void Api::Impl::RunAction(const Request& req, const PathParams& p, Reply reply, std::string action,
+                          Op op) {
   auto id = Id(p, "id");
   if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such run"));
   const std::int64_t run_id = *id;
   RunChange change;
   change.by = Actor(req);
-  SubmitWrite<RunInfo>(
-      reply, 0,
-      [run_id, change, op = std::move(op)](Store& s) -> core::Result<RunInfo> {
+  // Audited (audit_log) in the same write: before and after, the run's
+  // metadata and lifecycle.
+  const auto state = [retention = RetentionSeconds()](const RunInfo& r) {
+    return json{{"status", std::string(RunStatusName(r.status))},
+                {"metadata", ParseOrEmpty(r.metadata_json)},
+                {"lifecycle", LifecycleJson(r, retention)}};
+  };
+  SubmitAudited<RunInfo>(
+      reply, req, std::move(action), std::string("run:") + std::to_string(run_id),
+      [run_id, change, state, op = std::move(op)](Store& s,
+                                                  AuditChange& audit) -> core::Result<RunInfo> {
+        auto before = s.reader().GetRun(run_id);
+        if (!before) return before.error();
         if (Status st = op(s, run_id, change); !st) return st.error();
-        return s.reader().GetRun(run_id);
+        auto after = s.reader().GetRun(run_id);
+        if (!after) return after.error();
+        audit.before = state(*before);
+        audit.after = state(*after);
+        return after;
       },
       [retention = RetentionSeconds()](core::Result<RunInfo> run, const Reply& r) {
         if (!run) return r(Response::FromError(run.error()));
@@ -142,24 +157,24 @@ void Api::Impl::PatchRun(Request& req, const PathParams& p, Reply reply) {
   }
   auto metadata = MetadataField((*body)["metadata"]);
   if (!metadata) return reply(Response::FromError(metadata.error()));
-  RunAction(req, p, std::move(reply),
+  RunAction(req, p, std::move(reply), "run.patch",
             [text = std::move(metadata).value()](Store& s, std::int64_t id, const RunChange& c) {
               return s.UpdateRunMetadata(id, text, c);
             });
 }
 
 void Api::Impl::ArchiveRun(Request& req, const PathParams& p, Reply reply) {
-  RunAction(req, p, std::move(reply),
+  RunAction(req, p, std::move(reply), "run.archive",
             [](Store& s, std::int64_t id, const RunChange& c) { return s.ArchiveRun(id, c); });
 }
 
 void Api::Impl::DeleteRun(Request& req, const PathParams& p, Reply reply) {
-  RunAction(req, p, std::move(reply),
+  RunAction(req, p, std::move(reply), "run.delete",
             [](Store& s, std::int64_t id, const RunChange& c) { return s.DeleteRun(id, c); });
 }
 
 void Api::Impl::RestoreRun(Request& req, const PathParams& p, Reply reply) {
-  RunAction(req, p, std::move(reply),
+  RunAction(req, p, std::move(reply), "run.restore",
             [](Store& s, std::int64_t id, const RunChange& c) { return s.RestoreRun(id, c); });
 }
 
@@ -196,8 +211,14 @@ void Api::Impl::PostNote(Request& req, const PathParams& p, Reply reply) {
   } else {
     note.author = Actor(req);
   }
-  SubmitWrite<NoteRecord>(
-      reply, 0, [note = std::move(note)](Store& s) { return s.AddNote(note); },
+  const std::string target = "run:" + std::to_string(note.run_id);
+  SubmitAudited<NoteRecord>(
+      reply, req, "note.create", target,
+      [note = std::move(note)](Store& s, AuditChange& audit) -> core::Result<NoteRecord> {
+        auto n = s.AddNote(note);
+        if (n) audit.after = NoteJson(*n);
+        return n;
+      },
       [](core::Result<NoteRecord> n, const Reply& r) {
         if (!n) return r(Response::FromError(n.error()));
         r(Response::Json(201, NoteJson(*n)));
@@ -215,12 +236,20 @@ void Api::Impl::ListNotes(Request&, const PathParams& p, Reply reply) {
   reply(Response::Json(200, {{"run", run_id}, {"notes", std::move(list)}}));
 }
 
-void Api::Impl::DeleteNote(Request&, const PathParams& p, Reply reply) {
+void Api::Impl::DeleteNote(Request& req, const PathParams& p, Reply reply) {
   auto id = Id(p, "nid");
   if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such note"));
   const std::int64_t note_id = *id;
-  SubmitWrite<NoteRecord>(
-      reply, 0, [note_id](Store& s) { return s.DeleteNote(note_id); },
+  SubmitAudited<NoteRecord>(
+      reply, req, "note.delete", "note:" + std::to_string(note_id),
+      [note_id](Store& s, AuditChange& audit) -> core::Result<NoteRecord> {
+        auto n = s.DeleteNote(note_id);
+        if (n) {
+          audit.target = "run:" + std::to_string(n->run_id);
+          audit.before = NoteJson(*n);
+        }
+        return n;
+      },
       [](core::Result<NoteRecord> n, const Reply& r) {
         if (!n) return r(Response::FromError(n.error()));
         r(Response::Json(200, {{"deleted", NoteJson(*n)}}));

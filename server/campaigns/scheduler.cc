@@ -26,6 +26,7 @@
 #include "campaigns/window_fit.h"
 #include "metrics/metrics.h"
 #include "reports/fit_format.h"
+#include "storage/audit_log.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "storage/store_access.h"
@@ -33,6 +34,23 @@
 
 namespace servodrift::server {
 namespace {
+
+// An audit entry (storage/audit_log.h) of the scheduler's own change of run
+// `run_id`, in the writer job that makes it.
+Status AuditBySystem(Store& s, double at, const char* action, std::int64_t run_id,
+                     const char* before_json, const char* after_json) {
+  AuditEntrySpec e;
+  e.at = at;
+  e.actor = "scheduler";
+  e.role = "system";
+  e.action = action;
+  e.target = "run:" + std::to_string(run_id);
+  e.before_json = before_json;
+  e.after_json = after_json;
+  auto r = AppendAudit(s, e);
+  if (!r) return r.error();
+  return OkStatus();
+}
 
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
@@ -213,7 +231,18 @@ struct Scheduler::Impl {
     if (options.idle_timeout_h > 0) {
       const double idle_s = options.idle_timeout_h * 3600.0;
       auto finished = Write<std::vector<std::int64_t>>(
-          [now, idle_s](Store& s) { return s.FinishIdleRuns(now, idle_s); });
+          [now, idle_s](Store& s) -> core::Result<std::vector<std::int64_t>> {
+            auto ids = s.FinishIdleRuns(now, idle_s);
+            if (!ids) return ids;
+            for (std::int64_t id : *ids) {  // audited in the same write
+              if (auto a = AuditBySystem(s, now, "run.finish", id, R"({"status":"active"})",
+                                         R"({"status":"finished","reason":"idle_timeout"})");
+                  !a) {
+                return a.error();
+              }
+            }
+            return ids;
+          });
       if (!finished) {
         spdlog::warn("scheduler: idle timeout: {}", finished.error().message);
       } else {
@@ -229,7 +258,17 @@ struct Scheduler::Impl {
       constexpr int kBatch = 16, kMaxBatches = 8;  // bounded writer jobs per pass
       for (int i = 0; i < kMaxBatches && !Stopping(); ++i) {
         auto purged = Write<std::vector<std::int64_t>>(
-            [before](Store& s) { return s.PurgeDeletedRuns(before, kBatch); });
+            [before, now](Store& s) -> core::Result<std::vector<std::int64_t>> {
+              auto ids = s.PurgeDeletedRuns(before, kBatch);
+              if (!ids) return ids;
+              for (std::int64_t id : *ids) {  // audited in the same write
+                if (auto a = AuditBySystem(s, now, "run.purge", id, R"({"deleted":true})", "null");
+                    !a) {
+                  return a.error();
+                }
+              }
+              return ids;
+            });
         if (!purged) {
           spdlog::warn("scheduler: purge: {}", purged.error().message);
           break;

@@ -174,6 +174,7 @@ int HttpStatusForError(core::ErrorCode code) {
     case kAlreadyExists:
     case kRunNotActive:
     case kRunActive:
+    case kRunSignedOff:
     case kRunDeleted:
       return 409;
     case kPayloadTooLarge:
@@ -500,8 +501,8 @@ void Router::Dispatch(Request req, Reply reply) const {
       // 403 forbidden: the message names the role the route needs.
       counted(Response::Error(core::ErrorCode::kForbidden,
                               std::string("forbidden: this route needs the role ") +
-                                  RoleName(*need) + "; '" + req.identity->name +
-                                  "' has the role " + RoleName(req.identity->role)));
+                                  RoleName(*need) + "; '" + req.identity->name + "' has the role " +
+                                  RoleName(req.identity->role)));
       return;
     }
   }

@@ -141,6 +141,19 @@ Status Store::DeleteRun(std::int64_t run_id, const RunChange& change) {
   if (!state) return state.error();
   if (state->status == "active") return Active(run_id, "deleting");
   if (state->deleted) return OkStatus();
+  {
+    // A QA sign-off is an append-only record (schema 0006) that keeps its
+    // run: such a run can be archived, not deleted and purged.
+    SD_TRY_STMT(so, db_, "SELECT 1 FROM signoffs WHERE run_id = ?1 LIMIT 1");
+    so->Bind(1, run_id);
+    auto row = so->Step();
+    if (!row) return row.error();
+    if (*row) {
+      return core::Error{core::ErrorCode::kRunSignedOff,
+                         "run " + std::to_string(run_id) +
+                             " has a QA sign-off, which is kept with its run; archive it instead"};
+    }
+  }
   SD_TRY_STMT(st, db_, "UPDATE runs SET deleted_at = ?2, deleted_by = ?3 WHERE id = ?1");
   st->Bind(1, run_id).Bind(2, change.at_s.value_or(NowUnixSeconds())).Bind(3, OrNull(change.by));
   return st->Run();

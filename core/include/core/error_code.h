@@ -51,6 +51,7 @@ namespace servodrift::core {
   X(kRunNotActive, "run_not_active")                                          \
   X(kRunActive, "run_active")                                                 \
   X(kRunDeleted, "run_deleted")                                               \
+  X(kRunSignedOff, "run_signed_off")                                          \
   X(kInvalidArgument, "invalid_argument")                                     \
   X(kCorruptBlock, "corrupt_block")                                           \
   X(kRandomFailed, "random_failed")                                           \

@@ -169,6 +169,52 @@ TEST_F(AuditApiTest, EveryWriteIsAuditedWithWhoAndBeforeAfter) {
   });
 }
 
+// The lifecycle routes and notes are audited like the other writes, with the
+// run's state before and after; a run with a QA sign-off cannot be deleted.
+TEST_F(AuditApiTest, LifecycleChangesAndNotesAreAuditedAndASignedOffRunIsKept) {
+  const std::int64_t run = MakeRun();
+  const std::string rid = std::to_string(run);
+  ASSERT_EQ(Call("POST", "/api/v1/runs/" + rid + "/finish").status, 200);
+  ASSERT_EQ(Call("PATCH", "/api/v1/runs/" + rid, R"({"metadata": {"bench": 3}})").status, 200);
+  Response note =
+      Call("POST", "/api/v1/runs/" + rid + "/notes", R"({"t_from_s": 1.7e9, "text": "bump"})");
+  ASSERT_EQ(note.status, 201) << note.body;
+  const std::string nid = std::to_string(Body(note)["id"].get<std::int64_t>());
+  ASSERT_EQ(Call("DELETE", "/api/v1/notes/" + nid).status, 200);
+  ASSERT_EQ(Call("POST", "/api/v1/runs/" + rid + "/archive").status, 200);
+  ASSERT_EQ(Call("DELETE", "/api/v1/runs/" + rid).status, 200);
+  ASSERT_EQ(Call("POST", "/api/v1/runs/" + rid + "/restore").status, 200);
+
+  const json entries = Audit("?target=run:" + rid);
+  std::vector<std::string> actions;
+  for (const json& e : entries) actions.push_back(e["action"]);
+  const std::vector<std::string> want = {"run.create",  "run.finish",  "run.patch",  "note.create",
+                                         "note.delete", "run.archive", "run.delete", "run.restore"};
+  EXPECT_EQ(actions, want);
+  EXPECT_TRUE(entries[2]["before"]["metadata"].empty());
+  EXPECT_EQ(entries[2]["after"]["metadata"]["bench"], 3);
+  EXPECT_EQ(entries[3]["after"]["text"], "bump");
+  EXPECT_EQ(entries[4]["before"]["text"], "bump");
+  EXPECT_TRUE(entries[5]["before"]["lifecycle"]["archived_at"].is_null());
+  EXPECT_TRUE(entries[5]["after"]["lifecycle"]["archived_at"].is_number());
+  EXPECT_TRUE(entries[6]["after"]["lifecycle"]["deleted_at"].is_number());
+  EXPECT_TRUE(entries[7]["after"]["lifecycle"]["deleted_at"].is_null());
+
+  // Signed off: archive yes, delete no (409 run_signed_off), nothing audited.
+  CampaignFit(run, "pass");
+  const std::string qa = Key("quinn", "qa");
+  ASSERT_EQ(Call("POST", "/api/v1/runs/" + rid + "/signoff",
+                 R"({"decision": "accept", "reason": "within limits"})", qa)
+                .status,
+            201);
+  const std::size_t before = Audit().size();
+  Response del = Call("DELETE", "/api/v1/runs/" + rid);
+  EXPECT_EQ(del.status, 409) << del.body;
+  EXPECT_EQ(Body(del)["error"]["code"], "run_signed_off");
+  EXPECT_EQ(Audit().size(), before);
+  EXPECT_TRUE(Body(Call("GET", "/api/v1/runs/" + rid))["lifecycle"]["deleted_at"].is_null());
+}
+
 TEST_F(AuditApiTest, AFailingWriteLeavesNoAuditRow) {
   MakeRun();
   const std::size_t before = Audit().size();

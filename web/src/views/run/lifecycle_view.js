@@ -4,7 +4,7 @@
 // entered); without it the server's 401 is shown in the card.
 
 import { ApiError, isAbort } from '../../api.js';
-import { h, clear, fmtTime } from '../../dom.js';
+import { h, clear, fmtTime, zoneName } from '../../dom.js';
 import { parseUtc } from '../../notes.js';
 
 const ACTIONS = {
@@ -95,9 +95,9 @@ export function createLifecycleView({ el, data, onChanged, onNotes, onError }) {
   function drawState(r) {
     const life = r.lifecycle || {};
     const parts = [`status ${r.status}`];
-    if (r.finished_at) parts.push(`ended ${fmtTime(r.finished_at)} UTC${life.finished_by ? ` by ${life.finished_by}` : ''}${life.finish_reason ? ` (${life.finish_reason.replace(/_/g, ' ')})` : ''}`);
-    if (life.archived_at) parts.push(`archived ${fmtTime(life.archived_at)} UTC`);
-    if (life.deleted_at) parts.push(`deleted ${fmtTime(life.deleted_at)} UTC, purged after ${fmtTime(life.purge_after)} UTC`);
+    if (r.finished_at) parts.push(`ended ${fmtTime(r.finished_at)} ${zoneName()}${life.finished_by ? ` by ${life.finished_by}` : ''}${life.finish_reason ? ` (${life.finish_reason.replace(/_/g, ' ')})` : ''}`);
+    if (life.archived_at) parts.push(`archived ${fmtTime(life.archived_at)} ${zoneName()}`);
+    if (life.deleted_at) parts.push(`deleted ${fmtTime(life.deleted_at)} ${zoneName()}, purged after ${fmtTime(life.purge_after)} ${zoneName()}`);
     box.state.textContent = parts.join(' · ');
     clear(box.actions).append(...runActions(r).map((name) => h('button', {
       type: 'button', id: `run-${name}`, class: name === 'abort' || name === 'delete' ? 'danger' : '', onclick: () => askConfirm(name),
@@ -151,7 +151,7 @@ export function createLifecycleView({ el, data, onChanged, onNotes, onError }) {
       return;
     }
     box.notes.append(h('ul', { class: 'notes' }, notes.map((n) => h('li', { class: 'note', dataset: { id: n.id } },
-      h('span', { class: 'note-time' }, `${fmtTime(n.t_from_s)}${Number.isFinite(n.t_to_s) ? ` – ${fmtTime(n.t_to_s)}` : ''} UTC`), ' ',
+      h('span', { class: 'note-time' }, `${fmtTime(n.t_from_s)}${Number.isFinite(n.t_to_s) ? ` – ${fmtTime(n.t_to_s)}` : ''} ${zoneName()}`), ' ',
       h('span', { class: 'note-text' }, n.text), ' ',
       h('span', { class: 'muted small' }, `— ${n.author}`), ' ',
       h('button', { type: 'button', class: 'note-delete small', title: 'Delete this note', onclick: () => removeNote(n.id) }, '×')))));

@@ -146,7 +146,7 @@ export function nextWindowText(nw) {
 
 /** The badge of a run's stream (its `stream` object in GET api/v1/runs/ID and the list) at wall
  *  time nowS (Unix seconds): {state, text}, or null for no badge (a finished run, or a server
- *  without `stream`). live → '● live'; stalled → 'stalled since HH:MM UTC (age)', the age of
+ *  without `stream`). live → '● live'; stalled → 'stalled since HH:MM ZONE (age)', the age of
  *  the newest sample at nowS; idle (an open run without samples) → 'waiting for data'. */
 export function streamBadge(stream, nowS) {
   if (!stream || typeof stream.state !== 'string' || stream.state === 'finished') return null;
@@ -157,7 +157,7 @@ export function streamBadge(stream, nowS) {
     let age = Number.isFinite(stream.last_sample_age_s) ? stream.last_sample_age_s : NaN;
     if (Number.isFinite(since) && Number.isFinite(nowS)) age = Math.max(Number.isFinite(age) ? age : 0, nowS - since);
     const hhmm = Number.isFinite(since) ? fmtTime(since, { seconds: false }).slice(11) : '?';
-    return { state: 'stalled', text: `stalled since ${hhmm} UTC (${fmtDuration(age)})` };
+    return { state: 'stalled', text: `stalled since ${hhmm} ${zoneName()} (${fmtDuration(age)})` };
   }
   return { state: stream.state, text: stream.state };
 }
