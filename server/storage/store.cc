@@ -17,6 +17,7 @@
 #include <utility>
 
 #include "storage/migrations.h"
+#include "store_sql.h"
 
 namespace servodrift::server {
 namespace {
@@ -175,21 +176,6 @@ Status WriteScope::Commit() {
   }
   return s;
 }
-
-namespace {
-
-#define SD_TRY_STMT(var, db, sql)            \
-  auto var##_r = (db).Cached(sql);           \
-  if (!var##_r.ok()) return var##_r.error(); \
-  CachedStatement var = std::move(var##_r).value()
-
-#define SD_TRY(expr)                     \
-  do {                                   \
-    auto sd_s = (expr);                  \
-    if (!sd_s.ok()) return sd_s.error(); \
-  } while (0)
-
-}  // namespace
 
 // --- JSON of the plan -----------------------------------------------------------
 

@@ -9,20 +9,10 @@
 #include <vector>
 
 #include "storage/store.h"
+#include "store_sql.h"
 
 namespace servodrift::server {
 namespace {
-
-#define SD_TRY_STMT(var, db, sql)            \
-  auto var##_r = (db).Cached(sql);           \
-  if (!var##_r.ok()) return var##_r.error(); \
-  CachedStatement var = std::move(var##_r).value()
-
-#define SD_TRY(expr)                     \
-  do {                                   \
-    auto sd_s = (expr);                  \
-    if (!sd_s.ok()) return sd_s.error(); \
-  } while (0)
 
 core::Error NoRun(std::int64_t run_id) {
   return core::Error{core::ErrorCode::kNotFound, "no run " + std::to_string(run_id)};

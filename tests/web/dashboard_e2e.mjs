@@ -326,6 +326,12 @@ async function main() {
     await page.locator('#gyro-history-table tbody tr').first().waitFor({ timeout: 10000 });
     const hist = await page.locator('#gyro-history-table tbody tr').allInnerTexts();
     check(hist.length === 10 && hist[0].startsWith('a0_deg_per_h'), `gyro history table: ${JSON.stringify(hist)}`);
+    // ... and the chart of the first coefficient with points: one error bar per campaign point
+    const withPoints = hist.map((r) => r.split('\t')).find((c) => Number(c[2]) > 0);
+    if (withPoints) {
+      const bars = await page.locator('#gyro-history-chart').getAttribute('data-error-bars');
+      check(bars === withPoints[2], `gyro history chart: ${bars} error bars, expected ${withPoints[2]} (${withPoints[0]})`);
+    }
     await shot('gyro.png');
   });
   await step('model page: the fleet control charts of the gyro model, linked from the gyro page', async () => {

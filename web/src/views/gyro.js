@@ -29,7 +29,7 @@ export function renderGyro(root, { serial }, ctx) {
     h('section', { class: 'card' }, h('h2', {}, 'Repeatability and aging (finished campaigns)'),
       h('div', { id: 'gyro-history' }, h('p', { class: 'muted' }, 'Loading…'))));
   const campaigns = root.querySelector('#gyro-campaigns');
-  renderHistory(root.querySelector('#gyro-history'), serial, signal);
+  renderHistory(root.querySelector('#gyro-history'), serial, signal, plots);
 
   (async () => {
     try {
@@ -129,7 +129,7 @@ const failed = (b) => !b || b.error;
 
 // One row per coefficient: points, random-effects mean, run-to-run τ with its interval,
 // the homogeneity test and its reading, the aging slope per 30 days and the alarms.
-async function renderHistory(el, serial, signal) {
+async function renderHistory(el, serial, signal, plots) {
   let hist;
   try {
     hist = await api(`api/v1/gyros/${encodeURIComponent(serial)}/history`, { signal });
@@ -158,4 +158,56 @@ async function renderHistory(el, serial, signal) {
     h('div', { class: 'table-wrap' }, h('table', { class: 'data', id: 'gyro-history-table' },
       h('thead', {}, h('tr', {}, ['Coefficient', 'Unit', 'Points', 'Mean', 'Run-to-run τ (95 %)', 'Test', 'Slope / 30 d', 'Alarms'].map((c) => h('th', { scope: 'col' }, c)))),
       h('tbody', {}, rows.map((cells) => h('tr', {}, cells.map((c) => h('td', {}, c))))))));
+  renderHistoryChart(el, hist, plots);
+}
+
+// One coefficient over the gyro's life: each campaign's estimate with ±2 SE error bars (its
+// in-run uncertainty) and the random-effects mean; a select picks the coefficient.
+function renderHistoryChart(el, hist, plots) {
+  const entries = Object.entries(hist.coefficients || {}).filter(([, c]) => (c.points || []).length);
+  if (!entries.length) return;
+  const select = h('select', { name: 'coefficient', 'aria-label': 'Coefficient' },
+    entries.map(([key, c]) => h('option', { value: key }, `${key} (${c.unit})`)));
+  const box = h('div', { class: 'plot-box', id: 'gyro-history-chart' });
+  el.append(h('p', {}, h('label', {}, 'Coefficient over time (±2 SE) ', select)), box);
+  let plot = null;
+  const draw = () => {
+    const c = hist.coefficients[select.value];
+    const pts = (c.points || []).filter((p) => Number.isFinite(p.t) && Number.isFinite(p.value));
+    const t = pts.map((p) => p.t);
+    const v = pts.map((p) => p.value);
+    const se = pts.map((p) => (Number.isFinite(p.se) ? p.se : 0));
+    const r = c.repeatability;
+    const mean = !failed(r) && Number.isFinite(r.mean) ? pts.map(() => r.mean) : pts.map(() => null);
+    const lo = Math.min(...v.map((x, i) => x - 2 * se[i]));
+    const hi = Math.max(...v.map((x, i) => x + 2 * se[i]));
+    const pad = (hi - lo) * 0.08 || Math.abs(hi) * 0.1 || 1;
+    const o = timeOptions({ yLabel: c.unit, height: 220, xRange: paddedTimeRange,
+      series: [{ label: select.value, color: COLORS.inner, decimals: 8 }, { label: 'mean', color: '#868e96', dash: [6, 4], decimals: 8 }],
+      cursor: { drag: { x: false, y: false } },
+      hooks: { draw: [(u) => {
+        // The error bars: a vertical stroke from value − 2 SE to value + 2 SE at each point.
+        const ctx = u.ctx;
+        ctx.save();
+        ctx.strokeStyle = COLORS.inner;
+        ctx.lineWidth = 1.5 * devicePixelRatio;
+        for (let i = 0; i < t.length; i++) {
+          const x = u.valToPos(t[i], 'x', true);
+          ctx.beginPath();
+          ctx.moveTo(x, u.valToPos(v[i] - 2 * se[i], 'y', true));
+          ctx.lineTo(x, u.valToPos(v[i] + 2 * se[i], 'y', true));
+          ctx.stroke();
+        }
+        ctx.restore();
+      }] } });
+    o.scales.y = { range: () => [lo - pad, hi + pad] };
+    o.series[1].points = { show: true, size: 8, fill: COLORS.inner };
+    o.series[1].width = 0;
+    box.dataset.errorBars = String(t.length);
+    if (plot) { plot.destroy(); plots.splice(plots.indexOf(plot), 1); }
+    plot = new Plot(box, 'gyro_history', o, [t, v, mean]);
+    plots.push(plot);
+  };
+  select.addEventListener('change', draw);
+  draw();
 }
