@@ -746,6 +746,8 @@ json Operation(const Route& r, const std::vector<std::string>& segments, const R
       break;
     case Auth::kAdmin:
     case Auth::kRunToken:
+    case Auth::kOperator:
+    case Auth::kQa:
       op["security"] = json::array({{{"bearer", json::array()}}});
       break;
   }

@@ -1471,7 +1471,7 @@ TEST(Campaigns, ListRunsToScheduleAndReportKinds) {
   ASSERT_TRUE(f.store->db().Exec("UPDATE fits SET stale = 1").ok());
   EXPECT_EQ(f.store->reader().ListRunsToSchedule()->size(), 1u);
 
-  ReportSpec rep{1, 2, "{}", "<p/>", "run", f.run};
+  ReportSpec rep{1, 2, std::nullopt, "{}", "<p/>", "run", f.run};
   auto id = f.store->SaveReport(rep);
   ASSERT_TRUE(id.ok()) << id.error().message;
   EXPECT_EQ(f.store->reader().GetReport(*id)->kind, "run");
