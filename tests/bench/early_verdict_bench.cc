@@ -42,9 +42,9 @@ const Fixture& Data() {
       (rec->t_s[i] < out.t_fit_end ? fit : out.eval)
           .push_back(rec->t_s[i], rec->theta_x_deg[i], rec->theta_y_deg[i]);
     }
-    auto f = FitModel(fit, s.start_unix_s);
-    if (!f) std::abort();
-    out.fit = *f;
+    auto model = FitModel(fit, s.start_unix_s);
+    if (!model) std::abort();
+    out.fit = *model;
     return out;
   }();
   return f;

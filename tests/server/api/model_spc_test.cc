@@ -59,7 +59,9 @@ class ModelSpcTest : public ApiFixture {
       auto run = s.CreateRun(spec);
       ASSERT_TRUE(run.ok()) << run.error().message;
       id = run->id;
-      if (!active) ASSERT_TRUE(s.FinishRun(id).ok());
+      if (!active) {
+        ASSERT_TRUE(s.FinishRun(id).ok());
+      }
     });
     return id;
   }

@@ -94,7 +94,9 @@ TEST_F(OpenApiDocsTest, DocumentIsOpenApi31WithTypedParametersAndResolvableRefs)
       EXPECT_EQ(op["tags"].size(), 1u) << name;
       bool has_4xx = false;
       for (const auto& [status, res] : op["responses"].items()) has_4xx |= status[0] == '4';
-      if (op["x-auth"] != "open" || op.contains("parameters")) EXPECT_TRUE(has_4xx) << name;
+      if (op["x-auth"] != "open" || op.contains("parameters")) {
+        EXPECT_TRUE(has_4xx) << name;
+      }
       for (const json& p : op.value("parameters", json::array())) {
         EXPECT_TRUE(p.contains("description")) << name << " " << p["name"];
       }
@@ -104,8 +106,12 @@ TEST_F(OpenApiDocsTest, DocumentIsOpenApi31WithTypedParametersAndResolvableRefs)
   const json& run = doc["paths"]["/api/v1/runs/{id}"]["get"];
   EXPECT_EQ(run["parameters"][0]["schema"]["type"], "integer");
   for (const json& p : doc["paths"]["/api/v1/runs/{id}/samples"]["get"]["parameters"]) {
-    if (p["name"] == "max_points") EXPECT_EQ(p["schema"]["type"], "integer");
-    if (p["name"] == "from") EXPECT_EQ(p["schema"]["type"], "number");
+    if (p["name"] == "max_points") {
+      EXPECT_EQ(p["schema"]["type"], "integer");
+    }
+    if (p["name"] == "from") {
+      EXPECT_EQ(p["schema"]["type"], "number");
+    }
   }
   // Every $ref resolves to a component schema.
   std::set<std::string> refs;

@@ -23,7 +23,7 @@ class UsersCli : public ::testing::Test {
     return RunShell(std::string("'") + SERVODRIFT_BINARY + "' " + args + " --db '" + db_ + "'",
                     dir_.file("err.txt"));
   }
-  TempDir dir_;
+  TempDir dir_{"servodrift_users_cli_"};
   std::string db_ = dir_.file("s.db");
 };
 
