@@ -136,7 +136,7 @@ const char* const kSchemas = R"json({
     "properties": {"fits": {"type": "array", "items": {"$ref": "#/components/schemas/FitSummary"}}}
   },
   "Schedule": {
-    "type": "object", "additionalProperties": false, "required": ["stage", "progress", "next_window", "windows"],
+    "type": "object", "additionalProperties": false, "required": ["stage", "progress", "next_window", "windows", "early_verdict"],
     "description": "The run's campaign schedule: stage, progress and the planned windows with their results",
     "properties": {
       "stage": {"type": "string", "description": "waiting_for_data, warming_up, fitting, evaluating, complete, ..."},
@@ -148,9 +148,12 @@ const char* const kSchemas = R"json({
       "next_window": {
         "oneOf": [{"type": "null"}, {
           "type": "object", "additionalProperties": false,
-          "required": ["key", "completes_at_data_t", "completes_at_data_h", "eta_wall_s"],
+          "required": ["key", "completes_at_data_t", "completes_at_data_h", "eta_wall_s", "stalled_since"],
           "properties": {"key": {"type": "string"}, "completes_at_data_t": {"$ref": "#/components/schemas/Num"},
-                         "completes_at_data_h": {"$ref": "#/components/schemas/Num"}, "eta_wall_s": {"$ref": "#/components/schemas/Num"}}
+                         "completes_at_data_h": {"$ref": "#/components/schemas/Num"},
+                         "eta_wall_s": {"$ref": "#/components/schemas/Num", "description": "null while the stream is stalled"},
+                         "stalled_since": {"type": ["string", "null"], "format": "date-time",
+                                           "description": "While the stream is stalled: since when (UTC ISO-8601); else null"}}
         }]
       },
       "windows": {"type": "array", "items": {
@@ -165,7 +168,9 @@ const char* const kSchemas = R"json({
             "type": "object", "additionalProperties": false, "required": ["auto", "max_h", "used_h"],
             "properties": {"auto": {"const": true}, "max_h": {"$ref": "#/components/schemas/Num"}, "used_h": {"$ref": "#/components/schemas/Num"}}
           }
-        }}}
+        }}},
+      "early_verdict": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/EarlyVerdict"}],
+                        "description": "While the evaluation window streams; null otherwise"}
     }
   },
   "RunList": {
@@ -176,12 +181,14 @@ const char* const kSchemas = R"json({
     }
   },
   "RunFinish": {
-    "type": "object",
-    "properties": {"status": {"type": "string", "enum": ["finished", "aborted"], "default": "finished"}}
+    "type": "object", "additionalProperties": false,
+    "properties": {"status": {"type": "string", "enum": ["finished", "aborted"], "default": "finished"},
+                   "reason": {"type": "string", "maxLength": 500, "description": "Why (at most 500 bytes); kept in the run's lifecycle"}}
   },
   "RunFinished": {
-    "type": "object", "additionalProperties": false, "required": ["id", "status"],
-    "properties": {"id": {"type": "integer"}, "status": {"$ref": "#/components/schemas/RunStatus"}}
+    "type": "object", "additionalProperties": false, "required": ["id", "status", "reason"],
+    "properties": {"id": {"type": "integer"}, "status": {"$ref": "#/components/schemas/RunStatus"},
+                   "reason": {"type": ["string", "null"]}}
   },
   "SampleCsv": {"type": "string", "description": "CSV with a header naming t (Unix s), theta_x and theta_y (the run's angle unit); , ; or tab delimited"},
   "SampleNdjson": {"type": "string", "description": "One JSON object per line: {\"t\": Unix s, \"theta_x\": angle, \"theta_y\": angle}"},
@@ -292,6 +299,174 @@ const char* const kSchemas = R"json({
   "Prometheus": {"type": "string", "description": "Prometheus text exposition format 0.0.4"}
 })json";
 
+// The routes and fields of a run's lifecycle (lifecycle.cc, runs.cc), API
+// keys, the audit log and QA sign-offs (keys.cc, audit.cc), the service's
+// display settings (api.cc) and the gyro models (models.cc).
+const char* const kLifecycleSchemas = R"json({
+  "Lifecycle": {
+    "type": "object", "additionalProperties": false,
+    "description": "Who finished, archived, deleted or edited the run, and when (null: never)",
+    "required": ["finish_reason", "finished_by", "archived_at", "archived_by", "deleted_at", "deleted_by", "purge_after",
+                 "metadata_updated_at", "metadata_updated_by", "last_ingest_at"],
+    "properties": {
+      "finish_reason": {"type": ["string", "null"]}, "finished_by": {"type": ["string", "null"]},
+      "archived_at": {"$ref": "#/components/schemas/Num"}, "archived_by": {"type": ["string", "null"]},
+      "deleted_at": {"$ref": "#/components/schemas/Num"}, "deleted_by": {"type": ["string", "null"]},
+      "purge_after": {"$ref": "#/components/schemas/Num", "description": "When a deleted run's data are purged (deleted_at + deleted_retention_days)"},
+      "metadata_updated_at": {"$ref": "#/components/schemas/Num"}, "metadata_updated_by": {"type": ["string", "null"]},
+      "last_ingest_at": {"$ref": "#/components/schemas/Num", "description": "Wall time of the last stored sample batch"}
+    }
+  },
+  "RunStream": {
+    "type": "object", "additionalProperties": false,
+    "description": "The run's sample stream: live, stalled (no sample for stall_after_s while active), idle or finished",
+    "required": ["state", "last_sample_t_s", "last_sample_wall", "last_sample_wall_s", "last_sample_age_s", "rate_hz",
+                 "expected_interval_s", "stall_after_s", "stalled_since", "stalled_since_s"],
+    "properties": {
+      "state": {"type": "string", "enum": ["live", "stalled", "idle", "finished"]},
+      "last_sample_t_s": {"$ref": "#/components/schemas/Num", "description": "t of the newest sample (Unix s)"},
+      "last_sample_wall": {"type": ["string", "null"], "format": "date-time", "description": "When it arrived (UTC ISO-8601)"},
+      "last_sample_wall_s": {"$ref": "#/components/schemas/Num"},
+      "last_sample_age_s": {"$ref": "#/components/schemas/Num"},
+      "rate_hz": {"$ref": "#/components/schemas/Num"},
+      "expected_interval_s": {"$ref": "#/components/schemas/Num"},
+      "stall_after_s": {"$ref": "#/components/schemas/Num"},
+      "stalled_since": {"type": ["string", "null"], "format": "date-time"},
+      "stalled_since_s": {"$ref": "#/components/schemas/Num"}
+    }
+  },
+  "EarlyAxis": {
+    "type": "object", "additionalProperties": false,
+    "required": ["std_so_far", "predicted", "pi_low", "pi_high", "p_fail", "limit", "samples", "expected_samples"],
+    "properties": {
+      "std_so_far": {"$ref": "#/components/schemas/Num", "description": "Residual std of the evaluation samples so far, arcsec"},
+      "predicted": {"$ref": "#/components/schemas/Num", "description": "Median of the predicted final std, arcsec"},
+      "pi_low": {"$ref": "#/components/schemas/Num", "description": "2.5 % quantile of the final std"},
+      "pi_high": {"$ref": "#/components/schemas/Num", "description": "97.5 % quantile of the final std"},
+      "p_fail": {"$ref": "#/components/schemas/Num", "description": "P(final std > limit)"},
+      "limit": {"$ref": "#/components/schemas/Num", "description": "The acceptance limit, arcsec"},
+      "samples": {"type": "integer", "minimum": 0}, "expected_samples": {"$ref": "#/components/schemas/Num"}
+    }
+  },
+  "EarlyVerdict": {
+    "description": "The early at-risk verdict while the evaluation window streams (core/METHOD.md): pending, unavailable (with the error) or ok",
+    "oneOf": [
+      {"type": "object", "additionalProperties": false, "required": ["status"], "properties": {"status": {"const": "pending"}}},
+      {"type": "object", "additionalProperties": false, "required": ["status", "error"],
+       "properties": {"status": {"const": "unavailable"}, "error": {"$ref": "#/components/schemas/ErrorObject"}}},
+      {"type": "object", "additionalProperties": false,
+       "required": ["status", "inner", "outer", "p_fail", "at_risk", "stop_recommended", "evaluated_fraction", "at",
+                    "warn_probability", "stop_probability", "min_fraction", "prediction"],
+       "properties": {
+         "status": {"const": "ok"}, "inner": {"$ref": "#/components/schemas/EarlyAxis"}, "outer": {"$ref": "#/components/schemas/EarlyAxis"},
+         "p_fail": {"$ref": "#/components/schemas/Num"}, "at_risk": {"type": "boolean"}, "stop_recommended": {"type": "boolean"},
+         "evaluated_fraction": {"$ref": "#/components/schemas/Num"}, "at": {"$ref": "#/components/schemas/Num"},
+         "warn_probability": {"type": "number"}, "stop_probability": {"type": "number"}, "min_fraction": {"type": "number"},
+         "prediction": {"type": "string", "enum": ["exact", "model"]}}}
+    ]
+  },
+  "ErrorObject": {
+    "type": "object", "additionalProperties": false, "required": ["code", "message"],
+    "properties": {"code": {"type": "string"}, "message": {"type": "string"}}
+  },
+  "RunPatch": {
+    "type": "object", "additionalProperties": false, "required": ["metadata"],
+    "properties": {"metadata": {"type": "object", "description": "Replaces the run's metadata; at most 16384 bytes as JSON"}}
+  },
+  "RunLifecycleChange": {
+    "type": "object", "additionalProperties": false, "required": ["id", "status", "metadata", "lifecycle"],
+    "properties": {"id": {"type": "integer"}, "status": {"$ref": "#/components/schemas/RunStatus"},
+                   "metadata": {"type": "object"}, "lifecycle": {"$ref": "#/components/schemas/Lifecycle"}}
+  },
+  "NoteCreate": {
+    "type": "object", "additionalProperties": false, "required": ["t_from_s", "text"],
+    "properties": {
+      "t_from_s": {"type": "number", "description": "Sample time the note is about (Unix s)"},
+      "t_to_s": {"type": ["number", "null"], "description": "End of the range (≥ t_from_s); absent or null: an instant"},
+      "text": {"type": "string", "minLength": 1, "maxLength": 2000, "description": "At most 2000 bytes; tab and newline allowed"},
+      "author": {"type": "string", "minLength": 1, "maxLength": 100, "description": "At most 100 bytes; default: the caller's key name"}
+    }
+  },
+  "Note": {
+    "type": "object", "additionalProperties": false, "required": ["id", "run_id", "t_from_s", "t_to_s", "text", "author", "created_at"],
+    "properties": {"id": {"type": "integer"}, "run_id": {"type": "integer"}, "t_from_s": {"$ref": "#/components/schemas/Num"},
+                   "t_to_s": {"$ref": "#/components/schemas/Num"}, "text": {"type": "string"}, "author": {"type": "string"},
+                   "created_at": {"$ref": "#/components/schemas/Num"}}
+  },
+  "NoteList": {
+    "type": "object", "additionalProperties": false, "required": ["run", "notes"],
+    "properties": {"run": {"type": "integer"}, "notes": {"type": "array", "items": {"$ref": "#/components/schemas/Note"}}}
+  },
+  "NoteDeleted": {
+    "type": "object", "additionalProperties": false, "required": ["deleted"],
+    "properties": {"deleted": {"$ref": "#/components/schemas/Note"}}
+  },
+  "Role": {"type": "string", "enum": ["viewer", "operator", "qa", "admin"]},
+  "KeyCreate": {
+    "type": "object", "required": ["name", "role"],
+    "properties": {"name": {"type": "string", "pattern": "^[A-Za-z0-9._@-]{1,64}$", "description": "Recorded as the actor in the audit log; never reused"},
+                   "role": {"$ref": "#/components/schemas/Role"}}
+  },
+  "ApiKey": {
+    "type": "object", "additionalProperties": false,
+    "required": ["id", "name", "role", "created_at", "created_by", "revoked_at", "last_used_at", "active"],
+    "properties": {"id": {"type": "integer"}, "name": {"type": "string"}, "role": {"$ref": "#/components/schemas/Role"},
+                   "created_at": {"$ref": "#/components/schemas/Num"}, "created_by": {"type": "string"},
+                   "revoked_at": {"$ref": "#/components/schemas/Num"}, "last_used_at": {"$ref": "#/components/schemas/Num"},
+                   "active": {"type": "boolean"}}
+  },
+  "KeyList": {
+    "type": "object", "additionalProperties": false, "required": ["keys"],
+    "properties": {"keys": {"type": "array", "items": {"$ref": "#/components/schemas/ApiKey"}}}
+  },
+  "AuditLog": {
+    "type": "object", "additionalProperties": false, "required": ["entries", "next_after"],
+    "properties": {
+      "entries": {"type": "array", "items": {
+        "type": "object", "additionalProperties": false,
+        "required": ["seq", "at", "actor", "role", "action", "target", "before", "after", "prev_hash", "hash"],
+        "properties": {"seq": {"type": "integer"}, "at": {"$ref": "#/components/schemas/Num"}, "actor": {"type": "string"},
+                       "role": {"type": "string"}, "action": {"type": "string", "description": "run.finish, key.create, signoff.create, ..."},
+                       "target": {"type": "string", "description": "run:ID, key:NAME, ..."},
+                       "before": {"description": "The stored JSON before the change (null: none)"},
+                       "after": {"description": "The stored JSON after the change (null: none)"},
+                       "prev_hash": {"type": "string"}, "hash": {"type": "string", "description": "SHA-256 chaining this entry to prev_hash"}}}},
+      "next_after": {"type": ["integer", "null"], "description": "Pass as after for the next page; null when this page is not full"}
+    }
+  },
+  "SignoffCreate": {
+    "type": "object", "required": ["decision", "reason"],
+    "properties": {"decision": {"type": "string", "enum": ["accept", "reject"]},
+                   "reason": {"type": "string", "minLength": 1, "maxLength": 4096},
+                   "fit_id": {"type": ["integer", "null"], "description": "A fit of the run; default: its current campaign result"}}
+  },
+  "Signoff": {
+    "type": "object", "additionalProperties": false, "required": ["id", "run_id", "fit_id", "decision", "reason", "actor", "role", "verdict", "at"],
+    "properties": {"id": {"type": "integer"}, "run_id": {"type": "integer"}, "fit_id": {"type": "integer"},
+                   "decision": {"type": "string", "enum": ["accept", "reject"]}, "reason": {"type": "string"},
+                   "actor": {"type": "string"}, "role": {"type": "string"},
+                   "verdict": {"type": "string", "description": "The fit's verdict when signed off (unknown if none)"},
+                   "at": {"$ref": "#/components/schemas/Num"}}
+  },
+  "SignoffList": {
+    "type": "object", "additionalProperties": false, "required": ["run_id", "current", "signoffs"],
+    "properties": {"run_id": {"type": "integer"},
+                   "current": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/Signoff"}], "description": "The newest"},
+                   "signoffs": {"type": "array", "items": {"$ref": "#/components/schemas/Signoff"}}}
+  },
+  "DisplayConfig": {
+    "type": "object", "additionalProperties": false, "required": ["timezone"],
+    "properties": {"timezone": {"type": "string", "description": "IANA time zone the dashboard shows times in"}}
+  },
+  "ModelList": {
+    "type": "object", "additionalProperties": false, "required": ["models"],
+    "properties": {"models": {"type": "array", "items": {
+      "type": "object", "additionalProperties": false, "required": ["model", "gyros", "campaigns", "has_profile"],
+      "properties": {"model": {"type": "string"}, "gyros": {"type": "integer", "minimum": 0},
+                     "campaigns": {"type": "integer", "minimum": 0}, "has_profile": {"type": "boolean"}}}}}
+  }
+})json";
+
 // GET /api/v1/gyros/{serial} and its history (gyros.cc, gyro_history.cc).
 json GyroSchemas() {
   return json::parse(R"json({
@@ -321,7 +496,8 @@ json GyroSchemas() {
 const char* const kRunSchema = R"json({
   "type": "object", "additionalProperties": false,
   "required": ["id", "gyro", "table", "plan", "limits", "metadata", "angle_unit", "status", "stage", "schedule",
-               "created_at", "finished_at", "samples", "first_t", "last_t", "coverage", "latest_fit", "verdict"],
+               "created_at", "finished_at", "samples", "first_t", "last_t", "coverage", "latest_fit", "verdict",
+               "lifecycle", "stream", "signoff"],
   "properties": {
     "id": {"type": "integer"},
     "gyro": {"type": "object", "additionalProperties": false, "required": ["serial", "model"],
@@ -330,7 +506,7 @@ const char* const kRunSchema = R"json({
               "properties": {"id": {"type": "integer"}, "name": {"type": "string"}, "latitude_deg": {"type": "number"}}},
     "plan": {"$ref": "#/components/schemas/Plan"},
     "limits": {"$ref": "#/components/schemas/Limits"},
-    "metadata": {"type": "object"},
+    "metadata": {"type": "object", "description": "Free-form; replaced by PATCH /api/v1/runs/{id}"},
     "angle_unit": {"$ref": "#/components/schemas/AngleUnit"},
     "status": {"$ref": "#/components/schemas/RunStatus"},
     "stage": {"type": "string"},
@@ -342,13 +518,17 @@ const char* const kRunSchema = R"json({
     "last_t": {"$ref": "#/components/schemas/Num"},
     "coverage": {"$ref": "#/components/schemas/Num"},
     "latest_fit": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/FitSummary"}]},
-    "verdict": {"$ref": "#/components/schemas/Verdict"}
+    "verdict": {"$ref": "#/components/schemas/Verdict"},
+    "lifecycle": {"$ref": "#/components/schemas/Lifecycle"},
+    "stream": {"$ref": "#/components/schemas/RunStream"},
+    "signoff": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/Signoff"}], "description": "The current QA sign-off (null: none)"}
   }
 })json";
 
 json Schemas() {
   json s = json::parse(kSchemas);
-  for (const json& more : {FitSchemas(), ReportSchemas(), GyroSchemas()}) {
+  for (const json& more :
+       {FitSchemas(), ReportSchemas(), GyroSchemas(), json::parse(kLifecycleSchemas)}) {
     for (const auto& [name, schema] : more.items()) s[name] = schema;
   }
   // Run: RunToJson (runs.cc); GyroRun: a run of GET /gyros/{serial} with
@@ -386,7 +566,10 @@ json DocumentBase() {
                             tag("fits", "Drift-model fits of a run's windows"),
                             tag("profiles", "Acceptance limits per gyro model"),
                             tag("gyros", "A gyro's runs and history over campaigns"),
-                            tag("reports", "Acceptance reports")})},
+                            tag("reports", "Acceptance reports"),
+                            tag("models", "Gyro models and their fleet control charts"),
+                            tag("keys", "Named API keys and their roles"),
+                            tag("audit", "The audit log and QA sign-offs")})},
       {"components", {{"schemas", Schemas()}}},
   };
 }
@@ -421,6 +604,17 @@ std::vector<ErrorCode> Codes(std::initializer_list<std::vector<ErrorCode>> lists
 const std::vector<ErrorCode> kRead = {ErrorCode::kStorageUnavailable};
 const std::vector<ErrorCode> kWrite = {ErrorCode::kStorageUnavailable, ErrorCode::kQueueFull};
 const std::vector<ErrorCode> kJsonBody = {ErrorCode::kBadJson, ErrorCode::kInvalidArgument};
+// The Idempotency-Key wrapper of the creating POSTs (idempotency.cc): a bad
+// key (400), the key reused with another body (422), the first request
+// still in progress (409).
+const std::vector<ErrorCode> kIdempotent = {ErrorCode::kBadParam, ErrorCode::kIdempotencyConflict,
+                                            ErrorCode::kAlreadyExists};
+const char* const kIdempotencyText =
+    "With an Idempotency-Key header (1..255 printable ASCII characters without spaces, e.g. a "
+    "UUID), a retry with the same key and body within 24 h gets the first answer again "
+    "(header Idempotent-Replayed: true) instead of doing the work twice; the same key with "
+    "another body is refused (422 idempotency_conflict), and while the first request is in "
+    "progress a retry gets 409 already_exists with Retry-After.";
 const std::vector<ErrorCode> kFitData = {ErrorCode::kEmptyInput,     ErrorCode::kEmptyWindow,
                                          ErrorCode::kWindowTooShort, ErrorCode::kWindowTooSparse,
                                          ErrorCode::kNoConvergence,  ErrorCode::kNonFinite,
@@ -461,9 +655,10 @@ void Api::Impl::DescribeRoutes() {
 
   describe("POST", "/api/v1/tables",
            {.tag = "tables",
+            .description = kIdempotencyText,
             .request = JsonBody("TableCreate"),
             .responses = {JsonAnswer(201, "Created, with its ingest token", "TableCreated")},
-            .errors = Codes({kJsonBody, kWrite, {ErrorCode::kAlreadyExists}})});
+            .errors = Codes({kJsonBody, kWrite, kIdempotent, {ErrorCode::kAlreadyExists}})});
   describe("GET", "/api/v1/tables",
            {.tag = "tables",
             .responses = {JsonAnswer(200, "The tables", "TableList")},
@@ -477,18 +672,40 @@ void Api::Impl::DescribeRoutes() {
 
   describe("POST", "/api/v1/runs",
            {.tag = "runs",
+            .description = kIdempotencyText,
             .request = JsonBody("RunCreate"),
             .responses = {JsonAnswer(201, "Created, with its ingest token", "RunCreated")},
-            .errors = not_found(Codes({kJsonBody, kWrite}))});
+            .errors = not_found(Codes({kJsonBody, kWrite, kIdempotent}))});
   describe(
       "GET", "/api/v1/runs",
       {.tag = "runs",
-       .params = {QueryParam("gyro", {{"type", "string"}}, "Only this gyro's runs (serial)"),
-                  QueryParam("table", {{"type", "string"}}, "Only this table's runs (name)"),
-                  QueryParam("status", Ref("RunStatus"), "Only runs of this status"),
-                  QueryParam("limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}},
-                             "Page size (clamped to 1..1000)"),
-                  QueryParam("cursor", {{"type", "integer"}}, "next_cursor of the previous page")},
+       .params =
+           {QueryParam("gyro", {{"type", "string"}}, "Only this gyro's runs (serial)"),
+            QueryParam("table", {{"type", "string"}}, "Only this table's runs (name)"),
+            QueryParam("status", Ref("RunStatus"), "Only runs of this status"),
+            QueryParam("verdict",
+                       {{"type", "string"},
+                        {"examples", {"pass", "marginal", "fail", "insufficient_data"}}},
+                       "Only runs whose latest fit has this verdict (any case)"),
+            QueryParam("stage", {{"type", "string"}, {"examples", {"evaluating", "complete"}}},
+                       "Only runs in this campaign stage (any case; filtered per page, so a "
+                       "page may hold fewer than limit runs)"),
+            QueryParam("q", {{"type", "string"}, {"maxLength", 128}},
+                       "A substring of the serial, gyro model or table name"),
+            QueryParam("since",
+                       {{"type", "string"}, {"examples", {"1767225600", "2026-01-01T00:00:00Z"}}},
+                       "Created at or after (Unix seconds or ISO-8601)"),
+            QueryParam("until",
+                       {{"type", "string"}, {"examples", {"1767225600", "2026-01-01T00:00:00Z"}}},
+                       "Created before (Unix seconds or ISO-8601)"),
+            QueryParam(
+                "include",
+                {{"type", "string"}, {"pattern", "^(archived|deleted)?(,(archived|deleted)?)*$"}},
+                "Also list archived and/or deleted runs: archived, deleted or "
+                "archived,deleted"),
+            QueryParam("limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}},
+                       "Page size (clamped to 1..1000)"),
+            QueryParam("cursor", {{"type", "integer"}}, "next_cursor of the previous page")},
        .responses = {JsonAnswer(200, "A page of runs, newest first", "RunList")},
        .errors = Codes({kRead, {ErrorCode::kBadParam}})});
   describe("GET", "/api/v1/runs/{id}",
@@ -516,6 +733,46 @@ void Api::Impl::DescribeRoutes() {
             .request_required = false,
             .responses = {JsonAnswer(200, "The run's new status", "RunFinished")},
             .errors = not_found(Codes({kJsonBody, kWrite, {ErrorCode::kRunNotActive}}))});
+  const auto lifecycle = [&](const char* description, std::vector<ErrorCode> errors) {
+    return RouteDoc{.tag = "runs",
+                    .description = description,
+                    .params = {run_id},
+                    .responses = {JsonAnswer(200, "The run's status, metadata and lifecycle",
+                                             "RunLifecycleChange")},
+                    .errors = not_found(Codes({kWrite, std::move(errors)}))};
+  };
+  describe("PATCH", "/api/v1/runs/{id}",
+           {.tag = "runs",
+            .params = {run_id},
+            .request = JsonBody("RunPatch"),
+            .responses = {JsonAnswer(200, "The run's status, metadata and lifecycle",
+                                     "RunLifecycleChange")},
+            .errors = not_found(Codes({kJsonBody, kWrite, {ErrorCode::kRunDeleted}}))});
+  describe("POST", "/api/v1/runs/{id}/archive",
+           lifecycle("Archiving an archived run changes nothing.",
+                     {ErrorCode::kRunActive, ErrorCode::kRunDeleted}));
+  describe("DELETE", "/api/v1/runs/{id}",
+           lifecycle("A soft delete: the run is hidden (listed with include=deleted) until "
+                     "restored or purged; lifecycle.purge_after says when.",
+                     {ErrorCode::kRunActive}));
+  describe("POST", "/api/v1/runs/{id}/restore",
+           lifecycle("Clears the archived and deleted marks.", {}));
+  describe("POST", "/api/v1/runs/{id}/notes",
+           {.tag = "runs",
+            .params = {run_id},
+            .request = JsonBody("NoteCreate"),
+            .responses = {JsonAnswer(201, "The stored note", "Note")},
+            .errors = not_found(Codes({kJsonBody, kWrite, {ErrorCode::kRunDeleted}}))});
+  describe("GET", "/api/v1/runs/{id}/notes",
+           {.tag = "runs",
+            .params = {run_id},
+            .responses = {JsonAnswer(200, "The run's notes by t_from_s", "NoteList")},
+            .errors = not_found(kRead)});
+  describe("DELETE", "/api/v1/notes/{nid}",
+           {.tag = "runs",
+            .params = {PathParam("nid", id_schema, "The note's id")},
+            .responses = {JsonAnswer(200, "The deleted note", "NoteDeleted")},
+            .errors = not_found(kWrite)});
   describe(
       "POST", "/api/v1/runs/{id}/samples",
       {.tag = "runs",
@@ -556,12 +813,14 @@ void Api::Impl::DescribeRoutes() {
 
   describe("POST", "/api/v1/runs/{id}/fits",
            {.tag = "fits",
+            .description = kIdempotencyText,
             .params = {run_id},
             .request = JsonBody("FitRequest"),
             .request_required = false,
             .responses = {JsonAnswer(201, "The stored fit (the fit JSON contract)", "Fit")},
             .errors = not_found(Codes({kFitData,
                                        kWrite,
+                                       kIdempotent,
                                        {ErrorCode::kBadJson, ErrorCode::kBadMethod,
                                         ErrorCode::kBadWindow, ErrorCode::kBusy}}))});
   describe("GET", "/api/v1/runs/{id}/fits",
@@ -624,13 +883,16 @@ void Api::Impl::DescribeRoutes() {
                                      "GyroHistory")},
             .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
 
-  describe(
-      "POST", "/api/v1/reports",
-      {.tag = "reports",
-       .request = JsonBody("ReportCreate"),
-       .request_required = false,
-       .responses = {JsonAnswer(201, "The stored report", "StoredReport")},
-       .errors = Codes({kWrite, {ErrorCode::kBadJson, ErrorCode::kBadParam, ErrorCode::kBusy}})});
+  describe("POST", "/api/v1/reports",
+           {.tag = "reports",
+            .description = kIdempotencyText,
+            .request = JsonBody("ReportCreate"),
+            .request_required = false,
+            .responses = {JsonAnswer(201, "The stored report", "StoredReport")},
+            .errors = Codes({kWrite,
+                             kIdempotent,
+                             {ErrorCode::kBadJson, ErrorCode::kBadParam, ErrorCode::kBusy,
+                              ErrorCode::kEmptyPeriod}})});
   describe("GET", "/api/v1/reports",
            {.tag = "reports",
             .params = {QueryParam(
@@ -661,6 +923,94 @@ void Api::Impl::DescribeRoutes() {
             .params = {run_id},
             .responses = {Answer(200, "The report's page", "text/html", Ref("Html"))},
             .errors = not_found(Codes({kRead, {ErrorCode::kBusy}}))});
+
+  describe(
+      "GET", "/api/v1/config",
+      {.tag = "service", .responses = {JsonAnswer(200, "The display settings", "DisplayConfig")}});
+
+  describe("GET", "/api/v1/models",
+           {.tag = "models",
+            .responses = {JsonAnswer(200, "The gyro models of the stored runs", "ModelList")},
+            .errors = kRead});
+  describe(
+      "GET", "/api/v1/models/{model}/spc",
+      {.tag = "models",
+       .params = {PathParam("model", {{"type", "string"}, {"minLength", 1}},
+                            "The gyro model (a '/' written %2F)"),
+                  QueryParam("metrics",
+                             {{"type", "string"},
+                              {"pattern",
+                               "^(a0|b0|std_x|std_y|warmup_h)(,(a0|b0|std_x|std_y|warmup_h))*$"},
+                              {"default", "a0,b0,std_x,std_y,warmup_h"}},
+                             "The metrics to chart, comma-separated"),
+                  QueryParam("since", {{"type", "number"}},
+                             "Only campaigns whose fit window starts at or after (Unix s)"),
+                  QueryParam("until", {{"type", "number"}},
+                             "Only campaigns whose fit window starts before (Unix s)"),
+                  QueryParam("rules",
+                             {{"type", "string"},
+                              {"pattern", "^(all|we|[1-8](,[1-8])*)$"},
+                              {"default", "all"}},
+                             "Nelson rules to test: numbers 1-8, all, or we (Western Electric: "
+                             "1, 5, 6, 2)"),
+                  QueryParam("alpha",
+                             {{"type", "number"},
+                              {"exclusiveMinimum", 0},
+                              {"exclusiveMaximum", 1},
+                              {"default", 0.05}},
+                             "Capability intervals at 1 - alpha")},
+       .responses = {JsonAnswer(200, "Per metric: I-MR chart, rule violations, capability",
+                                "ModelSpc")},
+       .errors = not_found(Codes({kRead, {ErrorCode::kBadParam, ErrorCode::kCryptoFailed}}))});
+
+  describe(
+      "POST", "/api/v1/keys",
+      {.tag = "keys",
+       .description = "The key is in this answer only; the service keeps its hash.",
+       .request = JsonBody("KeyCreate"),
+       .responses = {Answer(
+           201, "The key, with its secret", "application/json",
+           {{"allOf", json::array({Ref("ApiKey"),
+                                   {{"type", "object"},
+                                    {"required", {"key"}},
+                                    {"properties",
+                                     {{"key",
+                                       {{"type", "string"},
+                                        {"description", "The bearer token, shown once"}}}}}}})}})},
+       .errors =
+           Codes({kJsonBody, kWrite, {ErrorCode::kAlreadyExists, ErrorCode::kRandomFailed}})});
+  describe("GET", "/api/v1/keys",
+           {.tag = "keys",
+            .responses = {JsonAnswer(200, "Every key, revoked ones too", "KeyList")},
+            .errors = kRead});
+  describe("DELETE", "/api/v1/keys/{name}",
+           {.tag = "keys",
+            .params = {PathParam("name", {{"type", "string"}, {"minLength", 1}}, "The key's name")},
+            .responses = {JsonAnswer(200, "The revoked key", "ApiKey")},
+            .errors = not_found(Codes({kWrite, {ErrorCode::kAlreadyExists}}))});
+  describe(
+      "GET", "/api/v1/audit",
+      {.tag = "audit",
+       .params = {QueryParam("after", {{"type", "integer"}}, "Entries with seq > after"),
+                  QueryParam("limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}},
+                             "Page size (clamped to 1..1000)"),
+                  QueryParam("target", {{"type", "string"}}, "Only this target (run:ID, key:NAME)"),
+                  QueryParam("actor", {{"type", "string"}}, "Only this actor (a key's name)")},
+       .responses = {JsonAnswer(200, "A page of the audit log", "AuditLog")},
+       .errors = Codes({kRead, {ErrorCode::kBadParam}})});
+  describe("POST", "/api/v1/runs/{id}/signoff",
+           {.tag = "audit",
+            .description = "Appended: an earlier sign-off stays in the history; the newest is "
+                           "the run's current one.",
+            .params = {run_id},
+            .request = JsonBody("SignoffCreate"),
+            .responses = {JsonAnswer(201, "The stored sign-off", "Signoff")},
+            .errors = not_found(Codes({kJsonBody, kWrite}))});
+  describe("GET", "/api/v1/runs/{id}/signoffs",
+           {.tag = "audit",
+            .params = {run_id},
+            .responses = {JsonAnswer(200, "The run's sign-offs, oldest first", "SignoffList")},
+            .errors = not_found(kRead)});
 }
 
 }  // namespace servodrift::server

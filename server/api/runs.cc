@@ -270,7 +270,6 @@ void Api::Impl::FinishRun(Request& req, const PathParams& p, Reply reply) {
   if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
     auto body = ParseBodyFields(req.body, {"status", "reason"});
     if (!body) return reply(Response::FromError(body.error()));
-    if (auto e = RefuseUnknownFields(*body, {"status"})) return reply(Response::FromError(*e));
     if (body->contains("status")) {
       const json& s = (*body)["status"];
       auto parsed = s.is_string() ? ParseRunStatus(s.get<std::string>()) : std::nullopt;

@@ -131,7 +131,10 @@ json ReportSchemas() {
       "campaigns": {"type": "integer", "minimum": 0}, "gyros": {"type": "integer", "minimum": 0},
       "pass": {"type": "integer", "minimum": 0}, "marginal": {"type": "integer", "minimum": 0},
       "fail": {"type": "integer", "minimum": 0}, "unknown": {"type": "integer", "minimum": 0},
-      "not_evaluated": {"type": "integer", "minimum": 0}, "with_warnings": {"type": "integer", "minimum": 0}
+      "not_evaluated": {"type": "integer", "minimum": 0}, "with_warnings": {"type": "integer", "minimum": 0},
+      "notes": {"type": "integer", "minimum": 0, "description": "How many notes the report lists"},
+      "out_of_control_models": {"type": "array", "items": {"type": "string"},
+                                "description": "The gyro models whose fleet charts fire a rule (period reports)"}
     }
   },
   "ReportCampaign": {
@@ -145,7 +148,118 @@ json ReportSchemas() {
       "warnings": {"type": "array"}, "method": {"type": ["string", "null"]}, "options": {"type": ["object", "null"]},
       "software": {"type": ["object", "null"]}, "samples_sha256": {"type": "string"},
       "allan": {"type": ["object", "null"]}, "history": {"type": "array", "items": {"type": "object"}},
-      "change": {"type": ["object", "null"]}, "figures": {"type": "object"}, "error": {"type": "object"}
+      "change": {"type": ["object", "null"]}, "figures": {"type": "object"}, "error": {"type": "object"},
+      "signoff": {"oneOf": [{"type": "null"}, {
+        "type": "object", "additionalProperties": false,
+        "required": ["id", "fit_id", "decision", "reason", "actor", "role", "verdict", "at", "this_fit"],
+        "description": "The run's current QA sign-off; this_fit: it signs this campaign's fit off",
+        "properties": {"id": {"type": "integer"}, "fit_id": {"type": "integer"},
+                       "decision": {"type": "string", "enum": ["accept", "reject"]}, "reason": {"type": "string"},
+                       "actor": {"type": "string"}, "role": {"type": "string"}, "verdict": {"type": "string"},
+                       "at": {"type": ["number", "null"]}, "this_fit": {"type": "boolean"}}}]},
+      "history_stats": {
+        "type": "object", "description": "Per coefficient with standard errors, over the gyro's campaigns: repeatability and aging (core/METHOD.md)",
+        "additionalProperties": {
+          "type": "object", "additionalProperties": false, "required": ["campaigns", "repeatability", "aging"],
+          "properties": {
+            "campaigns": {"type": "integer", "minimum": 1},
+            "repeatability": {"oneOf": [
+              {"$ref": "#/components/schemas/HistoryStatError"},
+              {"type": "object", "additionalProperties": false,
+               "required": ["tau", "tau_ci_low", "tau_ci_high", "mean", "mean_se", "p", "reading"],
+               "properties": {"tau": {"type": ["number", "null"]}, "tau_ci_low": {"type": ["number", "null"]},
+                              "tau_ci_high": {"type": ["number", "null"]}, "mean": {"type": ["number", "null"]},
+                              "mean_se": {"type": ["number", "null"]}, "p": {"type": ["number", "null"]},
+                              "reading": {"type": "string"}}}]},
+            "aging": {"oneOf": [
+              {"$ref": "#/components/schemas/HistoryStatError"},
+              {"type": "object", "additionalProperties": false,
+               "required": ["slope_per_30d", "slope_per_30d_se", "slope_ci_low", "slope_ci_high", "p", "max_abs_jump"],
+               "properties": {"slope_per_30d": {"type": ["number", "null"]}, "slope_per_30d_se": {"type": ["number", "null"]},
+                              "slope_ci_low": {"type": ["number", "null"]}, "slope_ci_high": {"type": ["number", "null"]},
+                              "p": {"type": ["number", "null"]}, "max_abs_jump": {"type": ["number", "null"]}}}]}
+          }
+        }
+      }
+    }
+  },
+  "HistoryStatError": {
+    "type": "object", "additionalProperties": false, "required": ["error", "message"],
+    "description": "Too few campaigns (or no spread) for the statistic",
+    "properties": {"error": {"type": "string"}, "message": {"type": "string"}}
+  },
+  "ReportNote": {
+    "type": "object", "additionalProperties": false,
+    "required": ["id", "run_id", "serial", "t_from", "t_to", "text", "author", "created_at"],
+    "properties": {"id": {"type": "integer"}, "run_id": {"type": "integer"}, "serial": {"type": "string"},
+                   "t_from": {"type": ["number", "null"]}, "t_to": {"type": ["number", "null"]}, "text": {"type": "string"},
+                   "author": {"type": "string"}, "created_at": {"type": ["number", "null"]}}
+  },
+  "SpcCapability": {
+    "type": "object", "additionalProperties": false,
+    "required": ["lower", "upper", "n", "mean", "sigma_within", "sigma_overall", "cp", "cpk", "pp", "ppk",
+                 "cpk_ci_low", "cpk_ci_high", "confidence"],
+    "properties": {
+      "lower": {"type": ["number", "null"]}, "upper": {"type": ["number", "null"]}, "n": {"type": "integer", "minimum": 0},
+      "mean": {"type": ["number", "null"]}, "sigma_within": {"type": ["number", "null"]}, "sigma_overall": {"type": ["number", "null"]},
+      "cp": {"type": ["number", "null"]}, "cpk": {"type": ["number", "null"]}, "pp": {"type": ["number", "null"]},
+      "ppk": {"type": ["number", "null"]}, "cpk_ci_low": {"type": ["number", "null"]}, "cpk_ci_high": {"type": ["number", "null"]},
+      "confidence": {"type": "number"}
+    }
+  },
+  "SpcMetric": {
+    "type": "object", "additionalProperties": false,
+    "required": ["unit", "label", "points", "chart", "mr", "violations", "out_of_control", "capability", "capability_reason", "limit"],
+    "description": "One metric's I-MR chart over the model's campaigns (core/METHOD.md §9); chart and mr null (with error) when it cannot be drawn",
+    "properties": {
+      "unit": {"type": "string"}, "label": {"type": "string"},
+      "points": {"type": "array", "items": {
+        "type": "object", "additionalProperties": false, "required": ["serial", "run", "fit", "t", "value", "se"],
+        "properties": {"serial": {"type": "string"}, "run": {"type": "integer"}, "fit": {"type": "integer"},
+                       "t": {"type": ["number", "null"]}, "value": {"type": ["number", "null"]}, "se": {"type": ["number", "null"]}}}},
+      "chart": {"oneOf": [{"type": "null"}, {
+        "type": "object", "additionalProperties": false, "required": ["n", "centre", "sigma_within", "sigma_overall", "lcl", "ucl"],
+        "properties": {"n": {"type": "integer", "minimum": 0}, "centre": {"type": ["number", "null"]},
+                       "sigma_within": {"type": ["number", "null"]}, "sigma_overall": {"type": ["number", "null"]},
+                       "lcl": {"type": ["number", "null"]}, "ucl": {"type": ["number", "null"]}}}]},
+      "mr": {"oneOf": [{"type": "null"}, {
+        "type": "object", "additionalProperties": false, "required": ["values", "centre", "ucl", "lcl", "above"],
+        "properties": {"values": {"type": "array", "items": {"type": ["number", "null"]}, "description": "Moving ranges; the first is null"},
+                       "centre": {"type": ["number", "null"]}, "ucl": {"type": ["number", "null"]}, "lcl": {"type": ["number", "null"]},
+                       "above": {"type": "array", "items": {"type": "integer"}, "description": "Indices of points whose moving range is above ucl"}}}]},
+      "violations": {"type": "array", "items": {
+        "type": "object", "additionalProperties": false, "required": ["rule", "name", "indices", "serials", "runs"],
+        "properties": {"rule": {"type": "integer", "minimum": 1, "maximum": 8}, "name": {"type": "string"},
+                       "indices": {"type": "array", "items": {"type": "integer"}},
+                       "serials": {"type": "array", "items": {"type": "string"}},
+                       "runs": {"type": "array", "items": {"type": "integer"}}}}},
+      "out_of_control": {"type": "boolean"},
+      "capability": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/SpcCapability"}]},
+      "capability_reason": {"type": ["string", "null"], "description": "Why there is no capability"},
+      "limit": {"oneOf": [{"type": "null"}, {
+        "type": "object", "additionalProperties": false, "required": ["key", "value", "source", "two_sided"],
+        "properties": {"key": {"type": "string"}, "value": {"type": ["number", "null"]},
+                       "source": {"type": "string", "enum": ["profile", "default"]}, "two_sided": {"type": "boolean"}}}]},
+      "error": {"type": "object", "additionalProperties": false, "required": ["code", "message"],
+                "properties": {"code": {"type": "string"}, "message": {"type": "string"}}}
+    }
+  },
+  "ModelSpc": {
+    "type": "object", "additionalProperties": false,
+    "required": ["model", "since", "until", "campaigns", "truncated", "gyros", "out_of_control", "profile", "analysis", "metrics"],
+    "description": "A gyro model's fleet control charts over its campaigns (reports/model_spc.h)",
+    "properties": {
+      "model": {"type": "string"}, "since": {"type": ["number", "null"]}, "until": {"type": ["number", "null"]},
+      "campaigns": {"type": "integer", "minimum": 0}, "truncated": {"type": "boolean"},
+      "gyros": {"type": "integer", "minimum": 0}, "out_of_control": {"type": "boolean"},
+      "profile": {"type": "object", "additionalProperties": false, "required": ["source", "limits"],
+                  "properties": {"source": {"type": "string", "enum": ["profile", "none"]}, "limits": {"type": ["object", "null"]}}},
+      "analysis": {"type": "object", "additionalProperties": false, "required": ["software_version", "inputs_sha256", "rules", "alpha"],
+                   "properties": {"software_version": {"type": "string"}, "inputs_sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
+                                  "rules": {"type": "array", "items": {"type": "integer", "minimum": 1, "maximum": 8}},
+                                  "alpha": {"type": "number"}}},
+      "metrics": {"type": "object", "additionalProperties": {"$ref": "#/components/schemas/SpcMetric"},
+                  "propertyNames": {"enum": ["a0", "b0", "std_x", "std_y", "warmup_h"]}}
     }
   },
   "Report": {
@@ -159,12 +273,17 @@ json ReportSchemas() {
         "properties": {
           "kind": {"type": "string", "enum": ["nightly", "on_demand", "run"]}, "software_version": {"type": "string"},
           "generated_at": {"type": ["number", "null"]}, "since": {"type": ["number", "null"]},
-          "until": {"type": ["number", "null"]}, "figure_points": {"type": "integer"}, "run_id": {"type": "integer"}
+          "until": {"type": ["number", "null"]}, "figure_points": {"type": "integer"}, "run_id": {"type": "integer"},
+          "since_from": {"const": "first_campaign", "description": "Set when since was not given"}
         }
       },
       "summary": {"$ref": "#/components/schemas/ReportSummary"},
       "campaigns": {"type": "array", "items": {"$ref": "#/components/schemas/ReportCampaign"}},
-      "not_evaluated": {"type": "array", "items": {"type": "object"}}
+      "not_evaluated": {"type": "array", "items": {"type": "object"}},
+      "models": {"type": "array", "items": {"$ref": "#/components/schemas/ModelSpc"},
+                 "description": "Period reports: the fleet control charts of each gyro model of the campaigns"},
+      "notes": {"type": "array", "items": {"$ref": "#/components/schemas/ReportNote"},
+                "description": "A run report's notes, or the notes in [since, until) of the runs not deleted"}
     }
   }
 })json");

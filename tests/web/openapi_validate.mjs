@@ -2,7 +2,9 @@
 // the e2e test does, tests/web/harness.mjs), reads GET /api/v1/openapi.json, makes a table, a
 // run with three simulated days of samples (0.1 Hz: small, but the campaign fits), a manual fit
 // and a report, then calls every operation of the document — successes and error cases (400,
-// 401, 404, 415) — and validates each answer against the document's schema for its status and
+// 401, 403, 404, 409, 415, 422), with named API keys of roles qa and viewer for the sign-off and
+// the audit log, notes, archive/delete/restore and PATCH of a second (finished) run, the
+// Idempotency-Key replay and conflict, the fleet charts of the run's model — and validates each answer against the document's schema for its status and
 // media type with Ajv (JSON Schema 2020-12, ajv-formats). The SSE stream's event data are
 // validated against the Run and Samples schemas. Fails with the operation, the status and Ajv's
 // errors; also fails when an operation of the document was never answered with success, or an
@@ -61,14 +63,14 @@ function validateAt(pointer, value, what) {
  * substituted, checks that the status and media type are documented, validates the body.
  * Returns { status, body (parsed JSON or text), headers }.
  */
-async function call(method, path, { params = {}, query = {}, body, contentType, token = adminToken, expect } = {}) {
+async function call(method, path, { params = {}, query = {}, body, contentType, token = adminToken, expect, headers: extra = {} } = {}) {
   const op = doc.paths[path]?.[method.toLowerCase()];
   const what = `${method} ${path}`;
   check(op, `${what}: not in the document`);
   let url = path.replace(/\{(\w+)\}/g, (_, k) => encodeURIComponent(String(params[k])));
   const qs = new URLSearchParams(query).toString();
   if (qs) url += `?${qs}`;
-  const headers = {};
+  const headers = { ...extra };
   if (token) headers.Authorization = `Bearer ${token}`;
   let payload = body;
   if (body !== undefined && typeof body !== 'string') {
@@ -268,8 +270,58 @@ async function main() {
   await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, expect: 200 });
   await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, query: { alpha: 2 }, expect: 400 });
 
+  // Display settings (open).
+  await call('GET', '/api/v1/config', { token: null, expect: 200 });
+
+  // Notes of the run (one kept, so the reports below list it).
+  const note = (await call('POST', '/api/v1/runs/{id}/notes', {
+    params: { id: run.id }, body: { t_from_s: 1767225600 + 3600, t_to_s: 1767225600 + 3 * 86400, text: 'door opened\nlab at 23 °C', author: 'oa' }, expect: 201,
+  })).body;
+  check(note.author === 'oa' && note.t_to_s === 1767225600 + 3 * 86400, `POST notes: ${JSON.stringify(note)}`);
+  const note2 = (await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run.id }, body: { t_from_s: 1767225600, text: 'instant' }, expect: 201 })).body;
+  await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run.id }, body: { t_from_s: 1767225600, text: '' }, expect: 400 });
+  await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run.id }, body: { t_from_s: 1767225600, text: 'x', colour: 'red' }, expect: 400 });
+  await call('POST', '/api/v1/runs/{id}/notes', { params: { id: 999999 }, body: { t_from_s: 1767225600, text: 'x' }, expect: 404 });
+  const notes = (await call('GET', '/api/v1/runs/{id}/notes', { params: { id: run.id }, expect: 200 })).body;
+  check(notes.notes.length === 2 && notes.notes[0].id === note2.id, `GET notes: ${JSON.stringify(notes).slice(0, 200)}`);
+  await call('GET', '/api/v1/runs/{id}/notes', { params: { id: 999999 }, expect: 404 });
+  await call('DELETE', '/api/v1/notes/{nid}', { params: { nid: note2.id }, expect: 200 });
+  await call('DELETE', '/api/v1/notes/{nid}', { params: { nid: note2.id }, expect: 404 });
+
+  // Named API keys: a qa key signs the campaign off, a viewer key may not.
+  const qa = (await call('POST', '/api/v1/keys', { body: { name: 'oa-qa', role: 'qa' }, expect: 201 })).body;
+  const viewer = (await call('POST', '/api/v1/keys', { body: { name: 'oa-viewer', role: 'viewer' }, expect: 201 })).body;
+  check(qa.key && qa.active && qa.role === 'qa', `POST keys: ${JSON.stringify(qa)}`);
+  await call('POST', '/api/v1/keys', { body: { name: 'oa-qa', role: 'qa' }, expect: 409 });
+  await call('POST', '/api/v1/keys', { body: { name: 'bad name', role: 'qa' }, expect: 400 });
+  await call('POST', '/api/v1/keys', { body: { name: 'oa-x', role: 'root' }, expect: 400 });
+  await call('POST', '/api/v1/keys', { body: { name: 'oa-x', role: 'qa' }, token: qa.key, expect: 403 });
+  await call('GET', '/api/v1/keys', { expect: 200 });
+  const signoff = (await call('POST', '/api/v1/runs/{id}/signoff', {
+    params: { id: run.id }, body: { decision: 'accept', reason: 'reviewed the day-3 residuals' }, token: qa.key, expect: 201,
+  })).body;
+  check(signoff.actor === 'oa-qa' && signoff.role === 'qa', `POST signoff: ${JSON.stringify(signoff)}`);
+  await call('POST', '/api/v1/runs/{id}/signoff', { params: { id: run.id }, body: { decision: 'maybe', reason: 'x' }, token: qa.key, expect: 400 });
+  await call('POST', '/api/v1/runs/{id}/signoff', { params: { id: run.id }, body: { decision: 'accept', reason: 'x' }, token: viewer.key, expect: 403 });
+  await call('POST', '/api/v1/runs/{id}/signoff', { params: { id: 999999 }, body: { decision: 'accept', reason: 'x' }, token: qa.key, expect: 404 });
+  const signoffs = (await call('GET', '/api/v1/runs/{id}/signoffs', { params: { id: run.id }, token: viewer.key, expect: 200 })).body;
+  check(signoffs.current?.id === signoff.id, `GET signoffs: ${JSON.stringify(signoffs).slice(0, 200)}`);
+  await call('GET', '/api/v1/runs/{id}/signoffs', { params: { id: 999999 }, expect: 404 });
+  const signed = (await call('GET', '/api/v1/runs/{id}', { params: { id: run.id }, expect: 200 })).body;
+  check(signed.signoff?.id === signoff.id, `GET run: signoff ${JSON.stringify(signed.signoff)}`);
+  const audit = (await call('GET', '/api/v1/audit', { query: { target: `run:${run.id}`, limit: 50 }, token: qa.key, expect: 200 })).body;
+  check(audit.entries.some((e) => e.action === 'signoff.create'), `GET audit: ${JSON.stringify(audit).slice(0, 300)}`);
+  await call('GET', '/api/v1/audit', { token: viewer.key, expect: 403 });
+  await call('GET', '/api/v1/audit', { query: { limit: 'x' }, expect: 400 });
+  await call('DELETE', '/api/v1/keys/{name}', { params: { name: 'oa-viewer' }, expect: 200 });
+  await call('DELETE', '/api/v1/keys/{name}', { params: { name: 'oa-viewer' }, expect: 409 });
+  await call('DELETE', '/api/v1/keys/{name}', { params: { name: 'nope' }, expect: 404 });
+  await call('GET', '/api/v1/runs/{id}/signoffs', { params: { id: run.id }, token: viewer.key, expect: 401 });
+
   // Reports.
   const rep = (await call('POST', '/api/v1/reports', { body: {}, expect: 201 })).body;
+  check(rep.report.models?.length === 1 && rep.report.notes?.length === 1, `POST reports: models ${rep.report.models?.length}, notes ${rep.report.notes?.length}`);
+  await call('POST', '/api/v1/reports', { body: { since: 1000, until: 2000 }, expect: 422 });
   await call('POST', '/api/v1/reports', { body: { since: 'yesterday' }, expect: 400 });
   await call('GET', '/api/v1/reports', { expect: 200 });
   await call('GET', '/api/v1/reports', { query: { limit: 0 }, expect: 400 });
@@ -280,6 +332,58 @@ async function main() {
   await call('GET', '/api/v1/runs/{id}/report', { params: { id: run.id }, expect: 200 });
   await call('GET', '/api/v1/runs/{id}/report', { params: { id: 999999 }, expect: 404 });
   await call('GET', '/api/v1/runs/{id}/report.html', { params: { id: run.id }, expect: 200 });
+
+  // Gyro models and the fleet control charts of the run's model.
+  const models = (await call('GET', '/api/v1/models', { expect: 200 })).body;
+  check(models.models.some((m) => m.model === 'OA-M' && m.campaigns >= 1), `GET models: ${JSON.stringify(models)}`);
+  await call('GET', '/api/v1/models/{model}/spc', { params: { model: 'OA-M' }, expect: 200 });
+  await call('GET', '/api/v1/models/{model}/spc', { params: { model: 'OA-M' }, query: { metrics: 'a0,std_x', rules: 'we', alpha: 0.1 }, expect: 200 });
+  await call('GET', '/api/v1/models/{model}/spc', { params: { model: 'OA-M' }, query: { rules: '9' }, expect: 400 });
+  await call('GET', '/api/v1/models/{model}/spc', { params: { model: 'nope' }, expect: 404 });
+
+  // Idempotency-Key: a replay gets the first answer, another body 422, a bad key 400.
+  const idem = { 'Idempotency-Key': 'oa-table-4' };
+  const t4 = await call('POST', '/api/v1/tables', { body: { name: 'OA-T4', latitude_deg: 10 }, headers: idem, expect: 201 });
+  const t4again = await call('POST', '/api/v1/tables', { body: { name: 'OA-T4', latitude_deg: 10 }, headers: idem, expect: 201 });
+  check(t4again.headers.get('idempotent-replayed') === 'true' && t4again.body.id === t4.body.id, 'Idempotency-Key: no replay');
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-T5', latitude_deg: 10 }, headers: idem, expect: 422 });
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-T5', latitude_deg: 10 }, headers: { 'Idempotency-Key': 'a b' }, expect: 400 });
+
+  // A second run's lifecycle: finish with a reason, PATCH, archive, delete, restore.
+  const run2 = (await call('POST', '/api/v1/runs', { body: { gyro: 'OA-200', table: 'OA-T1' }, expect: 201 })).body;
+  await call('POST', '/api/v1/runs/{id}/archive', { params: { id: run2.id }, expect: 409 });
+  await call('DELETE', '/api/v1/runs/{id}', { params: { id: run2.id }, expect: 409 });
+  const aborted = (await call('POST', '/api/v1/runs/{id}/finish', { params: { id: run2.id }, body: { status: 'aborted', reason: 'table fault' }, expect: 200 })).body;
+  check(aborted.reason === 'table fault', `finish: ${JSON.stringify(aborted)}`);
+  const patched = (await call('PATCH', '/api/v1/runs/{id}', { params: { id: run2.id }, body: { metadata: { operator: 'oa', shift: 2 } }, expect: 200 })).body;
+  check(patched.metadata.shift === 2 && patched.lifecycle.finish_reason === 'table fault', `PATCH: ${JSON.stringify(patched)}`);
+  await call('PATCH', '/api/v1/runs/{id}', { params: { id: run2.id }, body: { status: 'active' }, expect: 400 });
+  await call('PATCH', '/api/v1/runs/{id}', { params: { id: run2.id }, body: { metadata: [] }, expect: 400 });
+  await call('PATCH', '/api/v1/runs/{id}', { params: { id: 999999 }, body: { metadata: {} }, expect: 404 });
+  const archived = (await call('POST', '/api/v1/runs/{id}/archive', { params: { id: run2.id }, expect: 200 })).body;
+  check(archived.lifecycle.archived_at !== null, `archive: ${JSON.stringify(archived)}`);
+  await call('POST', '/api/v1/runs/{id}/archive', { params: { id: 999999 }, expect: 404 });
+  const hidden = (await call('GET', '/api/v1/runs', { query: { gyro: 'OA-200' }, expect: 200 })).body;
+  check(hidden.runs.length === 0, 'an archived run is listed without include');
+  const deleted = (await call('DELETE', '/api/v1/runs/{id}', { params: { id: run2.id }, expect: 200 })).body;
+  check(deleted.lifecycle.purge_after > deleted.lifecycle.deleted_at, `DELETE: ${JSON.stringify(deleted.lifecycle)}`);
+  await call('DELETE', '/api/v1/runs/{id}', { params: { id: 999999 }, expect: 404 });
+  await call('POST', '/api/v1/runs/{id}/archive', { params: { id: run2.id }, expect: 409 });
+  await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run2.id }, body: { t_from_s: 1, text: 'x' }, expect: 409 });
+  const listed = (await call('GET', '/api/v1/runs', { query: { gyro: 'OA-200', include: 'archived,deleted' }, expect: 200 })).body;
+  check(listed.runs.length === 1 && listed.runs[0].lifecycle.deleted_at !== null, 'include=archived,deleted: the run is not listed');
+  await call('POST', '/api/v1/runs/{id}/restore', { params: { id: run2.id }, expect: 200 });
+  await call('POST', '/api/v1/runs/{id}/restore', { params: { id: 999999 }, expect: 404 });
+
+  // The run list's filters.
+  const filtered = (await call('GET', '/api/v1/runs', {
+    query: { q: 'oa-1', status: 'FINISHED', stage: signed.stage.toUpperCase(), since: '2020-01-01T00:00:00Z', until: String(Math.ceil(Date.now() / 1000) + 60) }, expect: 200,
+  })).body;
+  check(filtered.runs.length === 1 && filtered.runs[0].id === run.id, `GET runs filters: ${filtered.runs.map((r) => `${r.id} ${r.stage}`).join(', ')}`);
+  await call('GET', '/api/v1/runs', { query: { verdict: signed.verdict ?? 'pass', include: 'archived' }, expect: 200 });
+  await call('GET', '/api/v1/runs', { query: { include: 'gone' }, expect: 400 });
+  await call('GET', '/api/v1/runs', { query: { since: 'yesterday' }, expect: 400 });
+  await call('GET', '/api/v1/runs', { query: { q: 'x'.repeat(129) }, expect: 400 });
 
   // Every operation answered with a documented success.
   for (const [path, ops] of Object.entries(doc.paths)) {
