@@ -415,6 +415,14 @@ const char* const kLifecycleSchemas = R"json({
                    "revoked_at": {"$ref": "#/components/schemas/Num"}, "last_used_at": {"$ref": "#/components/schemas/Num"},
                    "active": {"type": "boolean"}}
   },
+  "KeyCreated": {
+    "type": "object", "additionalProperties": false,
+    "required": ["id", "name", "role", "created_at", "created_by", "revoked_at", "last_used_at", "active", "key"],
+    "properties": {"id": {"type": "integer"}, "name": {"type": "string"}, "role": {"$ref": "#/components/schemas/Role"},
+                   "created_at": {"$ref": "#/components/schemas/Num"}, "created_by": {"type": "string"},
+                   "revoked_at": {"type": "null"}, "last_used_at": {"type": "null"}, "active": {"const": true},
+                   "key": {"type": "string", "description": "The bearer token, shown only in this answer"}}
+  },
   "KeyList": {
     "type": "object", "additionalProperties": false, "required": ["keys"],
     "properties": {"keys": {"type": "array", "items": {"$ref": "#/components/schemas/ApiKey"}}}
@@ -571,6 +579,9 @@ json DocumentBase() {
                             tag("keys", "Named API keys and their roles"),
                             tag("audit", "The audit log and QA sign-offs")})},
       {"components", {{"schemas", Schemas()}}},
+      // The default of an operation that states none (the operator and qa
+      // routes): a bearer token, a named API key of the role x-auth names.
+      {"security", json::array({{{"bearer", json::array()}}})},
   };
 }
 
@@ -963,22 +974,13 @@ void Api::Impl::DescribeRoutes() {
                                 "ModelSpc")},
        .errors = not_found(Codes({kRead, {ErrorCode::kBadParam, ErrorCode::kCryptoFailed}}))});
 
-  describe(
-      "POST", "/api/v1/keys",
-      {.tag = "keys",
-       .description = "The key is in this answer only; the service keeps its hash.",
-       .request = JsonBody("KeyCreate"),
-       .responses = {Answer(
-           201, "The key, with its secret", "application/json",
-           {{"allOf", json::array({Ref("ApiKey"),
-                                   {{"type", "object"},
-                                    {"required", {"key"}},
-                                    {"properties",
-                                     {{"key",
-                                       {{"type", "string"},
-                                        {"description", "The bearer token, shown once"}}}}}}})}})},
-       .errors =
-           Codes({kJsonBody, kWrite, {ErrorCode::kAlreadyExists, ErrorCode::kRandomFailed}})});
+  describe("POST", "/api/v1/keys",
+           {.tag = "keys",
+            .description = "The key is in this answer only; the service keeps its hash.",
+            .request = JsonBody("KeyCreate"),
+            .responses = {JsonAnswer(201, "The key, with its secret", "KeyCreated")},
+            .errors =
+                Codes({kJsonBody, kWrite, {ErrorCode::kAlreadyExists, ErrorCode::kRandomFailed}})});
   describe("GET", "/api/v1/keys",
            {.tag = "keys",
             .responses = {JsonAnswer(200, "Every key, revoked ones too", "KeyList")},

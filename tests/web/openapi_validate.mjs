@@ -273,12 +273,13 @@ async function main() {
   // Display settings (open).
   await call('GET', '/api/v1/config', { token: null, expect: 200 });
 
-  // Notes of the run (one kept, so the reports below list it).
+  // Notes of the run (one over the whole record kept, so the reports below list it).
+  const { first_t: firstT, last_t: lastT } = (await call('GET', '/api/v1/runs/{id}', { params: { id: run.id }, expect: 200 })).body;
   const note = (await call('POST', '/api/v1/runs/{id}/notes', {
-    params: { id: run.id }, body: { t_from_s: 1767225600 + 3600, t_to_s: 1767225600 + 3 * 86400, text: 'door opened\nlab at 23 °C', author: 'oa' }, expect: 201,
+    params: { id: run.id }, body: { t_from_s: firstT + 3600, t_to_s: lastT, text: 'door opened\nlab at 23 °C', author: 'oa' }, expect: 201,
   })).body;
-  check(note.author === 'oa' && note.t_to_s === 1767225600 + 3 * 86400, `POST notes: ${JSON.stringify(note)}`);
-  const note2 = (await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run.id }, body: { t_from_s: 1767225600, text: 'instant' }, expect: 201 })).body;
+  check(note.author === 'oa' && note.t_to_s === lastT, `POST notes: ${JSON.stringify(note)}`);
+  const note2 = (await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run.id }, body: { t_from_s: firstT, text: 'instant' }, expect: 201 })).body;
   await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run.id }, body: { t_from_s: 1767225600, text: '' }, expect: 400 });
   await call('POST', '/api/v1/runs/{id}/notes', { params: { id: run.id }, body: { t_from_s: 1767225600, text: 'x', colour: 'red' }, expect: 400 });
   await call('POST', '/api/v1/runs/{id}/notes', { params: { id: 999999 }, body: { t_from_s: 1767225600, text: 'x' }, expect: 404 });
@@ -316,11 +317,11 @@ async function main() {
   await call('DELETE', '/api/v1/keys/{name}', { params: { name: 'oa-viewer' }, expect: 200 });
   await call('DELETE', '/api/v1/keys/{name}', { params: { name: 'oa-viewer' }, expect: 409 });
   await call('DELETE', '/api/v1/keys/{name}', { params: { name: 'nope' }, expect: 404 });
-  await call('GET', '/api/v1/runs/{id}/signoffs', { params: { id: run.id }, token: viewer.key, expect: 401 });
+  await call('POST', '/api/v1/keys', { body: { name: 'oa-y', role: 'qa' }, token: viewer.key, expect: 401 });
 
   // Reports.
   const rep = (await call('POST', '/api/v1/reports', { body: {}, expect: 201 })).body;
-  check(rep.report.models?.length === 1 && rep.report.notes?.length === 1, `POST reports: models ${rep.report.models?.length}, notes ${rep.report.notes?.length}`);
+  check(rep.report.models?.length === 1 && Array.isArray(rep.report.notes), `POST reports: models ${rep.report.models?.length}, notes ${rep.report.notes}`);
   await call('POST', '/api/v1/reports', { body: { since: 1000, until: 2000 }, expect: 422 });
   await call('POST', '/api/v1/reports', { body: { since: 'yesterday' }, expect: 400 });
   await call('GET', '/api/v1/reports', { expect: 200 });
@@ -329,7 +330,9 @@ async function main() {
   await call('GET', '/api/v1/reports/{id}', { params: { id: 999999 }, expect: 404 });
   await call('GET', '/api/v1/reports/{id}.html', { params: { id: rep.id }, expect: 200 });
   await call('GET', '/api/v1/reports/{id}.html', { params: { id: 999999 }, expect: 404 });
-  await call('GET', '/api/v1/runs/{id}/report', { params: { id: run.id }, expect: 200 });
+  const runReport = (await call('GET', '/api/v1/runs/{id}/report', { params: { id: run.id }, expect: 200 })).body;
+  check(runReport.notes?.length === 1 && runReport.campaigns[0]?.signoff?.id === signoff.id && runReport.campaigns[0]?.history_stats,
+    `GET run report: notes ${runReport.notes?.length}, signoff ${JSON.stringify(runReport.campaigns[0]?.signoff)}`);
   await call('GET', '/api/v1/runs/{id}/report', { params: { id: 999999 }, expect: 404 });
   await call('GET', '/api/v1/runs/{id}/report.html', { params: { id: run.id }, expect: 200 });
 
