@@ -136,7 +136,7 @@ json FitSummary(const FitRecord& f) {
 }
 
 std::optional<core::Error> RefuseUnknownFields(const json& body,
-                                               std::initializer_list<std::string_view> valid,
+                                               const std::vector<std::string_view>& valid,
                                                std::string_view where) {
   if (!body.is_object()) return std::nullopt;
   for (auto it = body.begin(); it != body.end(); ++it) {
@@ -313,7 +313,8 @@ void Api::Impl::AddRoutes() {
       "(Unix seconds or ISO-8601) bound the creation time; archived and deleted runs only with "
       "include=archived,deleted",
       SD_BIND(ListRuns),
-      {"gyro", "table", "status", "verdict", "stage", "q", "since", "until", "include", "limit", "cursor"});
+      {"gyro", "table", "status", "verdict", "stage", "q", "since", "until", "include", "limit",
+       "cursor"});
   Add("GET", "/api/v1/runs/{id}", Auth::kRead, "One run: status, samples, coverage, latest fit",
       SD_BIND(GetRun));
   Add("GET", "/api/v1/runs/{id}/live", Auth::kRead,

@@ -81,7 +81,7 @@ json FitSummary(const FitRecord& f);
 // "unknown field 'x'; valid: a, b, c" (`where` prefixes the field, e.g.
 // "plan."), for the first such key. nullopt when every key is known.
 std::optional<core::Error> RefuseUnknownFields(const json& body,
-                                               std::initializer_list<std::string_view> valid,
+                                               const std::vector<std::string_view>& valid,
                                                std::string_view where = "");
 
 // The "angle_unit" of a table or run body: the unit its samples are sent in.

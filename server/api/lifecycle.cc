@@ -21,16 +21,8 @@ core::Result<json> ParseBodyFields(const std::string& body,
                                    const std::vector<std::string>& allowed) {
   auto b = ParseJsonObject(body);
   if (!b) return b.error();
-  for (const auto& [key, value] : b->items()) {
-    if (std::find(allowed.begin(), allowed.end(), key) != allowed.end()) continue;
-    std::string valid;
-    for (const std::string& a : allowed) valid += (valid.empty() ? "" : ", ") + a;
-    // The key is echoed through JSON so that a hostile one stays one string.
-    return core::Error{core::ErrorCode::kInvalidArgument,
-                       std::string("unknown field ") +
-                           json(key).dump(-1, ' ', true, json::error_handler_t::replace) +
-                           "; valid fields: " + valid};
-  }
+  const std::vector<std::string_view> valid(allowed.begin(), allowed.end());
+  if (auto e = RefuseUnknownFields(*b, valid)) return *e;
   return b;
 }
 

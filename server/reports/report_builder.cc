@@ -1392,6 +1392,9 @@ void Models(Html& h, const json& report) {
                has ? Fmt(At(cap, "ppk"), 3) : "—"},
               false, {"", "n", "n", "n", "n", "n", "n", has ? "n" : "", "", "n"});
       }
+    }
+    h.Raw("</tbody></table>");
+    if (metrics.is_object()) {
       for (const auto& [key, mj] : metrics.items()) {
         const std::string svg_text = ModelSpcSvg(mj, name + " — " + key);
         if (svg_text.empty()) continue;

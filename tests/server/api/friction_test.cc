@@ -87,7 +87,7 @@ TEST_F(FrictionTest, UnknownFieldsAreRefusedWithTheValidOnesListed) {
   r = Call("POST", "/api/v1/reports", R"({"from": 0})");
   EXPECT_EQ(ErrorMessage(r), "unknown field 'from'; valid: since, until");
   r = Call("POST", "/api/v1/runs/" + id + "/finish", R"({"state": "aborted"})");
-  EXPECT_EQ(ErrorMessage(r), "unknown field 'state'; valid: status");
+  EXPECT_EQ(ErrorMessage(r), "unknown field 'state'; valid: status, reason");
   // Nothing was finished by the refused request.
   EXPECT_EQ(Body(Call("GET", "/api/v1/runs/" + id))["status"], "active");
 }

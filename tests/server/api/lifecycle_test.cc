@@ -82,7 +82,7 @@ TEST_F(LifecycleApiTest, FinishAndAbortTakeAnExplicitBody) {
   EXPECT_EQ(GetRun(a)["status"], "active");  // nothing applied
   // Auth and unknown run.
   EXPECT_EQ(Call("POST", Url(a, "/finish"), "", "").status, 401);
-  EXPECT_EQ(Call("POST", Url(a, "/finish"), "", kReadToken).status, 401);
+  EXPECT_EQ(Call("POST", Url(a, "/finish"), "", kReadToken).status, 403);
   EXPECT_EQ(Call("POST", Url(999, "/finish")).status, 404);
   // Abort with a reason; an empty body finishes.
   Response abort =
@@ -118,7 +118,7 @@ TEST_F(LifecycleApiTest, PatchReplacesTheMetadata) {
   EXPECT_EQ(Call("PATCH", Url(a), R"({})").status, 400);
   Response unknown = Call("PATCH", Url(a), R"({"status": "finished"})");
   EXPECT_EQ(unknown.status, 400);
-  EXPECT_NE(Message(unknown).find("valid fields: metadata"), std::string::npos);
+  EXPECT_NE(Message(unknown).find("valid: metadata"), std::string::npos);
   Response big = Call("PATCH", Url(a), json{{"metadata", {{"x", std::string(17000, 'a')}}}}.dump());
   EXPECT_EQ(big.status, 400) << big.body;  // the rule of POST /api/v1/runs: 16 KiB
   EXPECT_NE(Message(big).find("16384"), std::string::npos) << Message(big);
@@ -131,7 +131,7 @@ TEST_F(LifecycleApiTest, PatchReplacesTheMetadata) {
       400);
   EXPECT_EQ(GetRun(a)["metadata"], json({{"note", "x"}}));
   // Auth, unknown run.
-  EXPECT_EQ(Call("PATCH", Url(a), R"({"metadata": {}})", kReadToken).status, 401);
+  EXPECT_EQ(Call("PATCH", Url(a), R"({"metadata": {}})", kReadToken).status, 403);
   EXPECT_EQ(Call("PATCH", Url(999), R"({"metadata": {}})").status, 404);
 }
 
@@ -218,13 +218,13 @@ TEST_F(LifecycleApiTest, NotesAddListDelete) {
   EXPECT_EQ(unknown.status, 400);
   EXPECT_NE(Message(unknown).find("t_from_s, t_to_s, text, author"), std::string::npos);
   // Auth and unknown run / note.
-  EXPECT_EQ(Call("POST", url, json{{"t_from_s", t}, {"text", "x"}}.dump(), kReadToken).status, 401);
+  EXPECT_EQ(Call("POST", url, json{{"t_from_s", t}, {"text", "x"}}.dump(), kReadToken).status, 403);
   EXPECT_EQ(Call("GET", url, "", "").status, 401);
   EXPECT_EQ(Call("POST", Url(999, "/notes"), json{{"t_from_s", t}, {"text", "x"}}.dump()).status,
             404);
   EXPECT_EQ(Call("GET", Url(999, "/notes"), "", kReadToken).status, 404);
   const std::string note_url = "/api/v1/notes/" + std::to_string(Body(n1)["id"].get<int>());
-  EXPECT_EQ(Call("DELETE", note_url, "", kReadToken).status, 401);
+  EXPECT_EQ(Call("DELETE", note_url, "", kReadToken).status, 403);
   Response del = Call("DELETE", note_url);
   ASSERT_EQ(del.status, 200) << del.body;
   EXPECT_EQ(Body(del)["deleted"]["text"], "table bumped at 14:02");

@@ -886,7 +886,7 @@ TEST_F(FeedTest, CliNewGyroGoesInTheTableHello) {
   FakeServer server({});
   const std::string err = dir_.file("err.txt");
   const Output o =
-      RunBinary("simulate --live --days 0.001 --rate-hz 1 --speed 1e6 --server 127.0.0.1:" +
+      RunBinary("simulate --live --days 0.01 --rate-hz 1 --speed 1e6 --server 127.0.0.1:" +
                     std::to_string(server.port()) + " --token t --table T --gyro G-NEW --new-gyro",
                 err);
   EXPECT_EQ(o.exit_code, 0) << o.err;

@@ -139,7 +139,8 @@ TEST_F(RouterTest, AuthLevels) {
   EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs", kRead)).status, 200);
   EXPECT_EQ(router_.Call(Req("GET", "/api/v1/runs", kAdmin)).status, 200);
   // Admin only.
-  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs", kRead)).status, 401);
+  EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs", kRead)).status,
+            403);  // a valid token, too low a role
   EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs", kAdmin)).status, 200);
   // Run token: that run's token, or admin.
   EXPECT_EQ(router_.Call(Req("POST", "/api/v1/runs/7/samples", kRunToken)).status, 200);
@@ -254,10 +255,12 @@ TEST(ErrorMapping, EveryCodeHasItsStatus) {
       {"invalid_argument", 400},
       {"unsupported_media_type", 415},
       {"unauthorized", 401},
+      {"forbidden", 403},
       {"not_found", 404},
       {"method_not_allowed", 405},
       {"already_exists", 409},
       {"run_not_active", 409},
+      {"run_signed_off", 409},
       {"payload_too_large", 413},
       {"header_too_large", 431},
       {"too_many_requests", 429},

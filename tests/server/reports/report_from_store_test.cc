@@ -532,9 +532,10 @@ TEST_F(ReportingTest, ReportsListTheNotes) {
   EXPECT_EQ(j["notes"][0]["text"], "table bumped <at> 14:02");
   EXPECT_EQ(j["notes"][1]["text"], "door open");
   EXPECT_EQ(j["notes"][1]["run_id"], f.b);
+  // A period without campaigns is refused, notes or not (README: empty_period).
   r = Call("POST", "/api/v1/reports", R"({"since": 0, "until": 1})");
-  ASSERT_EQ(r.status, 201);
-  EXPECT_TRUE(json::parse(r.body)["report"]["notes"].empty());
+  ASSERT_EQ(r.status, 422) << r.body;
+  EXPECT_EQ(json::parse(r.body)["error"]["code"], "empty_period");
 }
 
 TEST_F(ReportingTest, SamplesHashIsTheStoredRecordsAndFollowsLateSamples) {
