@@ -404,8 +404,11 @@ class Feeder {
 
   bool Stopping() const { return stopping_; }
   bool Ended() const {
+    // Ends the feed: a refused hello, a TLS failure, or a peer that does not
+    // speak the ingest protocol (kBadServer, wrong_protocol_).
     return s_.error && (s_.error->code == core::ErrorCode::kHelloRefused ||
-                        s_.error->code == core::ErrorCode::kTls);
+                        s_.error->code == core::ErrorCode::kTls ||
+                        s_.error->code == core::ErrorCode::kBadServer);
   }
   void Fail(core::ErrorCode code, std::string message) {
     if (!s_.error) s_.error = core::Error{code, std::move(message)};

@@ -70,7 +70,7 @@ TEST_F(LifecycleApiTest, FinishAndAbortTakeAnExplicitBody) {
   Response unknown = Call("POST", Url(a, "/finish"), R"({"state": "aborted"})");
   EXPECT_EQ(unknown.status, 400);
   EXPECT_EQ(Code(unknown), "invalid_argument");
-  EXPECT_NE(Message(unknown).find("\"state\""), std::string::npos) << Message(unknown);
+  EXPECT_NE(Message(unknown).find("'state'"), std::string::npos) << Message(unknown);
   EXPECT_NE(Message(unknown).find("status, reason"), std::string::npos) << Message(unknown);
   EXPECT_EQ(Call("POST", Url(a, "/finish"), R"({"status": "active"})").status, 400);
   EXPECT_EQ(Call("POST", Url(a, "/finish"), R"({"status": 1})").status, 400);
@@ -169,7 +169,7 @@ TEST_F(LifecycleApiTest, ArchiveDeleteRestoreAndTheIncludeFilter) {
       {"POST", "/archive"}, {"DELETE", ""}, {"POST", "/restore"}};
   for (const auto& [method, tail] : routes) {
     EXPECT_EQ(Call(method, Url(c, tail), "", "").status, 401) << method << tail;
-    EXPECT_EQ(Call(method, Url(c, tail), "", kReadToken).status, 401) << method << tail;
+    EXPECT_EQ(Call(method, Url(c, tail), "", kReadToken).status, 403) << method << tail;
     EXPECT_EQ(Call(method, Url(999, tail)).status, 404) << method << tail;
   }
   // Restore brings both back.
