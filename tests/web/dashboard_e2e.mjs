@@ -446,7 +446,15 @@ async function main() {
         if (name === 'run') await waitFor('the fit to load', () => dbg(page, () => window.__dashboard.fit && window.__dashboard.fit.status === 'ok'));
         await page.waitForTimeout(300); // plots resize to the new width
         const m = await page.evaluate(() => ({ scroll: document.documentElement.scrollWidth, inner: window.innerWidth }));
-        if (m.scroll > m.inner) bad.push(`${name} at ${width} px: scrollWidth ${m.scroll} > innerWidth ${m.inner}`);
+        if (m.scroll > m.inner) {
+          // Name the widest elements that stick out, to say what to fix.
+          const wide = await page.evaluate(() => [...document.querySelectorAll('body *')]
+            .map((e) => ({ e, r: e.getBoundingClientRect().right }))
+            .filter((x) => x.r > window.innerWidth + 1)
+            .sort((a, b) => b.r - a.r).slice(0, 4)
+            .map((x) => `${x.e.tagName.toLowerCase()}${x.e.id ? `#${x.e.id}` : ''}${x.e.className && typeof x.e.className === 'string' ? `.${x.e.className.split(' ').join('.')}` : ''} (right ${Math.round(x.r)})`));
+          bad.push(`${name} at ${width} px: scrollWidth ${m.scroll} > innerWidth ${m.inner}: ${wide.join(', ')}`);
+        }
         if (name === 'run') {
           const box = await page.locator('.run-header [data-verdict]').first().boundingBox();
           if (!box || box.x < 0 || box.x + box.width > m.inner || box.y + box.height > (width === 400 ? 800 : 1000)) {
