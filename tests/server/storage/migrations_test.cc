@@ -173,8 +173,8 @@ TEST(MigrationFiles, AFailingMigrationRollsBackWholeAndEarlierOnesStay) {
   for (int v = 1; v < kVersion; ++v) {
     const Migration& m = EmbeddedMigrations()[v - 1];
     ASSERT_TRUE(db.Exec(std::string(m.sql)).ok()) << m.name;
-    auto st = db.Prepare(
-        "INSERT INTO schema_migrations(version, name, applied_at) VALUES (?1, ?2, 0)");
+    auto st =
+        db.Prepare("INSERT INTO schema_migrations(version, name, applied_at) VALUES (?1, ?2, 0)");
     ASSERT_TRUE(st.ok());
     st.value().Bind(1, m.version).Bind(2, std::string(m.name));
     ASSERT_TRUE(st.value().Run().ok());

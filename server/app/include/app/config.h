@@ -158,8 +158,8 @@ struct ServeConfig {
   // A table hello naming a gyro serial the store has never seen opens a run
   // only with new_gyro=1, or always when this is true.
   bool auto_create_gyros = false;
-  double stall_factor = 10;                  // × a run's expected interval: stalled after that
-  double stall_min_s = 30;                   // ... and at least this long
+  double stall_factor = 10;  // × a run's expected interval: stalled after that
+  double stall_min_s = 30;   // ... and at least this long
   // The early verdict (campaigns/early_verdicts.h, core/early_verdict.h).
   double early_stop_probability = 0.99;
   double early_warn_probability = 0.5;
