@@ -26,43 +26,13 @@
 #include "metrics/metrics.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
+#include "support/frame_format.h"
 #include "support/temp_dir.h"
 
 namespace servodrift::server {
 namespace {
 
-// FrameFormatText from "key=value|key=value" (keys: its member names).
-FrameFormatText Fmt(const std::string& spec) {
-  FrameFormatText t;
-  std::size_t start = 0;
-  while (start < spec.size()) {
-    std::size_t end = spec.find('|', start);
-    if (end == std::string::npos) end = spec.size();
-    const std::string kv = spec.substr(start, end - start);
-    const std::size_t eq = kv.find('=');
-    const std::string k = kv.substr(0, eq), v = kv.substr(eq + 1);
-    if (k == "columns")
-      t.columns = v;
-    else if (k == "delim")
-      t.delim = v;
-    else if (k == "angle_unit")
-      t.angle_unit = v;
-    else if (k == "time_unit")
-      t.time_unit = v;
-    else if (k == "time_source")
-      t.time_source = v;
-    else if (k == "checksum")
-      t.checksum = v;
-    else if (k == "tag")
-      t.tag = v;
-    else if (k == "max_line_bytes")
-      t.max_line_bytes = std::stoul(v);
-    else
-      ADD_FAILURE() << "Fmt: unknown key " << k;
-    start = end + 1;
-  }
-  return t;
-}
+using test_support::Fmt;
 
 using namespace std::chrono_literals;
 using servodrift::test_support::TempDir;
