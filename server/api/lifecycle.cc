@@ -111,7 +111,7 @@ void Api::Impl::RunAction(const Request& req, const PathParams& p, Reply reply, 
   RunChange change;
   change.by = Actor(req);
   // Audited (audit_log) in the same write: before and after, the run's
-  // metadata and lifecycle.
+  // status, metadata and lifecycle, as the answer shows them.
   const auto state = [retention = RetentionSeconds()](const RunInfo& r) {
     return json{{"status", std::string(RunStatusName(r.status))},
                 {"metadata", ParseOrEmpty(r.metadata_json)},
@@ -130,12 +130,11 @@ void Api::Impl::RunAction(const Request& req, const PathParams& p, Reply reply, 
         audit.after = state(*after);
         return after;
       },
-      [retention = RetentionSeconds()](core::Result<RunInfo> run, const Reply& r) {
+      [state](core::Result<RunInfo> run, const Reply& r) {
         if (!run) return r(Response::FromError(run.error()));
-        r(Response::Json(200, {{"id", run->id},
-                               {"status", std::string(RunStatusName(run->status))},
-                               {"metadata", ParseOrEmpty(run->metadata_json)},
-                               {"lifecycle", LifecycleJson(*run, retention)}}));
+        json out = state(*run);
+        out["id"] = run->id;
+        r(Response::Json(200, out));
       });
 }
 
