@@ -183,15 +183,16 @@ Identity Who(const Request& req) {
 
 Status Audit(Store& s, const Identity& who, std::string_view action, std::string_view target,
              const json& before, const json& after) {
-  AuditEntrySpec e;
-  e.at = NowUnixSeconds();
-  e.actor = who.name;
-  e.role = RoleName(who.role);
-  e.action = std::string(action);
-  e.target = std::string(target);
-  e.before_json = before.dump(-1, ' ', false, json::error_handler_t::replace);
-  e.after_json = after.dump(-1, ' ', false, json::error_handler_t::replace);
-  auto a = AppendAudit(s, e);
+  const auto text = [](const json& j) {
+    return j.dump(-1, ' ', false, json::error_handler_t::replace);
+  };
+  auto a = AppendAudit(s, {.at = NowUnixSeconds(),
+                           .actor = who.name,
+                           .role = std::string(RoleName(who.role)),
+                           .action = std::string(action),
+                           .target = std::string(target),
+                           .before_json = text(before),
+                           .after_json = text(after)});
   if (!a) return a.error();
   return OkStatus();
 }

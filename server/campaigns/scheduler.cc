@@ -39,15 +39,13 @@ namespace {
 // `run_id`, in the writer job that makes it.
 Status AuditBySystem(Store& s, double at, const char* action, std::int64_t run_id,
                      const char* before_json, const char* after_json) {
-  AuditEntrySpec e;
-  e.at = at;
-  e.actor = "scheduler";
-  e.role = "system";
-  e.action = action;
-  e.target = "run:" + std::to_string(run_id);
-  e.before_json = before_json;
-  e.after_json = after_json;
-  auto r = AppendAudit(s, e);
+  auto r = AppendAudit(s, {.at = at,
+                           .actor = "scheduler",
+                           .role = "system",
+                           .action = action,
+                           .target = "run:" + std::to_string(run_id),
+                           .before_json = before_json,
+                           .after_json = after_json});
   if (!r) return r.error();
   return OkStatus();
 }
