@@ -16,10 +16,9 @@
 #include <vector>
 
 #include "client/feed.h"
-#include "ingest/ingest_server.h"
 #include "metrics/metrics.h"
-#include "storage/ingest_writer.h"
 #include "storage/store.h"
+#include "support/loopback_ingest.h"
 #include "support/temp_dir.h"
 #include "wire/ingest_protocol.h"
 
@@ -75,25 +74,15 @@ class FeedFillTest : public ::testing::Test {
     csv.close();
     total_ = total;
 
-    writer_ = std::make_unique<IngestWriter>(std::move(store).value(), &metrics_);
-    IngestServerOptions io;
-    io.listen = {"127.0.0.1", 0};
-    server_ = std::make_unique<IngestServer>(io, writer_.get(), &metrics_);
-    auto bound = server_->Start();
-    ASSERT_TRUE(bound.ok()) << bound.error().message;
-    port_ = bound->port;
+    ingest_.Start(std::move(store).value(), &metrics_);
   }
 
-  void TearDown() override {
-    if (server_) server_->Shutdown(2000ms);
-    server_.reset();
-    if (writer_) writer_->Stop();
-  }
+  void TearDown() override { ingest_.Stop(); }
 
   FeedSummary Feed() {
     FeedOptions o;
     o.host = "127.0.0.1";
-    o.port = port_;
+    o.port = ingest_.port();
     o.connect_timeout = 30s;
     o.hello.run = run_;
     o.hello.token = run_token_;
@@ -104,7 +93,7 @@ class FeedFillTest : public ::testing::Test {
 
   // Every stored key, in order, and the run's holes, read on the writer.
   void ReadBack(std::vector<std::int64_t>& keys, RunGaps& gaps) {
-    writer_->WithStore([&](Store& s) {
+    ingest_.writer().WithStore([&](Store& s) {
       auto n = s.reader().ReadSamples(run_, {}, [&](std::span<const Sample> b) {
         for (const Sample& x : b) keys.push_back(TimeKeyUs(x.t_s));
         return true;
@@ -131,9 +120,7 @@ class FeedFillTest : public ::testing::Test {
 
   TempDir dir_{"servodrift_feed_fill_"};
   Metrics metrics_;
-  std::unique_ptr<IngestWriter> writer_;
-  std::unique_ptr<IngestServer> server_;
-  std::uint16_t port_ = 0;
+  test_support::LoopbackIngest ingest_;
   std::int64_t run_ = 0;
   std::string run_token_;
   std::int64_t held_ = 0;

@@ -22,11 +22,10 @@
 
 #include "client/feed.h"
 #include "client/table_source.h"
-#include "ingest/ingest_server.h"
 #include "metrics/metrics.h"
-#include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/frame_format.h"
+#include "support/loopback_ingest.h"
 #include "support/temp_dir.h"
 
 namespace servodrift::server {
@@ -75,20 +74,10 @@ class TableAdapterTest : public ::testing::Test {
     ASSERT_TRUE(run.ok());
     run_ = run->id;
     token_ = run->ingest_token;
-    writer_ = std::make_unique<IngestWriter>(std::move(store).value(), &metrics_);
-    IngestServerOptions io;
-    io.listen = {"127.0.0.1", 0};
-    server_ = std::make_unique<IngestServer>(io, writer_.get(), &metrics_);
-    auto bound = server_->Start();
-    ASSERT_TRUE(bound.ok()) << bound.error().message;
-    port_ = bound->port;
+    ingest_.Start(std::move(store).value(), &metrics_);
   }
 
-  void TearDown() override {
-    if (server_) server_->Shutdown(2000ms);
-    server_.reset();
-    if (writer_) writer_->Stop();
-  }
+  void TearDown() override { ingest_.Stop(); }
 
   // Runs the feed on `source` in a thread; `produce` writes the frames;
   // stops once `want` samples are acked (or kWaitLimit) and returns the
@@ -97,7 +86,7 @@ class TableAdapterTest : public ::testing::Test {
   FeedSummary FeedWhile(LineSource& source, std::int64_t want, Produce produce) {
     FeedOptions o;
     o.host = "127.0.0.1";
-    o.port = port_;
+    o.port = ingest_.port();
     o.connect_timeout = 10s;
     o.progress_interval = 5ms;
     o.drain_timeout = 5s;
@@ -121,7 +110,7 @@ class TableAdapterTest : public ::testing::Test {
   // The stored samples of the run, in key order.
   std::vector<Sample> Stored() {
     std::vector<Sample> out;
-    writer_->WithStore([&](Store& s) {
+    ingest_.writer().WithStore([&](Store& s) {
       auto n = s.reader().ReadSamples(run_, {}, [&](std::span<const Sample> b) {
         out.insert(out.end(), b.begin(), b.end());
         return true;
@@ -144,9 +133,7 @@ class TableAdapterTest : public ::testing::Test {
 
   TempDir dir_{"servodrift_table_adapter_"};
   Metrics metrics_;
-  std::unique_ptr<IngestWriter> writer_;
-  std::unique_ptr<IngestServer> server_;
-  std::uint16_t port_ = 0;
+  test_support::LoopbackIngest ingest_;
   std::int64_t run_ = 0;
   std::string token_;
 };
