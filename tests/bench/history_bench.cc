@@ -68,6 +68,27 @@ const json& RealFitJson() {
   return j;
 }
 
+// Stores window `key` of run `run_id`: the real fit with a0 and b0 moved by
+// N(0, 0.01 °/h), fitted on [from, from + 1 d], evaluated on the next day.
+void SaveFit(Store& store, std::int64_t run_id, const std::string& key, double from,
+             std::mt19937_64& rng) {
+  std::normal_distribution<double> z(0.0, 1.0);
+  json r = RealFitJson();
+  r["drift"]["a0_deg_per_h"] = r["drift"]["a0_deg_per_h"].get<double>() + 0.01 * z(rng);
+  r["drift"]["b0_deg_per_h"] = r["drift"]["b0_deg_per_h"].get<double>() + 0.01 * z(rng);
+  servodrift::server::WindowResultSpec w;
+  w.fit.run_id = run_id;
+  w.fit.method = "refined";
+  w.fit.trigger = "schedule";
+  w.fit.fit_from = from;
+  w.fit.fit_to = from + kDay;
+  w.fit.eval_from = from + kDay;
+  w.fit.eval_to = from + 2 * kDay;
+  w.fit.result_json = r.dump();
+  w.window_key = key;
+  Check(store.SaveWindowResult(w));
+}
+
 // A database with one gyro of kCampaigns finished runs; `rolling`: two
 // day-k results per run besides the campaign one. Made once per process.
 std::string MakeDatabase(bool rolling) {
@@ -77,32 +98,14 @@ std::string MakeDatabase(bool rolling) {
   auto store = Check(Store::Open(path));
   Check(store->CreateTable("T1", 40.0));
   std::mt19937_64 rng(5);
-  std::normal_distribution<double> z(0.0, 1.0);
-  const json& base = RealFitJson();
   for (int i = 0; i < kCampaigns; ++i) {
     const auto run = Check(store->CreateRun(Spec("ESG-BENCH", "T1")));
     Check(store->FinishRun(run.id));
     const double t = 1.75e9 + 7.0 * kDay * i;
-    auto save = [&](const std::string& key, double from) {
-      json r = base;
-      r["drift"]["a0_deg_per_h"] = r["drift"]["a0_deg_per_h"].get<double>() + 0.01 * z(rng);
-      r["drift"]["b0_deg_per_h"] = r["drift"]["b0_deg_per_h"].get<double>() + 0.01 * z(rng);
-      servodrift::server::WindowResultSpec w;
-      w.fit.run_id = run.id;
-      w.fit.method = "refined";
-      w.fit.trigger = "schedule";
-      w.fit.fit_from = from;
-      w.fit.fit_to = from + kDay;
-      w.fit.eval_from = from + kDay;
-      w.fit.eval_to = from + 2 * kDay;
-      w.fit.result_json = r.dump();
-      w.window_key = key;
-      Check(store->SaveWindowResult(w));
-    };
-    save("campaign", t + kDay);
+    SaveFit(*store, run.id, "campaign", t + kDay, rng);
     if (rolling) {
-      save("day-1", t + kDay);
-      save("day-2", t + 2 * kDay);
+      SaveFit(*store, run.id, "day-1", t + kDay, rng);
+      SaveFit(*store, run.id, "day-2", t + 2 * kDay, rng);
     }
   }
   return path;
@@ -149,28 +152,13 @@ std::string MakeFleetDatabase() {
   Check(store->CreateTable("T1", 40.0));
   Check(store->SetProfile("ESG-FLEET", R"({"a0_abs_deg_per_h": 0.5, "b0_abs_deg_per_h": 0.5})"));
   std::mt19937_64 rng(7);
-  std::normal_distribution<double> z(0.0, 1.0);
-  const json& base = RealFitJson();
   for (int i = 0; i < kFleetCampaigns; ++i) {
     auto spec = Spec("FLEET-" + std::to_string(i % 50), "T1");
     spec.gyro_model = "ESG-FLEET";
     const auto run = Check(store->CreateRun(spec));
     Check(store->FinishRun(run.id));
     const double t = 1.75e9 + 0.5 * kDay * i;
-    json r = base;
-    r["drift"]["a0_deg_per_h"] = r["drift"]["a0_deg_per_h"].get<double>() + 0.01 * z(rng);
-    r["drift"]["b0_deg_per_h"] = r["drift"]["b0_deg_per_h"].get<double>() + 0.01 * z(rng);
-    servodrift::server::WindowResultSpec w;
-    w.fit.run_id = run.id;
-    w.fit.method = "refined";
-    w.fit.trigger = "schedule";
-    w.fit.fit_from = t;
-    w.fit.fit_to = t + kDay;
-    w.fit.eval_from = t + kDay;
-    w.fit.eval_to = t + 2 * kDay;
-    w.fit.result_json = r.dump();
-    w.window_key = "campaign";
-    Check(store->SaveWindowResult(w));
+    SaveFit(*store, run.id, "campaign", t, rng);
   }
   return path;
 }
