@@ -22,6 +22,7 @@
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/temp_dir.h"
+#include "support/writer_apply.h"
 
 namespace servodrift::server {
 namespace {
@@ -64,14 +65,7 @@ class SchedulerLifecycleTest : public ::testing::Test {
 
   template <typename T>
   T Apply(std::function<T(Store&)> fn) {
-    auto out = std::make_shared<std::optional<T>>();
-    std::promise<Status> done;
-    auto committed = done.get_future();
-    EXPECT_TRUE(writer_->TrySubmit([out, fn](Store& s) { out->emplace(fn(s)); },
-                                   [&done](const Status& c) { done.set_value(c); }));
-    const Status c = committed.get();
-    if (!c.ok()) throw std::runtime_error(c.error().message);
-    return std::move(**out);
+    return test_support::ApplyOnWriter(*writer_, std::move(fn));
   }
 
   std::int64_t MakeRun(const std::string& serial) {

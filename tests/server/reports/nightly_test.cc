@@ -25,6 +25,7 @@
 #include "storage/store.h"
 #include "support/temp_dir.h"
 #include "support/wait_for.h"
+#include "support/writer_apply.h"
 
 namespace servodrift::server {
 namespace {
@@ -52,14 +53,7 @@ class NightlyTest : public ::testing::Test {
   // Runs fn on the writer thread and waits for its commit.
   template <typename T>
   T Apply(std::function<T(Store&)> fn) {
-    auto out = std::make_shared<std::optional<T>>();
-    std::promise<Status> done;
-    auto committed = done.get_future();
-    EXPECT_TRUE(writer_->TrySubmit([out, fn](Store& s) { out->emplace(fn(s)); },
-                                   [&done](const Status& c) { done.set_value(c); }));
-    const Status c = committed.get();
-    EXPECT_TRUE(c.ok());
-    return std::move(**out);
+    return test_support::ApplyOnWriter(*writer_, std::move(fn));
   }
 
   // A run of its own gyro with an "insufficient_data" campaign result stored

@@ -37,6 +37,7 @@
 #include "support/html_check.h"
 #include "support/temp_dir.h"
 #include "support/wait_for.h"
+#include "support/writer_apply.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -90,14 +91,7 @@ class ReportingTest : public ::testing::Test {
   // Runs fn on the writer thread and waits for its commit.
   template <typename T>
   T Apply(std::function<T(Store&)> fn) {
-    auto out = std::make_shared<std::optional<T>>();
-    std::promise<Status> done;
-    auto committed = done.get_future();
-    EXPECT_TRUE(writer_->TrySubmit([out, fn](Store& s) { out->emplace(fn(s)); },
-                                   [&done](const Status& c) { done.set_value(c); }));
-    const Status c = committed.get();
-    if (!c.ok()) throw std::runtime_error(c.error().message);
-    return std::move(**out);
+    return test_support::ApplyOnWriter(*writer_, std::move(fn));
   }
 
   std::unique_ptr<StoreReader> Reader() {
