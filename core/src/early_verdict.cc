@@ -217,38 +217,66 @@ Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, cons
     if (pn[k] > 0) pt[k] /= pn[k];
   }
 
-  // Extrapolation-error columns: the paper-form curve moved by one SE of
-  // each of its trend, amplitude, phase, ωd and σ (per axis: its own trend,
-  // amplitude, phase; the shared ωd and σ).
+  // Extrapolation-error columns: the paper-form curve moved along each
+  // column of a square root of its parameters' covariance (c_j ~ N(0, 1)
+  // independent then reproduce it). With the joint covariance of the fit
+  // (ModelFit::curve_covariance) the columns are those of P^T L D^{1/2} of
+  // its LDL^T; without it (kPaper), one SE of each of this axis's trend,
+  // amplitude, phase and of ωd and σ.
   auto columns = [&](bool inner_axis, std::vector<Eigen::VectorXd>* past,
                      std::vector<Eigen::VectorXd>* future) {
-    AxisModel ModelFit::*axis = inner_axis ? &ModelFit::inner : &ModelFit::outer;
-    std::vector<std::function<void(ModelFit&, double)>> moves;
-    std::vector<double> ses;
-    const AxisModel& am = fit.*axis;
-    moves.emplace_back([axis](ModelFit& f, double d) { (f.*axis).trend_deg_per_h.value += d; });
-    ses.push_back(am.trend_deg_per_h.se);
-    moves.emplace_back([axis](ModelFit& f, double d) { (f.*axis).amplitude_deg.value += d; });
-    ses.push_back(am.amplitude_deg.se);
-    moves.emplace_back([axis](ModelFit& f, double d) { (f.*axis).phase_rad.value += d; });
-    ses.push_back(am.phase_rad.se);
-    moves.emplace_back([](ModelFit& f, double d) { f.omega_d_rad_s.value += d; });
-    ses.push_back(fit.omega_d_rad_s.se);
-    if (fit.method == Method::kPaper) {
-      moves.emplace_back([axis](ModelFit& f, double d) { (f.*axis).sigma_per_s.value += d; });
-      ses.push_back(am.sigma_per_s.se);
+    std::vector<ModelFit> moved_fits;
+    constexpr int kP = CurveParam::kCount;
+    if (fit.curve_covariance.size() == static_cast<std::size_t>(kP * kP)) {
+      const Eigen::MatrixXd c = Eigen::Map<const Eigen::Matrix<double, kP, kP, Eigen::RowMajor>>(
+          fit.curve_covariance.data());
+      Eigen::LDLT<Eigen::MatrixXd> ldlt(c);
+      const Eigen::MatrixXd l = ldlt.matrixL();
+      const Eigen::VectorXd dd = ldlt.vectorD();
+      for (int j = 0; j < kP; ++j) {
+        if (!(dd(j) > 0) || !std::isfinite(dd(j))) continue;
+        const Eigen::VectorXd y = l.col(j) * std::sqrt(dd(j));
+        const Eigen::VectorXd delta = ldlt.transpositionsP().transpose() * y;
+        ModelFit m = fit;
+        m.inner.offset_deg.value += delta(CurveParam::kInnerOffset);
+        m.inner.trend_deg_per_h.value += delta(CurveParam::kInnerTrend);
+        m.inner.amplitude_deg.value += delta(CurveParam::kInnerAmplitude);
+        m.inner.phase_rad.value += delta(CurveParam::kInnerPhase);
+        m.outer.offset_deg.value += delta(CurveParam::kOuterOffset);
+        m.outer.trend_deg_per_h.value += delta(CurveParam::kOuterTrend);
+        m.outer.amplitude_deg.value += delta(CurveParam::kOuterAmplitude);
+        m.outer.phase_rad.value += delta(CurveParam::kOuterPhase);
+        m.omega_d_rad_s.value += delta(CurveParam::kOmegaD);
+        m.sigma_per_s.value += delta(CurveParam::kSigma);
+        moved_fits.push_back(std::move(m));
+      }
     } else {
-      moves.emplace_back([](ModelFit& f, double d) { f.sigma_per_s.value += d; });
-      ses.push_back(fit.sigma_per_s.se);
+      AxisModel ModelFit::*axis = inner_axis ? &ModelFit::inner : &ModelFit::outer;
+      const AxisModel& am = fit.*axis;
+      const auto move = [&](auto&& apply, double se) {
+        if (!(se > 0) || !std::isfinite(se)) return;
+        ModelFit m = fit;
+        apply(m, se);
+        moved_fits.push_back(std::move(m));
+      };
+      move([axis](ModelFit& f, double d) { (f.*axis).trend_deg_per_h.value += d; },
+           am.trend_deg_per_h.se);
+      move([axis](ModelFit& f, double d) { (f.*axis).amplitude_deg.value += d; },
+           am.amplitude_deg.se);
+      move([axis](ModelFit& f, double d) { (f.*axis).phase_rad.value += d; }, am.phase_rad.se);
+      move([](ModelFit& f, double d) { f.omega_d_rad_s.value += d; }, fit.omega_d_rad_s.se);
+      if (fit.method == Method::kPaper) {
+        move([axis](ModelFit& f, double d) { (f.*axis).sigma_per_s.value += d; },
+             am.sigma_per_s.se);
+      } else {
+        move([](ModelFit& f, double d) { f.sigma_per_s.value += d; }, fit.sigma_per_s.se);
+      }
     }
     auto value = [inner_axis](const ModelFit& f, double t) {
       const AnglePair a = EvaluateModel(f, t);
       return (inner_axis ? a.theta_x_deg : a.theta_y_deg) * kArcsecPerDeg;
     };
-    for (std::size_t j = 0; j < moves.size(); ++j) {
-      if (!(ses[j] > 0) || !std::isfinite(ses[j])) continue;
-      ModelFit moved = fit;
-      moves[j](moved, ses[j]);
+    for (const ModelFit& moved : moved_fits) {
       Eigen::VectorXd cp(kp), cf(kf);
       bool finite = true;
       for (int k = 0; k < kp; ++k) {

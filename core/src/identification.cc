@@ -580,6 +580,10 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
   g(9) = p.omega * p.omega / (wn * wn * wn);
   f.zeta = {p.sigma / wn, Se(g, cov)};
 
+  // Rows of ∂(reported parameter)/∂(packed parameter), in CurveParam order.
+  Eigen::MatrixXd to_curve = Eigen::MatrixXd::Zero(CurveParam::kCount, 10);
+  to_curve.row(CurveParam::kOmegaD) = unit(8).transpose() / kSecondsPerHour;
+  to_curve.row(CurveParam::kSigma) = unit(9).transpose() / kSecondsPerHour;
   auto axis = [&](int base, bool cos_convention) {
     AxisModel m;
     m.offset_deg = {p.Pack()(base), Se(unit(base), cov)};
@@ -601,11 +605,23 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
     }
     m.amplitude_deg = {pol.amplitude, Se(ga, cov)};
     m.phase_rad = {pol.phase, Se(gp, cov)};
+    const int row = base == 0 ? CurveParam::kInnerOffset : CurveParam::kOuterOffset;
+    to_curve.row(row) = unit(base).transpose();
+    to_curve.row(row + 1) = unit(base + 1).transpose();
+    to_curve.row(row + 2) = ga.transpose();
+    to_curve.row(row + 3) = gp.transpose();
     m.sigma_per_s = {p.sigma / kSecondsPerHour, Se(unit(9), cov) / kSecondsPerHour};
     return m;
   };
   f.inner = axis(0, false);
   f.outer = axis(4, true);
+  {
+    Eigen::MatrixXd c = to_curve * cov * to_curve.transpose();
+    c = (0.5 * (c + c.transpose())).eval();  // exactly symmetric
+    f.curve_covariance.resize(static_cast<std::size_t>(c.size()));
+    Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+        f.curve_covariance.data(), c.rows(), c.cols()) = c;
+  }
 
   FitDiagnostics& dg = f.diagnostics;
   dg.samples = d.size();

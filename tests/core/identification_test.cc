@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>
 
@@ -121,6 +122,49 @@ TEST(RefinedFit, ExactKinematicsRecoversOscillatorAndDrift) {
     EXPECT_NEAR(d.b1_per_h.value, servo.drift.b1_per_h, kSigmas * d.b1_per_h.se);
     EXPECT_NEAR(d.b2_per_h.value, servo.drift.b2_per_h, kSigmas * d.b2_per_h.se);
   }
+}
+
+// The joint covariance the early verdict extrapolates with (core/METHOD.md
+// §10.2): its diagonal is the squared standard errors, it is symmetric
+// positive semi-definite, and it keeps what the standard errors alone lose —
+// with t0 at the start of the window, the phase and ωd are strongly
+// correlated (the phase at the window's middle is what one day fixes).
+TEST(RefinedFit, CurveCovarianceHoldsTheStandardErrors) {
+  SamplingOptions s = PaperSampling(7);
+  const Series rec = SimulateModelForm(s, PaperModel(s)).value();
+  const CampaignResult r = RunOrDie(rec);
+  const ModelFit& f = r.model;
+  constexpr int kP = CurveParam::kCount;
+  ASSERT_EQ(f.curve_covariance.size(), static_cast<std::size_t>(kP * kP));
+  const auto c = [&](int i, int j) {
+    return f.curve_covariance[static_cast<std::size_t>(i * kP + j)];
+  };
+  const double se[kP] = {f.inner.offset_deg.se,    f.inner.trend_deg_per_h.se,
+                         f.inner.amplitude_deg.se, f.inner.phase_rad.se,
+                         f.outer.offset_deg.se,    f.outer.trend_deg_per_h.se,
+                         f.outer.amplitude_deg.se, f.outer.phase_rad.se,
+                         f.omega_d_rad_s.se,       f.sigma_per_s.se};
+  for (int i = 0; i < kP; ++i) {
+    EXPECT_NEAR(std::sqrt(c(i, i)) / se[i], 1.0, 1e-9) << "parameter " << i;
+    for (int j = 0; j < i; ++j) EXPECT_DOUBLE_EQ(c(i, j), c(j, i));
+  }
+  Eigen::Matrix<double, kP, kP> m;
+  for (int i = 0; i < kP; ++i) {
+    for (int j = 0; j < kP; ++j) m(i, j) = c(i, j) / (se[i] * se[j]);
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, kP, kP>> es(m);
+  EXPECT_GT(es.eigenvalues().minCoeff(), -1e-9);
+  const double corr_inner = m(CurveParam::kInnerPhase, CurveParam::kOmegaD);
+  const double corr_outer = m(CurveParam::kOuterPhase, CurveParam::kOmegaD);
+  std::printf("corr(phase, omega_d): inner %.3f outer %.3f\n", corr_inner, corr_outer);
+  EXPECT_GT(std::abs(corr_inner), 0.5);
+  EXPECT_GT(std::abs(corr_outer), 0.5);
+
+  CampaignOptions paper;
+  paper.fit.method = Method::kPaper;
+  const Result<CampaignResult> p = RunCampaign(rec, paper);
+  ASSERT_TRUE(p.ok()) << p.error().message;
+  EXPECT_TRUE(p->model.curve_covariance.empty());
 }
 
 TEST(RefinedFit, BurstGapsOfTenPercent) {

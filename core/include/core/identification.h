@@ -96,6 +96,29 @@ struct ModelFit {
   // Noise identified from the fit residuals of each axis (core/METHOD.md
   // §4.1); the standard errors above are computed under it.
   NoiseModel noise;
+  // The joint covariance of the curve's parameters under that noise, whose
+  // diagonal is the squared standard errors above: row-major
+  // CurveParam::kCount² in the order of CurveParam, in the
+  // Estimates' units. Empty when the fit gives only standard errors
+  // (kPaper: two independent per-axis fits).
+  std::vector<double> curve_covariance;
+};
+
+// The parameters of ModelFit::curve_covariance, in its order.
+struct CurveParam {
+  enum : int {
+    kInnerOffset,
+    kInnerTrend,
+    kInnerAmplitude,
+    kInnerPhase,
+    kOuterOffset,
+    kOuterTrend,
+    kOuterAmplitude,
+    kOuterPhase,
+    kOmegaD,
+    kSigma,
+    kCount
+  };
 };
 
 struct FitOptions {
