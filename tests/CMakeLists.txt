@@ -69,6 +69,7 @@ servodrift_test_links(server_api_lifecycle_test servodrift_storage servodrift_me
 servodrift_test_links(server_api_run_stream_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_metrics_promtool_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_gyro_history_test servodrift_storage servodrift_metrics)
+servodrift_test_links(server_api_compare_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_audit_test servodrift_storage servodrift_metrics)
 servodrift_test_links(server_api_model_spc_test servodrift_storage servodrift_metrics
                       servodrift_reports)

@@ -3,7 +3,7 @@
 servodrift_room(api api.cc tables.cc runs.cc samples.cc live.cc fits.cc profiles.cc gyros.cc
                 reports.cc gyro_history.cc idempotency.cc
                 openapi_docs.cc lifecycle.cc
-                run_metrics.cc keys.cc audit.cc models.cc)
+                run_metrics.cc keys.cc audit.cc models.cc compare.cc)
 target_link_libraries(servodrift_api
   PUBLIC servodrift_core servodrift_net
   PRIVATE servodrift_wire servodrift_storage servodrift_reports servodrift_campaigns

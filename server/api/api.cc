@@ -375,6 +375,11 @@ void Api::Impl::AddRoutes() {
   Add("GET", "/api/v1/gyros/{serial}/history", Auth::kRead,
       "A gyro's history per coefficient: campaign points, run-to-run repeatability, aging trend",
       SD_BIND(GetGyroHistory), {"alpha", "slope_limit", "jump_limit"});
+  Add("GET", "/api/v1/compare", Auth::kRead,
+      "Runs or gyros side by side: angles, day-3 residuals and Allan curves on hours since "
+      "each run's start, the decisive fits' coefficients, and their deltas against the first "
+      "member with combined SE and z",
+      SD_BIND(GetCompare), {"runs", "gyros", "max_points"});
   Add("GET", "/api/v1/models", Auth::kRead, "Gyro models with their gyro and campaign counts",
       SD_BIND(ListModels));
   Add("GET", "/api/v1/models/{model}/spc", Auth::kRead,

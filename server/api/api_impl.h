@@ -442,6 +442,9 @@ struct Api::Impl {
   void ListAuditLog(Request& req, const PathParams&, Reply reply);
   void PostSignoff(Request& req, const PathParams& p, Reply reply);
   void ListRunSignoffs(Request&, const PathParams& p, Reply reply);
+
+  // compare.cc: runs or gyros side by side (api/compare.h).
+  void GetCompare(Request& req, const PathParams&, Reply reply);
 };
 
 }  // namespace servodrift::server

@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "api/compare.h"
 #include "api_impl.h"
 #include "reports/json_schemas.h"
 
@@ -533,10 +534,122 @@ const char* const kRunSchema = R"json({
   }
 })json";
 
+// GET /api/v1/compare (compare.cc, api/compare.h).
+json CompareSchemas() {
+  json s = json::parse(R"json({
+  "CompareValue": {
+    "type": "object", "additionalProperties": false, "required": ["value", "se"],
+    "properties": {"value": {"$ref": "#/components/schemas/Num"}, "se": {"$ref": "#/components/schemas/Num"}}
+  },
+  "CompareAngles": {
+    "type": "object", "additionalProperties": false,
+    "description": "The run's angles over its whole span, min/max decimated; t_h in hours since the run's first sample (t0)",
+    "required": ["t_h", "theta_x", "theta_y", "source_count", "decimated"],
+    "properties": {
+      "t_h": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}},
+      "theta_x": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}, "description": "degrees"},
+      "theta_y": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}, "description": "degrees"},
+      "source_count": {"type": "integer", "minimum": 0}, "decimated": {"type": "boolean"}
+    }
+  },
+  "CompareResiduals": {
+    "type": "object", "additionalProperties": false,
+    "description": "The decisive fit's evaluation-window (day-3) residuals the verdict judged, min/max decimated; t_h in hours since the run's first sample",
+    "required": ["t_h", "inner_arcsec", "outer_arcsec", "source_count", "decimated"],
+    "properties": {
+      "t_h": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}},
+      "inner_arcsec": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}},
+      "outer_arcsec": {"type": "array", "items": {"$ref": "#/components/schemas/Num"}},
+      "source_count": {"type": "integer", "minimum": 0}, "decimated": {"type": "boolean"}
+    }
+  },
+  "CompareAllanCurve": {
+    "type": "object", "additionalProperties": false, "required": ["confidence", "points"],
+    "description": "Overlapping Allan deviation of the random drift (core/METHOD.md §7), its interval at confidence",
+    "properties": {
+      "confidence": {"$ref": "#/components/schemas/Num"},
+      "points": {"type": "array", "items": {
+        "type": "object", "additionalProperties": false, "required": ["tau_s", "adev_deg_per_h", "ci_low", "ci_high"],
+        "properties": {"tau_s": {"$ref": "#/components/schemas/Num"}, "adev_deg_per_h": {"$ref": "#/components/schemas/Num"},
+                       "ci_low": {"$ref": "#/components/schemas/Num"}, "ci_high": {"$ref": "#/components/schemas/Num"}}}}
+    }
+  },
+  "CompareFit": {
+    "type": "object", "additionalProperties": false,
+    "description": "The member's decisive fit: the run's current ok campaign result (source campaign), else its newest ok manual fit (source manual)",
+    "required": ["id", "source", "method", "trigger", "window_key", "fit", "eval", "created_at", "verdict", "residuals_from"],
+    "properties": {
+      "id": {"type": "integer"}, "source": {"type": "string", "enum": ["campaign", "manual"]},
+      "method": {"type": "string"}, "trigger": {"type": "string"}, "window_key": {"type": ["string", "null"]},
+      "fit": {"$ref": "#/components/schemas/Window"}, "eval": {"$ref": "#/components/schemas/Window"},
+      "created_at": {"$ref": "#/components/schemas/Num"}, "verdict": {"$ref": "#/components/schemas/Verdict"},
+      "residuals_from": {"type": ["string", "null"], "enum": ["exact", "model", null], "description": "Whose residuals the verdict judged (and the residual stds and series here are)"}
+    }
+  },
+  "CompareMember": {
+    "type": "object", "additionalProperties": false,
+    "required": ["run_id", "selected_by", "gyro", "table", "status", "verdict", "t0", "last_t", "samples", "fit", "fit_reason",
+                 "coefficients", "angles", "residuals", "allan"],
+    "properties": {
+      "run_id": {"type": "integer"},
+      "selected_by": {"type": "string", "enum": ["run", "gyro"], "description": "Named in runs=, or the latest run with a fit of a gyro of gyros="},
+      "gyro": {"type": "object", "additionalProperties": false, "required": ["serial", "model"],
+               "properties": {"serial": {"type": "string"}, "model": {"type": ["string", "null"]}}},
+      "table": {"type": "string"},
+      "status": {"$ref": "#/components/schemas/RunStatus"},
+      "verdict": {"$ref": "#/components/schemas/Verdict"},
+      "t0": {"$ref": "#/components/schemas/Num", "description": "The run's first sample (Unix s): t_h = 0"},
+      "last_t": {"$ref": "#/components/schemas/Num"},
+      "samples": {"type": "integer", "minimum": 0},
+      "fit": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/CompareFit"}]},
+      "fit_reason": {"type": ["string", "null"], "description": "Why the run has no decisive fit (null when it has one)"},
+      "coefficients": {"$ref": "#/components/schemas/CompareCoefficients"},
+      "angles": {"$ref": "#/components/schemas/CompareAngles"},
+      "residuals": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/CompareResiduals"}]},
+      "allan": {"oneOf": [{"type": "null"}, {
+        "type": "object", "additionalProperties": false, "required": ["inner", "outer"],
+        "properties": {"inner": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/CompareAllanCurve"}]},
+                       "outer": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/CompareAllanCurve"}]}}}]}
+    }
+  },
+  "CompareCell": {
+    "type": "object", "additionalProperties": false, "required": ["run_id", "value", "se", "delta", "delta_se", "z", "p"],
+    "description": "One member's value and SE; delta = value - the reference's, delta_se = sqrt(se_ref^2 + se^2), z = delta / delta_se, p its two-sided normal p-value (core/METHOD.md §11); null for the reference and where a value or SE is missing",
+    "properties": {
+      "run_id": {"type": "integer"}, "value": {"$ref": "#/components/schemas/Num"}, "se": {"$ref": "#/components/schemas/Num"},
+      "delta": {"$ref": "#/components/schemas/Num"}, "delta_se": {"$ref": "#/components/schemas/Num"},
+      "z": {"$ref": "#/components/schemas/Num"}, "p": {"$ref": "#/components/schemas/Num"}
+    }
+  },
+  "Compare": {
+    "type": "object", "additionalProperties": false, "required": ["reference_run_id", "max_points", "members", "table"],
+    "properties": {
+      "reference_run_id": {"type": "integer", "description": "The first member's run: the deltas are against it"},
+      "max_points": {"type": "integer", "minimum": 2, "description": "Points per series at most"},
+      "members": {"type": "array", "minItems": 2, "maxItems": 8, "items": {"$ref": "#/components/schemas/CompareMember"}},
+      "table": {"type": "array", "items": {
+        "type": "object", "additionalProperties": false, "required": ["key", "unit", "members"],
+        "properties": {"key": {"type": "string"}, "unit": {"type": "string"},
+                       "members": {"type": "array", "items": {"$ref": "#/components/schemas/CompareCell"}}}}}
+    }
+  }
+})json");
+  json coefficients = {{"type", "object"},
+                       {"additionalProperties", false},
+                       {"required", CompareCoefficientKeys()},
+                       {"properties", json::object()}};
+  for (const std::string& key : CompareCoefficientKeys())
+    coefficients["properties"][key] = Ref("CompareValue");
+  s["CompareCoefficients"] = std::move(coefficients);
+  s["Compare"]["properties"]["table"]["items"]["properties"]["key"]["enum"] =
+      CompareCoefficientKeys();
+  return s;
+}
+
 json Schemas() {
   json s = json::parse(kSchemas);
-  for (const json& more :
-       {FitSchemas(), ReportSchemas(), GyroSchemas(), json::parse(kLifecycleSchemas)}) {
+  for (const json& more : {FitSchemas(), ReportSchemas(), GyroSchemas(),
+                           json::parse(kLifecycleSchemas), CompareSchemas()}) {
     for (const auto& [name, schema] : more.items()) s[name] = schema;
   }
   // Run: RunToJson (runs.cc); GyroRun: a run of GET /gyros/{serial} with
@@ -574,6 +687,7 @@ json DocumentBase() {
                             tag("fits", "Drift-model fits of a run's windows"),
                             tag("profiles", "Acceptance limits per gyro model"),
                             tag("gyros", "A gyro's runs and history over campaigns"),
+                            tag("compare", "Runs or gyros side by side, with coefficient deltas"),
                             tag("reports", "Acceptance reports"),
                             tag("models", "Gyro models and their fleet control charts"),
                             tag("keys", "Named API keys and their roles"),
@@ -893,6 +1007,33 @@ void Api::Impl::DescribeRoutes() {
             .responses = {JsonAnswer(200, "Per coefficient: campaign points, repeatability, aging",
                                      "GyroHistory")},
             .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
+
+  describe(
+      "GET", "/api/v1/compare",
+      {.tag = "compare",
+       .description =
+           "2 to 8 members in all: the runs= ids in their order, then the gyros= serials in "
+           "theirs (a gyro is its newest run, archived included, deleted not, that has a "
+           "decisive fit); the first member is the reference of the deltas. A member's "
+           "decisive fit is its run's current, not stale, ok result of the campaign window, "
+           "else its newest ok manual fit; a run without one is shown with fit null, its "
+           "fit_reason and its angles. Times are hours since each run's first sample "
+           "(t_h; t0 the first sample's Unix time), so runs of different dates overlay. The "
+           "residual stds are those the verdict judged (fit.residuals_from), their SE the "
+           "half-width of their 95 % interval / 1.96. Deltas, their combined SE and z: "
+           "core/METHOD.md §11.",
+       .params = {QueryParam("runs",
+                             {{"type", "string"}, {"pattern", "^[1-9][0-9]*(,[1-9][0-9]*)*$"}},
+                             "Run ids, comma-separated (each at most once)"),
+                  QueryParam("gyros", {{"type", "string"}, {"minLength", 1}},
+                             "Gyro serials, comma-separated (a serial holding a comma is named "
+                             "by a run id instead)"),
+                  QueryParam("max_points", {{"type", "integer"}, {"minimum", 2}, {"default", 2000}},
+                             std::string("Points per series at most (angles, residuals; min/max "
+                                         "decimated), capped at ") +
+                                 std::to_string(kCompareMaxPoints))},
+       .responses = {JsonAnswer(200, "The members and the coefficient table", "Compare")},
+       .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
 
   describe("POST", "/api/v1/reports",
            {.tag = "reports",
