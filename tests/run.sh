@@ -250,6 +250,7 @@ if step "web: npm ci + build" servodrift_build_web; then
   step "web: notes unit test" script_test node --test tests/web/notes_test.mjs || true
   step "web: early verdict unit test" script_test node --test tests/web/early_verdict_test.mjs || true
   step "web: sign-off unit test" script_test node --test tests/web/signoff_test.mjs || true
+  step "web: compare page data unit test" script_test node --test tests/web/compare_test.mjs || true
   step "browser e2e (tests/web)" script_test node tests/web/dashboard_e2e.mjs || true
 else
   record "web: eslint" SKIP 0

@@ -1,5 +1,5 @@
 // servodrift dashboard: hash routing (#/runs, #/runs/12, #/gyros/SERIAL, #/models/MODEL,
-// #/reports), so the
+// #/reports, #/compare?runs=12,13), so the
 // server only serves static files; each view returns a cleanup function that stops its
 // requests, streams, timers and plots when the route changes.
 
@@ -11,6 +11,7 @@ import { renderRun } from './views/run.js';
 import { renderGyro } from './views/gyro.js';
 import { renderModel } from './views/model.js';
 import { renderReports } from './views/reports.js';
+import { renderCompare } from './views/compare.js';
 
 const view = document.getElementById('view');
 const banner = document.getElementById('banner');
@@ -73,12 +74,14 @@ function route() {
     params = { model: parts[1], query };
   } else if (name === 'reports') {
     render = renderReports;
+  } else if (name === 'compare') {
+    render = renderCompare;
   } else {
     return notFound(`No such page: #/${parts.join('/')}`);
   }
   dbg.view = name;
   for (const a of document.querySelectorAll('[data-nav]')) {
-    a.classList.toggle('active', a.dataset.nav === (name === 'run' ? 'runs' : name));
+    a.classList.toggle('active', a.dataset.nav === (name === 'run' || name === 'compare' ? 'runs' : name));
   }
   document.title = `servodrift — ${name === 'run' ? `run ${params.id}` : name === 'gyro' ? `gyro ${params.serial}` : name === 'model' ? `model ${params.model}` : name}`;
   cleanup = render(view, params, ctx) || null;

@@ -7,6 +7,7 @@ import { api, isAbort, ApiError } from '../api.js';
 import { h, clear, fmtTime, fmtNum, fmtSe, fmtPct, verdictBadge, stageBadge, zoneName } from '../dom.js';
 import { Plot, COLORS, timeOptions, paddedTimeRange } from '../plots.js';
 import { dbg } from '../state.js';
+import { compareHash, MIN_MEMBERS, MAX_MEMBERS } from '../compare_data.js';
 
 const DETAIL_MAX = 40; // fits whose full drift coefficients (with SE) are fetched
 
@@ -54,9 +55,16 @@ export function renderGyro(root, { serial }, ctx) {
         }
       }));
       dbg.gyro = { serial, runs: runs.length, points: points.length };
+      // "compare runs": the runs with a current ok fit, oldest first (the reference), at most
+      // the newest MAX_MEMBERS of them.
+      const fitted = runs.filter((r) => (r.fits || []).some((f) => f.status === 'ok' && f.current !== false && !f.stale)).map((r) => r.id);
+      const compareIds = fitted.slice(-MAX_MEMBERS);
+      const compareLink = compareIds.length >= MIN_MEMBERS
+        ? h('span', {}, ' · ', h('a', { href: compareHash({ runs: compareIds }), id: 'gyro-compare-link' }, `compare runs (${compareIds.length})`))
+        : null;
       clear(body).append(
         h('p', {}, g.model ? h('span', {}, 'Model ', h('a', { href: `#/models/${encodeURIComponent(g.model)}`, id: 'gyro-model-link' }, g.model), ' (fleet control charts) · ') : '', `${runs.length} run${runs.length === 1 ? '' : 's'}, ${points.length} evaluated window${points.length === 1 ? '' : 's'}. `,
-          h('a', { href: `#/runs?gyro=${encodeURIComponent(serial)}` }, 'Runs of this gyro')));
+          h('a', { href: `#/runs?gyro=${encodeURIComponent(serial)}` }, 'Runs of this gyro'), compareLink));
 
       const t = points.map((p) => p.t);
       const dd = (p, k) => {

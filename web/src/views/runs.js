@@ -1,12 +1,14 @@
 // #/runs?q=&table=&status=&verdict=&stage=&include= — the runs list: a search box (any part of a
 // serial, model or table, any case), filters, stage, progress and verdict at a glance; archived
 // and deleted runs only when asked for (include=archived,deleted).
-// The list refreshes every few seconds while the page is visible.
+// The list refreshes every few seconds while the page is visible. Ticking 2 to 8 runs enables
+// "Compare selected", which opens #/compare?runs=… (views/compare.js).
 
 import { api, isAbort } from '../api.js';
 import { h, clear, fmtTime, fmtPct, fmtNum, verdictBadge, stageBadge, progressBar, zoneName, earlyBadge } from '../dom.js';
 import { dbg } from '../state.js';
 import { streamBadge, earlyVerdictInfo } from './run/prepare.js';
+import { compareHash, MIN_MEMBERS, MAX_MEMBERS } from '../compare_data.js';
 
 // The at-risk badge of a run in evaluation (none while it is on track).
 function earlyListBadge(ev) {
@@ -55,6 +57,24 @@ export function renderRuns(root, { query }, ctx) {
   const summary = h('span', { class: 'muted', id: 'runs-summary' });
   const body = h('div', { class: 'runs-body' }, h('p', { class: 'muted' }, 'Loading runs…'));
   const more = h('button', { type: 'button', hidden: true, onclick: () => { shown += PAGE; load(); } }, 'Show more');
+  // The runs ticked for comparison, in the order they were ticked (kept across refreshes).
+  const picked = [];
+  const compareButton = h('button', { type: 'button', id: 'runs-compare', disabled: true, onclick: () => {
+    if (picked.length >= MIN_MEMBERS && picked.length <= MAX_MEMBERS) window.location.hash = compareHash({ runs: picked });
+  } }, 'Compare selected');
+  const updateCompare = () => {
+    const n = picked.length;
+    compareButton.disabled = n < MIN_MEMBERS || n > MAX_MEMBERS;
+    compareButton.textContent = n ? `Compare selected (${n})` : 'Compare selected';
+    compareButton.title = n > MAX_MEMBERS ? `at most ${MAX_MEMBERS} runs` : `tick ${MIN_MEMBERS} to ${MAX_MEMBERS} runs`;
+  };
+  const pickBox = (id) => h('input', { type: 'checkbox', class: 'pick', 'aria-label': `compare run #${id}`, checked: picked.includes(id),
+    onchange: (e) => {
+      const i = picked.indexOf(id);
+      if (e.target.checked && i < 0) picked.push(id);
+      if (!e.target.checked && i >= 0) picked.splice(i, 1);
+      updateCompare();
+    } });
 
   const form = h('form', { class: 'filters', onsubmit: (e) => { e.preventDefault(); apply(); } },
     h('label', {}, 'Search ', gyroInput), serials,
@@ -74,7 +94,7 @@ export function renderRuns(root, { query }, ctx) {
   includeSelect.addEventListener('change', apply);
 
   clear(root).append(h('section', { class: 'card' },
-    h('div', { class: 'card-head' }, h('h1', {}, 'Runs'), form), body, more));
+    h('div', { class: 'card-head' }, h('h1', {}, 'Runs'), form), body, h('div', { class: 'actions' }, more, compareButton)));
 
   function apply() {
     filters.q = gyroInput.value.trim();
@@ -138,6 +158,7 @@ export function renderRuns(root, { query }, ctx) {
       const f = r.latest_fit;
       const sched = r.schedule || {};
       return h('tr', { 'data-run': r.id },
+        h('td', { class: 'col-pick' }, pickBox(r.id)),
         h('td', {}, h('a', { href: `#/runs/${r.id}` }, `#${r.id}`)),
         h('td', {}, r.gyro && r.gyro.serial ? h('a', { href: `#/gyros/${encodeURIComponent(r.gyro.serial)}` }, r.gyro.serial) : '—',
           r.gyro && r.gyro.model ? h('span', { class: 'muted' }, ` ${r.gyro.model}`) : null),
@@ -156,7 +177,7 @@ export function renderRuns(root, { query }, ctx) {
         h('td', {}, verdictBadge(r.verdict, { status: f && f.status })));
     });
     clear(body).append(h('div', { class: 'table-wrap' }, h('table', { class: 'data runs' },
-      h('thead', {}, h('tr', {}, ['Run', 'Gyro', 'Table', 'Status', 'Stage', 'Progress', 'Samples',
+      h('thead', {}, h('tr', {}, ['', 'Run', 'Gyro', 'Table', 'Status', 'Stage', 'Progress', 'Samples',
         'Coverage', `Last sample (${zoneName()})`, 'Residual std ″ (x / y)', 'Verdict'].map((c) => h('th', { scope: 'col' }, c)))),
       h('tbody', {}, rows))));
   }
