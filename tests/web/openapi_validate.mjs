@@ -270,6 +270,17 @@ async function main() {
   await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, expect: 200 });
   await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, query: { alpha: 2 }, expect: 400 });
 
+  // Compare: the fitted run against a run without samples or fit (fit null), by run id and by
+  // gyro (its newest fitted run); too few members, an unknown run.
+  await call('POST', '/api/v1/tables', { body: { name: 'OA-TC', latitude_deg: 39.9 }, expect: 201 });
+  const bare = (await call('POST', '/api/v1/runs', { body: { gyro: 'OA-101', table: 'OA-TC' }, expect: 201 })).body;
+  const cmp = (await call('GET', '/api/v1/compare', { query: { runs: `${run.id},${bare.id}`, max_points: 300 }, expect: 200 })).body;
+  check(cmp.members.length === 2 && cmp.members[0].fit && cmp.members[1].fit === null && cmp.table.length === 9,
+    `GET compare: ${JSON.stringify(cmp).slice(0, 300)}`);
+  await call('GET', '/api/v1/compare', { query: { runs: String(bare.id), gyros: 'OA-100' }, expect: 200 });
+  await call('GET', '/api/v1/compare', { query: { runs: String(run.id) }, expect: 400 });
+  await call('GET', '/api/v1/compare', { query: { runs: `${run.id},999999` }, expect: 404 });
+
   // Display settings (open).
   await call('GET', '/api/v1/config', { token: null, expect: 200 });
 
