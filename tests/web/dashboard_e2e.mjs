@@ -5,7 +5,8 @@
 // chromium driven by playwright-core. Checks: the runs list shows both runs (and filters); the
 // run page draws its plots with data (series-colour pixels on the canvases, not just axes); the
 // live plot advances as samples arrive, pushed over the event stream without polling; the
-// report link opens the HTML report; the gyro, model and reports pages render (a serial with '/' too); a run
+// report link opens the HTML report; the gyro, model and reports pages render (a serial with '/' too); the
+// compare page overlays the two campaigns ticked on the runs list with their delta table; a run
 // with a hole lists it; the campaign card (admin token) adds a note that is marked on the plots,
 // edits the metadata, aborts, deletes and restores the run after a confirm; the page makes no
 // request off its own origin and logs no console error. Screenshots: tests/artifacts/web/.
@@ -334,6 +335,62 @@ async function main() {
     }
     await shot('gyro.png');
   });
+  await step('compare page: the two campaigns ticked on the runs list, overlaid in their colours, with the delta table', async () => {
+    await page.goto(`${base}#/runs?q=e2e-1`);
+    for (const r of [earlier, complete]) await page.locator(`tr[data-run="${r.id}"] input.pick`).check();
+    const button = page.locator('#runs-compare');
+    check(await button.isEnabled(), 'the compare button is disabled with two runs ticked');
+    check((await button.innerText()).includes('(2)'), `compare button: ${await button.innerText()}`);
+    await button.click();
+    await waitFor('the compare page to load', () => dbg(page, () => {
+      const c = window.__dashboard.compare;
+      return window.__dashboard.ready && c && c.members === 2 ? c : null;
+    }));
+    check(page.url().endsWith(`#/compare?runs=${earlier.id},${complete.id}`), `the compare button opened ${page.url()}`);
+    const c = await dbg(page, () => window.__dashboard.compare);
+    check(c.reference === earlier.id && c.runs.join() === `${earlier.id},${complete.id}`, `compare members: ${JSON.stringify(c)}`);
+    // Each overlay holds both members' data, each in its own colour (member 0 = COLORS.x, member
+    // 1 = COLORS.y). The two simulated campaigns share their drift model, so their angle curves
+    // coincide on screen and the later one covers the earlier: there, one colour is required;
+    // their residuals (independent noise) must both show.
+    for (const [name, both] of [['compare_theta_x', false], ['compare_theta_y', false], ['compare_resid_inner', true],
+      ['compare_resid_outer', true], ['compare_allan_inner', false], ['compare_allan_outer', false]]) {
+      const info = await waitFor(`plot ${name} to hold data`, () => page.evaluate((n) => {
+        const p = window.__dashboard.plots[n];
+        return p && p.points > 0 ? p : null;
+      }, name));
+      const curves = info.series.filter((s) => !/ (low|high)$/.test(s.label));
+      check(curves.length === 2 && curves.every((s) => s.points > 0), `${name}: series ${JSON.stringify(info.series)}`);
+      const stats = await waitFor(`plot ${name} to draw its members`, async () => {
+        const st = await canvasStats(page, name, [COLORS.x, COLORS.y]);
+        const enough = st && (both ? st.counts.every((n) => n >= MIN_SERIES_PIXELS) : st.counts.some((n) => n >= MIN_SERIES_PIXELS));
+        return enough ? st : null;
+      }, { timeoutMs: 10000 });
+      log(`  ${name}: ${info.points} points, member pixels ${stats.counts.join('/')}`);
+    }
+    // The legend names both members.
+    const legend = await page.locator('[data-plot="compare_resid_inner"] .u-legend').innerText();
+    check(legend.includes(`#${earlier.id} E2E-100`) && legend.includes(`#${complete.id} E2E-100`), `legend: ${legend.slice(0, 200)}`);
+    // The coefficient table: 9 coefficients × (reference, member, delta, z), deltas as the API says.
+    const table = page.locator('#compare-table');
+    check(await table.getAttribute('data-members') === '2', `compare table members: ${await table.getAttribute('data-members')}`);
+    const rows = await page.locator('#compare-table tbody tr').count();
+    check(rows === 9, `compare table: ${rows} rows, expected 9`);
+    const heads = await page.locator('#compare-table thead th').allInnerTexts();
+    check(heads.length === 2 + 1 + 3 && heads[2].includes('reference') && heads[4].startsWith('Δ'), `compare table head: ${JSON.stringify(heads)}`);
+    const deltas = await page.locator('#compare-table td[data-delta="value"]').count();
+    check(deltas === 9, `compare table: ${deltas} delta cells with a value, expected 9`);
+    const api2 = await api(`api/v1/compare?runs=${earlier.id},${complete.id}`);
+    const a0 = api2.table.find((r) => r.key === 'a0_deg_per_h').members;
+    check(Math.abs(a0[1].delta - (a0[1].value - a0[0].value)) < 1e-12 && a0[1].z === a0[1].delta / a0[1].delta_se, `a0 row: ${JSON.stringify(a0)}`);
+    const zText = await page.locator('#compare-table tr[data-key="a0_deg_per_h"] td').last().innerText();
+    check(/^-?\d/.test(zText), `a0 z cell: ${zText}`);
+    await shot('compare.png');
+    // The gyro page links its fitted runs to the same comparison.
+    await page.goto(`${base}#/gyros/E2E-100`);
+    const href = await page.locator('#gyro-compare-link').getAttribute('href');
+    check(href === `#/compare?runs=${earlier.id},${complete.id}`, `gyro page compare link: ${href}`);
+  });
   await step('model page: the fleet control charts of the gyro model, linked from the gyro page', async () => {
     // A run naming the model sets it on gyro E2E-100; finishing the second campaign's run makes
     // both campaigns count (the charts use finished runs).
@@ -436,7 +493,8 @@ async function main() {
   await step('every page at 1400 and 400 px: no horizontal overflow, the run verdict on the first screen', async () => {
     const shots = join(repo, 'build', 'web-screenshots');
     mkdirSync(shots, { recursive: true });
-    const pages = [['runs', '#/runs'], ['run', `#/runs/${complete.id}`], ['gyro', '#/gyros/E2E-100'], ['reports', '#/reports']];
+    const pages = [['runs', '#/runs'], ['run', `#/runs/${complete.id}`], ['gyro', '#/gyros/E2E-100'], ['reports', '#/reports'],
+      ['compare', `#/compare?runs=${earlier.id},${complete.id}`]];
     const bad = [];
     for (const width of [1400, 400]) {
       await page.setViewportSize({ width, height: width === 400 ? 800 : 1000 });
