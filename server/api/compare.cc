@@ -194,8 +194,15 @@ core::Result<json> Angles(StoreReader& reader, const RunInfo& run, int max_point
 core::Result<json> Residuals(StoreReader& reader, const FitRecord& fit, double t0, int max_points) {
   auto text = reader.GetFitSeries(fit.id);
   if (!text) return text.error();
-  const json series = ParseOr(*text, json());
-  const json s = At(series, {"residual_series"});
+  // Only the residual series is kept: the figure series beside it (days 2–3
+  // raw and nominal, ~1 MB) are discarded as they are read, not built.
+  const json series = json::parse(
+      *text,
+      [](int depth, json::parse_event_t event, json& parsed) {
+        return !(depth == 1 && event == json::parse_event_t::key && parsed != "residual_series");
+      },
+      false);
+  const json s = series.is_discarded() ? json() : At(series, {"residual_series"});
   if (!s.is_object()) return json(nullptr);
   std::vector<double> t, a, b;
   for (auto [key, dst] : {std::pair<const char*, std::vector<double>*>{"t", &t},
