@@ -502,6 +502,9 @@ async function main() {
         await page.goto(`${base}${hash}`);
         await waitFor(`the ${name} page at ${width} px to load`, () => dbg(page, () => window.__dashboard.ready));
         if (name === 'run') await waitFor('the fit to load', () => dbg(page, () => window.__dashboard.fit && window.__dashboard.fit.status === 'ok'));
+        // The debug state of the page before may still say ready: wait for this page's own parts.
+        if (name === 'run') await page.locator('.run-header [data-verdict]').first().waitFor();
+        if (name === 'compare') await waitFor('the comparison to load', () => dbg(page, () => window.__dashboard.compare && window.__dashboard.compare.members === 2));
         await page.waitForTimeout(300); // plots resize to the new width
         const m = await page.evaluate(() => ({ scroll: document.documentElement.scrollWidth, inner: window.innerWidth }));
         if (m.scroll > m.inner) {
