@@ -517,7 +517,13 @@ async function main() {
           bad.push(`${name} at ${width} px: scrollWidth ${m.scroll} > innerWidth ${m.inner}: ${wide.join(', ')}`);
         }
         if (name === 'run') {
-          const box = await page.locator('.run-header [data-verdict]').first().boundingBox();
+          // Read in one evaluation: the header is redrawn on every run event (≤ 1/s), and a
+          // locator's boundingBox between resolving and measuring can meet a detached badge (null).
+          const box = await page.evaluate(() => {
+            const e = document.querySelector('.run-header [data-verdict]');
+            const r = e && e.getBoundingClientRect();
+            return r && r.width > 0 ? { x: r.x, y: r.y, width: r.width, height: r.height } : null;
+          });
           if (!box || box.x < 0 || box.x + box.width > m.inner || box.y + box.height > (width === 400 ? 800 : 1000)) {
             bad.push(`run verdict at ${width} px not on the first screen: ${JSON.stringify(box)}`);
           }
