@@ -10,6 +10,7 @@
 #include <utility>
 #include <vector>
 
+#include "reports/history_values.h"
 #include "storage/store.h"
 #include "wire/error_json.h"
 #include "wire/json_util.h"
@@ -19,113 +20,26 @@ namespace {
 
 using nlohmann::json;
 
-// z_{0.975}: the residual std's stored 95 % interval is ± this many SEs.
-constexpr double kZ975 = 1.959963984540054;
 constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
 constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
 
-// Where a coefficient lives in the fit JSON (README "JSON contract"), as
-// SQLite JSON paths.
-struct Coefficient {
-  const char* key;
-  const char* unit;
-  const char* value;
-  // Its `_se`; for a residual std, which has none, the bounds of its stored
-  // 95 % chi-square interval instead (core/METHOD.md §5.2).
-  const char* se = nullptr;
-  const char* ci_low = nullptr;
-  const char* ci_high = nullptr;
-  // The warm-up settling time: a value only where the plan detected
-  // settling (options.warmup_h "auto" and a start below warmup_max_h), with
-  // the fixed SE kWarmupSeH (core/METHOD.md §9.4). The paths of the plan's
-  // option and maximum.
-  const char* auto_option = nullptr;
-  const char* auto_max = nullptr;
-};
-
-// SE of a settling time, h: the detector's measured error (within 0.6 h of
-// the truth, METHOD.md §6.3) taken as one SD, which covers the rounding up
-// to half hours too. Conservative: a larger SE only hides run-to-run spread.
-constexpr double kWarmupSeH = 0.6;
-
-const std::vector<Coefficient>& Coefficients() {
-  static const std::vector<Coefficient> kAll = {
-      {"a0_deg_per_h", "deg/h", "$.drift.a0_deg_per_h", "$.drift.a0_deg_per_h_se"},
-      {"a1_per_h", "1/h", "$.drift.a1_per_h", "$.drift.a1_per_h_se"},
-      {"a2_per_h", "1/h", "$.drift.a2_per_h", "$.drift.a2_per_h_se"},
-      {"b0_deg_per_h", "deg/h", "$.drift.b0_deg_per_h", "$.drift.b0_deg_per_h_se"},
-      {"b1_per_h", "1/h", "$.drift.b1_per_h", "$.drift.b1_per_h_se"},
-      {"b2_per_h", "1/h", "$.drift.b2_per_h", "$.drift.b2_per_h_se"},
-      {"omega_d_rad_s", "rad/s", "$.model.omega_d_rad_s", "$.model.omega_d_rad_s_se"},
-      {"residual_std_inner_arcsec", "arcsec", "$.residuals.inner.std_arcsec", nullptr,
-       "$.residuals.inner.std_ci_low_arcsec", "$.residuals.inner.std_ci_high_arcsec"},
-      {"residual_std_outer_arcsec", "arcsec", "$.residuals.outer.std_arcsec", nullptr,
-       "$.residuals.outer.std_ci_low_arcsec", "$.residuals.outer.std_ci_high_arcsec"},
-      {"warmup_h", "h", "$.robustness.warmup_used_h", nullptr, nullptr, nullptr,
-       "$.options.warmup_h", "$.options.warmup_max_h"},
-  };
-  return kAll;
-}
-
-// The JSON paths ListGyroFitValues extracts, and where each coefficient's
-// values start in its answer: value, then se (or ci_low, ci_high).
-struct Paths {
-  std::vector<std::string> paths;
-  std::vector<std::size_t> first;  // by coefficient
-};
-
-const Paths& ExtractPaths() {
-  static const Paths kPaths = [] {
-    Paths p;
-    for (const Coefficient& c : Coefficients()) {
-      p.first.push_back(p.paths.size());
-      p.paths.emplace_back(c.value);
-      if (c.auto_option != nullptr) {
-        p.paths.emplace_back(c.auto_option);
-        p.paths.emplace_back(c.auto_max);
-      } else if (c.se != nullptr) {
-        p.paths.emplace_back(c.se);
-      } else {
-        p.paths.emplace_back(c.ci_low);
-        p.paths.emplace_back(c.ci_high);
-      }
-    }
-    return p;
+// Every coefficient of the history (reports/history_values.h), and the
+// paths ListGyroFitValues extracts for them.
+const HistoryExtractor& Extractor() {
+  static const HistoryExtractor kExtractor = [] {
+    std::vector<const HistoryCoefficient*> all;
+    for (const HistoryCoefficient& c : HistoryCoefficients()) all.push_back(&c);
+    return HistoryExtractor(std::move(all));
   }();
-  return kPaths;
+  return kExtractor;
 }
 
-std::optional<double> Number(const json& values, std::size_t i) {
-  if (!values.is_array() || i >= values.size() || !values[i].is_number()) return std::nullopt;
-  const double v = values[i].get<double>();
-  return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
-}
-
-// Value and SE of coefficient `c` (index `ci`) from a fit's extracted
-// values; nullopt when missing. A residual std's SE is taken from its 95 %
-// interval, (high − low)/(2 z_0.975).
-std::optional<std::pair<double, double>> Extract(const json& values, const Coefficient& c,
-                                                 std::size_t ci) {
-  const std::size_t at = ExtractPaths().first[ci];
-  const auto v = Number(values, at);
-  if (!v) return std::nullopt;
-  if (c.auto_option != nullptr) {
-    const bool is_auto = values.is_array() && at + 1 < values.size() &&
-                         values[at + 1].is_string() && values[at + 1].get<std::string>() == "auto";
-    const auto max = Number(values, at + 2);
-    if (!is_auto || (max && *v >= *max)) return std::nullopt;  // not detected, or censored
-    return std::pair{*v, kWarmupSeH};
-  }
-  std::optional<double> se;
-  if (c.se != nullptr) {
-    se = Number(values, at + 1);
-  } else {
-    const auto lo = Number(values, at + 1);
-    const auto hi = Number(values, at + 2);
-    if (lo && hi) se = (*hi - *lo) / (2 * kZ975);
-  }
-  if (!se) return std::nullopt;
-  return std::pair{*v, *se};
+// Value and SE of coefficient `ci` from a fit's extracted values; nullopt
+// when either is missing.
+std::optional<std::pair<double, double>> Extract(const json& values, std::size_t ci) {
+  const auto vs = Extractor().Extract(values, ci);
+  if (!vs || std::isnan(vs->se)) return std::nullopt;
+  return std::pair{vs->value, vs->se};
 }
 
 bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
@@ -201,7 +115,7 @@ json AgingJson(const core::AgingTrend& a, const core::AgingLimits& limits,
 struct CampaignFits {
   std::int64_t run_id = 0;
   const FitRecord* final_fit = nullptr;
-  json final_json;           // the array of ExtractPaths() values
+  json final_json;           // the array of Extractor().paths() values
   std::vector<json> in_run;  // the same for each rolling day-k fit
 };
 
@@ -221,7 +135,7 @@ core::Error BadParam(const std::string& message) {
 const std::vector<std::string>& GyroHistoryKeys() {
   static const std::vector<std::string> kKeys = [] {
     std::vector<std::string> k;
-    for (const Coefficient& c : Coefficients()) k.emplace_back(c.key);
+    for (const HistoryCoefficient& c : HistoryCoefficients()) k.emplace_back(c.key);
     return k;
   }();
   return kKeys;
@@ -283,7 +197,7 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
     filter.cursor = pg->next_cursor;
   }
   std::sort(run_ids.begin(), run_ids.end());
-  auto fits = reader.ListGyroFitValues(serial, RunStatus::kFinished, ExtractPaths().paths);
+  auto fits = reader.ListGyroFitValues(serial, RunStatus::kFinished, Extractor().paths());
   if (!fits) return fits.error();
 
   std::vector<CampaignFits> campaigns;
@@ -322,20 +236,20 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
                    });
 
   json coefficients = json::object();
-  for (std::size_t ci = 0; ci < Coefficients().size(); ++ci) {
-    const Coefficient& coef = Coefficients()[ci];
+  for (std::size_t ci = 0; ci < Extractor().size(); ++ci) {
+    const HistoryCoefficient& coef = Extractor().coefficient(ci);
     std::vector<core::CampaignEstimate> est;
     std::vector<std::int64_t> ids;
     json points = json::array();
     for (const CampaignFits& c : campaigns) {
-      const auto vs = Extract(c.final_json, coef, ci);
+      const auto vs = Extract(c.final_json, ci);
       if (!vs || !(vs->second > 0)) continue;
       core::CampaignEstimate e;
       e.time_s = c.final_fit->fit_from;
       e.value = vs->first;
       e.se = vs->second;
       for (const json& d : c.in_run) {
-        if (const auto dv = Extract(d, coef, ci)) e.in_run.push_back(dv->first);
+        if (const auto dv = Extract(d, ci)) e.in_run.push_back(dv->first);
       }
       points.push_back({{"run_id", c.run_id},
                         {"fit_id", c.final_fit->id},

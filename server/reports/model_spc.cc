@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/spc.h"
+#include "reports/history_values.h"
 #include "reports/report_builder.h"
 #include "storage/store.h"
 #include "wire/error_json.h"
@@ -25,105 +26,37 @@ namespace {
 
 using nlohmann::json;
 
-constexpr double kZ975 = 1.959963984540054;  // the stored std interval is ±z SEs
-// Settling-time SE of a warmup_h "auto" campaign (core/METHOD.md §9.4): the
-// detector put it within 0.6 h of the truth, then rounds up to half hours.
-constexpr double kWarmupSeH = 0.6;
-
 struct Metric {
   const char* key;
   const char* label;
-  const char* unit;
-  const char* value;
-  const char* se = nullptr;       // its `_se` path
-  const char* ci_low = nullptr;   // else the 95 % interval
-  const char* ci_high = nullptr;  //
-  const char* limit = nullptr;    // the profile key of its limit
-  bool two_sided = false;         // |value| ≤ limit, else value ≤ limit
-  double default_limit = 0;       // core::Limits' default (0: none)
+  const char* coefficient;      // its HistoryCoefficient key (reports/history_values.h)
+  const char* limit = nullptr;  // the profile key of its limit
+  bool two_sided = false;       // |value| ≤ limit, else value ≤ limit
+  double default_limit = 0;     // core::Limits' default (0: none)
 };
 
 const std::vector<Metric>& Metrics() {
   static const std::vector<Metric> kAll = {
-      {"a0", "a0 (inner-axis drift constant)", "deg/h", "$.drift.a0_deg_per_h",
-       "$.drift.a0_deg_per_h_se", nullptr, nullptr, "a0_abs_deg_per_h", true},
-      {"b0", "b0 (outer-axis drift constant)", "deg/h", "$.drift.b0_deg_per_h",
-       "$.drift.b0_deg_per_h_se", nullptr, nullptr, "b0_abs_deg_per_h", true},
-      {"std_x", "day-3 residual std, inner axis", "arcsec", "$.residuals.inner.std_arcsec", nullptr,
-       "$.residuals.inner.std_ci_low_arcsec", "$.residuals.inner.std_ci_high_arcsec",
+      {"a0", "a0 (inner-axis drift constant)", "a0_deg_per_h", "a0_abs_deg_per_h", true},
+      {"b0", "b0 (outer-axis drift constant)", "b0_deg_per_h", "b0_abs_deg_per_h", true},
+      {"std_x", "day-3 residual std, inner axis", "residual_std_inner_arcsec",
        "residual_std_inner_arcsec", false, 8.64},
-      {"std_y", "day-3 residual std, outer axis", "arcsec", "$.residuals.outer.std_arcsec", nullptr,
-       "$.residuals.outer.std_ci_low_arcsec", "$.residuals.outer.std_ci_high_arcsec",
+      {"std_y", "day-3 residual std, outer axis", "residual_std_outer_arcsec",
        "residual_std_outer_arcsec", false, 8.64},
-      {"warmup_h", "warm-up settling time (warmup_h auto)", "h", "$.robustness.warmup_used_h"},
+      {"warmup_h", "warm-up settling time (warmup_h auto)", "warmup_h"},
   };
   return kAll;
 }
 
-// Extra paths after the metrics': the plan's warm-up option and its maximum.
-constexpr const char* kWarmupOptionPath = "$.options.warmup_h";
-constexpr const char* kWarmupMaxPath = "$.options.warmup_max_h";
-
-struct Paths {
-  std::vector<std::string> paths;
-  std::vector<std::size_t> first;  // by metric
-  std::size_t warmup_option = 0, warmup_max = 0;
-};
-
-const Paths& ExtractPaths() {
-  static const Paths kPaths = [] {
-    Paths p;
-    for (const Metric& m : Metrics()) {
-      p.first.push_back(p.paths.size());
-      p.paths.emplace_back(m.value);
-      if (m.se != nullptr) {
-        p.paths.emplace_back(m.se);
-      } else if (m.ci_low != nullptr) {
-        p.paths.emplace_back(m.ci_low);
-        p.paths.emplace_back(m.ci_high);
-      }
-    }
-    p.warmup_option = p.paths.size();
-    p.paths.emplace_back(kWarmupOptionPath);
-    p.warmup_max = p.paths.size();
-    p.paths.emplace_back(kWarmupMaxPath);
-    return p;
+// The metrics' coefficients, in Metrics()' order, and the paths
+// ListModelCampaignValues extracts for them.
+const HistoryExtractor& Extractor() {
+  static const HistoryExtractor kExtractor = [] {
+    std::vector<const HistoryCoefficient*> cs;
+    for (const Metric& m : Metrics()) cs.push_back(FindHistoryCoefficient(m.coefficient));
+    return HistoryExtractor(std::move(cs));
   }();
-  return kPaths;
-}
-
-std::optional<double> NumberAt(const json& values, std::size_t i) {
-  if (!values.is_array() || i >= values.size() || !values[i].is_number()) return std::nullopt;
-  const double v = values[i].get<double>();
-  return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
-}
-
-// Value and SE of metric `m` (index `mi`) in one campaign's values.
-std::optional<std::pair<double, double>> Extract(const json& values, const Metric& m,
-                                                 std::size_t mi) {
-  const Paths& p = ExtractPaths();
-  const std::size_t at = p.first[mi];
-  const auto v = NumberAt(values, at);
-  if (!v) return std::nullopt;
-  if (std::string_view(m.key) == "warmup_h") {
-    // Only where the plan detected settling: warmup_h "auto", and a chosen
-    // start below warmup_max_h (at the maximum nothing settled: censored).
-    const json& opt =
-        values.is_array() && p.warmup_option < values.size() ? values[p.warmup_option] : json();
-    if (!opt.is_string() || opt.get<std::string>() != "auto") return std::nullopt;
-    const auto max = NumberAt(values, p.warmup_max);
-    if (max && *v >= *max) return std::nullopt;
-    return std::pair{*v, kWarmupSeH};
-  }
-  std::optional<double> se;
-  if (m.se != nullptr) {
-    se = NumberAt(values, at + 1);
-  } else {
-    const auto lo = NumberAt(values, at + 1);
-    const auto hi = NumberAt(values, at + 2);
-    if (lo && hi) se = (*hi - *lo) / (2 * kZ975);
-  }
-  return std::pair{*v, se.value_or(std::nan(""))};
+  return kExtractor;
 }
 
 std::optional<double> ParseNumber(const std::string& s) {
@@ -192,7 +125,7 @@ json MetricJson(const Metric& m, std::size_t mi, const std::vector<ModelCampaign
                 const std::string& profile_source, const ModelSpcOptions& o) {
   std::vector<Point> pts;
   for (std::size_t i = 0; i < rows.size(); ++i) {
-    if (auto vs = Extract(values[i], m, mi)) pts.push_back({&rows[i], vs->first, vs->second});
+    if (auto vs = Extractor().Extract(values[i], mi)) pts.push_back({&rows[i], vs->value, vs->se});
   }
   json points = json::array();
   std::vector<double> x;
@@ -206,9 +139,15 @@ json MetricJson(const Metric& m, std::size_t mi, const std::vector<ModelCampaign
                       {"value", Num(p.value)},
                       {"se", Num(p.se)}});
   }
-  json out = {{"unit", m.unit},          {"label", m.label},      {"points", std::move(points)},
-              {"chart", nullptr},        {"mr", nullptr},         {"violations", json::array()},
-              {"out_of_control", false}, {"capability", nullptr}, {"capability_reason", nullptr},
+  json out = {{"unit", Extractor().coefficient(mi).unit},
+              {"label", m.label},
+              {"points", std::move(points)},
+              {"chart", nullptr},
+              {"mr", nullptr},
+              {"violations", json::array()},
+              {"out_of_control", false},
+              {"capability", nullptr},
+              {"capability_reason", nullptr},
               {"limit", nullptr}};
   auto chart = core::ComputeImrChart(x);
   if (!chart) {
@@ -353,7 +292,7 @@ core::Result<json> ModelSpcJson(StoreReader& reader, std::string_view model,
   if (mit == models->end()) {
     return core::Error{core::ErrorCode::kNotFound, "no gyro of model '" + std::string(model) + "'"};
   }
-  auto listed = reader.ListModelCampaignValues(model, o.since, o.until, ExtractPaths().paths,
+  auto listed = reader.ListModelCampaignValues(model, o.since, o.until, Extractor().paths(),
                                                o.max_campaigns + 1);
   if (!listed) return listed.error();
   std::vector<ModelCampaignValues> all_rows = std::move(listed).value();
