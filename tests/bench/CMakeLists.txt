@@ -19,3 +19,9 @@ target_link_libraries(servodrift_ingest_load PRIVATE servodrift_wire servodrift_
 add_executable(servodrift_early_verdict_figures early_verdict_figures.cc)
 target_link_libraries(servodrift_early_verdict_figures PRIVATE servodrift_core)
 target_include_directories(servodrift_early_verdict_figures PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+
+# The coverage of the random-effects mean's interval and its variants
+# (core/METHOD.md §8.3; a table, not a timing). Not named *_bench.cc.
+add_executable(servodrift_history_mean_coverage history_mean_coverage.cc)
+target_link_libraries(servodrift_history_mean_coverage PRIVATE servodrift_core)
+target_include_directories(servodrift_history_mean_coverage PRIVATE ${PROJECT_SOURCE_DIR}/core/src)

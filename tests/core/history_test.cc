@@ -313,3 +313,37 @@ TEST(History, AgingSlopeRecoveredWithNominalCoverage) {
 
 }  // namespace
 }  // namespace servodrift::core
+
+namespace servodrift::core {
+namespace {
+
+// The random-effects mean's interval (μ̂ ± t_{k−1} √(max(1, q)/Σw), the
+// modified Hartung–Knapp–Sidik–Jonkman interval with the Paule–Mandel τ²,
+// METHOD.md §8.3) on a second seed set, larger than the 600 gyros of
+// RecoversTurnOnSpreadOverManySeeds, whose 92.7 % is that sample's noise
+// (binomial SD 0.9 %): nominal within the binomial tolerance at k = 12 and
+// at k = 5, where the t quantile matters most.
+TEST(History, MeanIntervalCoverageOnASecondSeedSet) {
+  struct Case {
+    int k;
+    int gyros;
+    std::uint64_t seed;
+  };
+  for (const Case& cs : {Case{12, 3000, 20261222}, Case{5, 2000, 20261223}}) {
+    Fleet f;
+    f.k = cs.k;
+    f.tau = 0.02;
+    std::mt19937_64 rng(cs.seed);
+    int covered = 0;
+    for (int g = 0; g < cs.gyros; ++g) {
+      auto r = EstimateRepeatability(Simulate(f, rng));
+      ASSERT_TRUE(r.ok());
+      covered += r->mean_ci_low <= f.mu && f.mu <= r->mean_ci_high;
+    }
+    EXPECT_NEAR(static_cast<double>(covered) / cs.gyros, 0.95, BinomialTol(0.95, cs.gyros))
+        << "k = " << cs.k;
+  }
+}
+
+}  // namespace
+}  // namespace servodrift::core
