@@ -58,6 +58,7 @@ servodrift_test_links(server_campaigns_scheduler_test servodrift_api servodrift_
                       servodrift_metrics)
 servodrift_test_links(server_campaigns_scheduler_lifecycle_test servodrift_storage
                       servodrift_metrics)
+servodrift_test_links(server_campaigns_window_fit_test servodrift_reports)
 servodrift_test_links(server_net_http_server_test servodrift_metrics)
 servodrift_test_links(server_net_router_test servodrift_metrics)
 servodrift_test_links(server_net_http_admission_test servodrift_metrics)

@@ -10,6 +10,7 @@
 #include <utility>
 #include <vector>
 
+#include "reports/aging_limits.h"
 #include "reports/history_values.h"
 #include "storage/store.h"
 #include "wire/error_json.h"
@@ -79,35 +80,44 @@ json RepeatabilityJson(const core::Repeatability& r) {
   return j;
 }
 
+// The limits a coefficient's aging was judged against, and where each came
+// from ("profile": the gyro model's acceptance profile, "query": the
+// request's slope_limit / jump_limit, "none").
+json LimitsJson(const core::AgingLimits& limits, const AgingLimitSources& sources) {
+  return {{"slope_per_30d",
+           limits.max_abs_slope_per_30d ? Num(*limits.max_abs_slope_per_30d) : json(nullptr)},
+          {"jump", limits.max_abs_jump ? Num(*limits.max_abs_jump) : json(nullptr)},
+          {"slope_source", sources.slope},
+          {"jump_source", sources.jump}};
+}
+
 json AgingJson(const core::AgingTrend& a, const core::AgingLimits& limits,
-               const std::vector<std::int64_t>& run_ids_by_time) {
+               const AgingLimitSources& sources, const std::vector<std::int64_t>& run_ids_by_time) {
   json over = json::array();
   for (int i : a.jumps_over_limit) {
     over.push_back({{"from_run", run_ids_by_time[static_cast<std::size_t>(i - 1)]},
                     {"to_run", run_ids_by_time[static_cast<std::size_t>(i)]}});
   }
   const auto idx = static_cast<std::size_t>(a.max_jump_index);
-  return {
-      {"campaigns", a.campaigns},
-      {"t_ref", Num(a.t_ref_s)},
-      {"at_ref", Num(a.at_ref)},
-      {"slope_per_30d", Num(a.slope)},
-      {"slope_per_30d_se", Num(a.slope_se)},
-      {"slope_ci_low", Num(a.slope_ci_low)},
-      {"slope_ci_high", Num(a.slope_ci_high)},
-      {"t", Num(a.t)},
-      {"df", a.df},
-      {"p", Num(a.p)},
-      {"tau2_residual", Num(a.tau2)},
-      {"max_abs_jump", Num(a.max_abs_jump)},
-      {"max_jump",
-       idx > 0 ? json{{"from_run", run_ids_by_time[idx - 1]}, {"to_run", run_ids_by_time[idx]}}
-               : json(nullptr)},
-      {"limits",
-       {{"slope_per_30d", Num(limits.max_abs_slope_per_30d)}, {"jump", Num(limits.max_abs_jump)}}},
-      {"slope_exceeds", a.slope_exceeds},
-      {"jump_exceeds", a.jump_exceeds},
-      {"jumps_over_limit", std::move(over)}};
+  return {{"campaigns", a.campaigns},
+          {"t_ref", Num(a.t_ref_s)},
+          {"at_ref", Num(a.at_ref)},
+          {"slope_per_30d", Num(a.slope)},
+          {"slope_per_30d_se", Num(a.slope_se)},
+          {"slope_ci_low", Num(a.slope_ci_low)},
+          {"slope_ci_high", Num(a.slope_ci_high)},
+          {"t", Num(a.t)},
+          {"df", a.df},
+          {"p", Num(a.p)},
+          {"tau2_residual", Num(a.tau2)},
+          {"max_abs_jump", Num(a.max_abs_jump)},
+          {"max_jump",
+           idx > 0 ? json{{"from_run", run_ids_by_time[idx - 1]}, {"to_run", run_ids_by_time[idx]}}
+                   : json(nullptr)},
+          {"limits", LimitsJson(limits, sources)},
+          {"slope_exceeds", a.slope_exceeds},
+          {"jump_exceeds", a.jump_exceeds},
+          {"jumps_over_limit", std::move(over)}};
 }
 
 // One finished campaign: its final fit and the extracted values of it and of
@@ -182,6 +192,21 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
   auto gyro = reader.GetGyro(serial);
   if (!gyro) return gyro.error();
 
+  // The aging alarm limits of the gyro model's acceptance profile
+  // (reports/aging_limits.h); the query's override them per limit.
+  AgingLimitsByKey profile_limits;
+  bool has_profile = false;
+  if (!gyro->model.empty()) {
+    if (auto p = reader.GetProfile(gyro->model); p) {
+      has_profile = true;
+      auto parsed = ProfileAgingLimits(p->limits_json);
+      if (!parsed) return parsed.error();
+      profile_limits = std::move(parsed).value();
+    } else if (p.error().code != core::ErrorCode::kNotFound) {
+      return p.error();
+    }
+  }
+
   // Finished runs (newest first from ListRuns), and the numbers of every
   // fit of them, extracted in SQLite (StoreReader::ListGyroFitValues).
   std::vector<std::int64_t> run_ids;
@@ -236,6 +261,7 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
                    });
 
   json coefficients = json::object();
+  json alarms = json::array();
   for (std::size_t ci = 0; ci < Extractor().size(); ++ci) {
     const HistoryCoefficient& coef = Extractor().coefficient(ci);
     std::vector<core::CampaignEstimate> est;
@@ -260,16 +286,44 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
       est.push_back(std::move(e));
       ids.push_back(c.run_id);
     }
-    const auto lim_it = options.limits.find(coef.key);
+    const auto q_it = options.limits.find(coef.key);
+    const auto p_it = profile_limits.find(coef.key);
+    AgingLimitSources sources;
     const core::AgingLimits limits =
-        lim_it == options.limits.end() ? core::AgingLimits{} : lim_it->second;
+        MergeAgingLimits(p_it == profile_limits.end() ? nullptr : &p_it->second,
+                         q_it == options.limits.end() ? nullptr : &q_it->second, &sources);
     auto rep = core::EstimateRepeatability(est, options.alpha);
     auto aging = core::EstimateAging(est, limits, options.alpha);
+    if (aging) {
+      if (aging->slope_exceeds) {
+        alarms.push_back({{"coefficient", coef.key},
+                          {"kind", "slope"},
+                          {"value", Num(aging->slope)},
+                          {"limit", Num(*limits.max_abs_slope_per_30d)},
+                          {"limit_source", sources.slope},
+                          {"from_run", nullptr},
+                          {"to_run", nullptr}});
+      }
+      // est and ids are in time order (campaigns sorted by fit_from), as
+      // EstimateAging's indices.
+      for (int i : aging->jumps_over_limit) {
+        const auto u = static_cast<std::size_t>(i);
+        alarms.push_back({{"coefficient", coef.key},
+                          {"kind", "jump"},
+                          {"value", Num(est[u].value - est[u - 1].value)},
+                          {"limit", Num(*limits.max_abs_jump)},
+                          {"limit_source", sources.jump},
+                          {"from_run", ids[u - 1]},
+                          {"to_run", ids[u]}});
+      }
+    }
     coefficients[coef.key] = {
         {"unit", coef.unit},
         {"points", std::move(points)},
         {"repeatability", rep ? RepeatabilityJson(*rep) : ErrorBody(rep.error())},
-        {"aging", aging ? AgingJson(*aging, limits, ids) : ErrorBody(aging.error())}};
+        {"aging", aging ? AgingJson(*aging, limits, sources, ids)
+                        : json{{"error", ErrorObject(aging.error())},
+                               {"limits", LimitsJson(limits, sources)}}}};
   }
   return json{{"serial", gyro->serial},
               {"model", gyro->model},
@@ -277,6 +331,8 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
               {"skipped_runs", std::move(skipped)},
               {"alpha", options.alpha},
               {"aging_period_days", core::kAgingPeriodS / 86400.0},
+              {"profile", has_profile ? json(gyro->model) : json(nullptr)},
+              {"alarms", std::move(alarms)},
               {"coefficients", std::move(coefficients)}};
 }
 

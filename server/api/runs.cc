@@ -115,6 +115,11 @@ void Api::Impl::CreateRun(Request& req, const PathParams&, Reply reply) {
   if (b.contains("limits")) {
     auto l = ParseLimits(b["limits"]);
     if (!l) return reply(Response::FromError(l.error()));
+    if (b["limits"].is_object() && b["limits"].contains("aging")) {
+      return reply(BadRequest(core::ErrorCode::kInvalidArgument,
+                              "limits.aging: aging alarm limits belong to the gyro model's "
+                              "acceptance profile (PUT /api/v1/profiles/{model}), not to a run"));
+    }
     spec.limits_json = b["limits"].dump();
   }
   if (b.contains("metadata")) {

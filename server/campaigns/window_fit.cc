@@ -6,6 +6,7 @@
 #include <string>
 
 #include "core/units.h"
+#include "reports/aging_limits.h"
 #include "reports/decimate.h"
 #include "reports/fit_format.h"
 #include "reports/report_builder.h"
@@ -20,6 +21,13 @@ core::Result<core::Limits> ParseLimits(const json& j) {
   if (!j.is_object())
     return core::Error{core::ErrorCode::kInvalidArgument, "limits must be an object"};
   for (auto it = j.begin(); it != j.end(); ++it) {
+    if (it.key() == "aging") {
+      // Aging alarm limits of the gyro history (reports/aging_limits.h):
+      // checked here, used by the history, not by a campaign's verdict.
+      auto aging = ParseAgingLimits(*it);
+      if (!aging) return aging.error();
+      continue;
+    }
     if (!it->is_number()) {
       return core::Error{core::ErrorCode::kInvalidArgument,
                          "limits." + it.key() + " must be a number"};
@@ -43,7 +51,7 @@ core::Result<core::Limits> ParseLimits(const json& j) {
                          "unknown limit '" + k +
                              "'; valid: residual_std_inner_arcsec, residual_std_outer_arcsec, "
                              "trend_inner_abs_deg_per_h, trend_outer_abs_deg_per_h, "
-                             "a0_abs_deg_per_h, b0_abs_deg_per_h"};
+                             "a0_abs_deg_per_h, b0_abs_deg_per_h, aging"};
     }
   }
   return l;

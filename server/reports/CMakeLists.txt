@@ -3,7 +3,7 @@
 # from the stored fits, the nightly reporter. Reads the store; no network.
 servodrift_room(reports fit_format.cc decimate.cc stored_fit.cc report_builder.cc report_from_store.cc
                 json_schemas.cc
-                nightly.cc model_spc.cc history_values.cc)
+                nightly.cc model_spc.cc history_values.cc aging_limits.cc)
 target_link_libraries(servodrift_reports
   PUBLIC servodrift_core servodrift_storage nlohmann_json::nlohmann_json
   PRIVATE servodrift_wire servodrift_version OpenSSL::Crypto spdlog::spdlog Threads::Threads)

@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -170,6 +171,9 @@ TEST_F(GyroHistoryTest, SeededHistoryWithKnownSpread) {
   EXPECT_LT(ab["p"].get<double>(), 0.005);
   EXPECT_EQ(ab["slope_exceeds"], false);  // no limit given
   EXPECT_TRUE(ab["limits"]["slope_per_30d"].is_null());
+  EXPECT_EQ(ab["limits"]["slope_source"], "none");  // the model has no profile
+  EXPECT_TRUE(h["profile"].is_null());
+  EXPECT_TRUE(h["alarms"].empty());
   // The residual std's SE is half its 95 % interval over z_0.975.
   const json& rs = h["coefficients"]["residual_std_inner_arcsec"];
   EXPECT_NEAR(rs["points"][0]["se"].get<double>(), 0.196 / 1.959963984540054, kTol);
@@ -254,6 +258,102 @@ TEST_F(GyroHistoryTest, GyroWithoutFinishedCampaigns) {
     EXPECT_EQ(c["repeatability"]["error"]["code"], "too_few_campaigns") << key;
     EXPECT_EQ(c["aging"]["error"]["code"], "too_few_campaigns") << key;
   }
+}
+
+// Aging alarms from the gyro model's acceptance profile (limits.aging,
+// reports/aging_limits.h): two simulated gyros of one model, 8 monthly
+// campaigns with scatter well under the stored SEs; one ages by 0.006 °/h
+// per 30 days (over the profile's 0.002), the other by 0.0005 (under it).
+// The query's limits replace the profile's, each limit on its own.
+TEST_F(GyroHistoryTest, ProfileAgingLimitsRaiseAlarmsAndQueryOverrides) {
+  const std::string profile = R"({"limits": {"a0_abs_deg_per_h": 0.5, "aging": {
+      "a0_deg_per_h": {"max_slope_per_30d": 0.002},
+      "b0_deg_per_h": {"max_slope_per_30d": 0.01, "max_jump": 0.03}}}})";
+  ASSERT_EQ(Call("PUT", "/api/v1/profiles/ESG", profile).status, 200);
+  std::mt19937_64 rng(20261222);
+  std::normal_distribution<double> noise(0.0, 0.002);  // °/h, under kSe
+  std::vector<std::int64_t> aging_runs;
+  for (int i = 0; i < 8; ++i) {
+    const double t = kT0 + 30.0 * kDay * i;
+    const std::int64_t a = MakeRun("ESG-AGE");
+    aging_runs.push_back(a);
+    // b0 steps by 0.05 °/h between the 5th and the 6th campaign.
+    SaveFit(a, "campaign", t, FitJson(0.05 + 0.006 * i + noise(rng), i < 5 ? 0.1 : 0.15, 2.0));
+    SaveFit(MakeRun("ESG-OK"), "campaign", t,
+            FitJson(0.05 + 0.0005 * i + noise(rng), 0.1 + noise(rng), 2.0));
+  }
+
+  const json aged = Body(Call("GET", "/api/v1/gyros/ESG-AGE/history", "", ""));
+  EXPECT_EQ(aged["profile"], "ESG");
+  const json& a0 = aged["coefficients"]["a0_deg_per_h"]["aging"];
+  EXPECT_NEAR(a0["slope_per_30d"].get<double>(), 0.006, 0.001);
+  EXPECT_EQ(a0["slope_exceeds"], true);
+  EXPECT_EQ(a0["limits"]["slope_per_30d"], 0.002);
+  EXPECT_EQ(a0["limits"]["slope_source"], "profile");
+  EXPECT_TRUE(a0["limits"]["jump"].is_null());
+  EXPECT_EQ(a0["limits"]["jump_source"], "none");
+  const json& b0 = aged["coefficients"]["b0_deg_per_h"]["aging"];
+  EXPECT_EQ(b0["jump_exceeds"], true);
+  ASSERT_EQ(b0["jumps_over_limit"].size(), 1u);
+  EXPECT_EQ(b0["jumps_over_limit"][0]["to_run"], aging_runs[5]);
+  // The alarms list: a0's slope and b0's one jump (b0's step-fitted slope,
+  // 0.05·(mean step) per 7 months, stays under its 0.01 limit).
+  ASSERT_EQ(aged["alarms"].size(), 2u) << aged["alarms"].dump();
+  EXPECT_EQ(aged["alarms"][0]["coefficient"], "a0_deg_per_h");
+  EXPECT_EQ(aged["alarms"][0]["kind"], "slope");
+  EXPECT_EQ(aged["alarms"][0]["limit_source"], "profile");
+  EXPECT_EQ(aged["alarms"][1]["coefficient"], "b0_deg_per_h");
+  EXPECT_EQ(aged["alarms"][1]["kind"], "jump");
+  EXPECT_NEAR(aged["alarms"][1]["value"].get<double>(), 0.05, kTol);
+  EXPECT_EQ(aged["alarms"][1]["from_run"], aging_runs[4]);
+  EXPECT_EQ(aged["alarms"][1]["to_run"], aging_runs[5]);
+
+  const json ok = Body(Call("GET", "/api/v1/gyros/ESG-OK/history", "", ""));
+  const json& ok_a0 = ok["coefficients"]["a0_deg_per_h"]["aging"];
+  EXPECT_LT(std::abs(ok_a0["slope_per_30d"].get<double>()), 0.002);
+  EXPECT_EQ(ok_a0["slope_exceeds"], false);
+  EXPECT_EQ(ok_a0["limits"]["slope_source"], "profile");
+  EXPECT_TRUE(ok["alarms"].empty()) << ok["alarms"].dump();
+
+  // The query overrides the profile limit by limit: a looser a0 slope limit
+  // silences the alarm, b0's jump limit still comes from the profile.
+  const json loose =
+      Body(Call("GET", "/api/v1/gyros/ESG-AGE/history?slope_limit=a0_deg_per_h:0.01", "", ""));
+  const json& la0 = loose["coefficients"]["a0_deg_per_h"]["aging"];
+  EXPECT_EQ(la0["slope_exceeds"], false);
+  EXPECT_EQ(la0["limits"]["slope_per_30d"], 0.01);
+  EXPECT_EQ(la0["limits"]["slope_source"], "query");
+  EXPECT_EQ(loose["coefficients"]["b0_deg_per_h"]["aging"]["limits"]["jump_source"], "profile");
+  ASSERT_EQ(loose["alarms"].size(), 1u);
+  EXPECT_EQ(loose["alarms"][0]["kind"], "jump");
+  // A stricter one raises it on the gyro under the profile's limit.
+  const json strict =
+      Body(Call("GET", "/api/v1/gyros/ESG-OK/history?slope_limit=a0_deg_per_h:0.00001", "", ""));
+  EXPECT_EQ(strict["coefficients"]["a0_deg_per_h"]["aging"]["slope_exceeds"], true);
+  ASSERT_EQ(strict["alarms"].size(), 1u);
+  EXPECT_EQ(strict["alarms"][0]["limit_source"], "query");
+}
+
+// A profile's unknown aging key is refused with the valid ones, and a run
+// cannot carry aging limits of its own (they are the model's).
+TEST_F(GyroHistoryTest, UnknownAgingKeysAreRefused) {
+  Response bad =
+      Call("PUT", "/api/v1/profiles/ESG", R"({"limits": {"aging": {"a0_deg": {"max_jump": 1}}}})");
+  ASSERT_EQ(bad.status, 400) << bad.body;
+  EXPECT_EQ(Body(bad)["error"]["code"], "invalid_argument");
+  EXPECT_NE(Body(bad)["error"]["message"].get<std::string>().find("valid: a0_deg_per_h, a1_per_h"),
+            std::string::npos);
+  bad = Call("PUT", "/api/v1/profiles/ESG",
+             R"({"limits": {"aging": {"a0_deg_per_h": {"slope": 1}}}})");
+  ASSERT_EQ(bad.status, 400);
+  EXPECT_NE(
+      Body(bad)["error"]["message"].get<std::string>().find("valid: max_slope_per_30d, max_jump"),
+      std::string::npos);
+  Response run =
+      Call("POST", "/api/v1/runs", R"({"gyro": "ESG-R", "table": "T1", "limits": {"aging": {}}})");
+  ASSERT_EQ(run.status, 400) << run.body;
+  EXPECT_NE(Body(run)["error"]["message"].get<std::string>().find("acceptance profile"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -14,6 +14,7 @@
 #include "core/simulator.h"
 #include "core/units.h"
 #include "core/window.h"
+#include "reports/aging_limits.h"
 
 namespace servodrift::server {
 namespace {
@@ -148,7 +149,7 @@ TEST(WindowFit, LimitsRefuseAnUnknownKeyANonNumberAndANonObjectByName) {
   EXPECT_EQ(bad.error().message,
             "unknown limit 'a0'; valid: residual_std_inner_arcsec, residual_std_outer_arcsec, "
             "trend_inner_abs_deg_per_h, trend_outer_abs_deg_per_h, a0_abs_deg_per_h, "
-            "b0_abs_deg_per_h");
+            "b0_abs_deg_per_h, aging");
 
   bad = ParseLimits(json{{"b0_abs_deg_per_h", "0.1"}});
   ASSERT_FALSE(bad.ok());
@@ -161,6 +162,51 @@ TEST(WindowFit, LimitsRefuseAnUnknownKeyANonNumberAndANonObjectByName) {
     ASSERT_FALSE(bad.ok());
     EXPECT_EQ(bad.error().code, core::ErrorCode::kInvalidArgument);
   }
+}
+
+// The profile's aging alarm limits (reports/aging_limits.h): accepted
+// beside core::Limits' keys, and every unknown name refused with the list.
+TEST(WindowFit, LimitsAcceptAgingLimitsAndRefuseUnknownAgingKeys) {
+  const json ok = json::parse(R"({"a0_abs_deg_per_h": 0.2, "aging": {
+      "a0_deg_per_h": {"max_slope_per_30d": 0.002, "max_jump": 0.01},
+      "residual_std_inner_arcsec": {"max_jump": 1.5}}})");
+  auto l = ParseLimits(ok);
+  ASSERT_TRUE(l.ok()) << l.error().message;
+  EXPECT_EQ(l->a0_abs_deg_per_h, 0.2);
+  auto aging = ParseAgingLimits(ok["aging"]);
+  ASSERT_TRUE(aging.ok());
+  ASSERT_EQ(aging->size(), 2u);
+  EXPECT_EQ(aging->at("a0_deg_per_h").max_abs_slope_per_30d, 0.002);
+  EXPECT_EQ(aging->at("a0_deg_per_h").max_abs_jump, 0.01);
+  EXPECT_FALSE(aging->at("residual_std_inner_arcsec").max_abs_slope_per_30d.has_value());
+  EXPECT_EQ(aging->at("residual_std_inner_arcsec").max_abs_jump, 1.5);
+
+  auto bad = ParseLimits(json::parse(R"({"aging": {"a0": {"max_jump": 1}}})"));
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().code, core::ErrorCode::kInvalidArgument);
+  EXPECT_EQ(bad.error().message,
+            "unknown aging coefficient 'a0' in limits.aging; valid: a0_deg_per_h, a1_per_h, "
+            "a2_per_h, b0_deg_per_h, b1_per_h, b2_per_h, omega_d_rad_s, "
+            "residual_std_inner_arcsec, residual_std_outer_arcsec, warmup_h");
+  bad = ParseLimits(json::parse(R"({"aging": {"a0_deg_per_h": {"max_slope": 1}}})"));
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().message,
+            "unknown aging limit 'max_slope' in limits.aging.a0_deg_per_h; valid: "
+            "max_slope_per_30d, max_jump");
+  bad = ParseLimits(json::parse(R"({"aging": {"a0_deg_per_h": {"max_jump": -1}}})"));
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().message, "limits.aging.a0_deg_per_h.max_jump must be a number >= 0");
+  for (const char* text : {R"({"aging": 1})", R"({"aging": {"a0_deg_per_h": 0.1}})",
+                           R"({"aging": {"b0_deg_per_h": {"max_jump": "1"}}})"}) {
+    SCOPED_TRACE(text);
+    bad = ParseLimits(json::parse(text));
+    ASSERT_FALSE(bad.ok());
+    EXPECT_EQ(bad.error().code, core::ErrorCode::kInvalidArgument);
+  }
+  // A stored profile whose aging limits do not parse is corrupt, not empty.
+  EXPECT_EQ(ProfileAgingLimits(R"({"aging": {"zz": {}}})").error().code,
+            core::ErrorCode::kCorruptLimits);
+  EXPECT_TRUE(ProfileAgingLimits(R"({"a0_abs_deg_per_h": 1})")->empty());
 }
 
 TEST(WindowFit, CoverageBelowTheMinimumIsReportedWithItsGaps) {

@@ -19,7 +19,9 @@ class StoreReader;
 
 struct GyroHistoryOptions {
   double alpha = 0.05;  // level of the tests; intervals at 1 − α
-  // Aging alarm limits by coefficient key ("a0_deg_per_h", …), in its unit.
+  // Aging alarm limits by coefficient key ("a0_deg_per_h", …), in its unit
+  // (per 30 days for slopes), from the query: each given limit replaces the
+  // gyro model's profile limit (reports/aging_limits.h) for that key.
   std::map<std::string, core::AgingLimits> limits;
 };
 
@@ -38,8 +40,14 @@ core::Result<GyroHistoryOptions> ParseGyroHistoryQuery(
 // The history of `serial`: every finished run's final fit (the newest
 // current, not stale, "ok" result of its "campaign" window, else its newest
 // such manual fit; runs without one are listed under "skipped_runs") and its
-// current "ok" rolling day-k fits as in-run estimates. Error "not_found"
-// for an unknown serial, storage errors as returned by the reader.
+// current "ok" rolling day-k fits as in-run estimates. Aging alarms: per
+// coefficient the limits of the gyro model's acceptance profile ("aging",
+// reports/aging_limits.h) with the query's `options.limits` in their place
+// where given; each aging object's "limits" says the value and source
+// ("profile" | "query" | "none") of both, and "alarms" lists every slope
+// and jump over its limit. Error "not_found" for an unknown serial,
+// "corrupt_limits" when the stored profile's aging limits do not parse,
+// storage errors as returned by the reader.
 // Not thread-safe on `reader` (one thread at a time, as StoreReader).
 core::Result<nlohmann::json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
                                              const GyroHistoryOptions& options);

@@ -49,9 +49,11 @@ core::Result<FitOutcome> RunWindowFit(const core::Series& series, const WindowSp
                                       int residual_points = 20'000);
 
 // Limits JSON (a run's limits_json, an acceptance profile) → core::Limits;
-// keys as core::Limits' members (residual_std_inner_arcsec, ...). null is the
-// defaults. Error "invalid_argument" for a non-object, a non-number or an
-// unknown key.
+// keys as core::Limits' members (residual_std_inner_arcsec, ...), and
+// "aging", the gyro history's alarm limits (reports/aging_limits.h; checked
+// by ParseAgingLimits, not part of core::Limits). null is the defaults.
+// Error "invalid_argument" for a non-object, a non-number or an unknown key
+// (the message lists the valid ones).
 core::Result<core::Limits> ParseLimits(const nlohmann::json& j);
 
 // Coverage of a window's two parts (core::DescribeWindow with the nominal
