@@ -177,7 +177,11 @@ json ReportSchemas() {
                "required": ["slope_per_30d", "slope_per_30d_se", "slope_ci_low", "slope_ci_high", "p", "max_abs_jump"],
                "properties": {"slope_per_30d": {"type": ["number", "null"]}, "slope_per_30d_se": {"type": ["number", "null"]},
                               "slope_ci_low": {"type": ["number", "null"]}, "slope_ci_high": {"type": ["number", "null"]},
-                              "p": {"type": ["number", "null"]}, "max_abs_jump": {"type": ["number", "null"]}}}]}
+                              "p": {"type": ["number", "null"]}, "max_abs_jump": {"type": ["number", "null"]},
+                              "limits": {"type": "object", "additionalProperties": false, "required": ["slope_per_30d", "jump"],
+                                         "description": "The gyro model's profile aging limits (limits.aging); null: none",
+                                         "properties": {"slope_per_30d": {"type": ["number", "null"]}, "jump": {"type": ["number", "null"]}}},
+                              "slope_exceeds": {"type": "boolean"}, "jump_exceeds": {"type": "boolean"}}}]}
           }
         }
       }

@@ -212,13 +212,23 @@ json HistoryStats(const ReportCampaign& c, const StoredFit& fit,
       j["repeatability"] = {{"error", std::string(r.error().name())},
                             {"message", r.error().message}};
     }
-    if (auto a = core::EstimateAging(est); a) {
-      j["aging"] = {{"slope_per_30d", Num(a->slope)},
-                    {"slope_per_30d_se", Num(a->slope_se)},
-                    {"slope_ci_low", Num(a->slope_ci_low)},
-                    {"slope_ci_high", Num(a->slope_ci_high)},
-                    {"p", Num(a->p)},
-                    {"max_abs_jump", Num(a->max_abs_jump)}};
+    const auto lim_it = c.aging_limits.find(q.name);
+    const core::AgingLimits limits =
+        lim_it == c.aging_limits.end() ? core::AgingLimits{} : lim_it->second;
+    if (auto a = core::EstimateAging(est, limits); a) {
+      j["aging"] = {
+          {"slope_per_30d", Num(a->slope)},
+          {"slope_per_30d_se", Num(a->slope_se)},
+          {"slope_ci_low", Num(a->slope_ci_low)},
+          {"slope_ci_high", Num(a->slope_ci_high)},
+          {"p", Num(a->p)},
+          {"max_abs_jump", Num(a->max_abs_jump)},
+          {"limits",
+           {{"slope_per_30d",
+             limits.max_abs_slope_per_30d ? Num(*limits.max_abs_slope_per_30d) : json(nullptr)},
+            {"jump", limits.max_abs_jump ? Num(*limits.max_abs_jump) : json(nullptr)}}},
+          {"slope_exceeds", a->slope_exceeds},
+          {"jump_exceeds", a->jump_exceeds}};
     } else {
       j["aging"] = {{"error", std::string(a.error().name())}, {"message", a.error().message}};
     }
@@ -1300,6 +1310,30 @@ void History(Html& h, const json& c) {
   }
 }
 
+// The aging alarm cell of a history_stats aging object: what exceeds its
+// profile limit, "no" when limits are set and none is exceeded, "—" without
+// limits (reports stored before aging limits have none either).
+std::string AgingAlarm(const json& a) {
+  const json& lim = At(a, "limits");
+  const bool slope = At(a, "slope_exceeds").is_boolean() && At(a, "slope_exceeds").get<bool>();
+  const bool jump = At(a, "jump_exceeds").is_boolean() && At(a, "jump_exceeds").get<bool>();
+  std::string out;
+  if (slope) out = "slope over " + Fmt(At(lim, "slope_per_30d"), 3) + " / 30 d";
+  if (jump) {
+    if (!out.empty()) out += "; ";
+    out += "jump " + Fmt(At(a, "max_abs_jump"), 3) + " over " + Fmt(At(lim, "jump"), 3);
+  }
+  if (!out.empty()) return out;
+  const bool any_limit =
+      lim.is_object() && (At(lim, "slope_per_30d").is_number() || At(lim, "jump").is_number());
+  return any_limit ? "no" : "—";
+}
+
+std::string AgingAlarmClass(const json& a) {
+  const auto flag = [&](const char* k) { return At(a, k).is_boolean() && At(a, k).get<bool>(); };
+  return flag("slope_exceeds") || flag("jump_exceeds") ? VerdictClass("fail") : "";
+}
+
 // The gyro's repeatability and aging over its campaigns (history_stats).
 void HistoryStatsTable(Html& h, const json& c) {
   const json& hs = At(c, "history_stats");
@@ -1308,10 +1342,12 @@ void HistoryStatsTable(Html& h, const json& c) {
   h.El("p",
        "Over the earlier campaigns and this one (core/METHOD.md §8): τ = the run-to-run "
        "standard deviation (Paule–Mandel, 95 % Q-profile interval), p of the homogeneity "
-       "test; aging slope per 30 days (Hartung–Knapp SE).");
+       "test; aging slope per 30 days (Hartung–Knapp SE); aging alarm: the slope or the "
+       "largest jump between consecutive campaigns over the gyro model's profile limit "
+       "(limits.aging).");
   h.Raw("<table><thead>");
   h.Row({"Quantity", "Campaigns", "Mean", "τ", "τ 95 % CI", "p", "Reading", "Slope / 30 d",
-         "Slope SE", "Slope p"},
+         "Slope SE", "Slope p", "Aging alarm"},
         true);
   h.Raw("</thead><tbody>");
   for (const auto& [name, q] : hs.items()) {
@@ -1324,8 +1360,8 @@ void HistoryStatsTable(Html& h, const json& c) {
          rok ? Fmt(At(r, "tau_ci_low"), 3) + " – " + Fmt(At(r, "tau_ci_high"), 3) : "—",
          rok ? Fmt(At(r, "p"), 3) : "—", rok ? StrAt(r, "reading") : StrAt(r, "message"),
          aok ? Fmt(At(a, "slope_per_30d"), 3) : "—", aok ? Fmt(At(a, "slope_per_30d_se"), 3) : "—",
-         aok ? Fmt(At(a, "p"), 3) : StrAt(a, "message")},
-        false, {"", "n", "n", "n", "", "n", "", "n", "n", ""});
+         aok ? Fmt(At(a, "p"), 3) : StrAt(a, "message"), aok ? AgingAlarm(a) : "—"},
+        false, {"", "n", "n", "n", "", "n", "", "n", "n", "", aok ? AgingAlarmClass(a) : ""});
   }
   h.Raw("</tbody></table>");
 }

@@ -15,6 +15,7 @@
 #include <tuple>
 #include <utility>
 
+#include "reports/aging_limits.h"
 #include "reports/model_spc.h"
 #include "reports/report_builder.h"
 #include "wire/json_util.h"
@@ -64,6 +65,16 @@ core::Result<ReportCampaign> Campaign(StoreReader& reader, const RunInfo& run, F
   auto history = reader.ListEarlierCampaigns(run.gyro_id, run.id);
   if (!history) return history.error();
   c.history = std::move(history).value();
+  // The gyro model's aging alarm limits for the history section.
+  if (!run.gyro_model.empty()) {
+    if (auto profile = reader.GetProfile(run.gyro_model); profile) {
+      auto aging = ProfileAgingLimits(profile->limits_json);
+      if (!aging) return aging.error();
+      c.aging_limits = std::move(aging).value();
+    } else if (profile.error().code != core::ErrorCode::kNotFound) {
+      return profile.error();
+    }
+  }
   // The figures are stored apart (series_json); the builder reads them from
   // the fit's JSON.
   auto series = reader.GetFitSeries(fit.id);

@@ -321,6 +321,44 @@ TEST(BuildReportTest, HistoryDeltasAgainstPreviousAndMean) {
   EXPECT_TRUE(hist[0]["a0_deg_per_h"].is_null());
 }
 
+// The history section judges the aging with the gyro model's profile
+// limits (ReportCampaign::aging_limits): a0 rises by 0.006 °/h per 30 days
+// over four campaigns, over a 0.002 slope limit; its jumps of 0.006 stay
+// under a 0.01 jump limit. Without limits nothing is flagged.
+TEST(BuildReportTest, HistoryStatsAgingAlarmFromProfileLimits) {
+  constexpr double kT0 = 1.75e9, kMonth = 30 * 86400.0;
+  ReportCampaign c;
+  c.run.gyro_serial = "G-AGE";
+  c.fit.id = 40;
+  c.fit.fit_from = kT0 + 3 * kMonth;
+  c.fit.result_json = SyntheticFit(2.0, 0.028, 0.001, "pass");
+  for (int i = 0; i < 3; ++i) {
+    FitRecord f;
+    f.id = 10 + i;
+    f.run_id = 1 + i;
+    f.fit_from = kT0 + i * kMonth;
+    f.result_json = SyntheticFit(2.0, 0.010 + 0.006 * i, 0.001, "pass");
+    c.history.push_back(f);
+  }
+  const json plain = BuildReport(ReportMeta{}, std::span<const ReportCampaign>(&c, 1));
+  const json& pa = plain["campaigns"][0]["history_stats"]["a0_deg_per_h"]["aging"];
+  EXPECT_NEAR(pa["slope_per_30d"].get<double>(), 0.006, kExactTol);
+  EXPECT_EQ(pa["slope_exceeds"], false);
+  EXPECT_TRUE(pa["limits"]["slope_per_30d"].is_null());
+
+  c.aging_limits["a0_deg_per_h"] = core::AgingLimits{0.002, 0.01};
+  const json r = BuildReport(ReportMeta{}, std::span<const ReportCampaign>(&c, 1));
+  const json& a = r["campaigns"][0]["history_stats"]["a0_deg_per_h"]["aging"];
+  EXPECT_EQ(a["slope_exceeds"], true);
+  EXPECT_EQ(a["jump_exceeds"], false);
+  EXPECT_EQ(a["limits"]["slope_per_30d"], 0.002);
+  EXPECT_EQ(a["limits"]["jump"], 0.01);
+  const std::string html = RenderReportHtml(r);
+  EXPECT_NE(html.find("Aging alarm"), std::string::npos);
+  EXPECT_NE(html.find("slope over 0.002 / 30 d"), std::string::npos);
+  EXPECT_EQ(RenderReportHtml(plain).find("slope over"), std::string::npos);
+}
+
 TEST(BuildReportTest, SummaryCountsVerdicts) {
   std::vector<ReportCampaign> in(5);
   const char* verdicts[] = {"pass", "fail", "marginal", "pass", "pass"};

@@ -27,6 +27,7 @@
 
 #include "core/campaign.h"
 #include "core/series.h"
+#include "reports/aging_limits.h"
 #include "reports/decimate.h"
 #include "storage/signoffs.h"
 #include "storage/store.h"
@@ -63,6 +64,9 @@ struct ReportCampaign {
   // The run's current QA sign-off (storage/signoffs.h) when the report was
   // made, if any; it may name another fit of the run than `fit`.
   std::optional<SignoffRecord> signoff;
+  // The aging alarm limits of the gyro model's acceptance profile
+  // (reports/aging_limits.h), by history_stats quantity; empty: none.
+  AgingLimitsByKey aging_limits;
 };
 
 struct ReportMeta {
@@ -110,9 +114,11 @@ struct ReportMeta {
 //     history_stats: {q: {campaigns, repeatability {tau, tau_ci_low,
 //       tau_ci_high, mean, mean_se, p, reading} | {error, message},
 //       aging {slope_per_30d, slope_per_30d_se, slope_ci_low, slope_ci_high,
-//       p, max_abs_jump} | {error, message}}} over the earlier campaigns and
-//       this one (fit_from as time), for the quantities with SEs
-//       (core/history.h, METHOD.md §8);
+//       p, max_abs_jump, limits {slope_per_30d, jump} (the profile's aging
+//       limits, null when none), slope_exceeds, jump_exceeds} |
+//       {error, message}}} over the earlier campaigns and this one
+//       (fit_from as time), for the quantities with SEs (core/history.h,
+//       METHOD.md §8);
 //     figures {raw_series, nominal_series, residual_series} (each null when
 //       the fit has none), error (only when result_json does not parse, or
 //       lacks or mistypes a field the report shows: the fields by path,
