@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "api_impl.h"
+#include "reports/history_values.h"
 #include "reports/json_schemas.h"
 
 namespace servodrift::server {
@@ -251,7 +252,7 @@ const char* const kSchemas = R"json({
   },
   "Profile": {
     "type": "object", "additionalProperties": false, "required": ["model", "limits", "updated_at"],
-    "properties": {"model": {"type": "string"}, "limits": {"$ref": "#/components/schemas/Limits"},
+    "properties": {"model": {"type": "string"}, "limits": {"$ref": "#/components/schemas/ProfileLimits"},
                    "updated_at": {"$ref": "#/components/schemas/Num"}}
   },
   "ProfileList": {
@@ -260,11 +261,11 @@ const char* const kSchemas = R"json({
   },
   "ProfilePut": {
     "type": "object", "required": ["limits"],
-    "properties": {"limits": {"$ref": "#/components/schemas/Limits"}}
+    "properties": {"limits": {"$ref": "#/components/schemas/ProfileLimits"}}
   },
   "ProfileSet": {
     "type": "object", "additionalProperties": false, "required": ["model", "limits"],
-    "properties": {"model": {"type": "string"}, "limits": {"$ref": "#/components/schemas/Limits"}}
+    "properties": {"model": {"type": "string"}, "limits": {"$ref": "#/components/schemas/ProfileLimits"}}
   },
   "ReportCreate": {
     "type": "object",
@@ -485,17 +486,65 @@ json GyroSchemas() {
   },
   "GyroHistory": {
     "type": "object", "additionalProperties": false,
-    "required": ["serial", "model", "alpha", "campaigns", "coefficients", "skipped_runs"],
+    "required": ["serial", "model", "alpha", "campaigns", "coefficients", "skipped_runs", "profile", "alarms"],
     "description": "Per coefficient of the final fits: campaign points, run-to-run repeatability, aging trend (core/METHOD.md)",
     "properties": {
       "serial": {"type": "string"}, "model": {"type": ["string", "null"]}, "alpha": {"type": "number"},
       "aging_period_days": {"type": "number"}, "campaigns": {"type": "integer", "minimum": 0},
+      "profile": {"type": ["string", "null"], "description": "The gyro model whose acceptance profile gave limits (null: the model has none)"},
+      "alarms": {"type": "array", "items": {"$ref": "#/components/schemas/GyroAgingAlarm"},
+                 "description": "Every aging slope and every jump between consecutive campaigns over its limit"},
       "coefficients": {"type": "object", "additionalProperties": {
         "type": "object", "additionalProperties": false, "required": ["unit", "points", "repeatability", "aging"],
         "properties": {"unit": {"type": "string"}, "points": {"type": "array", "items": {"type": "object"}},
-                       "repeatability": {"type": ["object", "null"]}, "aging": {"type": ["object", "null"]}}}},
+                       "repeatability": {"type": ["object", "null"]},
+                       "aging": {"oneOf": [{"$ref": "#/components/schemas/GyroAging"},
+                                           {"$ref": "#/components/schemas/GyroAgingError"}]}}}},
       "skipped_runs": {"type": "array"}
     }
+  },
+  "GyroAgingLimits": {
+    "type": "object", "additionalProperties": false, "required": ["slope_per_30d", "jump", "slope_source", "jump_source"],
+    "description": "The limits the aging was judged against (the coefficient's unit; the slope per 30 days) and where each came from: the gyro model's profile (limits.aging), the query (slope_limit, jump_limit), or none",
+    "properties": {"slope_per_30d": {"type": ["number", "null"]}, "jump": {"type": ["number", "null"]},
+                   "slope_source": {"type": "string", "enum": ["profile", "query", "none"]},
+                   "jump_source": {"type": "string", "enum": ["profile", "query", "none"]}}
+  },
+  "GyroAging": {
+    "type": "object", "additionalProperties": false,
+    "required": ["campaigns", "t_ref", "at_ref", "slope_per_30d", "slope_per_30d_se", "slope_ci_low", "slope_ci_high", "t", "df",
+                 "p", "tau2_residual", "max_abs_jump", "max_jump", "limits", "slope_exceeds", "jump_exceeds", "jumps_over_limit"],
+    "description": "The weighted aging trend (core/METHOD.md §8.4) and its alarms",
+    "properties": {
+      "campaigns": {"type": "integer", "minimum": 3}, "t_ref": {"$ref": "#/components/schemas/Num"},
+      "at_ref": {"$ref": "#/components/schemas/Num"}, "slope_per_30d": {"$ref": "#/components/schemas/Num"},
+      "slope_per_30d_se": {"$ref": "#/components/schemas/Num"}, "slope_ci_low": {"$ref": "#/components/schemas/Num"},
+      "slope_ci_high": {"$ref": "#/components/schemas/Num"}, "t": {"$ref": "#/components/schemas/Num"},
+      "df": {"type": "number"}, "p": {"$ref": "#/components/schemas/Num"}, "tau2_residual": {"$ref": "#/components/schemas/Num"},
+      "max_abs_jump": {"$ref": "#/components/schemas/Num"},
+      "max_jump": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/GyroRunPair"}]},
+      "limits": {"$ref": "#/components/schemas/GyroAgingLimits"},
+      "slope_exceeds": {"type": "boolean"}, "jump_exceeds": {"type": "boolean"},
+      "jumps_over_limit": {"type": "array", "items": {"$ref": "#/components/schemas/GyroRunPair"}}
+    }
+  },
+  "GyroAgingError": {
+    "type": "object", "additionalProperties": false, "required": ["error", "limits"],
+    "description": "No trend (too few campaigns, all at one time); the limits that would apply",
+    "properties": {"error": {"$ref": "#/components/schemas/ErrorObject"}, "limits": {"$ref": "#/components/schemas/GyroAgingLimits"}}
+  },
+  "GyroRunPair": {
+    "type": "object", "additionalProperties": false, "required": ["from_run", "to_run"],
+    "properties": {"from_run": {"type": "integer"}, "to_run": {"type": "integer"}}
+  },
+  "GyroAgingAlarm": {
+    "type": "object", "additionalProperties": false,
+    "required": ["coefficient", "kind", "value", "limit", "limit_source", "from_run", "to_run"],
+    "description": "slope: the aging slope (per 30 days) over its limit; jump: the change between two consecutive campaigns (later minus earlier) over its limit in absolute value",
+    "properties": {"coefficient": {"type": "string"}, "kind": {"type": "string", "enum": ["slope", "jump"]},
+                   "value": {"$ref": "#/components/schemas/Num"}, "limit": {"$ref": "#/components/schemas/Num"},
+                   "limit_source": {"type": "string", "enum": ["profile", "query"]},
+                   "from_run": {"type": ["integer", "null"]}, "to_run": {"type": ["integer", "null"]}}
   }
 })json");
 }
@@ -541,6 +590,28 @@ json Schemas() {
   }
   // Run: RunToJson (runs.cc); GyroRun: a run of GET /gyros/{serial} with
   // its fits.
+  // ProfileLimits: Limits and the aging alarm limits of the gyro history
+  // (reports/aging_limits.h), one object per coefficient key.
+  json aging = {{"type", "object"},
+                {"additionalProperties", false},
+                {"description",
+                 "Aging alarm limits of the gyro history, by coefficient: max_slope_per_30d in "
+                 "the coefficient's unit per 30 days, max_jump in its unit (between consecutive "
+                 "campaigns)"},
+                {"properties", json::object()}};
+  for (const HistoryCoefficient& c : HistoryCoefficients()) {
+    aging["properties"][c.key] = {{"type", "object"},
+                                  {"additionalProperties", false},
+                                  {"properties",
+                                   {{"max_slope_per_30d", {{"type", "number"}, {"minimum", 0}}},
+                                    {"max_jump", {{"type", "number"}, {"minimum", 0}}}}}};
+  }
+  json profile_limits = s["Limits"];
+  profile_limits["description"] =
+      "Acceptance limits (core::Limits; a missing key keeps its default) and the gyro "
+      "history's aging alarm limits";
+  profile_limits["properties"]["aging"] = std::move(aging);
+  s["ProfileLimits"] = std::move(profile_limits);
   s["Run"] = json::parse(kRunSchema);
   json gyro_run = s["Run"];
   gyro_run["properties"]["fits"] = {{"type", "array"}, {"items", Ref("FitSummary")}};
@@ -872,27 +943,33 @@ void Api::Impl::DescribeRoutes() {
             .params = {serial},
             .responses = {JsonAnswer(200, "The gyro and its runs with their fits", "Gyro")},
             .errors = not_found(kRead)});
-  describe("GET", "/api/v1/gyros/{serial}/history",
-           {.tag = "gyros",
-            .params = {serial,
-                       QueryParam("alpha",
-                                  {{"type", "number"},
-                                   {"exclusiveMinimum", 0},
-                                   {"exclusiveMaximum", 1},
-                                   {"default", 0.05}},
-                                  "Level of the tests; intervals at 1 - alpha"),
-                       QueryParam("slope_limit",
-                                  {{"type", "string"},
-                                   {"pattern", "^[a-z0-9_]+:[^,]+(,[a-z0-9_]+:[^,]+)*$"}},
-                                  "Aging alarm per 30 days, KEY:VALUE[,KEY:VALUE...] in the "
-                                  "coefficient's unit"),
-                       QueryParam("jump_limit",
-                                  {{"type", "string"},
-                                   {"pattern", "^[a-z0-9_]+:[^,]+(,[a-z0-9_]+:[^,]+)*$"}},
-                                  "Run-to-run jump alarm, KEY:VALUE[,KEY:VALUE...]")},
-            .responses = {JsonAnswer(200, "Per coefficient: campaign points, repeatability, aging",
-                                     "GyroHistory")},
-            .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
+  describe(
+      "GET", "/api/v1/gyros/{serial}/history",
+      {.tag = "gyros",
+       .description = "Aging alarms: the limits of the gyro model's acceptance profile "
+                      "(limits.aging), each replaced by slope_limit / jump_limit where "
+                      "given; every aging object's limits say the source of each.",
+       .params = {serial,
+                  QueryParam("alpha",
+                             {{"type", "number"},
+                              {"exclusiveMinimum", 0},
+                              {"exclusiveMaximum", 1},
+                              {"default", 0.05}},
+                             "Level of the tests; intervals at 1 - alpha"),
+                  QueryParam(
+                      "slope_limit",
+                      {{"type", "string"}, {"pattern", "^[a-z0-9_]+:[^,]+(,[a-z0-9_]+:[^,]+)*$"}},
+                      "Aging alarm per 30 days, KEY:VALUE[,KEY:VALUE...] in the "
+                      "coefficient's unit; replaces the profile's max_slope_per_30d "
+                      "for each KEY given"),
+                  QueryParam(
+                      "jump_limit",
+                      {{"type", "string"}, {"pattern", "^[a-z0-9_]+:[^,]+(,[a-z0-9_]+:[^,]+)*$"}},
+                      "Run-to-run jump alarm, KEY:VALUE[,KEY:VALUE...]; replaces "
+                      "the profile's max_jump for each KEY given")},
+       .responses = {JsonAnswer(200, "Per coefficient: campaign points, repeatability, aging",
+                                "GyroHistory")},
+       .errors = not_found(Codes({kRead, {ErrorCode::kBadParam, ErrorCode::kCorruptLimits}}))});
 
   describe("POST", "/api/v1/reports",
            {.tag = "reports",

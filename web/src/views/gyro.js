@@ -138,27 +138,49 @@ async function renderHistory(el, serial, signal, plots) {
     clear(el).append(h('p', { class: 'muted' }, err instanceof ApiError && err.status === 404 ? 'No history.' : `History unavailable: ${err.message}`));
     return;
   }
+  const allAlarms = hist.alarms || [];
   const rows = Object.entries(hist.coefficients || {}).map(([key, c]) => {
     const r = c.repeatability;
     const a = c.aging;
-    const alarms = [];
-    if (!failed(a) && a.slope_exceeds) alarms.push('slope over limit');
-    if (!failed(a) && a.jump_exceeds) alarms.push(`${a.jumps_over_limit.length} jump${a.jumps_over_limit.length === 1 ? '' : 's'} over limit`);
+    const alarms = allAlarms.filter((al) => al.coefficient === key).map(alarmText);
+    if (!alarms.length && a && a.limits) alarms.push(limitsText(a.limits));
     return [
       key, c.unit, String((c.points || []).length),
       failed(r) ? '—' : fmtSe(r.mean, r.mean_se),
       failed(r) ? '—' : `${fmtNum(r.tau, 3)} (${fmtNum(r.tau_ci_low, 2)} – ${fmtNum(r.tau_ci_high, 2)})`,
       failed(r) ? (r && r.error ? r.error.code.replace(/_/g, ' ') : '—') : `${r.test === 'anova_f' ? 'F' : 'Q'} p = ${fmtNum(r.p, 2)}: ${r.reading}`,
       failed(a) ? (a && a.error ? a.error.code.replace(/_/g, ' ') : '—') : `${fmtSe(a.slope_per_30d, a.slope_per_30d_se)} (p = ${fmtNum(a.p, 2)})`,
-      alarms.length ? alarms.join(', ') : '—',
+      alarms.length ? alarms.join('; ') : '—',
     ];
   });
+  const banner = allAlarms.length
+    ? h('p', { class: 'warnings-box', id: 'gyro-aging-alarms', role: 'alert' },
+      h('strong', {}, `Aging alarm${allAlarms.length === 1 ? '' : 's'}: `),
+      allAlarms.map((al) => `${al.coefficient} ${alarmText(al)}`).join('; '), '.')
+    : null;
   clear(el).append(
-    h('p', {}, `${hist.campaigns} finished campaign${hist.campaigns === 1 ? '' : 's'}; tests at α = ${hist.alpha}; slopes per ${hist.aging_period_days} days.`),
+    h('p', {}, `${hist.campaigns} finished campaign${hist.campaigns === 1 ? '' : 's'}; tests at α = ${hist.alpha}; slopes per ${hist.aging_period_days} days. `,
+      hist.profile ? `Aging limits: the acceptance profile of model ${hist.profile} (limits.aging), unless given in the query.` : 'No acceptance profile for this gyro\'s model: no aging limits.'),
+    banner || '',
     h('div', { class: 'table-wrap' }, h('table', { class: 'data', id: 'gyro-history-table' },
       h('thead', {}, h('tr', {}, ['Coefficient', 'Unit', 'Points', 'Mean', 'Run-to-run τ (95 %)', 'Test', 'Slope / 30 d', 'Alarms'].map((c) => h('th', { scope: 'col' }, c)))),
       h('tbody', {}, rows.map((cells) => h('tr', {}, cells.map((c) => h('td', {}, c))))))));
   renderHistoryChart(el, hist, plots);
+}
+
+// An alarm of the history answer: the slope or the jump between two campaigns over its limit,
+// and where the limit came from (the model's profile or the query).
+function alarmText(al) {
+  if (al.kind === 'slope') return `slope ${fmtNum(al.value, 3)} / 30 d over ±${fmtNum(al.limit, 3)} (${al.limit_source})`;
+  return `jump ${fmtNum(al.value, 3)} run #${al.from_run} → #${al.to_run} over ±${fmtNum(al.limit, 3)} (${al.limit_source})`;
+}
+
+// The limits a coefficient was judged against, when there is no alarm: "none", or "within …".
+function limitsText(l) {
+  const parts = [];
+  if (l.slope_per_30d !== null && l.slope_per_30d !== undefined) parts.push(`slope ±${fmtNum(l.slope_per_30d, 3)} (${l.slope_source})`);
+  if (l.jump !== null && l.jump !== undefined) parts.push(`jump ±${fmtNum(l.jump, 3)} (${l.jump_source})`);
+  return parts.length ? `within ${parts.join(', ')}` : '—';
 }
 
 // One coefficient over the gyro's life: each campaign's estimate with ±2 SE error bars (its
