@@ -43,7 +43,7 @@ TEST(StoredWindowFit, StoredLimitsParseOrFailNamingTheRunTheSourceAndTheText) {
             "run 8: the acceptance profile of its gyro model 'FOG-X' is unusable (unknown limit "
             "'a0'; valid: residual_std_inner_arcsec, residual_std_outer_arcsec, "
             "trend_inner_abs_deg_per_h, trend_outer_abs_deg_per_h, a0_abs_deg_per_h, "
-            "b0_abs_deg_per_h): '{\"a0\": 1}'");
+            "b0_abs_deg_per_h, aging): '{\"a0\": 1}'");
   bad = ParseStoredLimits(RunWithId(9), EffectiveLimits{"[1]", "run"});
   EXPECT_EQ(bad.error().code, servodrift::core::ErrorCode::kCorruptLimits);
 
