@@ -496,6 +496,37 @@ TEST_F(ReportingTest, RunReportRoutes) {
   EXPECT_NE(r.body.find("insufficient_data"), std::string::npos) << r.body;
 }
 
+// The history section reads the gyro model's profile aging limits
+// (limits.aging): three campaigns of one gyro 30 days apart whose a0 grows by
+// 0.01 °/h each, against a 0.002 per 30 days slope limit of model FOG-X.
+TEST_F(ReportingTest, RunReportHistoryUsesTheModelsAgingLimits) {
+  ASSERT_EQ(Call("PUT", "/api/v1/profiles/FOG-X",
+                 R"({"limits": {"aging": {"a0_deg_per_h": {"max_slope_per_30d": 0.002}}}})")
+                .status,
+            200);
+  std::int64_t last = 0;
+  for (int i = 0; i < 3; ++i) {
+    last = MakeRun("SN-AGE");
+    const json fit = {{"status", "ok"},
+                      {"window_key", "campaign"},
+                      {"drift", {{"a0_deg_per_h", 0.01 + 0.01 * i}, {"a0_deg_per_h_se", 0.001}}},
+                      {"verdict", {{"result", "pass"}}}};
+    SaveResult(last, CampaignWindow(t0_ + i * 30 * 86400.0), "ok", fit.dump());
+  }
+  const Response r = Call("GET", "/api/v1/runs/" + std::to_string(last) + "/report", "", "");
+  ASSERT_EQ(r.status, 200) << r.body.substr(0, 300);
+  const json j = json::parse(r.body);
+  ASSERT_EQ(j["campaigns"].size(), 1u);
+  const json& a = j["campaigns"][0]["history_stats"]["a0_deg_per_h"]["aging"];
+  EXPECT_NEAR(a["slope_per_30d"].get<double>(), 0.01, 1e-9);
+  EXPECT_EQ(a["limits"]["slope_per_30d"], 0.002);
+  EXPECT_EQ(a["slope_exceeds"], true);
+  EXPECT_EQ(a["jump_exceeds"], false);  // no jump limit set
+  const Response page =
+      Call("GET", "/api/v1/runs/" + std::to_string(last) + "/report.html", "", "");
+  EXPECT_NE(page.body.find("slope over 0.002 / 30 d"), std::string::npos);
+}
+
 // Notes (schema 0005): a run's report lists all its notes, a range report the
 // notes whose time meets its period; both in the JSON and on the HTML page.
 TEST_F(ReportingTest, ReportsListTheNotes) {
