@@ -143,7 +143,7 @@ async function renderHistory(el, serial, signal, plots) {
     const r = c.repeatability;
     const a = c.aging;
     const alarms = allAlarms.filter((al) => al.coefficient === key).map(alarmText);
-    if (!alarms.length && a && a.limits) alarms.push(limitsText(a.limits));
+    if (!alarms.length && !failed(a) && a.limits) alarms.push(limitsText(a.limits));
     return [
       key, c.unit, String((c.points || []).length),
       failed(r) ? '—' : fmtSe(r.mean, r.mean_se),
