@@ -349,11 +349,12 @@ async function main() {
   await call('GET', '/api/v1/models/{model}/spc', { params: { model: 'OA-M' }, query: { rules: '9' }, expect: 400 });
   await call('GET', '/api/v1/models/{model}/spc', { params: { model: 'nope' }, expect: 404 });
 
-  // Two more campaigns of OA-100, 30 and 60 days later, whose a0 grows by
-  // 0.01 °/h each: the history's aging trend is over the profile's 0.002
+  // An aging gyro of model OA-M: three campaigns 30 days apart whose a0 grows
+  // by 0.01 °/h each: the history's aging trend is over the profile's 0.002
   // per 30 days and raises the alarm; a query limit replaces the profile's.
-  for (const [i, a0] of [[1, 0.02], [2, 0.03]]) {
-    const r = (await call('POST', '/api/v1/runs', { body: { gyro: 'OA-100', table: 'OA-T1', gyro_model: 'OA-M' }, expect: 201 })).body;
+  // (Its own serial, so the run-list filter checks below see OA-100 only.)
+  for (const [i, a0] of [[0, 0.01], [1, 0.02], [2, 0.03]]) {
+    const r = (await call('POST', '/api/v1/runs', { body: { gyro: 'OA-AGE', table: 'OA-T1', gyro_model: 'OA-M' }, expect: 201 })).body;
     const agedCsv = join(tmp, `aged${i}.csv`);
     await runOk(['simulate', '--days', '3', '--rate-hz', '0.1', '--seed', String(21 + i), '--a0', String(a0),
       '--start', String(1767225600 + i * 30 * 86400), '--out', agedCsv], 'simulate (aging)');
@@ -361,16 +362,16 @@ async function main() {
     await call('POST', '/api/v1/runs/{id}/finish', { params: { id: r.id }, body: {}, expect: 200 });
     await call('POST', '/api/v1/runs/{id}/fits', { params: { id: r.id }, body: { method: 'refined' }, expect: 201 });
   }
-  const aged = (await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, expect: 200 })).body;
+  const aged = (await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-AGE' }, expect: 200 })).body;
   const agingA0 = aged.coefficients?.a0_deg_per_h?.aging;
   check(aged.profile === 'OA-M' && agingA0?.slope_exceeds === true && agingA0?.limits?.slope_source === 'profile' &&
     aged.alarms?.some((a) => a.coefficient === 'a0_deg_per_h' && a.kind === 'slope' && a.limit_source === 'profile'),
   `history: no a0 aging alarm from the profile: ${JSON.stringify({ profile: aged.profile, aging: agingA0, alarms: aged.alarms })}`);
-  const overridden = (await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, query: { slope_limit: 'a0_deg_per_h:1' }, expect: 200 })).body;
+  const overridden = (await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-AGE' }, query: { slope_limit: 'a0_deg_per_h:1' }, expect: 200 })).body;
   check(overridden.coefficients?.a0_deg_per_h?.aging?.slope_exceeds === false &&
     overridden.coefficients.a0_deg_per_h.aging.limits.slope_source === 'query',
   `history: the query limit did not replace the profile's: ${JSON.stringify(overridden.coefficients?.a0_deg_per_h?.aging?.limits)}`);
-  await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-100' }, query: { jump_limit: 'a0:1' }, expect: 400 });
+  await call('GET', '/api/v1/gyros/{serial}/history', { params: { serial: 'OA-AGE' }, query: { jump_limit: 'a0:1' }, expect: 400 });
 
   // Idempotency-Key: a replay gets the first answer, another body 422, a bad key 400.
   const idem = { 'Idempotency-Key': 'oa-table-4' };
