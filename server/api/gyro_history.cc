@@ -10,6 +10,8 @@
 #include <utility>
 #include <vector>
 
+#include "reports/aging_limits.h"
+#include "reports/history_values.h"
 #include "storage/store.h"
 #include "wire/error_json.h"
 #include "wire/json_util.h"
@@ -19,113 +21,26 @@ namespace {
 
 using nlohmann::json;
 
-// z_{0.975}: the residual std's stored 95 % interval is ± this many SEs.
-constexpr double kZ975 = 1.959963984540054;
 constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
 constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
 
-// Where a coefficient lives in the fit JSON (README "JSON contract"), as
-// SQLite JSON paths.
-struct Coefficient {
-  const char* key;
-  const char* unit;
-  const char* value;
-  // Its `_se`; for a residual std, which has none, the bounds of its stored
-  // 95 % chi-square interval instead (core/METHOD.md §5.2).
-  const char* se = nullptr;
-  const char* ci_low = nullptr;
-  const char* ci_high = nullptr;
-  // The warm-up settling time: a value only where the plan detected
-  // settling (options.warmup_h "auto" and a start below warmup_max_h), with
-  // the fixed SE kWarmupSeH (core/METHOD.md §9.4). The paths of the plan's
-  // option and maximum.
-  const char* auto_option = nullptr;
-  const char* auto_max = nullptr;
-};
-
-// SE of a settling time, h: the detector's measured error (within 0.6 h of
-// the truth, METHOD.md §6.3) taken as one SD, which covers the rounding up
-// to half hours too. Conservative: a larger SE only hides run-to-run spread.
-constexpr double kWarmupSeH = 0.6;
-
-const std::vector<Coefficient>& Coefficients() {
-  static const std::vector<Coefficient> kAll = {
-      {"a0_deg_per_h", "deg/h", "$.drift.a0_deg_per_h", "$.drift.a0_deg_per_h_se"},
-      {"a1_per_h", "1/h", "$.drift.a1_per_h", "$.drift.a1_per_h_se"},
-      {"a2_per_h", "1/h", "$.drift.a2_per_h", "$.drift.a2_per_h_se"},
-      {"b0_deg_per_h", "deg/h", "$.drift.b0_deg_per_h", "$.drift.b0_deg_per_h_se"},
-      {"b1_per_h", "1/h", "$.drift.b1_per_h", "$.drift.b1_per_h_se"},
-      {"b2_per_h", "1/h", "$.drift.b2_per_h", "$.drift.b2_per_h_se"},
-      {"omega_d_rad_s", "rad/s", "$.model.omega_d_rad_s", "$.model.omega_d_rad_s_se"},
-      {"residual_std_inner_arcsec", "arcsec", "$.residuals.inner.std_arcsec", nullptr,
-       "$.residuals.inner.std_ci_low_arcsec", "$.residuals.inner.std_ci_high_arcsec"},
-      {"residual_std_outer_arcsec", "arcsec", "$.residuals.outer.std_arcsec", nullptr,
-       "$.residuals.outer.std_ci_low_arcsec", "$.residuals.outer.std_ci_high_arcsec"},
-      {"warmup_h", "h", "$.robustness.warmup_used_h", nullptr, nullptr, nullptr,
-       "$.options.warmup_h", "$.options.warmup_max_h"},
-  };
-  return kAll;
-}
-
-// The JSON paths ListGyroFitValues extracts, and where each coefficient's
-// values start in its answer: value, then se (or ci_low, ci_high).
-struct Paths {
-  std::vector<std::string> paths;
-  std::vector<std::size_t> first;  // by coefficient
-};
-
-const Paths& ExtractPaths() {
-  static const Paths kPaths = [] {
-    Paths p;
-    for (const Coefficient& c : Coefficients()) {
-      p.first.push_back(p.paths.size());
-      p.paths.emplace_back(c.value);
-      if (c.auto_option != nullptr) {
-        p.paths.emplace_back(c.auto_option);
-        p.paths.emplace_back(c.auto_max);
-      } else if (c.se != nullptr) {
-        p.paths.emplace_back(c.se);
-      } else {
-        p.paths.emplace_back(c.ci_low);
-        p.paths.emplace_back(c.ci_high);
-      }
-    }
-    return p;
+// Every coefficient of the history (reports/history_values.h), and the
+// paths ListGyroFitValues extracts for them.
+const HistoryExtractor& Extractor() {
+  static const HistoryExtractor kExtractor = [] {
+    std::vector<const HistoryCoefficient*> all;
+    for (const HistoryCoefficient& c : HistoryCoefficients()) all.push_back(&c);
+    return HistoryExtractor(std::move(all));
   }();
-  return kPaths;
+  return kExtractor;
 }
 
-std::optional<double> Number(const json& values, std::size_t i) {
-  if (!values.is_array() || i >= values.size() || !values[i].is_number()) return std::nullopt;
-  const double v = values[i].get<double>();
-  return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
-}
-
-// Value and SE of coefficient `c` (index `ci`) from a fit's extracted
-// values; nullopt when missing. A residual std's SE is taken from its 95 %
-// interval, (high − low)/(2 z_0.975).
-std::optional<std::pair<double, double>> Extract(const json& values, const Coefficient& c,
-                                                 std::size_t ci) {
-  const std::size_t at = ExtractPaths().first[ci];
-  const auto v = Number(values, at);
-  if (!v) return std::nullopt;
-  if (c.auto_option != nullptr) {
-    const bool is_auto = values.is_array() && at + 1 < values.size() &&
-                         values[at + 1].is_string() && values[at + 1].get<std::string>() == "auto";
-    const auto max = Number(values, at + 2);
-    if (!is_auto || (max && *v >= *max)) return std::nullopt;  // not detected, or censored
-    return std::pair{*v, kWarmupSeH};
-  }
-  std::optional<double> se;
-  if (c.se != nullptr) {
-    se = Number(values, at + 1);
-  } else {
-    const auto lo = Number(values, at + 1);
-    const auto hi = Number(values, at + 2);
-    if (lo && hi) se = (*hi - *lo) / (2 * kZ975);
-  }
-  if (!se) return std::nullopt;
-  return std::pair{*v, *se};
+// Value and SE of coefficient `ci` from a fit's extracted values; nullopt
+// when either is missing.
+std::optional<std::pair<double, double>> Extract(const json& values, std::size_t ci) {
+  const auto vs = Extractor().Extract(values, ci);
+  if (!vs || std::isnan(vs->se)) return std::nullopt;
+  return std::pair{vs->value, vs->se};
 }
 
 bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
@@ -165,35 +80,44 @@ json RepeatabilityJson(const core::Repeatability& r) {
   return j;
 }
 
+// The limits a coefficient's aging was judged against, and where each came
+// from ("profile": the gyro model's acceptance profile, "query": the
+// request's slope_limit / jump_limit, "none").
+json LimitsJson(const core::AgingLimits& limits, const AgingLimitSources& sources) {
+  return {{"slope_per_30d",
+           limits.max_abs_slope_per_30d ? Num(*limits.max_abs_slope_per_30d) : json(nullptr)},
+          {"jump", limits.max_abs_jump ? Num(*limits.max_abs_jump) : json(nullptr)},
+          {"slope_source", sources.slope},
+          {"jump_source", sources.jump}};
+}
+
 json AgingJson(const core::AgingTrend& a, const core::AgingLimits& limits,
-               const std::vector<std::int64_t>& run_ids_by_time) {
+               const AgingLimitSources& sources, const std::vector<std::int64_t>& run_ids_by_time) {
   json over = json::array();
   for (int i : a.jumps_over_limit) {
     over.push_back({{"from_run", run_ids_by_time[static_cast<std::size_t>(i - 1)]},
                     {"to_run", run_ids_by_time[static_cast<std::size_t>(i)]}});
   }
   const auto idx = static_cast<std::size_t>(a.max_jump_index);
-  return {
-      {"campaigns", a.campaigns},
-      {"t_ref", Num(a.t_ref_s)},
-      {"at_ref", Num(a.at_ref)},
-      {"slope_per_30d", Num(a.slope)},
-      {"slope_per_30d_se", Num(a.slope_se)},
-      {"slope_ci_low", Num(a.slope_ci_low)},
-      {"slope_ci_high", Num(a.slope_ci_high)},
-      {"t", Num(a.t)},
-      {"df", a.df},
-      {"p", Num(a.p)},
-      {"tau2_residual", Num(a.tau2)},
-      {"max_abs_jump", Num(a.max_abs_jump)},
-      {"max_jump",
-       idx > 0 ? json{{"from_run", run_ids_by_time[idx - 1]}, {"to_run", run_ids_by_time[idx]}}
-               : json(nullptr)},
-      {"limits",
-       {{"slope_per_30d", Num(limits.max_abs_slope_per_30d)}, {"jump", Num(limits.max_abs_jump)}}},
-      {"slope_exceeds", a.slope_exceeds},
-      {"jump_exceeds", a.jump_exceeds},
-      {"jumps_over_limit", std::move(over)}};
+  return {{"campaigns", a.campaigns},
+          {"t_ref", Num(a.t_ref_s)},
+          {"at_ref", Num(a.at_ref)},
+          {"slope_per_30d", Num(a.slope)},
+          {"slope_per_30d_se", Num(a.slope_se)},
+          {"slope_ci_low", Num(a.slope_ci_low)},
+          {"slope_ci_high", Num(a.slope_ci_high)},
+          {"t", Num(a.t)},
+          {"df", a.df},
+          {"p", Num(a.p)},
+          {"tau2_residual", Num(a.tau2)},
+          {"max_abs_jump", Num(a.max_abs_jump)},
+          {"max_jump",
+           idx > 0 ? json{{"from_run", run_ids_by_time[idx - 1]}, {"to_run", run_ids_by_time[idx]}}
+                   : json(nullptr)},
+          {"limits", LimitsJson(limits, sources)},
+          {"slope_exceeds", a.slope_exceeds},
+          {"jump_exceeds", a.jump_exceeds},
+          {"jumps_over_limit", std::move(over)}};
 }
 
 // One finished campaign: its final fit and the extracted values of it and of
@@ -201,7 +125,7 @@ json AgingJson(const core::AgingTrend& a, const core::AgingLimits& limits,
 struct CampaignFits {
   std::int64_t run_id = 0;
   const FitRecord* final_fit = nullptr;
-  json final_json;           // the array of ExtractPaths() values
+  json final_json;           // the array of Extractor().paths() values
   std::vector<json> in_run;  // the same for each rolling day-k fit
 };
 
@@ -221,7 +145,7 @@ core::Error BadParam(const std::string& message) {
 const std::vector<std::string>& GyroHistoryKeys() {
   static const std::vector<std::string> kKeys = [] {
     std::vector<std::string> k;
-    for (const Coefficient& c : Coefficients()) k.emplace_back(c.key);
+    for (const HistoryCoefficient& c : HistoryCoefficients()) k.emplace_back(c.key);
     return k;
   }();
   return kKeys;
@@ -268,6 +192,21 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
   auto gyro = reader.GetGyro(serial);
   if (!gyro) return gyro.error();
 
+  // The aging alarm limits of the gyro model's acceptance profile
+  // (reports/aging_limits.h); the query's override them per limit.
+  AgingLimitsByKey profile_limits;
+  bool has_profile = false;
+  if (!gyro->model.empty()) {
+    if (auto p = reader.GetProfile(gyro->model); p) {
+      has_profile = true;
+      auto parsed = ProfileAgingLimits(p->limits_json);
+      if (!parsed) return parsed.error();
+      profile_limits = std::move(parsed).value();
+    } else if (p.error().code != core::ErrorCode::kNotFound) {
+      return p.error();
+    }
+  }
+
   // Finished runs (newest first from ListRuns), and the numbers of every
   // fit of them, extracted in SQLite (StoreReader::ListGyroFitValues).
   std::vector<std::int64_t> run_ids;
@@ -283,7 +222,7 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
     filter.cursor = pg->next_cursor;
   }
   std::sort(run_ids.begin(), run_ids.end());
-  auto fits = reader.ListGyroFitValues(serial, RunStatus::kFinished, ExtractPaths().paths);
+  auto fits = reader.ListGyroFitValues(serial, RunStatus::kFinished, Extractor().paths());
   if (!fits) return fits.error();
 
   std::vector<CampaignFits> campaigns;
@@ -322,20 +261,21 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
                    });
 
   json coefficients = json::object();
-  for (std::size_t ci = 0; ci < Coefficients().size(); ++ci) {
-    const Coefficient& coef = Coefficients()[ci];
+  json alarms = json::array();
+  for (std::size_t ci = 0; ci < Extractor().size(); ++ci) {
+    const HistoryCoefficient& coef = Extractor().coefficient(ci);
     std::vector<core::CampaignEstimate> est;
     std::vector<std::int64_t> ids;
     json points = json::array();
     for (const CampaignFits& c : campaigns) {
-      const auto vs = Extract(c.final_json, coef, ci);
+      const auto vs = Extract(c.final_json, ci);
       if (!vs || !(vs->second > 0)) continue;
       core::CampaignEstimate e;
       e.time_s = c.final_fit->fit_from;
       e.value = vs->first;
       e.se = vs->second;
       for (const json& d : c.in_run) {
-        if (const auto dv = Extract(d, coef, ci)) e.in_run.push_back(dv->first);
+        if (const auto dv = Extract(d, ci)) e.in_run.push_back(dv->first);
       }
       points.push_back({{"run_id", c.run_id},
                         {"fit_id", c.final_fit->id},
@@ -346,16 +286,44 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
       est.push_back(std::move(e));
       ids.push_back(c.run_id);
     }
-    const auto lim_it = options.limits.find(coef.key);
+    const auto q_it = options.limits.find(coef.key);
+    const auto p_it = profile_limits.find(coef.key);
+    AgingLimitSources sources;
     const core::AgingLimits limits =
-        lim_it == options.limits.end() ? core::AgingLimits{} : lim_it->second;
+        MergeAgingLimits(p_it == profile_limits.end() ? nullptr : &p_it->second,
+                         q_it == options.limits.end() ? nullptr : &q_it->second, &sources);
     auto rep = core::EstimateRepeatability(est, options.alpha);
     auto aging = core::EstimateAging(est, limits, options.alpha);
+    if (aging) {
+      if (aging->slope_exceeds) {
+        alarms.push_back({{"coefficient", coef.key},
+                          {"kind", "slope"},
+                          {"value", Num(aging->slope)},
+                          {"limit", Num(*limits.max_abs_slope_per_30d)},
+                          {"limit_source", sources.slope},
+                          {"from_run", nullptr},
+                          {"to_run", nullptr}});
+      }
+      // est and ids are in time order (campaigns sorted by fit_from), as
+      // EstimateAging's indices.
+      for (int i : aging->jumps_over_limit) {
+        const auto u = static_cast<std::size_t>(i);
+        alarms.push_back({{"coefficient", coef.key},
+                          {"kind", "jump"},
+                          {"value", Num(est[u].value - est[u - 1].value)},
+                          {"limit", Num(*limits.max_abs_jump)},
+                          {"limit_source", sources.jump},
+                          {"from_run", ids[u - 1]},
+                          {"to_run", ids[u]}});
+      }
+    }
     coefficients[coef.key] = {
         {"unit", coef.unit},
         {"points", std::move(points)},
         {"repeatability", rep ? RepeatabilityJson(*rep) : ErrorBody(rep.error())},
-        {"aging", aging ? AgingJson(*aging, limits, ids) : ErrorBody(aging.error())}};
+        {"aging", aging ? AgingJson(*aging, limits, sources, ids)
+                        : json{{"error", ErrorObject(aging.error())},
+                               {"limits", LimitsJson(limits, sources)}}}};
   }
   return json{{"serial", gyro->serial},
               {"model", gyro->model},
@@ -363,6 +331,8 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
               {"skipped_runs", std::move(skipped)},
               {"alpha", options.alpha},
               {"aging_period_days", core::kAgingPeriodS / 86400.0},
+              {"profile", has_profile ? json(gyro->model) : json(nullptr)},
+              {"alarms", std::move(alarms)},
               {"coefficients", std::move(coefficients)}};
 }
 
