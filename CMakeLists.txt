@@ -20,6 +20,9 @@ find_package(Threads REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(Boost 1.74 REQUIRED)  # header-only: Asio, Beast
 find_package(OpenSSL 3 REQUIRED)   # SHA-256 for tokens, TLS
+# Howard Hinnant's date/tz.h on the OS tzdb (/usr/share/zoneinfo):
+# libhowardhinnant-date-dev, target date::date-tz (reports' time zone).
+find_package(date 3 REQUIRED CONFIG)
 
 # --- core: pure numerics on Eigen, no I/O -----------------------------------
 file(GLOB SERVODRIFT_CORE_SOURCES CONFIGURE_DEPENDS core/src/*.cc)

@@ -39,6 +39,7 @@ CRYPTO = "OpenSSL::Crypto"
 SPDLOG = "spdlog::spdlog"
 CLI11 = "CLI11::CLI11"
 THREADS = "Threads::Threads"
+DATE_TZ = "date::date-tz"  # Howard Hinnant's date/tz.h on the OS tzdb
 
 
 def lib(room):
@@ -54,7 +55,7 @@ ALLOWED = {
     lib("tls"): {lib("core"), BOOST, SSL, CRYPTO},
     lib("storage"): {lib("core"), lib("wire"), lib("metrics"), SQLITE, CRYPTO, SPDLOG, THREADS},
     lib("reports"): {lib("core"), lib("wire"), lib("storage"), lib("version"), JSON, CRYPTO, SPDLOG,
-                     THREADS},
+                     THREADS, DATE_TZ},
     lib("campaigns"): {lib("core"), lib("wire"), lib("storage"), lib("reports"), lib("metrics"),
                        JSON, SPDLOG, THREADS},
     lib("net"): {lib("core"), lib("wire"), lib("metrics"), lib("tls"), lib("version"), JSON, BOOST,

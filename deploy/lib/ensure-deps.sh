@@ -20,10 +20,13 @@
 # Set SERVODRIFT_SKIP_DEPS=1 to skip the check (e.g. on a non-Debian machine
 # where the dependencies were installed another way).
 
+# libhowardhinnant-date-dev (date/tz.h, libdate-tz on the OS tzdb of tzdata):
+# the lab's time zone in reports and the nightly report time.
 SERVODRIFT_PACKAGES=(
   build-essential cmake ninja-build
   libeigen3-dev libsqlite3-dev libboost-dev libssl-dev nlohmann-json3-dev
   libcli11-dev libspdlog-dev libfmt-dev
+  libhowardhinnant-date-dev tzdata
   libgtest-dev libgmock-dev libbenchmark-dev
   python3-scipy python3-numpy curl ca-certificates
   clang-format

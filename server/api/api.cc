@@ -383,7 +383,8 @@ void Api::Impl::AddRoutes() {
   // Acceptance reports.
   Add("POST", "/api/v1/reports", Auth::kOperator,
       "Make and store a report of the campaigns evaluated in [since, until) (Unix seconds or "
-      "ISO-8601; default from the first campaign to now; worker pool); a period without any "
+      "ISO-8601; default from the first campaign to now; worker pool), its HTML's times in "
+      "timezone (IANA; default the service's, recorded in the report); a period without any "
       "is refused (422 empty_period); Idempotency-Key honoured",
       Idempotent(SD_BIND(PostReport)), {}, {"application/json"}, 201);
   Add("GET", "/api/v1/reports", Auth::kRead, "Stored reports, newest first, with summary counts",

@@ -270,7 +270,10 @@ const char* const kSchemas = R"json({
     "type": "object",
     "properties": {
       "since": {"type": ["number", "null"], "description": "Unix s, default 0"},
-      "until": {"type": ["number", "null"], "description": "Unix s, default now"}
+      "until": {"type": ["number", "null"], "description": "Unix s, default now"},
+      "timezone": {"type": ["string", "null"], "maxLength": 64, "pattern": "^[A-Za-z0-9/_+-]+$",
+                   "examples": ["Europe/Berlin", "UTC"],
+                   "description": "IANA zone the report's HTML prints its times in (with abbreviation and UTC offset), recorded as meta.timezone; default the service's timezone; an unknown zone is 400 invalid_argument"}
     }
   },
   "ReportKind": {"type": "string", "enum": ["nightly", "on_demand", "run"]},
@@ -894,16 +897,17 @@ void Api::Impl::DescribeRoutes() {
                                      "GyroHistory")},
             .errors = not_found(Codes({kRead, {ErrorCode::kBadParam}}))});
 
-  describe("POST", "/api/v1/reports",
-           {.tag = "reports",
-            .description = kIdempotencyText,
-            .request = JsonBody("ReportCreate"),
-            .request_required = false,
-            .responses = {JsonAnswer(201, "The stored report", "StoredReport")},
-            .errors = Codes({kWrite,
-                             kIdempotent,
-                             {ErrorCode::kBadJson, ErrorCode::kBadParam, ErrorCode::kBusy,
-                              ErrorCode::kEmptyPeriod}})});
+  describe(
+      "POST", "/api/v1/reports",
+      {.tag = "reports",
+       .description = kIdempotencyText,
+       .request = JsonBody("ReportCreate"),
+       .request_required = false,
+       .responses = {JsonAnswer(201, "The stored report", "StoredReport")},
+       .errors = Codes({kWrite,
+                        kIdempotent,
+                        {ErrorCode::kBadJson, ErrorCode::kBadParam, ErrorCode::kInvalidArgument,
+                         ErrorCode::kBusy, ErrorCode::kEmptyPeriod}})});
   describe("GET", "/api/v1/reports",
            {.tag = "reports",
             .params = {QueryParam(

@@ -17,6 +17,7 @@
 #include "api_impl.h"
 #include "reports/report_builder.h"
 #include "reports/report_from_store.h"
+#include "reports/time_zone.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -38,9 +39,12 @@ Response Api::Impl::ReportResponse(int status, const ReportRecord& rec, const st
   return Response::Text(status, std::move(body), "application/json");
 }
 
-// POST /api/v1/reports {"since": t, "until": t}, Unix seconds or ISO-8601
-// (both optional: from the first campaign, and now). A period without any
-// evaluated (or failed) campaign window: 422 empty_period, nothing stored.
+// POST /api/v1/reports {"since": t, "until": t, "timezone": "Europe/Berlin"},
+// times in Unix seconds or ISO-8601 (all optional: from the first campaign,
+// now, and the service's timezone). The zone is recorded in the report
+// (meta.timezone) and its HTML printed in it; an unknown zone is 400
+// invalid_argument. A period without any evaluated (or failed) campaign
+// window: 422 empty_period, nothing stored.
 void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
   json b = json::object();
   if (req.body.find_first_not_of(" \t\r\n") != std::string::npos) {
@@ -48,7 +52,21 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
     if (!body) return reply(Response::FromError(body.error()));
     b = std::move(body).value();
   }
-  if (auto e = RefuseUnknownFields(b, {"since", "until"})) return reply(Response::FromError(*e));
+  if (auto e = RefuseUnknownFields(b, {"since", "until", "timezone"})) {
+    return reply(Response::FromError(*e));
+  }
+  std::string timezone = options.timezone;
+  if (b.contains("timezone") && !b["timezone"].is_null()) {
+    if (!b["timezone"].is_string()) {
+      return reply(BadRequest(core::ErrorCode::kInvalidArgument,
+                              "timezone: expected an IANA zone name (a string), e.g. "
+                              "\"Europe/Berlin\" or \"UTC\""));
+    }
+    timezone = b["timezone"].get<std::string>();
+    if (auto why = TimeZoneNameProblem(timezone)) {
+      return reply(BadRequest(core::ErrorCode::kInvalidArgument, "timezone: " + *why));
+    }
+  }
   const double now = NowUnixSeconds();
   double since = 0, until = now;
   bool since_given = false;
@@ -62,8 +80,9 @@ void Api::Impl::PostReport(Request& req, const PathParams&, Reply reply) {
   if (since > until)
     return reply(BadRequest(core::ErrorCode::kBadParam, "since must not be after until"));
   const Identity who = Who(req);
-  PostToPool(reply, "report", [this, who, since, since_given, until, now, reply] {
+  PostToPool(reply, "report", [this, who, since, since_given, until, now, timezone, reply] {
     ReportRequest rq;
+    rq.timezone = timezone;
     rq.since = since;
     rq.since_open = !since_given;
     rq.until = until;
@@ -161,6 +180,7 @@ void Api::Impl::GetRunReport(const PathParams& p, Reply reply, bool html) {
     ReportRequest rq;
     rq.kind = "run";
     rq.run_id = run_id;
+    rq.timezone = options.timezone;
     rq.generated_at = NowUnixSeconds();
     auto made = readers.With([&](StoreReader& r) { return MakeReport(r, rq); });
     if (!made) return reply(Response::FromError(made.error()));

@@ -12,6 +12,7 @@
 #include <utility>
 
 #include "net/router.h"  // WeakTokenReason
+#include "reports/time_zone.h"
 
 namespace servodrift::server {
 namespace {
@@ -351,24 +352,9 @@ std::string ServeEnvironmentHelp() {
 }
 
 std::optional<std::string> TimeZoneProblem(std::string_view name) {
-  if (name.empty()) return std::string("expected an IANA zone name such as UTC or Europe/Paris");
-  if (name == "UTC") return std::nullopt;
-  // A zone name is letters, digits and "/_+-"; no "..", no leading '/'.
-  for (const char ch : name) {
-    const bool ok = (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') ||
-                    (ch >= '0' && ch <= '9') || ch == '/' || ch == '_' || ch == '+' || ch == '-';
-    if (!ok) return std::string("'") + std::string(name) + "' is not an IANA zone name";
-  }
-  if (name.front() == '/' || name.find("..") != std::string_view::npos) {
-    return std::string("'") + std::string(name) + "' is not an IANA zone name";
-  }
-  std::ifstream f("/usr/share/zoneinfo/" + std::string(name), std::ios::binary);
-  char magic[4] = {};
-  if (!f || !f.read(magic, 4) || std::string_view(magic, 4) != "TZif") {
-    return std::string("unknown zone '") + std::string(name) +
-           "' (not in /usr/share/zoneinfo; e.g. UTC, Europe/Paris, America/New_York)";
-  }
-  return std::nullopt;
+  // The reports' own check (reports/time_zone.h), so a zone the service
+  // accepts is one every report can print in.
+  return TimeZoneNameProblem(name);
 }
 
 core::Result<ServeConfig> ParseConfigText(std::string_view text, const std::string& name,

@@ -286,6 +286,13 @@ int RunServe(const ConfigOverrides& flags) {
   nightly_options.hour = config.report_time.hour;
   nightly_options.minute = config.report_time.minute;
   nightly_options.reports_dir = config.reports_dir;
+  // The lab's zone: report_time is its wall clock, the report's times print in it.
+  auto lab_zone = LabTimeZone::Find(config.timezone);
+  if (!lab_zone) {
+    spdlog::error("timezone: {}", lab_zone.error().message);
+    return kExitConfig;
+  }
+  nightly_options.zone = std::move(lab_zone).value();
   NightlyReporter nightly(nightly_options, &writer);
 
   HttpServerOptions http_options;

@@ -558,9 +558,13 @@ struct IngestServer::Impl {
     const std::size_t live = listener->live();
     std::shared_ptr<Connection> evict;
     bool refuse = false;
+    // The cap met, for the refusal's reason: the total one first.
+    RefusalReason cap = RefusalReason::kMaxConnections;
     {
       std::lock_guard lock(state.mu);
-      if (live >= o.limits.max_connections || state.awaiting_hello.size() >= o.max_pending_hellos) {
+      const bool total = live >= o.limits.max_connections;
+      if (total || state.awaiting_hello.size() >= o.max_pending_hellos) {
+        if (!total) cap = RefusalReason::kMaxPendingHellos;
         // The oldest still waiting for its hello (and not already gone).
         for (auto& [seq, weak] : state.awaiting_hello) {
           if ((evict = weak.lock())) {
@@ -572,10 +576,12 @@ struct IngestServer::Impl {
       }
     }
     if (evict) {
-      if (state.metrics != nullptr) state.metrics->ingest_connections_refused.Inc();
+      if (state.metrics != nullptr) {
+        state.metrics->ingest_connections_refused.Inc(RefusalReasonName(RefusalReason::kEvicted));
+      }
       evict->Evict();
     }
-    if (refuse) return listener->Refuse(socket);
+    if (refuse) return listener->Refuse(socket, cap);
     auto c = std::make_shared<Connection>(std::move(socket), state, remote);
     listener->Register(c, std::move(remote));
     c->Start();

@@ -90,6 +90,10 @@ void DurationHistogram::Render(const std::string& name, const std::string& help,
   RenderBuckets(name, help, kBoundsS, buckets_, sum_ns_, out);
 }
 
+ReasonCounter::ReasonCounter(std::initializer_list<std::string_view> seed) {
+  for (std::string_view reason : seed) by_reason_.emplace(std::string(reason), 0);
+}
+
 void ReasonCounter::Inc(std::string_view reason, std::uint64_t n) {
   std::lock_guard lock(mu_);
   auto it = by_reason_.find(reason);
@@ -268,12 +272,17 @@ std::string Metrics::RenderPrometheus() const {
          std::to_string(queue_depth.value()));
   Scalar(out, "gauge", "live_connections", "Open HTTP connections.",
          std::to_string(live_connections.value()));
-  Scalar(out, "counter", "connections_refused_total", "Connections refused over the cap.",
-         u(connections_refused.value()));
+  connections_refused.Render("connections_refused_total",
+                             "HTTP connections refused, by reason (max_connections_per_address, "
+                             "max_connections, reserved_only, shutdown).",
+                             out);
   Scalar(out, "gauge", "ingest_connections", "Open TCP ingest connections.",
          std::to_string(ingest_connections.value()));
-  Scalar(out, "counter", "ingest_connections_refused_total",
-         "TCP ingest connections refused over the cap.", u(ingest_connections_refused.value()));
+  ingest_connections_refused.Render(
+      "ingest_connections_refused_total",
+      "TCP ingest connections refused, by reason (max_connections_per_address, max_connections, "
+      "max_pending_hellos, evicted, shutdown).",
+      out);
   ingest_hello_refused.Render("ingest_hello_refused_total",
                               "TCP ingest hellos refused, by reason (malformed, refused, "
                               "rate_limited, timeout, evicted, storage, shutdown, error).",

@@ -262,7 +262,9 @@ class Session : public Listener::Connection, public std::enable_shared_from_this
       // One request on a reserved connection, and only a reserved one.
       keep_alive_ = false;
       if (!state_.reserved_request || !state_.reserved_request(req)) {
-        if (state_.metrics != nullptr) state_.metrics->connections_refused.Inc();
+        if (state_.metrics != nullptr) {
+          state_.metrics->connections_refused.Inc(RefusalReasonName(RefusalReason::kReservedOnly));
+        }
         Response r =
             Response::Error(core::ErrorCode::kTooManyConnections, "connection limit reached");
         r.headers.emplace_back("Retry-After", "1");
@@ -464,7 +466,9 @@ struct HttpServer::Impl {
   void OnAccept(tcp::socket socket, std::string remote) {
     const ServerLimits& l = state.limits;
     const std::size_t live = listener->live();
-    if (live >= l.max_connections + l.reserved_connections) return listener->Refuse(socket);
+    if (live >= l.max_connections + l.reserved_connections) {
+      return listener->Refuse(socket, RefusalReason::kMaxConnections);
+    }
     auto session = std::make_shared<Session>(std::move(socket), state, live >= l.max_connections);
     listener->Register(session, std::move(remote));
     session->Start();

@@ -90,20 +90,20 @@ void Listener::OnAccept(const error_code& ec, tcp::socket socket) {
     spdlog::warn("{}: accept failed: {}", options_.name, ec.message());
     return DoAccept();
   }
-  if (stopping_.load()) return;  // the socket closes here
+  if (stopping_.load()) return Refuse(socket, RefusalReason::kShutdown);
   std::string remote = RemoteAddress(socket);
   // The per-address cap comes first: one address cannot take the whole table.
   if (options_.max_connections_per_address > 0 &&
       from_address(remote) >= options_.max_connections_per_address) {
-    Refuse(socket);
+    Refuse(socket, RefusalReason::kMaxConnectionsPerAddress);
   } else {
     on_accept_(std::move(socket), std::move(remote));
   }
   DoAccept();
 }
 
-void Listener::Refuse(tcp::socket& socket) const {
-  if (options_.refused != nullptr) options_.refused->Inc();
+void Listener::Refuse(tcp::socket& socket, RefusalReason reason) const {
+  if (options_.refused != nullptr) options_.refused->Inc(RefusalReasonName(reason));
   error_code ec;
   socket.non_blocking(true, ec);
   if (!options_.tls && !options_.refusal.empty()) {

@@ -274,7 +274,8 @@ json ReportSchemas() {
           "kind": {"type": "string", "enum": ["nightly", "on_demand", "run"]}, "software_version": {"type": "string"},
           "generated_at": {"type": ["number", "null"]}, "since": {"type": ["number", "null"]},
           "until": {"type": ["number", "null"]}, "figure_points": {"type": "integer"}, "run_id": {"type": "integer"},
-          "since_from": {"const": "first_campaign", "description": "Set when since was not given"}
+          "since_from": {"const": "first_campaign", "description": "Set when since was not given"},
+          "timezone": {"type": "string", "description": "IANA zone the HTML prints its times in (absent in reports made before it was recorded: UTC)"}
         }
       },
       "summary": {"$ref": "#/components/schemas/ReportSummary"},

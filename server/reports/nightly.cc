@@ -52,22 +52,8 @@ core::Result<std::monostate> WriteAtomically(const fs::path& dir, const std::str
 
 }  // namespace
 
-std::time_t NextReportTime(std::time_t now, int hour, int minute) {
-  std::tm local{};
-  localtime_r(&now, &local);
-  // Today's hh:mm, else tomorrow's (the day after covers a DST change that
-  // mktime resolves to a time not after `now`).
-  for (int day = 0; day < 3; ++day) {
-    std::tm c = local;
-    c.tm_mday += day;
-    c.tm_hour = hour;
-    c.tm_min = minute;
-    c.tm_sec = 0;
-    c.tm_isdst = -1;
-    const std::time_t t = std::mktime(&c);
-    if (t != static_cast<std::time_t>(-1) && t > now) return t;
-  }
-  return now + 86400;  // mktime failed: try again in a day
+std::time_t NextReportTime(std::time_t now, int hour, int minute, const LabTimeZone& zone) {
+  return static_cast<std::time_t>(zone.NextWallClock(static_cast<std::int64_t>(now), hour, minute));
 }
 
 NightlyReporter::NightlyReporter(NightlyOptions options, IngestWriter* writer)
@@ -97,13 +83,8 @@ void NightlyReporter::Loop() {
   std::unique_lock lock(mu_);
   while (!stopping_) {
     const auto now = static_cast<std::time_t>(std::floor(options_.now()));
-    const std::time_t next = NextReportTime(now, options_.hour, options_.minute);
-    std::tm local{};
-    char when[32] = "?";
-    if (localtime_r(&next, &local) != nullptr) {
-      std::strftime(when, sizeof when, "%Y-%m-%d %H:%M %Z", &local);
-    }
-    spdlog::info("next nightly report at {}", when);
+    const std::time_t next = NextReportTime(now, options_.hour, options_.minute, options_.zone);
+    spdlog::info("next nightly report at {}", options_.zone.Format(static_cast<double>(next)));
     for (;;) {
       if (stopping_) return;
       const double left = static_cast<double>(next) - options_.now();
@@ -131,6 +112,7 @@ core::Result<NightlyResult> NightlyReporter::RunNow() {
     req.since = std::min(last->value_or(0.0), now);  // a clock stepped back: empty
     req.generated_at = now;
     req.figure_points = options_.figure_points;
+    req.timezone = options_.zone.name();
     return MakeReport(r, req);
   };
   std::unique_ptr<StoreReader> reader;  // opened for this report, closed after it

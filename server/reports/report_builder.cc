@@ -20,6 +20,7 @@
 #include "core/identification.h"
 #include "reports/model_spc.h"
 #include "reports/stored_fit.h"
+#include "reports/time_zone.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -383,7 +384,8 @@ json BuildReport(const ReportMeta& meta, std::span<const ReportCampaign> campaig
                 {"generated_at", Num(meta.generated_at)},
                 {"since", Num(meta.since)},
                 {"until", Num(meta.until)},
-                {"figure_points", meta.figure_points}}},
+                {"figure_points", meta.figure_points},
+                {"timezone", meta.timezone}}},
               {"summary", std::move(summary)},
               {"campaigns", std::move(list)}};
   if (meta.since_open) out["meta"]["since_from"] = "first_campaign";
@@ -833,32 +835,6 @@ std::string FmtEstimate(const json& vj, const json& sej) {
   return s;
 }
 
-// Unix seconds as "YYYY-MM-DD hh:mm:ss UTC" (proleptic Gregorian, H. Hinnant's
-// civil_from_days); no locale, no time zone database.
-std::string UtcTime(const json& tj) {
-  if (!tj.is_number()) return "—";
-  const double t = tj.get<double>();
-  if (!(std::abs(t) < 1e13)) return "—";
-  const auto secs = static_cast<std::int64_t>(std::floor(t));
-  std::int64_t days = secs / 86400, rem = secs % 86400;
-  if (rem < 0) rem += 86400, days -= 1;
-  const std::int64_t z = days + 719468;
-  const std::int64_t era = (z >= 0 ? z : z - 146096) / 146097;
-  const std::int64_t doe = z - era * 146097;
-  const std::int64_t yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
-  const std::int64_t doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-  const std::int64_t mp = (5 * doy + 2) / 153;
-  const std::int64_t d = doy - (153 * mp + 2) / 5 + 1;
-  const std::int64_t m = mp < 10 ? mp + 3 : mp - 9;
-  const std::int64_t y = yoe + era * 400 + (m <= 2 ? 1 : 0);
-  char buf[160];  // room for any long long in every field (keeps -Wformat-truncation quiet)
-  std::snprintf(buf, sizeof buf, "%04lld-%02lld-%02lld %02lld:%02lld:%02lld UTC",
-                static_cast<long long>(y), static_cast<long long>(m), static_cast<long long>(d),
-                static_cast<long long>(rem / 3600), static_cast<long long>(rem / 60 % 60),
-                static_cast<long long>(rem % 60));
-  return buf;
-}
-
 std::string Str(const json& v) {
   if (v.is_string()) return v.get<std::string>();
   if (v.is_null()) return "—";
@@ -868,6 +844,11 @@ std::string Str(const json& v) {
 class Html {
  public:
   std::string out;
+  LabTimeZone zone;  // the report's meta.timezone (UTC by default)
+  // A time of the report in its zone (LabTimeZone::Format); "—" unless a number.
+  std::string Time(const json& tj) const {
+    return tj.is_number() ? zone.Format(tj.get<double>()) : std::string("—");
+  }
   void Raw(std::string_view s) { out += s; }
   void Text(std::string_view s) { out += Escape(s); }
   void El(const char* tag, std::string_view text, std::string_view cls = "") {
@@ -1077,7 +1058,7 @@ void Context(Html& h, const json& c) {
                     Fmt(At(c, "run.plan.fit_h")) + " h fit / " + Fmt(At(c, "run.plan.eval_h")) +
                     " h evaluation"});
   h.Row({"Fit", "#" + Str(At(c, "fit.id")) + ", method " + Str(At(c, "method")) + ", trigger " +
-                    Str(At(c, "fit.trigger")) + ", computed " + UtcTime(At(c, "fit.created_at"))});
+                    Str(At(c, "fit.trigger")) + ", computed " + h.Time(At(c, "fit.created_at"))});
   if (At(c, "fit.stale").is_boolean() && At(c, "fit.stale").get<bool>()) {
     h.Raw(
         "<tr><td>Stale</td><td class=\"warn\">samples arrived inside the windows after this "
@@ -1086,7 +1067,7 @@ void Context(Html& h, const json& c) {
   for (const char* name : {"fit", "eval"}) {
     const json& w = At(c, std::string("windows.") + name);
     h.Row({std::string(name) == "fit" ? "Fit window" : "Evaluation window",
-           UtcTime(At(w, "from")) + " → " + UtcTime(At(w, "to")) + "; coverage " + Coverage(w) +
+           h.Time(At(w, "from")) + " → " + h.Time(At(w, "to")) + "; coverage " + Coverage(w) +
                ", " + Fmt(At(w, "samples"), 9) + " samples, " + Fmt(At(w, "gap_count"), 9) +
                " gaps (longest " + Fmt(At(w, "longest_gap_s")) + " s)"});
   }
@@ -1118,7 +1099,18 @@ void Warnings(Html& h, const json& c) {
   h.Raw("<div class=\"warnings\">");
   h.El("h3", "Warnings (" + std::to_string(ws.size()) + ")");
   h.Raw("<ul>");
-  for (const json& w : ws) h.El("li", StrAt(w, "code") + ": " + StrAt(w, "message"));
+  for (const json& w : ws) {
+    // Where it applies (core::Warning from_s / to_s), in the report's zone.
+    const json& from = At(w, "from");
+    const json& to = At(w, "to");
+    std::string when;
+    if (from.is_number() && to.is_number()) {
+      when = std::string(" (") + h.Time(from) + " → " + h.Time(to) + ")";
+    } else if (from.is_number()) {
+      when = std::string(" (at ") + h.Time(from) + ")";
+    }
+    h.El("li", StrAt(w, "code") + ": " + StrAt(w, "message") + when);
+  }
   h.Raw("</ul></div>");
 }
 
@@ -1149,7 +1141,9 @@ void Signoff(Html& h, const json& c) {
   std::string line = std::string("QA sign-off: ") +
                      std::string(decision == "accept" ? "accepted" : "rejected") + " by " +
                      StrAt(so, "actor", "?") + " (" + StrAt(so, "role", "?") + ")";
-  if (at.is_number()) line += " on " + UtcIso8601(at.get<double>());
+  if (at.is_number()) {
+    line += std::string(" on ") + (h.zone.utc() ? UtcIso8601(at.get<double>()) : h.Time(at));
+  }
   line += " — " + StrAt(so, "reason", "");
   if (At(so, "this_fit") == json(false)) {
     line += " (for fit " + Str(At(so, "fit_id")) + " of this run, not this one)";
@@ -1262,7 +1256,7 @@ void History(Html& h, const json& c) {
   }
   h.El("p", "Previous: fit #" + Str(At(ch, "vs_previous.fit_id")) + " of run #" +
                 Str(At(ch, "vs_previous.run_id")) + " (" + Str(At(ch, "vs_previous.method")) +
-                ", evaluation ended " + UtcTime(At(ch, "vs_previous.eval_to")) + "); mean over " +
+                ", evaluation ended " + h.Time(At(ch, "vs_previous.eval_to")) + "); mean over " +
                 Str(At(ch, "vs_mean.count")) +
                 " earlier campaign(s). z = Δ / √(SE² + SE_prev²); spread = sample std of the " +
                 "earlier campaigns (repeatability).");
@@ -1290,7 +1284,7 @@ void History(Html& h, const json& c) {
     h.Raw("</thead><tbody>");
     for (const json& e : hist) {
       const std::string v = StrAt(e, "verdict", "unknown");
-      h.Row({"#" + Str(At(e, "fit_id")), "#" + Str(At(e, "run_id")), UtcTime(At(e, "eval_to")),
+      h.Row({"#" + Str(At(e, "fit_id")), "#" + Str(At(e, "run_id")), h.Time(At(e, "eval_to")),
              StrAt(e, "method"), FmtFixed(At(e, "residual_std_inner_arcsec"), 3),
              FmtFixed(At(e, "residual_std_outer_arcsec"), 3), Fmt(At(e, "a0_deg_per_h"), 5),
              Fmt(At(e, "b0_deg_per_h"), 5), v},
@@ -1440,22 +1434,35 @@ std::string RenderReportHtml(const json& report) {
   const json& meta = At(report, "meta");
   const json& campaigns = At(report, "campaigns");
   const std::string kind = StrAt(meta, "kind", "report");
+  // The recorded zone; one this machine does not know prints UTC, said below.
+  const std::string zone_name = StrAt(meta, "timezone", "UTC");
+  auto zone = LabTimeZone::Find(zone_name);
+  if (zone) h.zone = std::move(zone).value();
   h.Raw("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"/>");
   h.Raw("<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"/><title>");
-  h.Text("servodrift acceptance report (" + kind + "), " + UtcTime(At(meta, "until")));
+  h.Text("servodrift acceptance report (" + kind + "), " + h.Time(At(meta, "until")));
   h.Raw("</title><style>");
   h.Raw(kCss);
   h.Raw("</style></head><body><header>");
   h.El("h1", "Gyro drift acceptance report");
   const std::string from = At(meta, "since_from") == "first_campaign"
-                               ? "the first campaign (" + UtcTime(At(meta, "since")) + ")"
-                               : UtcTime(At(meta, "since"));
+                               ? "the first campaign (" + h.Time(At(meta, "since")) + ")"
+                               : h.Time(At(meta, "since"));
   h.El("p",
        "Kind: " + kind + ". Evaluations completed from " + from + " to " +
-           UtcTime(At(meta, "until")) + ". Generated " + UtcTime(At(meta, "generated_at")) +
+           h.Time(At(meta, "until")) + ". Generated " + h.Time(At(meta, "generated_at")) +
            " by servodrift " + StrAt(meta, "software_version", "?") + " (" +
            StrAt(report, "format", "?") + ").",
        "meta");
+  if (!zone) {
+    h.El("p",
+         "Time zone '" + zone_name + "' is not in this machine's time zone database: times in UTC.",
+         "meta warn");
+  } else if (!h.zone.utc()) {
+    h.El("p",
+         "Times in " + h.zone.name() + ", each with the zone's abbreviation and UTC offset then.",
+         "meta");
+  }
   h.Raw("</header><section class=\"summary\">");
   h.El("h2", "Summary");
   const json& s = At(report, "summary");
@@ -1478,7 +1485,7 @@ std::string RenderReportHtml(const json& report) {
       const std::string v = StrAt(c, "verdict.result", "unknown");
       h.Row({StrAt(c, "serial"), StrAt(c, "gyro_model"), Str(At(c, "table.name")),
              "#" + Str(At(c, "run.id")), "#" + Str(At(c, "fit.id")), Str(At(c, "method")),
-             UtcTime(At(c, "windows.eval.to")), FmtFixed(At(c, "residuals.inner.std_arcsec"), 3),
+             h.Time(At(c, "windows.eval.to")), FmtFixed(At(c, "residuals.inner.std_arcsec"), 3),
              FmtFixed(At(c, "residuals.outer.std_arcsec"), 3), DeltaStd(c), v, WarningCodes(c)},
             false,
             {"", "", "", "", "", "", "", "n", "n", "n", VerdictClass(v),
@@ -1517,9 +1524,8 @@ std::string RenderReportHtml(const json& report) {
     h.Raw("</thead><tbody>");
     for (const json& n : notes) {
       const json& to = At(n, "t_to");
-      h.Row({StrAt(n, "serial"), "#" + Str(At(n, "run_id")), UtcTime(At(n, "t_from")),
-             to.is_number() ? UtcTime(to) : std::string("—"), StrAt(n, "text"),
-             StrAt(n, "author")});
+      h.Row({StrAt(n, "serial"), "#" + Str(At(n, "run_id")), h.Time(At(n, "t_from")),
+             to.is_number() ? h.Time(to) : std::string("—"), StrAt(n, "text"), StrAt(n, "author")});
     }
     h.Raw("</tbody></table>");
   }

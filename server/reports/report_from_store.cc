@@ -17,6 +17,7 @@
 
 #include "reports/model_spc.h"
 #include "reports/report_builder.h"
+#include "reports/time_zone.h"
 #include "wire/json_util.h"
 
 namespace servodrift::server {
@@ -188,6 +189,7 @@ core::Result<ReportSpec> Make(StoreReader& reader, const ReportRequest& req) {
   meta.kind = req.kind;
   meta.since_open = req.kind != "run" && req.since_open;
   meta.figure_points = req.figure_points;
+  meta.timezone = req.timezone;
   json report = BuildReport(meta, c.campaigns);
   std::sort(c.skipped.begin(), c.skipped.end(), [](const auto& a, const auto& b) {
     return std::tie(std::get<0>(a), std::get<1>(a), std::get<2>(a)) <
@@ -282,6 +284,9 @@ core::Result<ReportSpec> MakeReport(StoreReader& reader, const ReportRequest& re
   } else if (!std::isfinite(req.since) || !std::isfinite(req.until) || req.since > req.until) {
     return core::Error{core::ErrorCode::kInvalidArgument,
                        "since and until must be finite with since <= until"};
+  }
+  if (auto why = TimeZoneNameProblem(req.timezone)) {
+    return core::Error{core::ErrorCode::kInvalidArgument, "timezone: " + *why};
   }
   // One snapshot for every read (unless the caller already holds one).
   Database& db = reader.db();

@@ -564,6 +564,11 @@ TEST_F(IngestServerTest, ConnectionCapRefusesTheExtraConnection) {
   EXPECT_EQ(m->error, "too many connections");
   EXPECT_TRUE(c.ClosedWithin(3000ms));
   EXPECT_EQ(metrics_.ingest_connections_refused.value(), 1u);
+  // Both said hello, so none could be displaced: refused for the total cap.
+  EXPECT_EQ(metrics_.ingest_connections_refused.value("max_connections"), 1u);
+  EXPECT_NE(metrics_.RenderPrometheus().find(
+                "servodrift_ingest_connections_refused_total{reason=\"max_connections\"} 1\n"),
+            std::string::npos);
   // The two connections still work.
   ASSERT_TRUE(a->Send(Line(kT0, 1, 1)));
   EXPECT_EQ(ReadUntilLines(*a, 2).last_ack->count, 1);
@@ -729,6 +734,10 @@ TEST_F(IngestServerTest, NeverHelloClientsDoNotKeepAnAuthenticatedFeedOut) {
   // to make room for the newer ones.
   ASSERT_TRUE(Eventually([&] { return server_->live_connections() == 3; }));
   EXPECT_GE(metrics_.ingest_connections_refused.value(), 3u);
+  // Each was displaced for a newcomer: evicted, never refused at the door.
+  EXPECT_GE(metrics_.ingest_connections_refused.value("evicted"), 3u);
+  EXPECT_EQ(metrics_.ingest_connections_refused.value("max_pending_hellos"), 0u);
+  EXPECT_EQ(metrics_.ingest_connections_refused.value("max_connections"), 0u);
   auto feed = Open(run_, run_token_);
   ASSERT_TRUE(feed->Send(Line(kT0, 1, 1)));
   Transcript tr = ReadUntilLines(*feed, 2);
@@ -742,6 +751,23 @@ TEST_F(IngestServerTest, NeverHelloClientsDoNotKeepAnAuthenticatedFeedOut) {
   tr = ReadUntilLines(*feed, 3);
   ASSERT_TRUE(tr.last_ack);
   EXPECT_EQ(tr.last_ack->count, 2);
+}
+
+// With no room for a connection waiting for its hello and nobody waiting to
+// displace, the newcomer is refused under the awaiting-hello cap's reason.
+TEST_F(IngestServerTest, PendingHelloCapWithNobodyToDisplaceRefusesTheNewcomer) {
+  IngestServerOptions o;
+  o.max_pending_hellos = 0;  // no connection may wait for its hello
+  StartServer(o);
+  Client c(port_);
+  ASSERT_TRUE(c.connected());
+  auto m = c.ReadMessage();
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloRefused);
+  EXPECT_EQ(m->error, "too many connections");
+  EXPECT_TRUE(c.ClosedWithin(3000ms));
+  EXPECT_EQ(metrics_.ingest_connections_refused.value("max_pending_hellos"), 1u);
+  EXPECT_EQ(metrics_.ingest_connections_refused.value(), 1u);
 }
 
 TEST_F(IngestServerTest, SilentClientIsClosedAfterTheShortHelloDeadline) {
@@ -771,6 +797,8 @@ TEST_F(IngestServerTest, PerAddressConnectionLimit) {
   EXPECT_EQ(m->kind, ServerMessage::Kind::kHelloRefused);
   EXPECT_EQ(m->error, "too many connections");
   EXPECT_TRUE(third.ClosedWithin(3000ms));
+  EXPECT_EQ(metrics_.ingest_connections_refused.value("max_connections_per_address"), 1u);
+  EXPECT_EQ(metrics_.ingest_connections_refused.value(), 1u) << "under that reason only";
   // Another address is not affected.
   Client other(port_, "127.0.0.2");
   ASSERT_TRUE(other.connected());

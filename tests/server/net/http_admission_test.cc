@@ -139,6 +139,10 @@ TEST_F(HttpAdmissionTest, ReserveServesHealthAndAdminWhileTheCapIsHeld) {
       test_support::Fetch(port_, "POST", "/admin", "nope", "{}", "application/json", 5000ms);
   ASSERT_TRUE(wrong);
   EXPECT_EQ(wrong->status, 503);
+  // Both refusals are of the reserve, neither of a cap at accept time.
+  EXPECT_EQ(metrics_.connections_refused.value("reserved_only"), 2u);
+  EXPECT_EQ(metrics_.connections_refused.value("max_connections"), 0u);
+  EXPECT_EQ(metrics_.connections_refused.value("max_connections_per_address"), 0u);
 }
 
 // A silent connection in the reserve is dropped after the short head
@@ -220,6 +224,8 @@ TEST_F(HttpAdmissionTest, PerAddressLimit) {
   ASSERT_TRUE(refused);
   EXPECT_EQ(refused->status, 503);
   EXPECT_NE(refused->body.find("too_many_connections"), std::string::npos);
+  EXPECT_EQ(metrics_.connections_refused.value("max_connections_per_address"), 1u);
+  EXPECT_EQ(metrics_.connections_refused.value(), 1u) << "under that reason only";
   Client d(port_, "127.0.0.2");
   ASSERT_TRUE(d.Send(HttpRequest("GET", "/other")));
   auto ok = d.Read(5000ms);

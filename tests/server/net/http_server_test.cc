@@ -242,6 +242,10 @@ TEST_F(HttpServerTest, ConnectionCapRefusesBeyondMax) {
   EXPECT_EQ(r->status, 503);
   EXPECT_NE(r->body.find("too_many_connections"), std::string::npos);
   EXPECT_EQ(metrics_.connections_refused.value(), 1u);
+  EXPECT_EQ(metrics_.connections_refused.value("max_connections"), 1u) << "labelled by the cap";
+  EXPECT_NE(metrics_.RenderPrometheus().find(
+                "servodrift_connections_refused_total{reason=\"max_connections\"} 1\n"),
+            std::string::npos);
   // The held connections still work; after one closes, a new one is served.
   ASSERT_TRUE(a.Send(Get("/again")));
   ASSERT_TRUE(a.Read());

@@ -18,6 +18,7 @@
 #include <chrono>
 #include <functional>
 #include <memory>
+#include <set>
 #include <string>
 #include <thread>
 
@@ -129,7 +130,7 @@ class ListenerTest : public ::testing::Test {
     listener_ = std::make_unique<Listener>(
         o, [this, obeys, refuse_all](tcp::socket socket, std::string remote) {
           remotes_seen_ = remote;
-          if (refuse_all) return listener_->Refuse(socket);
+          if (refuse_all) return listener_->Refuse(socket, RefusalReason::kMaxConnections);
           auto c = std::make_shared<Held>(std::move(socket), obeys, notified_, aborted_);
           listener_->Register(c, std::move(remote));
           c->Begin();
@@ -142,7 +143,7 @@ class ListenerTest : public ::testing::Test {
   }
 
   Gauge connections_;
-  Counter refused_;
+  ReasonCounter refused_;
   std::atomic<int> notified_{0};
   std::atomic<int> aborted_{0};
   std::string remotes_seen_;
@@ -197,6 +198,7 @@ TEST_F(ListenerTest, PerAddressCapRefusesWithTheRefusalText) {
   ASSERT_TRUE(c.connected());
   EXPECT_EQ(c.ReadUntilClosed(2s), "go away\n");
   EXPECT_EQ(refused_.value(), 1u);
+  EXPECT_EQ(refused_.value("max_connections_per_address"), 1u) << "counted under its reason";
   EXPECT_EQ(listener_->live(), 2u) << "the refused connection is never registered";
 }
 
@@ -205,7 +207,26 @@ TEST_F(ListenerTest, AcceptHandlerMayRefuse) {
   Client c(port_);
   EXPECT_EQ(c.ReadUntilClosed(2s), "go away\n");
   EXPECT_EQ(refused_.value(), 1u);
+  EXPECT_EQ(refused_.value("max_connections"), 1u) << "the handler's reason, not the listener's";
+  EXPECT_EQ(refused_.value("max_connections_per_address"), 0u);
   EXPECT_EQ(listener_->live(), 0u);
+}
+
+TEST(RefusalReasonTest, EveryReasonHasItsOwnLabel) {
+  const RefusalReason all[] = {RefusalReason::kMaxConnectionsPerAddress,
+                               RefusalReason::kMaxConnections,
+                               RefusalReason::kReservedOnly,
+                               RefusalReason::kMaxPendingHellos,
+                               RefusalReason::kEvicted,
+                               RefusalReason::kShutdown};
+  std::set<std::string_view> names;
+  for (RefusalReason r : all) {
+    const std::string_view n = RefusalReasonName(r);
+    EXPECT_NE(n, "unknown");
+    EXPECT_EQ(n.find_first_not_of("abcdefghijklmnopqrstuvwxyz_"), std::string_view::npos) << n;
+    names.insert(n);
+  }
+  EXPECT_EQ(names.size(), std::size(all)) << "a fixed set of distinct label values";
 }
 
 TEST_F(ListenerTest, ShutdownNotifiesAndDrains) {

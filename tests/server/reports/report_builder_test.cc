@@ -640,5 +640,106 @@ TEST(BuildReportTest, MistypedHistoryFitIsReported) {
   EXPECT_TRUE(rc["change"]["vs_previous"]["values"]["a0_deg_per_h"]["delta"].is_null());
 }
 
+// Times printed in the lab's zone: a report made for Europe/Berlin records
+// the zone and prints a winter time with CET (+01:00) and a summer time with
+// CEST (+02:00) — campaign, notes, sign-off and warnings alike; the JSON
+// keeps Unix seconds.
+TEST_F(ReportTest, BerlinReportPrintsWinterAndSummerTimesWithTheirOffsets) {
+  ReportCampaign c = Campaign("SN-TZ", 30, 40);
+  const double summer = 1783080120;  // 2026-07-03 12:02:00 UTC
+  const double winter = 1767445320;  // 2026-01-03 13:02:00 UTC
+  c.signoff = SignoffRecord{1, 30, 40, "accept", "ok", "qa-anna", "qa", "pass", summer};
+  json fit = json::parse(*fit_json_);
+  fit["warnings"] = json::array({{{"code", "level_shift"},
+                                  {"message", "outer axis: level shift"},
+                                  {"from", winter},
+                                  {"to", winter + 3600}}});
+  c.fit.result_json = fit.dump();
+  ReportMeta meta = Meta();
+  meta.timezone = "Europe/Berlin";
+  std::vector<ReportCampaign> in = {c};
+  json r = BuildReport(meta, in);
+  EXPECT_EQ(r["meta"]["timezone"], "Europe/Berlin");
+  EXPECT_EQ(r["meta"]["until"], 1767499200) << "JSON stays Unix seconds";
+  r["notes"] = json::array({{{"id", 1},
+                             {"run_id", 30},
+                             {"serial", "SN-TZ"},
+                             {"t_from", summer},
+                             {"t_to", nullptr},
+                             {"text", "table bumped"},
+                             {"author", "op"},
+                             {"created_at", summer}}});
+  const std::string html = RenderReportHtml(r);
+  test_support::TempDir dir("report_tz_");
+  EXPECT_TRUE(test_support::InspectHtml(dir, html).is_object()) << "well-formed";
+  // meta.until 2026-01-04 04:00 UTC: winter.
+  EXPECT_NE(html.find("2026-01-04 05:00:00 CET (+01:00)"), std::string::npos);
+  // The note and the sign-off in July: summer.
+  EXPECT_NE(html.find("<td>2026-07-03 14:02:00 CEST (+02:00)</td>"), std::string::npos);
+  EXPECT_NE(html.find("on 2026-07-03 14:02:00 CEST (+02:00)"), std::string::npos);
+  // The warning's span, in the zone.
+  EXPECT_NE(html.find("(2026-01-03 14:02:00 CET (+01:00) → 2026-01-03 15:02:00 CET (+01:00))"),
+            std::string::npos);
+  // The windows of the campaign (January) and the zone named once.
+  EXPECT_NE(html.find("Times in Europe/Berlin"), std::string::npos);
+  const std::size_t utc_at = html.find(":00 UTC");
+  EXPECT_EQ(utc_at, std::string::npos)
+      << "no time left in UTC: " << html.substr(utc_at == std::string::npos ? 0 : utc_at - 80, 120);
+  EXPECT_EQ(html.find("Z — ok"), std::string::npos) << "no ISO UTC sign-off time";
+}
+
+// UTC, the default, prints as before: a report without meta.timezone (made
+// before it was recorded), with "UTC" and the default meta render the same
+// bytes, with "… UTC" times and no offset.
+TEST_F(ReportTest, UtcDefaultRendersTheSameBytesWithOrWithoutTheRecordedZone) {
+  ReportCampaign c = Campaign("SN-U", 31, 41);
+  c.signoff = SignoffRecord{1, 31, 41, "accept", "ok", "qa-anna", "qa", "pass", 1767445320};
+  std::vector<ReportCampaign> in = {c};
+  const json r = BuildReport(Meta(), in);
+  EXPECT_EQ(r["meta"]["timezone"], "UTC");
+  json old = r;
+  old["meta"].erase("timezone");
+  ReportMeta explicit_utc = Meta();
+  explicit_utc.timezone = "UTC";
+  const std::string html = RenderReportHtml(r);
+  EXPECT_EQ(RenderReportHtml(old), html);
+  EXPECT_EQ(RenderReportHtml(BuildReport(explicit_utc, in)), html);
+  EXPECT_NE(html.find("2026-01-04 04:00:00 UTC"), std::string::npos);
+  EXPECT_NE(html.find("on 2026-01-03T13:02:00Z"), std::string::npos) << "sign-off as before";
+  EXPECT_EQ(html.find("(+00:00)"), std::string::npos);
+  EXPECT_EQ(html.find("Times in"), std::string::npos);
+}
+
+// The page is a function of the stored JSON: re-rendered under another TZ it
+// is byte-identical, in the recorded zone; a recorded zone this machine does
+// not know prints UTC and says so.
+TEST_F(ReportTest, RebuildUsesTheRecordedZoneOnly) {
+  std::vector<ReportCampaign> in = {Campaign("SN-R", 32, 42)};
+  ReportMeta meta = Meta();
+  meta.timezone = "America/New_York";
+  const json r = BuildReport(meta, in);
+  const std::string stored_html = RenderReportHtml(r);
+  const std::string stored_json = r.dump();
+  const char* old_tz = std::getenv("TZ");
+  const std::string saved = old_tz ? old_tz : "";
+  ::setenv("TZ", "Asia/Tokyo", 1);
+  ::tzset();
+  const std::string rebuilt = RenderReportHtml(json::parse(stored_json));
+  if (old_tz) {
+    ::setenv("TZ", saved.c_str(), 1);
+  } else {
+    ::unsetenv("TZ");
+  }
+  ::tzset();
+  EXPECT_EQ(rebuilt, stored_html);
+  EXPECT_NE(rebuilt.find("2026-01-03 23:00:00 EST (-05:00)"), std::string::npos);
+  json unknown = r;
+  unknown["meta"]["timezone"] = "Mars/Olympus";
+  const std::string fallback = RenderReportHtml(unknown);
+  EXPECT_NE(fallback.find("Time zone &#39;Mars/Olympus&#39; is not in this machine"),
+            std::string::npos);
+  EXPECT_NE(fallback.find("2026-01-04 04:00:00 UTC"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace servodrift::server

@@ -32,6 +32,8 @@
 #include "core/simulator.h"
 #include "metrics/metrics.h"
 #include "reports/nightly.h"
+#include "reports/report_builder.h"
+#include "reports/time_zone.h"
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/html_check.h"
@@ -704,40 +706,55 @@ std::time_t Utc(int y, int mo, int d, int h, int mi, int s = 0) {
 }
 
 TEST(NextReportTimeTest, SameDayNextDayAndYearBoundaryInUtc) {
-  ScopedTz tz("UTC");
-  EXPECT_EQ(NextReportTime(Utc(2024, 3, 10, 1, 59, 59), 2, 0), Utc(2024, 3, 10, 2, 0));
+  // The lab's zone decides, not the process's TZ.
+  ScopedTz tz("Asia/Tokyo");
+  const LabTimeZone utc;
+  EXPECT_EQ(NextReportTime(Utc(2024, 3, 10, 1, 59, 59), 2, 0, utc), Utc(2024, 3, 10, 2, 0));
   // Strictly after: at 02:00:00 the next one is tomorrow's.
-  EXPECT_EQ(NextReportTime(Utc(2024, 3, 10, 2, 0), 2, 0), Utc(2024, 3, 11, 2, 0));
-  EXPECT_EQ(NextReportTime(Utc(2024, 3, 10, 23, 30), 2, 0), Utc(2024, 3, 11, 2, 0));
-  EXPECT_EQ(NextReportTime(Utc(2023, 12, 31, 23, 0), 2, 0), Utc(2024, 1, 1, 2, 0));
-  EXPECT_EQ(NextReportTime(Utc(2024, 2, 28, 23, 59), 0, 0), Utc(2024, 2, 29, 0, 0));
-  EXPECT_EQ(NextReportTime(Utc(2024, 2, 29, 12, 0), 23, 59), Utc(2024, 2, 29, 23, 59));
+  EXPECT_EQ(NextReportTime(Utc(2024, 3, 10, 2, 0), 2, 0, utc), Utc(2024, 3, 11, 2, 0));
+  EXPECT_EQ(NextReportTime(Utc(2024, 3, 10, 23, 30), 2, 0, utc), Utc(2024, 3, 11, 2, 0));
+  EXPECT_EQ(NextReportTime(Utc(2023, 12, 31, 23, 0), 2, 0, utc), Utc(2024, 1, 1, 2, 0));
+  EXPECT_EQ(NextReportTime(Utc(2024, 2, 28, 23, 59), 0, 0, utc), Utc(2024, 2, 29, 0, 0));
+  EXPECT_EQ(NextReportTime(Utc(2024, 2, 29, 12, 0), 23, 59, utc), Utc(2024, 2, 29, 23, 59));
 }
 
-TEST(NextReportTimeTest, LocalTimeAcrossMidnightAndDstChanges) {
-  if (!fs::exists("/usr/share/zoneinfo/Europe/Berlin")) GTEST_SKIP() << "no tzdata";
-  ScopedTz tz("Europe/Berlin");
+TEST(NextReportTimeTest, LabZoneAcrossMidnightAndDstChanges) {
+  ScopedTz tz("UTC");  // ignored: the zone is passed in
+  auto found = LabTimeZone::Find("Europe/Berlin");
+  ASSERT_TRUE(found.ok()) << found.error().message;
+  const LabTimeZone& berlin = *found;
   // CET = UTC+1: 02:00 local is 01:00 UTC; 22:30 UTC is already tomorrow
   // local, 23:30 local.
-  EXPECT_EQ(NextReportTime(Utc(2024, 1, 15, 0, 30), 2, 0), Utc(2024, 1, 15, 1, 0));
-  EXPECT_EQ(NextReportTime(Utc(2024, 1, 15, 22, 30), 2, 0), Utc(2024, 1, 16, 1, 0));
-  EXPECT_EQ(NextReportTime(Utc(2024, 1, 15, 22, 30), 0, 15), Utc(2024, 1, 15, 23, 15));
+  EXPECT_EQ(NextReportTime(Utc(2024, 1, 15, 0, 30), 2, 0, berlin), Utc(2024, 1, 15, 1, 0));
+  EXPECT_EQ(NextReportTime(Utc(2024, 1, 15, 22, 30), 2, 0, berlin), Utc(2024, 1, 16, 1, 0));
+  EXPECT_EQ(NextReportTime(Utc(2024, 1, 15, 22, 30), 0, 15, berlin), Utc(2024, 1, 15, 23, 15));
   // CEST = UTC+2 in summer.
-  EXPECT_EQ(NextReportTime(Utc(2024, 7, 1, 12, 0), 2, 0), Utc(2024, 7, 2, 0, 0));
+  EXPECT_EQ(NextReportTime(Utc(2024, 7, 1, 12, 0), 2, 0, berlin), Utc(2024, 7, 2, 0, 0));
 
   // Spring forward (2024-03-31, 02:00 CET → 03:00 CEST): 02:30 does not
-  // exist that night; there is still exactly one report that day, and the
-  // next is 02:30 CEST.
-  const std::time_t spring = NextReportTime(Utc(2024, 3, 30, 12, 0), 2, 30);
-  EXPECT_GT(spring, Utc(2024, 3, 30, 23, 0));
-  EXPECT_LT(spring, Utc(2024, 3, 31, 2, 0));
-  EXPECT_EQ(NextReportTime(spring, 2, 30), Utc(2024, 4, 1, 0, 30));
+  // exist that night; it is taken at the offset before the change (01:30
+  // UTC = 03:30 CEST), so the local day of 23 h still has exactly one
+  // report, and the next is 02:30 CEST.
+  const std::time_t spring = NextReportTime(Utc(2024, 3, 30, 12, 0), 2, 30, berlin);
+  EXPECT_EQ(spring, Utc(2024, 3, 31, 1, 30));
+  EXPECT_EQ(NextReportTime(spring, 2, 30, berlin), Utc(2024, 4, 1, 0, 30));
+  // A report time outside the skipped hour moves with the offset: 24 h
+  // less one between the nights.
+  EXPECT_EQ(NextReportTime(Utc(2024, 3, 30, 12, 0), 4, 0, berlin), Utc(2024, 3, 31, 2, 0));
+  EXPECT_EQ(Utc(2024, 3, 31, 2, 0) - NextReportTime(Utc(2024, 3, 29, 12, 0), 4, 0, berlin),
+            23 * 3600);
 
   // Fall back (2024-10-27, 03:00 CEST → 02:00 CET): 02:30 happens twice, the
-  // report once.
-  const std::time_t fall = NextReportTime(Utc(2024, 10, 26, 12, 0), 2, 30);
-  EXPECT_TRUE(fall == Utc(2024, 10, 27, 0, 30) || fall == Utc(2024, 10, 27, 1, 30)) << fall;
-  EXPECT_EQ(NextReportTime(fall, 2, 30), Utc(2024, 10, 28, 1, 30));
+  // report once, at the first (CEST); the local day has 25 h.
+  const std::time_t fall = NextReportTime(Utc(2024, 10, 26, 12, 0), 2, 30, berlin);
+  EXPECT_EQ(fall, Utc(2024, 10, 27, 0, 30));
+  EXPECT_EQ(NextReportTime(fall, 2, 30, berlin), Utc(2024, 10, 28, 1, 30));
+  // Between the two occurrences, the second is not a report time.
+  EXPECT_EQ(NextReportTime(Utc(2024, 10, 27, 1, 0), 2, 30, berlin), Utc(2024, 10, 28, 1, 30));
+  EXPECT_EQ(NextReportTime(Utc(2024, 10, 26, 12, 0), 4, 0, berlin), Utc(2024, 10, 27, 3, 0));
+  EXPECT_EQ(NextReportTime(Utc(2024, 10, 26, 12, 0), 4, 0, berlin) -
+                NextReportTime(Utc(2024, 10, 25, 12, 0), 4, 0, berlin),
+            25 * 3600);
 }
 
 TEST_F(ReportingTest, NightlyRunNowStoresChainsAndWritesFiles) {
@@ -789,13 +806,74 @@ TEST_F(ReportingTest, NightlyRunNowStoresChainsAndWritesFiles) {
   EXPECT_EQ(items[0]["since"], first->until);
 }
 
-TEST_F(ReportingTest, NightlyTimerFiresAtTheLocalTimeAndStopsPromptly) {
+// POST /api/v1/reports {"timezone"}: validated (400 with the reason, nothing
+// stored), recorded in the report, its HTML printed in it; the stored page is
+// what re-rendering the stored JSON gives, whatever the service's zone.
+TEST_F(ReportingTest, ReportTimezoneIsValidatedRecordedAndReusedOnRebuild) {
   MakeFleet();
-  // A clock 0.3 s before the next local 02:00.
+  for (const char* bad : {R"({"timezone": "Mars/Olympus"})", R"({"timezone": "../etc/passwd"})",
+                          R"({"timezone": 1})", R"({"timezone": ""})"}) {
+    const Response r = Call("POST", "/api/v1/reports", bad);
+    ASSERT_EQ(r.status, 400) << bad << ": " << r.body;
+    const json e = json::parse(r.body)["error"];
+    EXPECT_EQ(e["code"], "invalid_argument") << bad;
+    EXPECT_EQ(e["message"].get<std::string>().rfind("timezone: ", 0), 0u) << e["message"];
+  }
+  EXPECT_NE(json::parse(Call("POST", "/api/v1/reports", R"({"timezone": "Mars/Olympus"})")
+                            .body)["error"]["message"]
+                .get<std::string>()
+                .find("unknown zone 'Mars/Olympus'"),
+            std::string::npos);
+  EXPECT_EQ(json::parse(Call("GET", "/api/v1/reports", "", "").body)["reports"].size(), 0u);
+
+  Response r = Call("POST", "/api/v1/reports", R"({"timezone": "Europe/Berlin"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json made = json::parse(r.body);
+  EXPECT_EQ(made["report"]["meta"]["timezone"], "Europe/Berlin");
+  EXPECT_TRUE(made["report"]["meta"]["until"].is_number()) << "JSON stays Unix seconds";
+  const std::string id = made["id"].dump();
+  const Response page = Call("GET", "/api/v1/reports/" + id + ".html", "", "");
+  ASSERT_EQ(page.status, 200);
+  auto berlin = LabTimeZone::Find("Europe/Berlin");
+  ASSERT_TRUE(berlin.ok());
+  const double until = made["report"]["meta"]["until"].get<double>();
+  EXPECT_NE(page.body.find(berlin->Format(until)), std::string::npos);
+  EXPECT_NE(page.body.find("Times in Europe/Berlin"), std::string::npos);
+  // Rebuilt from the stored JSON (the service's zone is UTC here): the same bytes.
+  auto rec = Reader()->GetReport(made["id"].get<std::int64_t>());
+  ASSERT_TRUE(rec.ok());
+  EXPECT_EQ(RenderReportHtml(json::parse(rec->json)), rec->html);
+  EXPECT_EQ(rec->html, page.body);
+
+  // Without the field: the service's zone (UTC), printed "… UTC".
+  r = Call("POST", "/api/v1/reports", "{}");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json utc = json::parse(r.body);
+  EXPECT_EQ(utc["report"]["meta"]["timezone"], "UTC");
+  const Response utc_page = Call("GET", "/api/v1/reports/" + utc["id"].dump() + ".html", "", "");
+  EXPECT_NE(utc_page.body.find(LabTimeZone().Format(utc["report"]["meta"]["until"].get<double>())),
+            std::string::npos);
+  EXPECT_EQ(utc_page.body.find("CET (+01:00)"), std::string::npos);
+
+  // MakeReport itself refuses a bad zone.
+  ReportRequest rq;
+  rq.until = NowUnixSeconds();
+  rq.timezone = "Nowhere/Special";
+  auto bad = MakeReport(*Reader(), rq);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().name(), "invalid_argument");
+}
+
+TEST_F(ReportingTest, NightlyTimerFiresAtTheLabsTimeAndStopsPromptly) {
+  MakeFleet();
+  // A clock 0.3 s before the next 02:00 in the lab's zone.
+  auto berlin = LabTimeZone::Find("Europe/Berlin");
+  ASSERT_TRUE(berlin.ok()) << berlin.error().message;
   const double real = NowUnixSeconds();
-  const auto target = NextReportTime(static_cast<std::time_t>(real), 2, 0);
+  const auto target = NextReportTime(static_cast<std::time_t>(real), 2, 0, *berlin);
   const double offset = static_cast<double>(target) - 0.3 - real;
   NightlyOptions o;
+  o.zone = *berlin;
   o.now = [offset] { return NowUnixSeconds() + offset; };
   NightlyReporter nightly(o, writer_.get());
   nightly.Start();
@@ -813,6 +891,14 @@ TEST_F(ReportingTest, NightlyTimerFiresAtTheLocalTimeAndStopsPromptly) {
   ASSERT_EQ(reports.size(), 1u);
   EXPECT_EQ(reports[0].kind, "nightly");
   EXPECT_GE(reports[0].until, static_cast<double>(target));
+  // Made in the lab's zone: recorded, and its times printed in it (02:00
+  // CET or CEST, whichever holds at the target).
+  auto rec = Reader()->GetReport(reports[0].id);
+  ASSERT_TRUE(rec.ok());
+  EXPECT_EQ(json::parse(rec->json)["meta"]["timezone"], "Europe/Berlin");
+  const std::string local_until = berlin->Format(reports[0].until);
+  EXPECT_EQ(local_until.substr(11, 5), "02:00") << local_until;
+  EXPECT_NE(rec->html.find(local_until), std::string::npos) << local_until;
   const auto t_stop = std::chrono::steady_clock::now();
   nightly.Stop();  // sleeping towards tomorrow's 02:00
   const double stop_ms =

@@ -52,7 +52,9 @@ struct ApiOptions {
   // Latitude of a table created without latitude_deg (unset: required).
   std::optional<double> default_latitude_deg;
   // IANA zone name the dashboard and report HTML show times in (GET
-  // /api/v1/config).
+  // /api/v1/config); the default zone of POST /api/v1/reports (its body's
+  // "timezone" overrides it) and of a run's report. Must be one
+  // LabTimeZone::Find accepts (reports/time_zone.h).
   std::string timezone = "UTC";
   // The stall rule of a run's stream (storage/run_activity.h StreamSettings):
   // an open run is "stalled" after max(stall_factor × its expected interval,

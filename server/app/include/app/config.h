@@ -51,7 +51,8 @@
 //                                max(stall_factor × its expected interval,
 //                                stall_min_s) without a committed sample
 //                                (default 10 and 30 s; storage/run_activity.h)
-//   report_time                  HH:MM local time of the nightly report
+//   report_time                  HH:MM of the nightly report on the wall
+//                                clock of `timezone`
 //                                (24 h clock, default 02:00)
 //   reports_dir                  directory the nightly reports are also
 //                                written to (empty: database only)
@@ -69,7 +70,8 @@
 //                                created without latitude_deg (unset: the
 //                                field is required)
 //   timezone                     IANA zone name times are shown in by the
-//                                dashboard and report HTML (default UTC)
+//                                dashboard and report HTML, and the zone of
+//                                report_time (default UTC)
 //   auto_create_gyros            true: a table hello naming an unknown gyro
 //                                serial opens a run without new_gyro=1
 //                                (default false: refused, close serials
@@ -118,7 +120,8 @@ struct TimeOfDay {
 std::optional<TimeOfDay> ParseTimeOfDay(std::string_view text);
 
 // Why `name` is not a usable time zone (nullopt: it is): "UTC", or an IANA
-// name with a TZif file under /usr/share/zoneinfo.
+// name of the OS time zone database /usr/share/zoneinfo
+// (TimeZoneNameProblem, reports/time_zone.h).
 std::optional<std::string> TimeZoneProblem(std::string_view name);
 
 struct ServeConfig {
@@ -131,7 +134,7 @@ struct ServeConfig {
   std::string log_format = "text";  // "text" or "json"
   ServerLimits limits;
   std::chrono::milliseconds ingest_idle_timeout{600'000};
-  TimeOfDay report_time{2, 0};         // nightly report, local time
+  TimeOfDay report_time{2, 0};         // nightly report, wall clock of `timezone`
   double idle_timeout_h = 0;           // SchedulerOptions::idle_timeout_h; 0: off
   double deleted_retention_days = 30;  // SchedulerOptions / ApiOptions
   std::string reports_dir;             // empty: reports are only stored in the database

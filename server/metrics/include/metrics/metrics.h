@@ -11,6 +11,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <initializer_list>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -77,6 +78,10 @@ class DurationHistogram {
 // the sum over reasons. Thread-safe (a mutex).
 class ReasonCounter {
  public:
+  ReasonCounter() = default;
+  // Starts with these reasons at 0, so each is rendered (as 0) before the
+  // first event: a rate over the series exists from the start.
+  explicit ReasonCounter(std::initializer_list<std::string_view> seed);
   void Inc(std::string_view reason, std::uint64_t n = 1);
   std::uint64_t value() const;
   std::uint64_t value(std::string_view reason) const;
@@ -101,10 +106,22 @@ struct Metrics {
   Gauge queue_depth;                // batches waiting for the writer
   // HTTP.
   Gauge live_connections;
-  Counter connections_refused;  // over the connection cap
+  // HTTP connections refused, by reason (net/listener.h, RefusalReason):
+  // "max_connections_per_address" (the client's address holds its cap),
+  // "max_connections" (the cap and the reserve are full), "reserved_only"
+  // (a connection in the reserve whose request is not a reserved one: 503),
+  // "shutdown" (accepted while the server drains).
+  ReasonCounter connections_refused{
+      {"max_connections_per_address", "max_connections", "reserved_only", "shutdown"}};
   // TCP ingest listener.
-  Gauge ingest_connections;            // open, hello included
-  Counter ingest_connections_refused;  // over the connection cap
+  Gauge ingest_connections;  // open, hello included
+  // TCP ingest connections refused, by reason: "max_connections_per_address",
+  // "max_connections" / "max_pending_hellos" (that cap is reached and no
+  // connection waits for its hello to make room), "evicted" (a connection
+  // still waiting for its hello, displaced to make room for a newcomer),
+  // "shutdown".
+  ReasonCounter ingest_connections_refused{{"max_connections_per_address", "max_connections",
+                                            "max_pending_hellos", "evicted", "shutdown"}};
   // Refused hellos by reason: "malformed", "refused" (wrong token, unknown
   // or inactive run/table), "rate_limited", "timeout", "evicted",
   // "storage", "shutdown", "error".

@@ -29,6 +29,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <unordered_map>
 #include <vector>
@@ -38,8 +39,39 @@
 
 namespace servodrift::server {
 
-class Counter;
 class Gauge;
+class ReasonCounter;
+
+// Why a connection was refused: the `reason` label of the servers' refusal
+// counters (metrics/metrics.h), a fixed set so the label stays bounded.
+enum class RefusalReason {
+  kMaxConnectionsPerAddress,  // the client's address holds max_connections_per_address
+  kMaxConnections,            // the server's total cap (HTTP: and its reserve) is full
+  kReservedOnly,              // HTTP: a reserved connection whose request is not reserved
+  kMaxPendingHellos,          // ingest: max_pending_hellos wait, none could be displaced
+  kEvicted,                   // ingest: still waiting for its hello, displaced by a newcomer
+  kShutdown,                  // accepted while the server drains
+};
+
+// The label value: "max_connections_per_address", "max_connections",
+// "reserved_only", "max_pending_hellos", "evicted", "shutdown".
+constexpr std::string_view RefusalReasonName(RefusalReason r) {
+  switch (r) {
+    case RefusalReason::kMaxConnectionsPerAddress:
+      return "max_connections_per_address";
+    case RefusalReason::kMaxConnections:
+      return "max_connections";
+    case RefusalReason::kReservedOnly:
+      return "reserved_only";
+    case RefusalReason::kMaxPendingHellos:
+      return "max_pending_hellos";
+    case RefusalReason::kEvicted:
+      return "evicted";
+    case RefusalReason::kShutdown:
+      return "shutdown";
+  }
+  return "unknown";
+}
 
 struct ListenerOptions {
   ListenAddress listen{"127.0.0.1", 0};
@@ -52,9 +84,9 @@ struct ListenerOptions {
   std::string refusal;
   bool tls = false;
   // Optional, must outlive the listener: open connections (registered ones)
-  // and connections refused (by Refuse).
+  // and connections refused (by Refuse), by RefusalReasonName.
   Gauge* connections = nullptr;
-  Counter* refused = nullptr;
+  ReasonCounter* refused = nullptr;
   std::string name = "listener";  // in log lines ("http", "ingest")
 };
 
@@ -88,7 +120,8 @@ class Listener {
   };
 
   // Called on the acceptor's strand for every connection accepted and not
-  // refused for its address, with the client's IP address as text (IPv4 for
+  // refused for its address (kMaxConnectionsPerAddress) or the drain
+  // (kShutdown), with the client's IP address as text (IPv4 for
   // an IPv4-mapped IPv6 peer; "" unknown). The socket's executor is a strand
   // of its own. Must make a session (and Register it) or call Refuse; must
   // not block.
@@ -109,9 +142,9 @@ class Listener {
   void Register(const std::shared_ptr<Connection>& c, std::string remote);
 
   // Writes options.refusal (plain TCP), shuts the sending side and closes.
-  // Counts in options.refused. Does not block (the write is non-blocking: a
-  // full send buffer drops the refusal).
-  void Refuse(tcp::socket& socket) const;
+  // Counts in options.refused under `reason`. Does not block (the write is
+  // non-blocking: a full send buffer drops the refusal).
+  void Refuse(tcp::socket& socket, RefusalReason reason) const;
 
   // Open (registered) connections now; from one address now. Any thread.
   std::size_t live() const;

@@ -1,12 +1,14 @@
-// The nightly acceptance report: at a local wall-clock time
-// (config report_time, default 02:00) a report of every campaign evaluated
+// The nightly acceptance report: at a wall-clock time of the lab's zone
+// (config report_time, default 02:00, in config timezone) a report of every campaign evaluated
 // since the previous nightly report (reports/report_from_store.h), stored in the
 // database and optionally written to a directory.
 //
 // Continuity: each nightly report covers [since, until) with since = the
 // previous nightly report's until (0 for the first) and until = now, so a
 // result is in exactly one nightly report even when the service was down at
-// report time (it lands in the next one). A report is made even when nothing
+// report time (it lands in the next one). The "day" of a nightly report is
+// thus from report_time to report_time on the lab's wall clock: 24 h, or 23 /
+// 25 h across a daylight-saving change (NextReportTime). A report is made even when nothing
 // was evaluated (an empty report records that).
 //
 // Wiring (serve.cc):
@@ -25,20 +27,25 @@
 #include <thread>
 
 #include "core/result.h"
+#include "reports/time_zone.h"
 
 namespace servodrift::server {
 
 class IngestWriter;
 
-// The first time strictly after `now` at which the local clock (TZ, via
-// localtime_r / mktime) shows hour:minute:00. Across a DST change the local
-// time is resolved by mktime (tm_isdst = -1): a time skipped by the change
-// maps to the corresponding time after it. Precondition: hour 0..23, minute
-// 0..59.
-std::time_t NextReportTime(std::time_t now, int hour, int minute);
+// The first time strictly after `now` at which the wall clock of `zone` (the
+// lab's, config `timezone`; not the process's TZ) shows hour:minute:00
+// (LabTimeZone::NextWallClock): one report per local day, days of 23 or 25
+// hours across a DST change included; a time skipped by the change maps to
+// the corresponding time after it, a time that happens twice to its first
+// occurrence. Precondition: hour 0..23, minute 0..59.
+std::time_t NextReportTime(std::time_t now, int hour, int minute, const LabTimeZone& zone);
 
 struct NightlyOptions {
-  int hour = 2, minute = 0;  // local time of the report
+  int hour = 2, minute = 0;  // wall-clock time of the report in `zone`
+  // The lab's zone: when the report is made, and the zone its times are
+  // printed in (recorded in the report, ReportRequest::timezone).
+  LabTimeZone zone;
   // When set, each nightly report is also written there as report-<id>.json
   // and report-<id>.html (temporary file + rename, so readers never see a
   // partial file). Created if missing.

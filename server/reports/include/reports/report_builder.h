@@ -15,8 +15,9 @@
 //     into the report JSON, stored and served as GET /api/v1/reports/{id}.
 //  3. RenderReportHtml turns that JSON into GET /api/v1/reports/{id}.html.
 //
-// Units as everywhere: time in Unix seconds UTC, angles in
-// degrees, residuals in arcseconds, rates in °/h.
+// Units as everywhere: time in Unix seconds UTC (the HTML prints them in the
+// report's recorded zone, reports/time_zone.h), angles in degrees, residuals
+// in arcseconds, rates in °/h.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -77,12 +78,16 @@ struct ReportMeta {
   // Cap on the points of each figure series copied into the report
   // (re-decimated with MinMaxDecimate when a stored series is longer).
   int figure_points = 2000;
+  // The IANA zone the HTML prints its times in (reports/time_zone.h), an
+  // input recorded as meta.timezone: the page is rendered from the JSON, so
+  // a rebuild uses the recorded zone, never the service's setting of the day.
+  std::string timezone = "UTC";
 };
 
 // The report JSON (contract; every number finite or null):
 //   "format": "servodrift-report/1"
 //   "meta": {kind, software_version, generated_at, since, until, figure_points,
-//     since_from: "first_campaign" (only when ReportMeta::since_open)}
+//     timezone, since_from: "first_campaign" (only when ReportMeta::since_open)}
 //   "summary": {campaigns, gyros, pass, marginal, fail, unknown}
 //   "campaigns": [ ... ] sorted by (gyro serial, eval window end, run id, fit id),
 //     so the input order does not matter; each:
@@ -138,6 +143,10 @@ nlohmann::json BuildReport(const ReportMeta& meta, std::span<const ReportCampaig
 // model after the summary: its out-of-control table, chart limits and
 // capability, and the I-MR chart SVGs (reports/model_spc.h).
 // Every text from the input is escaped; the output is also well-formed XML.
+// Times are printed in meta.timezone (LabTimeZone::Format: "… UTC" when it is
+// absent or "UTC", else "… CET (+01:00)" and the zone named in the header);
+// a zone this machine's database does not know prints UTC and says so. Only
+// the JSON decides the bytes: no clock, locale or TZ variable is read.
 std::string RenderReportHtml(const nlohmann::json& report);
 
 // ---------------------------------------------------------------------------

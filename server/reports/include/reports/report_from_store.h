@@ -18,8 +18,8 @@
 // each fit's method, options and software (from the stored fit JSON), and
 // samples_sha256 = SamplesSha256 over the fit + evaluation window
 // [fit_from, eval_to] (inclusive, as the window's job loaded it). Given the
-// same stored rows and generated_at, MakeReport gives byte-identical JSON and
-// HTML. All reads run in one read transaction (one snapshot).
+// same stored rows, generated_at and timezone, MakeReport gives byte-identical
+// JSON and HTML. All reads run in one read transaction (one snapshot).
 #pragma once
 
 #include <cstdint>
@@ -43,6 +43,9 @@ struct ReportRequest {
   std::optional<std::int64_t> run_id;  // required for kind "run"
   double generated_at = 0;             // Unix s, recorded in the report's meta
   int figure_points = 2000;            // ReportMeta::figure_points
+  // IANA zone of the HTML's times (ReportMeta::timezone, recorded as
+  // meta.timezone; LabTimeZone::Find must accept it).
+  std::string timezone = "UTC";
 };
 
 // Builds a report (JSON + HTML) from the stored results; returns what
@@ -61,9 +64,9 @@ struct ReportRequest {
 //   a rule fired.
 // For kind "run", since = until = the result's created_at.
 // Errors: "invalid_argument" (unknown kind, non-finite or since > until, kind
-// "run" without run_id), "not_found" (kind "run": no such run, or no current
-// "campaign" result with status ok — the message names the status), sqlite_*.
-// Not thread-safe on `reader` (one thread at a time, as StoreReader).
+// "run" without run_id, a timezone LabTimeZone::Find refuses: its message), "not_found" (kind
+// "run": no such run, or no current "campaign" result with status ok — the message names the
+// status), sqlite_*. Not thread-safe on `reader` (one thread at a time, as StoreReader).
 core::Result<ReportSpec> MakeReport(StoreReader& reader, const ReportRequest& request);
 
 // Lower-case hex SHA-256 over the run's stored samples in `range` (inclusive,
