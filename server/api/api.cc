@@ -288,7 +288,8 @@ void Api::Impl::AddRoutes() {
       "text/plain");
   Add("GET", "/api/v1/openapi.json", Auth::kOpen, "This OpenAPI document", SD_BIND(OpenApiDoc));
   Add("GET", "/api/v1/config", Auth::kOpen,
-      "Display settings of the service: {timezone} (IANA name the dashboard shows times in)",
+      "Display settings of the service: {timezone} (IANA name the dashboard and new reports "
+      "show times in)",
       SD_BIND(DisplayConfig));
   Add("POST", "/api/v1/tables", Auth::kOperator,
       "Create a servo table (returns its ingest token). Body: {name, latitude_deg (optional "

@@ -467,7 +467,7 @@ const char* const kLifecycleSchemas = R"json({
   },
   "DisplayConfig": {
     "type": "object", "additionalProperties": false, "required": ["timezone"],
-    "properties": {"timezone": {"type": "string", "description": "IANA time zone the dashboard shows times in"}}
+    "properties": {"timezone": {"type": "string", "description": "IANA time zone the dashboard shows times in, and the default zone of new reports and the nightly report time"}}
   },
   "ModelList": {
     "type": "object", "additionalProperties": false, "required": ["models"],

@@ -324,6 +324,9 @@ async function main() {
   check(rep.report.models?.length === 1 && Array.isArray(rep.report.notes), `POST reports: models ${rep.report.models?.length}, notes ${rep.report.notes}`);
   await call('POST', '/api/v1/reports', { body: { since: 1000, until: 2000 }, expect: 422 });
   await call('POST', '/api/v1/reports', { body: { since: 'yesterday' }, expect: 400 });
+  const berlin = (await call('POST', '/api/v1/reports', { body: { timezone: 'Europe/Berlin' }, expect: 201 })).body;
+  check(berlin.report.meta.timezone === 'Europe/Berlin', `POST reports timezone: ${berlin.report.meta.timezone}`);
+  await call('POST', '/api/v1/reports', { body: { timezone: 'Mars/Olympus' }, expect: 400 });
   await call('GET', '/api/v1/reports', { expect: 200 });
   await call('GET', '/api/v1/reports', { query: { limit: 0 }, expect: 400 });
   await call('GET', '/api/v1/reports/{id}', { params: { id: rep.id }, expect: 200 });

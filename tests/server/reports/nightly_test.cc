@@ -213,10 +213,12 @@ TEST_F(NightlyTest, StopDuringTheTimersRunJoinsPromptly) {
   wo.max_queued_jobs = 1;
   OpenWriter(wo);
   RunWithUnevaluatedCampaign("G-A");
-  // A clock 50 ms before the next local 02:00; `at_target` counts the reads
-  // at or after it: the timer's wake-up check, then RunNow's own read.
+  // A clock 50 ms before the next 02:00 (UTC, the default zone); `at_target`
+  // counts the reads at or after it: the timer's wake-up check, then RunNow's
+  // own read.
   const double real = NowUnixSeconds();
-  const auto target = static_cast<double>(NextReportTime(static_cast<std::time_t>(real), 2, 0));
+  const auto target =
+      static_cast<double>(NextReportTime(static_cast<std::time_t>(real), 2, 0, LabTimeZone()));
   const double offset = target - 0.05 - real;
   std::atomic<int> at_target{0};
   NightlyOptions o;
