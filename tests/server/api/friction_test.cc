@@ -85,7 +85,7 @@ TEST_F(FrictionTest, UnknownFieldsAreRefusedWithTheValidOnesListed) {
   r = Call("PUT", "/api/v1/profiles/FOG", R"({"limits": {}, "lim": 1})");
   EXPECT_EQ(ErrorMessage(r), "unknown field 'lim'; valid: limits");
   r = Call("POST", "/api/v1/reports", R"({"from": 0})");
-  EXPECT_EQ(ErrorMessage(r), "unknown field 'from'; valid: since, until");
+  EXPECT_EQ(ErrorMessage(r), "unknown field 'from'; valid: since, until, timezone");
   r = Call("POST", "/api/v1/runs/" + id + "/finish", R"({"state": "aborted"})");
   EXPECT_EQ(ErrorMessage(r), "unknown field 'state'; valid: status, reason");
   // Nothing was finished by the refused request.
