@@ -731,7 +731,10 @@ TEST_F(IngestServerTest, NeverHelloClientsDoNotKeepAnAuthenticatedFeedOut) {
     ASSERT_TRUE(squatters.back()->connected());
   }
   // Never more than max_pending_hellos of them stay: the others were refused
-  // to make room for the newer ones.
+  // to make room for the newer ones. (Waiting for the evictions first: on a
+  // loaded machine live == 3 also holds before the last three are accepted.)
+  ASSERT_TRUE(
+      Eventually([&] { return metrics_.ingest_connections_refused.value("evicted") >= 3u; }));
   ASSERT_TRUE(Eventually([&] { return server_->live_connections() == 3; }));
   EXPECT_GE(metrics_.ingest_connections_refused.value(), 3u);
   // Each was displaced for a newcomer: evicted, never refused at the door.
