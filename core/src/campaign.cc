@@ -186,12 +186,15 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   if (!drift) return drift.error();
   r.drift = std::move(drift).value();
 
+  // The detectors judge the residuals against the identified noise model,
+  // rotated by the oscillator in cone coordinates (core/METHOD.md §6.3).
+  const bool cone = r.model.coordinates == Coordinates::kCone;
   // 4. Structure left at ωd and its harmonics in the fit residuals
   //    (core/METHOD.md §6.4).
-  r.robust.harmonics_inner =
-      HarmonicStructure(fit_samples.t_s, rx, r.model.omega_d_rad_s.value, r.model.noise.inner);
-  r.robust.harmonics_outer =
-      HarmonicStructure(fit_samples.t_s, ry, r.model.omega_d_rad_s.value, r.model.noise.outer);
+  r.robust.harmonics_inner = HarmonicStructure(fit_samples.t_s, rx, r.model.omega_d_rad_s.value,
+                                               r.model.noise.inner, cone, &r.model.noise.outer);
+  r.robust.harmonics_outer = HarmonicStructure(fit_samples.t_s, ry, r.model.omega_d_rad_s.value,
+                                               r.model.noise.outer, cone, &r.model.noise.inner);
 
   // 5. Evaluation: the verdict's statistic without glitches (and with the
   //    fit window's shifts removed); the raw one beside it.
@@ -245,7 +248,8 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
       }
       (in ? r.robust.transient_inner : r.robust.transient_outer) =
           DetectTransient(t, e, fit_from, fit_to, r.model.omega_d_rad_s.value,
-                          in ? r.model.noise.inner : r.model.noise.outer, ro);
+                          in ? r.model.noise.inner : r.model.noise.outer, ro, cone,
+                          in ? &r.model.noise.outer : &r.model.noise.inner);
     }
   }
 

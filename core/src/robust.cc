@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <limits>
 #include <numbers>
 
 #include "core/units.h"
@@ -123,16 +124,111 @@ AxisNoise RobustWalk(const BinMeans& b, double white_arcsec, double walk_until_u
   return walk;
 }
 
-// Weighted residual sum of squares of y on the columns of x, both whitened
-// by L (L z = ·): min_β |L⁻¹(y − Xβ)|².
-double WhitenedSsr(const Eigen::MatrixXd& l, const Eigen::MatrixXd& x, const Eigen::VectorXd& y,
-                   Eigen::VectorXd* beta = nullptr) {
-  const auto lt = l.triangularView<Eigen::Lower>();
-  const Eigen::MatrixXd xw = lt.solve(x);
-  const Eigen::VectorXd yw = lt.solve(y);
-  const Eigen::VectorXd b = xw.colPivHouseholderQr().solve(yw);
-  if (beta != nullptr) *beta = b;
-  return (yw - xw * b).squaredNorm();
+// Covariance of bin means of the correlated part of `noise` (arcsec²),
+// started at the first bin (its initial state is the curve's offset):
+//   walk: q (min(t_k, t_l) − t_first),  q = N²/3600 arcsec²/s;
+//   Gauss–Markov rate (σ in arcsec/s, τ), integrated from t_first,
+//     s² τ² (u/τ + v/τ − |u − v|/τ − 1 + e^{−u/τ} + e^{−v/τ} − e^{−|u−v|/τ}),
+//     u, v = t_k, t_l − t_first;
+// times cos ωd (t_k − t_l) when `rotated` (cone coordinates: a rate
+// disturbance reaches the angles through the oscillator, core/METHOD.md
+// §4.2; exact for the walk, first order in ωd τ for the Gauss–Markov term).
+Eigen::MatrixXd CorrelatedShape(const BinMeans& b, const AxisNoise& noise, double omega_d_rad_s,
+                                bool rotated) {
+  const auto k = static_cast<Eigen::Index>(b.t.size());
+  const double q = noise.arw_arcsec_per_sqrt_h * noise.arw_arcsec_per_sqrt_h / kSecondsPerHour;
+  const double s = noise.gm_sigma_arcsec_per_h / kSecondsPerHour;
+  const double tau = noise.gm_tau_s;
+  const bool gm = s > 0 && tau > 0;
+  Eigen::MatrixXd c(k, k);
+  for (Eigen::Index i = 0; i < k; ++i) {
+    const double u = b.t[static_cast<std::size_t>(i)] - b.t.front();
+    for (Eigen::Index j = 0; j <= i; ++j) {
+      const double v = b.t[static_cast<std::size_t>(j)] - b.t.front();
+      double x = q * std::min(u, v);
+      if (gm) {
+        const double d = std::abs(u - v);
+        x += s * s * tau * tau *
+             ((u + v - d) / tau - 1 + std::exp(-u / tau) + std::exp(-v / tau) - std::exp(-d / tau));
+      }
+      if (rotated) x *= std::cos(omega_d_rad_s * (u - v));
+      c(i, j) = c(j, i) = x;
+    }
+  }
+  return c;
+}
+
+// The shape of the profiled tests: the axis's own identified correlated
+// noise, plus the other axis's when rotated (a rate disturbance reaches both
+// angles through the oscillator; one axis's larger white noise can hide it
+// from its own identification, core/METHOD.md §4.1 step 7).
+Eigen::MatrixXd Shape(const BinMeans& b, const AxisNoise& noise, double omega_d_rad_s, bool rotated,
+                      const AxisNoise* other) {
+  Eigen::MatrixXd c = CorrelatedShape(b, noise, omega_d_rad_s, rotated);
+  if (rotated && other != nullptr) c += CorrelatedShape(b, *other, omega_d_rad_s, rotated);
+  return c;
+}
+
+// Scales λ of the identified correlated noise searched by the profile
+// likelihood (core/METHOD.md §6.3): 0 and 2^j, j = −8 … 4.
+constexpr int kLambdaMinLog2 = -8, kLambdaMaxLog2 = 4;
+
+// The generalised-least-squares test of the columns x1 (each tried alone,
+// or all together when `together`) against x0, with the noise of the bin
+// means Σ(λ) = base + λ·shape and λ profiled out: for every λ the Gaussian
+// log-likelihood −½(SSR + log det Σ) with the regression coefficients at
+// their GLS values, maximised over λ under H0 (x0) and under H1 (x0 and the
+// column); the statistic is twice the difference of the maxima. `best`
+// receives the index of the winning column and its coefficients.
+struct ProfiledTest {
+  double chi2 = 0;
+  int column = -1;
+  Eigen::VectorXd beta;
+};
+ProfiledTest ProfiledLikelihoodRatio(const Eigen::MatrixXd& base, const Eigen::MatrixXd& shape,
+                                     const Eigen::MatrixXd& x0,
+                                     const std::vector<Eigen::MatrixXd>& x1,
+                                     const Eigen::VectorXd& y) {
+  ProfiledTest out;
+  const bool with_shape = shape.size() > 0 && shape.cwiseAbs().maxCoeff() > 0;
+  double best0 = -std::numeric_limits<double>::infinity();
+  double best1 = best0;
+  for (int e = kLambdaMinLog2 - 1; e <= kLambdaMaxLog2; ++e) {
+    if (!with_shape && e >= kLambdaMinLog2) break;
+    const double lambda = e < kLambdaMinLog2 ? 0.0 : std::ldexp(1.0, e);
+    Eigen::MatrixXd s = base;
+    if (lambda > 0) s += lambda * shape;
+    const Eigen::LLT<Eigen::MatrixXd> llt(s);
+    if (llt.info() != Eigen::Success) continue;
+    const Eigen::MatrixXd l = llt.matrixL();
+    const double logdet = 2 * l.diagonal().array().log().sum();
+    const auto lt = l.triangularView<Eigen::Lower>();
+    const Eigen::MatrixXd x0w = lt.solve(x0);
+    const Eigen::VectorXd yw = lt.solve(y);
+    const Eigen::VectorXd b0 = x0w.colPivHouseholderQr().solve(yw);
+    best0 = std::max(best0, -0.5 * ((yw - x0w * b0).squaredNorm() + logdet));
+    for (std::size_t c = 0; c < x1.size(); ++c) {
+      Eigen::MatrixXd xw(x0.rows(), x0.cols() + x1[c].cols());
+      xw.leftCols(x0.cols()) = x0w;
+      xw.rightCols(x1[c].cols()) = lt.solve(x1[c]);
+      const Eigen::VectorXd b1 = xw.colPivHouseholderQr().solve(yw);
+      const double ll = -0.5 * ((yw - xw * b1).squaredNorm() + logdet);
+      if (ll > best1) {
+        best1 = ll;
+        out.column = static_cast<int>(c);
+        out.beta = b1;
+      }
+    }
+  }
+  if (out.column >= 0) out.chi2 = std::max(0.0, 2 * (best1 - best0));
+  return out;
+}
+
+// Σ of the bin means under white noise w and the robust walk of RobustWalk
+// (the floor of the profiled tests: their λ = 0).
+Eigen::MatrixXd BaseCovariance(const BinMeans& b, const AxisNoise& walk) {
+  const Eigen::MatrixXd l = CovarianceFactor(b, walk, false);
+  return l * l.transpose();
 }
 
 }  // namespace
@@ -321,13 +417,13 @@ std::vector<LevelShift> DetectLevelShifts(const std::vector<double>& t_s,
 
 Transient DetectTransient(const std::vector<double>& t_s, const std::vector<double>& r,
                           double t0_unix_s, double walk_until_unix_s, double omega_d_rad_s,
-                          const AxisNoise& noise, const RobustOptions& opt) {
+                          const AxisNoise& noise, const RobustOptions& opt, bool rotated,
+                          const AxisNoise* other) {
   Transient tr;
   const BinMeans b = MeanBins(t_s, r, kTransientBinS);
   const auto k = static_cast<Eigen::Index>(b.t.size());
   if (k < 24) return tr;
   const AxisNoise walk = RobustWalk(b, noise.white_arcsec, walk_until_unix_s, kTransientBinS);
-  const Eigen::MatrixXd l = CovarianceFactor(b, walk, false);
   // The linearised curve model (the paper's six regressors, u in hours from
   // t0): what a refit of the curve could still absorb.
   // Harmonics 2 and 3 of ωd too, so that structure of §6.4 is not taken
@@ -344,20 +440,25 @@ Transient DetectTransient(const std::vector<double>& t_s, const std::vector<doub
         std::cos(3 * p);
     y(i) = b.m[static_cast<std::size_t>(i)];
   }
-  const double ssr0 = WhitenedSsr(l, x0, y);
-  // τ on a log grid from kTauMinH to kTauMaxH.
+  // The column e^{−u/τ} (u ≥ 0) for τ on a log grid from kTauMinH to kTauMaxH.
+  std::vector<Eigen::MatrixXd> x1(kTauSteps, Eigen::MatrixXd(k, 1));
+  std::vector<double> taus(kTauSteps);
   for (int g = 0; g < kTauSteps; ++g) {
-    const double tau = kTauMinH * std::pow(kTauMaxH / kTauMinH, g / (kTauSteps - 1.0));
-    Eigen::MatrixXd x1(k, kBase + 1);
-    x1.leftCols(kBase) = x0;
-    for (Eigen::Index i = 0; i < k; ++i) x1(i, kBase) = std::exp(-std::max(0.0, x0(i, 1)) / tau);
-    Eigen::VectorXd beta;
-    const double chi2 = ssr0 - WhitenedSsr(l, x1, y, &beta);
-    if (chi2 > tr.chi2) {
-      tr.chi2 = chi2;
-      tr.tau_h = tau;
-      tr.amplitude_arcsec = beta(kBase);
+    taus[static_cast<std::size_t>(g)] =
+        kTauMinH * std::pow(kTauMaxH / kTauMinH, g / (kTauSteps - 1.0));
+    for (Eigen::Index i = 0; i < k; ++i) {
+      x1[static_cast<std::size_t>(g)](i, 0) =
+          std::exp(-std::max(0.0, x0(i, 1)) / taus[static_cast<std::size_t>(g)]);
     }
+  }
+  // Noise: the robust walk as the floor, plus the identified walk and
+  // Gauss–Markov terms scaled by a profiled λ (core/METHOD.md §6.3).
+  const ProfiledTest t = ProfiledLikelihoodRatio(
+      BaseCovariance(b, walk), Shape(b, noise, omega_d_rad_s, rotated, other), x0, x1, y);
+  if (t.column >= 0) {
+    tr.chi2 = t.chi2;
+    tr.tau_h = taus[static_cast<std::size_t>(t.column)];
+    tr.amplitude_arcsec = t.beta(kBase);
   }
   // Settled once |c| e^{−(t−t0)/τ} < settled_arcsec: a significant transient
   // already below it at t0 is not reported.
@@ -370,29 +471,31 @@ Transient DetectTransient(const std::vector<double>& t_s, const std::vector<doub
 }
 
 Harmonics HarmonicStructure(const std::vector<double>& t_s, const std::vector<double>& r,
-                            double omega_d_rad_s, const AxisNoise& noise) {
+                            double omega_d_rad_s, const AxisNoise& noise, bool rotated,
+                            const AxisNoise* other) {
   Harmonics h;
   const BinMeans b = MeanBins(t_s, r, kHarmonicBinS);
   const auto k = static_cast<Eigen::Index>(b.t.size());
   if (k < 16 || !(omega_d_rad_s > 0)) return h;
-  const Eigen::MatrixXd l =
-      CovarianceFactor(b, RobustWalk(b, noise.white_arcsec, b.t.back() + 1, kHarmonicBinS), false);
-  Eigen::MatrixXd x(k, 8);
+  const AxisNoise walk = RobustWalk(b, noise.white_arcsec, b.t.back() + 1, kHarmonicBinS);
+  Eigen::MatrixXd x0(k, 2);
+  std::vector<Eigen::MatrixXd> x1(1, Eigen::MatrixXd(k, 6));
   Eigen::VectorXd y(k);
   for (Eigen::Index i = 0; i < k; ++i) {
     const double dt = b.t[static_cast<std::size_t>(i)] - b.t.front();
-    x(i, 0) = 1;
-    x(i, 1) = dt / kSecondsPerHour;
+    x0(i, 0) = 1;
+    x0(i, 1) = dt / kSecondsPerHour;
     for (int j = 1; j <= 3; ++j) {
-      x(i, 2 * j) = std::sin(j * omega_d_rad_s * dt);
-      x(i, 2 * j + 1) = std::cos(j * omega_d_rad_s * dt);
+      x1[0](i, 2 * j - 2) = std::sin(j * omega_d_rad_s * dt);
+      x1[0](i, 2 * j - 1) = std::cos(j * omega_d_rad_s * dt);
     }
     y(i) = b.m[static_cast<std::size_t>(i)];
   }
-  Eigen::VectorXd beta;
-  h.chi2 = WhitenedSsr(l, x.leftCols(2), y) - WhitenedSsr(l, x, y, &beta);
+  const ProfiledTest t = ProfiledLikelihoodRatio(
+      BaseCovariance(b, walk), Shape(b, noise, omega_d_rad_s, rotated, other), x0, x1, y);
+  h.chi2 = t.chi2;
   // rms of the fitted harmonic part: √(Σ_j (s_j² + c_j²)/2).
-  h.rms_arcsec = std::sqrt(0.5 * beta.tail(6).squaredNorm());
+  if (t.column >= 0) h.rms_arcsec = std::sqrt(0.5 * t.beta.tail(6).squaredNorm());
   return h;
 }
 

@@ -101,7 +101,8 @@ struct Transient {
 // cos ωd t, u sin ωd t, u cos ωd t (u = t − t0 in h), best τ of a log grid (core/METHOD.md §6.3).
 Transient DetectTransient(const std::vector<double>& t_s, const std::vector<double>& r_arcsec,
                           double t0_unix_s, double walk_until_unix_s, double omega_d_rad_s,
-                          const AxisNoise& noise, const RobustOptions& opt);
+                          const AxisNoise& noise, const RobustOptions& opt, bool rotated = false,
+                          const AxisNoise* other = nullptr);
 
 // Structure at sin/cos k ωd t, k = 1…3, in residuals r (arcsec), by
 // generalised least squares on bin means under white noise (noise.white)
@@ -112,7 +113,8 @@ struct Harmonics {
   double rms_arcsec = 0;  // rms of the fitted harmonic part
 };
 Harmonics HarmonicStructure(const std::vector<double>& t_s, const std::vector<double>& r_arcsec,
-                            double omega_d_rad_s, const AxisNoise& noise);
+                            double omega_d_rad_s, const AxisNoise& noise, bool rotated = false,
+                            const AxisNoise* other = nullptr);
 
 // Upper quantile z with P(|Z| > z) = p of the standard normal.
 double TwoSidedNormalQuantile(double p);
