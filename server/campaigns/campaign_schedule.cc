@@ -97,13 +97,13 @@ core::Result<TestPlan> ParseRunPlan(const json& p) {
     if (!it->is_boolean()) return bad("plan.rolling: expected true or false");
     plan.rolling = it->get<bool>();
   }
-  if (plan.rolling && plan.warmup_auto) {
-    return bad("plan.rolling: not available with warmup_h \"auto\"");
-  }
   return plan;
 }
 
-std::vector<PlannedWindow> PlanWindows(const RunInfo& run) {
+std::vector<PlannedWindow> PlanWindows(const RunInfo& run) { return PlanWindows(run, {}); }
+
+std::vector<PlannedWindow> PlanWindows(const RunInfo& run,
+                                       const std::vector<WindowResult>& results) {
   std::vector<PlannedWindow> out;
   if (!run.first_t || !run.last_t) return out;
   const TestPlan& p = run.plan;
@@ -124,9 +124,17 @@ std::vector<PlannedWindow> PlanWindows(const RunInfo& run) {
   c.complete = reached(c.load_to) || !active;
   out.push_back(c);
 
-  if (p.rolling && p.fit_h > 0 && !p.warmup_auto) {
+  if (p.rolling && p.fit_h > 0) {
+    // The days start after the warm-up: the plan's, or under "auto" the
+    // settling time the "campaign" window's fresh result chose (in [t0,
+    // t0+M]); none is planned before it has one.
+    double start = c.window.fit_from;
+    if (p.warmup_auto) {
+      const WindowResult* r = Find(results, c.key);
+      if (!Fresh(run, c, r)) return out;
+      start = r->fit_from;
+    }
     const double day_s = p.fit_h * kSecondsPerHour;
-    const double start = t0 + p.warmup_h * kSecondsPerHour;
     for (int k = 1; k <= kMaxRollingDays; ++k) {
       PlannedWindow d;
       d.key = "day-" + std::to_string(k);
@@ -146,7 +154,7 @@ std::vector<PlannedWindow> PlanWindows(const RunInfo& run) {
 std::vector<PlannedWindow> WindowsToRun(const RunInfo& run,
                                         const std::vector<WindowResult>& results) {
   std::vector<PlannedWindow> out;
-  for (PlannedWindow& w : PlanWindows(run)) {
+  for (PlannedWindow& w : PlanWindows(run, results)) {
     if (!w.complete) continue;
     if (!Fresh(run, w, Find(results, w.key))) out.push_back(std::move(w));
   }
@@ -163,7 +171,7 @@ ScheduleStatus ComputeSchedule(const RunInfo& run, const std::vector<WindowResul
   }
   s.fraction = s.plan_total_h > 0 ? std::clamp(s.data_time_h / s.plan_total_h, 0.0, 1.0) : 1.0;
 
-  const std::vector<PlannedWindow> windows = PlanWindows(run);
+  const std::vector<PlannedWindow> windows = PlanWindows(run, results);
   if (active) {
     for (const PlannedWindow& w : windows) {
       if (!w.complete && (!s.next_window || w.load_to < s.next_window->load_to)) {
@@ -227,7 +235,7 @@ json RunScheduleJson(const RunInfo& run, const std::vector<WindowResult>& result
     }
   }
   json windows = json::array();
-  for (const PlannedWindow& w : PlanWindows(run)) {
+  for (const PlannedWindow& w : PlanWindows(run, results)) {
     const WindowResult* r = Find(results, w.key);
     WindowSpec shown = w.window;
     json warmup;

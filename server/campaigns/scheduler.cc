@@ -336,6 +336,7 @@ struct Scheduler::Impl {
   void Save(const JobRecord& job, WindowResultSpec spec) {
     const bool ok = spec.status != "failed";
     const std::string status = spec.status;
+    const bool campaign = spec.window_key == kCampaignWindowKey;
     auto saved = Write<SavedWindowResult>(
         [spec = std::move(spec), job_id = job.id, ok](Store& s) -> core::Result<SavedWindowResult> {
           auto scope = s.BeginWrite();  // undone on every early return
@@ -363,7 +364,9 @@ struct Scheduler::Impl {
       metrics->scheduled_insufficient_data.Inc();
     }
     // Late samples arrived while the job ran: the result is stale already.
-    if (saved->stale) Poke(job.run_id);
+    // A "campaign" result places the days of a rolling warmup_h "auto" plan
+    // (campaigns/campaign_schedule.h): plan the run again.
+    if (saved->stale || campaign) Poke(job.run_id);
   }
 
   void Process(std::unique_ptr<StoreReader>& reader, const JobRecord& job) {

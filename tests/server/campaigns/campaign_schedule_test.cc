@@ -209,9 +209,11 @@ TEST(ParseRunPlan, TakesNumbersOrAutoWithAMaximum) {
   EXPECT_NE(error_of({{"warmup_h", true}}).find("plan.warmup_h"), std::string::npos);
   EXPECT_NE(error_of({{"fit_h", -2}}).find("plan.fit_h"), std::string::npos);
   EXPECT_NE(error_of({{"min_coverage", 2}}).find("plan.min_coverage"), std::string::npos);
-  EXPECT_NE(
-      error_of({{"warmup_h", "auto"}, {"warmup_max_h", 3}, {"rolling", true}}).find("plan.rolling"),
-      std::string::npos);
+  // Rolling plans take "auto" too (their days start at the chosen warm-up).
+  auto rolling_auto =
+      ParseRunPlan(json{{"warmup_h", "auto"}, {"warmup_max_h", 3}, {"rolling", true}});
+  ASSERT_TRUE(rolling_auto.ok());
+  EXPECT_TRUE(rolling_auto->rolling && rolling_auto->warmup_auto);
   EXPECT_NE(error_of({{"warmup", 24}}).find("unknown key 'warmup'"), std::string::npos);
   EXPECT_FALSE(ParseRunPlan(json::array()).ok());
 }
@@ -279,6 +281,63 @@ TEST(WindowsToRun, AnAutoWarmupResultIsFreshWhereverTheSettlingPutIt) {
   WindowResult longer = r;
   longer.eval_to += 60;
   EXPECT_EQ(WindowsToRun(run, {longer}).size(), 1u);
+}
+
+// A rolling plan under warmup_h "auto": its days start at the warm-up the
+// "campaign" window's fresh result chose, and none is planned before it.
+TEST(PlanWindows, RollingAutoDaysStartAtTheChosenWarmup) {
+  RunInfo run = MakeAutoRun(12);  // W* ∈ [0, 3] h, F = D = 4 h, E = 2 h
+  run.plan.rolling = true;
+  // No result yet: the campaign window alone (complete at 9 h).
+  ASSERT_EQ(PlanWindows(run, {}).size(), 1u);
+  ASSERT_EQ(WindowsToRun(run, {}).size(), 1u);
+  EXPECT_EQ(ComputeSchedule(run, {}).stage, "evaluating");
+  const PlannedWindow c = PlanWindows(run)[0];
+  WindowResult r = ResultFor(c);
+  r.fit_from = kT0 + 2.5 * kH;
+  r.fit_to = kT0 + 6.5 * kH;
+  r.eval_to = kT0 + 8.5 * kH;
+  // Days from 2.5 h: day-1 fit 2.5–6.5 h, eval 6.5–10.5 h (complete at 12 h
+  // of data); day-2 eval to 14.5 h, the next to complete.
+  const auto w = PlanWindows(run, {r});
+  ASSERT_EQ(w.size(), 3u);
+  EXPECT_EQ(w[1].key, "day-1");
+  EXPECT_NEAR(w[1].window.fit_from, kT0 + 2.5 * kH, kTol);
+  EXPECT_NEAR(w[1].window.fit_to, kT0 + 6.5 * kH, kTol);
+  EXPECT_NEAR(w[1].window.eval_to, kT0 + 10.5 * kH, kTol);
+  EXPECT_TRUE(w[1].complete);
+  EXPECT_FALSE(w[1].warmup_auto);  // a fixed window once placed
+  EXPECT_EQ(w[2].key, "day-2");
+  EXPECT_NEAR(w[2].window.fit_from, kT0 + 6.5 * kH, kTol);
+  EXPECT_FALSE(w[2].complete);
+  const auto todo = WindowsToRun(run, {r});
+  ASSERT_EQ(todo.size(), 1u);
+  EXPECT_EQ(todo[0].key, "day-1");
+  const nlohmann::json j = RunScheduleJson(run, {r});
+  EXPECT_EQ(j["windows"].size(), 3u);
+  EXPECT_EQ(j["next_window"]["key"], "day-2");
+  // A day fitted from the chosen warm-up is fresh; one fitted before the
+  // campaign moved (a new W*) is re-run from the new start.
+  WindowResult day = ResultFor(w[1]);
+  EXPECT_TRUE(WindowsToRun(run, {r, day}).empty());
+  WindowResult moved = r;
+  moved.fit_from += 0.5 * kH;
+  moved.fit_to += 0.5 * kH;
+  moved.eval_to += 0.5 * kH;
+  const auto again = WindowsToRun(run, {moved, day});
+  ASSERT_EQ(again.size(), 1u);
+  EXPECT_EQ(again[0].key, "day-1");
+  EXPECT_NEAR(again[0].window.fit_from, kT0 + 3 * kH, kTol);
+  // A stale campaign result places no day.
+  WindowResult stale = r;
+  stale.stale = true;
+  EXPECT_EQ(PlanWindows(run, {stale}).size(), 1u);
+  // At the cap (the transient never settled): the days start at t0 + M.
+  WindowResult capped = r;
+  capped.fit_from = kT0 + 3 * kH;
+  capped.fit_to = capped.fit_from + 4 * kH;
+  capped.eval_to = capped.fit_to + 2 * kH;
+  EXPECT_NEAR(PlanWindows(run, {capped})[1].window.fit_from, kT0 + 3 * kH, kTol);
 }
 
 }  // namespace

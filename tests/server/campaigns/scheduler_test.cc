@@ -693,6 +693,43 @@ TEST_F(SchedulerTest, WarmupAutoStartsTheFitWindowOnceTheTransientHasSettled) {
   }
 }
 
+// A rolling plan under warmup_h "auto": the campaign window chooses the
+// warm-up from the transient's settling, and day-1 starts there too.
+TEST_F(SchedulerTest, RollingAutoWarmupStartsTheDaysAfterTheTransient) {
+  Open();
+  TestPlan plan;
+  plan.warmup_h = 0;
+  plan.warmup_auto = true;
+  plan.warmup_max_h = kAutoMaxH;
+  plan.rolling = true;                                        // day length = fit_h = 24 h
+  const double hours = kAutoMaxH + plan.fit_h + plan.eval_h;  // 60 h
+  const std::int64_t run = MakeRun(plan);
+  Insert(run, TransientRecord(t0_, hours), 0, hours);
+  WaitIdle();
+  const auto results = Results(run);
+  ASSERT_EQ(results.size(), 2u);  // campaign and day-1 (eval ends before 60 h)
+  EXPECT_EQ(results[0].window_key, "campaign");
+  EXPECT_EQ(results[1].window_key, "day-1");
+  const double used_h = (results[0].fit_from - t0_) / kH;
+  std::cout << "rolling warm-up auto: days from " << used_h << " h\n";
+  EXPECT_GT(used_h, kTransientTauH * std::log(kTransientArcsec / (2 * kSettledArcsec)));
+  EXPECT_LE(used_h, kAutoMaxH + 1e-9);
+  EXPECT_NEAR(results[1].fit_from, results[0].fit_from, kWindowEdgeTolS);
+  EXPECT_NEAR(results[1].fit_to, results[0].fit_from + plan.fit_h * kH, kWindowEdgeTolS);
+  EXPECT_NEAR(results[1].eval_to, results[0].fit_from + 2 * plan.fit_h * kH, kWindowEdgeTolS);
+  const json day = Stored(results[1].fit_id);
+  EXPECT_EQ(results[1].status, "ok") << day.dump().substr(0, 400);
+  EXPECT_FALSE(HasWarning(day, "warmup_unsettled")) << day["warnings"].dump();
+  EXPECT_EQ(day["verdict"]["result"], "pass");
+  auto info = Reader()->GetRun(run);
+  ASSERT_TRUE(info.ok());
+  const json sched = RunScheduleJson(*info, results);
+  EXPECT_EQ(sched["windows"][1]["key"], "day-1");
+  EXPECT_NEAR(sched["windows"][1]["fit"]["from"].get<double>(), results[0].fit_from,
+              kWindowEdgeTolS);
+  EXPECT_EQ(sched["next_window"]["key"], "day-2");
+}
+
 // A run declared in degrees whose samples are radians: stored as sent (they
 // pass the ±90° rule), fitted, and named by the angle_unit warning as
 // `servodrift fit` names it.

@@ -21,7 +21,10 @@
 // t0+M+F+E (the latest its evaluation can end), or when the run is
 // finished; its job loads [t0, t0+M+F+E]. Until it has a result the
 // schedule shows its earliest placement (W = 0); stage and progress count
-// the warm-up as M. Such plans are not rolling.
+// the warm-up as M. A rolling plan with "auto" lays its days from the
+// warm-up W* of the "campaign" window's fresh result (day k: fit
+// [t0+W*+(k−1)D, t0+W*+kD), eval the next D); no day window is planned
+// before that result exists, and a new one (W* moved) moves every day.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -54,7 +57,7 @@ struct PlannedWindow {
 
 // The plan of POST /api/v1/runs ("plan" object) → TestPlan. Keys: warmup_h
 // (hours ≥ 0, or "auto" with warmup_max_h: hours > 0), fit_h, eval_h (hours
-// ≥ 0), min_coverage (0 … 1), rolling (bool, not with "auto"); missing keys
+// ≥ 0), min_coverage (0 … 1), rolling (bool); missing keys
 // keep the defaults. Error "invalid_argument" naming the key: a wrong type or
 // range, an unknown key, warmup_h neither a number nor "auto", "auto"
 // without warmup_max_h, warmup_max_h without "auto".
@@ -62,7 +65,11 @@ core::Result<TestPlan> ParseRunPlan(const nlohmann::json& plan);
 
 // The windows of the run's plan: "campaign" (when the run has samples), then
 // for a rolling plan every complete day window and, while the run is active,
-// the next incomplete one. Empty for a run without samples.
+// the next incomplete one. Empty for a run without samples. `results` (the
+// run's current window results) place the days of a rolling "auto" plan;
+// the one-argument form plans as if there were none.
+std::vector<PlannedWindow> PlanWindows(const RunInfo& run,
+                                       const std::vector<WindowResult>& results);
 std::vector<PlannedWindow> PlanWindows(const RunInfo& run);
 
 // Complete windows that need a job: no current result, a stale one, or one
