@@ -248,8 +248,8 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
       }
       (in ? r.robust.transient_inner : r.robust.transient_outer) =
           DetectTransient(t, e, fit_from, fit_to, r.model.omega_d_rad_s.value,
-                          in ? r.model.noise.inner : r.model.noise.outer, ro, cone,
-                          in ? &r.model.noise.outer : &r.model.noise.inner);
+                          in ? r.evaluation.inner.noise : r.evaluation.outer.noise, ro, cone,
+                          in ? &r.evaluation.outer.noise : &r.evaluation.inner.noise);
     }
   }
 

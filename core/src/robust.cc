@@ -170,8 +170,9 @@ Eigen::MatrixXd Shape(const BinMeans& b, const AxisNoise& noise, double omega_d_
 }
 
 // Scales λ of the identified correlated noise searched by the profile
-// likelihood (core/METHOD.md §6.3): 0 and 2^j, j = −8 … 4.
-constexpr int kLambdaMinLog2 = -8, kLambdaMaxLog2 = 4;
+// likelihood (core/METHOD.md §6.3): 0 and 2^j, j = −8 … 0 (the identified level
+// is an upper bound: a transient can only have inflated it).
+constexpr int kLambdaMinLog2 = -8, kLambdaMaxLog2 = 0;
 
 // The generalised-least-squares test of the columns x1 (each tried alone,
 // or all together when `together`) against x0, with the noise of the bin

@@ -151,9 +151,15 @@ TEST(WarningRates, GaussMarkov1ArcsecPerHour2h) { FalseFire(kGmCases[0], kCiSeed
 TEST(WarningRates, GaussMarkov3ArcsecPerHour1h) { FalseFire(kGmCases[1], kCiSeeds); }
 TEST(WarningRates, GaussMarkov05ArcsecPerHour6h) { FalseFire(kGmCases[2], kCiSeeds); }
 
-// A real transient on a record without Gauss–Markov drift is still found.
+// Real transients are still found: on records without Gauss–Markov drift
+// (measured 100 % over 20 seeds for these two; the outer 300″, τ 8 h one,
+// 15″ at the fit start, 75 %, as before the change) and, for a large one,
+// with GM 0.5″/h, τ 6 h drift (100 % of 20).
 TEST(WarningRates, TransientDetected) {
-  EXPECT_GE(Detection(kNoGm, kTransients[1], kCiSeeds / 2), kMinDetection);
+  constexpr int kSeeds = 5;
+  EXPECT_GE(Detection(kNoGm, kTransients[0], kSeeds), kMinDetection);
+  EXPECT_GE(Detection(kNoGm, kTransients[6], kSeeds), kMinDetection);
+  EXPECT_GE(Detection(kGmCases[2], kTransients[6], kSeeds), kMinDetection);
 }
 
 TEST(WarningRates, DISABLED_FullTableFalseFire) {

@@ -94,20 +94,23 @@ struct Transient {
 };
 
 // A decaying exponential c·e^{−(t−t0)/τ} (t ≥ t0) in the residuals r
-// (arcsec) of the fitted curve over the fit and evaluation windows, tested by
-// generalised least squares on bin means under white noise (noise.white) and
-// a random walk measured from the second differences of the bin means before
-// walk_until_unix_s (the end of the fit window), against the linearised curve model 1, u, sin ωd t,
-// cos ωd t, u sin ωd t, u cos ωd t (u = t − t0 in h), best τ of a log grid (core/METHOD.md §6.3).
+// (arcsec) of the fitted curve over the fit and evaluation windows, against
+// the linearised curve model 1, u, sin ωd t, cos ωd t, u sin ωd t,
+// u cos ωd t and harmonics 2–3 (u = t − t0 in h), best τ of a log grid: a
+// profile likelihood ratio on bin means (core/METHOD.md §6.3) under white
+// noise (noise.white), a floor walk measured from the second differences of
+// the bin means before walk_until_unix_s (the end of the fit window), and λ
+// times the identified walk and Gauss–Markov terms of `noise` (plus those of
+// `other` when `rotated`, i.e. cone coordinates, where they are rotated by
+// the oscillator), λ profiled out.
 Transient DetectTransient(const std::vector<double>& t_s, const std::vector<double>& r_arcsec,
                           double t0_unix_s, double walk_until_unix_s, double omega_d_rad_s,
                           const AxisNoise& noise, const RobustOptions& opt, bool rotated = false,
                           const AxisNoise* other = nullptr);
 
-// Structure at sin/cos k ωd t, k = 1…3, in residuals r (arcsec), by
-// generalised least squares on bin means under white noise (noise.white)
-// and the random walk of the bin means' second differences (as in
-// DetectTransient), against c0 + c1 t (core/METHOD.md §6.4).
+// Structure at sin/cos k ωd t, k = 1…3, in residuals r (arcsec), against
+// c0 + c1 t, by the profiled test of DetectTransient (the floor walk from
+// all bins) (core/METHOD.md §6.4).
 struct Harmonics {
   double chi2 = 0;        // 6 dof
   double rms_arcsec = 0;  // rms of the fitted harmonic part
