@@ -345,8 +345,9 @@ void Conclude(const CampaignOptions& options, double start, CampaignResult* r) {
     w.from_s = start + rb.warmup_used_h * kSecondsPerHour;
     w.to_s = t.settled_unix_s;
     w.value = Hours(t.settled_unix_s, start);
-    // A warning only: a Gauss–Markov drift of similar τ raises it too
-    // (core/METHOD.md §6.3), so it does not decide the verdict.
+    // A warning only: over one record a Gauss–Markov drift of similar τ is
+    // partly the same shape (core/METHOD.md §6.3), so it does not decide the
+    // verdict.
     r->warnings.push_back(std::move(w));
   }
   for (Axis axis : {Axis::kInner, Axis::kOuter}) {
