@@ -37,6 +37,7 @@
 #include "storage/ingest_writer.h"
 #include "storage/store.h"
 #include "support/html_check.h"
+#include "support/scoped_tz.h"
 #include "support/temp_dir.h"
 #include "support/wait_for.h"
 #include "support/writer_apply.h"
@@ -695,28 +696,7 @@ TEST(ReportingMemoryTest, ReportsOnAnInMemoryDatabase) {
 // ---------------------------------------------------------------------------
 // Nightly
 
-// Sets TZ for the scope (the process's local time zone).
-class ScopedTz {
- public:
-  explicit ScopedTz(const char* tz) {
-    if (const char* old = std::getenv("TZ")) old_ = old;
-    ::setenv("TZ", tz, 1);
-    ::tzset();
-  }
-  ~ScopedTz() {
-    if (old_) {
-      ::setenv("TZ", old_->c_str(), 1);
-    } else {
-      ::unsetenv("TZ");
-    }
-    ::tzset();
-  }
-  ScopedTz(const ScopedTz&) = delete;
-  ScopedTz& operator=(const ScopedTz&) = delete;
-
- private:
-  std::optional<std::string> old_;
-};
+using test_support::ScopedTz;
 
 // Unix seconds of a UTC calendar time.
 std::time_t Utc(int y, int mo, int d, int h, int mi, int s = 0) {

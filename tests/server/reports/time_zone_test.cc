@@ -11,6 +11,8 @@
 #include <optional>
 #include <string>
 
+#include "support/scoped_tz.h"
+
 namespace servodrift::server {
 namespace {
 
@@ -26,28 +28,7 @@ std::int64_t Utc(int y, int mo, int d, int h, int mi, int s = 0) {
   return static_cast<std::int64_t>(::timegm(&t));
 }
 
-// TZ set for the scope (the helper must not depend on it).
-class ScopedTz {
- public:
-  explicit ScopedTz(const char* tz) {
-    if (const char* old = std::getenv("TZ")) old_ = old;
-    ::setenv("TZ", tz, 1);
-    ::tzset();
-  }
-  ~ScopedTz() {
-    if (old_) {
-      ::setenv("TZ", old_->c_str(), 1);
-    } else {
-      ::unsetenv("TZ");
-    }
-    ::tzset();
-  }
-  ScopedTz(const ScopedTz&) = delete;
-  ScopedTz& operator=(const ScopedTz&) = delete;
-
- private:
-  std::optional<std::string> old_;
-};
+using test_support::ScopedTz;
 
 LabTimeZone Zone(const char* name) {
   auto z = LabTimeZone::Find(name);
