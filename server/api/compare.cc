@@ -17,6 +17,7 @@
 #include "api_impl.h"
 #include "core/estimate_delta.h"
 #include "reports/decimate.h"
+#include "reports/history_values.h"
 #include "storage/store.h"
 #include "wire/json_util.h"
 
@@ -26,32 +27,22 @@ namespace {
 using nlohmann::json;
 
 constexpr double kSecondsPerHour = 3600.0;
-// z_{0.975}: a residual std's stored 95 % interval is ± this many SEs (as the
-// gyro history reads it, api/gyro_history.cc).
-constexpr double kZ975 = 1.959963984540054;
 constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
 constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
 // Longest selector text quoted back in an error message.
 constexpr std::size_t kQuoteBytes = 64;
 
-struct Coefficient {
-  const char* key;
-  const char* unit;
-};
-
-const std::vector<Coefficient>& Coefficients() {
-  static const std::vector<Coefficient> kAll = {
-      {"a0_deg_per_h", "deg/h"},
-      {"a1_per_h", "1/h"},
-      {"a2_per_h", "1/h"},
-      {"b0_deg_per_h", "deg/h"},
-      {"b1_per_h", "1/h"},
-      {"b2_per_h", "1/h"},
-      {"omega_d_rad_s", "rad/s"},
-      {"residual_std_inner_arcsec", "arcsec"},
-      {"residual_std_outer_arcsec", "arcsec"},
-  };
-  return kAll;
+// The coefficients compared: the gyro history's (reports/history_values.h)
+// but the warm-up time.
+const HistoryExtractor& Coefficients() {
+  static const HistoryExtractor kExtractor = [] {
+    std::vector<const HistoryCoefficient*> v;
+    for (const HistoryCoefficient& c : HistoryCoefficients()) {
+      if (!c.warmup_auto) v.push_back(&c);
+    }
+    return HistoryExtractor(std::move(v));
+  }();
+  return kExtractor;
 }
 
 core::Error BadParam(const std::string& message) {
@@ -81,13 +72,6 @@ std::vector<std::string_view> SplitItems(std::string_view text, std::size_t max)
     pos = end + 1;
   }
   return out;
-}
-
-std::optional<double> NumberAt(const json& j, std::initializer_list<const char*> path) {
-  const json v = At(j, path);
-  if (!v.is_number()) return std::nullopt;
-  const double d = v.get<double>();
-  return std::isfinite(d) ? std::optional<double>(d) : std::nullopt;
 }
 
 bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
@@ -129,31 +113,28 @@ Decisive DecisiveFit(const std::vector<FitRecord>& fits) {
 }
 
 // The value and SE of each coefficient of a fit JSON, by Coefficients()
-// index. The residual stds are those the verdict judged (verdict.
-// residuals_from: the exact prediction's or the paper-form curve's), their
-// SE the half-width of the stored 95 % interval / z_0.975.
+// index, read where the gyro history reads them; but the residual stds are
+// those the verdict judged (verdict.residuals_from: the exact prediction's
+// or the paper-form curve's), their SE the half-width of the stored 95 %
+// interval / z_0.975.
 struct Values {
   std::vector<std::optional<double>> value, se;
 };
 
 Values Extract(const json& fit) {
-  Values v;
-  for (const char* key :
-       {"a0_deg_per_h", "a1_per_h", "a2_per_h", "b0_deg_per_h", "b1_per_h", "b2_per_h"}) {
-    v.value.push_back(NumberAt(fit, {"drift", key}));
-    v.se.push_back(NumberAt(fit, {"drift", (std::string(key) + "_se").c_str()}));
-  }
-  v.value.push_back(NumberAt(fit, {"model", "omega_d_rad_s"}));
-  v.se.push_back(NumberAt(fit, {"model", "omega_d_rad_s_se"}));
   const bool exact = At(fit, {"verdict", "residuals_from"}) == "exact" &&
                      At(fit, {"exact", "residuals"}).is_object();
-  const json residuals = exact ? At(fit, {"exact", "residuals"}) : At(fit, {"residuals"});
-  for (const char* axis : {"inner", "outer"}) {
-    v.value.push_back(NumberAt(residuals, {axis, "std_arcsec"}));
-    const auto lo = NumberAt(residuals, {axis, "std_ci_low_arcsec"});
-    const auto hi = NumberAt(residuals, {axis, "std_ci_high_arcsec"});
-    v.se.push_back(lo && hi && *hi >= *lo ? std::optional<double>((*hi - *lo) / (2 * kZ975))
-                                          : std::nullopt);
+  const json judged = {
+      {"drift", At(fit, {"drift"})},
+      {"model", At(fit, {"model"})},
+      {"residuals", exact ? At(fit, {"exact", "residuals"}) : At(fit, {"residuals"})}};
+  const HistoryExtractor& ex = Coefficients();
+  const json values = ex.ValuesOf(judged);
+  Values v;
+  for (std::size_t i = 0; i < ex.size(); ++i) {
+    const std::optional<ValueSe> x = ex.Extract(values, i);
+    v.value.push_back(x ? std::optional<double>(x->value) : std::nullopt);
+    v.se.push_back(x && std::isfinite(x->se) ? std::optional<double>(x->se) : std::nullopt);
   }
   return v;
 }
@@ -321,7 +302,9 @@ core::Result<Member> ResolveGyro(StoreReader& reader, const std::string& serial)
 const std::vector<std::string>& CompareCoefficientKeys() {
   static const std::vector<std::string> kKeys = [] {
     std::vector<std::string> k;
-    for (const Coefficient& c : Coefficients()) k.emplace_back(c.key);
+    for (std::size_t i = 0; i < Coefficients().size(); ++i) {
+      k.emplace_back(Coefficients().coefficient(i).key);
+    }
     return k;
   }();
   return kKeys;
@@ -400,7 +383,7 @@ core::Result<json> CompareJson(StoreReader& reader, const CompareRequest& reques
     const Values& v = values.back();
     json coefficients = json::object();
     for (std::size_t i = 0; i < Coefficients().size(); ++i) {
-      coefficients[Coefficients()[i].key] = {
+      coefficients[Coefficients().coefficient(i).key] = {
           {"value", i < v.value.size() ? Num(v.value[i]) : json(nullptr)},
           {"se", i < v.se.size() ? Num(v.se[i]) : json(nullptr)}};
     }
@@ -439,7 +422,7 @@ core::Result<json> CompareJson(StoreReader& reader, const CompareRequest& reques
   // reference, its delta against it.
   json table = json::array();
   for (std::size_t i = 0; i < Coefficients().size(); ++i) {
-    const Coefficient& c = Coefficients()[i];
+    const HistoryCoefficient& c = Coefficients().coefficient(i);
     const auto value_of = [&](std::size_t k) {
       return i < values[k].value.size() ? values[k].value[i] : std::nullopt;
     };

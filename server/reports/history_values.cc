@@ -2,6 +2,7 @@
 #include "reports/history_values.h"
 
 #include <cmath>
+#include <string>
 #include <utility>
 
 namespace servodrift::server {
@@ -84,9 +85,23 @@ std::optional<ValueSe> HistoryExtractor::Extract(const json& values, std::size_t
   } else if (c.ci_low != nullptr) {
     const auto lo = NumberAt(values, at + 1);
     const auto hi = NumberAt(values, at + 2);
-    if (lo && hi) se = (*hi - *lo) / (2 * kZ975);
+    if (lo && hi && *hi >= *lo) se = (*hi - *lo) / (2 * kZ975);
   }
   return ValueSe{*v, se.value_or(std::nan(""))};
+}
+
+json HistoryExtractor::ValuesOf(const json& fit) const {
+  json out = json::array();
+  for (const std::string& path : paths_) {
+    // "$.a.b" → the JSON pointer "/a/b" (the table's paths are plain keys).
+    std::string pointer = path.substr(1);
+    for (char& ch : pointer) {
+      if (ch == '.') ch = '/';
+    }
+    const json::json_pointer p(pointer);
+    out.push_back(fit.contains(p) ? fit.at(p) : json(nullptr));
+  }
+  return out;
 }
 
 }  // namespace servodrift::server

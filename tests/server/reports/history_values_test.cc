@@ -66,5 +66,31 @@ TEST(HistoryValues, ValueAndStandardError) {
   EXPECT_FALSE(x.Extract(json::array({0, 0, 0, 0, 0, 8.0, "auto", 8.0}), 2));
 }
 
+// ValuesOf reads the same paths from a parsed fit (compare, api/compare.cc):
+// absent paths and a wrong shape give null, a reversed interval no SE.
+TEST(HistoryValues, ValuesOfAParsedFit) {
+  const HistoryExtractor x = Of({"a0_deg_per_h", "residual_std_inner_arcsec", "b1_per_h"});
+  const json fit = {
+      {"drift", {{"a0_deg_per_h", 0.01}, {"a0_deg_per_h_se", 0.002}, {"b1_per_h", "x"}}},
+      {"residuals",
+       {{"inner",
+         {{"std_arcsec", 2.0}, {"std_ci_low_arcsec", 2.1}, {"std_ci_high_arcsec", 1.9}}}}}};
+  const json values = x.ValuesOf(fit);
+  ASSERT_TRUE(values.is_array());
+  ASSERT_EQ(values.size(), x.paths().size());
+  const auto a0 = x.Extract(values, 0);
+  ASSERT_TRUE(a0.has_value());
+  EXPECT_NEAR(a0->value, 0.01, kTol);
+  EXPECT_NEAR(a0->se, 0.002, kTol);
+  const auto std_inner = x.Extract(values, 1);
+  ASSERT_TRUE(std_inner.has_value());
+  EXPECT_NEAR(std_inner->value, 2.0, kTol);
+  EXPECT_TRUE(std::isnan(std_inner->se));          // high < low: no SE
+  EXPECT_FALSE(x.Extract(values, 2).has_value());  // not a number
+  EXPECT_TRUE(values.back().is_null());            // b1_per_h_se absent
+  const json not_an_object = x.ValuesOf(json(3.0));
+  EXPECT_EQ(not_an_object, json(std::vector<json>(x.paths().size(), nullptr)));
+}
+
 }  // namespace
 }  // namespace servodrift::server

@@ -71,6 +71,11 @@ class HistoryExtractor {
   // se is NaN when the SE (or a bound) is missing.
   std::optional<ValueSe> Extract(const nlohmann::json& values, std::size_t i) const;
 
+  // The values at paths() of a parsed fit JSON, as the store's extraction
+  // answers them (null where a path is absent): for a caller that holds
+  // the whole fit.
+  nlohmann::json ValuesOf(const nlohmann::json& fit) const;
+
  private:
   std::vector<const HistoryCoefficient*> coefficients_;
   std::vector<std::string> paths_;
