@@ -242,6 +242,13 @@ bool Api::Impl::CheckRunToken(const std::string& id, std::string_view token) {
   return ok.ok() && ok.value();
 }
 
+bool Api::IsAdminToken(std::string_view token) {
+  if (token.empty()) return false;
+  if (TokenEquals(token, impl_->options.admin_token)) return true;
+  const std::optional<Identity> who = impl_->ResolveKey(token);
+  return who && who->role == Role::kAdmin;
+}
+
 std::optional<Identity> Api::Impl::ResolveKey(std::string_view token) {
   auto key = readers.With([&](StoreReader& r) { return FindApiKey(r, token); });
   if (!key.ok() || !key.value() || (*key)->revoked_at) return std::nullopt;

@@ -301,10 +301,11 @@ int RunServe(const ConfigOverrides& flags) {
   http_options.io_threads = config.worker_threads;
   http_options.tls = tls;
   // What the reserved connections serve when the general cap is held (see
-  // net/http_server.h): health probes and requests with the admin token.
-  http_options.reserved_request = [admin = config.admin_token](const Request& req) {
+  // net/http_server.h): health probes and requests with the admin token or
+  // a named admin key.
+  http_options.reserved_request = [&api](const Request& req) {
     if (req.path == "/healthz" || req.path == "/readyz") return true;
-    return TokenEquals(req.BearerToken(), admin);
+    return api.IsAdminToken(req.BearerToken());
   };
   http_options.trusted_proxies = config.trusted_proxies;
   HttpServer http(

@@ -1,7 +1,8 @@
 // The real `servodrift serve` under abuse: weak tokens and a read token equal
 // to the admin token refused at start with the rule in the message; the
 // general connection cap held by Server-Sent Events streams while /healthz,
-// /readyz and an admin request are still answered; 2,000 wrong admin tokens
+// /readyz and an admin request (the admin token or a named admin key) are
+// still answered, a viewer's is not; 2,000 wrong admin tokens
 // turned into 429s after the threshold.
 #include <gtest/gtest.h>
 
@@ -57,6 +58,16 @@ TEST_F(AbuseServiceTest, ProbesAndAdminAreAnsweredWhileEventStreamsHoldTheCap) {
   StartServer({"--config", Path("abuse.conf")});
   const auto [run, token] = CreateRun("T1", "G-0001");
   ASSERT_GT(run, 0);
+  // Named keys: an admin's is served on the reserve like the admin token,
+  // a viewer's is not.
+  const std::string admin_key =
+      Call("POST", "/api/v1/keys", kAdminToken, {{"name", "ops"}, {"role", "admin"}}, 201)
+          .value("key", std::string());
+  const std::string viewer_key =
+      Call("POST", "/api/v1/keys", kAdminToken, {{"name", "eve"}, {"role", "viewer"}}, 201)
+          .value("key", std::string());
+  ASSERT_FALSE(admin_key.empty());
+  ASSERT_FALSE(viewer_key.empty());
   std::vector<std::unique_ptr<HttpClient>> streams;
   for (int i = 0; i < 4; ++i) {
     auto c = std::make_unique<HttpClient>(http_port_);
@@ -78,9 +89,15 @@ TEST_F(AbuseServiceTest, ProbesAndAdminAreAnsweredWhileEventStreamsHoldTheCap) {
                      R"({"name": "T2", "latitude_deg": 10})", "application/json", 5s);
   ASSERT_TRUE(admin);
   EXPECT_EQ(admin->status, 201) << admin->body;
+  auto named_admin = Fetch(http_port_, "GET", "/api/v1/keys", admin_key, "", "", 5s);
+  ASSERT_TRUE(named_admin);
+  EXPECT_EQ(named_admin->status, 200) << named_admin->body;
   auto read = Fetch(http_port_, "GET", "/api/v1/runs", "", "", "", 5s);
   ASSERT_TRUE(read);
   EXPECT_EQ(read->status, 503);
+  auto viewer = Fetch(http_port_, "GET", "/api/v1/runs", viewer_key, "", "", 5s);
+  ASSERT_TRUE(viewer);
+  EXPECT_EQ(viewer->status, 503);
 }
 
 TEST_F(AbuseServiceTest, TwoThousandWrongTokensGet429AfterTheThreshold) {

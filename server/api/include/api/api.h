@@ -14,6 +14,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include "net/router.h"
 
@@ -79,6 +80,11 @@ class Api {
 
   // Handle() and wait: for tests and in-process callers.
   Response Call(Request req);
+
+  // Whether `token` is the bootstrap admin token or a named, unrevoked key
+  // with the admin role: what the HTTP server's reserved connections serve
+  // besides health probes (net/http_server.h). Reads the key table.
+  bool IsAdminToken(std::string_view token);
 
   // Stops taking fits, waits for those queued or running, joins the pool.
   // Idempotent. Call before stopping the writer.
