@@ -230,8 +230,21 @@ class FakeServer {
         std::erase_if(since_ack, [&](const auto& e) { return e.first <= acked; });
       }
       if (drop) {
-        std::lock_guard<std::mutex> lock(mu_);
-        for (const auto& e : since_ack) unacked_first_.push_back(e.second);
+        {
+          std::lock_guard<std::mutex> lock(mu_);
+          for (const auto& e : since_ack) unacked_first_.push_back(e.second);
+        }
+        // Close gracefully: a close with the client's lines still unread
+        // sends a reset, which can destroy the acks just sent before the
+        // client reads them (then it rightly resends acked lines). FIN
+        // first, then discard what still comes until the client closes.
+        ::shutdown(fd, SHUT_WR);
+        const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+        while (!quit_ && std::chrono::steady_clock::now() < until) {
+          pollfd q{fd, POLLIN, 0};
+          if (::poll(&q, 1, 50) <= 0) continue;
+          if (::recv(fd, buf, sizeof buf, 0) <= 0) break;
+        }
         return;
       }
     }
