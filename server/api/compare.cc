@@ -27,7 +27,8 @@ namespace {
 using nlohmann::json;
 
 constexpr double kSecondsPerHour = 3600.0;
-constexpr int kMaxRunPages = 10;  // as GET /api/v1/gyros/{serial}
+constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
+constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
 // Longest selector text quoted back in an error message.
 constexpr std::size_t kQuoteBytes = 64;
 
@@ -73,6 +74,8 @@ std::vector<std::string_view> SplitItems(std::string_view text, std::size_t max)
   return out;
 }
 
+bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
+
 // The decisive fit of a run among its fits (oldest first): its current, not
 // stale, "ok" campaign result, else its newest such manual fit; else why
 // there is none.
@@ -82,18 +85,24 @@ struct Decisive {
   std::string reason;                // when there is none
 };
 
-Decisive Decide(const std::vector<FitRecord>& fits) {
+Decisive DecisiveFit(const std::vector<FitRecord>& fits) {
   Decisive d;
-  d.index = DecisiveFit(fits);
-  if (d.index) {
-    d.source = fits[*d.index].window_key ? "campaign" : "manual";
-    return d;
-  }
+  std::optional<std::size_t> manual;
   const FitRecord* campaign_result = nullptr;  // current, whatever its status
-  for (const FitRecord& f : fits) {
-    if (f.window_key == kCampaignWindowKey && f.current) campaign_result = &f;
+  for (std::size_t i = 0; i < fits.size(); ++i) {
+    const FitRecord& f = fits[i];
+    const bool campaign = f.window_key && *f.window_key == kCampaignKey;
+    if (campaign && f.current) campaign_result = &f;
+    if (!Usable(f)) continue;
+    if (campaign) d.index = i;
+    if (!f.window_key) manual = i;
   }
-  if (campaign_result != nullptr && campaign_result->stale) {
+  if (d.index) {
+    d.source = "campaign";
+  } else if (manual) {
+    d.index = manual;
+    d.source = "manual";
+  } else if (campaign_result != nullptr && campaign_result->stale) {
     d.reason = "its campaign result is stale (samples arrived inside its window; a re-run is due)";
   } else if (campaign_result != nullptr) {
     d.reason = "its campaign result is " + campaign_result->status + " and it has no manual fit";
@@ -166,10 +175,27 @@ core::Result<json> Angles(StoreReader& reader, const RunInfo& run, int max_point
 core::Result<json> Residuals(StoreReader& reader, const FitRecord& fit, double t0, int max_points) {
   auto text = reader.GetFitSeries(fit.id);
   if (!text) return text.error();
-  const std::optional<ResidualArrays> r = ParseResidualSeries(*text);
-  if (!r) return json(nullptr);
-  const std::vector<double>& t = r->t;
-  Decimated3 d = MinMaxDecimate(t, r->inner, r->outer, max_points);
+  // Only the residual series is kept: the figure series beside it (days 2–3
+  // raw and nominal, ~1 MB) are discarded as they are read, not built.
+  const json series = json::parse(
+      *text,
+      [](int depth, json::parse_event_t event, json& parsed) {
+        return !(depth == 1 && event == json::parse_event_t::key && parsed != "residual_series");
+      },
+      false);
+  const json s = series.is_discarded() ? json() : At(series, {"residual_series"});
+  if (!s.is_object()) return json(nullptr);
+  std::vector<double> t, a, b;
+  for (auto [key, dst] : {std::pair<const char*, std::vector<double>*>{"t", &t},
+                          {"inner_arcsec", &a},
+                          {"outer_arcsec", &b}}) {
+    const json& arr = s[key];
+    if (!arr.is_array()) return json(nullptr);
+    dst->reserve(arr.size());
+    for (const json& v : arr) dst->push_back(v.is_number() ? v.get<double>() : NAN);
+  }
+  if (a.size() != t.size() || b.size() != t.size()) return json(nullptr);
+  Decimated3 d = MinMaxDecimate(t, a, b, max_points);
   return json{{"t_h", HoursSince(d.t, t0)},
               {"inner_arcsec", Numbers(d.a)},
               {"outer_arcsec", Numbers(d.b)},
@@ -228,7 +254,7 @@ core::Result<Member> ResolveRun(StoreReader& reader, std::int64_t id) {
   m.selector = std::to_string(id);
   m.run = std::move(run).value();
   m.fits = std::move(fits).value();
-  m.decisive = Decide(m.fits);
+  m.decisive = DecisiveFit(m.fits);
   return m;
 }
 
@@ -257,7 +283,7 @@ core::Result<Member> ResolveGyro(StoreReader& reader, const std::string& serial)
       if (!fits) return fits.error();
       Member m;
       m.fits = std::move(fits).value();
-      m.decisive = Decide(m.fits);
+      m.decisive = DecisiveFit(m.fits);
       if (!m.decisive.index) continue;
       m.selected_by = "gyro";
       m.selector = gyro->serial;
