@@ -27,8 +27,7 @@ namespace {
 using nlohmann::json;
 
 constexpr double kSecondsPerHour = 3600.0;
-constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
-constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
+constexpr int kMaxRunPages = 10;  // as GET /api/v1/gyros/{serial}
 // Longest selector text quoted back in an error message.
 constexpr std::size_t kQuoteBytes = 64;
 
@@ -74,8 +73,6 @@ std::vector<std::string_view> SplitItems(std::string_view text, std::size_t max)
   return out;
 }
 
-bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
-
 // The decisive fit of a run among its fits (oldest first): its current, not
 // stale, "ok" campaign result, else its newest such manual fit; else why
 // there is none.
@@ -85,24 +82,18 @@ struct Decisive {
   std::string reason;                // when there is none
 };
 
-Decisive DecisiveFit(const std::vector<FitRecord>& fits) {
+Decisive Decide(const std::vector<FitRecord>& fits) {
   Decisive d;
-  std::optional<std::size_t> manual;
-  const FitRecord* campaign_result = nullptr;  // current, whatever its status
-  for (std::size_t i = 0; i < fits.size(); ++i) {
-    const FitRecord& f = fits[i];
-    const bool campaign = f.window_key && *f.window_key == kCampaignKey;
-    if (campaign && f.current) campaign_result = &f;
-    if (!Usable(f)) continue;
-    if (campaign) d.index = i;
-    if (!f.window_key) manual = i;
-  }
+  d.index = DecisiveFit(fits);
   if (d.index) {
-    d.source = "campaign";
-  } else if (manual) {
-    d.index = manual;
-    d.source = "manual";
-  } else if (campaign_result != nullptr && campaign_result->stale) {
+    d.source = fits[*d.index].window_key ? "campaign" : "manual";
+    return d;
+  }
+  const FitRecord* campaign_result = nullptr;  // current, whatever its status
+  for (const FitRecord& f : fits) {
+    if (f.window_key == kCampaignWindowKey && f.current) campaign_result = &f;
+  }
+  if (campaign_result != nullptr && campaign_result->stale) {
     d.reason = "its campaign result is stale (samples arrived inside its window; a re-run is due)";
   } else if (campaign_result != nullptr) {
     d.reason = "its campaign result is " + campaign_result->status + " and it has no manual fit";
@@ -254,7 +245,7 @@ core::Result<Member> ResolveRun(StoreReader& reader, std::int64_t id) {
   m.selector = std::to_string(id);
   m.run = std::move(run).value();
   m.fits = std::move(fits).value();
-  m.decisive = DecisiveFit(m.fits);
+  m.decisive = Decide(m.fits);
   return m;
 }
 
@@ -283,7 +274,7 @@ core::Result<Member> ResolveGyro(StoreReader& reader, const std::string& serial)
       if (!fits) return fits.error();
       Member m;
       m.fits = std::move(fits).value();
-      m.decisive = DecisiveFit(m.fits);
+      m.decisive = Decide(m.fits);
       if (!m.decisive.index) continue;
       m.selected_by = "gyro";
       m.selector = gyro->serial;

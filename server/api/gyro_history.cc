@@ -21,8 +21,7 @@ namespace {
 
 using nlohmann::json;
 
-constexpr char kCampaignKey[] = "campaign";  // campaigns/campaign_schedule.h
-constexpr int kMaxRunPages = 10;             // as GET /api/v1/gyros/{serial}
+constexpr int kMaxRunPages = 10;  // as GET /api/v1/gyros/{serial}
 
 // Every coefficient of the history (reports/history_values.h), and the
 // paths ListGyroFitValues extracts for them.
@@ -42,8 +41,6 @@ std::optional<std::pair<double, double>> Extract(const json& values, std::size_t
   if (!vs || std::isnan(vs->se)) return std::nullopt;
   return std::pair{vs->value, vs->se};
 }
-
-bool Usable(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
 
 json RepeatabilityJson(const core::Repeatability& r) {
   json j = {{"campaigns", r.campaigns},
@@ -234,22 +231,17 @@ core::Result<json> GyroHistoryJson(StoreReader& reader, std::string_view serial,
     while (next < fits->size() && (*fits)[next].run_id == id) ++next;
     CampaignFits c;
     c.run_id = id;
-    const FitRecord* manual = nullptr;
-    for (std::size_t i = begin; i < next; ++i) {  // the last match is the newest
-      const FitRecord& f = (*fits)[i];
-      if (!Usable(f)) continue;
-      if (f.window_key == kCampaignKey) c.final_fit = &f;
-      if (!f.window_key) manual = &f;
-    }
-    if (c.final_fit == nullptr) c.final_fit = manual;
-    if (c.final_fit == nullptr) {
+    const std::span<const FitRecord> run_fits(fits->data() + begin, next - begin);
+    const std::optional<std::size_t> decisive = DecisiveFit(run_fits);
+    if (!decisive) {
       skipped.push_back(id);
       continue;
     }
+    c.final_fit = &run_fits[*decisive];
     c.final_json = ParseOr(c.final_fit->result_json, json());
     for (std::size_t i = begin; i < next; ++i) {
       const FitRecord& f = (*fits)[i];
-      if (Usable(f) && f.window_key && f.window_key->starts_with("day-")) {
+      if (UsableFit(f) && f.window_key && f.window_key->starts_with("day-")) {
         c.in_run.push_back(ParseOr(f.result_json, json()));
       }
     }

@@ -41,6 +41,19 @@ const std::vector<HistoryCoefficient>& HistoryCoefficients() {
   return kAll;
 }
 
+bool UsableFit(const FitRecord& f) { return f.status == "ok" && f.current && !f.stale; }
+
+std::optional<std::size_t> DecisiveFit(std::span<const FitRecord> fits) {
+  std::optional<std::size_t> campaign, manual;
+  for (std::size_t i = 0; i < fits.size(); ++i) {  // the last match is the newest
+    const FitRecord& f = fits[i];
+    if (!UsableFit(f)) continue;
+    if (f.window_key == kCampaignWindowKey) campaign = i;
+    if (!f.window_key) manual = i;
+  }
+  return campaign ? campaign : manual;
+}
+
 const HistoryCoefficient* FindHistoryCoefficient(std::string_view key) {
   for (const HistoryCoefficient& c : HistoryCoefficients()) {
     if (key == c.key) return &c;

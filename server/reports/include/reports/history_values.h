@@ -11,9 +11,12 @@
 #include <cstddef>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
+
+#include "storage/store.h"
 
 namespace servodrift::server {
 
@@ -32,6 +35,17 @@ struct HistoryCoefficient {
   // the fixed SE kHistoryWarmupSeH (core/METHOD.md §9.4).
   bool warmup_auto = false;
 };
+
+// The window key of a run's campaign result (campaigns/campaign_schedule.h).
+inline constexpr std::string_view kCampaignWindowKey = "campaign";
+
+// Whether a stored fit may decide: "ok", current and not stale.
+bool UsableFit(const FitRecord& f);
+
+// The fit that decides a run in its history (and in a comparison): its
+// usable result of the campaign window, else its newest usable manual fit;
+// an index into `fits` (one run's, oldest first), nullopt when there is none.
+std::optional<std::size_t> DecisiveFit(std::span<const FitRecord> fits);
 
 // SE of a settling time, h: the detector's measured error (within 0.6 h of
 // the truth, METHOD.md §6.3) taken as one SD, which covers the rounding up
