@@ -69,12 +69,12 @@ BinMeans MeanBins(const std::vector<double>& t_s, const std::vector<double>& r, 
   return b;
 }
 
-// Cholesky factor L of the covariance of bin means under `noise`:
+// Covariance of bin means under `noise`:
 //   Σ_kl = w²/n_k δ_kl + q·(min(t_k, t_l) − t_0),
 // q = N²/3600 + 2 (σ_gm/3600)² τ_gm  (arcsec²/s): angle random walk plus the
 // long-lag diffusion of the integrated Gauss–Markov rate (core/METHOD.md §6.3),
 // the latter only when with_gm.
-Eigen::MatrixXd CovarianceFactor(const BinMeans& b, const AxisNoise& noise, bool with_gm) {
+Eigen::MatrixXd BinCovariance(const BinMeans& b, const AxisNoise& noise, bool with_gm) {
   const auto k = static_cast<Eigen::Index>(b.t.size());
   const double w2 = noise.white_arcsec * noise.white_arcsec;
   const double gm = noise.gm_sigma_arcsec_per_h / kSecondsPerHour;
@@ -92,7 +92,7 @@ Eigen::MatrixXd CovarianceFactor(const BinMeans& b, const AxisNoise& noise, bool
   }
   // A floor keeps the factor defined when the noise model is null.
   s.diagonal().array() += 1e-9 * std::max(diag_max, 1e-12);
-  return s.llt().matrixL();
+  return s;
 }
 
 // White noise w plus a random walk whose level comes from the robust spread
@@ -223,13 +223,6 @@ ProfiledTest ProfiledLikelihoodRatio(const Eigen::MatrixXd& base, const Eigen::M
   }
   if (out.column >= 0) out.chi2 = std::max(0.0, 2 * (best1 - best0));
   return out;
-}
-
-// Σ of the bin means under white noise w and the robust walk of RobustWalk
-// (the floor of the profiled tests: their λ = 0).
-Eigen::MatrixXd BaseCovariance(const BinMeans& b, const AxisNoise& walk) {
-  const Eigen::MatrixXd l = CovarianceFactor(b, walk, false);
-  return l * l.transpose();
 }
 
 }  // namespace
@@ -455,7 +448,7 @@ Transient DetectTransient(const std::vector<double>& t_s, const std::vector<doub
   // Noise: the robust walk as the floor, plus the identified walk and
   // Gauss–Markov terms scaled by a profiled λ (core/METHOD.md §6.3).
   const ProfiledTest t = ProfiledLikelihoodRatio(
-      BaseCovariance(b, walk), Shape(b, noise, omega_d_rad_s, rotated, other), x0, x1, y);
+      BinCovariance(b, walk, false), Shape(b, noise, omega_d_rad_s, rotated, other), x0, x1, y);
   if (t.column >= 0) {
     tr.chi2 = t.chi2;
     tr.tau_h = taus[static_cast<std::size_t>(t.column)];
@@ -493,7 +486,7 @@ Harmonics HarmonicStructure(const std::vector<double>& t_s, const std::vector<do
     y(i) = b.m[static_cast<std::size_t>(i)];
   }
   const ProfiledTest t = ProfiledLikelihoodRatio(
-      BaseCovariance(b, walk), Shape(b, noise, omega_d_rad_s, rotated, other), x0, x1, y);
+      BinCovariance(b, walk, false), Shape(b, noise, omega_d_rad_s, rotated, other), x0, x1, y);
   h.chi2 = t.chi2;
   // rms of the fitted harmonic part: √(Σ_j (s_j² + c_j²)/2).
   if (t.column >= 0) h.rms_arcsec = std::sqrt(0.5 * t.beta.tail(6).squaredNorm());
