@@ -6,10 +6,10 @@
 #include <cmath>
 #include <cstdarg>
 #include <cstdio>
-#include <ctime>
 #include <functional>
 
 #include "core/units.h"
+#include "reports/time_zone.h"
 #include "wire/error_json.h"
 #include "wire/json_util.h"
 
@@ -295,15 +295,9 @@ std::string Printf(const char* fmt, ...) {
   return std::string(buf, static_cast<std::size_t>(std::min<int>(n, sizeof buf - 1)));
 }
 
-// "2026-01-02 00:00:00 UTC" (whole seconds).
+// "2026-01-02 00:00:00 UTC" (whole seconds; reports/time_zone.h).
 std::string IsoUtc(double unix_s) {
-  if (!std::isfinite(unix_s)) return "n/a";
-  const std::time_t t = static_cast<std::time_t>(std::floor(unix_s));
-  std::tm tm{};
-  if (gmtime_r(&t, &tm) == nullptr) return "n/a";
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M:%S", &tm);
-  return std::string(buf) + " UTC";
+  return std::isfinite(unix_s) ? LabTimeZone().Format(unix_s) : "n/a";
 }
 
 // Display width of UTF-8 text (code points; all used here are one column).
