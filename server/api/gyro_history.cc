@@ -167,8 +167,7 @@ core::Result<GyroHistoryOptions> ParseGyroHistoryQuery(
       const std::string item = text.substr(pos, end - pos);
       const std::size_t colon = item.find(':');
       const std::string key = item.substr(0, colon);
-      const auto& keys = GyroHistoryKeys();
-      if (colon == std::string::npos || std::find(keys.begin(), keys.end(), key) == keys.end()) {
+      if (colon == std::string::npos || FindHistoryCoefficient(key) == nullptr) {
         return BadParam(std::string(name) + ": expected KEY:VALUE[,KEY:VALUE...] with KEY a " +
                         "coefficient of the history (a0_deg_per_h, ...), got '" + item + "'");
       }
