@@ -157,6 +157,18 @@ Status Audit(Store& s, const Identity& who, std::string_view action, std::string
 // {"id", "run_id", "fit_id", "decision", "reason", "actor", "role", "verdict", "at"}.
 json SignoffJson(const SignoffRecord& s);
 
+// A stored fit's day-3 residuals (reports/report_builder.h FigureSeries
+// "residual_series": t, inner_arcsec, outer_arcsec; a non-number is NaN).
+struct ResidualArrays {
+  std::vector<double> t, inner, outer;
+};
+// From the parsed "residual_series" member; nullopt when it is not an
+// object, or an array is missing or of another length than t.
+std::optional<ResidualArrays> ResidualArraysOf(const json& residual_series);
+// From the stored series text, parsing only that member: the raw and
+// nominal series beside it (~1 MB) are skipped as they are read.
+std::optional<ResidualArrays> ParseResidualSeries(std::string_view series_json);
+
 }  // namespace api_detail
 
 using namespace api_detail;  // NOLINT: a private header of the api room only
@@ -409,7 +421,7 @@ struct Api::Impl {
   void ListFits(Request&, const PathParams& p, Reply reply);
   core::Result<FitRecord> LoadFit(const PathParams& p);
   void GetFit(Request&, const PathParams& p, Reply reply);
-  static json ResidualSeries(const json& s, int n);
+  static json ResidualSeries(const std::optional<ResidualArrays>& r, int n);
   core::Result<json> LoadFitSeries(const PathParams& p);
   void GetResiduals(Request& req, const PathParams& p, Reply reply);
   void GetFitSeries(Request& req, const PathParams& p, Reply reply);

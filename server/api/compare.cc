@@ -166,27 +166,10 @@ core::Result<json> Angles(StoreReader& reader, const RunInfo& run, int max_point
 core::Result<json> Residuals(StoreReader& reader, const FitRecord& fit, double t0, int max_points) {
   auto text = reader.GetFitSeries(fit.id);
   if (!text) return text.error();
-  // Only the residual series is kept: the figure series beside it (days 2–3
-  // raw and nominal, ~1 MB) are discarded as they are read, not built.
-  const json series = json::parse(
-      *text,
-      [](int depth, json::parse_event_t event, json& parsed) {
-        return !(depth == 1 && event == json::parse_event_t::key && parsed != "residual_series");
-      },
-      false);
-  const json s = series.is_discarded() ? json() : At(series, {"residual_series"});
-  if (!s.is_object()) return json(nullptr);
-  std::vector<double> t, a, b;
-  for (auto [key, dst] : {std::pair<const char*, std::vector<double>*>{"t", &t},
-                          {"inner_arcsec", &a},
-                          {"outer_arcsec", &b}}) {
-    const json& arr = s[key];
-    if (!arr.is_array()) return json(nullptr);
-    dst->reserve(arr.size());
-    for (const json& v : arr) dst->push_back(v.is_number() ? v.get<double>() : NAN);
-  }
-  if (a.size() != t.size() || b.size() != t.size()) return json(nullptr);
-  Decimated3 d = MinMaxDecimate(t, a, b, max_points);
+  const std::optional<ResidualArrays> r = ParseResidualSeries(*text);
+  if (!r) return json(nullptr);
+  const std::vector<double>& t = r->t;
+  Decimated3 d = MinMaxDecimate(t, r->inner, r->outer, max_points);
   return json{{"t_h", HoursSince(d.t, t0)},
               {"inner_arcsec", Numbers(d.a)},
               {"outer_arcsec", Numbers(d.b)},

@@ -219,26 +219,47 @@ void Api::Impl::GetFit(Request&, const PathParams& p, Reply reply) {
 
 // A stored residual series {t, inner_arcsec, outer_arcsec} re-decimated to
 // ≤ n points (min/max per bucket); empty arrays when absent or malformed.
-json Api::Impl::ResidualSeries(const json& s, int n) {
-  std::vector<double> t, a, b;
-  if (s.is_object()) {
-    for (auto [key, dst] : {std::pair<const char*, std::vector<double>*>{"t", &t},
-                            {"inner_arcsec", &a},
-                            {"outer_arcsec", &b}}) {
-      const json& arr = s[key];
-      if (!arr.is_array()) continue;
-      for (const json& v : arr) dst->push_back(v.is_number() ? v.get<double>() : NAN);
-    }
+namespace api_detail {
+
+std::optional<ResidualArrays> ResidualArraysOf(const json& s) {
+  if (!s.is_object()) return std::nullopt;
+  ResidualArrays r;
+  for (auto [key, dst] : {std::pair<const char*, std::vector<double>*>{"t", &r.t},
+                          {"inner_arcsec", &r.inner},
+                          {"outer_arcsec", &r.outer}}) {
+    const auto it = s.find(key);
+    if (it == s.end() || !it->is_array()) return std::nullopt;
+    dst->reserve(it->size());
+    for (const json& v : *it) dst->push_back(v.is_number() ? v.get<double>() : NAN);
   }
-  if (a.size() != t.size() || b.size() != t.size()) t.clear(), a.clear(), b.clear();
-  Decimated3 d = MinMaxDecimate(t, a, b, n);
+  if (r.inner.size() != r.t.size() || r.outer.size() != r.t.size()) return std::nullopt;
+  return r;
+}
+
+std::optional<ResidualArrays> ParseResidualSeries(std::string_view series_json) {
+  const json series = json::parse(
+      series_json,
+      [](int depth, json::parse_event_t event, json& parsed) {
+        return !(depth == 1 && event == json::parse_event_t::key && parsed != "residual_series");
+      },
+      false);
+  if (series.is_discarded() || !series.is_object()) return std::nullopt;
+  return ResidualArraysOf(At(series, {"residual_series"}));
+}
+
+}  // namespace api_detail
+
+json Api::Impl::ResidualSeries(const std::optional<ResidualArrays>& r, int n) {
+  const ResidualArrays none;
+  const ResidualArrays& a = r ? *r : none;
+  Decimated3 d = MinMaxDecimate(a.t, a.inner, a.outer, n);
   json ta = json::array(), aa = json::array(), ba = json::array();
   for (std::size_t i = 0; i < d.t.size(); ++i) {
     ta.push_back(Num(d.t[i]));
     aa.push_back(Num(d.a[i]));
     ba.push_back(Num(d.b[i]));
   }
-  return {{"t", ta}, {"inner_arcsec", aa}, {"outer_arcsec", ba}, {"source_count", t.size()}};
+  return {{"t", ta}, {"inner_arcsec", aa}, {"outer_arcsec", ba}, {"source_count", a.t.size()}};
 }
 
 core::Result<json> Api::Impl::LoadFitSeries(const PathParams& p) {
@@ -252,10 +273,12 @@ core::Result<json> Api::Impl::LoadFitSeries(const PathParams& p) {
 void Api::Impl::GetResiduals(Request& req, const PathParams& p, Reply reply) {
   auto n = MaxPoints(req);
   if (!n) return reply(Response::FromError(n.error()));
-  auto series = LoadFitSeries(p);
-  if (!series) return reply(Response::FromError(series.error()));
-  json out = ResidualSeries(At(*series, {"residual_series"}), *n);
-  out["fit_id"] = *Id(p, "fid");
+  auto id = Id(p, "fid");
+  if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such fit"));
+  auto text = readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
+  if (!text) return reply(Response::FromError(text.error()));
+  json out = ResidualSeries(ParseResidualSeries(*text), *n);
+  out["fit_id"] = *id;
   reply(Response::Json(200, out));
 }
 
@@ -272,7 +295,8 @@ void Api::Impl::GetFitSeries(Request& req, const PathParams& p, Reply reply) {
       200, {{"fit_id", *Id(p, "fid")},
             {"raw_series", At(*series, {"raw_series"})},
             {"nominal_series", At(*series, {"nominal_series"})},
-            {"residual_series", residual.is_object() ? ResidualSeries(residual, *n) : json()}}));
+            {"residual_series",
+             residual.is_object() ? ResidualSeries(ResidualArraysOf(residual), *n) : json()}}));
 }
 
 }  // namespace servodrift::server
