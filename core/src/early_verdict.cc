@@ -151,6 +151,39 @@ double Quantile(std::vector<double> v, double q) {
   return vlo + (pos - static_cast<double>(lo)) * (vhi - vlo);
 }
 
+// The curve moved along each column of Pᵀ L D^{1/2} of the LDLᵀ of the
+// fit's joint parameter covariance (ModelFit::curve_covariance): c_j ~ N(0,
+// 1) independent on these columns reproduce it (core/METHOD.md §10.2).
+// Empty when the fit has no joint covariance (kPaper).
+std::vector<ModelFit> JointMoves(const ModelFit& fit) {
+  std::vector<ModelFit> moved_fits;
+  constexpr int kP = CurveParam::kCount;
+  if (fit.curve_covariance.size() != static_cast<std::size_t>(kP * kP)) return moved_fits;
+  const Eigen::MatrixXd c =
+      Eigen::Map<const Eigen::Matrix<double, kP, kP, Eigen::RowMajor>>(fit.curve_covariance.data());
+  Eigen::LDLT<Eigen::MatrixXd> ldlt(c);
+  const Eigen::MatrixXd l = ldlt.matrixL();
+  const Eigen::VectorXd dd = ldlt.vectorD();
+  for (int j = 0; j < kP; ++j) {
+    if (!(dd(j) > 0) || !std::isfinite(dd(j))) continue;
+    const Eigen::VectorXd y = l.col(j) * std::sqrt(dd(j));
+    const Eigen::VectorXd delta = ldlt.transpositionsP().transpose() * y;
+    ModelFit m = fit;
+    m.inner.offset_deg.value += delta(CurveParam::kInnerOffset);
+    m.inner.trend_deg_per_h.value += delta(CurveParam::kInnerTrend);
+    m.inner.amplitude_deg.value += delta(CurveParam::kInnerAmplitude);
+    m.inner.phase_rad.value += delta(CurveParam::kInnerPhase);
+    m.outer.offset_deg.value += delta(CurveParam::kOuterOffset);
+    m.outer.trend_deg_per_h.value += delta(CurveParam::kOuterTrend);
+    m.outer.amplitude_deg.value += delta(CurveParam::kOuterAmplitude);
+    m.outer.phase_rad.value += delta(CurveParam::kOuterPhase);
+    m.omega_d_rad_s.value += delta(CurveParam::kOmegaD);
+    m.sigma_per_s.value += delta(CurveParam::kSigma);
+    moved_fits.push_back(std::move(m));
+  }
+  return moved_fits;
+}
+
 }  // namespace
 
 Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, const Series& so_far,
@@ -223,41 +256,18 @@ Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, cons
   // (ModelFit::curve_covariance) the columns are those of P^T L D^{1/2} of
   // its LDL^T; without it (kPaper), one SE of each of this axis's trend,
   // amplitude, phase and of ωd and σ.
+  const std::vector<ModelFit> joint_moves = JointMoves(fit);
   auto columns = [&](bool inner_axis, std::vector<Eigen::VectorXd>* past,
                      std::vector<Eigen::VectorXd>* future) {
-    std::vector<ModelFit> moved_fits;
-    constexpr int kP = CurveParam::kCount;
-    if (fit.curve_covariance.size() == static_cast<std::size_t>(kP * kP)) {
-      const Eigen::MatrixXd c = Eigen::Map<const Eigen::Matrix<double, kP, kP, Eigen::RowMajor>>(
-          fit.curve_covariance.data());
-      Eigen::LDLT<Eigen::MatrixXd> ldlt(c);
-      const Eigen::MatrixXd l = ldlt.matrixL();
-      const Eigen::VectorXd dd = ldlt.vectorD();
-      for (int j = 0; j < kP; ++j) {
-        if (!(dd(j) > 0) || !std::isfinite(dd(j))) continue;
-        const Eigen::VectorXd y = l.col(j) * std::sqrt(dd(j));
-        const Eigen::VectorXd delta = ldlt.transpositionsP().transpose() * y;
-        ModelFit m = fit;
-        m.inner.offset_deg.value += delta(CurveParam::kInnerOffset);
-        m.inner.trend_deg_per_h.value += delta(CurveParam::kInnerTrend);
-        m.inner.amplitude_deg.value += delta(CurveParam::kInnerAmplitude);
-        m.inner.phase_rad.value += delta(CurveParam::kInnerPhase);
-        m.outer.offset_deg.value += delta(CurveParam::kOuterOffset);
-        m.outer.trend_deg_per_h.value += delta(CurveParam::kOuterTrend);
-        m.outer.amplitude_deg.value += delta(CurveParam::kOuterAmplitude);
-        m.outer.phase_rad.value += delta(CurveParam::kOuterPhase);
-        m.omega_d_rad_s.value += delta(CurveParam::kOmegaD);
-        m.sigma_per_s.value += delta(CurveParam::kSigma);
-        moved_fits.push_back(std::move(m));
-      }
-    } else {
+    std::vector<ModelFit> own;  // this axis's independent moves
+    if (joint_moves.empty()) {
       AxisModel ModelFit::*axis = inner_axis ? &ModelFit::inner : &ModelFit::outer;
       const AxisModel& am = fit.*axis;
       const auto move = [&](auto&& apply, double se) {
         if (!(se > 0) || !std::isfinite(se)) return;
         ModelFit m = fit;
         apply(m, se);
-        moved_fits.push_back(std::move(m));
+        own.push_back(std::move(m));
       };
       move([axis](ModelFit& f, double d) { (f.*axis).trend_deg_per_h.value += d; },
            am.trend_deg_per_h.se);
@@ -276,7 +286,7 @@ Result<EarlyVerdict> ComputeEarlyVerdict(const EarlyPrediction& prediction, cons
       const AnglePair a = EvaluateModel(f, t);
       return (inner_axis ? a.theta_x_deg : a.theta_y_deg) * kArcsecPerDeg;
     };
-    for (const ModelFit& moved : moved_fits) {
+    for (const ModelFit& moved : joint_moves.empty() ? own : joint_moves) {
       Eigen::VectorXd cp(kp), cf(kf);
       bool finite = true;
       for (int k = 0; k < kp; ++k) {
