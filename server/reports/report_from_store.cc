@@ -26,8 +26,6 @@ namespace {
 
 using nlohmann::json;
 
-constexpr std::string_view kCampaignWindow = "campaign";
-
 json ParseOrNull(const std::string& text) { return ParseOr(text, nullptr); }
 
 void PutLe64(unsigned char* out, std::uint64_t v) {
@@ -140,7 +138,7 @@ core::Result<Collected> CollectRun(StoreReader& reader, std::int64_t run_id) {
   auto results = reader.ListWindowResults(run_id);
   if (!results) return results.error();
   const auto it = std::find_if(results->begin(), results->end(), [](const WindowResult& w) {
-    return w.window_key == kCampaignWindow;
+    return w.window_key == kCampaignWindowKey;
   });
   const std::string name = "run " + std::to_string(run_id);
   if (it == results->end()) {

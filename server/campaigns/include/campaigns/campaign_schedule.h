@@ -37,7 +37,6 @@
 
 namespace servodrift::server {
 
-inline constexpr char kCampaignWindowKey[] = "campaign";
 // Rolling windows beyond this many days are not enumerated (a runaway stream
 // cannot make the planner allocate without bound).
 inline constexpr int kMaxRollingDays = 1000;

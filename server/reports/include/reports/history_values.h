@@ -36,9 +36,6 @@ struct HistoryCoefficient {
   bool warmup_auto = false;
 };
 
-// The window key of a run's campaign result (campaigns/campaign_schedule.h).
-inline constexpr std::string_view kCampaignWindowKey = "campaign";
-
 // Whether a stored fit may decide: "ok", current and not stale.
 bool UsableFit(const FitRecord& f);
 

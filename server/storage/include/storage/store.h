@@ -220,6 +220,10 @@ struct CreatedRun {
   std::string ingest_token;
 };
 
+// The window key of a run's campaign result (the "campaign" window of its
+// plan, campaigns/campaign_schedule.h), as the SQL of this store spells it.
+inline constexpr char kCampaignWindowKey[] = "campaign";
+
 struct FitRecord {
   std::int64_t id = 0;
   std::int64_t run_id = 0;
