@@ -102,7 +102,14 @@ ResidualStats ComputeResidualStats(const std::vector<double>& t_s, const std::ve
                             internal::NoiseBins(s.n, kEvalNoiseBins));
   for (std::size_t i = 0; i < s.n; ++i) bins.Add(t_s[i], r[i] - mean);
   const internal::NoiseParams noise = internal::IdentifyNoise(bins, kEvalMinGain);
-  const internal::SampleVarianceLaw law = internal::SampleVarianceOf(bins, noise);
+  // The degrees of freedom of s² fall as the drift grows: take them at the
+  // largest drift amplitude the structure function allows, so that a
+  // realisation that happened to drift little does not claim the narrow
+  // interval of white noise (core/METHOD.md §5.2).
+  internal::NoiseParams upper = noise;
+  upper.rw_q *= noise.drift_scale_upper;
+  upper.gm_var *= noise.drift_scale_upper;
+  const internal::SampleVarianceLaw law = internal::SampleVarianceOf(bins, upper);
   double nu = law.dof;
   if (!std::isfinite(nu) || !(nu > 0)) nu = n - 1.0;
   s.n_effective = std::min(nu, n - 1.0) + 1.0;

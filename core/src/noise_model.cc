@@ -215,6 +215,58 @@ double Nnls3(const std::vector<Row>& rows, const std::vector<double>& w, int all
   return best;
 }
 
+// Weighted cost of white r + λ·(the drift terms of `np`) on the rows, the
+// white variance refitted by weighted least squares, the weights
+// dof/(2E²) at the model's own expectation E (three passes, as the fit's
+// reweighting).
+double ScaledDriftCost(const std::vector<Row>& rows, const NoiseParams& np, double lambda) {
+  std::vector<double> drift(rows.size());
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    drift[i] = lambda * (np.rw_q * rows[i].rw + np.gm_var * rows[i].gm);
+  }
+  double r = np.white_var, cost = 0;
+  for (int pass = 0; pass < 3; ++pass) {
+    double num = 0, den = 0;
+    cost = 0;
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      const Row& row = rows[i];
+      const double e = std::max(r * row.white + drift[i], 1e-3 * std::max(row.observed, 1e-300));
+      const double w = row.dof / (2 * e * e);
+      const double d = row.observed - r * row.white - drift[i];
+      cost += w * d * d;
+      num += w * row.white * (row.observed - drift[i]);
+      den += w * row.white * row.white;
+    }
+    if (pass < 2 && den > 0) r = std::max(num / den, 0.0);
+  }
+  return cost;
+}
+
+// The largest factor λ ≥ 1 on the drift terms of `np` (walk and Gauss–
+// Markov, the identified shape) whose cost stays within `bound` (the best
+// cost plus kProfileSlack): the upper end of the drift amplitudes the
+// structure function allows (core/METHOD.md §5.2). Geometric search, then
+// bisection.
+double UpperDriftScale(const std::vector<Row>& rows, const NoiseParams& np, double bound) {
+  constexpr double kStep = 1.5, kMaxScale = 1e4;
+  constexpr int kBisections = 12;
+  if (!(ScaledDriftCost(rows, np, 1.0) <= bound)) return 1.0;
+  double ok = 1.0, bad = 0;
+  for (double lam = kStep; lam <= kMaxScale; lam *= kStep) {
+    if (!(ScaledDriftCost(rows, np, lam) <= bound)) {
+      bad = lam;
+      break;
+    }
+    ok = lam;
+  }
+  if (bad == 0) return ok;  // not bounded within kMaxScale
+  for (int i = 0; i < kBisections; ++i) {
+    const double mid = std::sqrt(ok * bad);
+    (ScaledDriftCost(rows, np, mid) <= bound ? ok : bad) = mid;
+  }
+  return ok;
+}
+
 }  // namespace
 
 NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain, double max_tau_spans) {
@@ -323,7 +375,8 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain, double max_tau_s
     }
   }
   double best_tau = 0;
-  for (double tau = kMinTauBins * b; tau <= max_tau_spans * double(kk) * b; tau *= 2) {
+  // The Gauss–Markov column of the lag rows for correlation time tau.
+  const auto set_gm = [&](double tau) {
     const double rho = std::exp(-b / tau);
     Eigen::MatrixXd gm;
     if (pr.p() > 0) gm = MakeTerm(pr, UGaussMarkov(pr.a(), b, rho));
@@ -332,6 +385,9 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain, double max_tau_s
       rows[i].gm = b * b * GmIncrement(m, rho);
       if (pr.p() > 0) rows[i].gm += ProjectionTerm(pr.x(), gm, n, m);
     }
+  };
+  for (double tau = kMinTauBins * b; tau <= max_tau_spans * double(kk) * b; tau *= 2) {
+    set_gm(tau);
     std::array<double, 3> th{0, 0, 0};
     const double cost = fit(7, &th);
     candidates.push_back({th, tau, cost});
@@ -361,6 +417,10 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain, double max_tau_s
   out.rw_q = best[1];
   out.gm_var = best_tau > 0 ? best[2] : 0;
   out.gm_tau = out.gm_var > 0 ? best_tau : 0;
+  if (pr.p() == 0 && (out.rw_q > 0 || out.gm_var > 0)) {
+    if (out.gm_var > 0) set_gm(out.gm_tau);
+    out.drift_scale_upper = UpperDriftScale(rows, out, best_cost + kProfileSlack);
+  }
   return out;
 }
 

@@ -19,6 +19,11 @@ struct NoiseParams {
   double rw_q = 0;       // random-walk diffusion: Var(ΔW over T) = q T
   double gm_var = 0;     // variance of the Gauss–Markov rate
   double gm_tau = 0;     // its correlation time (0 when gm_var = 0)
+  // The largest factor on rw_q and gm_var together (≥ 1) whose structure
+  // function fits within the profile slack of the best: the upper end of
+  // the drift amplitudes the data allow (core/METHOD.md §5.2). 1 without a
+  // drift term.
+  double drift_scale_upper = 1;
 };
 
 class BinnedAxis {

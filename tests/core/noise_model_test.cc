@@ -240,6 +240,46 @@ void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
   EXPECT_GE(f, min_any) << c.name;
 }
 
+// One day at 1 Hz of white noise plus Gauss–Markov drift (σ in ″/h, τ in s;
+// 0 for white only), binned as the evaluation bins its residuals.
+internal::BinnedAxis DayOfResiduals(double gm_sigma_arcsec_per_h, double gm_tau_s,
+                                    std::uint64_t seed) {
+  constexpr int kN = 86400;
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> z(0.0, 1.0);
+  internal::BinnedAxis bins(0, 0, kN, internal::NoiseBins(kN, 256));
+  const double s = gm_sigma_arcsec_per_h / kSecondsPerHour;
+  const double rho = gm_tau_s > 0 ? std::exp(-1 / gm_tau_s) : 0;
+  double walk = 0, gm = s * z(rng);
+  for (int i = 0; i < kN; ++i) {
+    walk += gm;
+    gm = rho * gm + s * std::sqrt(1 - rho * rho) * z(rng);
+    bins.Add(i, walk + kWhiteInnerArcsec * z(rng));
+  }
+  return bins;
+}
+
+// The upper end of the drift amplitude (core/METHOD.md §5.2): none without
+// a drift term; with one, a finite factor above 1 whose degrees of freedom
+// are fewer than the identified model's.
+TEST(NoiseIdentification, UpperDriftScale) {
+  const internal::NoiseParams white = internal::IdentifyNoise(DayOfResiduals(0, 0, 11), 9);
+  EXPECT_EQ(white.rw_q + white.gm_var, 0);
+  EXPECT_EQ(white.drift_scale_upper, 1);
+  for (std::uint64_t seed : {12, 13, 14}) {
+    const internal::BinnedAxis bins = DayOfResiduals(0.5, 21600, seed);
+    const internal::NoiseParams np = internal::IdentifyNoise(bins, 9);
+    ASSERT_GT(np.gm_var + np.rw_q, 0) << seed;
+    EXPECT_GT(np.drift_scale_upper, 1) << seed;
+    EXPECT_LT(np.drift_scale_upper, 1e3) << seed;
+    internal::NoiseParams upper = np;
+    upper.rw_q *= np.drift_scale_upper;
+    upper.gm_var *= np.drift_scale_upper;
+    EXPECT_LT(internal::SampleVarianceOf(bins, upper).dof, internal::SampleVarianceOf(bins, np).dof)
+        << seed;
+  }
+}
+
 TEST(NoiseCoverage, ServoDriftCoefficientsAndFrequency) {
   for (const NoiseCase& c : kCases) {
     if (c.gm_sigma_arcsec_per_h > 0) continue;  // GaussMarkovDrift below
@@ -262,25 +302,12 @@ TEST(NoiseCoverage, ResidualStdInterval) {
 }
 
 // Gauss–Markov drift on its own, at three magnitudes and correlation
-// times: every servo estimate is asserted. The residual-std interval is
-// asserted where τ is at most a quarter of the day (the correlation times
-// the evaluation's identification tries, core/METHOD.md §4.1); for τ = 6 h
-// it falls short (82.5 % of 40 seeds against 85 %, §4.3), so it is printed
-// here and asserted at the target by DISABLED_LongGaussMarkovResidualStd,
-// which fails (--gtest_also_run_disabled_tests).
-bool LongCorrelation(const NoiseCase& c) { return c.gm_tau_s > 0.25 * 86400 - 1; }
-
+// times: every servo estimate and the residual-std interval are asserted.
 TEST(NoiseCoverage, GaussMarkovDrift) {
   for (const NoiseCase& c : kCases) {
     if (c.gm_sigma_arcsec_per_h == 0) continue;
     ServoCoverage(c, kCiSeeds, kCiMinCoverageKey, kCiMinCoverageAny);
-    ResidualStdCoverage(c, kCiSeeds, LongCorrelation(c) ? 0 : kCiMinCoverageAny);
-  }
-}
-
-TEST(NoiseCoverage, DISABLED_LongGaussMarkovResidualStd) {
-  for (const NoiseCase& c : kCases) {
-    if (LongCorrelation(c)) ResidualStdCoverage(c, kFullSeeds, kMinCoverageAny);
+    ResidualStdCoverage(c, kCiSeeds, kCiMinCoverageAny);
   }
 }
 
