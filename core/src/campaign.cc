@@ -206,6 +206,18 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   const Series eval_samples = Slice(work, work_eval);
   r.evaluation = Evaluate(r.model, eval_samples);
   RunExact(fit_samples, eval_samples, options.exact, r);
+  if (r.verdict_from_exact) {
+    // The exact prediction decides: structure is looked for in what the
+    // exact fit leaves, so a large cone's paper-form misfit is not called
+    // model inadequacy (core/METHOD.md §6.4).
+    const Evaluation fit_exact = EvaluateExact(r.exact->state, fit_samples, r.exact->step_s);
+    r.robust.harmonics_inner =
+        HarmonicStructure(fit_exact.t_s, fit_exact.inner_arcsec, r.model.omega_d_rad_s.value,
+                          r.model.noise.inner, cone, &r.model.noise.outer);
+    r.robust.harmonics_outer =
+        HarmonicStructure(fit_exact.t_s, fit_exact.outer_arcsec, r.model.omega_d_rad_s.value,
+                          r.model.noise.outer, cone, &r.model.noise.inner);
+  }
   // Raw statistics: the paper-form curve's on every recorded sample, beside
   // `evaluation` (the same curve without glitches and fit-window shifts).
   if (altered) {

@@ -108,6 +108,9 @@ TEST(ExactFit, NoiseFreeLargeConesPredictDayThree) {
     EXPECT_NEAR(d.b1_per_h, g.drift.b1_per_h, kNoiseFreeCoefficientTol);
     EXPECT_NEAR(d.b2_per_h, g.drift.b2_per_h, kNoiseFreeCoefficientTol);
     EXPECT_EQ(r.acceptance.verdict, Verdict::kPass);
+    // The paper-form curve's misfit of the cone is not model inadequacy
+    // when the exact prediction decides (core/METHOD.md §6.4).
+    for (const Warning& w : r.warnings) EXPECT_NE(w.code, "model_inadequate") << w.message;
   }
 }
 
