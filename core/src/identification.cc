@@ -377,6 +377,26 @@ Eigen::MatrixXd Sandwich(const Eigen::MatrixXd& h, const Eigen::MatrixXd& s) {
   return hinv * s * hinv;
 }
 
+// An upper bound of two covariances in the Loewner order, a + (b − a)₊
+// with (·)₊ the positive part of the symmetric difference: it is ⪰ a and
+// ⪰ b (their difference to it is (b − a)₊ and (b − a)₋), so every linear
+// combination's variance is at least the larger of the two. Formed on the
+// correlation scale (a congruence, which preserves the order) so that
+// parameters of very different units keep their precision.
+// core/METHOD.md §4.2.
+Eigen::MatrixXd CovarianceUpperBound(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
+  Eigen::VectorXd scale = (a.diagonal() + b.diagonal()).cwiseMax(0).cwiseSqrt();
+  for (Eigen::Index i = 0; i < scale.size(); ++i) scale(i) = scale(i) > 0 ? 1 / scale(i) : 1;
+  Eigen::MatrixXd d = scale.asDiagonal() * (b - a) * scale.asDiagonal();
+  d = (0.5 * (d + d.transpose())).eval();
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(d);
+  if (es.info() != Eigen::Success) return a.diagonal().sum() >= b.diagonal().sum() ? a : b;
+  const Eigen::MatrixXd v = es.eigenvectors();
+  const Eigen::MatrixXd pos = v * es.eigenvalues().cwiseMax(0).asDiagonal() * v.transpose();
+  const Eigen::VectorXd unscale = scale.cwiseInverse();
+  return a + unscale.asDiagonal() * pos * unscale.asDiagonal();
+}
+
 double Se(const Eigen::VectorXd& grad, const Eigen::MatrixXd& cov) {
   const double v = grad.dot(cov * grad);
   return v > 0 ? std::sqrt(v) : 0.0;
@@ -537,11 +557,11 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
   const Eigen::MatrixXd h = s.pass.h;
   internal::NoiseParams nx = internal::IdentifyNoise(bx), ny = internal::IdentifyNoise(by);
   AxisScores sx = ScoresUnderNoise(bx, nx, s.pass.hx), sy = ScoresUnderNoise(by, ny, s.pass.hy);
-  Eigen::MatrixXd score_cov = sx.s + sy.s;
-  if (coords == Coordinates::kCone) {
-    // Exact-kinematics motion: the random drift's walk is rotated into
-    // both angles by the oscillator (core/METHOD.md §4.2); the per-axis
-    // walks are replaced by one isotropic rotated walk.
+  const Eigen::MatrixXd additive_cov = Sandwich(h, sx.s + sy.s);
+  // The random drift's walk rotated into both angles by the oscillator
+  // (core/METHOD.md §4.2): the per-axis walks replaced by one isotropic
+  // rotated walk.
+  const auto rotated_cov = [&] {
     internal::NoiseParams wx = nx, wy = ny;
     wx.rw_q = wy.rw_q = 0;
     wx.gm_var = wy.gm_var = 0;
@@ -551,12 +571,24 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
     const double gm_var = 0.5 * (nx.gm_var + ny.gm_var);
     const double gm_tau =
         gm_var > 0 ? (nx.gm_var * nx.gm_tau + ny.gm_var * ny.gm_tau) / (nx.gm_var + ny.gm_var) : 0;
-    score_cov = internal::ScoreCovariance(bx, wx, s.pass.hx) +
-                internal::ScoreCovariance(by, wy, s.pass.hy) +
-                internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega) +
-                internal::RotatedGaussMarkovCovariance(bx, by, gm_var, gm_tau, p.omega);
-  }
-  const Eigen::MatrixXd cov = Sandwich(h, score_cov);
+    return Sandwich(
+        h, internal::ScoreCovariance(bx, wx, s.pass.hx) +
+               internal::ScoreCovariance(by, wy, s.pass.hy) +
+               internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega) +
+               internal::RotatedGaussMarkovCovariance(bx, by, gm_var, gm_tau, p.omega));
+  };
+  // Cone coordinates: exact-kinematics motion, so the walk is rotated. In
+  // angle coordinates the walk may be either: a record that moves like the
+  // exact kinematics is fitted in angles too when a strong walk, not the
+  // cone's harmonic misfit, decides the coordinates (under 3″/√h on ~40 %
+  // of seeds, whose ωd was then covered on 78–85 % with the additive walk),
+  // and the residuals' structure function does not tell the two
+  // geometries apart. So the covariance is an upper bound of both.
+  const bool drift = nx.rw_q + ny.rw_q + nx.gm_var + ny.gm_var > 0;
+  const Eigen::MatrixXd cov =
+      coords == Coordinates::kCone
+          ? rotated_cov()
+          : (drift ? CovarianceUpperBound(additive_cov, rotated_cov()) : additive_cov);
   if (!cov.allFinite()) return Error{ErrorCode::kDegenerate, "the model's Jacobian is singular"};
 
   ModelFit f;

@@ -5,6 +5,14 @@
 //
 // The CI tests run kCiSeeds seeds per noise model; the full table (≥ 40
 // seeds) is DISABLED_ and runs with --gtest_also_run_disabled_tests.
+//
+// Seeds: servo seeds are base + 1…, model-form seeds base + 2000 + 1…, the
+// residual-std seeds base + 4000 + 1…, with base = 5000 unless the
+// environment variable SERVODRIFT_COVERAGE_SEED_BASE sets it (e.g. 90000
+// for the second seed set of core/METHOD.md §4.3). The full table's seed
+// count is 40 unless SERVODRIFT_COVERAGE_SEEDS sets it (≥ 40). Each row
+// prints the coverage, the rms z, the mean z and the ratio of the errors'
+// rms to the mean SE.
 #include "../../core/src/noise_model.h"
 
 #include <gtest/gtest.h>
@@ -12,6 +20,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <functional>
 #include <random>
 #include <string>
@@ -31,12 +40,27 @@ namespace {
 constexpr double kCoverageFactor = 2.0;
 constexpr double kMinCoverageKey = 0.90;
 constexpr double kMinCoverageAny = 0.85;
-constexpr int kFullSeeds = 40;
+constexpr int kMinFullSeeds = 40;
 // In CI a smaller run: the same assertions at a wider binomial margin
 // (with 20 seeds one miss is 5 %): key ≥ 85 %, any ≥ 80 %.
 constexpr int kCiSeeds = 20;
 constexpr double kCiMinCoverageKey = 0.85;
 constexpr double kCiMinCoverageAny = 0.80;
+
+// An integer from the environment (the seed selection above), or `def`
+// when unset or not a number.
+long EnvInteger(const char* name, long def) {
+  const char* v = std::getenv(name);
+  if (v == nullptr || *v == 0) return def;
+  char* end = nullptr;
+  const long x = std::strtol(v, &end, 10);
+  return end != nullptr && *end == 0 ? x : def;
+}
+long SeedBase() { return EnvInteger("SERVODRIFT_COVERAGE_SEED_BASE", 5000); }
+int FullSeeds() {
+  return static_cast<int>(
+      std::max<long>(kMinFullSeeds, EnvInteger("SERVODRIFT_COVERAGE_SEEDS", 40)));
+}
 
 // The paper's encoder noise (unequal per axis).
 constexpr double kWhiteInnerArcsec = 2.01;
@@ -65,11 +89,17 @@ struct Table {
   std::vector<bool> key;  // held to kMinCoverageKey
   std::vector<int> hits;
   std::vector<double> z2;  // Σ z², for the printed rms z
+  std::vector<double> z1;  // Σ z, for the printed mean z
+  std::vector<double> e2;  // Σ (est − truth)²
+  std::vector<double> se;  // Σ SE
   int trials = 0;
-  void Add(std::size_t k, double est, double se, double truth) {
-    const double z = (est - truth) / se;
+  void Add(std::size_t k, double est, double s, double truth) {
+    const double z = (est - truth) / s;
     if (std::abs(z) <= kCoverageFactor) ++hits[k];
     z2[k] += z * z;
+    z1[k] += z;
+    e2[k] += (est - truth) * (est - truth);
+    se[k] += s;
   }
 };
 
@@ -77,17 +107,22 @@ Table MakeTable(std::vector<std::string> names, std::vector<bool> key) {
   Table t;
   t.hits.assign(names.size(), 0);
   t.z2.assign(names.size(), 0);
+  t.z1.assign(names.size(), 0);
+  t.e2.assign(names.size(), 0);
+  t.se.assign(names.size(), 0);
   t.names = std::move(names);
   t.key = std::move(key);
   return t;
 }
 
 void Report(const char* what, const NoiseCase& c, const Table& t, double min_key, double min_any) {
-  std::printf("%s, %s, %d seeds: 2-SE coverage (rms z)\n", what, c.name, t.trials);
+  std::printf("%s, %s, %d seeds from %ld: 2-SE coverage (rms z, mean z, rms error / mean SE)\n",
+              what, c.name, t.trials, SeedBase());
   for (std::size_t k = 0; k < t.names.size(); ++k) {
     const double f = double(t.hits[k]) / t.trials;
-    std::printf("  %-8s %5.1f %%  (%.2f)\n", t.names[k].c_str(), 100 * f,
-                std::sqrt(t.z2[k] / t.trials));
+    std::printf("  %-8s %5.1f %%  (%.2f, %+.2f, %.2f)\n", t.names[k].c_str(), 100 * f,
+                std::sqrt(t.z2[k] / t.trials), t.z1[k] / t.trials,
+                std::sqrt(t.e2[k] / t.trials) / (t.se[k] / t.trials));
     EXPECT_GE(f, t.key[k] ? min_key : min_any) << c.name << " " << t.names[k];
   }
 }
@@ -123,8 +158,10 @@ void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any
   if (c.gm_tau_s > 0) servo.gm_tau_s = c.gm_tau_s;
   const Oscillator osc = OscillatorOf(servo.drift);
   const DriftCoefficients& t = servo.drift;
+  double arw_x = 0, arw_y = 0;  // Σ identified N² of the curve fit, per axis
   for (int seed = 1; seed <= seeds; ++seed) {
-    const Series rec = SimulateServo(Sampling(c, 5000 + seed), servo).value();
+    const Series rec =
+        SimulateServo(Sampling(c, static_cast<std::uint64_t>(SeedBase() + seed)), servo).value();
     Result<DriftFit> d = FitDriftCoefficients(rec);
     Result<ModelFit> f = FitModel(rec, rec.t_s.front());
     ASSERT_TRUE(d.ok() && f.ok());
@@ -139,7 +176,11 @@ void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any
     curve.Add(0, f->omega_d_rad_s.value, f->omega_d_rad_s.se, osc.omega_d_rad_s);
     curve.Add(1, f->sigma_per_s.value, f->sigma_per_s.se, osc.sigma_per_s);
     if (seed == 1) PrintNoise("drift fit", d->noise), PrintNoise("curve fit", f->noise);
+    arw_x += f->noise.inner.arw_arcsec_per_sqrt_h * f->noise.inner.arw_arcsec_per_sqrt_h;
+    arw_y += f->noise.outer.arw_arcsec_per_sqrt_h * f->noise.outer.arw_arcsec_per_sqrt_h;
   }
+  std::printf("  curve fit: identified ARW, rms over seeds: %.3f / %.3f\"/sqrt(h) (truth %.3f)\n",
+              std::sqrt(arw_x / seeds), std::sqrt(arw_y / seeds), c.arw_arcsec_per_sqrt_h);
   Report("servo: drift coefficients", c, drift, min_key, min_any);
   Report("servo: curve", c, curve, min_key, min_any);
 }
@@ -151,7 +192,7 @@ void ModelFormCoverage(const NoiseCase& c, int seeds, double min_key, double min
       {"alpha0", "alpha1", "alpha2", "phi1", "beta0", "beta1", "beta2", "phi2", "omega_d", "sigma"},
       {0, 0, 0, 0, 0, 0, 0, 0, 1, 0});
   for (int seed = 1; seed <= seeds; ++seed) {
-    const SamplingOptions s = Sampling(c, 7000 + seed);
+    const SamplingOptions s = Sampling(c, static_cast<std::uint64_t>(SeedBase() + 2000 + seed));
     ModelFormOptions m;
     m.t0_unix_s = s.start_unix_s;
     m.omega_d_rad_s = kEarthRateRadPerS * (1 + 2e-4);
@@ -213,7 +254,7 @@ void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
   for (int i = 0; i < kN; ++i) t[i] = kDt * i;
   std::vector<ResidualStats> stats;
   for (int seed = 1; seed <= seeds; ++seed) {
-    std::mt19937_64 rng(9000 + seed);
+    std::mt19937_64 rng(static_cast<std::uint64_t>(SeedBase() + 4000 + seed));
     std::normal_distribution<double> z(0.0, 1.0);
     std::vector<double> r(kN);
     double walk = 0, gm = c.gm_sigma_arcsec_per_h / kSecondsPerHour * z(rng);
@@ -280,17 +321,30 @@ TEST(NoiseCoverage, GaussMarkovDrift) {
 
 TEST(NoiseCoverage, DISABLED_LongGaussMarkovResidualStd) {
   for (const NoiseCase& c : kCases) {
-    if (LongCorrelation(c)) ResidualStdCoverage(c, kFullSeeds, kMinCoverageAny);
+    if (LongCorrelation(c)) ResidualStdCoverage(c, FullSeeds(), kMinCoverageAny);
+  }
+}
+
+// The servo estimates alone under angle random walk at three magnitudes
+// (1″/√h is not in kCases), for the many-seed runs of core/METHOD.md §4.3:
+//   SERVODRIFT_COVERAGE_SEEDS=200 ... --gtest_also_run_disabled_tests
+//   --gtest_filter='*ServoArwTable*'
+TEST(NoiseCoverage, DISABLED_ServoArwTable) {
+  for (const double arw : {0.3, 1.0, 3.0}) {
+    char name[32];
+    std::snprintf(name, sizeof name, "ARW %.1f\"/sqrt(h)", arw);
+    const NoiseCase c{name, kWhiteInnerArcsec, kWhiteOuterArcsec, arw, 0, 0};
+    ServoCoverage(c, FullSeeds(), kMinCoverageKey, kMinCoverageAny);
   }
 }
 
 TEST(NoiseCoverage, DISABLED_FullTable) {
   for (const NoiseCase& c : kCases) {
-    ServoCoverage(c, kFullSeeds, kMinCoverageKey, kMinCoverageAny);
+    ServoCoverage(c, FullSeeds(), kMinCoverageKey, kMinCoverageAny);
     if (c.gm_sigma_arcsec_per_h == 0) {
-      ModelFormCoverage(c, kFullSeeds, kMinCoverageKey, kMinCoverageAny);
+      ModelFormCoverage(c, FullSeeds(), kMinCoverageKey, kMinCoverageAny);
     }
-    ResidualStdCoverage(c, kFullSeeds, kMinCoverageAny);
+    ResidualStdCoverage(c, FullSeeds(), kMinCoverageAny);
   }
 }
 
