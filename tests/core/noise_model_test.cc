@@ -145,17 +145,23 @@ SamplingOptions Sampling(const NoiseCase& c, std::uint64_t seed) {
   return s;
 }
 
-// Exact kinematics (the project's servo simulator): drift coefficients, ωd
-// and σ against the oscillator the coefficients make.
-void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any) {
-  Table drift = MakeTable({"a0", "a1", "a2", "b0", "b1", "b2"}, {1, 1, 1, 1, 1, 1});
-  Table curve = MakeTable({"omega_d", "sigma"}, {1, 0});
+// The servo simulator's options for one noise case.
+ServoOptions ServoOf(const NoiseCase& c) {
   ServoOptions servo;
   servo.theta_y0_deg = 2.0;
   servo.drift = {0.01, 2e-4, 3e-4, -0.008, -2.5e-4, 1e-4};
   servo.arw_deg_per_sqrt_h = c.arw_arcsec_per_sqrt_h * kArcsecToDeg;
   servo.gm_sigma_deg_per_h = c.gm_sigma_arcsec_per_h * kArcsecToDeg;
   if (c.gm_tau_s > 0) servo.gm_tau_s = c.gm_tau_s;
+  return servo;
+}
+
+// Exact kinematics (the project's servo simulator): drift coefficients, ωd
+// and σ against the oscillator the coefficients make.
+void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any) {
+  Table drift = MakeTable({"a0", "a1", "a2", "b0", "b1", "b2"}, {1, 1, 1, 1, 1, 1});
+  Table curve = MakeTable({"omega_d", "sigma"}, {1, 0});
+  const ServoOptions servo = ServoOf(c);
   const Oscillator osc = OscillatorOf(servo.drift);
   const DriftCoefficients& t = servo.drift;
   double arw_x = 0, arw_y = 0;  // Σ identified N² of the curve fit, per axis
@@ -299,6 +305,46 @@ TEST(NoiseCoverage, ResidualStdInterval) {
   for (const NoiseCase& c : kCases) {
     if (c.gm_sigma_arcsec_per_h > 0) continue;  // GaussMarkovDrift below
     ResidualStdCoverage(c, kCiSeeds, kCiMinCoverageAny);
+  }
+}
+
+// Exact-kinematics records that the curve fit takes in angle coordinates:
+// under a strong walk the walk, not the cone's harmonic misfit, decides the
+// coordinates (about 40 % of seeds at 3″/√h), yet the walk is still rotated
+// by the oscillator. With the additive walk their ωd was covered on
+// 75–85 % (rms z 1.4–1.8); the covariance is now an upper bound of both
+// geometries (core/METHOD.md §4.2). Servo seeds base + 6000 + 1… until
+// kCiSeeds such records.
+TEST(NoiseCoverage, ServoFrequencyFittedInAngles) {
+  const NoiseCase c{"ARW 3\"/sqrt(h), angles", kWhiteInnerArcsec, kWhiteOuterArcsec, 3.0, 0, 0};
+  const ServoOptions servo = ServoOf(c);
+  const Oscillator osc = OscillatorOf(servo.drift);
+  Table curve = MakeTable({"omega_d", "sigma"}, {1, 0});
+  constexpr int kMaxTried = 150;
+  int tried = 0;
+  while (curve.trials < kCiSeeds && tried < kMaxTried) {
+    ++tried;
+    const Series rec =
+        SimulateServo(Sampling(c, static_cast<std::uint64_t>(SeedBase() + 6000 + tried)), servo)
+            .value();
+    Result<ModelFit> f = FitModel(rec, rec.t_s.front());
+    ASSERT_TRUE(f.ok());
+    if (f->coordinates != Coordinates::kAngles) continue;
+    ++curve.trials;
+    curve.Add(0, f->omega_d_rad_s.value, f->omega_d_rad_s.se, osc.omega_d_rad_s);
+    curve.Add(1, f->sigma_per_s.value, f->sigma_per_s.se, osc.sigma_per_s);
+  }
+  ASSERT_EQ(curve.trials, kCiSeeds)
+      << "only " << curve.trials << " of " << tried << " records were fitted in angle coordinates";
+  std::printf("(%d records tried)\n", tried);
+  Report("servo fitted in angles: curve", c, curve, kCiMinCoverageKey, kCiMinCoverageAny);
+  // 20 seeds rarely move the coverage past the CI margin (the additive
+  // walk covered ωd on 19 of these 20), the rms z does: exact SEs exceed
+  // 1.2 with probability 9 % (χ²₂₀ > 28.8); the additive walk gave 1.30 /
+  // 1.23 here, the bound of both geometries 0.56 / 0.58.
+  constexpr double kMaxRmsZ = 1.2;
+  for (std::size_t k = 0; k < curve.names.size(); ++k) {
+    EXPECT_LE(std::sqrt(curve.z2[k] / curve.trials), kMaxRmsZ) << curve.names[k];
   }
 }
 
