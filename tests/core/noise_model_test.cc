@@ -312,7 +312,7 @@ TEST(NoiseCoverage, ResidualStdInterval) {
 // under a strong walk the walk, not the cone's harmonic misfit, decides the
 // coordinates (about 40 % of seeds at 3″/√h), yet the walk is still rotated
 // by the oscillator. With the additive walk their ωd was covered on
-// 75–85 % (rms z 1.4–1.8); the covariance is now an upper bound of both
+// 78–85 % (rms z 1.4–1.7); the covariance is now an upper bound of both
 // geometries (core/METHOD.md §4.2). Servo seeds base + 6000 + 1… until
 // kCiSeeds such records.
 TEST(NoiseCoverage, ServoFrequencyFittedInAngles) {
