@@ -377,26 +377,6 @@ Eigen::MatrixXd Sandwich(const Eigen::MatrixXd& h, const Eigen::MatrixXd& s) {
   return hinv * s * hinv;
 }
 
-// An upper bound of two covariances in the Loewner order, a + (b − a)₊
-// with (·)₊ the positive part of the symmetric difference: it is ⪰ a and
-// ⪰ b (their difference to it is (b − a)₊ and (b − a)₋), so every linear
-// combination's variance is at least the larger of the two. Formed on the
-// correlation scale (a congruence, which preserves the order) so that
-// parameters of very different units keep their precision.
-// core/METHOD.md §4.2.
-Eigen::MatrixXd CovarianceUpperBound(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
-  Eigen::VectorXd scale = (a.diagonal() + b.diagonal()).cwiseMax(0).cwiseSqrt();
-  for (Eigen::Index i = 0; i < scale.size(); ++i) scale(i) = scale(i) > 0 ? 1 / scale(i) : 1;
-  Eigen::MatrixXd d = scale.asDiagonal() * (b - a) * scale.asDiagonal();
-  d = (0.5 * (d + d.transpose())).eval();
-  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(d);
-  if (es.info() != Eigen::Success) return a.diagonal().sum() >= b.diagonal().sum() ? a : b;
-  const Eigen::MatrixXd v = es.eigenvectors();
-  const Eigen::MatrixXd pos = v * es.eigenvalues().cwiseMax(0).asDiagonal() * v.transpose();
-  const Eigen::VectorXd unscale = scale.cwiseInverse();
-  return a + unscale.asDiagonal() * pos * unscale.asDiagonal();
-}
-
 double Se(const Eigen::VectorXd& grad, const Eigen::MatrixXd& cov) {
   const double v = grad.dot(cov * grad);
   return v > 0 ? std::sqrt(v) : 0.0;
@@ -588,7 +568,7 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
   const Eigen::MatrixXd cov =
       coords == Coordinates::kCone
           ? rotated_cov()
-          : (drift ? CovarianceUpperBound(additive_cov, rotated_cov()) : additive_cov);
+          : (drift ? internal::CovarianceUpperBound(additive_cov, rotated_cov()) : additive_cov);
   if (!cov.allFinite()) return Error{ErrorCode::kDegenerate, "the model's Jacobian is singular"};
 
   ModelFit f;

@@ -3,6 +3,7 @@
 #include "core/src/noise_model.h"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -441,6 +442,25 @@ Eigen::MatrixXd RotatedGaussMarkovCovariance(const BinnedAxis& bx, const BinnedA
   }
   s = (var * b * b) * (a + a.transpose() - d);
   return s;
+}
+
+// An upper bound of two covariances in the Loewner order, a + (b − a)₊
+// with (·)₊ the positive part of the symmetric difference: it is ⪰ a and
+// ⪰ b (their difference to it is (b − a)₊ and (b − a)₋), so every linear
+// combination's variance is at least the larger of the two. Formed on the
+// correlation scale (a congruence, which preserves the order) so that
+// parameters of very different units keep their precision.
+Eigen::MatrixXd CovarianceUpperBound(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
+  Eigen::VectorXd scale = (a.diagonal() + b.diagonal()).cwiseMax(0).cwiseSqrt();
+  for (Eigen::Index i = 0; i < scale.size(); ++i) scale(i) = scale(i) > 0 ? 1 / scale(i) : 1;
+  Eigen::MatrixXd d = scale.asDiagonal() * (b - a) * scale.asDiagonal();
+  d = (0.5 * (d + d.transpose())).eval();
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(d);
+  if (es.info() != Eigen::Success) return a.diagonal().sum() >= b.diagonal().sum() ? a : b;
+  const Eigen::MatrixXd v = es.eigenvectors();
+  const Eigen::MatrixXd pos = v * es.eigenvalues().cwiseMax(0).asDiagonal() * v.transpose();
+  const Eigen::VectorXd unscale = scale.cwiseInverse();
+  return a + unscale.asDiagonal() * pos * unscale.asDiagonal();
 }
 
 SampleVarianceLaw SampleVarianceOf(const BinnedAxis& a, const NoiseParams& np) {

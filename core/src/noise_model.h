@@ -107,6 +107,13 @@ Eigen::MatrixXd RotatedWalkCovariance(const BinnedAxis& bx, const BinnedAxis& by
 Eigen::MatrixXd RotatedGaussMarkovCovariance(const BinnedAxis& bx, const BinnedAxis& by, double var,
                                              double tau, double omega);
 
+// An upper bound of two covariances in the Loewner order: a + (b − a)₊,
+// (·)₊ the positive part of the symmetric difference, so the result is
+// ⪰ a and ⪰ b (every linear combination's variance is at least the larger
+// of the two); b itself when b ⪰ a. core/METHOD.md §4.2 (the walk's
+// geometry in angle coordinates).
+Eigen::MatrixXd CovarianceUpperBound(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b);
+
 // The sample variance s² of a residual series with noise `n` (a bare
 // BinnedAxis, params = 0): its expectation and Satterthwaite's equivalent
 // chi-square degrees of freedom ν = 2 E[s²]² / Var(s²). core/METHOD.md §5.2.

@@ -17,6 +17,7 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -285,6 +286,54 @@ void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
       "mean relative width %.3f, n_eff of the last %.1f)\n",
       c.name, seeds, 100 * f, truth, width, stats.back().n_effective);
   EXPECT_GE(f, min_any) << c.name;
+}
+
+// The Loewner upper bound of core/METHOD.md §4.2 (the walk's geometry in
+// angle coordinates), on covariances whose parameters span 12 decades (as
+// ωd in rad/s next to offsets in degrees): the bound minus each input is
+// positive semidefinite (to rounding, on the correlation scale), so no
+// variance of any combination drops below either input's; when b ⪰ a the
+// bound is b itself; when neither dominates it exceeds both.
+TEST(CovarianceUpperBound, DominatesBothAndIsBWhenBDominates) {
+  constexpr int kN = 10;
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> z(0.0, 1.0);
+  const auto random_psd = [&](int rank) {
+    Eigen::MatrixXd g(kN, rank);
+    for (int i = 0; i < kN; ++i) {
+      for (int j = 0; j < rank; ++j) g(i, j) = z(rng);
+    }
+    return Eigen::MatrixXd(g * g.transpose());
+  };
+  Eigen::VectorXd scale(kN);
+  for (int i = 0; i < kN; ++i) scale(i) = std::pow(10.0, -9 + 12.0 * i / (kN - 1));
+  const auto correlation_scale = [&](const Eigen::MatrixXd& m) {
+    return Eigen::MatrixXd(scale.cwiseInverse().asDiagonal() * m *
+                           scale.cwiseInverse().asDiagonal());
+  };
+  const auto min_eigen = [](const Eigen::MatrixXd& m) {
+    return Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(0.5 * (m + m.transpose()),
+                                                          Eigen::EigenvaluesOnly)
+        .eigenvalues()
+        .minCoeff();
+  };
+  for (int trial = 0; trial < 20; ++trial) {
+    const Eigen::MatrixXd a = scale.asDiagonal() * random_psd(kN + 2) * scale.asDiagonal();
+    const Eigen::MatrixXd b = scale.asDiagonal() * random_psd(kN + 2) * scale.asDiagonal();
+    const Eigen::MatrixXd c = internal::CovarianceUpperBound(a, b);
+    const double tol = 1e-9 * correlation_scale(a + b).norm();
+    EXPECT_GE(min_eigen(correlation_scale(c - a)), -tol) << trial;
+    EXPECT_GE(min_eigen(correlation_scale(c - b)), -tol) << trial;
+    // Neither of two random full-rank matrices dominates: the bound is
+    // strictly above both somewhere.
+    EXPECT_GT(correlation_scale(c - a).norm(), 1e-3 * correlation_scale(a).norm()) << trial;
+    EXPECT_GT(correlation_scale(c - b).norm(), 1e-3 * correlation_scale(b).norm()) << trial;
+    // b = a + a rank-3 PSD part: the bound is b.
+    const Eigen::MatrixXd bigger = a + scale.asDiagonal() * random_psd(3) * scale.asDiagonal();
+    EXPECT_LE(correlation_scale(internal::CovarianceUpperBound(a, bigger) - bigger).norm(),
+              1e-9 * correlation_scale(bigger).norm())
+        << trial;
+  }
 }
 
 TEST(NoiseCoverage, ServoDriftCoefficientsAndFrequency) {
