@@ -537,11 +537,11 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
   const Eigen::MatrixXd h = s.pass.h;
   internal::NoiseParams nx = internal::IdentifyNoise(bx), ny = internal::IdentifyNoise(by);
   AxisScores sx = ScoresUnderNoise(bx, nx, s.pass.hx), sy = ScoresUnderNoise(by, ny, s.pass.hy);
-  Eigen::MatrixXd score_cov = sx.s + sy.s;
-  if (coords == Coordinates::kCone) {
-    // Exact-kinematics motion: the random drift's walk is rotated into
-    // both angles by the oscillator (core/METHOD.md §4.2); the per-axis
-    // walks are replaced by one isotropic rotated walk.
+  const Eigen::MatrixXd additive_cov = Sandwich(h, sx.s + sy.s);
+  // The random drift's walk rotated into both angles by the oscillator
+  // (core/METHOD.md §4.2): the per-axis walks replaced by one isotropic
+  // rotated walk.
+  const auto rotated_cov = [&] {
     internal::NoiseParams wx = nx, wy = ny;
     wx.rw_q = wy.rw_q = 0;
     wx.gm_var = wy.gm_var = 0;
@@ -551,12 +551,24 @@ Result<ModelFit> FitRefined(const Data& raw, double t0, const FitOptions& opt) {
     const double gm_var = 0.5 * (nx.gm_var + ny.gm_var);
     const double gm_tau =
         gm_var > 0 ? (nx.gm_var * nx.gm_tau + ny.gm_var * ny.gm_tau) / (nx.gm_var + ny.gm_var) : 0;
-    score_cov = internal::ScoreCovariance(bx, wx, s.pass.hx) +
-                internal::ScoreCovariance(by, wy, s.pass.hy) +
-                internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega) +
-                internal::RotatedGaussMarkovCovariance(bx, by, gm_var, gm_tau, p.omega);
-  }
-  const Eigen::MatrixXd cov = Sandwich(h, score_cov);
+    return Sandwich(
+        h, internal::ScoreCovariance(bx, wx, s.pass.hx) +
+               internal::ScoreCovariance(by, wy, s.pass.hy) +
+               internal::RotatedWalkCovariance(bx, by, 0.5 * (nx.rw_q + ny.rw_q), p.omega) +
+               internal::RotatedGaussMarkovCovariance(bx, by, gm_var, gm_tau, p.omega));
+  };
+  // Cone coordinates: exact-kinematics motion, so the walk is rotated. In
+  // angle coordinates the walk may be either: a record that moves like the
+  // exact kinematics is fitted in angles too when a strong walk, not the
+  // cone's harmonic misfit, decides the coordinates (under 3″/√h on ~40 %
+  // of seeds, whose ωd was then covered on 78–85 % with the additive walk),
+  // and the residuals' structure function does not tell the two
+  // geometries apart. So the covariance is an upper bound of both.
+  const bool drift = nx.rw_q + ny.rw_q + nx.gm_var + ny.gm_var > 0;
+  const Eigen::MatrixXd cov =
+      coords == Coordinates::kCone
+          ? rotated_cov()
+          : (drift ? internal::CovarianceUpperBound(additive_cov, rotated_cov()) : additive_cov);
   if (!cov.allFinite()) return Error{ErrorCode::kDegenerate, "the model's Jacobian is singular"};
 
   ModelFit f;

@@ -5,13 +5,23 @@
 //
 // The CI tests run kCiSeeds seeds per noise model; the full table (≥ 40
 // seeds) is DISABLED_ and runs with --gtest_also_run_disabled_tests.
+//
+// Seeds: servo seeds are base + 1…, model-form seeds base + 2000 + 1…, the
+// residual-std seeds base + 4000 + 1…, with base = 5000 unless the
+// environment variable SERVODRIFT_COVERAGE_SEED_BASE sets it (e.g. 90000
+// for the second seed set of core/METHOD.md §4.3). The full table's seed
+// count is 40 unless SERVODRIFT_COVERAGE_SEEDS sets it (≥ 40). Each row
+// prints the coverage, the rms z, the mean z and the ratio of the errors'
+// rms to the mean SE.
 #include "../../core/src/noise_model.h"
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <functional>
 #include <random>
 #include <string>
@@ -31,12 +41,27 @@ namespace {
 constexpr double kCoverageFactor = 2.0;
 constexpr double kMinCoverageKey = 0.90;
 constexpr double kMinCoverageAny = 0.85;
-constexpr int kFullSeeds = 40;
+constexpr int kMinFullSeeds = 40;
 // In CI a smaller run: the same assertions at a wider binomial margin
 // (with 20 seeds one miss is 5 %): key ≥ 85 %, any ≥ 80 %.
 constexpr int kCiSeeds = 20;
 constexpr double kCiMinCoverageKey = 0.85;
 constexpr double kCiMinCoverageAny = 0.80;
+
+// An integer from the environment (the seed selection above), or `def`
+// when unset or not a number.
+long EnvInteger(const char* name, long def) {
+  const char* v = std::getenv(name);
+  if (v == nullptr || *v == 0) return def;
+  char* end = nullptr;
+  const long x = std::strtol(v, &end, 10);
+  return end != nullptr && *end == 0 ? x : def;
+}
+long SeedBase() { return EnvInteger("SERVODRIFT_COVERAGE_SEED_BASE", 5000); }
+int FullSeeds() {
+  return static_cast<int>(
+      std::max<long>(kMinFullSeeds, EnvInteger("SERVODRIFT_COVERAGE_SEEDS", 40)));
+}
 
 // The paper's encoder noise (unequal per axis).
 constexpr double kWhiteInnerArcsec = 2.01;
@@ -65,11 +90,17 @@ struct Table {
   std::vector<bool> key;  // held to kMinCoverageKey
   std::vector<int> hits;
   std::vector<double> z2;  // Σ z², for the printed rms z
+  std::vector<double> z1;  // Σ z, for the printed mean z
+  std::vector<double> e2;  // Σ (est − truth)²
+  std::vector<double> se;  // Σ SE
   int trials = 0;
-  void Add(std::size_t k, double est, double se, double truth) {
-    const double z = (est - truth) / se;
+  void Add(std::size_t k, double est, double s, double truth) {
+    const double z = (est - truth) / s;
     if (std::abs(z) <= kCoverageFactor) ++hits[k];
     z2[k] += z * z;
+    z1[k] += z;
+    e2[k] += (est - truth) * (est - truth);
+    se[k] += s;
   }
 };
 
@@ -77,17 +108,22 @@ Table MakeTable(std::vector<std::string> names, std::vector<bool> key) {
   Table t;
   t.hits.assign(names.size(), 0);
   t.z2.assign(names.size(), 0);
+  t.z1.assign(names.size(), 0);
+  t.e2.assign(names.size(), 0);
+  t.se.assign(names.size(), 0);
   t.names = std::move(names);
   t.key = std::move(key);
   return t;
 }
 
 void Report(const char* what, const NoiseCase& c, const Table& t, double min_key, double min_any) {
-  std::printf("%s, %s, %d seeds: 2-SE coverage (rms z)\n", what, c.name, t.trials);
+  std::printf("%s, %s, %d seeds from %ld: 2-SE coverage (rms z, mean z, rms error / mean SE)\n",
+              what, c.name, t.trials, SeedBase());
   for (std::size_t k = 0; k < t.names.size(); ++k) {
     const double f = double(t.hits[k]) / t.trials;
-    std::printf("  %-8s %5.1f %%  (%.2f)\n", t.names[k].c_str(), 100 * f,
-                std::sqrt(t.z2[k] / t.trials));
+    std::printf("  %-8s %5.1f %%  (%.2f, %+.2f, %.2f)\n", t.names[k].c_str(), 100 * f,
+                std::sqrt(t.z2[k] / t.trials), t.z1[k] / t.trials,
+                std::sqrt(t.e2[k] / t.trials) / (t.se[k] / t.trials));
     EXPECT_GE(f, t.key[k] ? min_key : min_any) << c.name << " " << t.names[k];
   }
 }
@@ -110,21 +146,29 @@ SamplingOptions Sampling(const NoiseCase& c, std::uint64_t seed) {
   return s;
 }
 
-// Exact kinematics (the project's servo simulator): drift coefficients, ωd
-// and σ against the oscillator the coefficients make.
-void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any) {
-  Table drift = MakeTable({"a0", "a1", "a2", "b0", "b1", "b2"}, {1, 1, 1, 1, 1, 1});
-  Table curve = MakeTable({"omega_d", "sigma"}, {1, 0});
+// The servo simulator's options for one noise case.
+ServoOptions ServoOf(const NoiseCase& c) {
   ServoOptions servo;
   servo.theta_y0_deg = 2.0;
   servo.drift = {0.01, 2e-4, 3e-4, -0.008, -2.5e-4, 1e-4};
   servo.arw_deg_per_sqrt_h = c.arw_arcsec_per_sqrt_h * kArcsecToDeg;
   servo.gm_sigma_deg_per_h = c.gm_sigma_arcsec_per_h * kArcsecToDeg;
   if (c.gm_tau_s > 0) servo.gm_tau_s = c.gm_tau_s;
+  return servo;
+}
+
+// Exact kinematics (the project's servo simulator): drift coefficients, ωd
+// and σ against the oscillator the coefficients make.
+void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any) {
+  Table drift = MakeTable({"a0", "a1", "a2", "b0", "b1", "b2"}, {1, 1, 1, 1, 1, 1});
+  Table curve = MakeTable({"omega_d", "sigma"}, {1, 0});
+  const ServoOptions servo = ServoOf(c);
   const Oscillator osc = OscillatorOf(servo.drift);
   const DriftCoefficients& t = servo.drift;
+  double arw_x = 0, arw_y = 0;  // Σ identified N² of the curve fit, per axis
   for (int seed = 1; seed <= seeds; ++seed) {
-    const Series rec = SimulateServo(Sampling(c, 5000 + seed), servo).value();
+    const Series rec =
+        SimulateServo(Sampling(c, static_cast<std::uint64_t>(SeedBase() + seed)), servo).value();
     Result<DriftFit> d = FitDriftCoefficients(rec);
     Result<ModelFit> f = FitModel(rec, rec.t_s.front());
     ASSERT_TRUE(d.ok() && f.ok());
@@ -139,7 +183,11 @@ void ServoCoverage(const NoiseCase& c, int seeds, double min_key, double min_any
     curve.Add(0, f->omega_d_rad_s.value, f->omega_d_rad_s.se, osc.omega_d_rad_s);
     curve.Add(1, f->sigma_per_s.value, f->sigma_per_s.se, osc.sigma_per_s);
     if (seed == 1) PrintNoise("drift fit", d->noise), PrintNoise("curve fit", f->noise);
+    arw_x += f->noise.inner.arw_arcsec_per_sqrt_h * f->noise.inner.arw_arcsec_per_sqrt_h;
+    arw_y += f->noise.outer.arw_arcsec_per_sqrt_h * f->noise.outer.arw_arcsec_per_sqrt_h;
   }
+  std::printf("  curve fit: identified ARW, rms over seeds: %.3f / %.3f\"/sqrt(h) (truth %.3f)\n",
+              std::sqrt(arw_x / seeds), std::sqrt(arw_y / seeds), c.arw_arcsec_per_sqrt_h);
   Report("servo: drift coefficients", c, drift, min_key, min_any);
   Report("servo: curve", c, curve, min_key, min_any);
 }
@@ -151,7 +199,7 @@ void ModelFormCoverage(const NoiseCase& c, int seeds, double min_key, double min
       {"alpha0", "alpha1", "alpha2", "phi1", "beta0", "beta1", "beta2", "phi2", "omega_d", "sigma"},
       {0, 0, 0, 0, 0, 0, 0, 0, 1, 0});
   for (int seed = 1; seed <= seeds; ++seed) {
-    const SamplingOptions s = Sampling(c, 7000 + seed);
+    const SamplingOptions s = Sampling(c, static_cast<std::uint64_t>(SeedBase() + 2000 + seed));
     ModelFormOptions m;
     m.t0_unix_s = s.start_unix_s;
     m.omega_d_rad_s = kEarthRateRadPerS * (1 + 2e-4);
@@ -213,7 +261,7 @@ void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
   for (int i = 0; i < kN; ++i) t[i] = kDt * i;
   std::vector<ResidualStats> stats;
   for (int seed = 1; seed <= seeds; ++seed) {
-    std::mt19937_64 rng(9000 + seed);
+    std::mt19937_64 rng(static_cast<std::uint64_t>(SeedBase() + 4000 + seed));
     std::normal_distribution<double> z(0.0, 1.0);
     std::vector<double> r(kN);
     double walk = 0, gm = c.gm_sigma_arcsec_per_h / kSecondsPerHour * z(rng);
@@ -280,6 +328,54 @@ TEST(NoiseIdentification, UpperDriftScale) {
   }
 }
 
+// The Loewner upper bound of core/METHOD.md §4.2 (the walk's geometry in
+// angle coordinates), on covariances whose parameters span 12 decades (as
+// ωd in rad/s next to offsets in degrees): the bound minus each input is
+// positive semidefinite (to rounding, on the correlation scale), so no
+// variance of any combination drops below either input's; when b ⪰ a the
+// bound is b itself; when neither dominates it exceeds both.
+TEST(CovarianceUpperBound, DominatesBothAndIsBWhenBDominates) {
+  constexpr int kN = 10;
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> z(0.0, 1.0);
+  const auto random_psd = [&](int rank) {
+    Eigen::MatrixXd g(kN, rank);
+    for (int i = 0; i < kN; ++i) {
+      for (int j = 0; j < rank; ++j) g(i, j) = z(rng);
+    }
+    return Eigen::MatrixXd(g * g.transpose());
+  };
+  Eigen::VectorXd scale(kN);
+  for (int i = 0; i < kN; ++i) scale(i) = std::pow(10.0, -9 + 12.0 * i / (kN - 1));
+  const auto correlation_scale = [&](const Eigen::MatrixXd& m) {
+    return Eigen::MatrixXd(scale.cwiseInverse().asDiagonal() * m *
+                           scale.cwiseInverse().asDiagonal());
+  };
+  const auto min_eigen = [](const Eigen::MatrixXd& m) {
+    return Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(0.5 * (m + m.transpose()),
+                                                          Eigen::EigenvaluesOnly)
+        .eigenvalues()
+        .minCoeff();
+  };
+  for (int trial = 0; trial < 20; ++trial) {
+    const Eigen::MatrixXd a = scale.asDiagonal() * random_psd(kN + 2) * scale.asDiagonal();
+    const Eigen::MatrixXd b = scale.asDiagonal() * random_psd(kN + 2) * scale.asDiagonal();
+    const Eigen::MatrixXd c = internal::CovarianceUpperBound(a, b);
+    const double tol = 1e-9 * correlation_scale(a + b).norm();
+    EXPECT_GE(min_eigen(correlation_scale(c - a)), -tol) << trial;
+    EXPECT_GE(min_eigen(correlation_scale(c - b)), -tol) << trial;
+    // Neither of two random full-rank matrices dominates: the bound is
+    // strictly above both somewhere.
+    EXPECT_GT(correlation_scale(c - a).norm(), 1e-3 * correlation_scale(a).norm()) << trial;
+    EXPECT_GT(correlation_scale(c - b).norm(), 1e-3 * correlation_scale(b).norm()) << trial;
+    // b = a + a rank-3 PSD part: the bound is b.
+    const Eigen::MatrixXd bigger = a + scale.asDiagonal() * random_psd(3) * scale.asDiagonal();
+    EXPECT_LE(correlation_scale(internal::CovarianceUpperBound(a, bigger) - bigger).norm(),
+              1e-9 * correlation_scale(bigger).norm())
+        << trial;
+  }
+}
+
 TEST(NoiseCoverage, ServoDriftCoefficientsAndFrequency) {
   for (const NoiseCase& c : kCases) {
     if (c.gm_sigma_arcsec_per_h > 0) continue;  // GaussMarkovDrift below
@@ -301,6 +397,46 @@ TEST(NoiseCoverage, ResidualStdInterval) {
   }
 }
 
+// Exact-kinematics records that the curve fit takes in angle coordinates:
+// under a strong walk the walk, not the cone's harmonic misfit, decides the
+// coordinates (about 40 % of seeds at 3″/√h), yet the walk is still rotated
+// by the oscillator. With the additive walk their ωd was covered on
+// 78–85 % (rms z 1.4–1.7); the covariance is now an upper bound of both
+// geometries (core/METHOD.md §4.2). Servo seeds base + 6000 + 1… until
+// kCiSeeds such records.
+TEST(NoiseCoverage, ServoFrequencyFittedInAngles) {
+  const NoiseCase c{"ARW 3\"/sqrt(h), angles", kWhiteInnerArcsec, kWhiteOuterArcsec, 3.0, 0, 0};
+  const ServoOptions servo = ServoOf(c);
+  const Oscillator osc = OscillatorOf(servo.drift);
+  Table curve = MakeTable({"omega_d", "sigma"}, {1, 0});
+  constexpr int kMaxTried = 150;
+  int tried = 0;
+  while (curve.trials < kCiSeeds && tried < kMaxTried) {
+    ++tried;
+    const Series rec =
+        SimulateServo(Sampling(c, static_cast<std::uint64_t>(SeedBase() + 6000 + tried)), servo)
+            .value();
+    Result<ModelFit> f = FitModel(rec, rec.t_s.front());
+    ASSERT_TRUE(f.ok());
+    if (f->coordinates != Coordinates::kAngles) continue;
+    ++curve.trials;
+    curve.Add(0, f->omega_d_rad_s.value, f->omega_d_rad_s.se, osc.omega_d_rad_s);
+    curve.Add(1, f->sigma_per_s.value, f->sigma_per_s.se, osc.sigma_per_s);
+  }
+  ASSERT_EQ(curve.trials, kCiSeeds)
+      << "only " << curve.trials << " of " << tried << " records were fitted in angle coordinates";
+  std::printf("(%d records tried)\n", tried);
+  Report("servo fitted in angles: curve", c, curve, kCiMinCoverageKey, kCiMinCoverageAny);
+  // 20 seeds rarely move the coverage past the CI margin (the additive
+  // walk covered ωd on 19 of these 20), the rms z does: exact SEs exceed
+  // 1.2 with probability 9 % (χ²₂₀ > 28.8); the additive walk gave 1.30 /
+  // 1.23 here, the bound of both geometries 0.56 / 0.58.
+  constexpr double kMaxRmsZ = 1.2;
+  for (std::size_t k = 0; k < curve.names.size(); ++k) {
+    EXPECT_LE(std::sqrt(curve.z2[k] / curve.trials), kMaxRmsZ) << curve.names[k];
+  }
+}
+
 // Gauss–Markov drift on its own, at three magnitudes and correlation
 // times: every servo estimate and the residual-std interval are asserted.
 TEST(NoiseCoverage, GaussMarkovDrift) {
@@ -311,13 +447,26 @@ TEST(NoiseCoverage, GaussMarkovDrift) {
   }
 }
 
+// The servo estimates alone under angle random walk at three magnitudes
+// (1″/√h is not in kCases), for the many-seed runs of core/METHOD.md §4.3:
+//   SERVODRIFT_COVERAGE_SEEDS=200 ... --gtest_also_run_disabled_tests
+//   --gtest_filter='*ServoArwTable*'
+TEST(NoiseCoverage, DISABLED_ServoArwTable) {
+  for (const double arw : {0.3, 1.0, 3.0}) {
+    char name[32];
+    std::snprintf(name, sizeof name, "ARW %.1f\"/sqrt(h)", arw);
+    const NoiseCase c{name, kWhiteInnerArcsec, kWhiteOuterArcsec, arw, 0, 0};
+    ServoCoverage(c, FullSeeds(), kMinCoverageKey, kMinCoverageAny);
+  }
+}
+
 TEST(NoiseCoverage, DISABLED_FullTable) {
   for (const NoiseCase& c : kCases) {
-    ServoCoverage(c, kFullSeeds, kMinCoverageKey, kMinCoverageAny);
+    ServoCoverage(c, FullSeeds(), kMinCoverageKey, kMinCoverageAny);
     if (c.gm_sigma_arcsec_per_h == 0) {
-      ModelFormCoverage(c, kFullSeeds, kMinCoverageKey, kMinCoverageAny);
+      ModelFormCoverage(c, FullSeeds(), kMinCoverageKey, kMinCoverageAny);
     }
-    ResidualStdCoverage(c, kFullSeeds, kMinCoverageAny);
+    ResidualStdCoverage(c, FullSeeds(), kMinCoverageAny);
   }
 }
 
