@@ -947,6 +947,14 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
   // (core/METHOD.md §3). Added to each equation's identified walk.
   internal::NoiseParams nx = internal::IdentifyNoise(bx, 0, internal::kDriftMaxTauSpans);
   internal::NoiseParams ny = internal::IdentifyNoise(by, 0, internal::kDriftMaxTauSpans);
+  // The drift at the upper end of the amplitudes each structure function
+  // allows: a day holds few independent values of a drift correlated over
+  // hours, and a quiet realisation's identified size is low (core/METHOD.md
+  // §4.1, step 8).
+  for (internal::NoiseParams* p : {&nx, &ny}) {
+    p->rw_q *= p->drift_scale_upper;
+    p->gm_var *= p->drift_scale_upper;
+  }
   // The random rate drift is the rotor's, seen by both equations; an axis
   // with the larger white noise can hide it from its own structure
   // function while it still moves that axis's coefficients. So each

@@ -42,6 +42,9 @@ constexpr double kMinTauBins = 4;
 // Cost slack of the conservative choice among near-equivalent fits (≈ 2σ
 // of a χ² difference).
 constexpr double kProfileSlack = 4;
+// Cost gain over white noise a drift must show before its amplitude's upper
+// end is taken (≈ 3σ of a χ² difference, as the evaluation's gate).
+constexpr double kDriftScaleGate = 9;
 
 // One statistic of the residuals and its expectation per unit of each term.
 struct Row {
@@ -366,6 +369,7 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain, double max_tau_s
   std::vector<Candidate> candidates;
   std::array<double, 3> best{0, 0, 0};
   double best_cost = fit(1, &best);
+  const double white_cost = best_cost;
   {
     std::array<double, 3> th{0, 0, 0};
     const double cost = fit(3, &th);
@@ -418,7 +422,11 @@ NoiseParams IdentifyNoise(const BinnedAxis& a, double min_gain, double max_tau_s
   out.rw_q = best[1];
   out.gm_var = best_tau > 0 ? best[2] : 0;
   out.gm_tau = out.gm_var > 0 ? best_tau : 0;
-  if (pr.p() == 0 && (out.rw_q > 0 || out.gm_var > 0)) {
+  // Only for a drift the data show (it lowers the cost by more than
+  // kDriftScaleGate against white noise): a spurious sliver of slow drift
+  // on a white record has an amplitude the structure function barely
+  // bounds, and scaling it would inflate the SEs of a quiet gyro.
+  if ((out.rw_q > 0 || out.gm_var > 0) && white_cost - best_cost > kDriftScaleGate) {
     if (out.gm_var > 0) set_gm(out.gm_tau);
     out.drift_scale_upper = UpperDriftScale(rows, out, best_cost + kProfileSlack);
   }

@@ -21,8 +21,8 @@ struct NoiseParams {
   double gm_tau = 0;     // its correlation time (0 when gm_var = 0)
   // The largest factor on rw_q and gm_var together (≥ 1) whose structure
   // function fits within the profile slack of the best: the upper end of
-  // the drift amplitudes the data allow (core/METHOD.md §5.2). 1 without a
-  // drift term.
+  // the drift amplitudes the data allow (core/METHOD.md §4.1 step 8, §5.2
+  // step 4). 1 without a drift term.
   double drift_scale_upper = 1;
 };
 
