@@ -250,8 +250,7 @@ double ScaledDriftCost(const std::vector<Row>& rows, const NoiseParams& np, doub
 // Markov, the identified shape) whose cost stays within `bound` (the best
 // cost plus kProfileSlack): the upper end of the drift amplitudes the
 // structure function allows (core/METHOD.md §4.1 step 8, §5.2 step 4).
-// Geometric search, then
-// bisection.
+// Geometric search, then bisection.
 double UpperDriftScale(const std::vector<Row>& rows, const NoiseParams& np, double bound) {
   constexpr double kStep = 1.5, kMaxScale = 1e4;
   constexpr int kBisections = 12;
