@@ -106,10 +106,8 @@ ResidualStats ComputeResidualStats(const std::vector<double>& t_s, const std::ve
   // largest drift amplitude the structure function allows, so that a
   // realisation that happened to drift little does not claim the narrow
   // interval of white noise (core/METHOD.md §5.2).
-  internal::NoiseParams upper = noise;
-  upper.rw_q *= noise.drift_scale_upper;
-  upper.gm_var *= noise.drift_scale_upper;
-  const internal::SampleVarianceLaw law = internal::SampleVarianceOf(bins, upper);
+  const internal::SampleVarianceLaw law =
+      internal::SampleVarianceOf(bins, internal::AtUpperDrift(noise));
   double nu = law.dof;
   if (!std::isfinite(nu) || !(nu > 0)) nu = n - 1.0;
   s.n_effective = std::min(nu, n - 1.0) + 1.0;

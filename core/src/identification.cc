@@ -945,16 +945,14 @@ Result<DriftFit> FitDriftCoefficients(const Series& window) {
   // what the structure function can see next to the white noise yet the
   // largest term of the a0…b2 errors when there is little random drift
   // (core/METHOD.md §3). Added to each equation's identified walk.
-  internal::NoiseParams nx = internal::IdentifyNoise(bx, 0, internal::kDriftMaxTauSpans);
-  internal::NoiseParams ny = internal::IdentifyNoise(by, 0, internal::kDriftMaxTauSpans);
-  // The drift at the upper end of the amplitudes each structure function
+  // Each at the upper end of the drift amplitudes its structure function
   // allows: a day holds few independent values of a drift correlated over
   // hours, and a quiet realisation's identified size is low (core/METHOD.md
   // §4.1, step 8).
-  for (internal::NoiseParams* p : {&nx, &ny}) {
-    p->rw_q *= p->drift_scale_upper;
-    p->gm_var *= p->drift_scale_upper;
-  }
+  internal::NoiseParams nx =
+      internal::AtUpperDrift(internal::IdentifyNoise(bx, 0, internal::kDriftMaxTauSpans));
+  internal::NoiseParams ny =
+      internal::AtUpperDrift(internal::IdentifyNoise(by, 0, internal::kDriftMaxTauSpans));
   // The random rate drift is the rotor's, seen by both equations; an axis
   // with the larger white noise can hide it from its own structure
   // function while it still moves that axis's coefficients. So each

@@ -26,6 +26,15 @@ struct NoiseParams {
   double drift_scale_upper = 1;
 };
 
+// `n` with its drift terms (walk and Gauss–Markov) at the upper end of the
+// amplitudes the data allow, drift_scale_upper (then 1).
+inline NoiseParams AtUpperDrift(NoiseParams n) {
+  n.rw_q *= n.drift_scale_upper;
+  n.gm_var *= n.drift_scale_upper;
+  n.drift_scale_upper = 1;
+  return n;
+}
+
 class BinnedAxis {
  public:
   // params: length of J (0 for a bare residual series); [origin, origin +

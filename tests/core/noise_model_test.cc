@@ -320,10 +320,8 @@ TEST(NoiseIdentification, UpperDriftScale) {
     ASSERT_GT(np.gm_var + np.rw_q, 0) << seed;
     EXPECT_GT(np.drift_scale_upper, 1) << seed;
     EXPECT_LT(np.drift_scale_upper, 1e3) << seed;
-    internal::NoiseParams upper = np;
-    upper.rw_q *= np.drift_scale_upper;
-    upper.gm_var *= np.drift_scale_upper;
-    EXPECT_LT(internal::SampleVarianceOf(bins, upper).dof, internal::SampleVarianceOf(bins, np).dof)
+    EXPECT_LT(internal::SampleVarianceOf(bins, internal::AtUpperDrift(np)).dof,
+              internal::SampleVarianceOf(bins, np).dof)
         << seed;
   }
 }
