@@ -422,7 +422,8 @@ struct Api::Impl {
   core::Result<FitRecord> LoadFit(const PathParams& p);
   void GetFit(Request&, const PathParams& p, Reply reply);
   static json ResidualSeries(const std::optional<ResidualArrays>& r, int n);
-  core::Result<json> LoadFitSeries(const PathParams& p);
+  // The stored figure-series text of fit {fid} (store.h GetFitSeries).
+  core::Result<std::string> LoadFitSeries(const PathParams& p);
   void GetResiduals(Request& req, const PathParams& p, Reply reply);
   void GetFitSeries(Request& req, const PathParams& p, Reply reply);
 

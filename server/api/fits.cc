@@ -262,23 +262,19 @@ json Api::Impl::ResidualSeries(const std::optional<ResidualArrays>& r, int n) {
   return {{"t", ta}, {"inner_arcsec", aa}, {"outer_arcsec", ba}, {"source_count", a.t.size()}};
 }
 
-core::Result<json> Api::Impl::LoadFitSeries(const PathParams& p) {
+core::Result<std::string> Api::Impl::LoadFitSeries(const PathParams& p) {
   auto id = Id(p, "fid");
   if (!id) return core::Error{core::ErrorCode::kNotFound, "no such fit"};
-  auto series = readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
-  if (!series) return series.error();
-  return ParseOrEmpty(*series);
+  return readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
 }
 
 void Api::Impl::GetResiduals(Request& req, const PathParams& p, Reply reply) {
   auto n = MaxPoints(req);
   if (!n) return reply(Response::FromError(n.error()));
-  auto id = Id(p, "fid");
-  if (!id) return reply(Response::Error(core::ErrorCode::kNotFound, "no such fit"));
-  auto text = readers.With([&](StoreReader& r) { return r.GetFitSeries(*id); });
+  auto text = LoadFitSeries(p);
   if (!text) return reply(Response::FromError(text.error()));
   json out = ResidualSeries(ParseResidualSeries(*text), *n);
-  out["fit_id"] = *id;
+  out["fit_id"] = *Id(p, "fid");
   reply(Response::Json(200, out));
 }
 
@@ -288,13 +284,14 @@ void Api::Impl::GetResiduals(Request& req, const PathParams& p, Reply reply) {
 void Api::Impl::GetFitSeries(Request& req, const PathParams& p, Reply reply) {
   auto n = MaxPoints(req);
   if (!n) return reply(Response::FromError(n.error()));
-  auto series = LoadFitSeries(p);
-  if (!series) return reply(Response::FromError(series.error()));
-  const json residual = At(*series, {"residual_series"});
+  auto text = LoadFitSeries(p);
+  if (!text) return reply(Response::FromError(text.error()));
+  const json series = ParseOrEmpty(*text);
+  const json residual = At(series, {"residual_series"});
   reply(Response::Json(
       200, {{"fit_id", *Id(p, "fid")},
-            {"raw_series", At(*series, {"raw_series"})},
-            {"nominal_series", At(*series, {"nominal_series"})},
+            {"raw_series", At(series, {"raw_series"})},
+            {"nominal_series", At(series, {"nominal_series"})},
             {"residual_series",
              residual.is_object() ? ResidualSeries(ResidualArraysOf(residual), *n) : json()}}));
 }
