@@ -189,14 +189,8 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   // The detectors judge the residuals against the identified noise model,
   // rotated by the oscillator in cone coordinates (core/METHOD.md §6.3).
   const bool cone = r.model.coordinates == Coordinates::kCone;
-  // 4. Structure left at ωd and its harmonics in the fit residuals
-  //    (core/METHOD.md §6.4).
-  r.robust.harmonics_inner = HarmonicStructure(fit_samples.t_s, rx, r.model.omega_d_rad_s.value,
-                                               r.model.noise.inner, cone, &r.model.noise.outer);
-  r.robust.harmonics_outer = HarmonicStructure(fit_samples.t_s, ry, r.model.omega_d_rad_s.value,
-                                               r.model.noise.outer, cone, &r.model.noise.inner);
 
-  // 5. Evaluation: the verdict's statistic without glitches (and with the
+  // 4. Evaluation: the verdict's statistic without glitches (and with the
   //    fit window's shifts removed); the raw one beside it.
   if (r.eval_window.samples == 0) {
     return Error{ErrorCode::kEmptyWindow, "the evaluation window holds no sample"};
@@ -206,17 +200,20 @@ Result<CampaignResult> RunOnce(const Series& record, const CampaignOptions& opti
   const Series eval_samples = Slice(work, work_eval);
   r.evaluation = Evaluate(r.model, eval_samples);
   RunExact(fit_samples, eval_samples, options.exact, r);
-  if (r.verdict_from_exact) {
-    // The exact prediction decides: structure is looked for in what the
-    // exact fit leaves, so a large cone's paper-form misfit is not called
-    // model inadequacy (core/METHOD.md §6.4).
-    const Evaluation fit_exact = EvaluateExact(r.exact->state, fit_samples, r.exact->step_s);
-    r.robust.harmonics_inner =
-        HarmonicStructure(fit_exact.t_s, fit_exact.inner_arcsec, r.model.omega_d_rad_s.value,
-                          r.model.noise.inner, cone, &r.model.noise.outer);
-    r.robust.harmonics_outer =
-        HarmonicStructure(fit_exact.t_s, fit_exact.outer_arcsec, r.model.omega_d_rad_s.value,
-                          r.model.noise.outer, cone, &r.model.noise.inner);
+  // 5. Structure left at ωd and its harmonics in the fit residuals of the
+  //    prediction that decides: what the exact fit leaves when it decides,
+  //    so a large cone's paper-form misfit is not called model inadequacy,
+  //    else the paper-form curve's (core/METHOD.md §6.4).
+  {
+    std::vector<double> ex, ey;
+    if (r.verdict_from_exact)
+      ExactResiduals(r.exact->state, fit_samples, r.exact->step_s, &ex, &ey);
+    const std::vector<double>& hx = r.verdict_from_exact ? ex : rx;
+    const std::vector<double>& hy = r.verdict_from_exact ? ey : ry;
+    r.robust.harmonics_inner = HarmonicStructure(fit_samples.t_s, hx, r.model.omega_d_rad_s.value,
+                                                 r.model.noise.inner, cone, &r.model.noise.outer);
+    r.robust.harmonics_outer = HarmonicStructure(fit_samples.t_s, hy, r.model.omega_d_rad_s.value,
+                                                 r.model.noise.outer, cone, &r.model.noise.inner);
   }
   // Raw statistics: the paper-form curve's on every recorded sample, beside
   // `evaluation` (the same curve without glitches and fit-window shifts).

@@ -241,8 +241,9 @@ void TraceExact(const ExactState& state, const std::vector<double>& t_s, double 
   }
 }
 
-// Residuals of `window` against the exact trajectory (arcsec), written
-// straight into rx and ry: no trajectory arrays in between.
+}  // namespace
+
+// Written straight into rx and ry: no trajectory arrays in between.
 void ExactResiduals(const ExactState& state, const Series& window, double step_s,
                     std::vector<double>* rx, std::vector<double>* ry) {
   rx->resize(window.size());
@@ -252,8 +253,6 @@ void ExactResiduals(const ExactState& state, const Series& window, double step_s
     (*ry)[i] = (window.theta_y_deg[i] - y_deg) * kArcsecPerDeg;
   });
 }
-
-}  // namespace
 
 ExactTrajectory IntegrateExact(const ExactState& state, const std::vector<double>& t_s,
                                double step_s) {

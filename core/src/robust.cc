@@ -90,7 +90,8 @@ Eigen::MatrixXd BinCovariance(const BinMeans& b, const AxisNoise& noise, bool wi
     s(i, i) += w2 / b.n[static_cast<std::size_t>(i)];
     diag_max = std::max(diag_max, s(i, i));
   }
-  // A floor keeps the factor defined when the noise model is null.
+  // A floor keeps the covariance positive definite when the noise model is
+  // null.
   s.diagonal().array() += 1e-9 * std::max(diag_max, 1e-12);
   return s;
 }

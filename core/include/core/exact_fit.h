@@ -75,5 +75,8 @@ Result<ExactFit> FitExact(const Series& window, const ExactState& start,
 
 // Residuals of `window` (every t ≥ t0) against the exact trajectory, arcsec.
 Evaluation EvaluateExact(const ExactState& state, const Series& window, double step_s);
+// The same residuals alone, written into rx and ry (no statistics).
+void ExactResiduals(const ExactState& state, const Series& window, double step_s,
+                    std::vector<double>* rx, std::vector<double>* ry);
 
 }  // namespace servodrift::core
