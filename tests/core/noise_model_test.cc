@@ -254,26 +254,35 @@ double TrueResidualStd(const NoiseCase& c, double span_s) {
 // The day-3 residual-std interval: residuals of white noise + the random
 // walk / Gauss–Markov integral over one day; the 95 % interval should hold
 // the process's √E[s²].
+constexpr double kResidualDt = 1.0;
+constexpr int kResidualSamples = 86400;
+
+// One day at 1 Hz of residuals: the case's inner white noise plus the
+// random walk and the Gauss–Markov integral, both started at 0.
+std::vector<double> DayOfResiduals(const NoiseCase& c, std::uint64_t seed) {
+  constexpr double kDt = kResidualDt;
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> z(0.0, 1.0);
+  std::vector<double> r(kResidualSamples);
+  double walk = 0, gm = c.gm_sigma_arcsec_per_h / kSecondsPerHour * z(rng);
+  const double rho = c.gm_tau_s > 0 ? std::exp(-kDt / c.gm_tau_s) : 0;
+  for (double& v : r) {
+    walk += c.arw_arcsec_per_sqrt_h * std::sqrt(kDt / kSecondsPerHour) * z(rng) + gm * kDt;
+    gm = rho * gm + c.gm_sigma_arcsec_per_h / kSecondsPerHour * std::sqrt(1 - rho * rho) * z(rng);
+    v = walk + c.white_x_arcsec * z(rng);
+  }
+  return r;
+}
+
 void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
-  constexpr double kDt = 1.0;
-  constexpr int kN = 86400;
-  std::vector<double> t(kN);
-  for (int i = 0; i < kN; ++i) t[i] = kDt * i;
+  std::vector<double> t(kResidualSamples);
+  for (int i = 0; i < kResidualSamples; ++i) t[i] = kResidualDt * i;
   std::vector<ResidualStats> stats;
   for (int seed = 1; seed <= seeds; ++seed) {
-    std::mt19937_64 rng(static_cast<std::uint64_t>(SeedBase() + 4000 + seed));
-    std::normal_distribution<double> z(0.0, 1.0);
-    std::vector<double> r(kN);
-    double walk = 0, gm = c.gm_sigma_arcsec_per_h / kSecondsPerHour * z(rng);
-    const double rho = c.gm_tau_s > 0 ? std::exp(-kDt / c.gm_tau_s) : 0;
-    for (int i = 0; i < kN; ++i) {
-      walk += c.arw_arcsec_per_sqrt_h * std::sqrt(kDt / kSecondsPerHour) * z(rng) + gm * kDt;
-      gm = rho * gm + c.gm_sigma_arcsec_per_h / kSecondsPerHour * std::sqrt(1 - rho * rho) * z(rng);
-      r[i] = walk + c.white_x_arcsec * z(rng);
-    }
-    stats.push_back(ComputeResidualStats(t, r));
+    stats.push_back(ComputeResidualStats(
+        t, DayOfResiduals(c, static_cast<std::uint64_t>(SeedBase() + 4000 + seed))));
   }
-  const double truth = TrueResidualStd(c, kN * kDt);
+  const double truth = TrueResidualStd(c, kResidualSamples * kResidualDt);
   int hits = 0;
   double width = 0;
   for (const ResidualStats& s : stats) {
@@ -288,34 +297,26 @@ void ResidualStdCoverage(const NoiseCase& c, int seeds, double min_any) {
   EXPECT_GE(f, min_any) << c.name;
 }
 
-// One day at 1 Hz of white noise plus Gauss–Markov drift (σ in ″/h, τ in s;
-// 0 for white only), binned as the evaluation bins its residuals.
-internal::BinnedAxis DayOfResiduals(double gm_sigma_arcsec_per_h, double gm_tau_s,
-                                    std::uint64_t seed) {
-  constexpr int kN = 86400;
-  std::mt19937_64 rng(seed);
-  std::normal_distribution<double> z(0.0, 1.0);
-  internal::BinnedAxis bins(0, 0, kN, internal::NoiseBins(kN, 256));
-  const double s = gm_sigma_arcsec_per_h / kSecondsPerHour;
-  const double rho = gm_tau_s > 0 ? std::exp(-1 / gm_tau_s) : 0;
-  double walk = 0, gm = s * z(rng);
-  for (int i = 0; i < kN; ++i) {
-    walk += gm;
-    gm = rho * gm + s * std::sqrt(1 - rho * rho) * z(rng);
-    bins.Add(i, walk + kWhiteInnerArcsec * z(rng));
-  }
-  return bins;
-}
-
 // The upper end of the drift amplitude (core/METHOD.md §5.2): none without
 // a drift term; with one, a finite factor above 1 whose degrees of freedom
 // are fewer than the identified model's.
+// A day of residuals binned as the evaluation bins them.
+internal::BinnedAxis BinnedDay(const NoiseCase& c, std::uint64_t seed) {
+  const std::vector<double> r = DayOfResiduals(c, seed);
+  internal::BinnedAxis bins(0, 0, kResidualSamples * kResidualDt,
+                            internal::NoiseBins(r.size(), 256));
+  for (std::size_t i = 0; i < r.size(); ++i) bins.Add(kResidualDt * double(i), r[i]);
+  return bins;
+}
+
 TEST(NoiseIdentification, UpperDriftScale) {
-  const internal::NoiseParams white = internal::IdentifyNoise(DayOfResiduals(0, 0, 11), 9);
+  const NoiseCase white_case{"white", kWhiteInnerArcsec, kWhiteOuterArcsec, 0, 0, 0};
+  const NoiseCase gm_case{"GM", kWhiteInnerArcsec, kWhiteOuterArcsec, 0, 0.5, 21600};
+  const internal::NoiseParams white = internal::IdentifyNoise(BinnedDay(white_case, 11), 9);
   EXPECT_EQ(white.rw_q + white.gm_var, 0);
   EXPECT_EQ(white.drift_scale_upper, 1);
   for (std::uint64_t seed : {12, 13, 14}) {
-    const internal::BinnedAxis bins = DayOfResiduals(0.5, 21600, seed);
+    const internal::BinnedAxis bins = BinnedDay(gm_case, seed);
     const internal::NoiseParams np = internal::IdentifyNoise(bins, 9);
     ASSERT_GT(np.gm_var + np.rw_q, 0) << seed;
     EXPECT_GT(np.drift_scale_upper, 1) << seed;
